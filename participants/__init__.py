@@ -1,0 +1,1 @@
+"""IAGF-SA study mode: protocol, schedule, questionnaires, storage, recording and analysis."""
