@@ -1,0 +1,432 @@
+"""The Impedance-Driven Anisotropic Guidance Field (paper, Sec. "Methodology").
+
+Unified representation, Eq. 2::
+
+    d(φ) = d1 ∓ d2 · u(φ)ᵀ v_r          (− : passive / damping field, + : active / stiffness field)
+
+with d1 ≥ d2 ≥ 0 dimensionless radial lengths, v_r the robot's intended direction (unit) and
+u(φ) a unit direction; the paper defines it in 2-D and notes it extends to higher dimensions,
+so every function here takes unit vectors of dimension 2 or 3. Substituting the human's input
+direction v_h for u gives the radial length d_h that scales the guidance force:
+
+    passive:  f_c = K_d · d_h · (ẋ_d − ẋ)  with ẋ_d := 0          [N]
+    active:   f_c = K_p · d_h · (x_d − x)                           [N]
+
+IntGF (Sec. "Intent-aware Guidance Field"): d_h,I = d1 + sign(C − C_th)·d2·v_hᵀv_r,I with d2(C)
+piecewise linear. SinGF (Sec. "Singularity-aware Guidance Field"): off above m_th, passive
+between m_crit and m_th, active at or below m_crit, with d2(m). Hybrid (Sec. "Hybrid Guidance
+Field"): homogeneous pairs fuse as d_h = (d_h,I^α + d_h,S^α)^(1/α); heterogeneous pairs keep
+the stiffness (active) field.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from iagf.control import as_vector
+from iagf.errors import IAGFError
+
+UNIT_TOL = 1e-6
+"""Largest accepted deviation |‖u‖ − 1| of a vector documented as a unit vector."""
+
+
+class FieldMode(enum.Enum):
+    """Operating mode of a guidance field; ``sign`` is the sign in Eq. 2."""
+
+    PASSIVE = "passive"  # damping field, d = d1 − d2·uᵀv_r
+    ACTIVE = "active"  # stiffness field, d = d1 + d2·uᵀv_r
+
+    @property
+    def sign(self) -> int:
+        return -1 if self is FieldMode.PASSIVE else 1
+
+
+# ---------------------------------------------------------------------------------------------
+# validation helpers
+
+
+def _finite_scalar(name: str, value: float) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise IAGFError(f"{name} must be a real number, got {value!r}") from exc
+    if not math.isfinite(v):
+        raise IAGFError(f"{name} must be finite, got {value!r}")
+    return v
+
+
+def _unit(name: str, value: ArrayLike, dim: int | None = None) -> NDArray[np.float64]:
+    v = as_vector(name, value, dim)
+    if v.shape[0] not in (2, 3):
+        raise IAGFError(f"{name} must have dimension 2 or 3, got {v.shape[0]}")
+    n = float(np.linalg.norm(v))
+    if n == 0.0:
+        raise IAGFError(f"{name} must be a unit vector, got the zero vector")
+    if abs(n - 1.0) > UNIT_TOL:
+        raise IAGFError(f"{name} must be a unit vector (‖{name}‖ = 1), got norm {n:.6g}")
+    return v / n
+
+
+def _lengths(d1: float, d2: float) -> tuple[float, float]:
+    d1 = _finite_scalar("d1", d1)
+    d2 = _finite_scalar("d2", d2)
+    if d1 < 0:
+        raise IAGFError(f"d1 must be >= 0, got {d1}")
+    if d2 < 0:
+        raise IAGFError(f"d2 must be >= 0, got {d2}")
+    if d2 > d1:
+        raise IAGFError(f"d2 must not exceed d1 (0 <= d2 <= d1 = {d1}), got d2 = {d2}")
+    return d1, d2
+
+
+def _mode(mode: FieldMode) -> FieldMode:
+    if not isinstance(mode, FieldMode):
+        raise IAGFError(f"mode must be FieldMode.PASSIVE or FieldMode.ACTIVE, got {mode!r}")
+    return mode
+
+
+# ---------------------------------------------------------------------------------------------
+# Eq. 2
+
+
+def radial_length(u: ArrayLike, v_r: ArrayLike, *, d1: float, d2: float, mode: FieldMode) -> float:
+    """Eq. 2: d = d1 ∓ d2·uᵀv_r for unit vectors ``u`` and ``v_r`` of dimension 2 or 3.
+
+    Passive mode takes the minus sign (shortest radius d1 − d2 along v_r), active mode the plus
+    sign (longest radius d1 + d2 along v_r). Dimensionless.
+    """
+    mode = _mode(mode)
+    d1, d2 = _lengths(d1, d2)
+    u_ = _unit("u", u)
+    v = _unit("v_r", v_r, u_.shape[0])
+    return d1 + mode.sign * d2 * float(u_ @ v)
+
+
+def _directions(dim: int, n: int) -> NDArray[np.float64]:
+    """n unit directions: φ_k ∈ (−π, π] in 2-D, a Fibonacci lattice on the sphere in 3-D."""
+    if dim == 2:
+        phi = -math.pi + 2.0 * math.pi * (np.arange(n) + 1) / n
+        return np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    k = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * k / n
+    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+    theta = math.pi * (3.0 - math.sqrt(5.0)) * k
+    return np.stack([r * np.cos(theta), r * np.sin(theta), z], axis=1)
+
+
+def field_outline(
+    v_r: ArrayLike, *, d1: float, d2: float, mode: FieldMode, n: int = 64
+) -> NDArray[np.float64]:
+    """Points d(φ)·u(φ) of the field, shape (n, dim), for drawing the overlay.
+
+    2-D: the closed curve sampled at φ_k = −π + 2π(k+1)/n, k = 0…n−1 (the last point is φ = π;
+    join it to the first to close the curve). 3-D: n samples of the surface on a Fibonacci
+    lattice of directions. Lengths are in the field's dimensionless units; scale for display.
+    """
+    mode = _mode(mode)
+    d1, d2 = _lengths(d1, d2)
+    v = _unit("v_r", v_r)
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 3:
+        raise IAGFError(f"n must be an integer >= 3, got {n!r}")
+    u = _directions(v.shape[0], int(n))
+    d = d1 + mode.sign * d2 * (u @ v)
+    return d[:, None] * u
+
+
+# ---------------------------------------------------------------------------------------------
+# What a field says along the human's direction
+
+
+@dataclass(frozen=True, eq=False)
+class FieldSample:
+    """A guidance field evaluated along the human's input direction v_h.
+
+    Attributes:
+        mode: PASSIVE (damping) or ACTIVE (stiffness).
+        d1, d2: the field's radial-length parameters (dimensionless, 0 <= d2 <= d1).
+        d_h: radial length along v_h — what scales the guidance force.
+        v_r: the robot's intended direction (unit).
+        v_h: the human's input direction (unit).
+        source: "intent" (IntGF), "singularity" (SinGF) or "hybrid".
+        components: for a homogeneous hybrid, the two fused fields; else empty.
+        alpha: the fusion exponent of a hybrid (None otherwise).
+    """
+
+    mode: FieldMode
+    d1: float
+    d2: float
+    d_h: float
+    v_r: NDArray[np.float64]
+    v_h: NDArray[np.float64]
+    source: str = "intent"
+    components: tuple["FieldSample", ...] = field(default=())
+    alpha: float | None = None
+
+    def radius(self, u: ArrayLike) -> float:
+        """Radial length of this field along unit direction ``u`` (hybrids fuse their parts)."""
+        if self.components:
+            a = float(self.alpha)  # type: ignore[arg-type]
+            return sum(c.radius(u) ** a for c in self.components) ** (1.0 / a)
+        return radial_length(u, self.v_r, d1=self.d1, d2=self.d2, mode=self.mode)
+
+    def outline(self, n: int = 64) -> NDArray[np.float64]:
+        """The field's outline (see :func:`field_outline`); hybrids are fused pointwise."""
+        if not self.components:
+            return field_outline(self.v_r, d1=self.d1, d2=self.d2, mode=self.mode, n=n)
+        u = _directions(self.v_r.shape[0], n)
+        a = float(self.alpha)  # type: ignore[arg-type]
+        d = np.zeros(n)
+        for c in self.components:
+            d += (c.d1 + c.mode.sign * c.d2 * (u @ c.v_r)) ** a
+        return (d ** (1.0 / a))[:, None] * u
+
+    def as_dict(self) -> dict:
+        """JSON-friendly view (mode name, lengths, directions as lists)."""
+        return {
+            "mode": self.mode.value,
+            "source": self.source,
+            "d1": self.d1,
+            "d2": self.d2,
+            "d_h": self.d_h,
+            "v_r": self.v_r.tolist(),
+            "v_h": self.v_h.tolist(),
+        }
+
+
+def _sample(
+    v_h: ArrayLike, v_r: ArrayLike, *, d1: float, d2: float, mode: FieldMode, source: str
+) -> FieldSample:
+    vh = _unit("v_h", v_h)
+    vr = _unit("v_r", v_r, vh.shape[0])
+    d1, d2 = _lengths(d1, d2)
+    d_h = d1 + mode.sign * d2 * float(vh @ vr)
+    vh.setflags(write=False)
+    vr.setflags(write=False)
+    return FieldSample(mode=mode, d1=d1, d2=d2, d_h=d_h, v_r=vr, v_h=vh, source=source)
+
+
+# ---------------------------------------------------------------------------------------------
+# IntGF
+
+
+def _confidence_args(C: float, C_th: float, d1: float) -> tuple[float, float, float]:
+    C = _finite_scalar("C", C)
+    C_th = _finite_scalar("C_th", C_th)
+    d1 = _finite_scalar("d1", d1)
+    if not 0.0 <= C <= 1.0:
+        raise IAGFError(f"C must lie in [0, 1], got {C}")
+    if not 0.0 < C_th < 1.0:
+        raise IAGFError(f"C_th must lie in (0, 1), got {C_th}")
+    if d1 < 0:
+        raise IAGFError(f"d1 must be >= 0, got {d1}")
+    return C, C_th, d1
+
+
+def intent_d2(C: float, *, C_th: float, d1: float) -> float:
+    """IntGF's d2(C) (paper, Sec. "Intent-aware Guidance Field")::
+
+        d2 = d1·C / C_th                          for C < C_th
+        d2 = d1·C/(1 − C_th) − d1·C_th/(1 − C_th)  for C_th <= C <= 1
+
+    Rises from 0 to d1 in each mode: the anisotropy grows with confidence in both modes.
+    """
+    C, C_th, d1 = _confidence_args(C, C_th, d1)
+    if C < C_th:
+        d2 = d1 * C / C_th
+    else:
+        d2 = d1 * (C - C_th) / (1.0 - C_th)
+    return min(max(d2, 0.0), d1)  # guard rounding at the ends
+
+
+def intent_mode(C: float, *, C_th: float) -> FieldMode:
+    """sign(C − C_th): PASSIVE (IntGF-D) below C_th, ACTIVE (IntGF-S) from C_th on.
+
+    At C = C_th the paper's sign is 0 and its d2 is 0 as well, so d_h = d1 whichever mode is
+    reported; we report ACTIVE there, the mode of the d2 branch that contains C_th.
+    """
+    C, C_th, _ = _confidence_args(C, C_th, 0.0)
+    return FieldMode.PASSIVE if C < C_th else FieldMode.ACTIVE
+
+
+def intent_field(v_h: ArrayLike, v_r_I: ArrayLike, *, C: float, C_th: float, d1: float) -> FieldSample:
+    """IntGF: d_h,I = d1 + sign(C − C_th)·d2(C)·v_hᵀv_r,I for unit v_h, v_r,I (dim 2 or 3)."""
+    d2 = intent_d2(C, C_th=C_th, d1=d1)
+    mode = intent_mode(C, C_th=C_th)
+    return _sample(v_h, v_r_I, d1=d1, d2=d2, mode=mode, source="intent")
+
+
+# ---------------------------------------------------------------------------------------------
+# SinGF
+
+
+def _manip_args(m: float, m_th: float, m_crit: float, d1: float) -> tuple[float, float, float, float]:
+    m = _finite_scalar("m", m)
+    m_th = _finite_scalar("m_th", m_th)
+    m_crit = _finite_scalar("m_crit", m_crit)
+    d1 = _finite_scalar("d1", d1)
+    if m < 0:
+        raise IAGFError(f"m (manipulability) must be >= 0, got {m}")
+    if not 0.0 < m_crit < m_th:
+        raise IAGFError(f"thresholds need 0 < m_crit < m_th, got m_crit={m_crit}, m_th={m_th}")
+    if d1 < 0:
+        raise IAGFError(f"d1 must be >= 0, got {d1}")
+    return m, m_th, m_crit, d1
+
+
+def singularity_d2(m: float, *, m_th: float, m_crit: float, d1: float) -> float:
+    """SinGF's d2(m) (paper, Sec. "Singularity-aware Guidance Field")::
+
+        d2 = 0                                  for m > m_th
+        d2 = d1·(m_th − m)/(m_th − m_crit)      for m_crit <= m <= m_th
+        d2 = d1·(m_crit − m)/m_crit             for m < m_crit
+
+    Followed literally at the boundary: at m = m_crit this gives d2 = d1 while the mode is
+    already ACTIVE (the paper's mode rule puts m <= m_crit in SinGF-S), and just below m_crit
+    d2 restarts near 0 and grows to d1 as m → 0.
+    """
+    m, m_th, m_crit, d1 = _manip_args(m, m_th, m_crit, d1)
+    if m > m_th:
+        return 0.0
+    if m >= m_crit:
+        return d1 * (m_th - m) / (m_th - m_crit)
+    return d1 * (m_crit - m) / m_crit
+
+
+def singularity_mode(m: float, *, m_th: float, m_crit: float) -> FieldMode | None:
+    """None above m_th, PASSIVE (SinGF-D) for m_crit < m <= m_th, ACTIVE (SinGF-S) at or below."""
+    m, m_th, m_crit, _ = _manip_args(m, m_th, m_crit, 0.0)
+    if m > m_th:
+        return None
+    return FieldMode.PASSIVE if m > m_crit else FieldMode.ACTIVE
+
+
+def singularity_field(
+    v_h: ArrayLike,
+    v_r_S: ArrayLike | None,
+    *,
+    m: float,
+    m_th: float,
+    m_crit: float,
+    d1: float,
+) -> FieldSample | None:
+    """SinGF along v_h: None for m > m_th; d1 − d2·v_hᵀv_r,S (passive) for m_crit < m <= m_th;
+    d1 + d2·v_hᵀv_r,S (active) for m <= m_crit, with d2 = :func:`singularity_d2`.
+
+    ``v_r_S`` may be None when no singularity direction is defined (the end-effector did not
+    move, see :func:`singularity_direction`); the field is then None as well.
+    """
+    mode = singularity_mode(m, m_th=m_th, m_crit=m_crit)
+    d2 = singularity_d2(m, m_th=m_th, m_crit=m_crit, d1=d1)
+    if mode is None:
+        _unit("v_h", v_h)
+        return None
+    if v_r_S is None:
+        _unit("v_h", v_h)
+        return None
+    return _sample(v_h, v_r_S, d1=d1, d2=d2, mode=mode, source="singularity")
+
+
+def singularity_direction(
+    m_prev: float, m_now: float, x_prev: ArrayLike, x_now: ArrayLike, *, eps: float = 1e-9
+) -> NDArray[np.float64] | None:
+    """v_r,S = sign(Δm)·Δx/‖Δx‖ with Δm = m_now − m_prev and Δx = x_now − x_prev [m].
+
+    Points along the motion when it raised manipulability and against it when it lowered it.
+    Returns None where the end-effector moved less than ``eps`` [m] or Δm = 0 (no direction is
+    defined; use the manipulability gradient of :mod:`iagf.robot.kinematics` there).
+    """
+    m_prev = _finite_scalar("m_prev", m_prev)
+    m_now = _finite_scalar("m_now", m_now)
+    if m_prev < 0 or m_now < 0:
+        raise IAGFError(f"manipulability must be >= 0, got m_prev={m_prev}, m_now={m_now}")
+    xp = as_vector("x_prev", x_prev)
+    xn = as_vector("x_now", x_now, xp.shape[0])
+    dx = xn - xp
+    n = float(np.linalg.norm(dx))
+    dm = m_now - m_prev
+    if n < eps or dm == 0.0:
+        return None
+    return math.copysign(1.0, dm) * dx / n
+
+
+# ---------------------------------------------------------------------------------------------
+# Hybrid
+
+
+def fuse(intent: FieldSample, singular: FieldSample | None, *, alpha: float) -> FieldSample:
+    """Hybrid guidance field (paper, Sec. "Hybrid Guidance Field").
+
+    * ``singular`` None (SinGF inactive): the intent field itself.
+    * Homogeneous pair (same mode): d_h = (d_h,I^α + d_h,S^α)^(1/α); the hybrid's d1, d2 and v_r
+      are those of the component with the larger d2 (the stronger anisotropy), its outline is
+      fused pointwise (see :meth:`FieldSample.outline`).
+    * Heterogeneous pair: stiffness-prioritized — the ACTIVE field is returned unchanged and the
+      damping field is suppressed.
+    """
+    if not isinstance(intent, FieldSample):
+        raise IAGFError(f"intent must be a FieldSample, got {type(intent).__name__}")
+    if singular is not None and not isinstance(singular, FieldSample):
+        raise IAGFError(f"singular must be a FieldSample or None, got {type(singular).__name__}")
+    a = _finite_scalar("alpha", alpha)
+    if a <= 0:
+        raise IAGFError(f"alpha must be > 0, got {a}")
+    if singular is None:
+        return intent
+    if intent.v_h.shape != singular.v_h.shape:
+        raise IAGFError(
+            f"intent and singular fields must share a dimension, got {intent.v_h.shape[0]} "
+            f"and {singular.v_h.shape[0]}"
+        )
+    if intent.mode is not singular.mode:
+        return intent if intent.mode is FieldMode.ACTIVE else singular
+    d_h = (intent.d_h**a + singular.d_h**a) ** (1.0 / a)
+    lead = intent if intent.d2 >= singular.d2 else singular
+    return FieldSample(
+        mode=intent.mode,
+        d1=lead.d1,
+        d2=lead.d2,
+        d_h=d_h,
+        v_r=lead.v_r,
+        v_h=intent.v_h,
+        source="hybrid",
+        components=(intent, singular),
+        alpha=a,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Guidance force
+
+
+def guidance_force(
+    sample: FieldSample,
+    *,
+    K_p: float,
+    K_d: float,
+    x_d: ArrayLike,
+    x: ArrayLike,
+    x_dot: ArrayLike,
+) -> NDArray[np.float64]:
+    """f_c [N] of a field sample (paper, Sec. "Passive Mode" / "Active Mode").
+
+    PASSIVE: f_c = K_d·d_h·(0 − ẋ) — the paper sets ẋ_d = 0 so the term only damps
+    (f_cᵀẋ <= 0). ACTIVE: f_c = K_p·d_h·(x_d − x). K_p [N/m], K_d [N·s/m], x, x_d [m],
+    ẋ [m/s].
+    """
+    if not isinstance(sample, FieldSample):
+        raise IAGFError(f"sample must be a FieldSample, got {type(sample).__name__}")
+    K_p = _finite_scalar("K_p", K_p)
+    K_d = _finite_scalar("K_d", K_d)
+    if K_p < 0 or K_d < 0:
+        raise IAGFError(f"gains must be >= 0, got K_p={K_p}, K_d={K_d}")
+    x_ = as_vector("x", x)
+    xd_ = as_vector("x_d", x_d, x_.shape[0])
+    xdot_ = as_vector("x_dot", x_dot, x_.shape[0])
+    if sample.mode is FieldMode.PASSIVE:
+        return K_d * sample.d_h * (0.0 - xdot_)
+    return K_p * sample.d_h * (xd_ - x_)

@@ -1,0 +1,300 @@
+"""The guidance field (Eq. 2, IntGF, SinGF, hybrid, f_c) against hand-computed values and properties."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from iagf.errors import IAGFError
+from iagf.field import (
+    FieldMode,
+    FieldSample,
+    field_outline,
+    fuse,
+    guidance_force,
+    intent_d2,
+    intent_field,
+    intent_mode,
+    radial_length,
+    singularity_d2,
+    singularity_direction,
+    singularity_field,
+    singularity_mode,
+)
+
+P, A = FieldMode.PASSIVE, FieldMode.ACTIVE
+
+
+def unit(*v):
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+# --- Eq. 2 -----------------------------------------------------------------------------------
+
+
+def test_radial_length_hand_values_2d():
+    # d = d1 - d2 cos(phi) passive, d1 + d2 cos(phi) active; v_r = x axis.
+    v_r = [1.0, 0.0]
+    for deg, c in [(0, 1.0), (60, 0.5), (90, 0.0), (180, -1.0)]:
+        u = [math.cos(math.radians(deg)), math.sin(math.radians(deg))]
+        assert radial_length(u, v_r, d1=2.0, d2=1.5, mode=P) == pytest.approx(2.0 - 1.5 * c)
+        assert radial_length(u, v_r, d1=2.0, d2=1.5, mode=A) == pytest.approx(2.0 + 1.5 * c)
+
+
+def test_radial_length_3d():
+    u = unit(1, 1, 1)
+    v_r = unit(0, 0, 1)
+    assert radial_length(u, v_r, d1=2, d2=1, mode=P) == pytest.approx(2 - 1 / math.sqrt(3))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_passive_shortest_and_active_longest_along_v_r(dim):
+    rng = np.random.default_rng(dim)
+    v_r = unit(*rng.normal(size=dim))
+    d1, d2 = 2.0, 1.3
+    for mode, pick, expected in [(P, np.argmin, d1 - d2), (A, np.argmax, d1 + d2)]:
+        pts = field_outline(v_r, d1=d1, d2=d2, mode=mode, n=4000)
+        r = np.linalg.norm(pts, axis=1)
+        k = pick(r)
+        assert r[k] == pytest.approx(expected, abs=2e-3 if dim == 3 else 1e-5)
+        assert pts[k] / r[k] @ v_r == pytest.approx(1.0, abs=0.02)
+
+
+def test_outline_shape_closed_curve_and_phi_range():
+    pts = field_outline([0.0, 1.0], d1=2, d2=0.5, mode=P, n=8)
+    assert pts.shape == (8, 2)
+    # last sample is phi = pi, i.e. direction (-1, 0), radius d1 (orthogonal to v_r)
+    assert pts[-1] == pytest.approx([-2.0, 0.0], abs=1e-12)
+    # phi = -pi/2 + ... the sample pointing along -v_r has the longest passive radius d1 + d2
+    assert np.max(np.linalg.norm(pts, axis=1)) == pytest.approx(2.5)
+    assert field_outline(unit(1, 2, 3), d1=2, d2=1, mode=A, n=50).shape == (50, 3)
+
+
+def test_isotropic_when_d2_zero():
+    pts = field_outline([1.0, 0.0], d1=2, d2=0, mode=A, n=64)
+    assert np.allclose(np.linalg.norm(pts, axis=1), 2.0)
+
+
+# --- IntGF -------------------------------------------------------------------------------------
+
+
+def test_intent_d2_hand_values():
+    # C < C_th: d1*C/C_th ; C >= C_th: d1*(C - C_th)/(1 - C_th)
+    assert intent_d2(0.0, C_th=0.4, d1=2) == 0.0
+    assert intent_d2(0.2, C_th=0.4, d1=2) == pytest.approx(1.0)
+    assert intent_d2(0.4, C_th=0.4, d1=2) == pytest.approx(0.0)
+    assert intent_d2(0.7, C_th=0.4, d1=2) == pytest.approx(1.0)
+    assert intent_d2(1.0, C_th=0.4, d1=2) == pytest.approx(2.0)
+    assert intent_mode(0.39, C_th=0.4) is P
+    assert intent_mode(0.4, C_th=0.4) is A
+
+
+@pytest.mark.parametrize("C_th", [0.2, 0.4, 0.7])
+def test_intent_d2_grows_with_C_in_each_mode(C_th):
+    lo = np.linspace(0, C_th, 50, endpoint=False)
+    hi = np.linspace(C_th, 1, 50)
+    for seg in (lo, hi):
+        d2 = [intent_d2(c, C_th=C_th, d1=2) for c in seg]
+        assert np.all(np.diff(d2) > 0)
+        assert all(0 <= v <= 2 for v in d2)
+
+
+def test_intent_field_sign_rule_and_d_h():
+    v_r = [1.0, 0.0]
+    v_h = unit(1, 1)
+    cos = 1 / math.sqrt(2)
+    low = intent_field(v_h, v_r, C=0.2, C_th=0.4, d1=2)
+    assert low.mode is P and low.source == "intent"
+    assert low.d_h == pytest.approx(2 - 1.0 * cos)
+    high = intent_field(v_h, v_r, C=0.7, C_th=0.4, d1=2)
+    assert high.mode is A
+    assert high.d_h == pytest.approx(2 + 1.0 * cos)
+    # at C = C_th the sign is 0 in the paper and d2 = 0: isotropic d_h = d1
+    assert intent_field(v_h, v_r, C=0.4, C_th=0.4, d1=2).d_h == pytest.approx(2.0)
+
+
+# --- SinGF -------------------------------------------------------------------------------------
+
+
+def test_singularity_d2_hand_values_and_literal_boundary():
+    kw = dict(m_th=0.05, m_crit=0.025, d1=2.0)
+    assert singularity_d2(0.08, **kw) == 0.0
+    assert singularity_d2(0.05, **kw) == pytest.approx(0.0)
+    assert singularity_d2(0.0375, **kw) == pytest.approx(1.0)
+    assert singularity_d2(0.025, **kw) == pytest.approx(2.0)  # literal: d1 at m_crit
+    assert singularity_d2(0.0125, **kw) == pytest.approx(1.0)
+    assert singularity_d2(0.0, **kw) == pytest.approx(2.0)
+    assert singularity_mode(0.0251, m_th=0.05, m_crit=0.025) is P
+    assert singularity_mode(0.025, m_th=0.05, m_crit=0.025) is A
+    assert singularity_mode(0.0500001, m_th=0.05, m_crit=0.025) is None
+
+
+def test_singularity_d2_grows_as_m_falls_in_each_band():
+    for seg in (np.linspace(0.05, 0.025, 40), np.linspace(0.0249, 0.0, 40)):
+        d2 = [singularity_d2(m, m_th=0.05, m_crit=0.025, d1=2) for m in seg]
+        assert np.all(np.diff(d2) > 0)
+
+
+def test_singularity_field_modes():
+    v_h, v_r = unit(1, 0), unit(0, 1)
+    kw = dict(m_th=0.05, m_crit=0.025, d1=2.0)
+    assert singularity_field(v_h, v_r, m=0.09, **kw) is None
+    s = singularity_field(v_h, unit(1, 1), m=0.0375, **kw)
+    assert s.mode is P and s.d_h == pytest.approx(2 - 1 / math.sqrt(2))
+    s = singularity_field(v_h, unit(1, 1), m=0.0125, **kw)
+    assert s.mode is A and s.d_h == pytest.approx(2 + 1 / math.sqrt(2))
+    assert singularity_field(v_h, None, m=0.03, **kw) is None
+
+
+def test_singularity_direction():
+    # m rose: along the motion; m fell: against it; no motion: None
+    assert singularity_direction(0.05, 0.06, [0, 0], [0.02, 0]) == pytest.approx([1, 0])
+    assert singularity_direction(0.06, 0.05, [0, 0], [0, 0.01]) == pytest.approx([0, -1])
+    assert singularity_direction(0.05, 0.04, [0.1, 0.1], [0.1, 0.1]) is None
+    assert singularity_direction(0.05, 0.05, [0, 0], [0.1, 0]) is None
+    v = singularity_direction(0.05, 0.04, [0, 0, 0], [1, 2, 2])
+    assert v == pytest.approx(-np.array([1, 2, 2]) / 3)
+
+
+# --- Hybrid --------------------------------------------------------------------------------------
+
+
+def test_fuse_two_equal_fields():
+    a = intent_field(unit(1, 0), unit(1, 1), C=0.2, C_th=0.4, d1=2)
+    b = singularity_field(unit(1, 0), unit(1, 1), m=0.0375, m_th=0.05, m_crit=0.025, d1=2)
+    assert a.d_h == pytest.approx(b.d_h)
+    h = fuse(a, b, alpha=4)
+    assert h.mode is P and h.source == "hybrid"
+    assert h.d_h == pytest.approx(2 ** 0.25 * a.d_h)
+    # the fused outline is the pointwise fusion, and its radius along v_h is d_h
+    assert h.radius(unit(1, 0)) == pytest.approx(h.d_h)
+    r_each = np.linalg.norm(a.outline(32), axis=1)
+    assert np.linalg.norm(h.outline(32), axis=1) == pytest.approx(2 ** 0.25 * r_each)
+
+
+def test_fuse_homogeneous_active_hand_value():
+    a = intent_field(unit(1, 0), unit(1, 0), C=1.0, C_th=0.4, d1=2)  # d_h = 4
+    b = singularity_field(unit(1, 0), unit(0, 1), m=0.0125, m_th=0.05, m_crit=0.025, d1=2)  # d_h = 2
+    h = fuse(a, b, alpha=4)
+    assert h.mode is A
+    assert h.d_h == pytest.approx((4**4 + 2**4) ** 0.25)
+    assert h.v_r == pytest.approx([1, 0])  # larger d2 leads
+
+
+@pytest.mark.parametrize("C,m", [(0.2, 0.0125), (0.8, 0.04)])
+def test_fuse_heterogeneous_keeps_stiffness_field(C, m):
+    i = intent_field(unit(1, 0), unit(1, 1), C=C, C_th=0.4, d1=2)
+    s = singularity_field(unit(1, 0), unit(0, 1), m=m, m_th=0.05, m_crit=0.025, d1=2)
+    assert i.mode is not s.mode
+    h = fuse(i, s, alpha=4)
+    assert h.mode is A
+    assert h is (i if i.mode is A else s)
+
+
+def test_fuse_without_singular_field_is_intent():
+    i = intent_field(unit(1, 0), unit(1, 1), C=0.5, C_th=0.4, d1=2)
+    assert fuse(i, None, alpha=4) is i
+
+
+# --- Guidance force --------------------------------------------------------------------------------
+
+
+def test_guidance_force_hand_values():
+    s = intent_field(unit(1, 0), unit(1, 0), C=0.2, C_th=0.4, d1=2)  # passive, d_h = 1
+    f = guidance_force(s, K_p=80, K_d=10, x_d=[1, 1], x=[0, 0], x_dot=[0.1, -0.2])
+    assert f == pytest.approx([-1.0, 2.0])
+    s = intent_field(unit(1, 0), unit(1, 0), C=0.7, C_th=0.4, d1=2)  # active, d_h = 3
+    f = guidance_force(s, K_p=80, K_d=10, x_d=[0.01, 0.0], x=[0.0, 0.0], x_dot=[5, 5])
+    assert f == pytest.approx([2.4, 0.0])
+
+
+unit2 = st.tuples(st.floats(-math.pi, math.pi), st.just(0)).map(lambda t: np.array([math.cos(t[0]), math.sin(t[0])]))
+vel = st.lists(st.floats(-2, 2, allow_nan=False), min_size=2, max_size=2).map(np.array)
+
+
+@settings(max_examples=200, deadline=None)
+@given(vh=unit2, vr=unit2, C=st.floats(0, 0.399), m=st.floats(0.0251, 0.05), xdot=vel)
+def test_passive_force_never_does_positive_work(vh, vr, C, m, xdot):
+    i = intent_field(vh, vr, C=C, C_th=0.4, d1=2)
+    s = singularity_field(vh, vr, m=m, m_th=0.05, m_crit=0.025, d1=2)
+    h = fuse(i, s, alpha=4)
+    assert h.mode is P
+    f = guidance_force(h, K_p=80, K_d=10, x_d=[0, 0], x=[0, 0], x_dot=xdot)
+    assert f @ xdot <= 1e-12
+
+
+@settings(max_examples=200, deadline=None)
+@given(vh=unit2, vr=unit2, C=st.floats(0, 1), d1=st.floats(0.1, 5))
+def test_intent_field_matches_independent_formula(vh, vr, C, d1):
+    C_th = 0.4
+    d2 = d1 * C / C_th if C < C_th else d1 * C / (1 - C_th) - d1 * C_th / (1 - C_th)
+    sign = np.sign(C - C_th)
+    expected = d1 + sign * d2 * float(vh @ vr)
+    got = intent_field(vh, vr, C=C, C_th=C_th, d1=d1)
+    assert got.d_h == pytest.approx(expected, abs=1e-9)
+    assert got.d1 - got.d2 - 1e-9 <= got.d_h <= got.d1 + got.d2 + 1e-9
+
+
+# --- invalid arguments ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "call, words",
+    [
+        (lambda: radial_length([0, 0], [1, 0], d1=2, d2=1, mode=P), "zero vector"),
+        (lambda: radial_length([2, 0], [1, 0], d1=2, d2=1, mode=P), "unit vector"),
+        (lambda: radial_length([np.nan, 0], [1, 0], d1=2, d2=1, mode=P), "finite"),
+        (lambda: radial_length([1, 0], [np.inf, 0], d1=2, d2=1, mode=P), "finite"),
+        (lambda: radial_length([1, 0], [1, 0], d1=2, d2=-0.1, mode=P), "d2 must be >= 0"),
+        (lambda: radial_length([1, 0], [1, 0], d1=2, d2=2.5, mode=P), "must not exceed d1"),
+        (lambda: radial_length([1, 0], [1, 0, 0], d1=2, d2=1, mode=P), "dimension 2"),
+        (lambda: radial_length([1, 0, 0, 0], [1, 0, 0, 0], d1=2, d2=1, mode=P), "dimension 2 or 3"),
+        (lambda: radial_length([1, 0], [1, 0], d1=2, d2=1, mode="passive"), "FieldMode"),
+        (lambda: field_outline([1, 0], d1=2, d2=1, mode=P, n=2), "n must be"),
+        (lambda: intent_d2(1.2, C_th=0.4, d1=2), "C must lie in [0, 1]"),
+        (lambda: intent_d2(-0.1, C_th=0.4, d1=2), "C must lie in [0, 1]"),
+        (lambda: intent_d2(0.5, C_th=1.0, d1=2), "C_th"),
+        (lambda: intent_field([1, 0], [1, 0], C=np.nan, C_th=0.4, d1=2), "C must be finite"),
+        (lambda: singularity_d2(-0.01, m_th=0.05, m_crit=0.025, d1=2), "m (manipulability)"),
+        (lambda: singularity_d2(0.01, m_th=0.02, m_crit=0.025, d1=2), "m_crit < m_th"),
+        (lambda: singularity_field([0, 0], [1, 0], m=0.03, m_th=0.05, m_crit=0.025, d1=2), "v_h"),
+        (lambda: singularity_direction(0.1, 0.2, [0, 0], [0, 0, 0]), "x_now must have dimension 2"),
+        (lambda: singularity_direction(np.nan, 0.2, [0, 0], [1, 0]), "m_prev must be finite"),
+        (lambda: fuse("x", None, alpha=4), "intent must be a FieldSample"),
+        (lambda: fuse(intent_field([1, 0], [1, 0], C=0.5, C_th=0.4, d1=2), None, alpha=0), "alpha"),
+        (lambda: guidance_force(None, K_p=80, K_d=10, x_d=[0, 0], x=[0, 0], x_dot=[0, 0]), "FieldSample"),
+        (
+            lambda: guidance_force(
+                intent_field([1, 0], [1, 0], C=0.5, C_th=0.4, d1=2), K_p=80, K_d=10, x_d=[0, 0, 0], x=[0, 0], x_dot=[0, 0]
+            ),
+            "x_d must have dimension 2",
+        ),
+    ],
+)
+def test_invalid_arguments_raise_named_errors(call, words):
+    with pytest.raises(IAGFError) as exc:
+        call()
+    assert words in str(exc.value)
+
+
+def test_fuse_mismatched_dimensions():
+    a = intent_field([1, 0], [1, 0], C=0.2, C_th=0.4, d1=2)
+    b = singularity_field([1, 0, 0], [1, 0, 0], m=0.03, m_th=0.05, m_crit=0.025, d1=2)
+    with pytest.raises(IAGFError, match="share a dimension"):
+        fuse(a, b, alpha=4)
+
+
+def test_field_sample_is_frozen_and_serialisable():
+    s = intent_field([1, 0], [0, 1], C=0.9, C_th=0.4, d1=2)
+    assert isinstance(s, FieldSample)
+    with pytest.raises(Exception):
+        s.d_h = 3.0  # type: ignore[misc]
+    with pytest.raises(ValueError):
+        s.v_r[0] = 5.0
+    d = s.as_dict()
+    assert d["mode"] == "active" and d["v_r"] == [0.0, 1.0]
