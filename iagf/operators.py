@@ -1,0 +1,279 @@
+"""Simulated operators: a goal-directed human model driving a joystick or a haptic device.
+
+Used by the smoke test, the headless evaluation and the demonstrations. Every parameter below
+comes from the motor-control literature or is a stated assumption; none is tuned to make one
+method win. All randomness comes from a seeded ``numpy.random.Generator``.
+
+Human model (:class:`GoalDirectedOperator`)
+    * Intent follows the task's schedule: the first goal at the start, the next goal once a
+      switch prompt has been heard and ``switch_reaction`` [s] has passed (auditory choice
+      reaction time ≈ 0.4–0.6 s; Luce 1986). In S3 the operator also *hesitates* at each
+      switch: it slows to ``hesitation_speed`` of its pace for ``hesitation`` [s].
+    * Visual feedback is delayed by ``visual_delay`` [s] (visuomotor loop ≈ 0.15–0.25 s;
+      Miall et al. 1993): the operator acts on where it saw the end-effector, not where it is.
+    * Planned speed: a proportional approach to the goal, v = k·(g − x̂), saturated at the
+      operator's preferred pace; k = ``approach_gain`` [1/s]. Near the goal this produces the
+      slow fine-tuning phase that the paper's alignment time measures.
+    * Motor noise: signal-dependent, σ = ``noise_sd``·|v| per axis, plus a constant
+      ``noise_floor`` (Harris & Wolpert 1998), low-pass filtered at ``noise_tau`` [s]
+      (tremor-free voluntary noise is coloured, not white).
+    * Grasp: pressed once the seen end-effector stays within ``grasp_radius`` [m] of the final
+      goal at under ``grasp_speed`` [m/s] for ``grasp_dwell`` [s].
+
+Devices
+    * :class:`JoystickDevice` (Xbox stick): rate control; the deflection is the intended
+      velocity over the speed cap, with a ``deadzone`` and saturation. The operator feels
+      nothing and corrects only from the end-effector's observed response.
+    * :class:`HapticDevice` (3D Systems Touch class): the handle's deflection commands the
+      velocity (rate control); the human arm holds the handle through a neuromuscular impedance
+      (stiffness ``K_arm`` [N/m], damping ``B_arm`` [N·s/m], handle+hand mass ``m_hand`` [kg];
+      arm endpoint stiffness of a relaxed grip ≈ 200–500 N/m, Mussa-Ivaldi et al. 1985; haptic
+      shared control models of this form, Abbink et al. 2012), and the guidance force f_c acts
+      on the handle scaled by ``force_scale`` so that it fits the device's ≈ 3.3 N peak force.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from iagf.command import HumanCommand
+from iagf.errors import IAGFError
+
+
+@dataclass(frozen=True, eq=False)
+class OperatorObservation:
+    """What a simulated operator perceives at time t.
+
+    Attributes:
+        t: trial time [s].
+        x: end-effector plane position [m] (true; the operator delays it itself).
+        x_dot: end-effector plane velocity [m/s].
+        goals: plane position [m] of every item, by name.
+        goal_sequence: the task's goals (the operator's instructions).
+        prompts: times [s] of the switch prompts heard so far.
+        f_c: the guidance force [N] currently applied at the end-effector (zero in NA / SA).
+        grasp_busy: the grasp primitive is running.
+    """
+
+    t: float
+    x: NDArray[np.float64]
+    x_dot: NDArray[np.float64]
+    goals: dict[str, NDArray[np.float64]]
+    goal_sequence: tuple[str, ...]
+    prompts: tuple[float, ...] = ()
+    f_c: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
+    grasp_busy: bool = False
+
+
+@dataclass(frozen=True)
+class OperatorParams:
+    """Parameters of the human model (see the module docstring for their sources)."""
+
+    pace: float = 0.6  # preferred speed as a fraction of the speed cap
+    approach_gain: float = 2.5  # [1/s]
+    visual_delay: float = 0.2  # [s]
+    switch_reaction: float = 0.5  # [s]
+    hesitation: float = 0.0  # [s] (set for S3)
+    hesitation_speed: float = 0.3  # fraction of pace while hesitating
+    noise_sd: float = 0.10  # signal-dependent motor noise, fraction of |v|
+    noise_floor: float = 0.004  # [m/s]
+    noise_tau: float = 0.1  # [s]
+    grasp_radius: float = 0.006  # [m]
+    grasp_speed: float = 0.015  # [m/s]
+    grasp_dwell: float = 0.2  # [s]
+
+    def __post_init__(self) -> None:
+        for name, value in self.__dict__.items():
+            if not math.isfinite(value) or value < 0:
+                raise IAGFError(f"OperatorParams.{name} must be finite and >= 0, got {value!r}")
+        if not 0 < self.pace <= 1:
+            raise IAGFError(f"OperatorParams.pace must lie in (0, 1], got {self.pace!r}")
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator, *, hesitant: bool = False) -> "OperatorParams":
+        """One simulated participant: between-subject variability of pace, delays and noise.
+
+        Assumed spreads: pace log-normal around 0.6 (σ_log 0.2), visual delay N(0.2, 0.03) s,
+        switch reaction N(0.5, 0.08) s, noise N(0.10, 0.03); hesitation N(0.6, 0.15) s in S3.
+        """
+        return cls(
+            pace=float(np.clip(0.6 * math.exp(rng.normal(0, 0.2)), 0.3, 1.0)),
+            visual_delay=float(np.clip(rng.normal(0.2, 0.03), 0.1, 0.35)),
+            switch_reaction=float(np.clip(rng.normal(0.5, 0.08), 0.3, 0.8)),
+            noise_sd=float(np.clip(rng.normal(0.10, 0.03), 0.02, 0.2)),
+            hesitation=float(np.clip(rng.normal(0.6, 0.15), 0.2, 1.2)) if hesitant else 0.0,
+        )
+
+
+@dataclass(frozen=True)
+class JoystickDevice:
+    """Rate-control stick: deflection = v_intended / v_max, with deadzone and saturation."""
+
+    deadzone: float = 0.05
+
+    kind: str = "joystick"
+
+
+@dataclass(frozen=True)
+class HapticDevice:
+    """Rate-control haptic handle held through the operator's arm impedance.
+
+    Handle range ``reach`` [m] maps to full deflection; the guidance force acts on the handle
+    times ``force_scale`` (dimensionless). Integration substep ``dt`` [s].
+    """
+
+    reach: float = 0.04
+    K_arm: float = 300.0
+    B_arm: float = 12.0
+    m_hand: float = 0.4
+    force_scale: float = 0.1
+    dt: float = 0.001
+
+    kind: str = "haptic"
+
+
+Device = JoystickDevice | HapticDevice
+
+
+def device_named(name: str) -> Device:
+    """``"joystick"`` or ``"haptic"`` → the device model with default parameters."""
+    if name == "joystick":
+        return JoystickDevice()
+    if name == "haptic":
+        return HapticDevice()
+    raise IAGFError(f"device must be 'joystick' or 'haptic', got {name!r}")
+
+
+class GoalDirectedOperator:
+    """The human model of the module docstring, driving one device.
+
+    Call :meth:`act` at a fixed rate (every ``dt`` seconds of trial time, e.g. 10 ms); it
+    returns the :class:`HumanCommand` the device emits.
+    """
+
+    def __init__(
+        self,
+        params: OperatorParams,
+        device: Device,
+        *,
+        max_speed: float,
+        rng: np.random.Generator,
+    ) -> None:
+        if max_speed <= 0 or not math.isfinite(max_speed):
+            raise IAGFError(f"max_speed must be > 0, got {max_speed!r}")
+        self.params = params
+        self.device = device
+        self.max_speed = float(max_speed)
+        self.rng = rng
+        self._seen: deque[tuple[float, NDArray[np.float64]]] = deque()
+        self._noise = np.zeros(2)
+        self._near_since: float | None = None
+        self._grasped = False
+        self._last_t: float | None = None
+        # haptic handle state [m], [m/s]
+        self._p = np.zeros(2)
+        self._p_dot = np.zeros(2)
+        self._haptic_t: float | None = None
+
+    # -- intent ---------------------------------------------------------------------------------
+
+    def current_goal(self, obs: OperatorObservation) -> str:
+        """The goal the operator pursues now: one step along the sequence per heard prompt."""
+        k = sum(1 for t_p in obs.prompts if obs.t >= t_p + self.params.switch_reaction)
+        return obs.goal_sequence[min(k, len(obs.goal_sequence) - 1)]
+
+    def _hesitating(self, obs: OperatorObservation) -> bool:
+        h = self.params.hesitation
+        return h > 0 and any(t_p <= obs.t < t_p + self.params.switch_reaction + h for t_p in obs.prompts)
+
+    def _seen_position(self, obs: OperatorObservation) -> NDArray[np.float64]:
+        self._seen.append((obs.t, np.array(obs.x, dtype=float)))
+        cutoff = obs.t - self.params.visual_delay + 1e-9  # tolerate float time stamps
+        while len(self._seen) > 1 and self._seen[1][0] <= cutoff:
+            self._seen.popleft()
+        return self._seen[0][1]
+
+    # -- one decision ---------------------------------------------------------------------------
+
+    def intended_velocity(self, obs: OperatorObservation) -> tuple[NDArray[np.float64], bool]:
+        """The velocity [m/s] the operator wants and whether it presses grasp."""
+        p = self.params
+        dt = 0.0 if self._last_t is None else max(0.0, obs.t - self._last_t)
+        self._last_t = obs.t
+        x_seen = self._seen_position(obs)
+        goal = self.current_goal(obs)
+        final = goal == obs.goal_sequence[-1] and len(obs.prompts) >= len(obs.goal_sequence) - 1
+        err = obs.goals[goal] - x_seen
+        pace = p.pace * self.max_speed * (p.hesitation_speed if self._hesitating(obs) else 1.0)
+        v = p.approach_gain * err
+        speed = float(np.linalg.norm(v))
+        if speed > pace:
+            v *= pace / speed
+            speed = pace
+        # coloured, signal-dependent motor noise (Harris & Wolpert 1998)
+        if dt > 0:
+            a = math.exp(-dt / p.noise_tau)
+            sd = p.noise_sd * speed + p.noise_floor
+            self._noise = a * self._noise + math.sqrt(1 - a * a) * self.rng.normal(0, sd, 2)
+        v = v + self._noise
+        grasp = False
+        if final and not self._grasped and not obs.grasp_busy:
+            close = float(np.linalg.norm(err)) < p.grasp_radius
+            slow = float(np.linalg.norm(obs.x_dot)) < p.grasp_speed
+            if close and slow:
+                self._near_since = obs.t if self._near_since is None else self._near_since
+                if obs.t - self._near_since >= p.grasp_dwell:
+                    grasp = True
+                    self._grasped = True
+            else:
+                self._near_since = None
+        if obs.grasp_busy or self._grasped:
+            v = np.zeros(2)
+        return v, grasp
+
+    def retry_grasp(self) -> None:
+        """Called after a failed grasp: the operator realigns and tries again."""
+        self._grasped = False
+        self._near_since = None
+
+    def act(self, obs: OperatorObservation) -> HumanCommand:
+        v, grasp = self.intended_velocity(obs)
+        deflection = v / self.max_speed
+        if isinstance(self.device, JoystickDevice):
+            n = float(np.linalg.norm(deflection))
+            if n < self.device.deadzone:
+                deflection = np.zeros(2)
+            elif n > 1.0:
+                deflection = deflection / n
+        else:
+            deflection = self._haptic(deflection, obs)
+        n = float(np.linalg.norm(deflection))
+        if n > 1.0:
+            deflection = deflection / n
+        deflection = np.clip(deflection, -1.0, 1.0)
+        return HumanCommand.from_deflection(deflection, grasp=grasp, max_speed=self.max_speed)
+
+    def _haptic(self, deflection: NDArray[np.float64], obs: OperatorObservation) -> NDArray[np.float64]:
+        """Integrate the handle held by the arm impedance under the guidance force."""
+        d = self.device
+        assert isinstance(d, HapticDevice)
+        p_int = deflection * d.reach
+        span = 0.0 if self._haptic_t is None else obs.t - self._haptic_t
+        self._haptic_t = obs.t
+        steps = max(1, int(round(span / d.dt))) if span > 0 else 1
+        f_dev = d.force_scale * np.asarray(obs.f_c, dtype=float)
+        for _ in range(steps):
+            f = d.K_arm * (p_int - self._p) - d.B_arm * self._p_dot + f_dev
+            self._p_dot = self._p_dot + d.dt * f / d.m_hand
+            self._p = np.clip(self._p + d.dt * self._p_dot, -d.reach, d.reach)
+        return self._p / d.reach
+
+
+def with_hesitation(params: OperatorParams, seconds: float) -> OperatorParams:
+    """The same operator, hesitating ``seconds`` at each switch (S3)."""
+    return replace(params, hesitation=seconds)
