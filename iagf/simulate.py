@@ -1,0 +1,84 @@
+"""Headless trials driven by a simulated operator (:mod:`iagf.operators`).
+
+The one function :func:`run_trial` is what the smoke test, the batch evaluation and the
+demonstration tools call: it builds a :class:`~iagf.trial.Trial`, lets a
+:class:`~iagf.operators.GoalDirectedOperator` act at ``operator_rate`` [Hz] on what it
+perceives, and steps the trial tick by tick until it ends (success, wrong item or timeout).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from iagf.decision import DecisionLoop
+from iagf.errors import IAGFError
+from iagf.operators import GoalDirectedOperator, OperatorObservation, OperatorParams, device_named
+from iagf.scenarios import Scenario
+from iagf.trial import Trial, TrialSpec
+
+
+@dataclass(frozen=True)
+class OperatorRun:
+    """A finished headless trial and the operator that drove it."""
+
+    trial: Trial
+    params: OperatorParams
+
+    @property
+    def outcome(self) -> str | None:
+        return self.trial.outcome
+
+
+def observe(trial: Trial) -> OperatorObservation:
+    """What the operator perceives of ``trial`` now."""
+    return OperatorObservation(
+        t=trial.t,
+        x=trial.arm.x,
+        x_dot=trial.arm.x_dot,
+        goals=trial.goal_positions,
+        goal_sequence=trial.spec.task.goals,
+        prompts=trial.prompts,
+        f_c=trial._f_c.copy(),
+        grasp_busy=trial.arm.grasp_primitive.active,
+    )
+
+
+def run_trial(
+    spec: TrialSpec,
+    *,
+    params: OperatorParams | None = None,
+    operator_seed: int = 0,
+    operator_rate: float = 100.0,
+    decision: DecisionLoop | None = None,
+) -> OperatorRun:
+    """Run ``spec`` to its end with a simulated operator; returns the finished trial.
+
+    ``params`` default to the nominal operator, hesitant in S3. The operator's noise is seeded
+    by ``operator_seed``; the desk by ``spec.seed``; both runs of one pair are identical.
+    """
+    if not (operator_rate > 0 and np.isfinite(operator_rate)):
+        raise IAGFError(f"operator_rate must be > 0 [Hz], got {operator_rate!r}")
+    if params is None:
+        params = OperatorParams(hesitation=0.6 if spec.scenario is Scenario.S3 else 0.0)
+    trial = Trial(spec, decision=decision)
+    operator = GoalDirectedOperator(
+        params,
+        device_named(spec.device),
+        max_speed=spec.config.max_speed,
+        rng=np.random.default_rng(operator_seed),
+    )
+    every = max(1, int(round(1.0 / (operator_rate * trial.dt))))
+    seen = 0
+    tick = 0
+    while not trial.done:
+        if tick % every == 0:
+            trial.set_command(operator.act(observe(trial)))
+        trial.tick()
+        tick += 1
+        if len(trial.events) > seen:
+            if any(e.kind == "grasp_missed" for e in trial.events[seen:]):
+                operator.retry_grasp()
+            seen = len(trial.events)
+    return OperatorRun(trial=trial, params=params)

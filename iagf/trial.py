@@ -1,0 +1,493 @@
+"""One trial, headless: the single pipeline that the browser, the evaluation, the demonstrations
+and the study all drive.
+
+Per 1 ms tick (:meth:`Trial.tick`)::
+
+    every 1/policy_rate s (decision step):
+        a_h = x + τ·v_h;  a_g = π_g(o_t);  P_t(g), g*, C, β;  a_r = Σ P(g)·a_g
+        NA:             ẋ_d = v_h                      (raw human input)
+        SA, IAGF-SA:    ẋ_d = (a_SA − x)/τ,  a_SA = (1 − β)·a_h + β·a_r
+        field (always evaluated, applied in IAGF-SA only):
+            IntGF(v_h, v_r,I; C)  ⊕  SinGF(v_h, v_r,S; m(q))  →  mode, d_h
+    every tick:
+        x_d ← x_d + ẋ_d·Δt  (the reference, kept within ``leash`` of x)
+        f_c = −K_d·d_h·ẋ (passive) or K_p·d_h·(x_d − x) (active);  0 in NA and SA
+        Eq. 1 → operational-space torques → mj_step  (:class:`iagf.sim.arm.SimArm`)
+
+Choices the paper leaves open, documented here:
+
+* The robot only assists while the human commands: with ‖v_h‖ < ``min_speed`` the reference
+  stops (ẋ_d = 0, x_d = x) and the arm holds — in every method. This is also what the input
+  lease relies on: a stale or missing input holds the arm.
+* The reference x_d integrates ẋ_d between decision steps, so a steady command is tracked at
+  its own speed (x_d = x + τ·v alone would add a lead of K·τ/D). It never runs more than
+  ``leash`` = τ·max_speed ahead of x, so a field that slows the arm is felt as lag, not windup.
+* With no human direction (‖v_h‖ < min_speed) no field is defined (d_h needs v_h), f_c = 0.
+* v_r,I is the direction of π_{g*}'s action; v_r,S is the paper's sign(Δm)·Δx over consecutive
+  decision steps, and, where that is undefined (the arm did not move), the direction of the
+  manipulability gradient ∇_x m in the plane.
+* Switch prompts: the first when the end-effector crosses the layout's switching line, later
+  ones (S3) after ``rearm_travel`` [m] of travel (see :mod:`iagf.scenarios`).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+
+from iagf.command import HumanCommand
+from iagf.config import IAGFConfig
+from iagf.decision import DecisionLoop, DecisionOutput, PolicyKind
+from iagf.errors import CommandRefused, IAGFError
+from iagf.field import FieldMode, FieldSample, fuse, guidance_force, intent_field, singularity_direction, singularity_field
+from iagf.policies.observation import PolicyObservation
+from iagf.scenarios import GOALS, Scenario, Task
+from iagf.sim.arm import SimArm
+from iagf.sim.grasp import GraspPhase
+from iagf.sim.scene import LAYOUTS
+
+__all__ = [
+    "HumanCommand",
+    "Method",
+    "Trial",
+    "TrialEvent",
+    "TrialSample",
+    "TrialSpec",
+    "TrialState",
+    "load_decision",
+]
+
+
+class Method(enum.Enum):
+    """The paper's three collaboration methods (Sec. "Independent Variables")."""
+
+    NA = "NA"  # pure teleoperation: raw human input
+    SA = "SA"  # shared autonomy: blended action
+    IAGF_SA = "IAGF-SA"  # blended action + the guidance force f_c
+
+    @classmethod
+    def parse(cls, value: "Method | str") -> "Method":
+        if isinstance(value, cls):
+            return value
+        for m in cls:
+            if str(value).upper().replace("_", "-") == m.value:
+                return m
+        raise IAGFError(f"unknown method {value!r}; valid: {[m.value for m in cls]}")
+
+
+DEVICES = ("joystick", "haptic")
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """What one trial is: method, task (hence scenario), device, desk layout and seed.
+
+    timeout_s: the trial ends unsuccessfully after this much simulated time [s].
+    policy: "act" (learned policies, the paper's method) or "analytic" (ablation, fast).
+    use_intent_field / use_singularity_field: ablations of IntGF / SinGF in IAGF-SA.
+    rearm_travel: travel [m] after a prompt before the next prompt in S3.
+    """
+
+    method: Method
+    task: Task
+    device: str = "joystick"
+    layout: str = "default"
+    seed: int = 0
+    timeout_s: float = 60.0
+    policy: str = "act"
+    use_intent_field: bool = True
+    use_singularity_field: bool = True
+    rearm_travel: float = 0.10
+    config: IAGFConfig = field(default_factory=IAGFConfig)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "method", Method.parse(self.method))
+        if isinstance(self.task, str):
+            object.__setattr__(self, "task", Task.parse(self.task))
+        if not isinstance(self.task, Task):
+            raise IAGFError(f"task must be a Task or a name like 'A->C', got {self.task!r}")
+        if self.device not in DEVICES:
+            raise IAGFError(f"device must be one of {DEVICES}, got {self.device!r}")
+        if self.layout not in LAYOUTS:
+            raise IAGFError(f"unknown layout {self.layout!r}; valid: {sorted(LAYOUTS)}")
+        PolicyKind.parse(self.policy)
+        if not (isinstance(self.seed, int) and not isinstance(self.seed, bool)):
+            raise IAGFError(f"seed must be an integer, got {self.seed!r}")
+        if not (math.isfinite(self.timeout_s) and self.timeout_s > 0):
+            raise IAGFError(f"timeout_s must be > 0 [s], got {self.timeout_s!r}")
+        if not (math.isfinite(self.rearm_travel) and self.rearm_travel > 0):
+            raise IAGFError(f"rearm_travel must be > 0 [m], got {self.rearm_travel!r}")
+
+    @property
+    def scenario(self) -> Scenario:
+        return self.task.scenario
+
+
+@dataclass(frozen=True)
+class TrialEvent:
+    """Something that happened at trial time ``t`` [s].
+
+    kinds: "switch_prompt" (goal = the new goal), "grasp_start", "grasp_success",
+    "grasp_missed", "grasp_wrong" (goal = the item grasped), "timeout", "command_refused"
+    (detail = the reason).
+    """
+
+    t: float
+    kind: str
+    goal: str | None = None
+    detail: str | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class TrialSample:
+    """One decision step's record: the paper's time series (SI units; plane vectors (2,)).
+
+    ``target`` is the goal the participant is currently asked to pursue (the schedule).
+    ``field_mode`` is None where no field is defined; ``applied`` says whether f_c acted.
+    """
+
+    t: float
+    x: NDArray[np.float64]
+    x_dot: NDArray[np.float64]
+    v_h: NDArray[np.float64]
+    a_h: NDArray[np.float64]
+    a_r: NDArray[np.float64]
+    a_SA: NDArray[np.float64]
+    posterior: NDArray[np.float64]
+    g_star: int
+    C: float
+    beta: float
+    field_mode: str | None
+    d_h: float | None
+    f_c: NDArray[np.float64]
+    m: float
+    target: str
+    applied: bool
+
+
+@dataclass(frozen=True, eq=False)
+class TrialState:
+    """A snapshot of a running trial (see :class:`TrialSample` for units)."""
+
+    t: float
+    x: NDArray[np.float64]
+    x_dot: NDArray[np.float64]
+    z: float
+    q: NDArray[np.float64]
+    v_h: NDArray[np.float64]
+    posterior: NDArray[np.float64]
+    g_star: int
+    C: float
+    beta: float
+    a_h: NDArray[np.float64]
+    a_r: NDArray[np.float64]
+    a_SA: NDArray[np.float64]
+    intent: FieldSample | None
+    singular: FieldSample | None
+    field: FieldSample | None
+    f_c: NDArray[np.float64]
+    m: float
+    target: str
+    events: tuple[TrialEvent, ...]
+    grasp_phase: str
+    done: bool
+    outcome: str | None  # "success", "wrong_item", "timeout" or None while running
+
+
+@lru_cache(maxsize=4)
+def _decision_parts(policy: str):
+    """Load (and cache) the policy library and the command encoder for ``policy``."""
+    from iagf.policies.act import ACTPolicies
+    from iagf.policies.analytic import AnalyticPolicies
+    from iagf.policies.encoder import CommandEncoder
+
+    kind = PolicyKind.parse(policy)
+    encoder = CommandEncoder.load()
+    policies = ACTPolicies.load() if kind is PolicyKind.ACT else AnalyticPolicies()
+    return policies, encoder
+
+
+def load_decision(policy: str, config: IAGFConfig) -> DecisionLoop:
+    """A fresh decision loop over the packaged policies (``"act"`` or ``"analytic"``)."""
+    policies, encoder = _decision_parts(policy)
+    return DecisionLoop(policies.fresh() if hasattr(policies, "fresh") else policies, encoder, config=config)
+
+
+class Trial:
+    """One trial of :class:`TrialSpec`, stepped one 1 ms tick at a time.
+
+    Not thread-safe: one owner (a session's loop thread, or a headless driver) calls
+    :meth:`set_command`, :meth:`tick` and reads :attr:`state`.
+    """
+
+    def __init__(self, spec: TrialSpec, *, decision: DecisionLoop | None = None) -> None:
+        if not isinstance(spec, TrialSpec):
+            raise IAGFError(f"spec must be a TrialSpec, got {type(spec).__name__}")
+        self.spec = spec
+        cfg = spec.config
+        self.config = cfg
+        self.arm = SimArm(LAYOUTS[spec.layout], config=cfg, seed=spec.seed)
+        self.decision = decision if decision is not None else load_decision(spec.policy, cfg)
+        self.decision.reset()
+        self.dt = float(self.arm.model.opt.timestep)
+        self.ticks_per_decision = max(1, int(round(cfg.policy_period / self.dt)))
+        self.leash = cfg.horizon * cfg.max_speed
+        self._tick = 0
+        self._cmd = HumanCommand.zero()
+        self._grasp_was_down = False
+        self.events: list[TrialEvent] = []
+        self.samples: list[TrialSample] = []
+        self.done = False
+        self.outcome: str | None = None
+        items = self.arm.item_positions()
+        self._items_xy = np.array([items[g][:2] for g in GOALS])
+        self.goal_positions = {g: self._items_xy[i].copy() for i, g in enumerate(GOALS)}
+        x = self.arm.x
+        self._x_d = x.copy()
+        self._xd_dot = np.zeros(2)
+        self._f_mode: FieldMode | None = None
+        self._f_dh = 0.0
+        self._f_c = np.zeros(2)
+        self._prompts: list[float] = []
+        self._travel_since_prompt = 0.0
+        self._x_prev_decision = x.copy()
+        self._m_prev = self.arm.manipulability()
+        self._m = self._m_prev
+        self._out: DecisionOutput | None = None
+        self._intent: FieldSample | None = None
+        self._singular: FieldSample | None = None
+        self._field: FieldSample | None = None
+
+    # -- input --------------------------------------------------------------------------------
+
+    def set_command(self, cmd: HumanCommand) -> None:
+        """The latest human command; held until replaced. Refuses speeds above the cap."""
+        if not isinstance(cmd, HumanCommand):
+            raise CommandRefused(f"cmd must be a HumanCommand, got {type(cmd).__name__}")
+        speed = float(np.hypot(cmd.v[0], cmd.v[1]))
+        if not math.isfinite(speed) or speed > self.config.max_speed * (1 + 1e-9):
+            raise CommandRefused(f"|v| = {speed} m/s is not finite or exceeds {self.config.max_speed} m/s")
+        self._cmd = cmd
+
+    # -- stepping -----------------------------------------------------------------------------
+
+    @property
+    def t(self) -> float:
+        return self._tick * self.dt
+
+    @property
+    def target(self) -> str:
+        """The goal the participant is currently asked to pursue."""
+        return self.spec.task.goals[min(len(self._prompts), len(self.spec.task.goals) - 1)]
+
+    @property
+    def prompts(self) -> tuple[float, ...]:
+        return tuple(self._prompts)
+
+    def step(self, cmd: HumanCommand, duration_s: float) -> TrialState:
+        """Set ``cmd`` and advance ``duration_s`` [s] (or until the trial ends)."""
+        self.set_command(cmd)
+        n = max(1, int(round(duration_s / self.dt)))
+        for _ in range(n):
+            if self.done:
+                break
+            self.tick()
+        return self.state
+
+    def tick(self) -> None:
+        """Advance one physics step (1 ms); runs the decision step on its own period."""
+        if self.done:
+            self.arm.hold()
+            self._tick += 1
+            return
+        if self._tick % self.ticks_per_decision == 0:
+            self._decide()
+        self._handle_grasp_button()
+        x = self.arm.x
+        x_dot = self.arm.x_dot
+        if self._xd_dot[0] != 0.0 or self._xd_dot[1] != 0.0:
+            self._x_d = self._x_d + self._xd_dot * self.dt
+            e = self._x_d - x
+            n = math.hypot(e[0], e[1])
+            if n > self.leash:
+                self._x_d = x + e * (self.leash / n)
+        if self._f_mode is FieldMode.PASSIVE:
+            self._f_c = -self.config.K_d * self._f_dh * x_dot
+        elif self._f_mode is FieldMode.ACTIVE:
+            self._f_c = self.config.K_p * self._f_dh * (self._x_d - x)
+        else:
+            self._f_c = np.zeros(2)
+        try:
+            self.arm.tick(self._x_d, self._xd_dot, self._f_c)
+        except CommandRefused as exc:
+            self.events.append(TrialEvent(self.t, "command_refused", detail=str(exc)))
+            self.arm.hold()
+        self._tick += 1
+        self._check_grasp()
+        if not self.done and self.t >= self.spec.timeout_s - 1e-12:
+            self._finish("timeout")
+            self.events.append(TrialEvent(self.t, "timeout"))
+
+    # -- the decision step ----------------------------------------------------------------------
+
+    def _decide(self) -> None:
+        cfg = self.config
+        arm = self.arm
+        x = arm.x
+        x_dot = arm.x_dot
+        v_h = np.array(self._cmd.v, dtype=float)
+        grasping = arm.grasp_primitive.active
+        gripper = 1.0 if grasping else 0.0
+        obs = PolicyObservation.make(x, arm.z, gripper, self._items_xy)
+        out = self.decision.step(obs, v_h)
+        self._out = out
+        self._idle = bool(math.hypot(v_h[0], v_h[1]) < cfg.min_speed) or grasping
+        method = self.spec.method
+        if self._idle:
+            xd_dot = np.zeros(2)
+            self._x_d = x.copy()
+        elif method is Method.NA:
+            xd_dot = v_h
+        else:
+            xd_dot = (out.a_SA - x) / cfg.horizon
+        s = math.hypot(xd_dot[0], xd_dot[1])
+        if s > cfg.max_speed:
+            xd_dot = xd_dot * (cfg.max_speed / s)
+        self._xd_dot = xd_dot
+        # manipulability and the singularity direction over consecutive decision steps
+        m_now = arm.manipulability()
+        v_r_S = singularity_direction(self._m_prev, m_now, self._x_prev_decision, x)
+        if v_r_S is None:
+            g = arm.manipulability_gradient()[:2]
+            ng = math.hypot(g[0], g[1])
+            v_r_S = g / ng if ng > 1e-12 else None
+        step = math.hypot(*(x - self._x_prev_decision))
+        self._m_prev, self._m = m_now, m_now
+        self._x_prev_decision = x.copy()
+        # the fields, along the human's direction
+        intent = singular = fused = None
+        if not self._idle:
+            v_hat = v_h / math.hypot(v_h[0], v_h[1])
+            if self.spec.use_intent_field and np.any(out.v_r_I):
+                intent = intent_field(v_hat, out.v_r_I, C=out.C, C_th=cfg.C_th, d1=cfg.d1)
+            if self.spec.use_singularity_field:
+                singular = singularity_field(v_hat, v_r_S, m=m_now, m_th=cfg.m_th, m_crit=cfg.m_crit, d1=cfg.d1)
+            if intent is not None:
+                fused = fuse(intent, singular, alpha=cfg.alpha)
+            else:
+                fused = singular
+        self._intent, self._singular, self._field = intent, singular, fused
+        applied = method is Method.IAGF_SA and fused is not None
+        self._f_mode = fused.mode if applied else None
+        self._f_dh = fused.d_h if applied else 0.0
+        f_c = (
+            guidance_force(fused, K_p=cfg.K_p, K_d=cfg.K_d, x_d=self._x_d, x=x, x_dot=x_dot)
+            if applied
+            else np.zeros(2)
+        )
+        # switch prompts
+        self._travel_since_prompt += step
+        n_switch = len(self.spec.task.goals) - 1
+        if len(self._prompts) < n_switch and not self.done:
+            if not self._prompts:
+                fire = arm.layout.switch_line.signed_distance(x) >= 0.0
+            else:
+                fire = self._travel_since_prompt >= self.spec.rearm_travel
+            if fire:
+                self._prompts.append(self.t)
+                self._travel_since_prompt = 0.0
+                self.events.append(TrialEvent(self.t, "switch_prompt", goal=self.target))
+        self.samples.append(
+            TrialSample(
+                t=self.t,
+                x=x,
+                x_dot=x_dot,
+                v_h=v_h,
+                a_h=out.a_h,
+                a_r=out.a_r,
+                a_SA=out.a_SA if method is not Method.NA else out.a_h,
+                posterior=out.posterior,
+                g_star=out.g_star,
+                C=out.C,
+                beta=out.beta if method is not Method.NA else 0.0,
+                field_mode=fused.mode.value if fused is not None else None,
+                d_h=fused.d_h if fused is not None else None,
+                f_c=f_c,
+                m=m_now,
+                target=self.target,
+                applied=applied,
+            )
+        )
+
+    _idle = True
+
+    # -- grasping -----------------------------------------------------------------------------
+
+    def _handle_grasp_button(self) -> None:
+        down = self._cmd.grasp
+        if down and not self._grasp_was_down and not self.arm.grasp_primitive.active:
+            self.arm.start_grasp()
+            self.events.append(TrialEvent(self.t, "grasp_start"))
+        self._grasp_was_down = down
+
+    def _check_grasp(self) -> None:
+        status = self.arm.grasp_status
+        if not status.phase.finished or status.t_done is None:
+            return
+        if getattr(self, "_grasp_seen", None) == status.t_done:
+            return
+        self._grasp_seen = status.t_done
+        final = self.spec.task.final_goal
+        if status.phase is GraspPhase.GRASPED and status.item == final and len(self._prompts) >= len(self.spec.task.goals) - 1:
+            self.events.append(TrialEvent(self.t, "grasp_success", goal=status.item))
+            self._finish("success")
+        elif status.phase is GraspPhase.GRASPED:
+            self.events.append(TrialEvent(self.t, "grasp_wrong", goal=status.item))
+            self._finish("wrong_item")
+        else:
+            self.events.append(TrialEvent(self.t, "grasp_missed"))
+
+    def _finish(self, outcome: str) -> None:
+        self.done = True
+        self.outcome = outcome
+        self._xd_dot = np.zeros(2)
+        self._f_mode = None
+
+    # -- reading ------------------------------------------------------------------------------
+
+    @property
+    def state(self) -> TrialState:
+        out = self._out
+        x = self.arm.x
+        zero = np.zeros(2)
+        G = len(GOALS)
+        return TrialState(
+            t=self.t,
+            x=x,
+            x_dot=self.arm.x_dot,
+            z=self.arm.z,
+            q=self.arm.q,
+            v_h=np.array(self._cmd.v),
+            posterior=out.posterior if out else np.full(G, 1.0 / G),
+            g_star=out.g_star if out else 0,
+            C=out.C if out else 0.0,
+            beta=(out.beta if self.spec.method is not Method.NA else 0.0) if out else 0.0,
+            a_h=out.a_h if out else x,
+            a_r=out.a_r if out else x,
+            a_SA=out.a_SA if out else x,
+            intent=self._intent,
+            singular=self._singular,
+            field=self._field,
+            f_c=self._f_c.copy() if self._f_c is not None else zero,
+            m=self._m,
+            target=self.target,
+            events=tuple(self.events),
+            grasp_phase=self.arm.grasp_status.phase.value,
+            done=self.done,
+            outcome=self.outcome,
+        )
