@@ -32,7 +32,6 @@ Choices the paper leaves open, documented here:
 
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -44,6 +43,7 @@ from iagf.command import HumanCommand
 from iagf.config import IAGFConfig
 from iagf.decision import DecisionLoop, DecisionOutput, PolicyKind
 from iagf.errors import CommandRefused, IAGFError
+from iagf.methods import Method
 from iagf.field import FieldMode, FieldSample, fuse, guidance_force, intent_field, singularity_direction, singularity_field
 from iagf.policies.observation import PolicyObservation
 from iagf.scenarios import GOALS, Scenario, Task
@@ -61,23 +61,6 @@ __all__ = [
     "TrialState",
     "load_decision",
 ]
-
-
-class Method(enum.Enum):
-    """The paper's three collaboration methods (Sec. "Independent Variables")."""
-
-    NA = "NA"  # pure teleoperation: raw human input
-    SA = "SA"  # shared autonomy: blended action
-    IAGF_SA = "IAGF-SA"  # blended action + the guidance force f_c
-
-    @classmethod
-    def parse(cls, value: "Method | str") -> "Method":
-        if isinstance(value, cls):
-            return value
-        for m in cls:
-            if str(value).upper().replace("_", "-") == m.value:
-                return m
-        raise IAGFError(f"unknown method {value!r}; valid: {[m.value for m in cls]}")
 
 
 DEVICES = ("joystick", "haptic")
@@ -199,23 +182,26 @@ class TrialState:
     outcome: str | None  # "success", "wrong_item", "timeout" or None while running
 
 
-@lru_cache(maxsize=4)
-def _decision_parts(policy: str):
-    """Load (and cache) the policy library and the command encoder for ``policy``."""
-    from iagf.policies.act import ACTPolicies
-    from iagf.policies.analytic import AnalyticPolicies
+@lru_cache(maxsize=1)
+def _encoder():
+    """The packaged command encoder (stateless, so one instance serves every trial)."""
     from iagf.policies.encoder import CommandEncoder
 
-    kind = PolicyKind.parse(policy)
-    encoder = CommandEncoder.load()
-    policies = ACTPolicies.load() if kind is PolicyKind.ACT else AnalyticPolicies()
-    return policies, encoder
+    return CommandEncoder.load()
 
 
 def load_decision(policy: str, config: IAGFConfig) -> DecisionLoop:
-    """A fresh decision loop over the packaged policies (``"act"`` or ``"analytic"``)."""
-    policies, encoder = _decision_parts(policy)
-    return DecisionLoop(policies.fresh() if hasattr(policies, "fresh") else policies, encoder, config=config)
+    """A fresh decision loop over the packaged policies (``"act"`` or ``"analytic"``).
+
+    Policies keep per-trial state (temporal ensembling, path progress), so every trial gets
+    its own instances; the stateless encoder is shared.
+    """
+    from iagf.policies.act import ACTPolicies
+    from iagf.policies.analytic import AnalyticPolicies
+
+    kind = PolicyKind.parse(policy)
+    policies = ACTPolicies.load() if kind is PolicyKind.ACT else AnalyticPolicies(horizon=config.horizon)
+    return DecisionLoop(policies, _encoder(), config=config)
 
 
 class Trial:
@@ -491,3 +477,38 @@ class Trial:
             done=self.done,
             outcome=self.outcome,
         )
+
+    # -- the paper's objective metrics ----------------------------------------------------------
+
+    @property
+    def t_grasp(self) -> float | None:
+        """Start [s] of the grasp that succeeded (the participant's grasp command), else None."""
+        if self.outcome != "success":
+            return None
+        starts = [e.t for e in self.events if e.kind == "grasp_start"]
+        return starts[-1] if starts else None
+
+    def metrics(self) -> dict[str, float]:
+        """The four objective metrics (:mod:`iagf.metrics`) of this trial so far.
+
+        Completion time runs from the trial start to the grasp command that succeeded: the grasp
+        primitive that follows takes the same time in every method, so it is left out. The
+        alignment radius is about the final goal (:data:`iagf.metrics.ALIGNMENT_RADIUS`).
+        """
+        from iagf.metrics import trial_metrics
+
+        s = self.samples
+        if not s:
+            raise IAGFError("the trial has no samples yet: step it first")
+        tg = self.t_grasp
+        if tg is not None:
+            tg = min(max(tg, s[0].t), s[-1].t)
+        return trial_metrics(
+            np.array([k.t for k in s]),
+            np.array([k.x for k in s]),
+            np.array([k.a_h for k in s]),
+            np.array([k.a_r for k in s]),
+            np.array([k.m for k in s]),
+            self.goal_positions[self.spec.task.final_goal],
+            t_grasp=tg,
+        ).as_dict()
