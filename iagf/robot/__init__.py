@@ -1,0 +1,1 @@
+"""The Franka Panda: its description files (example-robot-data) and kinematics (pinocchio)."""
