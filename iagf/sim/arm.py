@@ -1,0 +1,204 @@
+"""``SimArm``: the simulated Panda on its desk, stepped one 1 ms tick at a time.
+
+One object owns the MuJoCo model and data, the operational-space controller
+(:mod:`iagf.sim.controller`), the grasp primitive (:mod:`iagf.sim.grasp`) and pinocchio
+kinematics for m(q). Each :meth:`SimArm.tick` validates the planar command, computes torques
+between ``mj_step1`` and ``mj_step2`` and advances the physics by one step. Nothing here reads a
+clock or starts a thread; for one layout, config and seed every run is identical.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from iagf.config import IAGFConfig
+from iagf.errors import CommandRefused
+from iagf.robot.kinematics import Q_READY, R_TOOL_DOWN, PandaKinematics
+from iagf.sim.controller import CommandLimits, HoldGains, OperationalSpaceController, validate_command
+from iagf.sim.grasp import GraspParams, GraspPhase, GraspPrimitive, GraspStatus
+from iagf.sim.scene import DEFAULT_LAYOUT, ITEM_NAMES, Layout, build_model
+
+_ZERO2 = np.zeros(2)
+
+
+class SimArm:
+    """The Panda on the desk of ``layout`` (jittered by ``seed``; ``seed=None``: as given).
+
+    Plane quantities are (2,) arrays in the world x–y plane [m], [m/s], [N].
+    """
+
+    def __init__(
+        self,
+        layout: Layout = DEFAULT_LAYOUT,
+        *,
+        config: IAGFConfig = IAGFConfig(),
+        seed: int | None = 0,
+        limits: CommandLimits = CommandLimits(),
+        gains: HoldGains = HoldGains(),
+        grasp: GraspParams = GraspParams(),
+    ) -> None:
+        import mujoco
+
+        self._mj = mujoco
+        self.nominal_layout = layout
+        self.config = config
+        self.limits = limits
+        self._gains = gains
+        self._grasp_params = grasp
+        self.kinematics = PandaKinematics()
+        self.reset(seed)
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(self, seed: int | None = 0) -> None:
+        """Rebuild the scene for ``seed`` and put the TCP at the layout's start pose, at rest."""
+        mj = self._mj
+        self.seed = seed
+        self.layout = self.nominal_layout if seed is None else self.nominal_layout.jittered(seed)
+        self.model = build_model(self.layout)
+        self.data = mj.MjData(self.model)
+        q0 = self.kinematics.inverse_kinematics(self.layout.start, R=R_TOOL_DOWN, q0=Q_READY)
+        self.q_start = q0
+        self.data.qpos[:7] = q0
+        self.data.qpos[7:9] = self._grasp_params.finger_open
+        self.data.ctrl[7:9] = self._grasp_params.finger_open
+        mj.mj_forward(self.model, self.data)
+        self.controller = OperationalSpaceController(
+            self.model, config=self.config, z_d=self.layout.plane_z, R_d=R_TOOL_DOWN, q_posture=q0, gains=self._gains
+        )
+        self.grasp_primitive = GraspPrimitive(self.layout.items, params=self._grasp_params)
+        self._item_body = {n: self.model.body(f"item_{n}").id for n in ITEM_NAMES}
+        self._item_geom = {n: self.model.geom(f"item_{n}_geom").id for n in ITEM_NAMES}
+        left = self.model.body("panda_leftfinger").id
+        right = self.model.body("panda_rightfinger").id
+        self._left_geoms = {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] == left}
+        self._right_geoms = {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] == right}
+        self._hold_xy: NDArray[np.float64] | None = None
+        self._x = self.data.site_xpos[self.controller.site][:2].copy()
+        self._synced = True
+
+    # ------------------------------------------------------------------ stepping
+    def tick(self, x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike = _ZERO2) -> None:
+        """One 1 ms step toward the planar target x_d [m] with ẋ_d [m/s] and guidance f_c [N].
+
+        Raises :class:`CommandRefused` for a non-finite or out-of-range command; the arm then
+        holds its current position (the refused command is not stepped; keep calling
+        :meth:`hold` or send a valid command).
+        """
+        try:
+            xd, vd, fc = validate_command(x_d, xd_dot, f_c, self.x, self.limits)
+        except CommandRefused:
+            if self._hold_xy is None:
+                self._hold_xy = self.x.copy()
+            raise
+        self._hold_xy = None
+        self._step(xd, vd, fc)
+
+    def hold(self, steps: int = 1) -> None:
+        """Hold the TCP where it was when holding began, for ``steps`` ticks (ẋ_d = 0, f_c = 0)."""
+        if self._hold_xy is None:
+            self._hold_xy = self.x.copy()
+        for _ in range(steps):
+            self._step(self._hold_xy, _ZERO2, _ZERO2)
+
+    def _step(self, xd, vd, fc) -> None:
+        mj = self._mj
+        m, d = self.model, self.data
+        mj.mj_step1(m, d)
+        gp = self.grasp_primitive
+        if gp.status.phase is not GraspPhase.IDLE:
+            if gp.active and self._grasp_xy is not None:
+                xd, vd, fc = self._grasp_xy, _ZERO2, _ZERO2
+            z_d, finger = gp.step(d.time, m.opt.timestep, self.layout.plane_z, self._items_now(), self._touching)
+            self.controller.z_d = z_d
+            d.ctrl[7] = finger
+            d.ctrl[8] = finger
+        self.controller.compute(d, xd, vd, fc)
+        mj.mj_step2(m, d)
+        self._synced = False
+
+    def _sync(self) -> None:
+        if not self._synced:
+            self._mj.mj_kinematics(self.model, self.data)
+            self._mj.mj_comPos(self.model, self.data)
+            self._synced = True
+
+    # ------------------------------------------------------------------ grasping
+    def start_grasp(self) -> None:
+        """Start the descend–close–lift primitive at the current TCP position (ignored while one runs)."""
+        if self.grasp_primitive.active:
+            return
+        self._grasp_xy = self.x.copy()
+        self.grasp_primitive.start(self.time, self._grasp_xy, self.z, self.item_positions())
+
+    _grasp_xy: NDArray[np.float64] | None = None
+
+    @property
+    def grasp_status(self) -> GraspStatus:
+        """Phase of the grasp primitive and the item it holds (``None`` if none)."""
+        return self.grasp_primitive.status
+
+    def _items_now(self) -> dict[str, NDArray[np.float64]]:
+        return {n: self.data.xpos[b] for n, b in self._item_body.items()}
+
+    def _touching(self, name: str) -> bool:
+        g = self._item_geom[name]
+        left = right = False
+        d = self.data
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if g1 == g or g2 == g:
+                other = g2 if g1 == g else g1
+                left |= other in self._left_geoms
+                right |= other in self._right_geoms
+        return left and right
+
+    # ------------------------------------------------------------------ state
+    @property
+    def x(self) -> NDArray[np.float64]:
+        """TCP position in the plane (2,) [m]."""
+        self._sync()
+        return self.data.site_xpos[self.controller.site][:2].copy()
+
+    @property
+    def z(self) -> float:
+        """TCP height above the desk [m]."""
+        self._sync()
+        return float(self.data.site_xpos[self.controller.site][2])
+
+    @property
+    def x_dot(self) -> NDArray[np.float64]:
+        """TCP velocity in the plane (2,) [m/s]."""
+        self._sync()
+        jacp = np.zeros((3, self.model.nv))
+        self._mj.mj_jacSite(self.model, self.data, jacp, None, self.controller.site)
+        return (jacp[:2, :7] @ self.data.qvel[:7]).copy()
+
+    @property
+    def q(self) -> NDArray[np.float64]:
+        """Arm joint angles (7,) [rad]."""
+        return self.data.qpos[:7].copy()
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s]."""
+        return float(self.data.time)
+
+    def item_positions(self) -> dict[str, NDArray[np.float64]]:
+        """Item name → centre (3,) [m], world frame."""
+        self._sync()
+        return {n: self.data.xpos[b].copy() for n, b in self._item_body.items()}
+
+    def manipulability(self) -> float:
+        """m(q) of the current configuration (6-D Yoshikawa, pinocchio)."""
+        return self.kinematics.manipulability(self.q)
+
+    def manipulability_gradient(self) -> NDArray[np.float64]:
+        """∇_x m (3,) [1/m] at the current configuration."""
+        return self.kinematics.manipulability_gradient(self.q)
+
+    @property
+    def warnings(self) -> int:
+        """Total count of MuJoCo warnings raised so far."""
+        return int(sum(self.data.warning[i].number for i in range(len(self.data.warning))))

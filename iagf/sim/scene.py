@@ -1,0 +1,341 @@
+"""The desk scene: stationery items A, B, C, named layouts, and the MuJoCo model built in code.
+
+Frames and units: the robot base (``panda_link0``) is the world origin and stands on the desk
+top (z = 0); +x points away from the base over the desk, +z up; lengths [m], masses [kg].
+The operator moves the TCP in the *task plane* z = ``Layout.plane_z`` above the desk.
+
+The MuJoCo model is generated as MJCF from the example-robot-data URDF: the URDF's link tree
+becomes the body tree (body names = URDF link names, fixed links kept as bodies), the
+collision STLs become mesh geoms (MuJoCo reads neither ``package://`` URIs nor ``.dae``), and
+the scene adds the desk, the items as free bodies, a TCP site ``tcp``, seven torque motors with
+the URDF effort limits (87 / 12 N·m) and two position-controlled finger actuators.
+
+Measured manipulability (6-D, :mod:`iagf.robot.kinematics`) on the default layout under the
+controller's posture task — see ``tests/test_sim_scene.py`` and the report of issue 3 — is
+documented next to :data:`DEFAULT_LAYOUT`.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from iagf.errors import IAGFError
+from iagf.robot.model import collision_mesh_path, panda_urdf_path
+
+ITEM_NAMES: tuple[str, ...] = ("A", "B", "C")
+
+
+@dataclass(frozen=True)
+class Item:
+    """One graspable stationery item standing on the desk.
+
+    shape: ``"cylinder"`` (size = (radius, half-height)) or ``"box"`` (size = half-extents
+    (hx, hy, hz)) [m]; mass [kg]; xy: centre on the desk [m]; rgba colour.
+    """
+
+    name: str
+    label: str
+    shape: str
+    size: tuple[float, ...]
+    mass: float
+    xy: tuple[float, float]
+    rgba: tuple[float, float, float, float]
+
+    def __post_init__(self) -> None:
+        if self.shape not in ("cylinder", "box"):
+            raise IAGFError(f"Item.shape must be 'cylinder' or 'box', got {self.shape!r}")
+        want = 2 if self.shape == "cylinder" else 3
+        if len(self.size) != want or min(self.size) <= 0:
+            raise IAGFError(f"Item {self.name}: a {self.shape} needs {want} positive sizes, got {self.size}")
+        if not self.mass > 0:
+            raise IAGFError(f"Item {self.name}: mass must be > 0 [kg], got {self.mass}")
+
+    @property
+    def height(self) -> float:
+        """Height of the item standing on the desk [m]."""
+        return 2.0 * self.size[-1]
+
+    @property
+    def grip_width(self) -> float:
+        """Width between the fingers when grasped (fingers close along world y) [m]."""
+        return 2.0 * (self.size[0] if self.shape == "cylinder" else self.size[1])
+
+    @property
+    def grasp_z(self) -> float:
+        """TCP height for grasping [m]: 2 cm below the top, never lower than 12.5 mm (finger tips)."""
+        return max(self.height - 0.02, 0.0125)
+
+
+@dataclass(frozen=True)
+class SwitchLine:
+    """The virtual switching line of scenarios S2/S3: points x with n·(x − p) = 0 in the plane.
+
+    ``normal`` n (unit) points from the start side toward the items.
+    """
+
+    point: tuple[float, float]
+    normal: tuple[float, float]
+
+    def signed_distance(self, x: ArrayLike) -> float:
+        """n·(x − p) [m]; negative on the start side."""
+        x = np.asarray(x, dtype=np.float64)
+        return float(np.dot(np.asarray(self.normal), x - np.asarray(self.point)))
+
+    def crossed(self, x_prev: ArrayLike, x_now: ArrayLike) -> bool:
+        """True when the TCP moved from the start side (< 0) onto or past the line (≥ 0)."""
+        return self.signed_distance(x_prev) < 0.0 <= self.signed_distance(x_now)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A named desk layout: items, start pose of the TCP, task-plane height, switching line.
+
+    start_xy: TCP start position in the plane [m]; plane_z: TCP height while the operator
+    steers [m]; jitter: half-width [m] of the uniform perturbation ``jittered`` applies to
+    every item and to the start position ("varied initial conditions").
+    """
+
+    name: str
+    items: tuple[Item, ...]
+    start_xy: tuple[float, float]
+    plane_z: float
+    switch_fraction: float = 0.4
+    jitter: float = 0.015
+
+    def __post_init__(self) -> None:
+        names = tuple(i.name for i in self.items)
+        if names != ITEM_NAMES:
+            raise IAGFError(f"Layout {self.name!r} must hold items {ITEM_NAMES} in order, got {names}")
+        if not 0.0 < self.switch_fraction < 1.0:
+            raise IAGFError(f"Layout.switch_fraction must lie in (0, 1), got {self.switch_fraction}")
+        if not 0.05 <= self.plane_z <= 0.5:
+            raise IAGFError(f"Layout.plane_z must lie in [0.05, 0.5] m, got {self.plane_z}")
+
+    def item(self, name: str) -> Item:
+        for it in self.items:
+            if it.name == name:
+                return it
+        raise IAGFError(f"no item {name!r}; valid: {ITEM_NAMES}")
+
+    @property
+    def start(self) -> NDArray[np.float64]:
+        """TCP start position (3,) [m]."""
+        return np.array([self.start_xy[0], self.start_xy[1], self.plane_z])
+
+    @property
+    def switch_line(self) -> SwitchLine:
+        """Perpendicular to start → item centroid, at ``switch_fraction`` of the way."""
+        s = np.asarray(self.start_xy)
+        c = np.mean([it.xy for it in self.items], axis=0)
+        n = (c - s) / np.linalg.norm(c - s)
+        p = s + self.switch_fraction * (c - s)
+        return SwitchLine(point=(float(p[0]), float(p[1])), normal=(float(n[0]), float(n[1])))
+
+    def crossed(self, x_prev: ArrayLike, x_now: ArrayLike) -> bool:
+        """Whether the TCP crossed the switching line between two plane positions."""
+        return self.switch_line.crossed(x_prev, x_now)
+
+    def jittered(self, seed: int) -> "Layout":
+        """This layout with items and start moved by U(−jitter, jitter) per axis (seeded)."""
+        rng = np.random.default_rng(seed)
+        j = self.jitter
+        items = tuple(
+            replace(it, xy=tuple(float(v) for v in np.asarray(it.xy) + rng.uniform(-j, j, 2)))
+            for it in self.items
+        )
+        start = tuple(float(v) for v in np.asarray(self.start_xy) + rng.uniform(-j, j, 2))
+        return replace(self, name=f"{self.name}~{seed}", items=items, start_xy=start)
+
+
+def _items(a_xy, b_xy, c_xy) -> tuple[Item, ...]:
+    return (
+        # A UHU-type 21 g glue stick standing on its cap: Ø 24 mm, 95 mm tall.
+        Item("A", "glue stick", "cylinder", (0.012, 0.0475), 0.030, a_xy, (0.95, 0.80, 0.10, 1)),
+        # A pencil sharpener with shavings box: 50 × 30 × 25 mm, 25 g.
+        Item("B", "sharpener box", "box", (0.025, 0.015, 0.0125), 0.025, b_xy, (0.15, 0.45, 0.85, 1)),
+        # A whiteboard marker standing on its cap: Ø 18 mm, 120 mm tall, 18 g.
+        Item("C", "marker", "cylinder", (0.009, 0.06), 0.018, c_xy, (0.85, 0.15, 0.15, 1)),
+    )
+
+
+#: The default layout: the TCP starts in the well-conditioned middle of the desk; A (left) and
+#: B (far) are comfortable; C stands near the base column on the right, so the straight route
+#: start → C folds the arm and m(q) falls below m_th (measured values in the module docstring).
+DEFAULT_LAYOUT = Layout(
+    name="default",
+    items=_items((0.60, 0.25), (0.70, -0.05), (0.34, -0.22)),
+    start_xy=(0.52, 0.0),
+    plane_z=0.20,
+)
+
+#: All layouts by name.
+LAYOUTS: dict[str, Layout] = {
+    "default": DEFAULT_LAYOUT,
+    # Mirror image: C near the base on the left.
+    "mirrored": Layout(
+        name="mirrored",
+        items=_items((0.60, -0.25), (0.70, 0.05), (0.34, 0.22)),
+        start_xy=(0.52, 0.0),
+        plane_z=0.20,
+    ),
+}
+
+
+def get_layout(name: str) -> Layout:
+    """The layout called ``name``; :class:`IAGFError` lists the valid names otherwise."""
+    try:
+        return LAYOUTS[name]
+    except KeyError:
+        raise IAGFError(f"unknown layout {name!r}; valid: {sorted(LAYOUTS)}") from None
+
+
+# ---------------------------------------------------------------------------------- MJCF
+
+
+def _rpy_to_quat(rpy: list[float]) -> list[float]:
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = (math.cos(r / 2), math.sin(r / 2), math.cos(p / 2), math.sin(p / 2),
+                              math.cos(y / 2), math.sin(y / 2))
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
+
+
+def _fmt(v) -> str:
+    return " ".join(f"{float(x):.10g}" for x in v)
+
+
+def _origin(el) -> tuple[list[float], list[float]]:
+    o = el.find("origin") if el is not None else None
+    if o is None:
+        return [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]
+    xyz = [float(v) for v in o.get("xyz", "0 0 0").split()]
+    rpy = [float(v) for v in o.get("rpy", "0 0 0").split()]
+    return xyz, _rpy_to_quat(rpy)
+
+
+#: Joint armature [kg·m²] (reflected rotor inertia; the Panda's is of this order) — it also
+#: keeps the 1 ms explicit integration of the light wrist stable.
+ARM_ARMATURE = 0.1
+#: Gripper: finger position servo [N/m], its damping [N·s/m] and force limit [N].
+FINGER_KP, FINGER_KV, FINGER_FORCE = 1000.0, 30.0, 20.0
+
+
+def _robot_mjcf(urdf: ET.Element) -> tuple[str, str]:
+    """(assets, body tree) MJCF strings from the URDF link/joint tree."""
+    links = {l.get("name"): l for l in urdf.findall("link")}
+    children: dict[str, list[ET.Element]] = {}
+    for j in urdf.findall("joint"):
+        children.setdefault(j.find("parent").get("link"), []).append(j)
+    meshes = []
+
+    def link_xml(name: str, indent: str) -> str:
+        link = links[name]
+        out = []
+        inert = link.find("inertial")
+        if inert is not None:
+            mass = float(inert.find("mass").get("value"))
+            if mass > 0:
+                pos, _ = _origin(inert)
+                I = inert.find("inertia")
+                full = [float(I.get(k)) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")]
+                out.append(f'{indent}<inertial pos="{_fmt(pos)}" mass="{mass:.10g}" fullinertia="{_fmt(full)}"/>')
+        finger = name.endswith("finger")
+        for c in link.findall("collision"):
+            pos, quat = _origin(c)
+            g = c.find("geometry")
+            if g.find("mesh") is not None:
+                mesh = g.find("mesh").get("filename").rsplit("/", 1)[-1].removesuffix(".stl")
+                meshes.append(mesh)
+                cls = "hand" if name == "panda_hand" else "link"
+                out.append(f'{indent}<geom class="{cls}" type="mesh" mesh="{mesh}" pos="{_fmt(pos)}" quat="{_fmt(quat)}"/>')
+            elif g.find("box") is not None:
+                half = [float(v) / 2 for v in g.find("box").get("size").split()]
+                cls = "pad" if finger else "link"
+                out.append(f'{indent}<geom class="{cls}" type="box" size="{_fmt(half)}" pos="{_fmt(pos)}" quat="{_fmt(quat)}"/>')
+        if name == "panda_hand_tcp":
+            out.append(f'{indent}<site name="tcp" size="0.005" rgba="1 0 0 1"/>')
+        for j in children.get(name, []):
+            child = j.find("child").get("link")
+            pos, quat = _origin(j)
+            out.append(f'{indent}<body name="{child}" pos="{_fmt(pos)}" quat="{_fmt(quat)}">')
+            jtype = j.get("type")
+            if jtype in ("revolute", "prismatic"):
+                lim = j.find("limit")
+                axis = j.find("axis").get("xyz")
+                cls = "arm" if jtype == "revolute" else "finger"
+                rng = f'{float(lim.get("lower")):.10g} {float(lim.get("upper")):.10g}'
+                out.append(f'{indent}  <joint name="{j.get("name")}" class="{cls}" type="{"hinge" if jtype == "revolute" else "slide"}" axis="{axis}" range="{rng}"/>')
+            out.append(link_xml(child, indent + "  "))
+            out.append(f"{indent}</body>")
+        return "\n".join(x for x in out if x)
+
+    body = f'<body name="panda_link0">\n{link_xml("panda_link0", "  ")}\n</body>'
+    assets = "\n".join(f'<mesh name="{m}" file="{collision_mesh_path(m)}"/>' for m in dict.fromkeys(meshes))
+    return assets, body
+
+
+def _item_mjcf(item: Item) -> str:
+    x, y = item.xy
+    z = item.height / 2
+    size = _fmt(item.size)
+    return (
+        f'<body name="item_{item.name}" pos="{x:.10g} {y:.10g} {z:.10g}">'
+        f'<freejoint name="item_{item.name}_free"/>'
+        f'<geom name="item_{item.name}_geom" class="item" type="{item.shape}" size="{size}" mass="{item.mass:.10g}" rgba="{_fmt(item.rgba)}"/>'
+        "</body>"
+    )
+
+
+def build_mjcf(layout: Layout) -> str:
+    """The MJCF text of the whole scene for ``layout`` (see the module docstring)."""
+    urdf = ET.parse(panda_urdf_path()).getroot()
+    assets, robot = _robot_mjcf(urdf)
+    motors = []
+    for j in urdf.findall("joint"):
+        if j.get("type") == "revolute":
+            eff = float(j.find("limit").get("effort"))
+            motors.append(f'<motor name="{j.get("name")}" joint="{j.get("name")}" ctrlrange="{-eff:.10g} {eff:.10g}"/>')
+    fingers = "\n".join(
+        f'<position name="{n}" joint="{n}" kp="{FINGER_KP}" kv="{FINGER_KV}" ctrlrange="0 0.04" forcerange="{-FINGER_FORCE} {FINGER_FORCE}"/>'
+        for n in ("panda_finger_joint1", "panda_finger_joint2")
+    )
+    items = "\n".join(_item_mjcf(it) for it in layout.items)
+    return f"""<mujoco model="iagf_desk_{layout.name}">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="0.001" integrator="implicitfast"/>
+  <size memory="4M"/>
+  <default>
+    <joint damping="0.003"/>
+    <default class="arm"><joint armature="{ARM_ARMATURE}" damping="0.1"/></default>
+    <default class="finger"><joint armature="0.01" damping="0.3"/></default>
+    <default class="link"><geom contype="0" conaffinity="0" group="2" rgba="0.9 0.9 0.9 1"/></default>
+    <default class="hand"><geom contype="2" conaffinity="1" group="3" rgba="0.9 0.9 0.9 1"/></default>
+    <default class="pad"><geom contype="2" conaffinity="1" group="3" condim="4" friction="1.5 0.01 0.001" rgba="0.2 0.2 0.2 1"/></default>
+    <default class="item"><geom contype="1" conaffinity="3" condim="4" friction="1.0 0.01 0.001"/></default>
+  </default>
+  <asset>
+{assets}
+  </asset>
+  <worldbody>
+    <light pos="0.4 0 1.5" dir="0 0 -1"/>
+    <geom name="desk" type="plane" size="0.55 0.7 0.01" pos="0.45 0 0" contype="1" conaffinity="3" rgba="0.72 0.58 0.42 1"/>
+{robot}
+{items}
+  </worldbody>
+  <actuator>
+{chr(10).join(motors)}
+{fingers}
+  </actuator>
+</mujoco>"""
+
+
+def build_model(layout: Layout = DEFAULT_LAYOUT):
+    """The compiled ``mujoco.MjModel`` of the scene (1 ms step; see the module docstring)."""
+    import mujoco
+
+    return mujoco.MjModel.from_xml_string(build_mjcf(layout))
