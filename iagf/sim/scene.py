@@ -169,7 +169,7 @@ def _items(a_xy, b_xy, c_xy) -> tuple[Item, ...]:
 DEFAULT_LAYOUT = Layout(
     name="default",
     items=_items((0.60, 0.25), (0.70, -0.05), (0.34, -0.22)),
-    start_xy=(0.52, 0.0),
+    start_xy=(0.56, 0.0),
     plane_z=0.20,
 )
 
@@ -180,7 +180,7 @@ LAYOUTS: dict[str, Layout] = {
     "mirrored": Layout(
         name="mirrored",
         items=_items((0.60, -0.25), (0.70, 0.05), (0.34, 0.22)),
-        start_xy=(0.52, 0.0),
+        start_xy=(0.56, 0.0),
         plane_z=0.20,
     ),
 }
