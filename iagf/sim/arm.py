@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 from iagf.config import IAGFConfig
 from iagf.errors import CommandRefused
 from iagf.robot.kinematics import Q_READY, R_TOOL_DOWN, PandaKinematics
-from iagf.sim.controller import CommandLimits, HoldGains, OperationalSpaceController, validate_command
+from iagf.sim.controller import CommandLimits, HoldGains, OperationalSpaceController, check_offset, validate_command
 from iagf.sim.grasp import GraspParams, GraspPhase, GraspPrimitive, GraspStatus
 from iagf.sim.scene import DEFAULT_LAYOUT, ITEM_NAMES, Layout, build_model
 
@@ -86,13 +86,13 @@ class SimArm:
         :meth:`hold` or send a valid command).
         """
         try:
-            xd, vd, fc = validate_command(x_d, xd_dot, f_c, self.x, self.limits)
+            xd, vd, fc = validate_command(x_d, xd_dot, f_c, self.limits)
+            self._step(xd, vd, fc, check=True)
         except CommandRefused:
             if self._hold_xy is None:
                 self._hold_xy = self.x.copy()
             raise
         self._hold_xy = None
-        self._step(xd, vd, fc)
 
     def hold(self, steps: int = 1) -> None:
         """Hold the TCP where it was when holding began, for ``steps`` ticks (ẋ_d = 0, f_c = 0)."""
@@ -101,10 +101,13 @@ class SimArm:
         for _ in range(steps):
             self._step(self._hold_xy, _ZERO2, _ZERO2)
 
-    def _step(self, xd, vd, fc) -> None:
+    def _step(self, xd, vd, fc, check: bool = False) -> None:
         mj = self._mj
         m, d = self.model, self.data
-        mj.mj_step1(m, d)
+        mj.mj_step1(m, d)  # derived quantities only: state and time do not change here
+        self._synced = True
+        if check:
+            check_offset(xd, d.site_xpos[self.controller.site], self.limits)
         gp = self.grasp_primitive
         if gp.status.phase is not GraspPhase.IDLE:
             if gp.active and self._grasp_xy is not None:

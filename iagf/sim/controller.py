@@ -103,9 +103,13 @@ class CommandLimits:
 
 
 def validate_command(
-    x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike, x: NDArray[np.float64], limits: CommandLimits
+    x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike, limits: CommandLimits
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """The command as three (2,) float arrays, or :class:`CommandRefused` saying what is wrong."""
+    """The command as three (2,) float arrays, or :class:`CommandRefused` saying what is wrong.
+
+    Checks shape, finiteness, |ẋ_d| and |f_c| and that x_d lies within the reach annulus;
+    :func:`check_offset` checks |x_d − x| once the TCP position of the step is known.
+    """
     out = []
     for name, v in (("x_d", x_d), ("xd_dot", xd_dot), ("f_c", f_c)):
         try:
@@ -118,11 +122,6 @@ def validate_command(
             raise CommandRefused(f"{name} must be finite, got {a.tolist()}; the arm holds")
         out.append(a)
     xd, vd, fc = out
-    dx, dy = xd[0] - x[0], xd[1] - x[1]
-    if math.hypot(dx, dy) > limits.max_offset:
-        raise CommandRefused(
-            f"x_d={xd.tolist()} is {math.hypot(dx, dy):.3f} m from the TCP, more than {limits.max_offset} m; the arm holds"
-        )
     r = math.hypot(xd[0], xd[1])
     if not limits.r_min <= r <= limits.r_max:
         raise CommandRefused(
@@ -133,6 +132,15 @@ def validate_command(
     if math.hypot(fc[0], fc[1]) > limits.max_force:
         raise CommandRefused(f"|f_c|={math.hypot(fc[0], fc[1]):.1f} N exceeds {limits.max_force} N; the arm holds")
     return xd, vd, fc
+
+
+def check_offset(x_d: NDArray[np.float64], x: NDArray[np.float64], limits: CommandLimits) -> None:
+    """:class:`CommandRefused` if x_d lies more than ``limits.max_offset`` [m] from the TCP x."""
+    dist = math.hypot(x_d[0] - x[0], x_d[1] - x[1])
+    if dist > limits.max_offset:
+        raise CommandRefused(
+            f"x_d={x_d.tolist()} is {dist:.3f} m from the TCP, more than {limits.max_offset} m; the arm holds"
+        )
 
 
 class OperationalSpaceController:
@@ -174,71 +182,104 @@ class OperationalSpaceController:
         self.q_hi = model.jnt_range[:7, 1].copy()
         self._jac = np.zeros((6, nv))
         self._X = np.zeros((6, nv))
-        self._J_prev = None
+        self._J_prev = np.zeros((6, 7))
+        self._has_prev = False
         self._a = np.zeros(6)
-        self._rhs = np.zeros((6, 2))
+        self._L = np.zeros((6, 6))
+        self._F = np.zeros(6)
+        self._F2 = np.zeros(6)
+        self._tau0 = np.zeros(7)
         self._eye6 = gains.reg * np.eye(6)
-        self.a_xy = np.zeros(2)  # last commanded planar acceleration (after the caps) [m/s²]
+        self._D6 = np.array([0.0, 0.0, gains.D_z, gains.D_R, gains.D_R, gains.D_R])
+        self._law_coeffs = tuple(tuple(float(v) for v in A.ravel()) for A in (self.law.MinvK, self.law.MinvD, self.law.Minv))
+        self._q_mid = 0.5 * (self.q_lo + self.q_hi)
+        self._q_soft = 0.5 * (self.q_hi - self.q_lo) - gains.limit_margin
+        self._v_soft = 0.95 * JOINT_VEL_LIMIT
+        self.a_xy = (0.0, 0.0)  # last commanded planar acceleration (after the caps) [m/s²]
         self.tau = np.zeros(7)
 
     def reset(self) -> None:
-        self._J_prev = None
+        """Forget the previous Jacobian (after a state reset)."""
+        self._has_prev = False
 
     def compute(self, data, x_d, xd_dot, f_c) -> NDArray[np.float64]:
-        """Arm torques τ (7,) [N·m] for the validated planar command; also written to ctrl."""
+        """Arm torques τ (7,) [N·m] for the validated planar command; also written to ctrl.
+
+        Torques beyond the URDF efforts are clamped by the motors' ``ctrlrange``
+        (:data:`JOINT_TORQUE_LIMIT`); the returned τ is the clamped value.
+        """
         mj = self._mj
         g = self.gains
         jac = self._jac
-        mj.mj_jacSite(self.model, data, jac[:3], jac[3:], self.site)
+        site = self.site
+        mj.mj_jacSite(self.model, data, jac[:3], jac[3:], site)
         J = jac[:, :7]
         qd = data.qvel[:7]
         q = data.qpos[:7]
         v6 = J @ qd
-        pos = data.site_xpos[self.site]
-        x = pos[:2]
-        x_dot = v6[:2]
-        # Eq. 1 in the plane, then speed and acceleration caps.
-        a_xy = self.law(x_d, x, xd_dot, x_dot, f_c)
-        v_next = x_dot + a_xy * self.dt
-        sp = math.hypot(v_next[0], v_next[1])
+        pos = data.site_xpos[site]
+        # Eq. 1 in the plane (coefficients of ImpedanceLaw as floats), then speed / accel caps.
+        (k00, k01, k10, k11), (d00, d01, d10, d11), (m00, m01, m10, m11) = self._law_coeffs
+        e0, e1 = float(x_d[0]) - float(pos[0]), float(x_d[1]) - float(pos[1])
+        xd0, xd1 = float(v6[0]), float(v6[1])
+        w0, w1 = float(xd_dot[0]) - xd0, float(xd_dot[1]) - xd1
+        f0, f1 = float(f_c[0]), float(f_c[1])
+        a0 = k00 * e0 + k01 * e1 + d00 * w0 + d01 * w1 + m00 * f0 + m01 * f1
+        a1 = k10 * e0 + k11 * e1 + d10 * w0 + d11 * w1 + m10 * f0 + m11 * f1
+        dt = self.dt
+        n0, n1 = xd0 + a0 * dt, xd1 + a1 * dt
+        sp = math.hypot(n0, n1)
         if sp > self.max_speed:
-            a_xy = (v_next * (self.max_speed / sp) - x_dot) / self.dt
-        an = math.hypot(a_xy[0], a_xy[1])
+            s = self.max_speed / sp
+            a0, a1 = (n0 * s - xd0) / dt, (n1 * s - xd1) / dt
+        an = math.hypot(a0, a1)
         if an > PANDA_MAX_ACCEL:
-            a_xy = a_xy * (PANDA_MAX_ACCEL / an)
-        self.a_xy = a_xy
+            a0, a1 = a0 * (PANDA_MAX_ACCEL / an), a1 * (PANDA_MAX_ACCEL / an)
+        self.a_xy = (a0, a1)
+        # Height and orientation hold.
+        R = data.site_xmat[site]  # row-major 3×3 of the TCP
+        Re = self.R_d @ R.reshape(3, 3).T
+        K_R = 0.5 * g.K_R
         a = self._a
-        a[:2] = a_xy
-        a[2] = g.K_z * (self.z_d - pos[2]) - g.D_z * v6[2]
-        Re = self.R_d @ data.site_xmat[self.site].reshape(3, 3).T
-        a[3] = g.K_R * 0.5 * (Re[2, 1] - Re[1, 2]) - g.D_R * v6[3]
-        a[4] = g.K_R * 0.5 * (Re[0, 2] - Re[2, 0]) - g.D_R * v6[4]
-        a[5] = g.K_R * 0.5 * (Re[1, 0] - Re[0, 1]) - g.D_R * v6[5]
-        if self._J_prev is not None:
-            a -= (J - self._J_prev) @ qd / self.dt  # J̇ q̇ by differencing
-            self._J_prev[:] = J
-        else:
-            self._J_prev = J.copy()
-        # X = J M⁻¹ (rows), using the factorised inertia of this step.
+        a[0] = a0
+        a[1] = a1
+        a[2] = g.K_z * (self.z_d - float(pos[2]))
+        a[3] = K_R * float(Re[2, 1] - Re[1, 2])
+        a[4] = K_R * float(Re[0, 2] - Re[2, 0])
+        a[5] = K_R * float(Re[1, 0] - Re[0, 1])
+        a -= self._D6 * v6
+        # − J̇ q̇ by differencing the Jacobian of the previous step.
+        if self._has_prev:
+            a -= (v6 - self._J_prev @ qd) * (1.0 / dt)
+        self._has_prev = True
+        np.copyto(self._J_prev, J)
+        # X = J M⁻¹ (rows) from the factorised inertia of this step; Λ⁻¹ = J M⁻¹ Jᵀ + λI.
         mj.mj_solveM(self.model, data, self._X, jac)
         X = self._X[:, :7]
-        Linv = J @ X.T + self._eye6
-        tau0 = g.K_n * (self.q_posture - q) - g.D_n * qd
-        rhs = self._rhs
-        rhs[:, 0] = a
-        rhs[:, 1] = X @ tau0
-        S = np.linalg.solve(Linv, rhs)
-        tau = J.T @ (S[:, 0] - S[:, 1]) + tau0 + data.qfrc_bias[:7]
-        # Joint position limits: a spring inside the margin.
-        lo = q - self.q_lo
-        hi = self.q_hi - q
-        if lo.min() < g.limit_margin or hi.min() < g.limit_margin:
-            tau += g.limit_k * (np.clip(g.limit_margin - lo, 0, None) - np.clip(g.limit_margin - hi, 0, None))
-        # Joint velocity limits: damp speeds above 95 %.
-        over = np.abs(qd) - 0.95 * JOINT_VEL_LIMIT
-        if over.max() > 0:
-            tau -= 20.0 * np.sign(qd) * np.clip(over, 0, None)
-        np.clip(tau, -JOINT_TORQUE_LIMIT, JOINT_TORQUE_LIMIT, out=tau)
+        L = self._L
+        np.matmul(J, X.T, out=L)
+        L += self._eye6
+        mj.mju_cholFactor(L, 0.0)
+        tau0 = self._tau0
+        np.subtract(self.q_posture, q, out=tau0)
+        tau0 *= g.K_n
+        tau0 -= g.D_n * qd
+        F = self._F
+        F2 = self._F2
+        mj.mju_cholSolve(F, L, a)
+        mj.mju_cholSolve(F2, L, X @ tau0)
+        F -= F2
+        tau = J.T @ F
+        tau += tau0
+        tau += data.qfrc_bias[:7]
+        # Joint position limits (spring inside the margin) and joint speed limits (damping).
+        if (np.abs(q - self._q_mid) > self._q_soft).any():
+            m_ = g.limit_margin
+            tau += g.limit_k * (np.maximum(m_ - (q - self.q_lo), 0.0) - np.maximum(m_ - (self.q_hi - q), 0.0))
+        if (np.abs(qd) > self._v_soft).any():
+            tau -= 20.0 * np.sign(qd) * np.maximum(np.abs(qd) - self._v_soft, 0.0)
+        np.minimum(tau, JOINT_TORQUE_LIMIT, out=tau)
+        np.maximum(tau, -JOINT_TORQUE_LIMIT, out=tau)
         data.ctrl[:7] = tau
         self.tau = tau
         return tau
