@@ -1,0 +1,62 @@
+"""The desk scene: model structure, layouts, jitter and the switching line."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from iagf.errors import IAGFError
+from iagf.sim.scene import DEFAULT_LAYOUT, LAYOUTS, Item, Layout, build_model, get_layout
+
+
+def test_model_has_the_contract_names_and_compiles_without_warnings():
+    m = build_model()
+    names = {m.body(i).name for i in range(m.nbody)}
+    for n in [f"panda_link{i}" for i in range(8)] + ["panda_hand", "panda_leftfinger", "panda_rightfinger"]:
+        assert n in names
+    for n in "ABC":
+        assert f"item_{n}" in names
+    assert m.site("tcp").id >= 0
+    assert m.opt.timestep == 0.001
+    assert m.nu == 9 and list(m.actuator_ctrlrange[:7, 1]) == [87, 87, 87, 87, 12, 12, 12]
+    d = mujoco.MjData(m)
+    mujoco.mj_step(m, d, 200)
+    assert sum(d.warning[i].number for i in range(len(d.warning))) == 0
+
+
+def test_items_have_realistic_size_and_mass():
+    for it in DEFAULT_LAYOUT.items:
+        assert 0.01 <= it.mass <= 0.05  # 10–50 g
+        assert 0.015 <= it.grip_width <= 0.06  # fits the 8 cm gripper
+        assert 0.02 <= it.height <= 0.15
+
+
+def test_jitter_is_seeded_bounded_and_varies():
+    a, b, c = DEFAULT_LAYOUT.jittered(5), DEFAULT_LAYOUT.jittered(5), DEFAULT_LAYOUT.jittered(6)
+    assert a == b and a != c
+    for it, it0 in zip(a.items, DEFAULT_LAYOUT.items):
+        assert np.all(np.abs(np.subtract(it.xy, it0.xy)) <= DEFAULT_LAYOUT.jitter)
+    assert a.items[0].xy != DEFAULT_LAYOUT.items[0].xy
+
+
+def test_switching_line_lies_between_start_and_items_and_detects_crossing():
+    lay = DEFAULT_LAYOUT
+    line = lay.switch_line
+    s = np.asarray(lay.start_xy)
+    assert line.signed_distance(s) < 0
+    for it in lay.items:
+        assert line.signed_distance(it.xy) != 0
+    p = np.asarray(line.point)
+    n = np.asarray(line.normal)
+    assert lay.crossed(p - 0.01 * n, p + 0.01 * n)
+    assert not lay.crossed(p + 0.01 * n, p + 0.02 * n)
+    assert not lay.crossed(p + 0.01 * n, p - 0.01 * n)
+
+
+def test_bad_layouts_are_refused():
+    with pytest.raises(IAGFError, match="valid"):
+        get_layout("nope")
+    with pytest.raises(IAGFError, match="items"):
+        Layout(name="x", items=DEFAULT_LAYOUT.items[:2], start_xy=(0.5, 0), plane_z=0.2)
+    with pytest.raises(IAGFError, match="shape"):
+        Item("A", "glue", "sphere", (0.01,), 0.02, (0.5, 0), (1, 1, 1, 1))
+    assert set(LAYOUTS) >= {"default", "mirrored"}
