@@ -7,9 +7,9 @@
   (A→B→A, C→B→C, B→A→B, B→C→B).
 
 The paper prompts a switch "when the robot reached" an invisible switching line. S3 needs a
-second prompt after the first, once the end-effector is already past the line; we re-arm the
-prompt by travelled path length: switch k ≥ 2 is prompted once the end-effector has travelled
-``rearm_travel`` [m] since the previous prompt (default 0.10 m, about a third of a reach).
+second prompt, once the end-effector is already past that line; the trial draws the same kind
+of line again, on the way from where the first prompt was heard to the second goal (see
+:meth:`iagf.sim.scene.Layout.switch_line`).
 """
 
 from __future__ import annotations

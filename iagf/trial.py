@@ -26,8 +26,9 @@ Choices the paper leaves open, documented here:
 * v_r,I is the direction of π_{g*}'s action; v_r,S is the paper's sign(Δm)·Δx over consecutive
   decision steps, and, where that is undefined (the arm did not move), the direction of the
   manipulability gradient ∇_x m in the plane.
-* Switch prompts: the first when the end-effector crosses the layout's switching line, later
-  ones (S3) after ``rearm_travel`` [m] of travel (see :mod:`iagf.scenarios`).
+* Switch prompts: the first when the end-effector crosses the switching line on the way from
+  the start to the first goal; S3's second when it crosses the same kind of line on the way
+  from where the first prompt was heard to the second goal (:meth:`Layout.switch_line`).
 """
 
 from __future__ import annotations
@@ -73,7 +74,6 @@ class TrialSpec:
     timeout_s: the trial ends unsuccessfully after this much simulated time [s].
     policy: "act" (learned policies, the paper's method) or "analytic" (ablation, fast).
     use_intent_field / use_singularity_field: ablations of IntGF / SinGF in IAGF-SA.
-    rearm_travel: travel [m] after a prompt before the next prompt in S3.
     """
 
     method: Method
@@ -85,7 +85,6 @@ class TrialSpec:
     policy: str = "act"
     use_intent_field: bool = True
     use_singularity_field: bool = True
-    rearm_travel: float = 0.10
     config: IAGFConfig = field(default_factory=IAGFConfig)
 
     def __post_init__(self) -> None:
@@ -103,8 +102,6 @@ class TrialSpec:
             raise IAGFError(f"seed must be an integer, got {self.seed!r}")
         if not (math.isfinite(self.timeout_s) and self.timeout_s > 0):
             raise IAGFError(f"timeout_s must be > 0 [s], got {self.timeout_s!r}")
-        if not (math.isfinite(self.rearm_travel) and self.rearm_travel > 0):
-            raise IAGFError(f"rearm_travel must be > 0 [m], got {self.rearm_travel!r}")
 
     @property
     def scenario(self) -> Scenario:
@@ -240,7 +237,8 @@ class Trial:
         self._f_dh = 0.0
         self._f_c = np.zeros(2)
         self._prompts: list[float] = []
-        self._travel_since_prompt = 0.0
+        first = self.goal_positions[spec.task.goals[0]]
+        self._switch_line = self.arm.layout.switch_line(first)
         self._x_prev_decision = x.copy()
         self._m_prev = self.arm.manipulability()
         self._m = self._m_prev
@@ -352,7 +350,6 @@ class Trial:
             g = arm.manipulability_gradient()[:2]
             ng = math.hypot(g[0], g[1])
             v_r_S = g / ng if ng > 1e-12 else None
-        step = math.hypot(*(x - self._x_prev_decision))
         self._m_prev, self._m = m_now, m_now
         self._x_prev_decision = x.copy()
         # the fields, along the human's direction
@@ -376,18 +373,15 @@ class Trial:
             if applied
             else np.zeros(2)
         )
-        # switch prompts
-        self._travel_since_prompt += step
+        # switch prompts: crossing the line on the way to the goal pursued now
         n_switch = len(self.spec.task.goals) - 1
         if len(self._prompts) < n_switch and not self.done:
-            if not self._prompts:
-                fire = arm.layout.switch_line.signed_distance(x) >= 0.0
-            else:
-                fire = self._travel_since_prompt >= self.spec.rearm_travel
-            if fire:
+            if self._switch_line.signed_distance(x) >= 0.0:
                 self._prompts.append(self.t)
-                self._travel_since_prompt = 0.0
                 self.events.append(TrialEvent(self.t, "switch_prompt", goal=self.target))
+                if len(self._prompts) < n_switch:
+                    heading = self.goal_positions[self.spec.task.goals[len(self._prompts)]]
+                    self._switch_line = arm.layout.switch_line(heading, origin=x)
         self.samples.append(
             TrialSample(
                 t=self.t,

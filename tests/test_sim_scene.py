@@ -38,18 +38,22 @@ def test_jitter_is_seeded_bounded_and_varies():
     assert a.items[0].xy != DEFAULT_LAYOUT.items[0].xy
 
 
-def test_switching_line_lies_between_start_and_items_and_detects_crossing():
+@pytest.mark.parametrize("goal", ["A", "B", "C"])
+def test_switching_line_lies_between_start_and_each_goal_and_detects_crossing(goal):
     lay = DEFAULT_LAYOUT
-    line = lay.switch_line
+    line = lay.switch_line(goal)
     s = np.asarray(lay.start_xy)
-    assert line.signed_distance(s) < 0
-    for it in lay.items:
-        assert line.signed_distance(it.xy) != 0
+    g = np.asarray(lay.item(goal).xy)
+    assert line.signed_distance(s) < 0 < line.signed_distance(g)
+    assert line.signed_distance(s + lay.switch_fraction * (g - s)) == pytest.approx(0.0, abs=1e-12)
     p = np.asarray(line.point)
     n = np.asarray(line.normal)
-    assert lay.crossed(p - 0.01 * n, p + 0.01 * n)
-    assert not lay.crossed(p + 0.01 * n, p + 0.02 * n)
-    assert not lay.crossed(p + 0.01 * n, p - 0.01 * n)
+    assert line.crossed(p - 0.01 * n, p + 0.01 * n)
+    assert not line.crossed(p + 0.01 * n, p + 0.02 * n)
+    assert not line.crossed(p + 0.01 * n, p - 0.01 * n)
+    # from another origin (S3's second prompt)
+    o = g + [0.0, 0.05]
+    assert lay.switch_line("B" if goal != "B" else "A", origin=o).signed_distance(o) < 0
 
 
 def test_bad_layouts_are_refused():

@@ -127,18 +127,22 @@ class Layout:
         """TCP start position (3,) [m]."""
         return np.array([self.start_xy[0], self.start_xy[1], self.plane_z])
 
-    @property
-    def switch_line(self) -> SwitchLine:
-        """Perpendicular to start → item centroid, at ``switch_fraction`` of the way."""
-        s = np.asarray(self.start_xy)
-        c = np.mean([it.xy for it in self.items], axis=0)
-        n = (c - s) / np.linalg.norm(c - s)
-        p = s + self.switch_fraction * (c - s)
-        return SwitchLine(point=(float(p[0]), float(p[1])), normal=(float(n[0]), float(n[1])))
+    def switch_line(self, toward: ArrayLike, *, origin: ArrayLike | None = None) -> SwitchLine:
+        """The virtual switching line on the way from ``origin`` (default: the start) to ``toward``.
 
-    def crossed(self, x_prev: ArrayLike, x_now: ArrayLike) -> bool:
-        """Whether the TCP crossed the switching line between two plane positions."""
-        return self.switch_line.crossed(x_prev, x_now)
+        Perpendicular to origin → toward, at ``switch_fraction`` of the way; its normal points
+        toward the goal. The paper's line lies across the path to the first goal (S2, S3); for
+        S3's second prompt the trial draws the same line on the way from where the first prompt
+        was heard to the second goal. Positions are plane points [m]; items may be named.
+        """
+        s = np.asarray(self.start_xy if origin is None else origin, dtype=np.float64)
+        g = np.asarray(self.item(toward).xy if isinstance(toward, str) else toward, dtype=np.float64)
+        d = g - s
+        n = float(np.linalg.norm(d))
+        if n < 1e-6:
+            raise IAGFError(f"switch_line: origin {s.tolist()} and goal {g.tolist()} coincide")
+        p = s + self.switch_fraction * d
+        return SwitchLine(point=(float(p[0]), float(p[1])), normal=(float(d[0] / n), float(d[1] / n)))
 
     def jittered(self, seed: int) -> "Layout":
         """This layout with items and start moved by U(−jitter, jitter) per axis (seeded)."""
