@@ -1,0 +1,164 @@
+"""The two questionnaires of the paper (Sec. "Dependent Measures", "Effects of Improving Use
+Experience"): the Communicative Assistance Scale (CAS) and the System Usability Scale (SUS).
+
+CAS: the paper's items Q1–Q8, each rated 0–100 on a slider. A slider that was never moved is
+not an answer: the page records for each item whether it was touched and the server refuses a
+form with an untouched slider (a participant otherwise "answers" the slider's start value).
+
+SUS (Brooke 1996): the standard 10 items in their standard order, each 1–5 (strongly disagree
+… strongly agree), nothing preselected. Score = 2.5 · Σ c_i with c_i = r_i − 1 for odd items
+and c_i = 5 − r_i for even items; range 0–100; all 3s → 50.
+
+Both are rated for each method after each device block. Validation is by hand so the error
+names exactly the offending field (``QuestionnaireError.field``); nothing is stored on error.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from enum import Enum
+
+from iagf.errors import IAGFError
+
+
+class Instrument(str, Enum):
+    CAS = "CAS"
+    SUS = "SUS"
+
+
+#: The paper's CAS items, verbatim.
+CAS_ITEMS: tuple[str, ...] = (
+    "The robot helped me during the task.",
+    "The robot helped me complete the task more effectively.",
+    "The robot was able to understand my intentions.",
+    "I was able to perceive the robot’s cues.",
+    "I was able to understand the robot’s cues.",
+    "I adjusted my operation based on the robot’s cues.",
+    "I trusted the system to provide appropriate assistance.",
+    "Please rate your overall collaboration.",
+)
+CAS_KEYS: tuple[str, ...] = tuple(f"Q{i + 1}" for i in range(len(CAS_ITEMS)))
+CAS_MIN, CAS_MAX = 0, 100
+
+#: The standard SUS items (Brooke 1996), in order.
+SUS_ITEMS: tuple[str, ...] = (
+    "I think that I would like to use this system frequently.",
+    "I found the system unnecessarily complex.",
+    "I thought the system was easy to use.",
+    "I think that I would need the support of a technical person to be able to use this system.",
+    "I found the various functions in this system were well integrated.",
+    "I thought there was too much inconsistency in this system.",
+    "I would imagine that most people would learn to use this system very quickly.",
+    "I found the system very cumbersome to use.",
+    "I felt very confident using the system.",
+    "I needed to learn a lot of things before I could get going with this system.",
+)
+SUS_KEYS: tuple[str, ...] = tuple(f"SUS{i + 1}" for i in range(len(SUS_ITEMS)))
+SUS_MIN, SUS_MAX = 1, 5
+SUS_ANCHORS = ("Strongly disagree", "Strongly agree")
+
+
+class QuestionnaireError(IAGFError):
+    """Invalid questionnaire input; ``field`` is the dotted path of the offending field."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+        self.reason = message
+
+
+@dataclass(frozen=True)
+class Response:
+    """A validated form: item key → value, and item key → touched (CAS; SUS always True)."""
+
+    instrument: Instrument
+    answers: tuple[tuple[str, float], ...]
+    touched: tuple[tuple[str, bool], ...]
+
+    def values(self) -> tuple[float, ...]:
+        return tuple(v for _, v in self.answers)
+
+
+def _check_keys(obj, keys: Sequence[str], where: str) -> Mapping:
+    if not isinstance(obj, Mapping):
+        raise QuestionnaireError(where, f"must be an object with keys {list(keys)}, got {type(obj).__name__}")
+    extra = [k for k in obj if k not in keys]
+    if extra:
+        raise QuestionnaireError(f"{where}.{extra[0]}", f"unexpected field; valid fields are {list(keys)}")
+    for k in keys:
+        if k not in obj:
+            raise QuestionnaireError(f"{where}.{k}", "missing answer")
+    return obj
+
+
+def _number(value, where: str, lo: float, hi: float, *, integer: bool) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise QuestionnaireError(where, f"must be a number in [{lo}, {hi}], got {value!r}")
+    if not math.isfinite(value):
+        raise QuestionnaireError(where, f"must be finite, got {value!r}")
+    if integer and value != int(value):
+        raise QuestionnaireError(where, f"must be an integer in [{lo}, {hi}], got {value!r}")
+    if not lo <= value <= hi:
+        raise QuestionnaireError(where, f"must lie in [{lo}, {hi}], got {value!r}")
+    return float(value)
+
+
+def validate_cas(answers, touched) -> Response:
+    """Validate a CAS form. ``answers``: {"Q1": 0–100, …}; ``touched``: {"Q1": true, …}.
+
+    Raises :class:`QuestionnaireError` for a missing/extra key, a non-number, a value outside
+    0–100, a non-boolean touched flag, or a slider that was not moved.
+    """
+    a = _check_keys(answers, CAS_KEYS, "answers")
+    t = _check_keys(touched, CAS_KEYS, "touched")
+    vals = tuple((k, _number(a[k], f"answers.{k}", CAS_MIN, CAS_MAX, integer=False)) for k in CAS_KEYS)
+    for k in CAS_KEYS:
+        if not isinstance(t[k], bool):
+            raise QuestionnaireError(f"touched.{k}", f"must be true or false, got {t[k]!r}")
+        if not t[k]:
+            raise QuestionnaireError(f"answers.{k}", "slider was not moved; please rate this item")
+    return Response(Instrument.CAS, vals, tuple((k, True) for k in CAS_KEYS))
+
+
+def validate_sus(answers) -> Response:
+    """Validate a SUS form ``{"SUS1": 1–5, …, "SUS10": 1–5}`` (integers)."""
+    a = _check_keys(answers, SUS_KEYS, "answers")
+    vals = tuple((k, _number(a[k], f"answers.{k}", SUS_MIN, SUS_MAX, integer=True)) for k in SUS_KEYS)
+    return Response(Instrument.SUS, vals, tuple((k, True) for k in SUS_KEYS))
+
+
+def validate(instrument, answers, touched=None) -> Response:
+    try:
+        inst = Instrument(instrument)
+    except ValueError:
+        raise QuestionnaireError(
+            "instrument", f"unknown instrument {instrument!r}; valid: {[i.value for i in Instrument]}"
+        ) from None
+    if inst is Instrument.CAS:
+        return validate_cas(answers, touched)
+    if touched is not None:
+        raise QuestionnaireError("touched", "SUS has no sliders; omit 'touched'")
+    return validate_sus(answers)
+
+
+def sus_score(responses: Sequence[float]) -> float:
+    """SUS score 0–100 from the 10 responses (1–5) in item order (Brooke 1996)."""
+    if len(responses) != len(SUS_KEYS):
+        raise QuestionnaireError("answers", f"SUS needs {len(SUS_KEYS)} responses, got {len(responses)}")
+    total = 0.0
+    for i, r in enumerate(responses):
+        r = _number(r, f"answers.{SUS_KEYS[i]}", SUS_MIN, SUS_MAX, integer=True)
+        total += (r - 1) if i % 2 == 0 else (5 - r)  # i even ↔ odd item number
+    return 2.5 * total
+
+
+def definition(instrument: Instrument | str) -> dict:
+    """The form as JSON-able data for the participant page."""
+    inst = Instrument(instrument)
+    if inst is Instrument.CAS:
+        return {"instrument": "CAS", "min": CAS_MIN, "max": CAS_MAX, "must_touch": True,
+                "items": [{"key": k, "text": t} for k, t in zip(CAS_KEYS, CAS_ITEMS)]}
+    return {"instrument": "SUS", "min": SUS_MIN, "max": SUS_MAX, "anchors": list(SUS_ANCHORS),
+            "items": [{"key": k, "text": t} for k, t in zip(SUS_KEYS, SUS_ITEMS)]}
