@@ -56,7 +56,7 @@ metadata = sa.MetaData()
 studies = sa.Table(
     "studies", metadata,
     sa.Column("id", sa.String(32), primary_key=True),
-    sa.Column("name", sa.String(200), nullable=False),
+    sa.Column("title", sa.String(200), nullable=False),
     sa.Column("seed", sa.Integer, nullable=False),
     sa.Column("config", sa.Text, nullable=False),  # StudyConfig.to_json()
     sa.Column("consent_version", sa.String(64), nullable=False),
@@ -202,12 +202,12 @@ class StudyStore:
         self.engine.dispose()
 
     # --- studies ---------------------------------------------------------------------------
-    def create_study(self, config: StudyConfig, *, name: str = "IAGF-SA user study",
+    def create_study(self, config: StudyConfig, *, title: str = "IAGF-SA user study",
                      study_id: str | None = None) -> str:
         sid = study_id or uuid.uuid4().hex
         with self.engine.begin() as c:
             c.execute(studies.insert().values(
-                id=sid, name=name, seed=config.seed, config=config.to_json(),
+                id=sid, title=title, seed=config.seed, config=config.to_json(),
                 consent_version=config.consent.version, created_at=_now()))
         return sid
 
