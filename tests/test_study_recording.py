@@ -1,0 +1,79 @@
+"""Per-trial MCAP recording: write, read back, metrics from the file, bad samples."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from iagf.errors import IAGFError
+from participants.recording import TrialRecorder, TrialSample, read_trial
+
+
+def sample(t, x, **kw):
+    d = dict(t=t, a_h=(x + 0.01, 0.0), a_r=(x + 0.01, 0.01), a_SA=(x + 0.01, 0.005), x=(x, 0.0),
+             x_dot=(0.1, 0.0), posterior=(0.6, 0.3, 0.1), C=0.3, beta=0.2, field_mode="passive",
+             d_h=1.5, f_c=(0.0, -1.0), m=0.08 - x / 10)
+    d.update(kw)
+    return TrialSample(**d)
+
+
+def test_round_trip_and_metrics(tmp_path):
+    path = tmp_path / "p1" / "trial_000.mcap"
+    rec = TrialRecorder(path, spec={"method": "IAGF-SA", "task": "A>C", "seed": 7})
+    n = 21
+    for i in range(n):
+        rec.write(sample(0.05 * i, 0.025 * i, events=("switch_prompt",) if i == 10 else ()))
+    rec.event(0.5, "switch_prompt", goal="C")
+    rec.event(1.0, "grasp", goal="C")
+    assert not path.exists() and path.with_name("trial_000.mcap.part").exists()
+    rec.close(status="completed", t_grasp=1.0, duration_s=1.0)
+    assert path.exists() and not path.with_name("trial_000.mcap.part").exists()
+
+    r = read_trial(path)
+    assert r.spec == {"method": "IAGF-SA", "task": "A>C", "seed": 7}
+    assert r.series["t"].shape == (n,) and r.series["x"].shape == (n, 2)
+    assert r.series["posterior"].shape == (n, 3)
+    np.testing.assert_allclose(r.series["x"][:, 0], 0.025 * np.arange(n))
+    assert r.field_mode[0] == "passive" and r.step_events[10] == ("switch_prompt",)
+    assert [e["kind"] for e in r.events] == ["switch_prompt", "grasp"]
+    assert r.events[0]["data"] == {"goal": "C"}
+    assert r.outcome == {"status": "completed", "t_grasp": 1.0, "duration_s": 1.0}
+    m = r.metrics([0.5, 0.0])
+    assert m.completion_time == pytest.approx(1.0)
+    assert m.disagreement == pytest.approx(1 - math.cos(math.pi / 4))
+    assert m.alignment_time == pytest.approx(0.1)  # x ≥ 0.45 from t = 0.9
+    assert m.min_manipulability == pytest.approx(0.08 - 0.05)
+    # the file is standard MCAP with JSON-schema channels
+    with open(path, "rb") as f:
+        summ = make_reader(f).get_summary()
+    assert {c.topic for c in summ.channels.values()} == {"/trial/sample", "/trial/event", "/trial/outcome"}
+    assert {s.encoding for s in summ.schemas.values()} == {"jsonschema"}
+    assert json.loads(next(iter(summ.schemas.values())).data)["type"] == "object"
+    assert summ.statistics.message_count == n + 3
+
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(x_dot=(math.nan, 0)), "TrialSample.x_dot must be 2 finite"),
+    (dict(f_c=(1, 2, 3)), "TrialSample.f_c"),
+    (dict(C=math.inf), "TrialSample.C must be a finite"),
+    (dict(posterior=(0.5, 0.6, 0.1)), "probability vector"),
+    (dict(field_mode="pulling"), "field_mode must be one of"),
+])
+def test_bad_samples(kw, msg):
+    with pytest.raises(IAGFError, match=msg):
+        sample(0.0, 0.0, **kw)
+
+
+def test_recorder_refuses_time_going_back_and_abort(tmp_path):
+    rec = TrialRecorder(tmp_path / "t.mcap", spec={})
+    rec.write(sample(0.1, 0.0))
+    with pytest.raises(IAGFError, match="must increase"):
+        rec.write(sample(0.1, 0.0))
+    with pytest.raises(IAGFError, match="takes a TrialSample"):
+        rec.write({"t": 1})
+    rec.abort()
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(IAGFError, match="no trial recording"):
+        read_trial(tmp_path / "t.mcap")
