@@ -1,0 +1,209 @@
+"""Study-mode HTTP routes: participant pages/API keyed by token, researcher dashboard/API.
+
+Participant link: ``/study/#t=<token>``. The token sits in the URL *fragment*, which browsers
+never send to the server, so it never appears in access logs; the page sends it in the
+``X-Participant-Token`` header. Researcher routes require ``Authorization: Bearer <credential>``
+(compared in constant time). Errors: 401 bad credential/token, 404 unknown thing, 409 out of
+order or already done, 422 invalid input with ``detail[].loc`` naming the field — nothing is
+stored on any error.
+"""
+
+from __future__ import annotations
+
+import hmac
+import io
+import math
+import zipfile
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from fastapi import APIRouter, Depends, Header, HTTPException
+from fastapi.responses import FileResponse, HTMLResponse, Response
+from pydantic import BaseModel, ConfigDict
+
+from iagf.errors import IAGFError
+from iagf.metrics import METRIC_NAMES, TrialMetrics
+from participants import analysis
+from participants.questionnaires import QuestionnaireError
+from participants.storage import Conflict, NotFound, ParticipantRow, StudyStore
+from participants.study import StudyConfig
+from participants.study_service import StudyService
+
+ASSETS = Path(__file__).resolve().parents[1] / "web_assets" / "study"
+_ASSET_TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css"}
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ConsentIn(_Strict):
+    version: str
+
+
+class TrialReportIn(_Strict):
+    status: str
+    duration_s: float
+    metrics: dict[str, float | None]
+
+
+class QuestionnaireIn(_Strict):
+    device: str
+    mode_label: str
+    instrument: str
+    answers: Any
+    touched: Any = None
+
+
+def _422(field: str, msg: str) -> HTTPException:
+    return HTTPException(422, detail=[{"loc": ["body", *field.split(".")], "msg": msg, "type": "value_error"}])
+
+
+def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | Path,
+                 config: StudyConfig | None = None, prefix: str = "/study",
+                 accept_client_trial_reports: bool = False) -> APIRouter:
+    """Build the study router over ``store`` (its latest study, or a new one from ``config``).
+
+    ``accept_client_trial_reports``: allow ``POST …/trials/{i}/complete`` with a summary from
+    the client (scripted / headless runs). In the browser study the app's session ends trials
+    through :meth:`StudyService.end_trial` instead, so it is off by default.
+    """
+    if not isinstance(researcher_token, str) or len(researcher_token) < 16:
+        raise ValueError("researcher_token must be a string of at least 16 characters")
+    output_dir = Path(output_dir)
+    service = StudyService.open(store, config or StudyConfig(), recordings_dir=output_dir / "recordings")
+    router = APIRouter(prefix=prefix)
+    router.service = service  # type: ignore[attr-defined]  # for the app (sessions) and tests
+    expected = researcher_token.encode()
+
+    def researcher(authorization: str | None = Header(default=None)) -> None:
+        given = b""
+        if authorization and authorization.startswith("Bearer "):
+            given = authorization[len("Bearer "):].encode()
+        if not hmac.compare_digest(given, expected):
+            raise HTTPException(401, detail="researcher credential required",
+                                headers={"WWW-Authenticate": "Bearer"})
+
+    def participant(x_participant_token: str | None = Header(default=None)) -> ParticipantRow:
+        try:
+            return service.authenticate(x_participant_token or "")
+        except NotFound:
+            raise HTTPException(401, detail="unknown participant token") from None
+
+    def guard(fn, *args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except QuestionnaireError as e:
+            raise _422(e.field, e.reason) from None
+        except Conflict as e:
+            raise HTTPException(409, detail=str(e)) from None
+        except NotFound as e:
+            raise HTTPException(404, detail=str(e)) from None
+        except IAGFError as e:
+            raise HTTPException(422, detail=str(e)) from None
+
+    # --- pages -----------------------------------------------------------------------------
+    @router.get("/", response_class=HTMLResponse, include_in_schema=False)
+    def participant_page():
+        return FileResponse(ASSETS / "participant.html", media_type="text/html")
+
+    @router.get("/researcher", response_class=HTMLResponse, include_in_schema=False)
+    def researcher_page():
+        return FileResponse(ASSETS / "researcher.html", media_type="text/html")
+
+    @router.get("/assets/{name}", include_in_schema=False)
+    def asset(name: str):
+        path = ASSETS / name
+        if "/" in name or name.startswith(".") or path.suffix not in _ASSET_TYPES or not path.is_file():
+            raise HTTPException(404, detail="no such asset")
+        return FileResponse(path, media_type=_ASSET_TYPES[path.suffix])
+
+    # --- researcher API --------------------------------------------------------------------
+    @router.post("/api/researcher/participants", dependencies=[Depends(researcher)])
+    def create_participant():
+        p, token = service.create_participant()
+        return {"code": p.code, "ordinal": p.ordinal, "token": token, "link": f"{prefix}/#t={token}"}
+
+    @router.get("/api/researcher/progress", dependencies=[Depends(researcher)])
+    def progress():
+        return {"study_id": service.study_id, "n_trials": service.config.n_trials,
+                "participants": service.progress()}
+
+    @router.get("/api/researcher/export", dependencies=[Depends(researcher)])
+    def export(anonymised: bool = False):
+        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%fZ")
+        kind = "anonymised" if anonymised else "full"
+        out = output_dir / "exports" / f"{stamp}-{kind}"
+        paths = analysis.export(service.frames(), out, anonymised=anonymised)
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+            for p in paths:
+                z.write(p, p.name)
+        return Response(buf.getvalue(), media_type="application/zip",
+                        headers={"Content-Disposition": f'attachment; filename="iagf-sa-{kind}-{stamp}.zip"'})
+
+    @router.post("/api/researcher/analyze", dependencies=[Depends(researcher)])
+    def analyze():
+        written = analysis.analyze(service.frames(), output_dir / "analysis")
+        return {"files": sorted(p.name for p in written.values()), "report": f"{prefix}/api/researcher/analysis/report.html"}
+
+    @router.get("/api/researcher/analysis/{name}", dependencies=[Depends(researcher)])
+    def analysis_file(name: str):
+        path = output_dir / "analysis" / name
+        if "/" in name or name.startswith(".") or path.suffix not in (".html", ".png", ".csv") or not path.is_file():
+            raise HTTPException(404, detail="no such analysis file; run analyze first")
+        media = {".html": "text/html", ".png": "image/png", ".csv": "text/csv"}[path.suffix]
+        return FileResponse(path, media_type=media)
+
+    # --- participant API -------------------------------------------------------------------
+    @router.get("/api/me/next")
+    def next_step(p: ParticipantRow = Depends(participant)):
+        return {"code": p.code, **service.next_step(p)}
+
+    @router.post("/api/me/consent")
+    def consent(body: ConsentIn, p: ParticipantRow = Depends(participant)):
+        guard(service.consent, p, body.version)
+        return service.next_step(p)
+
+    @router.post("/api/me/phase/{phase}/done")
+    def phase_done(phase: str, p: ParticipantRow = Depends(participant)):
+        guard(service.phase_done, p, phase)
+        return service.next_step(p)
+
+    @router.post("/api/me/trials/{index}/start")
+    def start_trial(index: int, p: ParticipantRow = Depends(participant)):
+        t = guard(service.begin_trial, p, index)
+        return service.participant_view(t, service.config.n_trials)
+
+    if accept_client_trial_reports:
+        @router.post("/api/me/trials/{index}/complete")
+        def complete_trial(index: int, body: TrialReportIn, p: ParticipantRow = Depends(participant)):
+            extra = set(body.metrics) - set(METRIC_NAMES)
+            if extra:
+                raise _422(f"metrics.{sorted(extra)[0]}", f"unexpected field; valid: {list(METRIC_NAMES)}")
+            for name in METRIC_NAMES:
+                if name not in body.metrics:
+                    raise _422(f"metrics.{name}", "missing")
+                v = body.metrics[name]
+                if v is not None and not math.isfinite(v):
+                    raise _422(f"metrics.{name}", "must be finite or null")
+            if not math.isfinite(body.duration_s) or body.duration_s < 0:
+                raise _422("duration_s", "must be a finite number >= 0 [s]")
+            m = TrialMetrics(**{n: math.nan if body.metrics[n] is None else float(body.metrics[n])
+                                for n in METRIC_NAMES})
+            if body.status not in ("completed", "timeout"):
+                raise _422("status", "must be 'completed' or 'timeout'")
+            guard(service.end_trial, p, index, status=body.status, metrics=m, duration_s=body.duration_s)
+            return service.next_step(p)
+
+    @router.post("/api/me/questionnaire")
+    def questionnaire(body: QuestionnaireIn, p: ParticipantRow = Depends(participant)):
+        guard(service.submit_questionnaire, p, device=body.device, mode_label=body.mode_label,
+              instrument=body.instrument, answers=body.answers, touched=body.touched)
+        return service.next_step(p)
+
+    return router
+
+
+__all__ = ["study_router", "ASSETS"]

@@ -1,0 +1,173 @@
+"""The study's flow over the store: what a participant does next, and what the app calls.
+
+Order per participant: consent → tutorial → practice → trials of device block 1 → CAS and SUS
+for every method of block 1 → trials of block 2 → questionnaires of block 2 → done.
+
+The live trial is run by the app's session; it asks :meth:`StudyService.begin_trial` for the
+full :class:`~participants.storage.TrialRow` (method included) and calls
+:meth:`StudyService.end_trial` (or :meth:`end_trial_from_recording`) when the trial ends —
+that one call commits the trial. The participant's own view (:meth:`participant_view`) never
+names the method: it shows the block's mode label ("Mode 2").
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from iagf.errors import IAGFError
+from iagf.metrics import TrialMetrics
+from participants.questionnaires import Instrument, definition, validate
+from participants.recording import read_trial
+from participants.schedule import make_schedule, mode_label_to_method
+from participants.storage import Conflict, NotFound, ParticipantRow, StudyStore, TrialRow, TrialStatus
+from participants.study import Device, Method, PhaseKind, StudyConfig
+
+
+class StudyService:
+    def __init__(self, store: StudyStore, study_id: str, *, recordings_dir: str | Path) -> None:
+        self.store = store
+        self.study_id = study_id
+        self.config: StudyConfig = store.study_config(study_id)
+        self.recordings_dir = Path(recordings_dir)
+
+    @classmethod
+    def open(cls, store: StudyStore, config: StudyConfig, *, recordings_dir: str | Path) -> StudyService:
+        """Use the store's latest study, or create one from ``config`` if there is none."""
+        ids = store.study_ids()
+        sid = ids[-1] if ids else store.create_study(config)
+        return cls(store, sid, recordings_dir=recordings_dir)
+
+    # --- participants ----------------------------------------------------------------------
+    def create_participant(self) -> tuple[ParticipantRow, str]:
+        return self.store.create_participant(self.study_id)
+
+    def authenticate(self, token: str) -> ParticipantRow:
+        p = self.store.participant_by_token(token)
+        if p is None or p.study_id != self.study_id:
+            raise NotFound("unknown participant token")
+        return p
+
+    def consent(self, p: ParticipantRow, version: str) -> None:
+        if version != self.config.consent.version:
+            raise Conflict(f"consent version {version!r} is not the current one "
+                           f"({self.config.consent.version!r}); reload the page")
+        self.store.record_consent(p.id, version)
+
+    def phase_done(self, p: ParticipantRow, phase: str) -> None:
+        try:
+            kind = PhaseKind(phase)
+        except ValueError:
+            raise NotFound(f"unknown phase {phase!r}; valid: {[k.value for k in PhaseKind]}") from None
+        step = self.next_step(p)
+        if step["kind"] != kind.value:
+            raise Conflict(f"{kind.value} is not the next step (next: {step['kind']})")
+        self.store.mark_phase_done(p.id, kind)
+
+    # --- flow ------------------------------------------------------------------------------
+    def pending_forms(self, p: ParticipantRow, device_block: int) -> list[dict]:
+        sched = make_schedule(self.config, p.ordinal)
+        device = sched.device_order[device_block]
+        done = self.store.answered(p.id)
+        forms = []
+        for i, m in enumerate(sched.method_order):
+            for inst in Instrument:
+                if (device.value, m.value, inst.value) not in done:
+                    forms.append(dict(device=device.value, device_block=device_block,
+                                      mode_label=f"Mode {i + 1}", instrument=inst.value))
+        return forms
+
+    def next_step(self, p: ParticipantRow) -> dict:
+        """What the participant does next, as JSON-able data (never names the method)."""
+        p = self.store.participant(p.id)
+        if p.consent_version is None:
+            return {"kind": "consent", "version": self.config.consent.version, "text": self.config.consent.text}
+        for phase in self.config.phases:
+            done = p.tutorial_done if phase.kind is PhaseKind.TUTORIAL else p.practice_done
+            if not done:
+                return {"kind": phase.kind.value, "duration_s": phase.duration_s, "text": phase.text}
+        trials = self.store.trials(p.id)
+        n_blocks = len(self.config.devices)
+        for b in range(n_blocks):
+            block = [t for t in trials if t.device_block == b]
+            pending = [t for t in block if t.status not in TrialStatus.ENDED]
+            if pending:
+                return {"kind": "trial", **self.participant_view(pending[0], len(trials))}
+            forms = self.pending_forms(p, b)
+            if forms:
+                f = forms[0]
+                return {"kind": "questionnaire", **f, "form": definition(f["instrument"]),
+                        "remaining": len(forms)}
+        return {"kind": "done", "n_trials": len(trials)}
+
+    @staticmethod
+    def participant_view(t: TrialRow, n_trials: int) -> dict:
+        return {"index": t.index, "n_trials": n_trials, "device": t.device.value,
+                "device_block": t.device_block, "mode_label": t.mode_label, "scenario": t.scenario,
+                "first_goal": t.task.goals[0], "timeout_s": t.timeout_s, "status": t.status}
+
+    def _require_trial_next(self, p: ParticipantRow, index: int) -> None:
+        step = self.next_step(p)
+        if step["kind"] != "trial" or step["index"] != index:
+            where = step["kind"] if step["kind"] != "trial" else f"trial {step['index']}"
+            raise Conflict(f"trial {index} is not the next step (next: {where})")
+
+    # --- trials: what the app calls --------------------------------------------------------
+    def begin_trial(self, p: ParticipantRow, index: int) -> TrialRow:
+        """Mark trial ``index`` running and return its full spec (for the app's session)."""
+        self._require_trial_next(p, index)
+        return self.store.start_trial(p.id, index)
+
+    def recording_path(self, p: ParticipantRow, index: int) -> Path:
+        return self.recordings_dir / self.study_id / p.code / f"trial_{index:03d}.mcap"
+
+    def end_trial(self, p: ParticipantRow, index: int, *, status: str, metrics: TrialMetrics,
+                  duration_s: float, mcap_path: str | Path | None = None) -> TrialRow:
+        """Commit the end of a running trial (one transaction)."""
+        return self.store.finish_trial(p.id, index, status=status, metrics=metrics, duration_s=duration_s,
+                                       mcap_path=None if mcap_path is None else str(mcap_path))
+
+    def end_trial_from_recording(self, p: ParticipantRow, index: int, mcap_path: str | Path, *,
+                                 goal_xy) -> TrialRow:
+        """Compute the four metrics from the trial's MCAP file and commit the trial."""
+        rec = read_trial(mcap_path)
+        status = rec.outcome.get("status")
+        if status not in TrialStatus.ENDED:
+            raise IAGFError(f"recording {mcap_path} has no final outcome (status {status!r})")
+        return self.end_trial(p, index, status=status, metrics=rec.metrics(goal_xy),
+                              duration_s=float(rec.outcome["duration_s"]), mcap_path=mcap_path)
+
+    # --- questionnaires --------------------------------------------------------------------
+    def submit_questionnaire(self, p: ParticipantRow, *, device: str, mode_label: str, instrument: str,
+                             answers, touched=None) -> None:
+        """Validate and store one form (raises QuestionnaireError naming the field; stores nothing then)."""
+        response = validate(instrument, answers, touched)
+        try:
+            dev = Device(device)
+        except ValueError:
+            raise Conflict(f"unknown device {device!r}") from None
+        step = self.next_step(p)
+        if step["kind"] != "questionnaire" or step["device"] != dev.value:
+            raise Conflict(f"no questionnaire for {dev.value} is due now (next: {step['kind']})")
+        sched = make_schedule(self.config, p.ordinal)
+        try:
+            method: Method = mode_label_to_method(sched, mode_label)
+        except IAGFError as e:
+            raise Conflict(str(e)) from None
+        self.store.submit_answers(p.id, device=dev, method=method, response=response)
+
+    # --- researcher ------------------------------------------------------------------------
+    def progress(self) -> list[dict]:
+        out = []
+        for p in self.store.participants(self.study_id):
+            trials = self.store.trials(p.id)
+            ended = [t for t in trials if t.status in TrialStatus.ENDED]
+            out.append(dict(code=p.code, ordinal=p.ordinal, consented=p.consent_version is not None,
+                            trials_done=len(ended), trials_total=len(trials),
+                            timeouts=sum(t.status == TrialStatus.TIMEOUT for t in trials),
+                            forms_done=len(self.store.answered(p.id)),
+                            forms_total=len(self.config.devices) * len(self.config.methods) * len(Instrument),
+                            next=self.next_step(p)["kind"]))
+        return out
+
+    def frames(self):
+        return self.store.frames(self.study_id)

@@ -1,0 +1,103 @@
+// Participant page. The token arrives in the URL fragment (#t=…), which is never sent to the
+// server; it is kept in sessionStorage, removed from the address bar, and sent as a header.
+(function () {
+  const API = "api/me";
+  let token = null;
+  const m = location.hash.match(/t=([A-Za-z0-9_-]+)/);
+  if (m) { token = m[1]; sessionStorage.setItem("iagf-token", token); history.replaceState(null, "", location.pathname); }
+  else { token = sessionStorage.getItem("iagf-token"); }
+  const main = document.getElementById("main");
+  const err = document.getElementById("error");
+
+  function el(tag, attrs, ...kids) {
+    const e = document.createElement(tag);
+    for (const [k, v] of Object.entries(attrs || {})) {
+      if (k === "on") for (const [ev, fn] of Object.entries(v)) e.addEventListener(ev, fn);
+      else if (k === "text") e.textContent = v; else e.setAttribute(k, v);
+    }
+    for (const k of kids) e.append(k);
+    return e;
+  }
+  async function call(method, path, body) {
+    err.textContent = "";
+    const r = await fetch(API + path, {
+      method, headers: { "X-Participant-Token": token || "", "Content-Type": "application/json" },
+      body: body === undefined ? undefined : JSON.stringify(body),
+    });
+    const data = await r.json().catch(() => ({}));
+    if (!r.ok) {
+      const d = data.detail;
+      err.textContent = Array.isArray(d) ? d.map(x => (x.loc || []).slice(1).join(".") + ": " + x.msg).join("\n") : (d || r.statusText);
+      throw new Error(err.textContent);
+    }
+    return data;
+  }
+  let poll = null;
+  async function refresh() { render(await call("GET", "/next")); }
+
+  function render(step) {
+    clearTimeout(poll);
+    main.replaceChildren();
+    window.iagfStudyStep = step;  // for tests and the scene script
+    if (step.kind === "consent") {
+      main.append(el("h2", { text: "Informed consent" }), el("p", { text: step.text }),
+        el("p", { class: "muted", text: "Version " + step.version }),
+        el("button", { id: "agree", on: { click: async () => render(await call("POST", "/consent", { version: step.version })) } }, "I agree"));
+    } else if (step.kind === "tutorial" || step.kind === "practice") {
+      main.append(el("h2", { text: step.kind === "tutorial" ? "Tutorial" : "Practice" }), el("p", { text: step.text }),
+        el("p", { class: "muted", text: "About " + Math.round(step.duration_s / 60) + " min" }),
+        el("button", { id: "phase-done", on: { click: async () => render(await call("POST", "/phase/" + step.kind + "/done")) } }, "Done"));
+    } else if (step.kind === "trial") {
+      const dev = step.device === "haptic" ? "3D mouse / haptic device" : "gamepad";
+      main.append(el("h2", { text: `Trial ${step.index + 1} of ${step.n_trials}` }),
+        el("p", { text: `Device: ${dev}. Collaboration: ${step.mode_label}.` }),
+        el("p", { text: `Steer the gripper to item ${step.first_goal} and grasp it. If you hear a new item named, switch to it.` }),
+        el("button", { id: "start", on: { click: async () => { await call("POST", `/trials/${step.index}/start`); main.append(el("p", { class: "muted", text: "Trial running…" })); poll = setTimeout(refresh, 2000); } } }, "Start trial"));
+    } else if (step.kind === "questionnaire") {
+      renderForm(step);
+    } else if (step.kind === "done") {
+      main.append(el("h2", { text: "Thank you!" }), el("p", { text: "You have completed the study." }));
+    }
+  }
+
+  function renderForm(step) {
+    const f = step.form, answers = {}, touched = {};
+    const submit = el("button", { id: "submit", disabled: "" }, "Submit");
+    const check = () => { const ok = f.items.every(it => answers[it.key] !== undefined && (f.instrument !== "CAS" || touched[it.key])); submit.disabled = !ok; };
+    main.append(el("h2", { text: `${f.instrument === "CAS" ? "Communicative Assistance Scale" : "System Usability Scale"} — ${step.mode_label} (${step.device})` }),
+      el("p", { class: "muted", text: f.instrument === "CAS" ? "Rate each statement from 0 to 100 by moving its slider. Every slider must be moved." : "Choose one answer per statement: 1 = strongly disagree, 5 = strongly agree." }));
+    const form = el("form", { id: "form" });
+    f.items.forEach((it, i) => {
+      const box = el("div", { class: "item untouched", "data-key": it.key }, el("p", { text: `${i + 1}. ${it.text}` }));
+      if (f.instrument === "CAS") {
+        const val = el("span", { class: "value", text: "not rated" });
+        const input = el("input", { type: "range", min: String(f.min), max: String(f.max), step: "1", value: "50", name: it.key, "aria-label": it.key });
+        const row = el("div", { class: "slider untouched" }, el("span", { text: "0" }), input, el("span", { text: "100" }), val);
+        const mark = () => { touched[it.key] = true; answers[it.key] = Number(input.value); val.textContent = input.value; row.className = "slider"; box.className = "item done"; check(); };
+        input.addEventListener("input", mark); input.addEventListener("change", mark);
+        box.append(row);
+      } else {
+        const row = el("div", { class: "likert" }, el("span", { class: "muted", text: f.anchors[0] }));
+        for (let v = f.min; v <= f.max; v++) {
+          const r = el("input", { type: "radio", name: it.key, value: String(v), id: `${it.key}-${v}` });
+          r.addEventListener("change", () => { answers[it.key] = v; box.className = "item done"; check(); });
+          row.append(el("label", { for: `${it.key}-${v}` }, r, " " + v));
+        }
+        row.append(el("span", { class: "muted", text: f.anchors[1] }));
+        box.append(row);
+      }
+      form.append(box);
+    });
+    submit.addEventListener("click", async (ev) => {
+      ev.preventDefault();
+      const body = { device: step.device, mode_label: step.mode_label, instrument: f.instrument, answers };
+      if (f.instrument === "CAS") body.touched = Object.fromEntries(f.items.map(it => [it.key, !!touched[it.key]]));
+      render(await call("POST", "/questionnaire", body));
+    });
+    form.append(submit);
+    main.append(form);
+  }
+
+  if (!token) { main.replaceChildren(el("p", { text: "This page needs your personal study link." })); }
+  else refresh().catch(() => {});
+})();
