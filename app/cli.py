@@ -36,7 +36,41 @@ def _run_field(args: argparse.Namespace) -> int:
     return 0
 
 
-REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [_add_demo]
+def _add_analyze(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("analyze", help="study statistics, figures and HTML report from a study database")
+    p.add_argument("--db", required=True, help="SQLite file or SQLAlchemy URL of the study store")
+    p.add_argument("--out", required=True, help="output folder for figures, tables and report.html")
+    p.add_argument("--study", default=None, help="study id (default: the latest study)")
+    p.add_argument("--export", choices=("none", "full", "anonymised"), default="none",
+                   help="also write CSV + Parquet exports under OUT/export")
+    p.set_defaults(func=_run_analyze)
+
+
+def _run_analyze(args: argparse.Namespace) -> int:
+    from participants import analysis
+    from participants.storage import StudyStore
+
+    store = StudyStore(args.db)
+    try:
+        ids = store.study_ids()
+        if not ids:
+            print(f"no study in {args.db}", file=sys.stderr)
+            return 1
+        sid = args.study or ids[-1]
+        if sid not in ids:
+            print(f"unknown study {sid!r}; studies: {ids}", file=sys.stderr)
+            return 1
+        frames = store.frames(sid)
+        written = analysis.analyze(frames, args.out)
+        if args.export != "none":
+            analysis.export(frames, f"{args.out}/export", anonymised=args.export == "anonymised")
+        print(f"report: {written['report']}")
+        return 0
+    finally:
+        store.close()
+
+
+REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [_add_demo, _add_analyze]
 
 
 def build_parser() -> argparse.ArgumentParser:
