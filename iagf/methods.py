@@ -11,7 +11,9 @@ import enum
 from iagf.errors import IAGFError
 
 
-class Method(enum.Enum):
+class Method(str, enum.Enum):
+    """A collaboration method; a ``str`` enum, so ``Method.SA == "SA"``."""
+
     NA = "NA"  # pure teleoperation: the raw human input
     SA = "SA"  # shared autonomy: the blended action
     IAGF_SA = "IAGF-SA"  # the blended action plus the guidance force f_c

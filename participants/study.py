@@ -22,17 +22,13 @@ from dataclasses import asdict, dataclass
 from enum import Enum
 
 from iagf.errors import IAGFError
+from iagf.methods import Method as _Method
+from iagf.scenarios import TASKS as _PIPELINE_TASKS
+from iagf.scenarios import Scenario as _PipelineScenario
 
 
-class Method(str, Enum):
-    """Collaboration method (paper, Sec. "Independent Variables").
-
-    The values equal those of ``iagf.trial.Method`` so one converts to the other by value.
-    """
-
-    NA = "NA"  # pure teleoperation, no assistance
-    SA = "SA"  # shared autonomy: action blending only, f_c = 0
-    IAGF_SA = "IAGF-SA"  # blending + the guidance force f_c
+# The collaboration methods are the pipeline's own (one definition for the whole product).
+Method = _Method
 
 
 class Device(str, Enum):
@@ -42,7 +38,7 @@ class Device(str, Enum):
     HAPTIC = "haptic"  # SpaceMouse / haptic channel (WebHID)
 
 
-GOALS: tuple[str, ...] = ("A", "B", "C")
+from iagf.scenarios import GOALS  # noqa: E402  (one list of goals for the product)
 
 
 @dataclass(frozen=True)
@@ -80,6 +76,12 @@ class Task:
     def final_goal(self) -> str:
         return self.goals[-1]
 
+    def pipeline_task(self):
+        """This task as the trial pipeline's :class:`iagf.scenarios.Task` (scenario included)."""
+        from iagf.scenarios import Task as PipelineTask
+
+        return PipelineTask.parse("->".join(self.goals))
+
     @classmethod
     def parse(cls, task_id: str) -> Task:
         return cls(tuple(task_id.split(">")))
@@ -95,8 +97,9 @@ class Scenario:
     tasks: tuple[Task, ...]
 
 
-def _tasks(*ids: str) -> tuple[Task, ...]:
-    return tuple(Task.parse(i) for i in ids)
+def _tasks(scenario: _PipelineScenario) -> tuple[Task, ...]:
+    """The scenario's tasks, from the pipeline's single list (:data:`iagf.scenarios.TASKS`)."""
+    return tuple(Task(t.goals) for t in _PIPELINE_TASKS[scenario])
 
 
 #: The paper's three scenarios, exactly as listed in Sec. "Task and Scenarios".
@@ -105,19 +108,19 @@ SCENARIOS: tuple[Scenario, ...] = (
         "S1",
         "Single-minded",
         "The user selects one goal at the start and maintains it throughout the task.",
-        _tasks("A", "B", "C"),
+        _tasks(_PipelineScenario.S1),
     ),
     Scenario(
         "S2",
         "Goal-switching",
         "The user changes goals during execution.",
-        _tasks("A>C", "C>A", "B>A", "B>C"),
+        _tasks(_PipelineScenario.S2),
     ),
     Scenario(
         "S3",
         "Indecisive-exploration",
         "The user exhibits hesitation and repeatedly alternates between goals.",
-        _tasks("A>B>A", "C>B>C", "B>A>B", "B>C>B"),
+        _tasks(_PipelineScenario.S3),
     ),
 )
 SCENARIO_BY_ID: dict[str, Scenario] = {s.id: s for s in SCENARIOS}

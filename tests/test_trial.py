@@ -1,0 +1,177 @@
+"""The one trial pipeline: methods, field application, holding, prompts, grasp outcomes, determinism."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from iagf.command import HumanCommand
+from iagf.errors import CommandRefused, IAGFError
+from iagf.methods import Method
+from iagf.simulate import run_trial
+from iagf.trial import Trial, TrialSpec
+
+V = 0.25  # speed cap [m/s]
+
+
+def cmd(vx, vy, grasp=False):
+    return HumanCommand.from_velocity([vx, vy], grasp=grasp, max_speed=V)
+
+
+def drive_to(trial: Trial, goal: str, *, speed=0.12, tol=0.004, max_s=10.0):
+    """Scripted operator: straight to ``goal`` then stop."""
+    g = trial.goal_positions[goal]
+    for _ in range(int(max_s / 0.01)):
+        e = g - trial.arm.x
+        d = float(np.linalg.norm(e))
+        if d < tol:
+            break
+        v = e / d * min(speed, 3.0 * d)
+        trial.step(cmd(*v), 0.01)
+    trial.step(cmd(0, 0), 0.3)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    """One simulated-operator trial per method on S2 (A→C), shared by the tests below."""
+    return {m: run_trial(TrialSpec(method=m, task="A->C", seed=3, timeout_s=30, policy="act"), operator_seed=3) for m in Method}
+
+
+def test_every_method_completes_with_the_simulated_operator(runs):
+    for method, run in runs.items():
+        trial = run.trial
+        assert trial.outcome == "success", (method, trial.events)
+        kinds = [e.kind for e in trial.events]
+        assert kinds.count("switch_prompt") == 1 and kinds[-1] == "grasp_success"
+        assert trial.events[-1].goal == "C"
+        m = trial.metrics()
+        assert 0 < m["completion_time"] < 30
+        assert 0 <= m["disagreement"] <= 2
+        assert 0 <= m["alignment_time"] <= m["completion_time"]
+        assert 0 < m["min_manipulability"] < 0.2
+        assert trial.arm.warnings == 0
+
+
+def test_guidance_force_acts_in_iagf_sa_only_and_passive_force_only_damps(runs):
+    for method, run in runs.items():
+        applied = [s for s in run.trial.samples if s.applied]
+        if method is Method.IAGF_SA:
+            assert len(applied) > 10
+            assert any(np.linalg.norm(s.f_c) > 0.1 for s in applied)
+            for s in applied:
+                if s.field_mode == "passive":
+                    assert float(s.f_c @ s.x_dot) <= 1e-9
+        else:
+            assert not applied
+            assert all(np.all(s.f_c == 0) for s in run.trial.samples)
+    # the field is still evaluated (for display and recording) in every method
+    assert any(s.field_mode for s in runs[Method.SA].trial.samples)
+
+
+def test_blending_is_absent_in_na_only(runs):
+    assert all(s.beta == 0.0 for s in runs[Method.NA].trial.samples)
+    assert max(s.beta for s in runs[Method.SA].trial.samples) > 0.1
+    na = runs[Method.NA].trial.samples
+    assert all(np.array_equal(s.a_SA, s.a_h) for s in na)
+
+
+def test_na_executes_the_raw_human_command():
+    trial = Trial(TrialSpec(method="NA", task="B", seed=0, policy="act"))
+    trial.step(cmd(0.0, 0.1), 1.0)
+    v = trial.arm.x_dot
+    assert math.degrees(math.atan2(v[0], v[1])) == pytest.approx(0.0, abs=5.0)
+    assert float(np.linalg.norm(v)) == pytest.approx(0.1, rel=0.1)
+
+
+@pytest.mark.parametrize("method", list(Method))
+def test_no_input_holds_the_arm_in_every_method(method):
+    trial = Trial(TrialSpec(method=method, task="A", seed=0, policy="act"))
+    trial.step(cmd(0.0, 0.15), 0.8)  # moving toward A, the posterior grows confident
+    assert float(np.linalg.norm(trial.arm.x_dot)) > 0.08
+    trial.step(HumanCommand.zero(), 0.15)
+    assert float(np.linalg.norm(trial.arm.x_dot)) < 0.01
+    x0 = trial.arm.x
+    trial.step(HumanCommand.zero(), 1.0)
+    assert float(np.linalg.norm(trial.arm.x - x0)) < 0.002  # the robot never moves on its own
+
+
+def test_speed_cap_holds_under_full_deflection():
+    trial = Trial(TrialSpec(method="IAGF-SA", task="A", seed=0, policy="act"))
+    peak = 0.0
+    for _ in range(60):
+        trial.step(HumanCommand.from_deflection([0.0, 1.0], max_speed=V), 0.01)
+        peak = max(peak, float(np.linalg.norm(trial.arm.x_dot)))
+    assert peak <= V * 1.05
+
+
+def test_prompts_per_scenario():
+    for task, n in [("B", 0), ("B->A", 1), ("A->B->A", 2)]:
+        trial = run_trial(TrialSpec(method="SA", task=task, seed=1, timeout_s=30, policy="analytic"), operator_seed=1).trial
+        prompts = [e for e in trial.events if e.kind == "switch_prompt"]
+        assert len(prompts) == n, (task, trial.events)
+        assert [e.goal for e in prompts] == list(trial.spec.task.goals[1:])
+        assert trial.outcome == "success"
+
+
+def test_wrong_item_and_timeout_are_recorded():
+    trial = Trial(TrialSpec(method="NA", task="B", seed=0, policy="analytic", timeout_s=20))
+    drive_to(trial, "A")
+    trial.step(cmd(0, 0, grasp=True), 0.05)
+    while not trial.done:
+        trial.step(cmd(0, 0), 0.1)
+    assert trial.outcome == "wrong_item"
+    assert [e.goal for e in trial.events if e.kind == "grasp_wrong"] == ["A"]
+    assert math.isnan(trial.metrics()["completion_time"])
+
+    short = Trial(TrialSpec(method="SA", task="B", seed=0, policy="analytic", timeout_s=0.5))
+    short.step(cmd(0.05, 0), 2.0)
+    assert short.done and short.outcome == "timeout" and short.events[-1].kind == "timeout"
+    assert short.t == pytest.approx(0.5, abs=0.002)
+
+
+def test_same_seeds_give_identical_trials_and_other_seeds_differ():
+    def series(seed, op_seed):
+        r = run_trial(TrialSpec(method="IAGF-SA", task="C", seed=seed, timeout_s=20, policy="act"), operator_seed=op_seed)
+        return np.array([np.r_[s.x, s.f_c, s.posterior] for s in r.trial.samples])
+
+    a, b = series(5, 5), series(5, 5)
+    assert a.shape == b.shape and np.array_equal(a, b)
+    c = series(5, 6)
+    assert c.shape != a.shape or not np.array_equal(a, c)
+
+
+def test_bad_input_is_refused_and_changes_nothing():
+    trial = Trial(TrialSpec(method="SA", task="A", seed=0, policy="analytic"))
+    trial.step(cmd(0.1, 0.0), 0.2)
+    with pytest.raises(CommandRefused, match="HumanCommand"):
+        trial.set_command("go left")  # type: ignore[arg-type]
+    with pytest.raises(CommandRefused, match="exceeds"):
+        HumanCommand.from_velocity([1.0, 0.0], max_speed=V)
+    with pytest.raises(CommandRefused, match="finite"):
+        HumanCommand.from_velocity([float("nan"), 0.0], max_speed=V)
+    with pytest.raises(CommandRefused, match=r"\[-1, 1\]"):
+        HumanCommand.from_deflection([1.5, 0.0], max_speed=V)
+    # the last valid command still drives the arm
+    x0 = trial.arm.x
+    trial.step(cmd(0.1, 0.0), 0.3)
+    assert trial.arm.x[0] > x0[0] + 0.01
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        (dict(method="teleop", task="A"), "unknown method"),
+        (dict(method="SA", task="A->A"), "not a task"),
+        (dict(method="SA", task="A->B"), "not a task of S2"),
+        (dict(method="SA", task="A", device="wiimote"), "device must be"),
+        (dict(method="SA", task="A", layout="moon"), "unknown layout"),
+        (dict(method="SA", task="A", timeout_s=-1), "timeout_s"),
+        (dict(method="SA", task="A", policy="oracle"), "unknown policy"),
+    ],
+)
+def test_bad_specs(kwargs, words):
+    with pytest.raises(IAGFError) as exc:
+        TrialSpec(**kwargs)
+    assert words in str(exc.value)
