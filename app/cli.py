@@ -72,7 +72,21 @@ def _run_analyze(args: argparse.Namespace) -> int:
         store.close()
 
 
-REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [_add_demo, _add_analyze]
+def _headless(name: str) -> Callable[[argparse._SubParsersAction], None]:
+    def register(sub: argparse._SubParsersAction) -> None:
+        from app import cli_headless
+
+        getattr(cli_headless, name)(sub)
+
+    return register
+
+
+REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [
+    _add_demo,
+    _add_analyze,
+    _headless("add_smoke"),
+    _headless("add_evaluate"),
+]
 
 
 def build_parser() -> argparse.ArgumentParser:

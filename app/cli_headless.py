@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 
@@ -62,4 +63,40 @@ def run_smoke(args: argparse.Namespace) -> int:
         print("smoke: FAILED", *failures, sep="\n  ", file=sys.stderr)
         return 1
     print("smoke: ok")
+    return 0
+
+
+def add_evaluate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "evaluate",
+        help="the paper's protocol with simulated participants: metrics, statistics, figures, H1/H2 table",
+    )
+    p.add_argument("--participants", type=int, default=12, help="simulated participants (paper: 12)")
+    p.add_argument("--seed", type=int, default=0, help="study seed (schedules, layouts, operators)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="local worker processes")
+    p.add_argument("--out", default="runs/evaluation", help="output folder for tables, figures and report")
+    p.add_argument("--timeout", type=float, default=60.0, help="simulated seconds before a trial times out")
+    p.add_argument("--tasks-per-scenario", type=int, default=2, help="paper: 2; 1 for a quick run")
+    p.add_argument("--policy", default="act", choices=["act", "analytic"])
+    p.add_argument("--ray", metavar="ADDRESS", default=None,
+                   help="run the trials on a Ray cluster (optional extra: pip install 'iagf-sa[ray]')")
+    p.set_defaults(func=run_evaluate)
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from participants.evaluate import EvaluationConfig, evaluate, jobs, summary_table
+
+    cfg = EvaluationConfig(participants=args.participants, seed=args.seed, trial_timeout_s=args.timeout,
+                           policy=args.policy, tasks_per_scenario=args.tasks_per_scenario)
+    n = len(jobs(cfg))
+    print(f"evaluate: {cfg.participants} simulated participants, {n} trials, {args.workers} worker(s) -> {args.out}")
+    t0 = time.perf_counter()
+    result = evaluate(cfg, args.out, workers=args.workers, ray_address=args.ray,
+                      progress=lambda it: tqdm(it, total=n, unit="trial", file=sys.stderr))
+    wall = time.perf_counter() - t0
+    print(summary_table(result.hypotheses))
+    timeouts = sum(1 for r in result.rows if r["status"] == "timeout")
+    print(f"evaluate: {n} trials ({timeouts} timeouts) in {wall:.1f} s; report: {result.files['report']}")
     return 0

@@ -1,0 +1,265 @@
+"""Headless evaluation: the paper's protocol with simulated participants.
+
+Each simulated participant is one draw of :meth:`iagf.operators.OperatorParams.sample` (pace,
+visual delay, switch reaction time, motor noise; hesitant in S3), seeded by the study seed and
+the participant's ordinal. They run the counterbalanced schedule of :mod:`participants.schedule`
+— 36 trials each by default — through the same :class:`iagf.trial.Trial` pipeline as the
+browser; every trial yields the paper's four objective metrics (:mod:`iagf.metrics`). The
+statistics and figures are those of the study (:func:`participants.analysis.analyze`), and
+:func:`hypotheses` says for H1 and H2 whether the simulated data support each, with the numbers.
+
+Simulated participants answer no questionnaires, so H3 (subjective experience) is not
+evaluated here.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from iagf.errors import IAGFError
+from iagf.metrics import METRIC_NAMES
+from iagf.operators import OperatorParams
+from iagf.scenarios import Scenario
+from participants.schedule import TrialPlan, make_schedule
+from participants.study import StudyConfig
+
+PARTICIPANT_CODE = "SIM-{:02d}"
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """What to evaluate.
+
+    participants: simulated participants (paper: 12). seed: study seed (schedules, layouts,
+    operators). trial_timeout_s: simulated seconds before a trial times out. policy: "act" or
+    "analytic". tasks_per_scenario: paper 2; 1 for quick runs.
+    """
+
+    participants: int = 12
+    seed: int = 0
+    trial_timeout_s: float = 60.0
+    policy: str = "act"
+    tasks_per_scenario: int = 2
+
+    def __post_init__(self) -> None:
+        if isinstance(self.participants, bool) or not isinstance(self.participants, int) or self.participants < 1:
+            raise IAGFError(f"participants must be a positive integer, got {self.participants!r}")
+        if not (math.isfinite(self.trial_timeout_s) and self.trial_timeout_s > 0):
+            raise IAGFError(f"trial_timeout_s must be > 0 [s], got {self.trial_timeout_s!r}")
+        if self.policy not in ("act", "analytic"):
+            raise IAGFError(f"policy must be 'act' or 'analytic', got {self.policy!r}")
+
+    @property
+    def study(self) -> StudyConfig:
+        return StudyConfig(seed=self.seed, tasks_per_scenario=self.tasks_per_scenario,
+                           trial_timeout_s=self.trial_timeout_s, tutorial_s=0, practice_s=0)
+
+
+def participant_params(seed: int, ordinal: int) -> OperatorParams:
+    """The simulated participant ``ordinal`` of study ``seed`` (between-subject draw)."""
+    rng = np.random.default_rng([seed, ordinal, 0x1A6F])
+    return OperatorParams.sample(rng, hesitant=True)
+
+
+@dataclass(frozen=True)
+class Job:
+    ordinal: int
+    plan: TrialPlan
+    params: OperatorParams
+    timeout_s: float
+    policy: str
+
+
+def jobs(cfg: EvaluationConfig) -> list[Job]:
+    """Every trial of every simulated participant, in schedule order."""
+    out = []
+    for p in range(cfg.participants):
+        params = participant_params(cfg.seed, p)
+        for plan in make_schedule(cfg.study, p).trials:
+            out.append(Job(p, plan, params, cfg.trial_timeout_s, cfg.policy))
+    return out
+
+
+def run_job(job: Job) -> dict:
+    """One trial → one row of the trials table (the study's column names)."""
+    from dataclasses import replace
+
+    from iagf.simulate import run_trial
+    from iagf.trial import TrialSpec
+
+    plan = job.plan
+    task = plan.task.pipeline_task()
+    params = job.params if task.scenario is Scenario.S3 else replace(job.params, hesitation=0.0)
+    spec = TrialSpec(method=plan.method, task=task, device=plan.device.value, seed=plan.seed,
+                     timeout_s=job.timeout_s, policy=job.policy)
+    trial = run_trial(spec, params=params, operator_seed=plan.seed).trial
+    metrics = trial.metrics()
+    return {
+        "participant_id": job.ordinal + 1,
+        "idx": plan.index,
+        "device": plan.device.value,
+        "method": plan.method.value,
+        "scenario": plan.scenario,
+        "task": plan.task.id,
+        "status": "completed" if trial.outcome == "success" else "timeout",
+        "outcome": trial.outcome,
+        "sim_time_s": trial.t,
+        **{k: float(metrics[k]) for k in METRIC_NAMES},
+    }
+
+
+def _init_worker() -> None:
+    # one BLAS / torch thread per process: the work is many small trials, not big matrices
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+
+
+def run_jobs(
+    all_jobs: list[Job],
+    *,
+    workers: int = 1,
+    progress: Callable[[Iterable], Iterable] | None = None,
+    ray_address: str | None = None,
+) -> list[dict]:
+    """Run ``all_jobs`` on ``workers`` local processes (or a Ray cluster); rows in job order."""
+    wrap = progress or (lambda it: it)
+    if ray_address:
+        import ray  # optional extra: pip install 'iagf-sa[ray]'
+
+        ray.init(address=ray_address, ignore_reinit_error=True)
+        remote = ray.remote(run_job)
+        refs = [remote.remote(j) for j in all_jobs]
+        rows = [ray.get(r) for r in wrap(refs)]
+    elif workers <= 1:
+        _init_worker()
+        rows = [run_job(j) for j in wrap(all_jobs)]
+    else:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(workers, initializer=_init_worker) as pool:
+            rows = list(wrap(pool.imap(run_job, all_jobs, chunksize=1)))
+    return sorted(rows, key=lambda r: (r["participant_id"], r["idx"]))
+
+
+def frames(rows: list[dict]) -> dict[str, pd.DataFrame]:
+    """The study's table layout (participants, trials, empty answers) for the analysis."""
+    trials = pd.DataFrame(rows)
+    pids = sorted(trials["participant_id"].unique())
+    participants = pd.DataFrame({"id": pids, "code": [PARTICIPANT_CODE.format(p) for p in pids]})
+    answers = pd.DataFrame(columns=["participant_id", "device", "method", "instrument", "item", "value"])
+    return {"participants": participants, "trials": trials, "answers": answers}
+
+
+# --- hypotheses ------------------------------------------------------------------------------
+
+#: For each metric of H1/H2, whether IAGF-SA should be lower (−1) or higher (+1) than the others.
+BETTER = {"completion_time": -1, "alignment_time": -1, "min_manipulability": +1, "disagreement": -1}
+H1_METRICS = ("completion_time", "alignment_time", "min_manipulability")
+
+
+def _cell_verdict(cell: pd.DataFrame, pairs: pd.DataFrame, metric: str) -> dict:
+    """Means per method, omnibus p, and whether IAGF-SA beats NA and SA significantly."""
+    means = cell.groupby("method")[metric].mean()
+    row = {f"mean_{m}": float(means.get(m, np.nan)) for m in ("NA", "SA", "IAGF-SA")}
+    sign = BETTER[metric]
+    beats = {}
+    for other in ("NA", "SA"):
+        pr = pairs[((pairs["A"] == other) & (pairs["B"] == "IAGF-SA")) | ((pairs["A"] == "IAGF-SA") & (pairs["B"] == other))]
+        p = float(pr["p_corr"].iloc[0]) if len(pr) else np.nan
+        direction = sign * (row["mean_IAGF-SA"] - row[f"mean_{other}"]) > 0
+        beats[other] = bool(direction and np.isfinite(p) and p < 0.05)
+        row[f"p_vs_{other}"] = p
+    row["supported"] = beats["NA"] and beats["SA"]
+    return row
+
+
+def hypotheses(trials: pd.DataFrame, anova: pd.DataFrame, pairwise: pd.DataFrame) -> pd.DataFrame:
+    """One row per (hypothesis, device, scenario, metric): means, p values, supported?
+
+    A cell supports H1 (H2) when the omnibus rANOVA is significant (p < .05) and IAGF-SA differs
+    from both NA and SA in the better direction at Bonferroni-corrected p < .05; H2 also
+    reports whether SA shows no significant advantage over NA (the paper's expectation).
+    """
+    from participants.analysis import cell_means
+
+    cells = cell_means(trials[trials["status"].isin(["completed", "timeout"])])
+    out = []
+    for (device, scenario), cell in cells.groupby(["device", "scenario"]):
+        for hyp, metrics in (("H1", H1_METRICS), ("H2", ("disagreement",))):
+            for metric in metrics:
+                a = anova[(anova["device"] == device) & (anova["scenario"] == scenario) & (anova["dv"] == metric)]
+                p_omni = float(a["p"].iloc[0]) if len(a) else np.nan
+                pr = pairwise[(pairwise["device"] == device) & (pairwise["scenario"] == scenario) & (pairwise["dv"] == metric)] \
+                    if len(pairwise) else pairwise
+                v = _cell_verdict(cell, pr, metric)
+                v["supported"] = bool(v["supported"] and np.isfinite(p_omni) and p_omni < 0.05)
+                row = {"hypothesis": hyp, "device": device, "scenario": scenario, "metric": metric,
+                       "p_anova": p_omni, **v}
+                if hyp == "H2":
+                    sa_na = pr[((pr["A"] == "NA") & (pr["B"] == "SA")) | ((pr["A"] == "SA") & (pr["B"] == "NA"))] if len(pr) else pr
+                    p = float(sa_na["p_corr"].iloc[0]) if len(sa_na) else np.nan
+                    row["SA_better_than_NA"] = bool(np.isfinite(p) and p < 0.05 and v["mean_SA"] < v["mean_NA"])
+                out.append(row)
+    return pd.DataFrame(out)
+
+
+@dataclass(frozen=True)
+class EvaluationResult:
+    rows: list[dict]
+    hypotheses: pd.DataFrame
+    files: dict[str, Path]
+
+
+def evaluate(
+    cfg: EvaluationConfig,
+    out_dir: str | Path,
+    *,
+    workers: int = 1,
+    progress: Callable[[Iterable], Iterable] | None = None,
+    ray_address: str | None = None,
+) -> EvaluationResult:
+    """Run the whole simulated study, analyse it, write tables, figures and the report."""
+    from participants.analysis import analyze, objective_stats, trial_table
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = run_jobs(jobs(cfg), workers=workers, progress=progress, ray_address=ray_address)
+    fr = frames(rows)
+    files = analyze(fr, out)
+    trials = trial_table(fr)
+    anova, pairwise = objective_stats(trials)
+    hyp = hypotheses(trials, anova, pairwise)
+    files["hypotheses"] = out / "hypotheses.csv"
+    hyp.to_csv(files["hypotheses"], index=False)
+    files["trials_raw"] = out / "simulated_trials.csv"
+    pd.DataFrame(rows).to_csv(files["trials_raw"], index=False)
+    return EvaluationResult(rows=rows, hypotheses=hyp, files=files)
+
+
+def summary_table(hyp: pd.DataFrame) -> str:
+    """A plain-text table of the hypotheses' verdicts, one line per cell."""
+    lines = [f"{'hyp':4s} {'device':9s} {'scen':4s} {'metric':19s} {'NA':>8s} {'SA':>8s} {'IAGF-SA':>8s} "
+             f"{'p(ANOVA)':>9s} {'p vs NA':>8s} {'p vs SA':>8s}  supported"]
+    for _, r in hyp.iterrows():
+        lines.append(
+            f"{r['hypothesis']:4s} {r['device']:9s} {r['scenario']:4s} {r['metric']:19s} "
+            f"{r['mean_NA']:8.3f} {r['mean_SA']:8.3f} {r['mean_IAGF-SA']:8.3f} "
+            f"{r['p_anova']:9.3g} {r['p_vs_NA']:8.3g} {r['p_vs_SA']:8.3g}  {'yes' if r['supported'] else 'no'}"
+        )
+    for h in ("H1", "H2"):
+        sub = hyp[hyp["hypothesis"] == h]
+        lines.append(f"{h}: supported in {int(sub['supported'].sum())} of {len(sub)} cells")
+    return "\n".join(lines)
