@@ -10,6 +10,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
+from app.cli_headless import add_evaluate, add_smoke
 from iagf.errors import IAGFError
 
 Handler = Callable[[argparse.Namespace], int]
@@ -72,20 +73,11 @@ def _run_analyze(args: argparse.Namespace) -> int:
         store.close()
 
 
-def _headless(name: str) -> Callable[[argparse._SubParsersAction], None]:
-    def register(sub: argparse._SubParsersAction) -> None:
-        from app import cli_headless
-
-        getattr(cli_headless, name)(sub)
-
-    return register
-
-
 REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_demo,
     _add_analyze,
-    _headless("add_smoke"),
-    _headless("add_evaluate"),
+    add_smoke,
+    add_evaluate,
 ]
 
 
