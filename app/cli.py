@@ -10,6 +10,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
+from app.serve import add_serve
 from iagf.errors import IAGFError
 
 Handler = Callable[[argparse.Namespace], int]
@@ -38,7 +39,7 @@ def _run_field(args: argparse.Namespace) -> int:
     return 0
 
 
-REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [_add_demo]
+REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [_add_demo, add_serve]
 
 
 def build_parser() -> argparse.ArgumentParser:

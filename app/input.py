@@ -1,0 +1,256 @@
+"""Operator input from the browser: message validation, the input lease and the rate cap.
+
+The browser's injected script (``web_assets/iagf_input.js``) reads a gamepad, a SpaceMouse or the
+keyboard and sends JSON messages over ``/ws/input``. Nothing it sends is trusted:
+
+* :func:`parse_input_message` validates every message (size, JSON, types, finite numbers, the
+  device deflection ``|v| ≤ 1``) and raises :class:`InputRejected` naming what was wrong.
+* :class:`InputLease` turns accepted deflections into the command the control loop uses. The
+  command is a *lease*: it is only valid for ``lease_s`` (150 ms, the stale-input stop of teleop
+  servo stacks) after the last fresh message; a hidden tab or a disconnect revokes it at once.
+  An expired or revoked lease commands zero deflection, so the arm holds.
+* :class:`RateCap` is a token bucket per connection; messages over the cap are dropped.
+
+Deflection ``u`` is dimensionless in the unit disc; the session scales it by ``max_speed`` [m/s]
+to the paper's human command velocity ``v_h``. Times here are seconds of a monotonic server
+clock passed in by the caller (this module reads no clock itself).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+#: Largest accepted input message [bytes]; a gamepad message is ~150 bytes.
+MAX_MESSAGE_BYTES = 4096
+#: Input lease [s]: no fresh input for this long and the command decays to zero.
+LEASE_S = 0.150
+#: Accepted input rate per connection [messages/s] (sustained) and burst [messages].
+RATE_PER_S = 250.0
+RATE_BURST = 50.0
+#: Largest accepted sequence number (JavaScript's Number.MAX_SAFE_INTEGER).
+MAX_SEQ = 2**53 - 1
+
+
+class InputRejected(ValueError):
+    """An input message was refused; the message says why. Nothing was changed."""
+
+
+class Device(Enum):
+    """The input device a message came from."""
+
+    GAMEPAD = "gamepad"
+    SPACEMOUSE = "spacemouse"
+    KEYBOARD = "keyboard"
+
+
+@dataclass(frozen=True)
+class DeviceInput:
+    """One device reading: deflection ``u`` in the plane (|u| ≤ 1), grasp button, enable."""
+
+    seq: int
+    t_client: float  # client timestamp [ms], echoed back for latency
+    u: tuple[float, float]
+    grasp: bool
+    device: Device
+
+
+@dataclass(frozen=True)
+class Visibility:
+    """The page became hidden (revoke the lease) or visible again."""
+
+    seq: int
+    t_client: float
+    hidden: bool
+
+
+@dataclass(frozen=True)
+class Ping:
+    """A latency probe; the server answers with the echoed timestamp."""
+
+    seq: int
+    t_client: float
+
+
+InputMessage = DeviceInput | Visibility | Ping
+
+_TYPES = ("input", "visibility", "ping")
+_ALLOWED_KEYS = {
+    "input": {"type", "seq", "t", "v", "grasp", "device", "enable"},
+    "visibility": {"type", "seq", "t", "hidden"},
+    "ping": {"type", "seq", "t"},
+}
+
+
+def _finite(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputRejected(f"{name} must be a number, got {type(value).__name__}")
+    f = float(value)
+    if not math.isfinite(f):
+        raise InputRejected(f"{name} must be finite, got {value!r}")
+    return f
+
+
+def _bool(name: str, value: object) -> bool:
+    if not isinstance(value, bool):
+        raise InputRejected(f"{name} must be true or false, got {type(value).__name__}")
+    return value
+
+
+def parse_input_message(raw: str | bytes) -> InputMessage:
+    """Validate one websocket message and return it typed; raise :class:`InputRejected`.
+
+    Format (JSON object): ``{"type": "input", "seq": int ≥ 0, "t": client time [ms],
+    "v": [u_x, u_y] with u_x² + u_y² ≤ 1, "grasp": bool, "device": "gamepad" | "spacemouse" |
+    "keyboard", "enable"?: bool}``; ``{"type": "visibility", "seq", "t", "hidden": bool}``;
+    ``{"type": "ping", "seq", "t"}``. An input with ``enable: false`` (dead-man released)
+    is read as zero deflection and no grasp.
+    """
+    size = len(raw.encode() if isinstance(raw, str) else raw)
+    if size > MAX_MESSAGE_BYTES:
+        raise InputRejected(f"message of {size} bytes exceeds the {MAX_MESSAGE_BYTES}-byte cap")
+    try:
+        obj = json.loads(raw)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputRejected(f"message is not valid JSON: {exc}") from None
+    if not isinstance(obj, dict):
+        raise InputRejected(f"message must be a JSON object, got {type(obj).__name__}")
+    kind = obj.get("type")
+    if kind not in _TYPES:
+        raise InputRejected(f"type must be one of {list(_TYPES)}, got {kind!r}")
+    unknown = set(obj) - _ALLOWED_KEYS[kind]
+    if unknown:
+        raise InputRejected(f"unknown field(s) {sorted(unknown)} in a {kind!r} message")
+    seq = obj.get("seq")
+    if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq <= MAX_SEQ:
+        raise InputRejected(f"seq must be an integer in [0, 2^53), got {seq!r}")
+    if "t" not in obj:
+        raise InputRejected("t (client timestamp [ms]) is missing")
+    t = _finite("t", obj["t"])
+    if kind == "ping":
+        return Ping(seq=seq, t_client=t)
+    if kind == "visibility":
+        if "hidden" not in obj:
+            raise InputRejected("hidden is missing in a 'visibility' message")
+        return Visibility(seq=seq, t_client=t, hidden=_bool("hidden", obj["hidden"]))
+    v = obj.get("v")
+    if not isinstance(v, list) or len(v) != 2:
+        raise InputRejected(f"v must be a list of two numbers, got {v!r}")
+    ux, uy = _finite("v[0]", v[0]), _finite("v[1]", v[1])
+    norm = math.hypot(ux, uy)
+    if norm > 1.0 + 1e-6:
+        raise InputRejected(f"|v| must be <= 1 (a device deflection), got {norm:.4g}")
+    if norm > 1.0:
+        ux, uy = ux / norm, uy / norm
+    grasp = _bool("grasp", obj.get("grasp", False))
+    try:
+        device = Device(obj.get("device"))
+    except ValueError:
+        raise InputRejected(
+            f"device must be one of {[d.value for d in Device]}, got {obj.get('device')!r}"
+        ) from None
+    if "enable" in obj and not _bool("enable", obj["enable"]):
+        ux, uy, grasp = 0.0, 0.0, False
+    return DeviceInput(seq=seq, t_client=t, u=(ux, uy), grasp=grasp, device=device)
+
+
+@dataclass(frozen=True)
+class LeasedCommand:
+    """What the control loop executes now: deflection ``u`` and grasp, and why."""
+
+    u: tuple[float, float]
+    grasp: bool
+    live: bool  # False: expired, hidden or disconnected -> u = 0
+    reason: str  # "live", "no input yet", "stale", "hidden", "disconnected"
+    seq: int  # sequence number of the last accepted input (-1: none)
+    t_client: float  # its client timestamp [ms] (for the latency echo)
+    expired_at: float | None  # server time [s] at which the lease lapsed, if it did
+
+
+class InputLease:
+    """The operator command as a lease of ``lease_s`` seconds (not thread-safe; lock outside).
+
+    ``grant`` records a fresh device reading at server time ``now`` [s]; ``command(now)``
+    returns it while ``now − t_last ≤ lease_s`` and the page is visible, else zero deflection
+    and no grasp. Out-of-order messages (``seq`` not above the last accepted) are ignored.
+    """
+
+    def __init__(self, *, lease_s: float = LEASE_S) -> None:
+        if not (math.isfinite(lease_s) and lease_s > 0):
+            raise ValueError(f"lease_s must be a positive number of seconds, got {lease_s!r}")
+        self.lease_s = lease_s
+        self._u: tuple[float, float] = (0.0, 0.0)
+        self._grasp = False
+        self._t_last: float | None = None
+        self._seq = -1
+        self._t_client = 0.0
+        self._hidden = False
+        self._connected = True
+        self._revoked_at: float | None = None
+
+    def grant(self, msg: DeviceInput, now: float) -> bool:
+        """Accept a fresh reading; False (and no change) when it is older than the last one."""
+        if msg.seq <= self._seq:
+            return False
+        self._u, self._grasp, self._t_last = msg.u, msg.grasp, now
+        self._seq, self._t_client = msg.seq, msg.t_client
+        self._revoked_at = None
+        return True
+
+    def set_hidden(self, hidden: bool, now: float) -> None:
+        """The page was hidden (revokes the lease at once) or shown again."""
+        self._hidden = hidden
+        if hidden:
+            self._revoked_at = now
+
+    def disconnect(self, now: float) -> None:
+        """The input connection closed: revoke until a new connection grants again."""
+        self._connected = False
+        self._revoked_at = now
+
+    def connect(self) -> None:
+        """A new input connection attached; it must still send fresh input to move."""
+        self._connected = True
+        self._t_last = None
+
+    def command(self, now: float) -> LeasedCommand:
+        """The command valid at server time ``now`` [s]."""
+        zero = (0.0, 0.0)
+        if not self._connected:
+            return LeasedCommand(zero, False, False, "disconnected", self._seq, self._t_client,
+                                 self._revoked_at)
+        if self._hidden:
+            return LeasedCommand(zero, False, False, "hidden", self._seq, self._t_client,
+                                 self._revoked_at)
+        if self._t_last is None:
+            return LeasedCommand(zero, False, False, "no input yet", self._seq, self._t_client,
+                                 None)
+        if now - self._t_last > self.lease_s:
+            return LeasedCommand(zero, False, False, "stale", self._seq, self._t_client,
+                                 self._t_last + self.lease_s)
+        return LeasedCommand(self._u, self._grasp, True, "live", self._seq, self._t_client, None)
+
+
+class RateCap:
+    """Token bucket: ``allow(now)`` is False once more than ``burst`` messages arrive faster
+    than ``rate`` per second [1/s]. Dropped messages change nothing."""
+
+    def __init__(self, *, rate: float = RATE_PER_S, burst: float = RATE_BURST) -> None:
+        if rate <= 0 or burst < 1:
+            raise ValueError(f"RateCap needs rate > 0 and burst >= 1, got {rate!r}, {burst!r}")
+        self.rate, self.burst = rate, burst
+        self._tokens = burst
+        self._t: float | None = None
+        self.dropped = 0
+
+    def allow(self, now: float) -> bool:
+        if self._t is not None:
+            self._tokens = min(self.burst, self._tokens + (now - self._t) * self.rate)
+        self._t = now
+        if self._tokens >= 1.0:
+            self._tokens -= 1.0
+            return True
+        self.dropped += 1
+        return False

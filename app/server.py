@@ -1,0 +1,298 @@
+"""The FastAPI app: one port for the user.
+
+Routes:
+    GET  /                 the free-play page (viser's client + our injected input script)
+    GET  /session/{tab}    the same page (the script moves every page to its own tab path)
+    GET  /static/{name}    our input script and stylesheet (web_assets/)
+    GET  /healthz          liveness: {"status": "ok", "sessions": n}
+    GET  /api/sessions     live sessions (state, loop timing, lease) and recently ended ones
+    GET  /api/sessions/{id}
+    WS   /session/{tab}    the tab's viser websocket, proxied to the internal viser server
+    WS   /ws/input?tab=…   the tab's operator input (JSON, see :mod:`app.input`)
+
+Both websockets check ``Origin``: a browser page may connect only from this server's own origin
+(or one listed in ``allowed_origins``); clients that send no Origin (not a browser) pass.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import re
+import threading
+import time
+from collections.abc import AsyncIterator
+from dataclasses import dataclass, field
+from typing import Any
+from urllib.parse import urlsplit
+
+from fastapi import FastAPI, HTTPException, Query, WebSocket
+from fastapi.responses import HTMLResponse, JSONResponse, Response
+from starlette.websockets import WebSocketDisconnect, WebSocketState
+
+from app.engine import EngineFactory
+from app.input import MAX_MESSAGE_BYTES, InputRejected, RateCap, parse_input_message
+from app.page import STATIC_FILES, WEB_ASSETS, render_page
+from app.sessions import SessionRegistry, SessionSettings, ViewFactory
+from app.viewer import ViserHost
+
+log = logging.getLogger("iagf.app.server")
+
+#: What a tab id looks like (the page makes 22 url-safe base64 characters).
+TAB_RE = re.compile(r"^[A-Za-z0-9_-]{16,64}$")
+#: How long an input websocket waits for its tab's session to appear [s].
+SESSION_WAIT_S = 10.0
+METHODS = ("NA", "SA", "IAGF-SA")
+
+
+@dataclass(frozen=True)
+class ServerSettings:
+    """Options of :func:`create_app` (keyword-only, frozen)."""
+
+    allowed_origins: tuple[str, ...] = ()
+    session: SessionSettings = field(default_factory=SessionSettings)
+    default_method: str = "IAGF-SA"
+    max_sessions: int = 16
+
+    def __post_init__(self) -> None:
+        if self.default_method not in METHODS:
+            raise ValueError(f"default_method must be one of {METHODS}, got {self.default_method!r}")
+        for o in self.allowed_origins:
+            parts = urlsplit(o)
+            if parts.scheme not in ("http", "https") or not parts.netloc or parts.path not in ("", "/"):
+                raise ValueError(f"allowed origin must look like http(s)://host[:port], got {o!r}")
+
+
+def short(tab: str) -> str:
+    """A tab id as it may appear in logs (a prefix: the id is the tab's input capability)."""
+    return tab[:6] + "…"
+
+
+def origin_allowed(headers: Any, allowed: tuple[str, ...]) -> bool:
+    """True when the websocket's Origin is this server's own origin or an allowed one."""
+    origin = headers.get("origin")
+    if origin is None:
+        return True  # not a browser; a browser always sends Origin on websockets
+    origin = origin.rstrip("/").lower()
+    if origin in (o.rstrip("/").lower() for o in allowed):
+        return True
+    host = (headers.get("host") or "").lower()
+    parts = urlsplit(origin)
+    return bool(host) and parts.scheme in ("http", "https") and parts.netloc == host
+
+
+class App:
+    """The server's state: the viser host and the session registry."""
+
+    def __init__(self, settings: ServerSettings, make_engine: EngineFactory,
+                 make_view: ViewFactory | None) -> None:
+        self.settings = settings
+        self.registry = SessionRegistry(
+            make_engine=make_engine, make_view=make_view, settings=settings.session,
+            default_method=settings.default_method, max_sessions=settings.max_sessions)
+        self.host = ViserHost(on_claimed=self._claimed, on_released=self._released)
+        self.started_at = time.time()
+
+    # viser threads call these; they must not block viser's event loop.
+    def _claimed(self, tab: str, client: Any) -> None:
+        threading.Thread(target=self.registry.start, args=(tab, client), daemon=True).start()
+
+    def _released(self, tab: str, client: Any) -> None:
+        threading.Thread(target=self.registry.end, args=(tab, "disconnected"), daemon=True).start()
+
+    def close(self) -> None:
+        self.registry.close_all()
+        self.host.stop()
+
+
+def _default_engine() -> EngineFactory:
+    from app.trial_engine import make_trial_engine
+
+    return make_trial_engine
+
+
+def _default_view() -> ViewFactory:
+    from app.scene import SessionView
+
+    return SessionView
+
+
+def create_app(
+    settings: ServerSettings | None = None,
+    *,
+    make_engine: EngineFactory | None = None,
+    make_view: ViewFactory | None = None,
+    with_view: bool = True,
+) -> FastAPI:
+    """Build the app. ``make_engine(method)`` makes a session's simulation (default: the
+    trial pipeline); ``make_view(client, session)`` its scene (default: the Panda scene with
+    the field overlay and the researcher panel; ``with_view=False``: none, for API tests)."""
+    settings = settings or ServerSettings()
+    engine = make_engine or _default_engine()
+    view = make_view or (_default_view() if with_view else None)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(api: FastAPI) -> AsyncIterator[None]:
+        state = App(settings, engine, view)
+        api.state.iagf = state
+        try:
+            yield
+        finally:
+            await asyncio.to_thread(state.close)
+
+    api = FastAPI(title="IAGF-SA", version="0.1.0", lifespan=lifespan)
+
+    def state_of(request_app: FastAPI) -> App:
+        return request_app.state.iagf
+
+    page_html = render_page(title="IAGF-SA · free play", page="free-play")
+
+    @api.get("/", response_class=HTMLResponse, include_in_schema=False)
+    async def index() -> HTMLResponse:
+        return HTMLResponse(page_html, headers={"Cache-Control": "no-store"})
+
+    @api.get("/session/{tab}", response_class=HTMLResponse, include_in_schema=False)
+    async def session_page(tab: str) -> HTMLResponse:
+        return HTMLResponse(page_html, headers={"Cache-Control": "no-store"})
+
+    static_cache: dict[str, bytes] = {}
+
+    @api.get("/static/{name}", include_in_schema=False)
+    async def static(name: str) -> Response:
+        if name not in STATIC_FILES:
+            raise HTTPException(status_code=404, detail=f"no static file {name!r}")
+        if name not in static_cache:
+            static_cache[name] = (WEB_ASSETS / name).read_bytes()
+        return Response(static_cache[name], media_type=STATIC_FILES[name],
+                        headers={"Cache-Control": "no-cache"})
+
+    @api.get("/healthz")
+    async def healthz() -> dict[str, Any]:
+        st: App = api.state.iagf
+        return {"status": "ok", "sessions": len(st.registry.live()),
+                "uptime_s": round(time.time() - st.started_at, 3)}
+
+    @api.get("/api/sessions")
+    async def sessions() -> dict[str, Any]:
+        st: App = api.state.iagf
+        live = [s.status() for s in st.registry.live()]
+        return {"live": live, "ended": list(st.registry.ended)}
+
+    @api.get("/api/sessions/{tab}")
+    async def session_status(tab: str) -> dict[str, Any]:
+        st: App = api.state.iagf
+        s = st.registry.get(tab)
+        if s is not None:
+            return s.status()
+        ended = st.registry.find_ended(tab)
+        if ended is not None:
+            return ended
+        raise HTTPException(status_code=404, detail="no such session")
+
+    @api.websocket("/session/{tab}")
+    async def viser_ws(ws: WebSocket, tab: str) -> None:
+        st: App = api.state.iagf
+        if not origin_allowed(ws.headers, settings.allowed_origins):
+            log.warning("viser websocket refused: Origin %r not allowed", ws.headers.get("origin"))
+            await ws.close(code=1008, reason="origin not allowed")
+            return
+        if not TAB_RE.match(tab):
+            await ws.close(code=1008, reason="bad tab id")
+            return
+        wanted = st.host.subprotocol
+        offered = ws.scope.get("subprotocols") or []
+        if wanted not in offered:
+            log.warning("viser websocket refused: client offered %s, server is %s", offered, wanted)
+            await ws.close(code=1002, reason=f"viewer version mismatch: need {wanted}")
+            return
+        await ws.accept(subprotocol=wanted)
+        await st.host.proxy(ws, tab)
+
+    @api.websocket("/ws/input")
+    async def input_ws(ws: WebSocket, tab: str = Query("")) -> None:
+        st: App = api.state.iagf
+        if not origin_allowed(ws.headers, settings.allowed_origins):
+            log.warning("input websocket refused: Origin %r not allowed", ws.headers.get("origin"))
+            await ws.close(code=1008, reason="origin not allowed")
+            return
+        if not TAB_RE.match(tab):
+            await ws.close(code=1008, reason="tab must be 16-64 characters [A-Za-z0-9_-]")
+            return
+        await ws.accept()
+        session = await asyncio.to_thread(st.registry.wait_for, tab, SESSION_WAIT_S)
+        if session is None:
+            await ws.send_text(json.dumps({"type": "error", "fatal": True,
+                                           "error": "no session for this tab"}))
+            await ws.close(code=4404, reason="no session for this tab")
+            return
+        await _serve_input(ws, session)
+
+    return api
+
+
+async def _serve_input(ws: WebSocket, session: Any) -> None:
+    """Receive, validate and enqueue input; send the session's state back (latest wins)."""
+    loop = asyncio.get_running_loop()
+    outbox: asyncio.Queue[dict[str, Any]] = asyncio.Queue(maxsize=32)
+
+    def put(msg: dict[str, Any]) -> None:
+        if outbox.full():
+            with contextlib.suppress(asyncio.QueueEmpty):
+                outbox.get_nowait()  # drop the oldest: state messages supersede each other
+        outbox.put_nowait(msg)
+
+    def sink(msg: dict[str, Any]) -> None:
+        with contextlib.suppress(RuntimeError):  # loop closed during shutdown
+            loop.call_soon_threadsafe(put, msg)
+
+    async def sender() -> None:
+        while True:
+            msg = await outbox.get()
+            await ws.send_text(json.dumps(msg))
+            if msg.get("type") == "ended":
+                await ws.close(code=1000, reason="session ended")
+                return
+
+    rate = RateCap()
+    tab = session.tab
+    rejected = 0
+    last_log = 0.0
+    session.input_connected(sink)
+    send_task = asyncio.create_task(sender())
+    try:
+        await ws.send_text(json.dumps({"type": "hello", "session": tab, "method": session.method,
+                                       "lease_ms": session.settings.lease_s * 1e3,
+                                       "max_bytes": MAX_MESSAGE_BYTES}))
+        while True:
+            m = await ws.receive()
+            if m["type"] == "websocket.disconnect":
+                break
+            raw = m.get("text")
+            if raw is None:
+                raw = m.get("bytes") or b""
+            now = time.perf_counter()
+            try:
+                if not rate.allow(now):
+                    raise InputRejected(f"rate cap exceeded ({rate.rate:.0f} messages/s)")
+                msg = parse_input_message(raw)
+            except InputRejected as exc:
+                rejected += 1
+                if now - last_log > 1.0:
+                    log.warning("session %s: input rejected (%d so far): %s", short(tab),
+                                rejected, exc)
+                    last_log = now
+                put({"type": "error", "error": str(exc), "rejected": rejected})
+                continue
+            session.submit(msg, now)
+    except WebSocketDisconnect:
+        pass
+    finally:
+        session.input_disconnected(sink)
+        send_task.cancel()
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await send_task
+        if ws.application_state != WebSocketState.DISCONNECTED:
+            with contextlib.suppress(RuntimeError):
+                await ws.close()

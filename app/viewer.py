@@ -1,0 +1,151 @@
+"""The viser server behind our one port, and the websocket proxy in front of it.
+
+viser is not an ASGI app: it runs its own HTTP + websocket server. We start it on an internal
+loopback port (port 0: the OS picks a free one; always read ``server.get_port()``) and proxy
+each browser tab's viser websocket through our FastAPI route, forwarding the
+``viser-v<version>`` subprotocol. The user only ever sees our port.
+
+Which viser client belongs to which tab: the proxy opens upstream connections one at a time
+under a lock and waits for viser's ``on_client_connect`` to report the new client before the
+next one may connect, so each upstream connection is claimed by exactly the tab that opened it.
+A client that connects to the internal port directly (not through the proxy) gets no session.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import logging
+import threading
+from collections.abc import Callable
+
+import viser
+import websockets
+from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
+
+log = logging.getLogger("iagf.app.viewer")
+
+#: Largest message accepted from a browser for viser [bytes] (camera, GUI updates are small).
+MAX_VISER_MESSAGE_BYTES = 1 << 20
+#: How long the proxy waits for viser to report a proxied connection [s].
+CLAIM_TIMEOUT_S = 10.0
+
+OnClient = Callable[[str, viser.ClientHandle], None]
+
+
+class ViserHost:
+    """Owns the internal :class:`viser.ViserServer` and maps its clients to tab ids.
+
+    ``on_claimed(tab, client)`` runs (in a viser thread) when a proxied connection is known;
+    ``on_released(tab, client)`` when that client disconnects. Both must return quickly.
+    """
+
+    def __init__(self, *, on_claimed: OnClient, on_released: OnClient) -> None:
+        self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        self.server.gui.configure_theme(
+            titlebar_content=None,
+            control_width="large",
+            dark_mode=False,
+            show_logo=False,
+            show_share_button=False,
+            brand_color=(33, 78, 140),
+        )
+        self._on_claimed = on_claimed
+        self._on_released = on_released
+        self._lock = threading.Lock()
+        self._pending: tuple[str, concurrent.futures.Future[int]] | None = None
+        self._tab_of_client: dict[int, str] = {}
+        self._connect_lock = asyncio.Lock()
+        self.server.on_client_connect(self._client_connected)
+        self.server.on_client_disconnect(self._client_disconnected)
+
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    @property
+    def subprotocol(self) -> str:
+        return f"viser-v{viser.__version__}"
+
+    def _client_connected(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            pending, self._pending = self._pending, None
+        if pending is None or pending[1].done():
+            log.warning("viser client %d connected without the proxy; no session", client.client_id)
+            return
+        tab, fut = pending
+        with self._lock:
+            self._tab_of_client[client.client_id] = tab
+        fut.set_result(client.client_id)
+        self._on_claimed(tab, client)
+
+    def _client_disconnected(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            tab = self._tab_of_client.pop(client.client_id, None)
+        if tab is not None:
+            self._on_released(tab, client)
+
+    async def proxy(self, browser: WebSocket, tab: str) -> None:
+        """Relay one accepted browser websocket to viser until either side closes."""
+        async with self._connect_lock:
+            fut: concurrent.futures.Future[int] = concurrent.futures.Future()
+            with self._lock:
+                self._pending = (tab, fut)
+            try:
+                upstream = await websockets.connect(
+                    f"ws://127.0.0.1:{self.port}",
+                    subprotocols=[websockets.Subprotocol(self.subprotocol)],
+                    max_size=None,
+                    compression=None,
+                    open_timeout=CLAIM_TIMEOUT_S,
+                )
+                await asyncio.wait_for(asyncio.wrap_future(fut), CLAIM_TIMEOUT_S)
+            except (OSError, TimeoutError, websockets.WebSocketException) as exc:
+                log.error("tab %s: could not reach viser: %s", tab, exc)
+                with self._lock:
+                    self._pending = None
+                await browser.close(code=1011, reason="viewer unavailable")
+                return
+
+        async def browser_to_viser() -> None:
+            while True:
+                msg = await browser.receive()
+                if msg["type"] == "websocket.disconnect":
+                    return
+                data = msg.get("bytes")
+                if data is None:
+                    data = msg.get("text") or ""
+                if len(data) > MAX_VISER_MESSAGE_BYTES:
+                    log.warning("tab %s: dropped a %d-byte viser message (cap %d)", tab,
+                                len(data), MAX_VISER_MESSAGE_BYTES)
+                    continue
+                await upstream.send(data)
+
+        async def viser_to_browser() -> None:
+            async for data in upstream:
+                if isinstance(data, bytes):
+                    await browser.send_bytes(data)
+                else:
+                    await browser.send_text(data)
+
+        tasks = [asyncio.create_task(browser_to_viser()), asyncio.create_task(viser_to_browser())]
+        try:
+            await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for t in tasks:
+                t.cancel()
+            results = await asyncio.gather(*tasks, return_exceptions=True)
+            for r in results:
+                if isinstance(r, Exception) and not isinstance(
+                    r, (WebSocketDisconnect, websockets.ConnectionClosed, asyncio.CancelledError)
+                ):
+                    log.warning("tab %s: proxy ended with %r", tab, r)
+            await upstream.close()
+            if browser.application_state != WebSocketState.DISCONNECTED:
+                try:
+                    await browser.close()
+                except RuntimeError:
+                    pass
+
+    def stop(self) -> None:
+        self.server.stop()
