@@ -119,7 +119,13 @@ class Snapshot:
 
 
 class Engine(Protocol):
-    """The simulation one session drives (owned by its loop thread)."""
+    """The simulation one session drives (owned by its loop thread).
+
+    ``model`` is its compiled MuJoCo model, read (never written) by the scene to draw the desk
+    and the items.
+    """
+
+    model: Any
 
     def command(self, v_h: NDArray[np.float64], grasp: bool) -> None:
         """The human command for the next ticks: v_h [m/s] in the plane, grasp button."""

@@ -36,7 +36,7 @@ from app.engine import EngineFactory
 from app.input import MAX_MESSAGE_BYTES, InputRejected, RateCap, parse_input_message
 from app.page import STATIC_FILES, WEB_ASSETS, render_page
 from app.sessions import SessionRegistry, SessionSettings, ViewFactory
-from app.viewer import ViserHost
+from app.viewer import ViserHost, short
 
 log = logging.getLogger("iagf.app.server")
 
@@ -63,11 +63,6 @@ class ServerSettings:
             parts = urlsplit(o)
             if parts.scheme not in ("http", "https") or not parts.netloc or parts.path not in ("", "/"):
                 raise ValueError(f"allowed origin must look like http(s)://host[:port], got {o!r}")
-
-
-def short(tab: str) -> str:
-    """A tab id as it may appear in logs (a prefix: the id is the tab's input capability)."""
-    return tab[:6] + "…"
 
 
 def origin_allowed(headers: Any, allowed: tuple[str, ...]) -> bool:

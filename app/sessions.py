@@ -195,6 +195,10 @@ class Session:
     def method(self) -> str:
         return self._method
 
+    def engine_model(self) -> Any:
+        """The current engine's MuJoCo model (read-only; for drawing the static scene)."""
+        return self._engine.model
+
     # ------------------------------------------------------------------ reads (any thread)
     def snapshot(self) -> Snapshot | None:
         with self._lock:
@@ -203,6 +207,14 @@ class Session:
     def lease_events(self) -> list[LeaseEvent]:
         with self._lock:
             return list(self._shared.lease_events)
+
+    def status_light(self) -> dict[str, Any]:
+        """Loop timing and publish rate only (cheap; for the panel)."""
+        st = self._clock.stats()
+        pub = list(self.publish_times)
+        rate = (len(pub) - 1) / (pub[-1] - pub[0]) if len(pub) > 2 and pub[-1] > pub[0] else 0.0
+        return {"ticks": st.ticks, "missed": st.missed, "jitter_p50": st.jitter_p50,
+                "jitter_p99": st.jitter_p99, "publish_hz": rate}
 
     def status(self) -> dict[str, Any]:
         """A JSON-able summary for the API (positions in [m], times in [s])."""

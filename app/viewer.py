@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import contextlib
 import logging
 import threading
 from collections.abc import Callable
@@ -24,6 +25,11 @@ import websockets
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
 log = logging.getLogger("iagf.app.viewer")
+
+
+def short(tab: str) -> str:
+    """A tab id as it may appear in logs (a prefix: the id is the tab's input capability)."""
+    return tab[:6] + "…"
 
 #: Largest message accepted from a browser for viser [bytes] (camera, GUI updates are small).
 MAX_VISER_MESSAGE_BYTES = 1 << 20
@@ -44,7 +50,7 @@ class ViserHost:
         self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         self.server.gui.configure_theme(
             titlebar_content=None,
-            control_width="large",
+            control_width="medium",
             dark_mode=False,
             show_logo=False,
             show_share_button=False,
@@ -71,7 +77,8 @@ class ViserHost:
         with self._lock:
             pending, self._pending = self._pending, None
         if pending is None or pending[1].done():
-            log.warning("viser client %d connected without the proxy; no session", client.client_id)
+            log.warning("viser client %d connected without the proxy; no session",
+                        client.client_id)
             return
         tab, fut = pending
         with self._lock:
@@ -86,26 +93,48 @@ class ViserHost:
             self._on_released(tab, client)
 
     async def proxy(self, browser: WebSocket, tab: str) -> None:
-        """Relay one accepted browser websocket to viser until either side closes."""
-        async with self._connect_lock:
-            fut: concurrent.futures.Future[int] = concurrent.futures.Future()
+        """Relay one accepted browser websocket to viser until either side closes.
+
+        Relaying starts at once (viser only reports a client after its first messages); the
+        connect lock is held until viser has reported this client, so the next tab's upstream
+        connection cannot be mistaken for this one.
+        """
+        await self._connect_lock.acquire()
+        locked = True
+        fut: concurrent.futures.Future[int] = concurrent.futures.Future()
+        with self._lock:
+            self._pending = (tab, fut)
+        try:
+            upstream = await websockets.connect(
+                f"ws://127.0.0.1:{self.port}",
+                subprotocols=[websockets.Subprotocol(self.subprotocol)],
+                max_size=None,
+                compression=None,
+                open_timeout=CLAIM_TIMEOUT_S,
+            )
+        except (OSError, TimeoutError, websockets.WebSocketException) as exc:
+            log.error("tab %s: could not reach viser: %r", short(tab), exc)
             with self._lock:
-                self._pending = (tab, fut)
-            try:
-                upstream = await websockets.connect(
-                    f"ws://127.0.0.1:{self.port}",
-                    subprotocols=[websockets.Subprotocol(self.subprotocol)],
-                    max_size=None,
-                    compression=None,
-                    open_timeout=CLAIM_TIMEOUT_S,
-                )
-                await asyncio.wait_for(asyncio.wrap_future(fut), CLAIM_TIMEOUT_S)
-            except (OSError, TimeoutError, websockets.WebSocketException) as exc:
-                log.error("tab %s: could not reach viser: %s", tab, exc)
-                with self._lock:
-                    self._pending = None
+                self._pending = None
+            self._connect_lock.release()
+            with contextlib.suppress(RuntimeError, WebSocketDisconnect):
                 await browser.close(code=1011, reason="viewer unavailable")
-                return
+            return
+
+        async def claimed() -> None:
+            nonlocal locked
+            try:
+                await asyncio.wait_for(asyncio.wrap_future(fut), CLAIM_TIMEOUT_S)
+            except TimeoutError:
+                log.error("tab %s: viser did not report the connection in %.0f s",
+                          short(tab), CLAIM_TIMEOUT_S)
+                with self._lock:
+                    if self._pending is not None and self._pending[1] is fut:
+                        self._pending = None
+            finally:
+                if locked:
+                    locked = False
+                    self._connect_lock.release()
 
         async def browser_to_viser() -> None:
             while True:
@@ -116,7 +145,7 @@ class ViserHost:
                 if data is None:
                     data = msg.get("text") or ""
                 if len(data) > MAX_VISER_MESSAGE_BYTES:
-                    log.warning("tab %s: dropped a %d-byte viser message (cap %d)", tab,
+                    log.warning("tab %s: dropped a %d-byte viser message (cap %d)", short(tab),
                                 len(data), MAX_VISER_MESSAGE_BYTES)
                     continue
                 await upstream.send(data)
@@ -128,6 +157,7 @@ class ViserHost:
                 else:
                     await browser.send_text(data)
 
+        claim = asyncio.create_task(claimed())
         tasks = [asyncio.create_task(browser_to_viser()), asyncio.create_task(viser_to_browser())]
         try:
             await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
@@ -139,13 +169,17 @@ class ViserHost:
                 if isinstance(r, Exception) and not isinstance(
                     r, (WebSocketDisconnect, websockets.ConnectionClosed, asyncio.CancelledError)
                 ):
-                    log.warning("tab %s: proxy ended with %r", tab, r)
+                    log.warning("tab %s: proxy ended with %r", short(tab), r)
+            claim.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await claim
+            if locked:
+                locked = False
+                self._connect_lock.release()
             await upstream.close()
             if browser.application_state != WebSocketState.DISCONNECTED:
-                try:
+                with contextlib.suppress(RuntimeError, WebSocketDisconnect):
                     await browser.close()
-                except RuntimeError:
-                    pass
 
     def stop(self) -> None:
         self.server.stop()

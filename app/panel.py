@@ -1,0 +1,170 @@
+"""The researcher panel of one tab (viser GUI): method, overlay toggles, live inference plots.
+
+* Method: NA / SA / IAGF-SA (paper, Sec. "User Study": NA executes the raw input, SA the
+  blended action, IAGF-SA the blended action plus the guidance force f_c). Switching restarts
+  the free-play trial with the new method; so does *Restart*.
+* Field overlay: IntGF, SinGF, the fused field and the direction arrows, each toggleable.
+* Live plots (10 s window, 10 Hz): the posterior P(g) per goal; the confidence C against C_th
+  and the arbitration β; the manipulability m(q) against m_th and m_crit.
+* Status: the input lease, the latest command, and the control loop's timing.
+
+GUI callbacks run on viser's threads: they only enqueue requests to the session (or flip the
+view's overlay flags), never touch the simulation.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from app.engine import Snapshot
+from app.scene import COLOR_ACTIVE, COLOR_HUMAN, COLOR_PASSIVE, COLOR_ROBOT, OverlayFlags
+from iagf.config import IAGFConfig
+
+METHODS = ("NA", "SA", "IAGF-SA")
+METHOD_HELP = {
+    "NA": "No assistance: the raw human command drives the impedance controller.",
+    "SA": "Shared autonomy: the blended action a_SA = (1−β)·a_h + β·a_r; f_c = 0.",
+    "IAGF-SA": "Blended action plus the guidance force f_c of the fused field (Eq. 1).",
+}
+WINDOW_S = 10.0
+GOAL_COLORS = ("#d97706", "#2563eb", "#dc2626")
+
+
+def _hex(rgb: tuple[int, int, int]) -> str:
+    return "#{:02x}{:02x}{:02x}".format(*rgb)
+
+
+LEGEND_MD = f"""
+<span style="color:{_hex(COLOR_PASSIVE)}">■</span> damping field (passive) &nbsp;
+<span style="color:{_hex(COLOR_ACTIVE)}">■</span> stiffness field (active)<br>
+thick solid = fused &nbsp;·&nbsp; dashed = IntGF &nbsp;·&nbsp; dotted = SinGF<br>
+<span style="color:{_hex(COLOR_HUMAN)}">➜</span> human v_h (length d_h) &nbsp;
+<span style="color:{_hex(COLOR_ROBOT)}">➜</span> robot v_r
+"""
+
+
+class ResearcherPanel:
+    """GUI of one client; ``update`` is called by the session's publisher thread."""
+
+    def __init__(self, client: Any, session: Any, flags: OverlayFlags,
+                 config: IAGFConfig = IAGFConfig()) -> None:
+        self.client = client
+        self.session = session
+        self.flags = flags
+        self.config = config
+        n = int(WINDOW_S * 10) + 1
+        self._t: deque[float] = deque(maxlen=n)
+        self._p: list[deque[float]] = []
+        self._C: deque[float] = deque(maxlen=n)
+        self._beta: deque[float] = deque(maxlen=n)
+        self._m: deque[float] = deque(maxlen=n)
+        self._n = n
+
+    def build(self, snap: Snapshot) -> None:
+        gui = self.client.gui
+        cfg = self.config
+        gui.add_markdown("**IAGF-SA** · free play — steer the end-effector to an item and grasp it.")
+        with gui.add_folder("Method"):
+            self.method = gui.add_dropdown("Method", METHODS, initial_value=self.session.method,
+                                           hint="Switching restarts the free-play trial.")
+            self.method_help = gui.add_markdown(METHOD_HELP[self.session.method])
+            restart = gui.add_button("Restart trial", hint="Back to the start pose.")
+
+        @self.method.on_update
+        def _(_: Any) -> None:
+            value = self.method.value
+            if value in METHODS and value != self.session.method:
+                self.session.request_method(value)
+            self.method_help.content = METHOD_HELP.get(value, "")
+
+        @restart.on_click
+        def _(_: Any) -> None:
+            self.session.request_reset()
+
+        with gui.add_folder("Field overlay"):
+            toggles = {
+                "fused": gui.add_checkbox("Fused field", initial_value=self.flags.fused),
+                "IntGF": gui.add_checkbox("IntGF (intent)", initial_value=self.flags.IntGF),
+                "SinGF": gui.add_checkbox("SinGF (singularity)", initial_value=self.flags.SinGF),
+                "arrows": gui.add_checkbox("Direction arrows", initial_value=self.flags.arrows),
+            }
+            gui.add_markdown(LEGEND_MD)
+        for key, box in toggles.items():
+            def bind(key: str = key, box: Any = box) -> None:
+                @box.on_update
+                def _(_: Any) -> None:
+                    setattr(self.flags, key, bool(box.value))
+            bind()
+        self.toggles = toggles
+
+        goals = snap.goals
+        self._p = [deque(maxlen=self._n) for _ in goals]
+        empty = np.zeros(0)
+        with gui.add_folder("Goal inference"):
+            self.summary = gui.add_markdown(self._summary(snap))
+            self.plot_p = gui.add_uplot(
+                (empty,) * (1 + len(goals)),
+                ({"label": "t [s]"},) + tuple(
+                    {"label": f"P({g})", "stroke": GOAL_COLORS[i % 3], "width": 2, "points": {"show": False}}
+                    for i, g in enumerate(goals)),
+                title="posterior P(g)", aspect=2.2,
+                scales={"x": {"time": False}, "y": {"auto": False, "range": [0, 1]}},
+            )
+            self.plot_cb = gui.add_uplot(
+                (empty,) * 4,
+                ({"label": "t [s]"}, {"label": "C", "stroke": "#7c3aed", "width": 2, "points": {"show": False}},
+                 {"label": "C_th", "stroke": "#7c3aed", "width": 1, "dash": [4, 4], "points": {"show": False}},
+                 {"label": "β", "stroke": "#0f766e", "width": 2, "points": {"show": False}}),
+                title="confidence C and arbitration β", aspect=2.2,
+                scales={"x": {"time": False}, "y": {"auto": False, "range": [0, 1]}},
+            )
+        with gui.add_folder("Manipulability"):
+            self.plot_m = gui.add_uplot(
+                (empty,) * 4,
+                ({"label": "t [s]"}, {"label": "m(q)", "stroke": "#1f2937", "width": 2, "points": {"show": False}},
+                 {"label": f"m_th={cfg.m_th:g}", "stroke": "#d97706", "width": 1, "dash": [4, 4], "points": {"show": False}},
+                 {"label": f"m_crit={cfg.m_crit:g}", "stroke": "#dc2626", "width": 1,
+                  "dash": [2, 3], "points": {"show": False}}),
+                title="m(q) vs m_th, m_crit", aspect=2.2,
+                scales={"x": {"time": False}, "y": {"auto": False, "range": [0, 0.12]}},
+            )
+        with gui.add_folder("Status", expand_by_default=False):
+            self.status = gui.add_markdown("")
+
+    def _summary(self, snap: Snapshot) -> str:
+        g = "—" if snap.g_star is None else snap.goals[snap.g_star]
+        fused = snap.fields.get("fused")
+        mode = "—" if fused is None else ("damping" if fused.mode.value == "passive" else "stiffness")
+        applied = "applied" if snap.method == "IAGF-SA" else "not applied (f_c = 0)"
+        return (f"g* = **{g}** · C = {snap.C:.2f} · β = {snap.beta:.2f} · m = {snap.m:.3f}<br>"
+                f"field: {mode}, {applied} · |f_c| = {float(np.hypot(*snap.f_c)):.2f} N")
+
+    def update(self, snap: Snapshot, *, plots: bool) -> None:
+        if not plots:
+            return
+        cfg = self.config
+        self._t.append(snap.t)
+        for i, d in enumerate(self._p):
+            d.append(float(snap.posterior[i]))
+        self._C.append(snap.C)
+        self._beta.append(snap.beta)
+        self._m.append(snap.m)
+        t = np.fromiter(self._t, float)
+        n = len(t)
+        self.plot_p.data = (t,) + tuple(np.fromiter(d, float) for d in self._p)
+        self.plot_cb.data = (t, np.fromiter(self._C, float), np.full(n, cfg.C_th),
+                             np.fromiter(self._beta, float))
+        self.plot_m.data = (t, np.fromiter(self._m, float), np.full(n, cfg.m_th),
+                            np.full(n, cfg.m_crit))
+        self.summary.content = self._summary(snap)
+        st = self.session.status_light()
+        lease = snap.lease
+        self.status.content = (
+            f"input lease: **{lease.reason}** (seq {lease.seq}) · "
+            f"v_h = [{snap.v_h[0]:+.3f}, {snap.v_h[1]:+.3f}] m/s<br>"
+            f"loop: {st['ticks']} ticks, {st['missed']} missed, jitter p99 "
+            f"{st['jitter_p99'] * 1e3:.2f} ms · scene {st['publish_hz']:.0f} Hz"
+        )

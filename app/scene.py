@@ -1,0 +1,316 @@
+"""Render a session into its tab's viser scene: the Panda, the desk, the items, the field overlay.
+
+Robot: the Panda's visual meshes (``.dae`` of example-robot-data, loaded once per process with
+trimesh + pycollada and sent as GLB) under one frame per MuJoCo body, named by the URDF link;
+each publish sets the frames from ``data.xpos`` / ``data.xquat`` (body frame = URDF link frame).
+Desk and items: drawn from the MuJoCo model's own geoms, so the picture is the simulated scene.
+
+Field overlay (paper, Fig. "Representations of the IAGF"): the closed curve d(φ)·u(φ) of
+Eq. 2 drawn around the end-effector in the desk plane, scaled by :data:`FIELD_SCALE_M` metres
+per unit of radial length. Style encodes the mode: a *damping* (passive) field is blue, a
+*stiffness* (active) field is orange; the fused field the controller uses is drawn solid and
+thick, IntGF dashed, SinGF dotted. The human direction is the red arrow of length d_h along v_h,
+the robot's intended direction the dark-green arrow along v_r — as in the paper's figure.
+Each of IntGF, SinGF, fused and the arrows can be toggled in the researcher panel.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import threading
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from app.engine import FIELD_KEYS, Snapshot
+from iagf.field import FieldMode, FieldSample
+from iagf.robot.model import panda_urdf_path, visual_mesh_path
+
+log = logging.getLogger("iagf.app.scene")
+
+#: Display scale of the field: metres per unit of radial length (d1 = 2 -> 7 cm).
+FIELD_SCALE_M = 0.035
+#: Points on each field outline.
+OUTLINE_POINTS = 96
+#: Colours (RGB 0-255). Damping = blue, stiffness = orange; arrows as in the paper's figure.
+COLOR_PASSIVE = (37, 99, 235)
+COLOR_ACTIVE = (234, 88, 12)
+COLOR_HUMAN = (220, 38, 38)
+COLOR_ROBOT = (21, 128, 61)
+COLOR_GOAL_LOW = (190, 190, 190)
+COLOR_GOAL_HIGH = (22, 163, 74)
+#: Line style per field: (thickness [m], keep every n-th segment: 1 solid, 2 dashed, 3 dotted).
+FIELD_STYLE = {"fused": (0.006, 1), "IntGF": (0.003, 2), "SinGF": (0.003, 3)}
+
+
+@dataclass(frozen=True)
+class LinkVisual:
+    """One visual mesh of a URDF link: GLB bytes and its pose in the link frame."""
+
+    link: str
+    glb: bytes
+    position: tuple[float, float, float]
+    wxyz: tuple[float, float, float, float]
+
+
+def _rpy_to_wxyz(r: float, p: float, y: float) -> tuple[float, float, float, float]:
+    cr, sr = np.cos(r / 2), np.sin(r / 2)
+    cp, sp = np.cos(p / 2), np.sin(p / 2)
+    cy, sy = np.cos(y / 2), np.sin(y / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+@functools.cache
+def panda_visuals() -> tuple[LinkVisual, ...]:
+    """The Panda's visual meshes by link, from the installed URDF (loaded once per process)."""
+    import trimesh
+
+    root = ET.parse(panda_urdf_path()).getroot()
+    out: list[LinkVisual] = []
+    glb_cache: dict[str, bytes] = {}
+    for link in root.findall("link"):
+        for vis in link.findall("visual"):
+            mesh = vis.find("geometry/mesh")
+            if mesh is None:
+                continue
+            fname = mesh.get("filename", "").rsplit("/", 1)[-1]
+            if fname not in glb_cache:
+                scene = trimesh.load(visual_mesh_path(fname.rsplit(".", 1)[0]), force="scene")
+                glb_cache[fname] = scene.export(file_type="glb")
+            origin = vis.find("origin")
+            xyz = (0.0, 0.0, 0.0)
+            wxyz = (1.0, 0.0, 0.0, 0.0)
+            if origin is not None:
+                xyz = tuple(float(v) for v in origin.get("xyz", "0 0 0").split())  # type: ignore
+                wxyz = _rpy_to_wxyz(*(float(v) for v in origin.get("rpy", "0 0 0").split()))
+            out.append(LinkVisual(link.get("name", ""), glb_cache[fname], xyz, wxyz))  # type: ignore
+    return tuple(out)
+
+
+def _segments(loop: NDArray[np.float64], keep_every: int) -> NDArray[np.float64]:
+    """Closed polyline (n, 3) -> line segments (m, 2, 3), keeping every n-th for dashes."""
+    nxt = np.roll(loop, -1, axis=0)
+    seg = np.stack([loop, nxt], axis=1)
+    return seg[::keep_every].copy()
+
+
+def outline_points(sample: FieldSample, *, n: int = OUTLINE_POINTS,
+                   scale: float = FIELD_SCALE_M) -> NDArray[np.float64]:
+    """The field's closed curve d(φ)·u(φ) in the plane, scaled to metres, as (n, 3) at z = 0."""
+    pts = sample.outline(n) * scale
+    return np.column_stack([pts[:, :2], np.zeros(len(pts))])
+
+
+def mode_color(mode: FieldMode) -> tuple[int, int, int]:
+    return COLOR_PASSIVE if mode is FieldMode.PASSIVE else COLOR_ACTIVE
+
+
+def goal_color(p: float) -> tuple[int, int, int]:
+    """Marker colour for posterior probability ``p``: grey (0) to green (1)."""
+    p = float(np.clip(p, 0.0, 1.0))
+    lo, hi = np.array(COLOR_GOAL_LOW), np.array(COLOR_GOAL_HIGH)
+    return tuple(int(v) for v in np.round(lo + (hi - lo) * p))  # type: ignore[return-value]
+
+
+@dataclass
+class OverlayFlags:
+    """Which overlay parts are shown (the researcher panel's toggles)."""
+
+    IntGF: bool = True
+    SinGF: bool = True
+    fused: bool = True
+    arrows: bool = True
+
+
+class SceneView:
+    """The 3-D scene of one tab (built once, then updated from snapshots)."""
+
+    def __init__(self, client: Any, *, model: Any, flags: OverlayFlags) -> None:
+        self.client = client
+        self.model = model
+        self.flags = flags
+        self._frames: dict[str, Any] = {}
+        self._lines: dict[str, Any] = {}
+        self._arrows: dict[str, Any] = {}
+        self._markers: list[Any] = []
+        self._labels: list[Any] = []
+
+    def build(self, snap: Snapshot) -> None:
+        sc = self.client.scene
+        sc.set_up_direction("+z")
+        self.client.camera.up_direction = (0.0, 0.0, 1.0)
+        self.client.camera.position = (-0.45, 0.0, 1.15)
+        self.client.camera.look_at = (0.5, 0.0, 0.0)
+        sc.add_light_hemisphere("/light/sky", sky_color=(255, 255, 255), ground_color=(90, 80, 70),
+                                intensity=1.2)
+        sc.add_light_directional("/light/key", color=(255, 255, 255), intensity=1.4,
+                                 position=(0.5, -0.6, 1.6), cast_shadow=True)
+        self._add_static_geoms()
+        for name, pos, quat in zip(snap.body_names, snap.body_pos, snap.body_quat):
+            self._frames[name] = sc.add_frame(f"/world/{name}", show_axes=False,
+                                              position=pos, wxyz=quat)
+        for i, v in enumerate(panda_visuals()):
+            if v.link in self._frames:
+                sc.add_glb(f"/world/{v.link}/visual{i}", v.glb, position=v.position,
+                           wxyz=v.wxyz)
+        self._add_item_geoms(snap)
+        for i, g in enumerate(snap.goals):
+            gx, gy = snap.goal_pos[i]
+            self._markers.append(sc.add_cylinder(
+                f"/goals/{g}/marker", radius=0.05, height=0.003, color=COLOR_GOAL_LOW,
+                position=(gx, gy, 0.0015), cast_shadow=False, receive_shadow=False))
+            self._labels.append(sc.add_label(
+                f"/goals/{g}/label", f"{g}", position=(gx, gy, 0.12), anchor="bottom-center",
+                font_screen_scale=1.1))
+        z = snap.z
+        self._frames["__overlay"] = sc.add_frame("/overlay", show_axes=False,
+                                                 position=(snap.x[0], snap.x[1], z))
+        ring = np.column_stack([np.cos(np.linspace(-np.pi, np.pi, OUTLINE_POINTS, endpoint=False)),
+                                np.sin(np.linspace(-np.pi, np.pi, OUTLINE_POINTS, endpoint=False)),
+                                np.zeros(OUTLINE_POINTS)]) * 2.0 * FIELD_SCALE_M
+        for key in FIELD_KEYS:
+            thick, every = FIELD_STYLE[key]
+            self._lines[key] = sc.add_line_segments(
+                f"/overlay/{key}", _segments(ring, every), COLOR_PASSIVE, thickness=thick,
+                visible=False)
+        zero = np.zeros((1, 2, 3))
+        zero[0, 1, 0] = 1e-3
+        for key, color in (("v_h", COLOR_HUMAN), ("v_r", COLOR_ROBOT)):
+            self._arrows[key] = sc.add_arrows(
+                f"/overlay/{key}", zero, color, shaft_radius=0.0035, head_radius=0.009,
+                head_length=0.018, visible=False)
+        self.update(snap)
+
+    def _add_static_geoms(self) -> None:
+        """World geoms of the model (the desk plane) as boxes."""
+        import mujoco
+
+        m = self.model
+        for g in range(m.ngeom):
+            if m.geom_bodyid[g] != 0:
+                continue
+            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
+            rgba = m.geom_rgba[g]
+            color = tuple(int(c * 255) for c in rgba[:3])
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE:
+                sx, sy = m.geom_size[g][:2]
+                pos = m.geom_pos[g].copy()
+                pos[2] -= 0.01
+                self.client.scene.add_box(f"/static/{name}", color=color,
+                                          dimensions=(2 * sx, 2 * sy, 0.02), position=pos,
+                                          wxyz=m.geom_quat[g], cast_shadow=False,
+                                          receive_shadow=True)
+
+    def _add_item_geoms(self, snap: Snapshot) -> None:
+        import mujoco
+
+        m = self.model
+        sc = self.client.scene
+        for name in snap.body_names:
+            if not name.startswith("item_"):
+                continue
+            b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+            for g in range(m.ngeom):
+                if m.geom_bodyid[g] != b:
+                    continue
+                color = tuple(int(c * 255) for c in m.geom_rgba[g][:3])
+                size = m.geom_size[g]
+                path = f"/world/{name}/geom{g}"
+                kw = dict(position=m.geom_pos[g], wxyz=m.geom_quat[g])
+                t = m.geom_type[g]
+                if t == mujoco.mjtGeom.mjGEOM_BOX:
+                    sc.add_box(path, color=color, dimensions=tuple(2 * size[:3]), **kw)
+                elif t == mujoco.mjtGeom.mjGEOM_CYLINDER:
+                    sc.add_cylinder(path, radius=float(size[0]), height=float(2 * size[1]),
+                                    color=color, **kw)
+                elif t in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_ELLIPSOID):
+                    sc.add_icosphere(path, radius=float(size[0]), color=color, **kw)
+                elif t == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                    sc.add_cylinder(path, radius=float(size[0]),
+                                    height=float(2 * size[1] + 2 * size[0]), color=color, **kw)
+
+    def update(self, snap: Snapshot, *, labels: bool = False) -> None:
+        for name, pos, quat in zip(snap.body_names, snap.body_pos, snap.body_quat):
+            f = self._frames.get(name)
+            if f is not None:
+                f.position = pos
+                f.wxyz = quat
+        self._frames["__overlay"].position = (float(snap.x[0]), float(snap.x[1]), float(snap.z))
+        for key in FIELD_KEYS:
+            sample = snap.fields.get(key)
+            line = self._lines[key]
+            show = sample is not None and getattr(self.flags, key)
+            if show:
+                thick, every = FIELD_STYLE[key]
+                line.points = _segments(outline_points(sample), every)
+                line.colors = mode_color(sample.mode)
+            if line.visible != show:
+                line.visible = show
+        self._update_arrows(snap)
+        for i, marker in enumerate(self._markers):
+            marker.color = goal_color(snap.posterior[i])
+        if labels:
+            for i, label in enumerate(self._labels):
+                star = " ★" if snap.g_star == i else ""
+                label.text = f"{snap.goals[i]}  {snap.posterior[i]:.2f}{star}"
+
+    def _update_arrows(self, snap: Snapshot) -> None:
+        fused = snap.fields.get("fused")
+        speed = float(np.hypot(*snap.v_h))
+        show = self.flags.arrows and fused is not None and speed > 1e-9
+        if show:
+            assert fused is not None
+            v_h = np.asarray(fused.v_h, dtype=float)[:2]
+            v_r = np.asarray(fused.v_r, dtype=float)[:2]
+            d_r = fused.radius(v_r) if v_r.any() else 0.0
+            for key, v, d in (("v_h", v_h, fused.d_h), ("v_r", v_r, d_r)):
+                tip = np.array([v[0], v[1], 0.0]) * d * FIELD_SCALE_M
+                self._arrows[key].points = np.array([[[0.0, 0.0, 0.0], tip]])
+        for a in self._arrows.values():
+            if a.visible != show:
+                a.visible = show
+
+
+class SessionView:
+    """Scene + researcher panel of one session (the session's :class:`app.sessions.View`)."""
+
+    def __init__(self, client: Any, session: Any) -> None:
+        from app.panel import ResearcherPanel
+
+        self.client = client
+        self.session = session
+        self.flags = OverlayFlags()
+        self._scene: SceneView | None = None
+        self._panel = ResearcherPanel(client, session, self.flags)
+        self._lock = threading.Lock()
+
+    def build(self) -> None:
+        snap = None
+        while snap is None and self.session.alive:
+            snap = self.session.snapshot()
+            if snap is None:
+                threading.Event().wait(0.01)
+        if snap is None:
+            return
+        model = self.session.engine_model()
+        with self.client.atomic():
+            self._panel.build(snap)
+            self._scene = SceneView(self.client, model=model, flags=self.flags)
+            self._scene.build(snap)
+        self.client.flush()
+
+    def update(self, snap: Snapshot, *, plots: bool) -> None:
+        if self._scene is None:
+            return
+        with self.client.atomic():
+            self._scene.update(snap, labels=plots)
+            self._panel.update(snap, plots=plots)
+        self.client.flush()
+
+    def close(self) -> None:
+        pass
