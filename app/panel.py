@@ -33,6 +33,21 @@ WINDOW_S = 10.0
 GOAL_COLORS = ("#d97706", "#2563eb", "#dc2626")
 
 
+X_SERIES = {"label": "t [s]"}
+
+
+def _series(label: str, stroke: str, width: float = 2, dash: list[int] | None = None) -> dict:
+    """A uPlot series without point markers."""
+    out: dict = {"label": label, "stroke": stroke, "width": width, "points": {"show": False}}
+    if dash:
+        out["dash"] = dash
+    return out
+
+
+def _scales(lo: float, hi: float) -> dict:
+    return {"x": {"time": False}, "y": {"auto": False, "range": [lo, hi]}}
+
+
 def _hex(rgb: tuple[int, int, int]) -> str:
     return "#{:02x}{:02x}{:02x}".format(*rgb)
 
@@ -107,29 +122,23 @@ class ResearcherPanel:
             self.summary = gui.add_markdown(self._summary(snap))
             self.plot_p = gui.add_uplot(
                 (empty,) * (1 + len(goals)),
-                ({"label": "t [s]"},) + tuple(
-                    {"label": f"P({g})", "stroke": GOAL_COLORS[i % 3], "width": 2, "points": {"show": False}}
-                    for i, g in enumerate(goals)),
-                title="posterior P(g)", aspect=2.2,
-                scales={"x": {"time": False}, "y": {"auto": False, "range": [0, 1]}},
+                (X_SERIES,) + tuple(_series(f"P({g})", GOAL_COLORS[i % 3])
+                                    for i, g in enumerate(goals)),
+                title="posterior P(g)", aspect=2.2, scales=_scales(0.0, 1.0),
             )
             self.plot_cb = gui.add_uplot(
                 (empty,) * 4,
-                ({"label": "t [s]"}, {"label": "C", "stroke": "#7c3aed", "width": 2, "points": {"show": False}},
-                 {"label": "C_th", "stroke": "#7c3aed", "width": 1, "dash": [4, 4], "points": {"show": False}},
-                 {"label": "β", "stroke": "#0f766e", "width": 2, "points": {"show": False}}),
-                title="confidence C and arbitration β", aspect=2.2,
-                scales={"x": {"time": False}, "y": {"auto": False, "range": [0, 1]}},
+                (X_SERIES, _series("C", "#7c3aed"), _series("C_th", "#7c3aed", 1, [4, 4]),
+                 _series("β", "#0f766e")),
+                title="confidence C and arbitration β", aspect=2.2, scales=_scales(0.0, 1.0),
             )
         with gui.add_folder("Manipulability"):
             self.plot_m = gui.add_uplot(
                 (empty,) * 4,
-                ({"label": "t [s]"}, {"label": "m(q)", "stroke": "#1f2937", "width": 2, "points": {"show": False}},
-                 {"label": f"m_th={cfg.m_th:g}", "stroke": "#d97706", "width": 1, "dash": [4, 4], "points": {"show": False}},
-                 {"label": f"m_crit={cfg.m_crit:g}", "stroke": "#dc2626", "width": 1,
-                  "dash": [2, 3], "points": {"show": False}}),
-                title="m(q) vs m_th, m_crit", aspect=2.2,
-                scales={"x": {"time": False}, "y": {"auto": False, "range": [0, 0.12]}},
+                (X_SERIES, _series("m(q)", "#1f2937"),
+                 _series(f"m_th={cfg.m_th:g}", "#d97706", 1, [4, 4]),
+                 _series(f"m_crit={cfg.m_crit:g}", "#dc2626", 1, [2, 3])),
+                title="m(q) vs m_th, m_crit", aspect=2.2, scales=_scales(0.0, 0.12),
             )
         with gui.add_folder("Status", expand_by_default=False):
             self.status = gui.add_markdown("")

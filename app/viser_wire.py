@@ -1,0 +1,62 @@
+"""A headless viser client speaking viser's wire protocol (for API tests and the benchmark).
+
+It opens a tab's viser websocket through our proxy exactly as the browser's viser client does
+(subprotocol ``viser-v<version>``), sends the first camera message — viser only reports a
+client to the application after its first ``ViewerCameraMessage`` — and then reads the
+server's frames. Server frames are viser's hybrid format: two little-endian uint64 sizes, a
+zstd-compressed msgpack list of messages, then raw binary buffers. :meth:`frames` decodes each
+frame's message list so a caller can count scene updates of one node.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import AsyncIterator
+from typing import Any
+
+import msgspec
+import viser
+import zstandard
+from viser import _messages
+
+SUBPROTOCOL = f"viser-v{viser.__version__}"
+
+
+def camera_message_bytes() -> bytes:
+    """A valid first ViewerCameraMessage, msgpack-encoded as the browser client sends it."""
+    msg = _messages.ViewerCameraMessage(
+        wxyz=(1.0, 0.0, 0.0, 0.0), position=(-0.45, 0.0, 1.15), fov=1.0, near=0.01, far=100.0,
+        image_height=720, image_width=1280, look_at=(0.5, 0.0, 0.0), up_direction=(0.0, 0.0, 1.0),
+    )
+    return msgspec.msgpack.encode(msg.as_serializable_dict())
+
+
+_dctx = zstandard.ZstdDecompressor()
+
+
+def decode_frame(frame: bytes) -> list[dict[str, Any]]:
+    """The message dicts in one server frame (a list of ``{"messages": [...]}`` windows;
+    binary buffers left out)."""
+    raw_size, comp_size = struct.unpack_from("<QQ", frame, 0)
+    payload = _dctx.decompress(frame[16:16 + comp_size], max_output_size=raw_size)
+    out = msgspec.msgpack.decode(payload)
+    windows = out if isinstance(out, list) else [out]
+    msgs: list[dict[str, Any]] = []
+    for w in windows:
+        if isinstance(w, dict) and isinstance(w.get("messages"), list):
+            msgs.extend(m for m in w["messages"] if isinstance(m, dict))
+        elif isinstance(w, dict):
+            msgs.append(w)
+    return msgs
+
+
+def frame_names(frame: bytes) -> set[str]:
+    """Scene-node names a frame's messages touch."""
+    return {m["name"] for m in decode_frame(frame) if isinstance(m.get("name"), str)}
+
+
+async def viser_frames(ws: Any) -> AsyncIterator[bytes]:
+    """Binary frames from an open ``websockets`` connection."""
+    async for data in ws:
+        if isinstance(data, bytes):
+            yield data
