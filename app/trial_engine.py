@@ -84,12 +84,93 @@ class ArmEngine:
         )
 
 
+#: Free play: an S1 task (the trial needs one); a finished trial restarts after this [s].
+FREE_PLAY_RESTART_S = 2.0
+FREE_PLAY_TIMEOUT_S = 3600.0
+
+
+class TrialEngine:
+    """A free-play ``iagf.trial.Trial`` of ``method``; restarts itself when the trial ends."""
+
+    def __init__(self, method: str, *, policy: str = "act", config: IAGFConfig = IAGFConfig(),
+                 seed: int = 0) -> None:
+        self.method = method
+        self.policy = policy
+        self.config = config
+        self.seed = seed
+        self._v_h = np.zeros(2)
+        self._grasp = False
+        self._restarts = 0
+        self._new_trial()
+
+    def _new_trial(self) -> None:
+        from iagf.scenarios import TASKS, Scenario
+        from iagf.trial import Method, Trial, TrialSpec
+
+        spec = TrialSpec(method=Method.parse(self.method), task=TASKS[Scenario.S1][0],
+                         timeout_s=FREE_PLAY_TIMEOUT_S, policy=self.policy, config=self.config,
+                         seed=self.seed)
+        self.trial = Trial(spec)
+        self.arm = self.trial.arm
+        self.model = self.arm.model
+        self._names, self._ids = rendered_bodies(self.model)
+        self._done_at: float | None = None
+
+    def command(self, v_h: NDArray[np.float64], grasp: bool) -> None:
+        from iagf.command import HumanCommand
+
+        self._v_h, self._grasp = v_h, grasp
+        self.trial.set_command(HumanCommand.from_velocity(v_h, grasp=grasp,
+                                                          max_speed=self.config.max_speed))
+
+    def tick(self) -> None:
+        trial = self.trial
+        trial.tick()
+        if trial.done:
+            if self._done_at is None:
+                self._done_at = trial.t
+                log.info("free-play trial ended (%s); restarting in %.1f s", trial.outcome,
+                         FREE_PLAY_RESTART_S)
+            elif trial.t - self._done_at >= FREE_PLAY_RESTART_S:
+                self._restarts += 1
+                self._new_trial()
+
+    def observe(self, *, method: str, lease: LeasedCommand) -> Snapshot:
+        st = self.trial.state  # (reads arm.x first: the kinematics below are of this state)
+        d = self.arm.data
+        goals = tuple(ITEM_NAMES)
+        events = tuple(f"{e.t:.1f}s {e.kind}" + (f" {e.goal}" if e.goal else "")
+                       for e in st.events[-4:])
+        if st.done:
+            events += (f"trial ended: {st.outcome}",)
+        return Snapshot(
+            t=float(st.t), method=method, body_names=self._names,
+            body_pos=d.xpos[self._ids].copy(), body_quat=d.xquat[self._ids].copy(),
+            x=st.x, x_dot=st.x_dot, z=float(st.z), v_h=np.asarray(st.v_h, dtype=float),
+            goals=goals,
+            goal_pos=np.array([self.trial.goal_positions[g] for g in goals]),
+            posterior=np.asarray(st.posterior, dtype=float),
+            g_star=int(st.g_star) if self.trial.samples else None,
+            C=float(st.C), beta=float(st.beta), m=float(st.m),
+            fields={"IntGF": st.intent, "SinGF": st.singular, "fused": st.field},
+            f_c=np.asarray(st.f_c, dtype=float), grasp=self._grasp, lease=lease, events=events,
+        )
+
+
 def make_trial_engine(method: str) -> Engine:
-    """The engine of one free-play session for ``method`` ("NA", "SA" or "IAGF-SA")."""
+    """The engine of one free-play session for ``method`` ("NA", "SA" or "IAGF-SA").
+
+    The trial pipeline with the learned (ACT) policies; the analytic policies when the
+    packaged weights cannot be loaded; the bare arm when ``iagf.trial`` is not importable.
+    """
     try:
         import iagf.trial  # noqa: F401
-    except ImportError:
-        log.warning("iagf.trial not available: the session runs the bare arm (raw input) for %s",
-                    method)
+    except ImportError as exc:
+        log.warning("iagf.trial not importable (%s): the session runs the bare arm under the raw "
+                    "input for %s", exc, method)
         return ArmEngine(method)
-    return ArmEngine(method)
+    try:
+        return TrialEngine(method, policy="act")
+    except (OSError, ValueError) as exc:
+        log.warning("ACT policies unavailable (%s): using the analytic policies", exc)
+        return TrialEngine(method, policy="analytic")
