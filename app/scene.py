@@ -234,6 +234,16 @@ class SceneView:
                     sc.add_cylinder(path, radius=float(size[0]),
                                     height=float(2 * size[1] + 2 * size[0]), color=color, **kw)
 
+    def describe(self) -> dict[str, Any]:
+        """Which nodes this client's scene holds (for the API and the tests)."""
+        return {
+            "bodies": sorted(k for k in self._frames if not k.startswith("__")),
+            "overlay": {k: {"visible": bool(h.visible), "segments": int(len(h.points))}
+                        for k, h in self._lines.items()},
+            "arrows": {k: bool(h.visible) for k, h in self._arrows.items()},
+            "goals": len(self._markers),
+        }
+
     def update(self, snap: Snapshot, *, labels: bool = False) -> None:
         for name, pos, quat in zip(snap.body_names, snap.body_pos, snap.body_quat):
             f = self._frames.get(name)
@@ -311,6 +321,13 @@ class SessionView:
             self._scene.update(snap, labels=plots)
             self._panel.update(snap, plots=plots)
         self.client.flush()
+
+    def describe(self) -> dict[str, Any]:
+        scene = self._scene
+        out: dict[str, Any] = {"built": scene is not None, "flags": dict(self.flags.__dict__)}
+        if scene is not None:
+            out.update(scene.describe())
+        return out
 
     def close(self) -> None:
         pass

@@ -131,6 +131,7 @@ class Session:
         self.publishes = 0
         self.publish_times: deque[float] = deque(maxlen=400)
         self.input_accepted = 0
+        self.view: View | None = None
         self.ended_at: float | None = None
         self.end_reason: str | None = None
         self._loop_thread = threading.Thread(target=self._run_loop, name=f"loop-{tab[:8]}",
@@ -250,6 +251,9 @@ class Session:
         }
         if snap is not None:
             out["state"] = snap.to_json()
+        view = self.view
+        describe = getattr(view, "describe", None)
+        out["scene"] = describe() if describe is not None else None
         return out
 
     # ------------------------------------------------------------------ loop thread
@@ -324,6 +328,7 @@ class Session:
             if self._make_view is not None:
                 view = self._make_view(self.client, self)
                 view.build()
+                self.view = view
             serial = 0
             while not self._stop.is_set():
                 with self._lock:

@@ -160,17 +160,20 @@ class TrialEngine:
 def make_trial_engine(method: str) -> Engine:
     """The engine of one free-play session for ``method`` ("NA", "SA" or "IAGF-SA").
 
-    The trial pipeline with the learned (ACT) policies; the analytic policies when the
-    packaged weights cannot be loaded; the bare arm when ``iagf.trial`` is not importable.
+    The trial pipeline with the learned (ACT) policies; the analytic policies when the ACT
+    weights cannot be loaded; the bare arm (raw input, see :class:`ArmEngine`) when the
+    pipeline cannot run at all (not importable, or no packaged encoder weights).
     """
     try:
         import iagf.trial  # noqa: F401
     except ImportError as exc:
-        log.warning("iagf.trial not importable (%s): the session runs the bare arm under the raw "
+        log.warning("iagf.trial not importable (%s): session runs the bare arm under the raw "
                     "input for %s", exc, method)
         return ArmEngine(method)
-    try:
-        return TrialEngine(method, policy="act")
-    except (OSError, ValueError) as exc:
-        log.warning("ACT policies unavailable (%s): using the analytic policies", exc)
-        return TrialEngine(method, policy="analytic")
+    for policy in ("act", "analytic"):
+        try:
+            return TrialEngine(method, policy=policy)
+        except (OSError, ValueError) as exc:
+            log.warning("trial pipeline with %s policies unavailable: %s", policy, exc)
+    log.warning("session runs the bare arm under the raw input for %s", method)
+    return ArmEngine(method)
