@@ -55,6 +55,7 @@ class ServerSettings:
     session: SessionSettings = field(default_factory=SessionSettings)
     default_method: str = "IAGF-SA"
     max_sessions: int = 16
+    session_wait_s: float = SESSION_WAIT_S  # an input websocket waits this long for its tab [s]
 
     def __post_init__(self) -> None:
         if self.default_method not in METHODS:
@@ -216,7 +217,7 @@ def create_app(
             await ws.close(code=1008, reason="tab must be 16-64 characters [A-Za-z0-9_-]")
             return
         await ws.accept()
-        session = await asyncio.to_thread(st.registry.wait_for, tab, SESSION_WAIT_S)
+        session = await asyncio.to_thread(st.registry.wait_for, tab, settings.session_wait_s)
         if session is None:
             await ws.send_text(json.dumps({"type": "error", "fatal": True,
                                            "error": "no session for this tab"}))
