@@ -43,7 +43,7 @@ log = logging.getLogger("iagf.app.server")
 #: What a tab id looks like (the page makes 22 url-safe base64 characters).
 TAB_RE = re.compile(r"^[A-Za-z0-9_-]{16,64}$")
 #: How long an input websocket waits for its tab's session to appear [s].
-SESSION_WAIT_S = 10.0
+SESSION_WAIT_S = 30.0
 METHODS = ("NA", "SA", "IAGF-SA")
 
 

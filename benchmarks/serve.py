@@ -1,0 +1,159 @@
+"""Benchmark of the browser app's server: 1 and 4 concurrent clients on loopback.
+
+    python -m benchmarks.serve [--seconds 10] [--clients 1 4]
+
+Starts ``iagf-sa serve`` as a subprocess on a free port, then for each client count opens that
+many tabs' worth of connections — a headless viser client through our proxy (it speaks viser's
+wire protocol, :mod:`app.viser_wire`) and an input websocket sending a circling stick at
+60 Hz — and prints, per client count:
+
+* scene updates per second per client (frames carrying the pose of ``panda_link7``),
+* input-to-state latency p50 / p95 [ms]: from sending an input to receiving the session's
+  state message that echoes its timestamp (the loop applied it and published),
+* the control loop's tick jitter p50 / p99 [ms] and missed ticks (the server's own counts).
+
+Loopback only, no browser rendering: this measures the server, not WebGL.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+import os
+import secrets
+import socket
+import subprocess
+import sys
+import time
+
+import httpx
+import numpy as np
+import websockets
+
+from app.viser_wire import SUBPROTOCOL, camera_message_bytes, frame_names
+
+WATCH = "/world/panda_link7"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+async def one_client(base: str, seconds: float, out: dict, delay: float = 0.0) -> None:
+    await asyncio.sleep(delay)
+    tab = secrets.token_urlsafe(16)
+    updates: list[float] = []
+    lat: list[float] = []
+    async with websockets.connect(f"ws://{base}/session/{tab}", subprotocols=[SUBPROTOCOL],
+                                  max_size=None, compression=None) as vws:
+        await vws.send(camera_message_bytes())
+
+        async def read_viser() -> None:
+            async for f in vws:
+                if isinstance(f, bytes) and WATCH in frame_names(f):
+                    updates.append(time.perf_counter())
+
+        reader = asyncio.create_task(read_viser())
+        async with websockets.connect(f"ws://{base}/ws/input?tab={tab}") as iws:
+            hello = json.loads(await iws.recv())
+            assert hello["type"] == "hello", hello
+            sent: dict[int, float] = {}
+            last_seen = -1
+
+            async def read_input() -> None:
+                nonlocal last_seen
+                async for raw in iws:
+                    m = json.loads(raw)
+                    if m.get("type") == "state" and m["seq"] > last_seen and m["seq"] in sent:
+                        last_seen = m["seq"]
+                        lat.append(time.time() * 1e3 - sent[m["seq"]])
+
+            rin = asyncio.create_task(read_input())
+            while last_seen < 0 and not sent:  # wait for the first state (scene built)
+                await asyncio.sleep(0.05)
+                if hello and len(updates) > 0:
+                    break
+            await asyncio.sleep(1.0)
+            updates.clear()
+            t0 = time.perf_counter()
+            seq = 0
+            while time.perf_counter() - t0 < seconds:
+                seq += 1
+                ph = 2 * math.pi * (time.perf_counter() - t0) / 4.0
+                t_ms = time.time() * 1e3
+                sent[seq] = t_ms
+                await iws.send(json.dumps({"type": "input", "seq": seq, "t": t_ms,
+                                           "v": [0.6 * math.cos(ph), 0.6 * math.sin(ph)],
+                                           "grasp": False, "device": "gamepad"}))
+                await asyncio.sleep(1 / 60)
+            elapsed = time.perf_counter() - t0
+            rin.cancel()
+        reader.cancel()
+    out[tab] = {"ups": len([u for u in updates if u >= t0]) / elapsed, "lat": lat}
+
+
+async def run(base: str, n: int, seconds: float) -> dict:
+    out: dict = {}
+    async with httpx.AsyncClient(base_url=f"http://{base}") as http:
+        tasks = [asyncio.create_task(one_client(base, seconds, out, delay=0.5 * i))
+                 for i in range(n)]
+        while len((await http.get("/api/sessions")).json()["live"]) < n:
+            await asyncio.sleep(0.2)
+        await asyncio.sleep(seconds * 0.8 + 2.5)
+        live = (await http.get("/api/sessions")).json()["live"]
+        await asyncio.gather(*tasks)
+    ticks = [s for s in live if s["id"] in out]
+    return {"clients": out, "sessions": ticks}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--clients", type=int, nargs="+", default=[1, 4])
+    a = ap.parse_args()
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=os.getcwd())
+    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
+                             "--log-level", "warning"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        base = f"127.0.0.1:{port}"
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                if httpx.get(f"http://{base}/healthz").status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError("server did not start")
+            time.sleep(0.2)
+        print(f"iagf-sa serve on {base}; {a.seconds:.0f} s per run; loopback, headless clients")
+        print(f"{'clients':>7} {'updates/s/client':>17} {'latency p50':>12} {'p95':>8} "
+              f"{'tick jitter p50':>16} {'p99':>8} {'missed':>8} {'dropped':>8} {'ticks':>8}")
+        for n in a.clients:
+            r = asyncio.run(run(base, n, a.seconds))
+            ups = [c["ups"] for c in r["clients"].values()]
+            lat = np.concatenate([c["lat"] for c in r["clients"].values()] or [[np.nan]])
+            ss = r["sessions"]
+            j50 = np.median([s["tick_jitter_p50_s"] for s in ss]) * 1e3
+            j99 = max(s["tick_jitter_p99_s"] for s in ss) * 1e3
+            missed = sum(s["missed_ticks"] for s in ss)
+            ticks = sum(s["ticks"] for s in ss)
+            dropped = sum(s["dropped_ticks"] for s in ss)
+            print(f"{n:>7} {np.median(ups):>13.1f} (min {min(ups):.0f}) "
+                  f"{np.percentile(lat, 50):>7.1f} ms {np.percentile(lat, 95):>5.1f} ms "
+                  f"{j50:>12.3f} ms {j99:>5.2f} ms {missed:>8d} {dropped:>8d} {ticks:>8d}")
+            time.sleep(2.0)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
