@@ -11,6 +11,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from app.cli_headless import add_evaluate, add_smoke
+from app.serve import add_serve
 from iagf.errors import IAGFError
 
 Handler = Callable[[argparse.Namespace], int]
@@ -74,6 +75,7 @@ def _run_analyze(args: argparse.Namespace) -> int:
 
 
 REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [
+    add_serve,
     _add_demo,
     _add_analyze,
     add_smoke,

@@ -1,0 +1,179 @@
+"""The session's engine: ``iagf.trial.Trial`` behind the :class:`app.engine.Engine` protocol.
+
+The trial pipeline (sim + decision + field + controller) lives in ``iagf/trial.py``; this module
+only converts: the human command in, a :class:`app.engine.Snapshot` out. When ``iagf.trial`` is
+not importable (the pipeline not merged yet) :func:`make_trial_engine` falls back to
+:class:`ArmEngine`, the bare :class:`iagf.sim.arm.SimArm` executing the raw human command
+(NA: x_d = a_h = x + τ·v_h, ẋ_d = v_h, f_c = 0) for every method, and says so in the log.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from numpy.typing import NDArray
+
+from app.engine import Engine, Snapshot
+from app.input import LeasedCommand
+from iagf.config import IAGFConfig
+from iagf.errors import CommandRefused
+from iagf.sim.arm import SimArm
+from iagf.sim.scene import ITEM_NAMES
+
+log = logging.getLogger("iagf.app.engine")
+
+#: Bodies the scene renders: the Panda's links (URDF names) and the items.
+ROBOT_BODIES = (
+    "panda_link0", "panda_link1", "panda_link2", "panda_link3", "panda_link4", "panda_link5",
+    "panda_link6", "panda_link7", "panda_hand", "panda_leftfinger", "panda_rightfinger",
+)
+
+
+def rendered_bodies(model) -> tuple[tuple[str, ...], NDArray[np.int64]]:
+    """Names and MuJoCo ids of the bodies to render (robot links present in the model, items)."""
+    names = [n for n in ROBOT_BODIES if _body_id(model, n) >= 0]
+    names += [f"item_{n}" for n in ITEM_NAMES]
+    return tuple(names), np.array([_body_id(model, n) for n in names], dtype=np.int64)
+
+
+def _body_id(model, name: str) -> int:
+    import mujoco
+
+    return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+
+
+class ArmEngine:
+    """Fallback engine: the bare SimArm under the raw human command (NA for every method)."""
+
+    def __init__(self, method: str, *, config: IAGFConfig = IAGFConfig(), seed: int = 0) -> None:
+        self.config = config
+        self.arm = SimArm(config=config, seed=seed)
+        self.model = self.arm.model
+        self._names, self._ids = rendered_bodies(self.model)
+        self._v_h = np.zeros(2)
+        self._grasp = False
+
+    def command(self, v_h: NDArray[np.float64], grasp: bool) -> None:
+        self._v_h = v_h
+        if grasp and not self._grasp:
+            self.arm.start_grasp()
+        self._grasp = grasp
+
+    def tick(self) -> None:
+        x = self.arm.x
+        try:
+            self.arm.tick(x + self.config.horizon * self._v_h, self._v_h)
+        except CommandRefused:
+            self.arm.hold()  # e.g. a target outside the reach: the arm holds where it is
+
+    def observe(self, *, method: str, lease: LeasedCommand) -> Snapshot:
+        arm = self.arm
+        x = arm.x  # (syncs the kinematics: xpos/xquat below are of this state)
+        d = arm.data
+        items = arm.item_positions()
+        goals = tuple(ITEM_NAMES)
+        return Snapshot(
+            t=float(arm.time), method=method, body_names=self._names,
+            body_pos=d.xpos[self._ids].copy(), body_quat=d.xquat[self._ids].copy(),
+            x=x, x_dot=arm.x_dot.copy(), z=float(arm.z), v_h=self._v_h.copy(),
+            goals=goals, goal_pos=np.array([items[g][:2] for g in goals]),
+            posterior=np.full(len(goals), 1.0 / len(goals)), g_star=None, C=0.0, beta=0.0,
+            m=float(arm.manipulability()), fields={"IntGF": None, "SinGF": None, "fused": None},
+            f_c=np.zeros(2), grasp=self._grasp, lease=lease,
+        )
+
+
+#: Free play: an S1 task (the trial needs one); a finished trial restarts after this [s].
+FREE_PLAY_RESTART_S = 2.0
+FREE_PLAY_TIMEOUT_S = 3600.0
+
+
+class TrialEngine:
+    """A free-play ``iagf.trial.Trial`` of ``method``; restarts itself when the trial ends."""
+
+    def __init__(self, method: str, *, policy: str = "act", config: IAGFConfig = IAGFConfig(),
+                 seed: int = 0) -> None:
+        self.method = method
+        self.policy = policy
+        self.config = config
+        self.seed = seed
+        self._v_h = np.zeros(2)
+        self._grasp = False
+        self._restarts = 0
+        self._new_trial()
+
+    def _new_trial(self) -> None:
+        from iagf.scenarios import TASKS, Scenario
+        from iagf.trial import Method, Trial, TrialSpec
+
+        spec = TrialSpec(method=Method.parse(self.method), task=TASKS[Scenario.S1][0],
+                         timeout_s=FREE_PLAY_TIMEOUT_S, policy=self.policy, config=self.config,
+                         seed=self.seed)
+        self.trial = Trial(spec)
+        self.arm = self.trial.arm
+        self.model = self.arm.model
+        self._names, self._ids = rendered_bodies(self.model)
+        self._done_at: float | None = None
+
+    def command(self, v_h: NDArray[np.float64], grasp: bool) -> None:
+        from iagf.command import HumanCommand
+
+        self._v_h, self._grasp = v_h, grasp
+        self.trial.set_command(HumanCommand.from_velocity(v_h, grasp=grasp,
+                                                          max_speed=self.config.max_speed))
+
+    def tick(self) -> None:
+        trial = self.trial
+        trial.tick()
+        if trial.done:
+            if self._done_at is None:
+                self._done_at = trial.t
+                log.info("free-play trial ended (%s); restarting in %.1f s", trial.outcome,
+                         FREE_PLAY_RESTART_S)
+            elif trial.t - self._done_at >= FREE_PLAY_RESTART_S:
+                self._restarts += 1
+                self._new_trial()
+
+    def observe(self, *, method: str, lease: LeasedCommand) -> Snapshot:
+        st = self.trial.state  # (reads arm.x first: the kinematics below are of this state)
+        d = self.arm.data
+        goals = tuple(ITEM_NAMES)
+        events = tuple(f"{e.t:.1f}s {e.kind}" + (f" {e.goal}" if e.goal else "")
+                       for e in st.events[-4:])
+        if st.done:
+            events += (f"trial ended: {st.outcome}",)
+        return Snapshot(
+            t=float(st.t), method=method, body_names=self._names,
+            body_pos=d.xpos[self._ids].copy(), body_quat=d.xquat[self._ids].copy(),
+            x=st.x, x_dot=st.x_dot, z=float(st.z), v_h=np.asarray(st.v_h, dtype=float),
+            goals=goals,
+            goal_pos=np.array([self.trial.goal_positions[g] for g in goals]),
+            posterior=np.asarray(st.posterior, dtype=float),
+            g_star=int(st.g_star) if self.trial.samples else None,
+            C=float(st.C), beta=float(st.beta), m=float(st.m),
+            fields={"IntGF": st.intent, "SinGF": st.singular, "fused": st.field},
+            f_c=np.asarray(st.f_c, dtype=float), grasp=self._grasp, lease=lease, events=events,
+        )
+
+
+def make_trial_engine(method: str) -> Engine:
+    """The engine of one free-play session for ``method`` ("NA", "SA" or "IAGF-SA").
+
+    The trial pipeline with the learned (ACT) policies; the analytic policies when the ACT
+    weights cannot be loaded; the bare arm (raw input, see :class:`ArmEngine`) when the
+    pipeline cannot run at all (not importable, or no packaged encoder weights).
+    """
+    try:
+        import iagf.trial  # noqa: F401
+    except ImportError as exc:
+        log.warning("iagf.trial not importable (%s): session runs the bare arm under the raw "
+                    "input for %s", exc, method)
+        return ArmEngine(method)
+    for policy in ("act", "analytic"):
+        try:
+            return TrialEngine(method, policy=policy)
+        except (OSError, ValueError) as exc:
+            log.warning("trial pipeline with %s policies unavailable: %s", policy, exc)
+    log.warning("session runs the bare arm under the raw input for %s", method)
+    return ArmEngine(method)
