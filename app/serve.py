@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
+
+#: Environment variable holding the researcher credential (never a command-line argument:
+#: those show in process lists).
+RESEARCHER_TOKEN_ENV = "IAGF_RESEARCHER_TOKEN"
 
 
 def add_serve(sub: argparse._SubParsersAction) -> None:
@@ -17,6 +22,8 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
                    help="method a new session starts with [default: IAGF-SA]")
     p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
                    help="extra page origin allowed to open the websockets (repeatable)")
+    p.add_argument("--cors-origin", action="append", default=[], metavar="URL",
+                   help="origin allowed cross-origin HTTP reads (repeatable; none by default)")
     p.add_argument("--max-sessions", type=int, default=16, help="concurrent tabs [default: 16]")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
     p.set_defaults(func=run_serve)
@@ -37,6 +44,8 @@ def run_serve(args: argparse.Namespace) -> int:
     sys.setswitchinterval(5e-4)
     try:
         settings = ServerSettings(allowed_origins=tuple(args.allow_origin),
+                                  cors_origins=tuple(args.cors_origin),
+                                  researcher_token=os.environ.get(RESEARCHER_TOKEN_ENV) or None,
                                   default_method=args.method, max_sessions=args.max_sessions)
     except ValueError as exc:
         print(f"iagf-sa serve: {exc}", file=sys.stderr)

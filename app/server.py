@@ -6,12 +6,16 @@ Routes:
     GET  /static/{name}    our input script and stylesheet (web_assets/)
     GET  /healthz          liveness: {"status": "ok", "sessions": n}
     GET  /api/sessions     live sessions (state, loop timing, lease) and recently ended ones
-    GET  /api/sessions/{id}
+    GET  /api/sessions/{id}   (both researcher-only: ``Authorization: Bearer <credential>``)
     WS   /session/{tab}    the tab's viser websocket, proxied to the internal viser server
     WS   /ws/input?tab=…   the tab's operator input (JSON, see :mod:`app.input`)
 
 Both websockets check ``Origin``: a browser page may connect only from this server's own origin
 (or one listed in ``allowed_origins``); clients that send no Origin (not a browser) pass.
+
+Edge defences (:mod:`app.security`): HTTP bodies over ``max_body_bytes`` get 413; CORS headers
+only for the explicit ``cors_origins`` (none by default); tab ids and tokens are redacted from
+every log line.
 """
 
 from __future__ import annotations
@@ -28,13 +32,15 @@ from dataclasses import dataclass, field
 from typing import Any
 from urllib.parse import urlsplit
 
-from fastapi import FastAPI, HTTPException, Query, WebSocket
+from fastapi import Depends, FastAPI, HTTPException, Query, WebSocket
 from fastapi.responses import HTMLResponse, JSONResponse, Response
 from starlette.websockets import WebSocketDisconnect, WebSocketState
 
 from app.engine import EngineFactory
 from app.input import MAX_MESSAGE_BYTES, InputRejected, RateCap, parse_input_message
 from app.page import STATIC_FILES, WEB_ASSETS, render_page
+from app.security import (MAX_BODY_BYTES, BodySizeLimit, add_cors, check_credential,
+                          install_log_redaction, researcher_dependency)
 from app.sessions import SessionRegistry, SessionSettings, ViewFactory
 from app.viewer import ViserHost, short
 
@@ -56,11 +62,19 @@ class ServerSettings:
     default_method: str = "IAGF-SA"
     max_sessions: int = 16
     session_wait_s: float = SESSION_WAIT_S  # an input websocket waits this long for its tab [s]
+    #: The researcher credential (Bearer); None: researcher routes refuse every request.
+    researcher_token: str | None = field(default=None, repr=False)
+    #: Origins allowed cross-origin HTTP reads (CORS); none by default.
+    cors_origins: tuple[str, ...] = ()
+    max_body_bytes: int = MAX_BODY_BYTES  # largest HTTP request body [bytes]
 
     def __post_init__(self) -> None:
+        check_credential(self.researcher_token)
+        if not isinstance(self.max_body_bytes, int) or self.max_body_bytes < 1:
+            raise ValueError(f"max_body_bytes must be a positive integer, got {self.max_body_bytes!r}")
         if self.default_method not in METHODS:
             raise ValueError(f"default_method must be one of {METHODS}, got {self.default_method!r}")
-        for o in self.allowed_origins:
+        for o in (*self.allowed_origins, *self.cors_origins):
             parts = urlsplit(o)
             if parts.scheme not in ("http", "https") or not parts.netloc or parts.path not in ("", "/"):
                 raise ValueError(f"allowed origin must look like http(s)://host[:port], got {o!r}")
@@ -131,6 +145,7 @@ def create_app(
 
     @contextlib.asynccontextmanager
     async def lifespan(api: FastAPI) -> AsyncIterator[None]:
+        install_log_redaction()  # after uvicorn configured its loggers
         state = App(settings, engine, view)
         api.state.iagf = state
         try:
@@ -139,6 +154,10 @@ def create_app(
             await asyncio.to_thread(state.close)
 
     api = FastAPI(title="IAGF-SA", version="0.1.0", lifespan=lifespan)
+    api.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    add_cors(api, settings.cors_origins)
+    install_log_redaction()
+    researcher = researcher_dependency(settings.researcher_token)
 
     def state_of(request_app: FastAPI) -> App:
         return request_app.state.iagf
@@ -170,13 +189,13 @@ def create_app(
         return {"status": "ok", "sessions": len(st.registry.live()),
                 "uptime_s": round(time.time() - st.started_at, 3)}
 
-    @api.get("/api/sessions")
+    @api.get("/api/sessions", dependencies=[Depends(researcher)])
     async def sessions() -> dict[str, Any]:
         st: App = api.state.iagf
         live = [s.status() for s in st.registry.live()]
         return {"live": live, "ended": list(st.registry.ended)}
 
-    @api.get("/api/sessions/{tab}")
+    @api.get("/api/sessions/{tab}", dependencies=[Depends(researcher)])
     async def session_status(tab: str) -> dict[str, Any]:
         st: App = api.state.iagf
         s = st.registry.get(tab)
@@ -258,7 +277,7 @@ async def _serve_input(ws: WebSocket, session: Any) -> None:
     session.input_connected(sink)
     send_task = asyncio.create_task(sender())
     try:
-        await ws.send_text(json.dumps({"type": "hello", "session": tab, "method": session.method,
+        await ws.send_text(json.dumps({"type": "hello", "session": short(tab), "method": session.method,
                                        "lease_ms": session.settings.lease_s * 1e3,
                                        "max_bytes": MAX_MESSAGE_BYTES}))
         while True:

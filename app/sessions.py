@@ -35,6 +35,7 @@ import numpy as np
 from app.engine import Engine, EngineFactory, Snapshot
 from app.input import LEASE_S, DeviceInput, InputLease, InputMessage, LeasedCommand, Ping, Visibility
 from app.loop import FixedRateClock
+from app.security import short
 from iagf.config import IAGFConfig
 
 log = logging.getLogger("iagf.app.sessions")
@@ -161,7 +162,7 @@ class Session:
                 t.join(timeout=5.0)
         self.ended_at = time.time()
         self._send({"type": "ended", "reason": reason})
-        log.info("session %s ended (%s) after %d ticks", self.tab, reason, self._clock.ticks)
+        log.info("session %s ended (%s) after %d ticks", short(self.tab), reason, self._clock.ticks)
 
     # ------------------------------------------------------------------ handlers (any thread)
     def submit(self, msg: InputMessage, now: float) -> None:
@@ -295,7 +296,7 @@ class Session:
                     ev = LeaseEvent(cmd.reason, self._last_input_at, cmd.expired_at, now, cmd.seq)
                     with self._lock:
                         self._shared.lease_events.append(ev)
-                    log.info("session %s: input lease lapsed (%s)", self.tab, cmd.reason)
+                    log.info("session %s: input lease lapsed (%s)", short(self.tab), cmd.reason)
                 was_live = cmd.live
                 if self._clock.ticks % period_ticks == 0:
                     snap = self._engine.observe(method=self._method, lease=cmd)
@@ -307,7 +308,7 @@ class Session:
                         self._shared.applied_t_client = cmd.t_client
                         self._new_snapshot.notify_all()
         except Exception as exc:  # a crash ends this session only, and tells its page
-            log.exception("session %s: control loop crashed", self.tab)
+            log.exception("session %s: control loop crashed", short(self.tab))
             with self._lock:
                 self._shared.error = f"control loop crashed: {exc!r}"
                 self._new_snapshot.notify_all()
@@ -348,13 +349,13 @@ class Session:
                 self.publish_times.append(time.perf_counter())
                 self._send(snap.input_feedback(t_echo=t_echo))
         except Exception:
-            log.exception("session %s: publisher crashed", self.tab)
+            log.exception("session %s: publisher crashed", short(self.tab))
         finally:
             if view is not None:
                 try:
                     view.close()
                 except Exception:
-                    log.exception("session %s: view close failed", self.tab)
+                    log.exception("session %s: view close failed", short(self.tab))
 
 
 def new_tab_id() -> str:
@@ -388,12 +389,12 @@ class SessionRegistry:
         """Create and start the session of a newly connected tab (None when full)."""
         with self._lock:
             if tab in self._live:
-                log.warning("tab %s connected twice; the older session ends", tab)
+                log.warning("tab %s connected twice; the older session ends", short(tab))
                 old = self._live.pop(tab)
             else:
                 old = None
             if len(self._live) >= self.max_sessions:
-                log.error("refusing a session for tab %s: %d sessions live", tab, len(self._live))
+                log.error("refusing a session for tab %s: %d sessions live", short(tab), len(self._live))
                 return None
         if old is not None:
             self._finish(old, "replaced")
@@ -404,7 +405,7 @@ class SessionRegistry:
             self._live[tab] = session
             self._changed.notify_all()
         session.start()
-        log.info("session %s started (%s)", tab, session.method)
+        log.info("session %s started (%s)", short(tab), session.method)
         return session
 
     def _failed(self, session: Session) -> None:

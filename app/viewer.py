@@ -18,21 +18,26 @@ import concurrent.futures
 import contextlib
 import logging
 import threading
+import time
 from collections.abc import Callable
 
 import viser
 import websockets
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
+from app.input import RateCap
+
 log = logging.getLogger("iagf.app.viewer")
 
 
-def short(tab: str) -> str:
-    """A tab id as it may appear in logs (a prefix: the id is the tab's input capability)."""
-    return tab[:6] + "…"
+from app.security import short  # noqa: E402  (re-exported: a tab id as logs may show it)
 
 #: Largest message accepted from a browser for viser [bytes] (camera, GUI updates are small).
 MAX_VISER_MESSAGE_BYTES = 1 << 20
+#: Messages per second [1/s] and burst accepted from one browser for viser (a camera drag or a
+#: slider sends ~60/s); a flood above it is dropped with a log line, the tab stays connected.
+VISER_RATE_PER_S = 300.0
+VISER_RATE_BURST = 300.0
 #: How long the proxy waits for viser to report a proxied connection [s].
 CLAIM_TIMEOUT_S = 10.0
 
@@ -136,7 +141,11 @@ class ViserHost:
                     locked = False
                     self._connect_lock.release()
 
+        rate = RateCap(rate=VISER_RATE_PER_S, burst=VISER_RATE_BURST)
+        last_log = 0.0
+
         async def browser_to_viser() -> None:
+            nonlocal last_log
             while True:
                 msg = await browser.receive()
                 if msg["type"] == "websocket.disconnect":
@@ -147,6 +156,13 @@ class ViserHost:
                 if len(data) > MAX_VISER_MESSAGE_BYTES:
                     log.warning("tab %s: dropped a %d-byte viser message (cap %d)", short(tab),
                                 len(data), MAX_VISER_MESSAGE_BYTES)
+                    continue
+                now = time.perf_counter()
+                if not rate.allow(now):
+                    if now - last_log > 1.0:
+                        last_log = now
+                        log.warning("tab %s: viser message flood, dropped %d so far (cap %.0f/s)",
+                                    short(tab), rate.dropped, rate.rate)
                     continue
                 await upstream.send(data)
 

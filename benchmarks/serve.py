@@ -35,6 +35,9 @@ import websockets
 from app.viser_wire import SUBPROTOCOL, camera_message_bytes, frame_names
 
 WATCH = "/world/panda_link7"
+#: The researcher credential the benchmark's server gets (its /api/sessions is researcher-only).
+CREDENTIAL = secrets.token_urlsafe(24)
+RESEARCHER = {"Authorization": f"Bearer {CREDENTIAL}"}
 
 
 def free_port() -> int:
@@ -98,7 +101,7 @@ async def one_client(base: str, seconds: float, out: dict, delay: float = 0.0) -
 
 async def run(base: str, n: int, seconds: float) -> dict:
     out: dict = {}
-    async with httpx.AsyncClient(base_url=f"http://{base}") as http:
+    async with httpx.AsyncClient(base_url=f"http://{base}", headers=RESEARCHER) as http:
         tasks = [asyncio.create_task(one_client(base, seconds, out, delay=0.5 * i))
                  for i in range(n)]
         while len((await http.get("/api/sessions")).json()["live"]) < n:
@@ -116,7 +119,7 @@ def main() -> int:
     ap.add_argument("--clients", type=int, nargs="+", default=[1, 4])
     a = ap.parse_args()
     port = free_port()
-    env = dict(os.environ, PYTHONPATH=os.getcwd())
+    env = dict(os.environ, PYTHONPATH=os.getcwd(), IAGF_RESEARCHER_TOKEN=CREDENTIAL)
     proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
                              "--log-level", "warning"], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

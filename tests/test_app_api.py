@@ -15,10 +15,14 @@ from app.server import ServerSettings, create_app
 from app.viser_wire import SUBPROTOCOL, camera_message_bytes
 
 
+CRED = "test-researcher-credential-" + secrets.token_hex(8)
+R = {"Authorization": f"Bearer {CRED}"}
+
+
 @pytest.fixture(scope="module")
 def client():
-    app = create_app(ServerSettings(session_wait_s=0.5), with_view=False)
-    with TestClient(app) as c:
+    app = create_app(ServerSettings(session_wait_s=0.5, researcher_token=CRED), with_view=False)
+    with TestClient(app, headers=R) as c:
         yield c
 
 

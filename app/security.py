@@ -1,0 +1,200 @@
+"""The server's edge defences: the researcher credential, an HTTP body cap, CORS, log redaction.
+
+* :func:`researcher_dependency` — a FastAPI dependency that requires
+  ``Authorization: Bearer <credential>`` (compared in constant time with
+  :func:`hmac.compare_digest`). With no credential configured every researcher route refuses
+  (401): there is no default password.
+* :class:`BodySizeLimit` — a pure ASGI middleware that answers 413 to any HTTP request whose body
+  is larger than ``max_bytes`` (by its ``Content-Length``, or counted while it streams in when
+  the client sends it chunked); websockets cap their messages themselves.
+* :func:`add_cors` — CORS for an explicit list of origins only; with an empty list (the default)
+  no CORS header is ever sent, so browsers refuse every cross-origin read.
+* :class:`RedactSecrets` — a :class:`logging.Filter` that rewrites log records so that tab ids
+  (``/session/<tab>``, ``/api/sessions/<tab>``, ``?tab=<tab>``), participant tokens (``#t=<token>``,
+  ``X-Participant-Token``) and Bearer credentials never reach a log line, whichever logger
+  (ours, uvicorn's access and error logs) wrote them.
+"""
+
+from __future__ import annotations
+
+import hmac
+import json
+import logging
+import re
+from collections.abc import Awaitable, Callable, MutableMapping
+from typing import Any
+
+from fastapi import FastAPI, Header, HTTPException
+
+#: Largest accepted HTTP request body [bytes]; the largest legitimate one (a questionnaire form
+#: or a trial report) is about 2 KiB.
+MAX_BODY_BYTES = 64 * 1024
+#: Shortest accepted researcher credential [characters].
+MIN_CREDENTIAL_CHARS = 16
+
+Scope = MutableMapping[str, Any]
+Message = MutableMapping[str, Any]
+Receive = Callable[[], Awaitable[Message]]
+Send = Callable[[Message], Awaitable[None]]
+ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
+
+
+def short(tab: str) -> str:
+    """A tab id as it may appear in logs (a prefix: the whole id is the tab's input capability)."""
+    return tab[:6] + "…"
+
+
+def check_credential(token: str | None) -> None:
+    """Raise ValueError unless ``token`` is None (researcher routes off) or long enough."""
+    if token is not None and (not isinstance(token, str) or len(token) < MIN_CREDENTIAL_CHARS):
+        raise ValueError(f"the researcher credential must be a string of at least "
+                         f"{MIN_CREDENTIAL_CHARS} characters")
+
+
+def researcher_dependency(token: str | None) -> Callable[..., None]:
+    """A FastAPI dependency requiring ``Authorization: Bearer <token>`` (401 otherwise)."""
+    check_credential(token)
+    expected = token.encode() if token is not None else None
+
+    def require_researcher(authorization: str | None = Header(default=None)) -> None:
+        given = b""
+        if authorization and authorization.startswith("Bearer "):
+            given = authorization[len("Bearer "):].encode("utf-8", "replace")
+        # compare even when nothing is configured, so timing does not tell the two apart
+        ok = hmac.compare_digest(given, expected or b"\0" * MIN_CREDENTIAL_CHARS)
+        if expected is None or not ok:
+            detail = ("researcher credential required" if expected is not None
+                      else "researcher routes are disabled: no researcher credential configured")
+            raise HTTPException(401, detail=detail, headers={"WWW-Authenticate": "Bearer"})
+
+    return require_researcher
+
+
+class BodySizeLimit:
+    """ASGI middleware: HTTP request bodies over ``max_bytes`` get 413 and never reach a route."""
+
+    def __init__(self, app: ASGIApp, *, max_bytes: int = MAX_BODY_BYTES) -> None:
+        if not isinstance(max_bytes, int) or max_bytes < 1:
+            raise ValueError(f"max_bytes must be a positive integer, got {max_bytes!r}")
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        length = None
+        for name, value in scope.get("headers", ()):
+            if name == b"content-length":
+                try:
+                    length = int(value)
+                except ValueError:
+                    await self._refuse(send, 400, "Content-Length is not an integer")
+                    return
+        if length is not None and length > self.max_bytes:
+            log.warning("refused a %d-byte request body to %s (cap %d)", length,
+                        redact(scope.get("path", "")), self.max_bytes)
+            await self._refuse(send, 413, f"request body of {length} bytes exceeds the "
+                                          f"{self.max_bytes}-byte cap")
+            return
+        if length is not None:
+            await self.app(scope, receive, send)  # the server enforces the declared framing
+            return
+        # No Content-Length (chunked): read the body up to the cap first, then replay it.
+        body: list[Message] = []
+        seen = 0
+        while True:
+            message = await receive()
+            if message["type"] != "http.request":
+                return  # the client went away
+            seen += len(message.get("body", b""))
+            if seen > self.max_bytes:
+                log.warning("refused a streamed request body to %s over %d bytes",
+                            redact(scope.get("path", "")), self.max_bytes)
+                await self._refuse(send, 413, f"request body exceeds the {self.max_bytes}-byte cap")
+                return
+            body.append(message)
+            if not message.get("more_body", False):
+                break
+
+        async def replay() -> Message:
+            if body:
+                return body.pop(0)
+            return await receive()
+
+        await self.app(scope, replay, send)
+
+    @staticmethod
+    async def _refuse(send: Send, status: int, detail: str) -> None:
+        body = json.dumps({"detail": detail}).encode()
+        await send({"type": "http.response.start", "status": status,
+                    "headers": [(b"content-type", b"application/json"),
+                                (b"content-length", str(len(body)).encode()),
+                                (b"connection", b"close")]})
+        await send({"type": "http.response.body", "body": body})
+
+
+def add_cors(api: FastAPI, origins: tuple[str, ...]) -> None:
+    """Allow cross-origin requests from exactly ``origins`` (none: add nothing at all)."""
+    if not origins:
+        return
+    from fastapi.middleware.cors import CORSMiddleware
+
+    api.add_middleware(CORSMiddleware, allow_origins=list(origins), allow_credentials=False,
+                       allow_methods=["GET", "POST"],
+                       allow_headers=["Authorization", "Content-Type", "X-Participant-Token"])
+
+
+_SECRETS = (
+    (re.compile(r"(/sessions?/)[A-Za-z0-9_-]{6,}"), r"\1<tab>"),
+    (re.compile(r"([?&]tab=)[^&\s\"']+"), r"\1<tab>"),
+    (re.compile(r"(#t=)[^&\s\"']+"), r"\1<token>"),
+    (re.compile(r"([?&](?:t|token)=)[^&\s\"']+"), r"\1<token>"),
+    (re.compile(r"(Bearer\s+)\S+", re.IGNORECASE), r"\1<credential>"),
+    (re.compile(r"(X-Participant-Token['\"]?\s*[:=,]\s*['\"]?)[^'\"\s,)]+", re.IGNORECASE),
+     r"\1<token>"),
+)
+
+
+def redact(text: str) -> str:
+    """``text`` with tab ids, participant tokens and Bearer credentials replaced."""
+    for pattern, repl in _SECRETS:
+        text = pattern.sub(repl, text)
+    return text
+
+
+class RedactSecrets(logging.Filter):
+    """Rewrite each record's message (after %-formatting) through :func:`redact`."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        try:
+            message = record.getMessage()
+        except Exception:  # a broken format string: leave it to logging's own error report
+            return True
+        clean = redact(message)
+        if clean != message:
+            record.msg, record.args = clean, None
+        return True
+
+
+#: Loggers whose records pass through :class:`RedactSecrets` (uvicorn's access log has the
+#: request path; its error log the websocket paths).
+REDACTED_LOGGERS = ("uvicorn.access", "uvicorn.error", "uvicorn", "iagf", "fastapi")
+
+
+def install_log_redaction() -> None:
+    """Attach :class:`RedactSecrets` to the loggers that may see request paths (idempotent).
+
+    A filter on a logger applies to records created on that logger only, so it is attached to
+    each named logger and to every handler of the root logger (records propagated from child
+    loggers pass the root's handlers' filters)."""
+    names = set(REDACTED_LOGGERS) | {n for n in logging.root.manager.loggerDict
+                                     if n.split(".")[0] in ("iagf", "uvicorn", "participants")}
+    targets: list[logging.Filterer] = [logging.getLogger(n) for n in sorted(names)]
+    targets += list(logging.getLogger().handlers)
+    for target in targets:
+        if not any(isinstance(f, RedactSecrets) for f in target.filters):
+            target.addFilter(RedactSecrets())
+
+
+log = logging.getLogger("iagf.app.security")
