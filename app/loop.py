@@ -1,4 +1,7 @@
-"""A fixed-rate loop clock for a session's control thread, with jitter and missed-tick counts.
+"""A session's control loop: the fixed-rate clock, the per-tick work, and its own process.
+
+:class:`ControlLoop` is what one session runs every tick (inbox, input lease, engine step,
+snapshot at the publish rate); :func:`run_loop_process` runs it in a child process.
 
 ``FixedRateClock.wait()`` sleeps until the next deadline ``t0 + k·period`` and reports how late
 the tick starts. A tick that starts more than one period after its deadline is *missed*; the
@@ -9,11 +12,18 @@ kept in a bounded ring for percentiles. Times are seconds of ``time.perf_counter
 
 from __future__ import annotations
 
+import contextlib
+import threading
 import time
 from collections import deque
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+
+from app.engine import Engine, EngineFactory, Snapshot
+from app.input import InputLease, LeasedCommand
 
 
 @dataclass(frozen=True)
@@ -66,7 +76,7 @@ class FixedRateClock:
         return late
 
     def stats(self) -> TickStats:
-        late = np.fromiter(self._late, dtype=float) if self._late else np.zeros(1)
+        late = np.asarray(list(self._late) or [0.0], dtype=float)  # list(): one atomic copy
         return TickStats(
             ticks=self.ticks,
             missed=self.missed,
@@ -75,3 +85,176 @@ class FixedRateClock:
             jitter_p99=float(np.percentile(late, 99)),
             jitter_max=float(late.max()),
         )
+
+
+@dataclass(frozen=True)
+class LeaseEvent:
+    """A lapse of the input lease as the loop saw it (server perf_counter seconds)."""
+
+    reason: str
+    last_input_at: float | None  # when the last fresh input arrived
+    expired_at: float | None  # when the lease lapsed by rule (last input + lease_s)
+    observed_at: float  # the tick that first executed the zero command
+    seq: int
+
+
+@dataclass(frozen=True)
+class LoopReport:
+    """What the loop hands out at the publish rate: the snapshot and the lease it ran under."""
+
+    snapshot: Snapshot
+    lease: LeasedCommand
+    ticks: int
+    missed: int
+    dropped: int
+    input_accepted: int
+    lease_events: tuple[LeaseEvent, ...]  # the last few lapses (newest last)
+
+
+Inbox = Callable[[], Iterable[tuple[str, Any, float]]]
+
+
+class ControlLoop:
+    """One session's per-tick work: drain the inbox, read the input lease, step the engine.
+
+    Each tick (``1/physics_hz`` s, paced by :class:`FixedRateClock`): apply the queued messages
+    (``("input", DeviceInput, t)``, ``("visibility", hidden, t)``, ``("connect"|"disconnect",
+    None, t)``, ``("method", name, t)``, ``("reset", None, t)``; ``t`` the server time it arrived
+    [perf_counter s]), read the lease at the tick's time, hand the engine
+    ``v_h = u · max_speed`` [m/s] and step it once; every ``physics_hz / publish_hz`` ticks hand
+    a :class:`LoopReport` to ``publish``. The same code runs in a session's loop thread or in its
+    own process (:func:`run_loop_process`). It owns the engine: nothing else touches it.
+    """
+
+    def __init__(self, make_engine: EngineFactory, method: str, *, physics_hz: float,
+                 publish_hz: float, lease_s: float, max_speed: float) -> None:
+        self._make_engine = make_engine
+        self.method = method
+        self.engine: Engine = make_engine(method)
+        self.max_speed = max_speed
+        self.lease = InputLease(lease_s=lease_s)
+        self.clock = FixedRateClock(1.0 / physics_hz)
+        self.period_ticks = max(1, round(physics_hz / publish_hz))
+        self.input_accepted = 0
+        self.lease_events: deque[LeaseEvent] = deque(maxlen=16)
+        self._last_input_at: float | None = None
+        self._was_live = False
+
+    def handle(self, kind: str, arg: Any, t: float) -> None:
+        if kind == "input":
+            if self.lease.grant(arg, t):
+                self._last_input_at = t
+                self.input_accepted += 1
+        elif kind == "visibility":
+            self.lease.set_hidden(arg, t)
+        elif kind == "connect":
+            self.lease.connect()
+        elif kind == "disconnect":
+            self.lease.disconnect(t)
+        elif kind == "method":
+            self.method = arg
+            self.engine = self._make_engine(arg)
+        elif kind == "reset":
+            self.engine = self._make_engine(self.method)
+        else:
+            raise ValueError(f"unknown loop message {kind!r}")
+
+    def run(self, *, inbox: Inbox, publish: Callable[[LoopReport], None],
+            stopped: Callable[[], bool]) -> None:
+        """Tick until ``stopped()`` or a ``("stop", …)`` message; exceptions propagate."""
+        while not stopped():
+            self.clock.wait()
+            now = time.perf_counter()
+            for kind, arg, t in inbox():
+                if kind == "stop":
+                    return
+                self.handle(kind, arg, t)
+            cmd = self.lease.command(now)
+            self.engine.command(np.asarray(cmd.u, dtype=float) * self.max_speed, cmd.grasp)
+            self.engine.tick()
+            if self._was_live and not cmd.live:
+                self.lease_events.append(
+                    LeaseEvent(cmd.reason, self._last_input_at, cmd.expired_at, now, cmd.seq))
+            self._was_live = cmd.live
+            if self.clock.ticks % self.period_ticks == 0:
+                snap = self.engine.observe(method=self.method, lease=cmd)
+                c = self.clock
+                publish(LoopReport(snap, cmd, c.ticks, c.missed, c.dropped, self.input_accepted,
+                                   tuple(self.lease_events)))
+
+
+#: How often a loop process sends its tick statistics (percentiles) [s].
+STATS_EVERY_S = 0.25
+
+
+def run_loop_process(conn: Any, make_engine: EngineFactory, method: str, options: dict) -> None:
+    """A session's control loop in its own process (the target of ``multiprocessing``).
+
+    Talks to its session over one duplex pipe ``conn``: receives loop messages (see
+    :class:`ControlLoop`; ``("stop", None, t)`` ends it); sends ``("ready", model)`` once (the
+    MuJoCo model, for drawing the static scene), then ``("report", LoopReport)`` at the publish
+    rate (latest wins: a slow reader never stalls the loop — a sender thread does the
+    pickling and the writing), ``("stats", TickStats)`` every :data:`STATS_EVERY_S`, and
+    ``("error", text)`` before it exits on an exception. Running each loop in its own process
+    gives it its own interpreter lock: no other session, publisher or proxy can delay its ticks.
+    """
+    import signal
+    import sys
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the server, which stops us
+    sys.setswitchinterval(5e-4)
+    send_lock = threading.Lock()
+
+    def send(msg: tuple) -> None:
+        with send_lock:
+            conn.send(msg)
+
+    slot: list[LoopReport | None] = [None]
+    ready = threading.Condition()
+    done = threading.Event()
+
+    def publish(report: LoopReport) -> None:
+        with ready:
+            slot[0] = report
+            ready.notify()
+
+    def sender(loop: ControlLoop) -> None:
+        last_stats = 0.0
+        try:
+            while not done.is_set():
+                with ready:
+                    while slot[0] is None and not done.is_set():
+                        ready.wait(0.1)
+                    report, slot[0] = slot[0], None
+                if report is not None:
+                    send(("report", report))
+                now = time.perf_counter()
+                if now - last_stats >= STATS_EVERY_S:
+                    last_stats = now
+                    send(("stats", loop.clock.stats()))
+        except (OSError, EOFError):
+            done.set()  # the session went away
+
+    def inbox() -> Iterable[tuple[str, Any, float]]:
+        msgs = []
+        while conn.poll():
+            msgs.append(conn.recv())
+        return msgs
+
+    try:
+        loop = ControlLoop(make_engine, method, **options)
+        send(("ready", loop.engine.model))
+        out = threading.Thread(target=sender, args=(loop,), name="loop-sender", daemon=True)
+        out.start()
+        loop.run(inbox=inbox, publish=publish, stopped=done.is_set)
+    except (EOFError, OSError):
+        pass  # the session's end of the pipe closed: nobody to tell
+    except BaseException as exc:  # noqa: BLE001 - reported to the session, then we exit
+        import traceback
+
+        with contextlib.suppress(OSError, EOFError):
+            send(("error", f"{exc!r}", traceback.format_exc()))
+    finally:
+        done.set()
+        with ready:
+            ready.notify_all()

@@ -1,26 +1,40 @@
-"""One session per browser tab: its own simulation, its own fixed-rate control loop thread.
+"""One session per browser tab: its own simulation in its own control loop, and a publisher.
 
-Ownership (GUIDE §4: one owner for simulation state): the session's *loop thread* is the only
-code that touches its engine (the trial: MuJoCo, decision, field, controller). Everything else
-enqueues — the input websocket handler (device readings, visibility), the researcher panel's
-callbacks (method, reset) — and the loop thread drains the queue at the start of each tick.
+Ownership (GUIDE §4: one owner for simulation state): the session's *control loop*
+(:class:`app.loop.ControlLoop`) is the only code that touches its engine (the trial: MuJoCo,
+decision, field, controller). Everything else enqueues — the input websocket handler (device
+readings, visibility), the researcher panel's callbacks (method, reset) — and the loop drains
+the queue at the start of each tick.
+
+Where the loop runs (``SessionSettings.isolation``):
+
+* ``"process"`` (default): in its own process (``multiprocessing`` forkserver, one per session),
+  with its own interpreter lock. Commands go in over a pipe (a forwarder thread sends them, so
+  an event loop never blocks), snapshots come out at the publish rate (a receiver thread takes
+  them). A server process shares one interpreter lock between every loop, every publisher,
+  viser's encoder and the websocket proxy; measured with 4 clients, that left each 1 kHz loop
+  at a fraction of real time (``benchmarks/serve.py``). In its own process a loop keeps pace,
+  and a crash — even a hard one, a segfault or a kill — ends only its own session.
+* ``"thread"``: a thread of the server process (for factories that cannot be pickled).
 
 Each tick (1 kHz): drain the queue, read the input lease (:class:`app.input.InputLease`) at the
 tick's time, hand the engine the human command ``v_h = u · max_speed`` [m/s] and step it once.
-Every ``physics_hz / publish_hz`` ticks the loop takes a :class:`app.engine.Snapshot` of the
-engine and hands it to the session's *publisher thread*, which renders it into this tab's viser
-scene inside ``client.atomic()`` + ``client.flush()`` and sends the state to the tab's input
-websocket (the latency echo, the lease status, the rumble strength). Publishing never runs on
-the loop thread, so a slow send cannot delay the physics.
+Every ``physics_hz / publish_hz`` ticks the loop hands out an :class:`app.loop.LoopReport`
+(an :class:`app.engine.Snapshot` and the lease); the session's *publisher thread* renders it
+into this tab's viser scene inside ``client.atomic()`` + ``client.flush()`` and sends the state
+to the tab's input websocket (the latency echo, the lease status, the rumble strength).
 
-A session ends when its viser client disconnects (tab closed, reloaded, network gone): both
-threads stop and are joined, and a summary stays in :attr:`SessionRegistry.ended`.
+A session ends when its viser client disconnects (tab closed, reloaded, network gone), or when
+its loop crashes (the page is told, with ``{"type": "error", "fatal": true}``, then
+``{"type": "ended", "reason": "crashed"}``): the loop and the threads stop and are joined, and
+a summary stays in :attr:`SessionRegistry.ended`. Other sessions are not touched.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import pickle
 import queue
 import secrets
 import threading
@@ -30,15 +44,16 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-import numpy as np
-
 from app.engine import Engine, EngineFactory, Snapshot
-from app.input import LEASE_S, DeviceInput, InputLease, InputMessage, LeasedCommand, Ping, Visibility
-from app.loop import FixedRateClock
+from app.input import LEASE_S, DeviceInput, InputMessage, LeasedCommand, Ping, Visibility
+from app.loop import ControlLoop, LeaseEvent, LoopReport, TickStats, run_loop_process
 from app.security import short
 from iagf.config import IAGFConfig
 
 log = logging.getLogger("iagf.app.sessions")
+
+
+ISOLATIONS = ("process", "thread")
 
 
 @dataclass(frozen=True)
@@ -50,14 +65,25 @@ class SessionSettings:
     plot_every: int = 4  # update the panel's plots every n-th publish (10 Hz at 40 Hz)
     lease_s: float = LEASE_S  # input lease [s]
     max_speed: float = IAGFConfig().max_speed  # deflection 1 -> this speed [m/s]
+    #: Where the control loop runs: "process" (its own process and interpreter lock, so no
+    #: other session, publisher or the proxy can delay its ticks) or "thread" (in the server).
+    isolation: str = "process"
 
     def __post_init__(self) -> None:
+        if self.isolation not in ISOLATIONS:
+            raise ValueError(f"SessionSettings.isolation must be one of {ISOLATIONS}, "
+                             f"got {self.isolation!r}")
         for name in ("physics_hz", "publish_hz", "lease_s", "max_speed"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"SessionSettings.{name} must be a positive number, got {v!r}")
         if self.publish_hz > self.physics_hz:
             raise ValueError("SessionSettings.publish_hz must not exceed physics_hz")
+
+    def loop_options(self) -> dict[str, float]:
+        """The :class:`app.loop.ControlLoop` options these settings give."""
+        return {"physics_hz": self.physics_hz, "publish_hz": self.publish_hz,
+                "lease_s": self.lease_s, "max_speed": self.max_speed}
 
 
 class View(Protocol):
@@ -73,17 +99,6 @@ InputSink = Callable[[dict[str, Any]], None]
 
 
 @dataclass
-class LeaseEvent:
-    """A lapse of the input lease as the loop saw it (server perf_counter seconds)."""
-
-    reason: str
-    last_input_at: float | None  # when the last fresh input arrived
-    expired_at: float | None  # when the lease lapsed by rule (last input + lease_s)
-    observed_at: float  # the tick that first executed the zero command
-    seq: int
-
-
-@dataclass
 class _Shared:
     """State written by the loop thread, read by others (guarded by ``Session._lock``)."""
 
@@ -94,10 +109,15 @@ class _Shared:
     lease: LeasedCommand | None = None
     lease_events: deque[LeaseEvent] = field(default_factory=lambda: deque(maxlen=64))
     error: str | None = None
+    ticks: int = 0
+    missed: int = 0
+    dropped: int = 0
+    input_accepted: int = 0
+    stats: TickStats | None = None  # the loop process's latest percentiles
 
 
 class Session:
-    """One tab's simulation, loop thread and publisher thread."""
+    """One tab's control loop (its own process, or a thread) and its publisher thread."""
 
     def __init__(
         self,
@@ -118,51 +138,82 @@ class Session:
         self._make_view = make_view
         self._on_failed = on_failed
         self._method = method
-        self._engine: Engine = make_engine(method)
-        self._lease = InputLease(lease_s=settings.lease_s)
-        self._last_input_at: float | None = None
         self._inbox: queue.SimpleQueue[tuple[str, Any, float]] = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._shared = _Shared()
         self._new_snapshot = threading.Condition(self._lock)
         self._stop = threading.Event()
-        self._clock = FixedRateClock(1.0 / settings.physics_hz)
+        self._model: Any = None
+        self._model_ready = threading.Event()
+        self._core: ControlLoop | None = None  # thread isolation only
+        self._process: Any = None  # process isolation only
+        self._conn: Any = None
         self._sink: InputSink | None = None
         self._sink_lock = threading.Lock()
+        self._failed = False
         self.publishes = 0
         self.publish_times: deque[float] = deque(maxlen=400)
-        self.input_accepted = 0
         self.view: View | None = None
         self.ended_at: float | None = None
         self.end_reason: str | None = None
-        self._loop_thread = threading.Thread(target=self._run_loop, name=f"loop-{tab[:8]}",
-                                             daemon=True)
-        self._pub_thread = threading.Thread(target=self._run_publisher, name=f"pub-{tab[:8]}",
+        name = tab[:6]
+        if settings.isolation == "process":
+            self._loop_threads = [
+                threading.Thread(target=self._run_receiver, name=f"recv-{name}", daemon=True),
+                threading.Thread(target=self._run_forwarder, name=f"fwd-{name}", daemon=True)]
+        else:
+            self._loop_threads = [
+                threading.Thread(target=self._run_loop_thread, name=f"loop-{name}", daemon=True)]
+        self._pub_thread = threading.Thread(target=self._run_publisher, name=f"pub-{name}",
                                             daemon=True)
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
-        self._loop_thread.start()
+        if self.settings.isolation == "process":
+            ctx = _mp_context()
+            self._conn, child = ctx.Pipe(duplex=True)
+            self._process = ctx.Process(
+                target=run_loop_process, name=f"iagf-loop-{self.tab[:6]}", daemon=True,
+                args=(child, self._make_engine, self._method, self.settings.loop_options()))
+            self._process.start()
+            child.close()
+        for t in self._loop_threads:
+            t.start()
         self._pub_thread.start()
 
     @property
     def alive(self) -> bool:
         return self.ended_at is None
 
+    @property
+    def pid(self) -> int | None:
+        """The loop process's id (process isolation), else None."""
+        return None if self._process is None else self._process.pid
+
     def close(self, reason: str) -> None:
-        """Stop both threads and join them (idempotent)."""
+        """Stop the loop (process or thread) and the publisher, and join them (idempotent)."""
         if self.ended_at is not None:
             return
         self.end_reason = reason
         self._stop.set()
+        self._inbox.put(("stop", None, time.perf_counter()))
         with self._lock:
             self._new_snapshot.notify_all()
-        for t in (self._loop_thread, self._pub_thread):
+        if self._process is not None:
+            self._process.join(timeout=3.0)
+            if self._process.is_alive():
+                log.warning("session %s: loop process did not stop; killing it", short(self.tab))
+                self._process.kill()
+                self._process.join(timeout=3.0)
+        for t in (*self._loop_threads, self._pub_thread):
             if t.is_alive() and t is not threading.current_thread():
                 t.join(timeout=5.0)
+        if self._conn is not None:
+            self._conn.close()
         self.ended_at = time.time()
         self._send({"type": "ended", "reason": reason})
-        log.info("session %s ended (%s) after %d ticks", short(self.tab), reason, self._clock.ticks)
+        log.info("session %s ended (%s) after %d ticks", short(self.tab), reason,
+                 self._shared.ticks)
 
     # ------------------------------------------------------------------ handlers (any thread)
     def submit(self, msg: InputMessage, now: float) -> None:
@@ -178,6 +229,8 @@ class Session:
         with self._sink_lock:
             self._sink = sink
         self._inbox.put(("connect", None, time.perf_counter()))
+        if self._shared.error is not None:  # it crashed before this page connected
+            self._send({"type": "error", "fatal": True, "error": self._shared.error})
 
     def input_disconnected(self, sink: InputSink) -> None:
         with self._sink_lock:
@@ -188,6 +241,7 @@ class Session:
 
     def request_method(self, method: str) -> None:
         """Switch NA / SA / IAGF-SA (restarts the free-play trial with the new method)."""
+        self._method = method
         self._inbox.put(("method", method, time.perf_counter()))
 
     def request_reset(self) -> None:
@@ -197,9 +251,14 @@ class Session:
     def method(self) -> str:
         return self._method
 
-    def engine_model(self) -> Any:
-        """The current engine's MuJoCo model (read-only; for drawing the static scene)."""
-        return self._engine.model
+    @property
+    def input_accepted(self) -> int:
+        return self._shared.input_accepted
+
+    def engine_model(self, timeout: float = 30.0) -> Any:
+        """The engine's MuJoCo model (read-only; for drawing the static scene)."""
+        self._model_ready.wait(timeout)
+        return self._model
 
     # ------------------------------------------------------------------ reads (any thread)
     def snapshot(self) -> Snapshot | None:
@@ -210,13 +269,26 @@ class Session:
         with self._lock:
             return list(self._shared.lease_events)
 
+    def tick_stats(self) -> TickStats:
+        core = self._core
+        if core is not None:
+            return core.clock.stats()
+        with self._lock:
+            st = self._shared.stats
+            ticks, missed, dropped = self._shared.ticks, self._shared.missed, self._shared.dropped
+        if st is None:
+            return TickStats(ticks, missed, dropped, 0.0, 0.0, 0.0)
+        return TickStats(ticks, missed, dropped, st.jitter_p50, st.jitter_p99, st.jitter_max)
+
+    def _publish_hz(self) -> float:
+        pub = list(self.publish_times)
+        return (len(pub) - 1) / (pub[-1] - pub[0]) if len(pub) > 2 and pub[-1] > pub[0] else 0.0
+
     def status_light(self) -> dict[str, Any]:
         """Loop timing and publish rate only (cheap; for the panel)."""
-        st = self._clock.stats()
-        pub = list(self.publish_times)
-        rate = (len(pub) - 1) / (pub[-1] - pub[0]) if len(pub) > 2 and pub[-1] > pub[0] else 0.0
+        st = self.tick_stats()
         return {"ticks": st.ticks, "missed": st.missed, "jitter_p50": st.jitter_p50,
-                "jitter_p99": st.jitter_p99, "publish_hz": rate}
+                "jitter_p99": st.jitter_p99, "publish_hz": self._publish_hz()}
 
     def status(self) -> dict[str, Any]:
         """A JSON-able summary for the API (positions in [m], times in [s])."""
@@ -225,13 +297,12 @@ class Session:
             lease = self._shared.lease
             err = self._shared.error
             applied = self._shared.applied_seq
-        st = self._clock.stats()
-        pub = list(self.publish_times)
-        pub_rate = (len(pub) - 1) / (pub[-1] - pub[0]) if len(pub) > 2 and pub[-1] > pub[0] else 0.0
+        st = self.tick_stats()
         out: dict[str, Any] = {
             "id": self.tab,
             "alive": self.alive,
             "method": self._method,
+            "isolation": self.settings.isolation,
             "created_at": self.created_at,
             "ended_at": self.ended_at,
             "end_reason": self.end_reason,
@@ -241,14 +312,15 @@ class Session:
             "dropped_ticks": st.dropped,
             "tick_jitter_p50_s": st.jitter_p50,
             "tick_jitter_p99_s": st.jitter_p99,
+            "tick_jitter_max_s": st.jitter_max,
             "publishes": self.publishes,
-            "publish_hz": pub_rate,
+            "publish_hz": self._publish_hz(),
             "input_accepted": self.input_accepted,
             "applied_seq": applied,
             "lease": None if lease is None else {
                 "live": lease.live, "reason": lease.reason, "u": list(lease.u),
                 "grasp": lease.grasp, "seq": lease.seq},
-            "lease_events": [e.__dict__ for e in self.lease_events()][-8:],
+            "lease_events": [dict(e.__dict__) for e in self.lease_events()][-8:],
         }
         if snap is not None:
             out["state"] = snap.to_json()
@@ -257,64 +329,94 @@ class Session:
         out["scene"] = describe() if describe is not None else None
         return out
 
-    # ------------------------------------------------------------------ loop thread
-    def _drain(self, now: float) -> None:
+    # ------------------------------------------------------------------ the loop's output
+    def _take_report(self, report: LoopReport) -> None:
+        with self._lock:
+            sh = self._shared
+            sh.snapshot = report.snapshot
+            sh.snapshot_serial += 1
+            sh.lease = report.lease
+            sh.applied_seq = report.lease.seq
+            sh.applied_t_client = report.lease.t_client
+            sh.ticks, sh.missed, sh.dropped = report.ticks, report.missed, report.dropped
+            sh.input_accepted = report.input_accepted
+            for ev in report.lease_events:
+                if ev not in sh.lease_events:
+                    sh.lease_events.append(ev)
+                    log.info("session %s: input lease lapsed (%s)", short(self.tab), ev.reason)
+            self._new_snapshot.notify_all()
+
+    def _fail(self, error: str, detail: str | None = None) -> None:
+        """The loop crashed: record it, tell the page, and let the registry end the session."""
+        if self._failed:
+            return
+        self._failed = True
+        log.error("session %s: control loop crashed: %s%s", short(self.tab), error,
+                  "\n" + detail if detail else "")
+        with self._lock:
+            self._shared.error = f"control loop crashed: {error}"
+            self._new_snapshot.notify_all()
+        self._model_ready.set()
+        self._send({"type": "error", "fatal": True, "error": f"simulation stopped: {error}"})
+        if self._on_failed is not None:
+            self._on_failed(self)
+
+    # ------------------------------------------------------------------ thread isolation
+    def _drain_inbox(self) -> list[tuple[str, Any, float]]:
+        msgs = []
         while True:
             try:
-                kind, arg, t = self._inbox.get_nowait()
+                msgs.append(self._inbox.get_nowait())
             except queue.Empty:
-                return
-            if kind == "input":
-                if self._lease.grant(arg, t):
-                    self._last_input_at = t
-                    self.input_accepted += 1
-            elif kind == "visibility":
-                self._lease.set_hidden(arg, t)
-            elif kind == "connect":
-                self._lease.connect()
-            elif kind == "disconnect":
-                self._lease.disconnect(t)
-            elif kind == "method":
-                self._method = arg
-                self._engine = self._make_engine(arg)
-            elif kind == "reset":
-                self._engine = self._make_engine(self._method)
+                return msgs
 
-    def _run_loop(self) -> None:
-        period_ticks = max(1, round(self.settings.physics_hz / self.settings.publish_hz))
-        was_live = False
+    def _run_loop_thread(self) -> None:
         try:
-            while not self._stop.is_set():
-                self._clock.wait()
-                now = time.perf_counter()
-                self._drain(now)
-                cmd = self._lease.command(now)
-                v_h = np.asarray(cmd.u, dtype=float) * self.settings.max_speed
-                self._engine.command(v_h, cmd.grasp)
-                self._engine.tick()
-                if was_live and not cmd.live:
-                    ev = LeaseEvent(cmd.reason, self._last_input_at, cmd.expired_at, now, cmd.seq)
-                    with self._lock:
-                        self._shared.lease_events.append(ev)
-                    log.info("session %s: input lease lapsed (%s)", short(self.tab), cmd.reason)
-                was_live = cmd.live
-                if self._clock.ticks % period_ticks == 0:
-                    snap = self._engine.observe(method=self._method, lease=cmd)
-                    with self._lock:
-                        self._shared.snapshot = snap
-                        self._shared.snapshot_serial += 1
-                        self._shared.lease = cmd
-                        self._shared.applied_seq = cmd.seq
-                        self._shared.applied_t_client = cmd.t_client
-                        self._new_snapshot.notify_all()
+            core = ControlLoop(self._make_engine, self._method, **self.settings.loop_options())
+            self._core = core
+            self._model = core.engine.model
+            self._model_ready.set()
+            core.run(inbox=self._drain_inbox, publish=self._take_report, stopped=self._stop.is_set)
         except Exception as exc:  # a crash ends this session only, and tells its page
-            log.exception("session %s: control loop crashed", short(self.tab))
-            with self._lock:
-                self._shared.error = f"control loop crashed: {exc!r}"
-                self._new_snapshot.notify_all()
-            self._send({"type": "error", "fatal": True, "error": f"simulation stopped: {exc}"})
-            if self._on_failed is not None:
-                self._on_failed(self)
+            import traceback
+
+            self._fail(repr(exc), traceback.format_exc())
+
+    # ------------------------------------------------------------------ process isolation
+    def _run_forwarder(self) -> None:
+        """Hand queued messages to the loop process (never blocks an event loop)."""
+        while True:
+            msg = self._inbox.get()
+            try:
+                self._conn.send(msg)
+            except (OSError, ValueError):
+                return  # the process is gone; the receiver reports it
+            if msg[0] == "stop":
+                return
+
+    def _run_receiver(self) -> None:
+        """Read the loop process's reports until it ends; a death without ``stop`` is a crash."""
+        conn = self._conn
+        try:
+            while True:
+                kind, *rest = conn.recv()
+                if kind == "report":
+                    self._take_report(rest[0])
+                elif kind == "stats":
+                    with self._lock:
+                        self._shared.stats = rest[0]
+                elif kind == "ready":
+                    self._model = rest[0]
+                    self._model_ready.set()
+                elif kind == "error":
+                    self._fail(rest[0], rest[1] if len(rest) > 1 else None)
+                    return
+        except (EOFError, OSError):
+            pass
+        if not self._stop.is_set():
+            self._process.join(timeout=1.0)
+            code = self._process.exitcode
+            self._fail(f"the simulation process exited (code {code})")
 
     # ------------------------------------------------------------------ publisher thread
     def _send(self, msg: dict[str, Any]) -> None:
@@ -358,6 +460,25 @@ class Session:
                     log.exception("session %s: view close failed", short(self.tab))
 
 
+#: Modules the loop processes' fork server imports once, so each session starts in ~0.1 s.
+LOOP_PRELOAD = ("app.loop", "app.trial_engine")
+_MP_LOCK = threading.Lock()
+_MP_CTX: Any = None
+
+
+def _mp_context() -> Any:
+    """The ``forkserver`` multiprocessing context (a fork of this threaded server is unsafe)."""
+    global _MP_CTX
+    with _MP_LOCK:
+        if _MP_CTX is None:
+            import multiprocessing
+
+            ctx = multiprocessing.get_context("forkserver")
+            ctx.set_forkserver_preload(list(LOOP_PRELOAD))
+            _MP_CTX = ctx
+        return _MP_CTX
+
+
 def new_tab_id() -> str:
     """A random tab id (what the page makes itself; used when it sent none)."""
     return secrets.token_urlsafe(16)
@@ -375,6 +496,14 @@ class SessionRegistry:
         default_method: str = "IAGF-SA",
         max_sessions: int = 16,
     ) -> None:
+        if settings.isolation == "process":
+            try:
+                pickle.dumps(make_engine)
+            except Exception as exc:
+                raise ValueError(
+                    f"make_engine must be picklable (a module-level function) for sessions in "
+                    f"their own process; got {make_engine!r} ({exc}); or use "
+                    f"SessionSettings(isolation='thread')") from None
         self._make_engine = make_engine
         self._make_view = make_view
         self.settings = settings
@@ -382,6 +511,7 @@ class SessionRegistry:
         self.max_sessions = max_sessions
         self._lock = threading.Lock()
         self._live: dict[str, Session] = {}
+        self._closing: dict[str, Session] = {}  # ended, still being joined
         self.ended: deque[dict[str, Any]] = deque(maxlen=64)
         self._changed = threading.Condition(self._lock)
 
@@ -397,6 +527,8 @@ class SessionRegistry:
                 log.error("refusing a session for tab %s: %d sessions live", short(tab), len(self._live))
                 return None
         if old is not None:
+            with self._lock:
+                self._closing[tab] = old
             self._finish(old, "replaced")
         session = Session(tab=tab, client=client, make_engine=self._make_engine,
                           make_view=self._make_view, settings=self.settings,
@@ -414,6 +546,8 @@ class SessionRegistry:
     def end(self, tab: str, reason: str) -> None:
         with self._lock:
             session = self._live.pop(tab, None)
+            if session is not None:
+                self._closing[tab] = session
             self._changed.notify_all()
         if session is not None:
             self._finish(session, reason)
@@ -424,6 +558,8 @@ class SessionRegistry:
         summary.pop("state", None)
         with self._lock:
             self.ended.append(summary)
+            if self._closing.get(session.tab) is session:
+                del self._closing[session.tab]
 
     def get(self, tab: str) -> Session | None:
         with self._lock:
@@ -445,10 +581,17 @@ class SessionRegistry:
             return list(self._live.values())
 
     def find_ended(self, tab: str) -> dict[str, Any] | None:
+        """The summary of an ended session (also while it is still being joined)."""
         with self._lock:
+            closing = self._closing.get(tab)
             for s in reversed(self.ended):
                 if s["id"] == tab:
                     return s
+        if closing is not None:
+            summary = closing.status()
+            summary.pop("state", None)
+            summary["alive"] = False
+            return summary
         return None
 
     def close_all(self) -> None:
