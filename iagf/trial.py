@@ -292,8 +292,7 @@ class Trial:
         if self._tick % self.ticks_per_decision == 0:
             self._decide()
         self._handle_grasp_button()
-        x = self.arm.x
-        x_dot = self.arm.x_dot
+        x, x_dot = self.arm.measured_plane_state()
         if self._xd_dot[0] != 0.0 or self._xd_dot[1] != 0.0:
             self._x_d = self._x_d + self._xd_dot * self.dt
             e = self._x_d - x

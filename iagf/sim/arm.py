@@ -178,6 +178,17 @@ class SimArm:
         self._mj.mj_jacSite(self.model, self.data, jacp, None, self.controller.site)
         return (jacp[:2, :7] @ self.data.qvel[:7]).copy()
 
+    def measured_plane_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(x, ẋ) in the plane as the controller measured them at the start of the last step.
+
+        What a 1 kHz controller sees of its sensors: one step (1 ms) older than :attr:`x`, and
+        free — no extra kinematics pass. Before the first step, the exact current state.
+        """
+        c = self.controller
+        if c.x_meas is None:
+            return self.x, self.x_dot
+        return c.x_meas, c.xdot_meas
+
     @property
     def q(self) -> NDArray[np.float64]:
         """Arm joint angles (7,) [rad]."""

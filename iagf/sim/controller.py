@@ -197,10 +197,14 @@ class OperationalSpaceController:
         self._v_soft = 0.95 * JOINT_VEL_LIMIT
         self.a_xy = (0.0, 0.0)  # last commanded planar acceleration (after the caps) [m/s²]
         self.tau = np.zeros(7)
+        # the planar TCP state measured at the start of the last step [m], [m/s] (None before one)
+        self.x_meas: NDArray[np.float64] | None = None
+        self.xdot_meas: NDArray[np.float64] | None = None
 
     def reset(self) -> None:
-        """Forget the previous Jacobian (after a state reset)."""
+        """Forget the previous Jacobian and measurement (after a state reset)."""
         self._has_prev = False
+        self.x_meas = self.xdot_meas = None
 
     def compute(self, data, x_d, xd_dot, f_c) -> NDArray[np.float64]:
         """Arm torques τ (7,) [N·m] for the validated planar command; also written to ctrl.
@@ -218,6 +222,8 @@ class OperationalSpaceController:
         q = data.qpos[:7]
         v6 = J @ qd
         pos = data.site_xpos[site]
+        self.x_meas = pos[:2].copy()
+        self.xdot_meas = v6[:2].copy()
         # Eq. 1 in the plane (coefficients of ImpedanceLaw as floats), then speed / accel caps.
         (k00, k01, k10, k11), (d00, d01, d10, d11), (m00, m01, m10, m11) = self._law_coeffs
         e0, e1 = float(x_d[0]) - float(pos[0]), float(x_d[1]) - float(pos[1])
