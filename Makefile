@@ -5,7 +5,7 @@
 PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
-HOST   ?= 0.0.0.0
+HOST   ?= 127.0.0.1
 PORT   ?= 8080
 
 .PHONY: install install-test chromium postgresql run test smoke bench clean
