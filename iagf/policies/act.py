@@ -1,0 +1,419 @@
+"""ACT policies π_g (Zhao et al. 2023, "Action Chunking with Transformers"), one per goal.
+
+Paper, Sec. "Robot Decision": ``π_g : o_t ↦ a_{g,t}``, trained by imitation on demonstrations.
+Each π_g is a small transformer encoder–decoder that, from the observation o_t, predicts a chunk
+of the next k actions; at run time the chunks are combined by ACT's temporal ensembling.
+
+Observation (standing in for the paper's RGB camera, see :mod:`iagf.policies.observation`):
+for goal g the feature vector ``f = [x, z, gripper, p_g, p_g − x]`` (8 values, [m] and [0, 1]),
+normalised by the training set's mean and standard deviation.
+
+Action. The paper's action is the next end-effector position ``a_{t} = x_{t} + τ·v_{t}`` (the
+robot-state format; τ = ``IAGFConfig.horizon``). The chunk is predicted relative to the
+end-effector position at each future step, ``u_{t+j} = a_{t+j} − x_{t+j}`` [m], j = 0…k−1,
+divided by ``action_scale = τ·max_speed``. Anchoring each action at its own step (rather than at
+x_t) keeps temporal ensembling meaningful under shared control, where the human may move the arm
+off the path π_g predicted: ``a_{g,t} = x_t + Σ_i w_i u_t^{(t−i)} / Σ_i w_i``.
+
+Temporal ensembling (ACT, Sec. IV-B): every step predicts a chunk; the action for step t
+averages the predictions for t made at the last k steps with weights ``w_i = exp(−m·i)``,
+i = 0 for the oldest prediction (ACT's convention; m = ``ensemble_m``).
+
+Architecture (per goal; the three goals' weights are stacked along a leading axis G so that all
+policies run as one batched forward — mathematically they are independent networks):
+
+- encoder tokens: [latent z, proprio ``[x, z, gripper]``, goal ``[p_g, p_g − x]``] + learned
+  positions → ``enc_layers`` post-norm transformer encoder layers (width ``d``, ``heads``
+  heads, feed-forward ``ff``);
+- decoder: k learned queries → ``dec_layers`` post-norm decoder layers (self-attention,
+  cross-attention to the encoder memory, feed-forward) → linear head to (k, 2);
+- CVAE (training only): a one-layer encoder over [CLS, observation, action chunk] gives
+  q(z | o, u) = N(μ, σ²); training minimises ``L1(û, u) + kl_weight · KL(q ‖ N(0, I))``.
+  At inference z = 0 (the prior mean), as in ACT.
+
+Inference runs in numpy (:class:`ACTPolicies`), mirroring :class:`ACTNet`'s forward exactly
+(tests check both agree), because torch's per-call overhead exceeds the decision step's budget.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from iagf.errors import IAGFError, ModelFormatError
+from iagf.policies.observation import PolicyObservation
+from iagf.policies.store import RETRAIN_HINT, load_weights
+
+OBS_DIM = 8  # [x(2), z, gripper, p_g(2), p_g - x(2)]
+PROPRIO = slice(0, 4)
+GOAL = slice(4, 8)
+ACTION_DIM = 2
+WEIGHTS_NAME = "act"
+
+
+@dataclass(frozen=True)
+class ACTHyper:
+    """Sizes of one ACT policy (all goals share them)."""
+
+    d: int = 32
+    heads: int = 4
+    ff: int = 64
+    enc_layers: int = 1
+    dec_layers: int = 1
+    chunk: int = 8
+    latent: int = 4
+
+    def __post_init__(self) -> None:
+        for name, v in asdict(self).items():
+            if not isinstance(v, int) or v < 1:
+                raise IAGFError(f"ACTHyper.{name} must be a positive integer, got {v!r}")
+        if self.d % self.heads:
+            raise IAGFError(f"ACTHyper.d={self.d} must be divisible by heads={self.heads}")
+
+
+def observation_features(obs: PolicyObservation) -> NDArray[np.float64]:
+    """Per-goal feature matrix (G, 8): ``[x, z, gripper, p_g, p_g − x]`` (see module doc)."""
+    G = obs.items.shape[0]
+    f = np.empty((G, OBS_DIM))
+    f[:, 0:2] = obs.x
+    f[:, 2] = obs.z
+    f[:, 3] = obs.gripper
+    f[:, 4:6] = obs.items
+    f[:, 6:8] = obs.items - obs.x
+    return f
+
+
+# --------------------------------------------------------------------------------------------
+# Shapes of every tensor (shared by the torch model, the numpy runtime and the loader).
+
+
+def _linear_shapes(prefix: str, G: int, i: int, o: int) -> dict[str, tuple[int, ...]]:
+    return {f"{prefix}.weight": (G, i, o), f"{prefix}.bias": (G, 1, o)}
+
+
+def _norm_shapes(prefix: str, G: int, d: int) -> dict[str, tuple[int, ...]]:
+    return {f"{prefix}.weight": (G, 1, d), f"{prefix}.bias": (G, 1, d)}
+
+
+def _attn_shapes(prefix: str, G: int, d: int) -> dict[str, tuple[int, ...]]:
+    s: dict[str, tuple[int, ...]] = {}
+    for n in ("q", "k", "v", "o"):
+        s |= _linear_shapes(f"{prefix}.{n}", G, d, d)
+    return s
+
+
+def _enc_layer_shapes(prefix: str, G: int, h: ACTHyper) -> dict[str, tuple[int, ...]]:
+    return (
+        _attn_shapes(f"{prefix}.attn", G, h.d)
+        | _norm_shapes(f"{prefix}.norm1", G, h.d)
+        | _linear_shapes(f"{prefix}.ff1", G, h.d, h.ff)
+        | _linear_shapes(f"{prefix}.ff2", G, h.ff, h.d)
+        | _norm_shapes(f"{prefix}.norm2", G, h.d)
+    )
+
+
+def _dec_layer_shapes(prefix: str, G: int, h: ACTHyper) -> dict[str, tuple[int, ...]]:
+    return (
+        _attn_shapes(f"{prefix}.self_attn", G, h.d)
+        | _norm_shapes(f"{prefix}.norm1", G, h.d)
+        | _attn_shapes(f"{prefix}.cross_attn", G, h.d)
+        | _norm_shapes(f"{prefix}.norm2", G, h.d)
+        | _linear_shapes(f"{prefix}.ff1", G, h.d, h.ff)
+        | _linear_shapes(f"{prefix}.ff2", G, h.ff, h.d)
+        | _norm_shapes(f"{prefix}.norm3", G, h.d)
+    )
+
+
+def inference_shapes(G: int, h: ACTHyper) -> dict[str, tuple[int, ...]]:
+    """Shapes of the tensors the policy needs at run time (the CVAE encoder is not shipped)."""
+    s: dict[str, tuple[int, ...]] = {}
+    s |= _linear_shapes("latent_in", G, h.latent, h.d)
+    s |= _linear_shapes("proprio_in", G, 4, h.d)
+    s |= _linear_shapes("goal_in", G, 4, h.d)
+    s["enc_pos"] = (G, 3, h.d)
+    for i in range(h.enc_layers):
+        s |= _enc_layer_shapes(f"enc.{i}", G, h)
+    s["queries"] = (G, h.chunk, h.d)
+    for i in range(h.dec_layers):
+        s |= _dec_layer_shapes(f"dec.{i}", G, h)
+    s |= _linear_shapes("head", G, h.d, ACTION_DIM)
+    return s
+
+
+def cvae_shapes(G: int, h: ACTHyper) -> dict[str, tuple[int, ...]]:
+    """Shapes of the training-only CVAE posterior encoder."""
+    s: dict[str, tuple[int, ...]] = {"cvae.cls": (G, 1, h.d), "cvae.pos": (G, 2 + h.chunk, h.d)}
+    s |= _linear_shapes("cvae.obs_in", G, OBS_DIM, h.d)
+    s |= _linear_shapes("cvae.act_in", G, ACTION_DIM, h.d)
+    s |= _enc_layer_shapes("cvae.layer", G, h)
+    s |= _linear_shapes("cvae.out", G, h.d, 2 * h.latent)
+    return s
+
+
+# --------------------------------------------------------------------------------------------
+# The torch model (training).
+
+
+def _torch_modules():  # torch imported lazily: inference does not need it
+    import torch
+    from torch import nn
+
+    class ACTNet(nn.Module):
+        """G stacked ACT networks (see module docstring). Parameters are named as in
+        :func:`inference_shapes` / :func:`cvae_shapes`."""
+
+        def __init__(self, G: int, hyper: ACTHyper, seed: int = 0) -> None:
+            super().__init__()
+            self.G, self.h = G, hyper
+            gen = torch.Generator().manual_seed(seed)
+            shapes = inference_shapes(G, hyper) | cvae_shapes(G, hyper)
+            self.params = nn.ParameterDict()
+            for name, shape in shapes.items():
+                key = name.replace(".", "__")
+                if name.endswith("norm1.weight") or name.endswith("norm2.weight") or name.endswith(
+                    "norm3.weight"
+                ):
+                    t = torch.ones(shape)
+                elif name.endswith(".bias"):
+                    t = torch.zeros(shape)
+                elif name.endswith(".weight"):
+                    bound = 1.0 / math.sqrt(shape[1])
+                    t = (torch.rand(shape, generator=gen) * 2 - 1) * bound
+                else:  # embeddings
+                    t = torch.randn(shape, generator=gen) * 0.1
+                self.params[key] = nn.Parameter(t)
+
+        def p(self, name: str):
+            return self.params[name.replace(".", "__")]
+
+        def lin(self, name: str, x):
+            G, B, T, i = x.shape
+            y = torch.baddbmm(self.p(f"{name}.bias"), x.reshape(G, B * T, i), self.p(f"{name}.weight"))
+            return y.reshape(G, B, T, -1)
+
+        def norm(self, name: str, x):
+            mu = x.mean(dim=-1, keepdim=True)
+            var = ((x - mu) ** 2).mean(dim=-1, keepdim=True)
+            w = self.p(f"{name}.weight")[:, :, None, :]
+            b = self.p(f"{name}.bias")[:, :, None, :]
+            return (x - mu) / torch.sqrt(var + 1e-5) * w + b
+
+        def attn(self, name: str, q_in, kv_in):
+            G, B, Tq, d = q_in.shape
+            Tk = kv_in.shape[2]
+            H = self.h.heads
+            dh = d // H
+            q = self.lin(f"{name}.q", q_in).reshape(G, B, Tq, H, dh).transpose(2, 3)
+            k = self.lin(f"{name}.k", kv_in).reshape(G, B, Tk, H, dh).transpose(2, 3)
+            v = self.lin(f"{name}.v", kv_in).reshape(G, B, Tk, H, dh).transpose(2, 3)
+            w = torch.softmax(q @ k.transpose(-1, -2) / math.sqrt(dh), dim=-1)
+            o = (w @ v).transpose(2, 3).reshape(G, B, Tq, d)
+            return self.lin(f"{name}.o", o)
+
+        def enc_layer(self, name: str, x):
+            x = self.norm(f"{name}.norm1", x + self.attn(f"{name}.attn", x, x))
+            ff = self.lin(f"{name}.ff2", torch.relu(self.lin(f"{name}.ff1", x)))
+            return self.norm(f"{name}.norm2", x + ff)
+
+        def dec_layer(self, name: str, q, mem):
+            q = self.norm(f"{name}.norm1", q + self.attn(f"{name}.self_attn", q, q))
+            q = self.norm(f"{name}.norm2", q + self.attn(f"{name}.cross_attn", q, mem))
+            ff = self.lin(f"{name}.ff2", torch.relu(self.lin(f"{name}.ff1", q)))
+            return self.norm(f"{name}.norm3", q + ff)
+
+        def posterior(self, f, u):
+            """q(z | o, u): f (G, B, 8) normalised features, u (G, B, k, 2) → (μ, log σ²)."""
+            G, B = f.shape[:2]
+            tokens = torch.cat(
+                [
+                    self.p("cvae.cls")[:, None].expand(G, B, 1, self.h.d),
+                    self.lin("cvae.obs_in", f[:, :, None, :]),
+                    self.lin("cvae.act_in", u),
+                ],
+                dim=2,
+            ) + self.p("cvae.pos")[:, None]
+            out = self.lin("cvae.out", self.enc_layer("cvae.layer", tokens)[:, :, :1])[:, :, 0]
+            return out[..., : self.h.latent], out[..., self.h.latent :]
+
+        def forward(self, f, z):
+            """f (G, B, 8) normalised features, z (G, B, latent) → û (G, B, k, 2) normalised."""
+            G, B = f.shape[:2]
+            tokens = torch.cat(
+                [
+                    self.lin("latent_in", z[:, :, None, :]),
+                    self.lin("proprio_in", f[:, :, None, PROPRIO]),
+                    self.lin("goal_in", f[:, :, None, GOAL]),
+                ],
+                dim=2,
+            ) + self.p("enc_pos")[:, None]
+            mem = tokens
+            for i in range(self.h.enc_layers):
+                mem = self.enc_layer(f"enc.{i}", mem)
+            q = self.p("queries")[:, None].expand(G, B, self.h.chunk, self.h.d)
+            for i in range(self.h.dec_layers):
+                q = self.dec_layer(f"dec.{i}", q, mem)
+            return self.lin("head", q)
+
+        def inference_state(self) -> dict[str, Any]:
+            names = inference_shapes(self.G, self.h)
+            return {n: self.p(n).detach().clone() for n in names}
+
+    return ACTNet
+
+
+def make_act_net(G: int, hyper: ACTHyper, seed: int = 0):
+    """A fresh torch :class:`ACTNet` for G goals (training)."""
+    return _torch_modules()(G, hyper, seed)
+
+
+# --------------------------------------------------------------------------------------------
+# The numpy runtime (inference).
+
+
+def _softmax(x: NDArray) -> NDArray:
+    e = np.exp(x - x.max(axis=-1, keepdims=True))
+    return e / e.sum(axis=-1, keepdims=True)
+
+
+class _NumpyACT:
+    """Batched forward of G ACT networks at z = 0 for one observation each: f (G, 8) → (G, k, 2).
+
+    The first decoder layer's self-attention acts on the constant learned queries only, so it is
+    precomputed once at load time.
+    """
+
+    def __init__(self, w: dict[str, NDArray], hyper: ACTHyper) -> None:
+        self.w = {k: v.astype(np.float64) for k, v in w.items()}
+        self.h = hyper
+        G = self.w["queries"].shape[0]
+        self.G = G
+        # Constant latent token (z = 0 → bias only) plus its position.
+        self.latent_tok = self.w["latent_in.bias"] + self.w["enc_pos"][:, 0:1]
+        q = self.w["queries"]
+        self.q0 = self._norm("dec.0.norm1", q + self._attn("dec.0.self_attn", q, q))
+
+    def _lin(self, name: str, x: NDArray) -> NDArray:
+        return x @ self.w[f"{name}.weight"] + self.w[f"{name}.bias"]
+
+    def _norm(self, name: str, x: NDArray) -> NDArray:
+        mu = x.mean(axis=-1, keepdims=True)
+        c = x - mu
+        var = (c * c).mean(axis=-1, keepdims=True)
+        return c / np.sqrt(var + 1e-5) * self.w[f"{name}.weight"] + self.w[f"{name}.bias"]
+
+    def _attn(self, name: str, q_in: NDArray, kv_in: NDArray) -> NDArray:
+        G, Tq, d = q_in.shape
+        Tk = kv_in.shape[1]
+        H = self.h.heads
+        dh = d // H
+        q = self._lin(f"{name}.q", q_in).reshape(G, Tq, H, dh).transpose(0, 2, 1, 3)
+        k = self._lin(f"{name}.k", kv_in).reshape(G, Tk, H, dh).transpose(0, 2, 3, 1)
+        v = self._lin(f"{name}.v", kv_in).reshape(G, Tk, H, dh).transpose(0, 2, 1, 3)
+        a = _softmax((q @ k) * (1.0 / math.sqrt(dh)))
+        o = (a @ v).transpose(0, 2, 1, 3).reshape(G, Tq, d)
+        return self._lin(f"{name}.o", o)
+
+    def __call__(self, f: NDArray) -> NDArray:
+        w = self.w
+        f3 = f[:, None, :]
+        prop = f3[..., PROPRIO] @ w["proprio_in.weight"] + w["proprio_in.bias"] + w["enc_pos"][:, 1:2]
+        goal = f3[..., GOAL] @ w["goal_in.weight"] + w["goal_in.bias"] + w["enc_pos"][:, 2:3]
+        mem = np.concatenate([self.latent_tok, prop, goal], axis=1)
+        for i in range(self.h.enc_layers):
+            n = f"enc.{i}"
+            mem = self._norm(f"{n}.norm1", mem + self._attn(f"{n}.attn", mem, mem))
+            mem = self._norm(f"{n}.norm2", mem + self._lin(f"{n}.ff2", np.maximum(self._lin(f"{n}.ff1", mem), 0)))
+        q = self.q0
+        for i in range(self.h.dec_layers):
+            n = f"dec.{i}"
+            if i > 0:
+                q = self._norm(f"{n}.norm1", q + self._attn(f"{n}.self_attn", q, q))
+            q = self._norm(f"{n}.norm2", q + self._attn(f"{n}.cross_attn", q, mem))
+            q = self._norm(f"{n}.norm3", q + self._lin(f"{n}.ff2", np.maximum(self._lin(f"{n}.ff1", q), 0)))
+        return self._lin("head", q)
+
+
+class TemporalEnsembler:
+    """ACT's temporal ensembling over the last k chunks, for G goals at once.
+
+    ``push(chunk)`` with chunk (G, k, 2) returns the ensembled action for the current step:
+    ``Σ_i w_i c^{(i)} / Σ_i w_i`` over the predictions c^{(i)} for this step made by the n ≤ k
+    most recent chunks, ``w_i = exp(−m·i)`` with i = 0 the oldest.
+    """
+
+    def __init__(self, chunk: int, *, m: float = 0.01) -> None:
+        if chunk < 1:
+            raise IAGFError(f"chunk must be >= 1, got {chunk!r}")
+        if not math.isfinite(m):
+            raise IAGFError(f"ensemble m must be finite, got {m!r}")
+        self.k = chunk
+        self.m = float(m)
+        self._chunks: deque[NDArray] = deque(maxlen=chunk)
+
+    def reset(self) -> None:
+        self._chunks.clear()
+
+    def push(self, chunk: NDArray) -> NDArray:
+        if chunk.ndim != 3 or chunk.shape[1] != self.k:
+            raise IAGFError(f"chunk must have shape (G, {self.k}, D), got {chunk.shape}")
+        self._chunks.append(chunk)
+        n = len(self._chunks)
+        # Newest chunk is at index n-1 and predicts this step at position 0; the chunk pushed
+        # a steps earlier predicts it at position a.
+        preds = np.stack([self._chunks[n - 1 - a][:, a] for a in range(n - 1, -1, -1)])  # oldest first
+        w = np.exp(-self.m * np.arange(n))
+        return np.tensordot(w / w.sum(), preds, axes=1)
+
+
+def _act_expected_shapes(meta: dict[str, Any]) -> dict[str, tuple[int, ...]]:
+    hyper = ACTHyper(**meta["hyper"])
+    return inference_shapes(len(meta["goals"]), hyper)
+
+
+class ACTPolicies:
+    """The learned policy library (numpy runtime of the shipped ACT weights).
+
+    ``act(obs)`` → a_g (G, 2) [m] for every goal: one batched forward, then temporal ensembling.
+    """
+
+    def __init__(self, weights: dict[str, NDArray], meta: dict[str, Any], *, ensemble_m: float | None = None) -> None:
+        self.meta = meta
+        self.hyper = ACTHyper(**meta["hyper"])
+        self.goals = tuple(meta["goals"])
+        norm = meta["normalisation"]
+        self.obs_mean = np.asarray(norm["obs_mean"], dtype=np.float64)
+        self.obs_std = np.asarray(norm["obs_std"], dtype=np.float64)
+        self.action_scale = float(norm["action_scale"])
+        if self.obs_mean.shape != (OBS_DIM,) or self.obs_std.shape != (OBS_DIM,) or not self.action_scale > 0:
+            raise ModelFormatError(f"ACT normalisation has wrong shapes or scale; {RETRAIN_HINT}")
+        self.net = _NumpyACT(weights, self.hyper)
+        m = float(meta.get("ensemble_m", 0.01)) if ensemble_m is None else float(ensemble_m)
+        self.ensembler = TemporalEnsembler(self.hyper.chunk, m=m)
+
+    @classmethod
+    def load(cls, directory: Path | None = None, **kwargs: Any) -> "ACTPolicies":
+        """Load ``act.pt``/``act.json`` from ``directory`` (default: the packaged weights)."""
+        w, meta = load_weights(directory, WEIGHTS_NAME, kind="act", expected_shapes=_act_expected_shapes)
+        return cls(w, meta, **kwargs)
+
+    def reset(self) -> None:
+        self.ensembler.reset()
+
+    def chunk(self, obs: PolicyObservation) -> NDArray[np.float64]:
+        """The raw predicted chunk u_{t+j} (G, k, 2) [m] (no ensembling, no state change)."""
+        if obs.items.shape[0] != len(self.goals):
+            raise IAGFError(
+                f"observation has {obs.items.shape[0]} items, policies have {len(self.goals)} goals {self.goals}"
+            )
+        f = (observation_features(obs) - self.obs_mean) / self.obs_std
+        return self.net(f) * self.action_scale
+
+    def act(self, obs: PolicyObservation) -> NDArray[np.float64]:
+        u = self.ensembler.push(self.chunk(obs))
+        return obs.x[None, :] + u
