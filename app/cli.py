@@ -38,7 +38,9 @@ def _run_field(args: argparse.Namespace) -> int:
     return 0
 
 
-REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [_add_demo]
+from app import cli_policies  # noqa: E402  (collect, train)
+
+REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [_add_demo, cli_policies.register]
 
 
 def build_parser() -> argparse.ArgumentParser:

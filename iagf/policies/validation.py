@@ -1,0 +1,135 @@
+"""Validation of the decision step on simulated runs that training never saw.
+
+Each run is a demonstrator (:mod:`iagf.demos`) driving the real simulator toward a goal, with a
+fresh seed, while a :class:`iagf.decision.DecisionLoop` observes every decision step (the human
+is in full control, so inference is judged on its own). Figures:
+
+- ``accuracy_at_half``: over single-goal runs, the fraction whose g* is the true goal at the
+  first step where half the start→goal distance is covered (progress 1 − d/d0 ≥ 0.5);
+- ``switch_latency``: over goal-switch runs (the goal changes at 40% of the way), the time [s]
+  from the switch until g* equals the new goal and stays so for 0.5 s (∞ if never);
+- ``direction_cosine``: over every step of every run and every goal g with the goal more than
+  2 cm away, cos(a_g − x, p_g − x), the agreement of π_g with the true direction to its goal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from iagf.config import IAGFConfig
+from iagf.demos import EpisodeSpec, run_episode
+from iagf.policies.encoder import cosine
+from iagf.policies.observation import PolicyObservation
+
+#: The paper's S2 goal switches (A→C, C→A, B→A, B→C) as index pairs.
+S2_SWITCHES: tuple[tuple[int, int], ...] = ((0, 2), (2, 0), (1, 0), (1, 2))
+
+
+@dataclass(frozen=True)
+class RunTrace:
+    goal: int
+    final_goal: int
+    t: NDArray[np.float64]
+    g_star: NDArray[np.int64]
+    progress: NDArray[np.float64]
+    cosines: NDArray[np.float64]
+    t_switch: float | None
+
+
+@dataclass(frozen=True)
+class ValidationFigures:
+    accuracy_at_half: float
+    n_single: int
+    switch_latencies: tuple[float, ...]
+    direction_cosine_median: float
+    single: tuple[RunTrace, ...] = field(repr=False, default=())
+
+    @property
+    def switch_latency_median(self) -> float:
+        return float(np.median(self.switch_latencies)) if self.switch_latencies else float("nan")
+
+
+def observed_run(spec: EpisodeSpec, make_loop: Callable, *, config: IAGFConfig = IAGFConfig(),
+                 switch_to: int | None = None, arm=None) -> RunTrace:
+    """Run one demonstration with a decision loop observing; returns its trace."""
+    loop = make_loop()
+    loop.reset()
+    rows: list[tuple] = []
+
+    def observer(x, z, grip, items, v):
+        out = loop.step(PolicyObservation.make(x, z, grip, items), v)
+        d = items - x
+        far = np.linalg.norm(d, axis=1) > 0.02
+        c = cosine(out.a_g - x, d)
+        rows.append((out.g_star, x.copy(), items.copy(), np.where(far & (grip == 0), c, np.nan)))
+
+    ep = run_episode(spec, config=config, switch_to=switch_to, observer=observer, arm=arm)
+    final = int(ep["goal"])
+    g_star = np.array([r[0] for r in rows])
+    xs = np.array([r[1] for r in rows])
+    goal_xy = np.array([r[2][spec.goal] for r in rows])
+    d = np.linalg.norm(goal_xy - xs, axis=1)
+    progress = 1.0 - d / d[0]
+    cos = np.array([r[3] for r in rows])
+    return RunTrace(goal=spec.goal, final_goal=final, t=ep["t"], g_star=g_star, progress=progress,
+                    cosines=cos, t_switch=ep.get("t_switch"))
+
+
+HOLD_S = 0.5  # [s] g* must stay on the new goal this long to count as following it
+
+
+def switch_latency(trace: RunTrace) -> float:
+    """Time [s] from the switch until g* = the new goal and stays so for ``HOLD_S`` (or until
+    the run ends); ∞ if never."""
+    assert trace.t_switch is not None
+    t, ok = trace.t, trace.g_star == trace.final_goal
+    idx = np.nonzero(t >= trace.t_switch)[0]
+    for i in idx:
+        if not ok[i]:
+            continue
+        window = (t >= t[i]) & (t < t[i] + HOLD_S)
+        if np.all(ok[window]):
+            return float(max(t[i] - trace.t_switch, 0.0))
+    return float("inf")
+
+
+def validate(make_loop: Callable, *, styles: tuple[str, ...], layouts: tuple[str, ...] = ("default",),
+             seed: int = 9_000_000, config: IAGFConfig = IAGFConfig(), switches=S2_SWITCHES,
+             progress: bool = False) -> ValidationFigures:
+    """Held-out figures over single-goal runs (every goal × style × layout) and switch runs."""
+    from tqdm import tqdm
+
+    jobs = []
+    k = seed
+    for layout in layouts:
+        for style in styles:
+            for g in range(3):
+                jobs.append((EpisodeSpec(goal=g, style=style, layout=layout, seed=k), None))
+                k += 1
+            for g0, g1 in switches:
+                jobs.append((EpisodeSpec(goal=g0, style=style, layout=layout, seed=k), g1))
+                k += 1
+    single, lat, cos = [], [], []
+    for spec, sw in tqdm(jobs, desc="validate", unit="run", disable=not progress):
+        tr = observed_run(spec, make_loop, config=config, switch_to=sw)
+        cos.append(tr.cosines[np.isfinite(tr.cosines)])
+        if sw is None:
+            single.append(tr)
+        else:
+            lat.append(switch_latency(tr))
+    correct = []
+    for tr in single:
+        i = int(np.argmax(tr.progress >= 0.5))
+        correct.append(bool(tr.progress[i] >= 0.5 and tr.g_star[i] == tr.goal))
+    allcos = np.concatenate(cos) if cos else np.array([np.nan])
+    return ValidationFigures(
+        accuracy_at_half=float(np.mean(correct)) if correct else float("nan"),
+        n_single=len(single),
+        switch_latencies=tuple(lat),
+        direction_cosine_median=float(np.median(allcos)),
+        single=tuple(single),
+    )
