@@ -201,15 +201,17 @@ class EpisodeSpec:
     seed: int
 
 
-def episode_specs(reps: int, *, seed: int = 0, layouts: tuple[str, ...] = ("default", "mirrored")) -> list[EpisodeSpec]:
+def episode_specs(reps: int, *, seed: int = 0, layouts: tuple[str, ...] = ("default", "mirrored"),
+                  styles: tuple[str, ...] | None = None) -> list[EpisodeSpec]:
     """``reps`` episodes per (goal, style, layout); seeds derived from ``seed``."""
     if reps < 1:
         raise IAGFError(f"reps must be >= 1, got {reps}")
+    chosen = STYLES if styles is None else tuple(style_by_name(n) for n in styles)
     specs = []
     k = 0
     for r in range(reps):
         for layout in layouts:
-            for st in STYLES:
+            for st in chosen:
                 for g in range(len(GOALS)):
                     specs.append(EpisodeSpec(goal=g, style=st.name, layout=layout, seed=seed * 100_000 + k))
                     k += 1
@@ -293,6 +295,7 @@ EPISODE_KEYS = ("t", "x", "z", "x_dot", "gripper", "items", "v", "a", "goal")
 
 
 def collect(out_dir: Path, *, reps: int, seed: int = 0, config: IAGFConfig = IAGFConfig(),
+            layouts: tuple[str, ...] = ("default", "mirrored"), styles: tuple[str, ...] | None = None,
             progress: bool = True) -> dict[str, Any]:
     """Collect ``reps`` demonstrations per (goal, style, layout) into ``out_dir`` (module doc).
 
@@ -305,7 +308,7 @@ def collect(out_dir: Path, *, reps: int, seed: int = 0, config: IAGFConfig = IAG
 
     out_dir = Path(out_dir)
     (out_dir / "episodes").mkdir(parents=True, exist_ok=True)
-    specs = episode_specs(reps, seed=seed)
+    specs = episode_specs(reps, seed=seed, layouts=layouts, styles=styles)
     arms: dict[str, Any] = {}
     entries = []
     for i, spec in enumerate(tqdm(specs, desc="collect demos", unit="ep", disable=not progress)):
@@ -322,7 +325,7 @@ def collect(out_dir: Path, *, reps: int, seed: int = 0, config: IAGFConfig = IAG
         "config": {"horizon": config.horizon, "policy_rate": config.policy_rate,
                    "max_speed": config.max_speed, "window": config.window},
         "goals": list(GOALS),
-        "styles": {s.name: asdict(s) for s in STYLES},
+        "styles": {s.name: asdict(s) for s in STYLES if styles is None or s.name in styles},
         "seed": seed,
         "reps": reps,
         "counts": {
