@@ -109,6 +109,7 @@ def write_model_card(summary: dict[str, Any], weights_dir: Path | None = None, *
         "",
         "- Trained on scripted demonstrators, not people; the item poses come from the simulator, not a camera.",
         "- Only the default and mirrored layouts (± jitter); other layouts are out of distribution.",
+        "- The CVAE latent collapsed (KL ≈ 0): with position-only observations the demonstrations are nearly unimodal, so the decoder ignores z; it is kept for fidelity to ACT and costs nothing at inference (z = 0).",
         "",
     ]
     path = d / "MODEL_CARD.md"
