@@ -382,6 +382,7 @@ class SessionRegistry:
         self._lock = threading.Lock()
         self._live: dict[str, Session] = {}
         self.ended: deque[dict[str, Any]] = deque(maxlen=64)
+        self._closing: dict[str, Session] = {}  # ended, threads still being joined
         self._changed = threading.Condition(self._lock)
 
     def start(self, tab: str, client: Any) -> Session | None:
@@ -413,6 +414,8 @@ class SessionRegistry:
     def end(self, tab: str, reason: str) -> None:
         with self._lock:
             session = self._live.pop(tab, None)
+            if session is not None:
+                self._closing[tab] = session
             self._changed.notify_all()
         if session is not None:
             self._finish(session, reason)
@@ -423,6 +426,7 @@ class SessionRegistry:
         summary.pop("state", None)
         with self._lock:
             self.ended.append(summary)
+            self._closing.pop(session.tab, None)
 
     def get(self, tab: str) -> Session | None:
         with self._lock:
@@ -444,10 +448,16 @@ class SessionRegistry:
             return list(self._live.values())
 
     def find_ended(self, tab: str) -> dict[str, Any] | None:
+        """The summary of an ended session (also while its threads are still being joined)."""
         with self._lock:
+            closing = self._closing.get(tab)
             for s in reversed(self.ended):
                 if s["id"] == tab:
                     return s
+        if closing is not None:
+            summary = closing.status()
+            summary.pop("state", None)
+            return summary
         return None
 
     def close_all(self) -> None:

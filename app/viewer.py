@@ -39,6 +39,9 @@ CLAIM_TIMEOUT_S = 10.0
 OnClient = Callable[[str, viser.ClientHandle], None]
 
 
+_background: set[asyncio.Task] = set()
+"""Tasks closing upstream websockets (kept referenced until done)."""
+
 class ViserHost:
     """Owns the internal :class:`viser.ViserServer` and maps its clients to tab ids.
 
@@ -92,7 +95,7 @@ class ViserHost:
         if tab is not None:
             self._on_released(tab, client)
 
-    async def proxy(self, browser: WebSocket, tab: str) -> None:
+    async def proxy(self, browser: WebSocket, tab: str) -> None:  # noqa: C901
         """Relay one accepted browser websocket to viser until either side closes.
 
         Relaying starts at once (viser only reports a client after its first messages); the
@@ -171,12 +174,15 @@ class ViserHost:
                 ):
                     log.warning("tab %s: proxy ended with %r", short(tab), r)
             claim.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await claim
+            await asyncio.wait([claim])  # never swallows a cancellation of this handler itself
             if locked:
                 locked = False
                 self._connect_lock.release()
-            await upstream.close()
+            # close viser's side in the background: the handler returns as soon as the browser
+            # side is done, and a slow closing handshake upstream delays nobody
+            closer = asyncio.create_task(upstream.close())
+            _background.add(closer)
+            closer.add_done_callback(_background.discard)
             if browser.application_state != WebSocketState.DISCONNECTED:
                 with contextlib.suppress(RuntimeError, WebSocketDisconnect):
                     await browser.close()

@@ -168,10 +168,13 @@ def test_session_input_moves_the_arm_validates_and_leases(client: TestClient) ->
         # input websocket closed: the lease is revoked
         time.sleep(0.2)
         assert state(client, tab)["lease"]["reason"] == "disconnected"
-    # viser websocket closed: the session ends cleanly
-    deadline = time.monotonic() + 10
-    while state(client, tab)["alive"] and time.monotonic() < deadline:
-        time.sleep(0.05)
+        # viser websocket closed: the session ends cleanly (waited for inside the block, so the
+        # test client does not cancel the server's handler while it is still closing)
+        viser_ws.close(1000)
+        deadline = time.monotonic() + 10
+        while state(client, tab)["alive"] and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.2)
     ended = state(client, tab)
     assert ended["alive"] is False and ended["end_reason"] == "disconnected"
     assert all(s["id"] != tab for s in client.get("/api/sessions").json()["live"])

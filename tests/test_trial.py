@@ -163,7 +163,7 @@ def test_bad_input_is_refused_and_changes_nothing():
     "kwargs, words",
     [
         (dict(method="teleop", task="A"), "unknown method"),
-        (dict(method="SA", task="A->A"), "not a task"),
+        (dict(method="SA", task="A->A"), "consecutive goals must differ"),
         (dict(method="SA", task="A->B"), "not a task of S2"),
         (dict(method="SA", task="A", device="wiimote"), "device must be"),
         (dict(method="SA", task="A", layout="moon"), "unknown layout"),
