@@ -116,7 +116,7 @@ def test_spacemouse_moves_the_ee(browser, live_server):
     ctx, page = open_page(browser, live_server, FAKE_HID)
     try:
         tab, s = session_of(live_server, page)
-        assert page.evaluate("window.__hid.opened")
+        page.wait_for_function("window.__hid && window.__hid.opened", timeout=20000)
         x0 = x_of(s)
         # push the cap away from the operator (ty < 0) -> +x, keep pushing like a real device
         page.evaluate("window.__hidTimer = setInterval(() => window.__hid.push(0, -350, 0), 16)")
