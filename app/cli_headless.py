@@ -78,6 +78,7 @@ def add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timeout", type=float, default=60.0, help="simulated seconds before a trial times out")
     p.add_argument("--tasks-per-scenario", type=int, default=2, help="paper: 2; 1 for a quick run")
     p.add_argument("--policy", default="act", choices=["act", "analytic"])
+    p.add_argument("--scenarios", default="S1,S2,S3", help="comma-separated scenarios to run (default all)")
     p.add_argument("--ray", metavar="ADDRESS", default=None,
                    help="run the trials on a Ray cluster (optional extra: pip install 'iagf-sa[ray]')")
     p.set_defaults(func=run_evaluate)
@@ -89,7 +90,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
     from participants.evaluate import EvaluationConfig, evaluate, jobs, summary_table
 
     cfg = EvaluationConfig(participants=args.participants, seed=args.seed, trial_timeout_s=args.timeout,
-                           policy=args.policy, tasks_per_scenario=args.tasks_per_scenario)
+                           policy=args.policy, tasks_per_scenario=args.tasks_per_scenario,
+                           scenarios=tuple(s.strip() for s in args.scenarios.split(",") if s.strip()))
     n = len(jobs(cfg))
     print(f"evaluate: {cfg.participants} simulated participants, {n} trials, {args.workers} worker(s) -> {args.out}")
     t0 = time.perf_counter()

@@ -78,6 +78,26 @@ def questionnaire_tables(frames: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame,
 
 
 # --- statistics -----------------------------------------------------------------------------
+def _rm_anova_uncorrected(d: pd.DataFrame, *, dv: str, within: str, subject: str) -> pd.DataFrame:
+    """One-way repeated-measures ANOVA without sphericity test (for n <= number of levels).
+
+    F = MS_conditions / MS_error with df1 = k − 1 and df2 = (k − 1)(n − 1).
+    """
+    from scipy import stats
+
+    wide = d.pivot_table(index=subject, columns=within, values=dv, aggfunc="mean")
+    n, k = wide.shape
+    grand = wide.values.mean()
+    ss_cond = n * ((wide.mean(axis=0) - grand) ** 2).sum()
+    ss_subj = k * ((wide.mean(axis=1) - grand) ** 2).sum()
+    ss_total = ((wide.values - grand) ** 2).sum()
+    ss_err = ss_total - ss_cond - ss_subj
+    df1, df2 = k - 1, (k - 1) * (n - 1)
+    F = (ss_cond / df1) / (ss_err / df2) if ss_err > 0 and df2 > 0 else np.inf
+    p = float(stats.f.sf(F, df1, df2)) if np.isfinite(F) else 0.0
+    return pd.DataFrame([{"F": F, "ddof1": df1, "ddof2": df2, "p_unc": p, "eps": np.nan}])
+
+
 def rm_anova(df: pd.DataFrame, dv: str, *, subject: str = "participant_id", within: str = "method") -> tuple[dict, pd.DataFrame]:
     """One-way rANOVA of ``dv`` across ``within`` with sphericity check and GG correction.
 
@@ -104,7 +124,13 @@ def rm_anova(df: pd.DataFrame, dv: str, *, subject: str = "participant_id", with
         return row, empty
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        a = pg.rm_anova(data=d, dv=dv, within=within, subject=subject, correction=True, detailed=False)
+        # Mauchly's test needs more subjects than levels; with fewer it is undefined (and
+        # pingouin divides by zero), so those fits are uncorrected and say so.
+        can_test = n > len(levels)
+        if can_test:
+            a = pg.rm_anova(data=d, dv=dv, within=within, subject=subject, correction=True, detailed=False)
+        else:
+            a = _rm_anova_uncorrected(d, dv=dv, within=within, subject=subject)
         pw = pg.pairwise_tests(data=d, dv=dv, within=within, subject=subject, padjust="bonf")
     r = a.iloc[0]
     row.update(F=float(r["F"]), ddof1=float(r["ddof1"]), ddof2=float(r["ddof2"]), p_unc=float(r["p_unc"]),
@@ -114,9 +140,12 @@ def rm_anova(df: pd.DataFrame, dv: str, *, subject: str = "participant_id", with
                    W_spher=float(r["W_spher"]), p_spher=float(r["p_spher"]))
         row["p"] = row["p_GG_corr"] if not row["sphericity"] else row["p_unc"]
         row["note"] = "Greenhouse-Geisser corrected" if not row["sphericity"] else "sphericity holds"
-    else:  # two levels: sphericity holds trivially
+    elif len(levels) == 2:  # two levels: sphericity holds trivially
         row["p"] = row["p_unc"]
         row["note"] = "two levels; sphericity trivially holds"
+    else:
+        row["p"] = row["p_unc"]
+        row["note"] = f"uncorrected: Mauchly's test needs more than {len(levels)} participants (have {n})"
     if "p_corr" not in pw.columns:
         pw["p_corr"] = pw["p_unc"]
     pw = pw[["A", "B", "T", "dof", "p_unc", "p_corr", "hedges"]].reset_index(drop=True)

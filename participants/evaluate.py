@@ -39,7 +39,8 @@ class EvaluationConfig:
 
     participants: simulated participants (paper: 12). seed: study seed (schedules, layouts,
     operators). trial_timeout_s: simulated seconds before a trial times out. policy: "act" or
-    "analytic". tasks_per_scenario: paper 2; 1 for quick runs.
+    "analytic". tasks_per_scenario: paper 2; 1 for quick runs. scenarios: which of S1–S3 run
+    (all three in the paper).
     """
 
     participants: int = 12
@@ -47,6 +48,7 @@ class EvaluationConfig:
     trial_timeout_s: float = 60.0
     policy: str = "act"
     tasks_per_scenario: int = 2
+    scenarios: tuple[str, ...] = ("S1", "S2", "S3")
 
     def __post_init__(self) -> None:
         if isinstance(self.participants, bool) or not isinstance(self.participants, int) or self.participants < 1:
@@ -59,7 +61,8 @@ class EvaluationConfig:
     @property
     def study(self) -> StudyConfig:
         return StudyConfig(seed=self.seed, tasks_per_scenario=self.tasks_per_scenario,
-                           trial_timeout_s=self.trial_timeout_s, tutorial_s=0, practice_s=0)
+                           trial_timeout_s=self.trial_timeout_s, tutorial_s=0, practice_s=0,
+                           scenario_ids=tuple(self.scenarios))
 
 
 def participant_params(seed: int, ordinal: int) -> OperatorParams:
