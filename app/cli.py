@@ -74,12 +74,15 @@ def _run_analyze(args: argparse.Namespace) -> int:
         store.close()
 
 
+from app import cli_policies  # noqa: E402  (collect, train)
+
 REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [
     add_serve,
     _add_demo,
     _add_analyze,
     add_smoke,
     add_evaluate,
+    cli_policies.register,
 ]
 
 
