@@ -33,19 +33,25 @@ def viser_client_html() -> str:
     return path.read_text(encoding="utf-8")
 
 
-def render_page(*, title: str, page: str = "free-play") -> str:
+def render_page(*, title: str, page: str = "free-play", script_attrs: dict[str, str] | None = None,
+                extra_head: str = "") -> str:
     """viser's client page with our stylesheet and input script injected first in ``<head>``.
 
     ``page`` names the app page (``free-play`` now; the study pages later) and is handed to
-    the script as ``data-page``.
+    the script as ``data-page``. ``script_attrs`` become more ``data-*`` attributes of the
+    input script (a study page passes its server-assigned ``tab`` and ``base`` path);
+    ``extra_head`` is more markup injected after it (the study page's own scripts).
     """
     base = viser_client_html()
     head = "<head>"
     if head not in base:
         raise RuntimeError(f"viser {viser.__version__} client page has no <head>; cannot inject")
+    attrs = "".join(f' data-{html.escape(k)}="{html.escape(v)}"'
+                    for k, v in (script_attrs or {}).items())
     injected = (
         f'<link rel="stylesheet" href="/static/iagf_page.css">'
-        f'<script src="/static/iagf_input.js" data-page="{html.escape(page)}"></script>'
+        f'<script src="/static/iagf_input.js" data-page="{html.escape(page)}"{attrs}></script>'
+        f"{extra_head}"
     )
     out = base.replace(head, head + injected, 1)
     return out.replace("<title>Viser</title>", f"<title>{html.escape(title)}</title>", 1)

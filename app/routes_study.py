@@ -13,12 +13,13 @@ from __future__ import annotations
 import hmac
 import io
 import math
+import re
 import zipfile
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from fastapi import APIRouter, Depends, Header, HTTPException
+from fastapi import APIRouter, Depends, Header, HTTPException, WebSocket
 from fastapi.responses import FileResponse, HTMLResponse, Response
 from pydantic import BaseModel, ConfigDict
 
@@ -62,12 +63,19 @@ def _422(field: str, msg: str) -> HTTPException:
 
 def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | Path,
                  config: StudyConfig | None = None, prefix: str = "/study",
-                 accept_client_trial_reports: bool = False) -> APIRouter:
+                 accept_client_trial_reports: bool = False,
+                 live_policy: str | None = None) -> APIRouter:
     """Build the study router over ``store`` (its latest study, or a new one from ``config``).
 
     ``accept_client_trial_reports``: allow ``POST …/trials/{i}/complete`` with a summary from
     the client (scripted / headless runs). In the browser study the app's session ends trials
     through :meth:`StudyService.end_trial` instead, so it is off by default.
+
+    ``live_policy``: run trials live in the served app (:mod:`app.study_live`) with these
+    policies ("act" or "analytic"): adds ``POST /api/me/trials/{i}/live``, ``GET/POST
+    /api/me/live/{tab}[/go]``, the trial page ``GET {prefix}/session/{tab}`` and its viser
+    websocket; ``router.live`` is the :class:`app.study_live.StudyLive` (its ``plan_for`` goes
+    to the session registry).
     """
     if not isinstance(researcher_token, str) or len(researcher_token) < 16:
         raise ValueError("researcher_token must be a string of at least 16 characters")
@@ -75,6 +83,12 @@ def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | 
     service = StudyService.open(store, config or StudyConfig(), recordings_dir=output_dir / "recordings")
     router = APIRouter(prefix=prefix)
     router.service = service  # type: ignore[attr-defined]  # for the app (sessions) and tests
+    live = None
+    if live_policy is not None:
+        from app.study_live import StudyLive
+
+        live = StudyLive(service, policy=live_policy)
+    router.live = live  # type: ignore[attr-defined]
     expected = researcher_token.encode()
 
     def researcher(authorization: str | None = Header(default=None)) -> None:
@@ -197,6 +211,9 @@ def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | 
             guard(service.end_trial, p, index, status=body.status, metrics=m, duration_s=body.duration_s)
             return service.next_step(p)
 
+    if live is not None:
+        _add_live_routes(router, live, prefix=prefix, participant=participant, guard=guard)
+
     @router.post("/api/me/questionnaire")
     def questionnaire(body: QuestionnaireIn, p: ParticipantRow = Depends(participant)):
         guard(service.submit_questionnaire, p, device=body.device, mode_label=body.mode_label,
@@ -205,5 +222,52 @@ def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | 
 
     return router
 
+
+def _add_live_routes(router: APIRouter, live, *, prefix: str, participant, guard) -> None:
+    """The live-trial routes (see :mod:`app.study_live` for the flow)."""
+
+    from app.page import render_page
+
+    tab_re = re.compile(r"^[A-Za-z0-9_-]{16,64}$")
+    head = ('<link rel="stylesheet" href="{p}/assets/study-live.css">'
+            '<script src="{p}/assets/study-audio.js"></script>'
+            '<script src="{p}/assets/study-live.js" data-api="{p}/api/me" data-home="{p}/"></script>'
+            ).format(p=prefix)
+
+    @router.post("/api/me/trials/{index}/live")
+    def live_trial(index: int, p: ParticipantRow = Depends(participant)):
+        b = guard(live.bind, p, index)
+        return {**b.public(), "url": f"{prefix}/session/{b.tab}"}
+
+    @router.get("/api/me/live/{tab}")
+    def live_status(tab: str, p: ParticipantRow = Depends(participant)):
+        b = live.binding_of(p, tab)
+        if b is None:
+            raise HTTPException(404, detail="no live trial of yours has this tab")
+        return b.public()
+
+    @router.post("/api/me/live/{tab}/go")
+    def live_go(tab: str, p: ParticipantRow = Depends(participant)):
+        return guard(live.go, p, tab).public()
+
+    @router.get("/session/{tab}", response_class=HTMLResponse, include_in_schema=False)
+    def live_page(tab: str):
+        if not tab_re.match(tab) or live.binding(tab) is None:
+            return HTMLResponse(_GONE_PAGE.format(home=prefix + "/"), status_code=404)
+        html = render_page(title="Robot teleoperation study · trial", page="study-live",
+                           script_attrs={"tab": tab, "base": f"{prefix}/session/"}, extra_head=head)
+        return HTMLResponse(html, headers={"Cache-Control": "no-store"})
+
+    @router.websocket("/session/{tab}")
+    async def live_viser(ws: WebSocket, tab: str):
+        if not tab_re.match(tab) or live.binding(tab) is None:
+            await ws.close(code=1008, reason="no live trial for this tab")
+            return
+        await ws.app.state.serve_viser(ws, tab)
+
+
+_GONE_PAGE = """<!doctype html><meta charset="utf-8"><title>Trial not available</title>
+<link rel="stylesheet" href="{home}assets/study.css"><main class="card"><h1>This trial page has expired</h1>
+<p>Go back to <a href="{home}">your study page</a> to continue.</p></main>"""
 
 __all__ = ["study_router", "ASSETS"]

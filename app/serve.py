@@ -19,7 +19,91 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
                    help="extra page origin allowed to open the websockets (repeatable)")
     p.add_argument("--max-sessions", type=int, default=16, help="concurrent tabs [default: 16]")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
+    g = p.add_argument_group("study mode", "run the paper's user study (pages under /study/)")
+    g.add_argument("--db", default=None, metavar="PATH|URL",
+                   help="study database: a SQLite file or an SQLAlchemy URL; enables study mode")
+    g.add_argument("--study-out", default="study-output", metavar="DIR",
+                   help="folder for trial recordings (MCAP), exports and analysis [default: study-output]")
+    g.add_argument("--study-config", default=None, metavar="FILE",
+                   help="protocol of a new study as JSON (StudyConfig.to_json); an existing study "
+                        "in --db keeps its own [default: the paper's protocol]")
+    g.add_argument("--researcher-token-file", default=None, metavar="FILE",
+                   help=f"file holding the researcher credential (else ${TOKEN_ENV}; else a new "
+                        "one is written to DIR/researcher-token)")
+    g.add_argument("--policy", default="act", choices=("act", "analytic"),
+                   help="robot policies in study trials [default: act, the learned ones]")
     p.set_defaults(func=run_serve)
+
+
+#: Environment variable holding the researcher credential.
+TOKEN_ENV = "IAGF_SA_RESEARCHER_TOKEN"
+
+
+def researcher_token(args: argparse.Namespace) -> tuple[str, str]:
+    """The researcher credential and where it came from (never the credential in messages)."""
+    import os
+    import secrets
+    from pathlib import Path
+
+    if args.researcher_token_file:
+        path = Path(args.researcher_token_file)
+        try:
+            return path.read_text(encoding="utf-8").strip(), f"file {path}"
+        except OSError as exc:
+            raise ValueError(f"--researcher-token-file: cannot read {path}: {exc.strerror}") from None
+    if os.environ.get(TOKEN_ENV):
+        return os.environ[TOKEN_ENV].strip(), f"${TOKEN_ENV}"
+    path = Path(args.study_out) / "researcher-token"
+    if path.is_file():
+        return path.read_text(encoding="utf-8").strip(), f"file {path}"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    token = secrets.token_urlsafe(24)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(token + "\n")
+    return token, f"new file {path} (mode 600)"
+
+
+def study_settings(args: argparse.Namespace):
+    """StudySettings from the command line (None without --db); ValueError names the option."""
+    if not args.db:
+        return None
+    from pathlib import Path
+
+    from app.study_live import StudySettings
+    from iagf.errors import IAGFError
+    from participants.study import StudyConfig
+
+    config = None
+    if args.study_config:
+        try:
+            config = StudyConfig.from_json(Path(args.study_config).read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise ValueError(f"--study-config: cannot read {args.study_config}: {exc.strerror}") from None
+        except (IAGFError, ValueError, KeyError, TypeError) as exc:
+            raise ValueError(f"--study-config: {args.study_config} is not a study protocol: {exc}") from None
+    token, source = researcher_token(args)
+    try:
+        settings = StudySettings(db=args.db, researcher_token=token, output_dir=args.study_out,
+                                 config=config, policy=args.policy)
+    except ValueError as exc:
+        raise ValueError(f"researcher credential from {source}: {exc}") from None
+    print(f"IAGF-SA study mode: database {_safe_db(args.db)}, output {args.study_out}, "
+          f"researcher credential from {source}", flush=True)
+    return settings
+
+
+def _safe_db(db: str) -> str:
+    """The database URL without a password."""
+    from urllib.parse import urlsplit, urlunsplit
+
+    if "://" not in db:
+        return db
+    u = urlsplit(db)
+    if u.password:
+        netloc = u.netloc.replace(":" + u.password + "@", ":***@")
+        return urlunsplit(u._replace(netloc=netloc))
+    return db
 
 
 def run_serve(args: argparse.Namespace) -> int:
@@ -37,13 +121,15 @@ def run_serve(args: argparse.Namespace) -> int:
     sys.setswitchinterval(5e-4)
     try:
         settings = ServerSettings(allowed_origins=tuple(args.allow_origin),
-                                  default_method=args.method, max_sessions=args.max_sessions)
+                                  default_method=args.method, max_sessions=args.max_sessions,
+                                  study=study_settings(args))
     except ValueError as exc:
         print(f"iagf-sa serve: {exc}", file=sys.stderr)
         return 2
     app = create_app(settings)
     print(f"IAGF-SA: open http://{'localhost' if args.host in ('0.0.0.0', '::') else args.host}"
-          f":{args.port}/", flush=True)
+          f":{args.port}/" + (" (study: /study/, researcher: /study/researcher)" if args.db else ""),
+          flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
                 ws_max_size=MAX_VISER_MESSAGE_BYTES, ws_ping_interval=5.0, ws_ping_timeout=5.0)
     return 0

@@ -56,6 +56,7 @@ class ServerSettings:
     default_method: str = "IAGF-SA"
     max_sessions: int = 16
     session_wait_s: float = SESSION_WAIT_S  # an input websocket waits this long for its tab [s]
+    study: Any = None  # app.study_live.StudySettings: study mode (routes under /study/)
 
     def __post_init__(self) -> None:
         if self.default_method not in METHODS:
@@ -83,11 +84,12 @@ class App:
     """The server's state: the viser host and the session registry."""
 
     def __init__(self, settings: ServerSettings, make_engine: EngineFactory,
-                 make_view: ViewFactory | None) -> None:
+                 make_view: ViewFactory | None, *, plan_for: Any = None) -> None:
         self.settings = settings
         self.registry = SessionRegistry(
             make_engine=make_engine, make_view=make_view, settings=settings.session,
-            default_method=settings.default_method, max_sessions=settings.max_sessions)
+            default_method=settings.default_method, max_sessions=settings.max_sessions,
+            plan_for=plan_for)
         self.host = ViserHost(on_claimed=self._claimed, on_released=self._released)
         self.started_at = time.time()
 
@@ -129,16 +131,25 @@ def create_app(
     engine = make_engine or _default_engine()
     view = make_view or (_default_view() if with_view else None)
 
+    live = None  # the study's live trials (study mode only)
+
     @contextlib.asynccontextmanager
     async def lifespan(api: FastAPI) -> AsyncIterator[None]:
-        state = App(settings, engine, view)
+        state = App(settings, engine, view, plan_for=None if live is None else live.plan_for)
         api.state.iagf = state
         try:
             yield
         finally:
             await asyncio.to_thread(state.close)
+            store = getattr(api.state, "study_store", None)
+            if store is not None:
+                store.close()
 
     api = FastAPI(title="IAGF-SA", version="0.1.0", lifespan=lifespan)
+    if settings.study is not None:
+        from app.study_live import mount_study
+
+        live = mount_study(api, settings.study)
 
     def state_of(request_app: FastAPI) -> App:
         return request_app.state.iagf
@@ -189,6 +200,10 @@ def create_app(
 
     @api.websocket("/session/{tab}")
     async def viser_ws(ws: WebSocket, tab: str) -> None:
+        await serve_viser(ws, tab)
+
+    async def serve_viser(ws: WebSocket, tab: str) -> None:
+        """Check and accept a tab's viser websocket, then proxy it (study pages use it too)."""
         st: App = api.state.iagf
         if not origin_allowed(ws.headers, settings.allowed_origins):
             log.warning("viser websocket refused: Origin %r not allowed", ws.headers.get("origin"))
@@ -205,6 +220,8 @@ def create_app(
             return
         await ws.accept(subprotocol=wanted)
         await st.host.proxy(ws, tab)
+
+    api.state.serve_viser = serve_viser
 
     @api.websocket("/ws/input")
     async def input_ws(ws: WebSocket, tab: str = Query("")) -> None:

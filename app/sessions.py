@@ -71,6 +71,28 @@ ViewFactory = Callable[[Any, "Session"], View]
 InputSink = Callable[[dict[str, Any]], None]
 
 
+class SessionRefused(Exception):
+    """A :data:`SessionPlanner` refuses a session for this tab (the message says why)."""
+
+
+@dataclass(frozen=True)
+class SessionPlan:
+    """What a tab's session runs instead of free play (a study trial, :mod:`app.study_live`).
+
+    ``method`` is what the session reports as its method (a study reports its "Mode k" label,
+    never the method); ``on_end(session, reason)`` runs once after the session has stopped.
+    """
+
+    make_engine: EngineFactory
+    make_view: ViewFactory | None
+    method: str
+    on_end: Callable[["Session", str], None] | None = None
+
+
+#: ``plan_for(tab)``: the tab's plan, None for free play; raises SessionRefused to refuse.
+SessionPlanner = Callable[[str], SessionPlan | None]
+
+
 @dataclass
 class LeaseEvent:
     """A lapse of the input lease as the loop saw it (server perf_counter seconds)."""
@@ -373,7 +395,9 @@ class SessionRegistry:
         settings: SessionSettings = SessionSettings(),
         default_method: str = "IAGF-SA",
         max_sessions: int = 16,
+        plan_for: SessionPlanner | None = None,
     ) -> None:
+        self._plan_for = plan_for
         self._make_engine = make_engine
         self._make_view = make_view
         self.settings = settings
@@ -397,9 +421,17 @@ class SessionRegistry:
                 return None
         if old is not None:
             self._finish(old, "replaced")
-        session = Session(tab=tab, client=client, make_engine=self._make_engine,
-                          make_view=self._make_view, settings=self.settings,
-                          method=self.default_method, on_failed=self._failed)
+        try:
+            plan = self._plan_for(tab) if self._plan_for is not None else None
+        except SessionRefused as exc:
+            log.warning("refusing a session for tab %s: %s", tab[:6], exc)
+            return None
+        if plan is None:
+            plan = SessionPlan(self._make_engine, self._make_view, self.default_method)
+        session = Session(tab=tab, client=client, make_engine=plan.make_engine,
+                          make_view=plan.make_view, settings=self.settings,
+                          method=plan.method, on_failed=self._failed)
+        session.plan = plan
         with self._lock:
             self._live[tab] = session
             self._changed.notify_all()
@@ -419,6 +451,12 @@ class SessionRegistry:
 
     def _finish(self, session: Session, reason: str) -> None:
         session.close(reason)
+        plan = getattr(session, "plan", None)
+        if plan is not None and plan.on_end is not None:
+            try:
+                plan.on_end(session, reason)
+            except Exception:
+                log.exception("session %s: on_end failed", session.tab[:6])
         summary = session.status()
         summary.pop("state", None)
         with self._lock:

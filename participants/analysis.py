@@ -53,7 +53,7 @@ def stars(p: float) -> str:
 def trial_table(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
     """Ended trials with the participant's code: one row per trial."""
     t = frames["trials"]
-    t = t[t["status"].isin(["completed", "timeout"])]
+    t = t[t["status"].isin(["completed", "timeout", "wrong_item"])]
     p = frames["participants"][["id", "code"]].rename(columns={"id": "participant_id"})
     cols = ["participant_id", "code", "idx", "device", "method", "scenario", "task", "status", *METRIC_NAMES]
     return t.merge(p, on="participant_id")[cols].reset_index(drop=True)

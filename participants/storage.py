@@ -47,8 +47,9 @@ class TrialStatus:
     RUNNING = "running"
     COMPLETED = "completed"
     TIMEOUT = "timeout"
-    ENDED = (COMPLETED, TIMEOUT)
-    ALL = (PENDING, RUNNING, COMPLETED, TIMEOUT)
+    WRONG_ITEM = "wrong_item"  # the participant grasped another item than the final goal
+    ENDED = (COMPLETED, TIMEOUT, WRONG_ITEM)
+    ALL = (PENDING, RUNNING, COMPLETED, TIMEOUT, WRONG_ITEM)
 
 
 metadata = sa.MetaData()

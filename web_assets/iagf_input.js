@@ -33,8 +33,11 @@
     return btoa(String.fromCharCode.apply(null, b)).replace(/\+/g, "-").replace(/\//g, "_")
       .replace(/=+$/, "");
   }
-  const tab = newTabId();
-  history.replaceState(null, "", "/session/" + tab);
+  // A study page is given its tab (and path) by the server: data-tab, data-base.
+  const script = document.currentScript;
+  const given = script && script.dataset.tab;
+  const tab = given && /^[A-Za-z0-9_-]{16,64}$/.test(given) ? given : newTabId();
+  history.replaceState(null, "", ((script && script.dataset.base) || "/session/") + tab);
 
   const settings = loadSettings();
   function loadSettings() {
@@ -176,6 +179,7 @@
     ws.onmessage = (ev) => {
       let m;
       try { m = JSON.parse(ev.data); } catch (e) { return; }
+      window.dispatchEvent(new CustomEvent("iagf-message", { detail: m }));  // study pages listen
       if (m.type === "state") onState(m);
       else if (m.type === "hello") { st.hello = m; }
       else if (m.type === "error") { st.lastError = m.error; if (m.fatal) render(); }

@@ -52,7 +52,7 @@
       main.append(el("h2", { text: `Trial ${step.index + 1} of ${step.n_trials}` }),
         el("p", { text: `Device: ${dev}. Collaboration: ${step.mode_label}.` }),
         el("p", { text: `Steer the gripper to item ${step.first_goal} and grasp it. If you hear a new item named, switch to it.` }),
-        el("button", { id: "start", on: { click: async () => { await call("POST", `/trials/${step.index}/start`); main.append(el("p", { class: "muted", text: "Trial running…" })); poll = setTimeout(refresh, 2000); } } }, "Start trial"));
+        el("button", { id: "start", on: { click: async (ev) => { ev.target.disabled = true; const r = await call("POST", `/trials/${step.index}/live`).catch(() => { ev.target.disabled = false; }); if (r) location.assign(r.url); } } }, "Open the trial"));
     } else if (step.kind === "questionnaire") {
       renderForm(step);
     } else if (step.kind === "done") {

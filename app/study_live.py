@@ -1,0 +1,482 @@
+"""Live study trials: a participant's scheduled trial run in their browser session.
+
+Flow of one trial (the participant page is ``web_assets/study/participant.js``, the trial page
+``web_assets/study/study-live.js``)::
+
+    POST /study/api/me/trials/{i}/live   StudyService.begin_trial → a LiveBinding with a fresh,
+                                         server-made tab id (an unguessable capability)
+    GET  /study/session/{tab}            the 3-D page (viser client + input script + study script)
+    WS   /study/session/{tab}            viser connects → SessionRegistry asks plan_for(tab) →
+                                         a Session whose engine is a StudyTrialEngine (the
+                                         scheduled method, task, device, seed, timeout) and whose
+                                         view is the participant's scene (no overlay, no panel)
+    WS   /ws/input?tab=…                 the participant's device input, and the state back,
+                                         with a ``study`` part: trial time, switch prompts, end
+    POST /study/api/me/live/{tab}/go     the trial clock starts (the page counts down first)
+    … the trial ends by a server-detected grasp of the final goal or by its timeout …
+    the recorder thread closes the MCAP file and commits the trial (StudyService.end_trial,
+    metrics computed here from ``Trial.metrics()``, never taken from the browser); the state
+    says ``committed`` and the page goes back to ``/study/`` for the next step.
+
+One pipeline: the engine only drives :class:`iagf.trial.Trial`; the session's loop thread owns
+it. Everything slow (MCAP writes, fsync, the database commit) runs on the binding's recorder
+thread, fed through a queue, so it never delays a 1 ms tick.
+
+A session that ends before its trial is committed (tab closed, reloaded, network lost, a
+newer attempt) abandons the trial: its partial recording is discarded and the trial stays
+``running`` in the store, so the participant resumes at it (StudyService.next_step). A server
+crash leaves the same state (plus a ``.part`` file the next attempt overwrites).
+
+The method never reaches the participant's page: the session reports the block's "Mode k"
+label as its method, the state messages and ``/api/sessions`` show only the label, and the
+participant's scene has neither the field overlay nor the researcher panel; the switching line
+is never drawn (it exists only inside the trial).
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import secrets
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from app.engine import Snapshot
+from app.input import LeasedCommand
+from app.sessions import SessionPlan, SessionRefused
+from app.trial_engine import rendered_bodies
+from iagf.config import IAGFConfig
+from iagf.errors import IAGFError
+from iagf.metrics import TrialMetrics
+from iagf.sim.scene import ITEM_NAMES
+from participants.recording import TrialRecorder
+from participants.recording import TrialSample as RecordedSample
+from participants.storage import ParticipantRow, TrialRow, TrialStatus
+from participants.study_service import StudyService
+
+log = logging.getLogger("iagf.app.study")
+
+#: Trial outcome of :class:`iagf.trial.Trial` → trial status in the store.
+STATUS_OF_OUTCOME = {"success": TrialStatus.COMPLETED, "timeout": TrialStatus.TIMEOUT,
+                     "wrong_item": TrialStatus.WRONG_ITEM}
+#: A binding whose page never connected is forgotten after this [s].
+BINDING_TTL_S = 600.0
+
+
+class BindingState:
+    WAITING = "waiting"  # made; the page has not connected yet
+    READY = "ready"  # the session runs; the trial clock waits for "go"
+    RUNNING = "running"  # the trial clock runs
+    ENDED = "ended"  # the trial ended; the recorder is committing it
+    COMMITTED = "committed"  # stored: the page moves on
+    ABANDONED = "abandoned"  # the session ended before the commit; the trial will be re-run
+    FAILED = "failed"  # the commit failed (see error); the trial will be re-run
+
+
+@dataclass
+class LiveBinding:
+    """One attempt at one scheduled trial, bound to a server-made tab id."""
+
+    tab: str
+    participant: ParticipantRow
+    trial: TrialRow
+    n_trials: int
+    created_at: float = field(default_factory=time.monotonic)
+    state: str = BindingState.WAITING
+    go: threading.Event = field(default_factory=threading.Event)
+    error: str | None = None
+    result: dict[str, Any] | None = None
+    mcap_path: str | None = None
+
+    def public(self) -> dict[str, Any]:
+        """What the participant's page may know (never the method)."""
+        t = self.trial
+        return {"tab": self.tab, "state": self.state, "index": t.index, "n_trials": self.n_trials,
+                "mode_label": t.mode_label, "device": t.device.value, "scenario": t.scenario,
+                "first_goal": t.task.goals[0], "timeout_s": t.timeout_s,
+                "result": self.result, "error": self.error}
+
+
+def _recorded(s: Any, events: tuple[str, ...]) -> RecordedSample:
+    """An ``iagf.trial.TrialSample`` as the recorder's sample (no field → mode "none", d_h 0)."""
+    return RecordedSample(
+        t=s.t, a_h=s.a_h, a_r=s.a_r, a_SA=s.a_SA, x=s.x, x_dot=s.x_dot,
+        posterior=tuple(float(p) for p in s.posterior), C=s.C, beta=s.beta,
+        field_mode=s.field_mode or "none", d_h=0.0 if s.d_h is None else s.d_h, f_c=s.f_c,
+        m=s.m, events=events)
+
+
+class TrialWriter:
+    """The recorder thread of one binding: MCAP writes and the commit, off the loop thread.
+
+    The engine (loop thread) puts ``("sample", s)``, ``("event", e)``, ``("finish", …)`` and
+    ``("abort", reason)``; the thread writes each decision step's sample with the events of
+    its step [t_k, t_{k+1}), every event on ``/trial/event``, and at the end closes the file and
+    commits the trial in one transaction.
+    """
+
+    def __init__(self, binding: LiveBinding, service: StudyService, trial: Any, *,
+                 spec: dict[str, Any]) -> None:
+        self.binding = binding
+        self.service = service
+        self.trial = trial
+        self.path = service.recording_path(binding.participant, binding.trial.index)
+        self._spec = spec
+        self._q: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, daemon=True,
+                                        name=f"rec-{binding.participant.code}-{binding.trial.index}")
+        self.samples = 0
+        self.done = threading.Event()
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def put(self, kind: str, item: Any) -> None:
+        self._q.put((kind, item))
+
+    def join(self, timeout: float) -> bool:
+        return self.done.wait(timeout)
+
+    def _run(self) -> None:
+        rec: TrialRecorder | None = None
+        pending: Any = None  # the last sample, written once the next one shows where its step ends
+        events: list[Any] = []
+        try:
+            rec = TrialRecorder(self.path, spec=self._spec)
+            while True:
+                kind, item = self._q.get()
+                if kind == "sample":
+                    if pending is not None:
+                        step = tuple(e.kind for e in events if e.t < item.t)
+                        events = [e for e in events if e.t >= item.t]
+                        rec.write(_recorded(pending, step))
+                        self.samples += 1
+                    pending = item
+                elif kind == "event":
+                    events.append(item)
+                    rec.event(item.t, item.kind, **{k: v for k, v in (("goal", item.goal),
+                                                                    ("detail", item.detail)) if v})
+                elif kind == "abort":
+                    rec.abort()
+                    self.binding.state = BindingState.ABANDONED
+                    log.info("participant %s trial %d abandoned (%s); it will be re-run",
+                             self.binding.participant.code, self.binding.trial.index, item)
+                    return
+                elif kind == "finish":
+                    if pending is not None:
+                        rec.write(_recorded(pending, tuple(e.kind for e in events)))
+                        self.samples += 1
+                    self._commit(rec, *item)
+                    return
+        except Exception as exc:  # never let a recorder error pass silently
+            log.exception("participant %s trial %d: recording/commit failed",
+                          self.binding.participant.code, self.binding.trial.index)
+            if rec is not None and not rec.closed:
+                rec.abort()
+            self.binding.error = f"the trial could not be stored: {exc}"
+            self.binding.state = BindingState.FAILED
+        finally:
+            self.done.set()
+
+    def _commit(self, rec: TrialRecorder, outcome: str, t_end: float) -> None:
+        b = self.binding
+        status = STATUS_OF_OUTCOME[outcome]
+        metrics = TrialMetrics(**self.trial.metrics())  # server-side, from the pipeline's samples
+        t_grasp = self.trial.t_grasp
+        path = rec.close(status=status, t_grasp=t_grasp, duration_s=t_end)
+        self.service.end_trial(b.participant, b.trial.index, status=status, metrics=metrics,
+                               duration_s=t_end, mcap_path=path)
+        b.mcap_path = str(path)
+        b.result = {"status": status, "duration_s": round(t_end, 3)}
+        b.state = BindingState.COMMITTED
+        log.info("participant %s trial %d committed: %s after %.2f s (%d samples)",
+                 b.participant.code, b.trial.index, status, t_end, self.samples)
+
+
+@dataclass(frozen=True, eq=False)
+class StudySnapshot(Snapshot):
+    """A study session's snapshot: what its page is sent names the mode label, not the method.
+
+    ``method`` stays the real method for the server's own use (the rumble strength of the
+    field's resistance, :attr:`Snapshot.resistance`); ``study`` is the public trial state.
+    """
+
+    mode_label: str = ""
+    study: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"t": self.t, "method": self.mode_label, "x": self.x.tolist(), "z": self.z,
+                "study": self.study}
+
+    def input_feedback(self, *, t_echo: float) -> dict[str, Any]:
+        out = super().input_feedback(t_echo=t_echo)
+        out["method"] = self.mode_label
+        out["x_dot"] = [round(float(v), 5) for v in self.x_dot]
+        out["study"] = self.study
+        return out
+
+
+class StudyTrialEngine:
+    """The :class:`app.engine.Engine` of a study session: one scheduled ``iagf.trial.Trial``.
+
+    The trial clock stands still (no physics step, no recording) until the binding's ``go``;
+    then every tick steps the trial, forwards each new decision-step sample and event to the
+    recorder thread, and at the trial's end (grasp of the final goal, wrong item, or timeout,
+    all detected by the trial) hands it the outcome. Afterwards the arm holds.
+    """
+
+    def __init__(self, binding: LiveBinding, service: StudyService, *, policy: str = "act",
+                 config: IAGFConfig = IAGFConfig()) -> None:
+        from iagf.trial import Trial, TrialSpec
+
+        t = binding.trial
+        self.binding = binding
+        self.config = config
+        spec = TrialSpec(method=t.method.value, task=t.task.pipeline_task(), device=t.device.value,
+                         seed=int(t.seed), timeout_s=float(t.timeout_s), policy=policy, config=config)
+        self.trial = Trial(spec)
+        self.arm = self.trial.arm
+        self.model = self.arm.model
+        self._names, self._ids = rendered_bodies(self.model)
+        meta = {"study_id": service.study_id, "participant": binding.participant.code,
+                "index": t.index, "attempt": t.attempts, "method": t.method.value,
+                "mode_label": t.mode_label, "device": t.device.value, "scenario": t.scenario,
+                "task": t.task.id, "seed": int(t.seed), "timeout_s": float(t.timeout_s),
+                "policy": policy, "layout": spec.layout,
+                "goal_xy": {g: [float(v) for v in xy] for g, xy in self.trial.goal_positions.items()}}
+        self.writer = TrialWriter(binding, service, self.trial, spec=meta)
+        self._goals_public = {g: [round(float(v), 4) for v in xy]
+                              for g, xy in self.trial.goal_positions.items()}
+        self._v_h = np.zeros(2)
+        self._grasp = False
+        self._started = False
+        self._finished = False
+        self._t_end: float | None = None
+        self._n_samples = 0
+        self._n_events = 0
+
+    # -- Engine --------------------------------------------------------------------------------
+    def command(self, v_h: NDArray[np.float64], grasp: bool) -> None:
+        from iagf.command import HumanCommand
+
+        if not self._started:
+            v_h, grasp = np.zeros(2), False  # nothing moves before the trial starts
+        self._v_h, self._grasp = v_h, grasp
+        self.trial.set_command(HumanCommand.from_velocity(v_h, grasp=grasp,
+                                                          max_speed=self.config.max_speed))
+
+    def tick(self) -> None:
+        if not self._started:
+            if not self.binding.go.is_set() or self.binding.state != BindingState.READY:
+                return
+            self._started = True
+            self.binding.state = BindingState.RUNNING
+            self.writer.start()
+        trial = self.trial
+        trial.tick()
+        if self._finished:
+            return
+        if len(trial.samples) > self._n_samples:
+            for s in trial.samples[self._n_samples:]:
+                self.writer.put("sample", s)
+            self._n_samples = len(trial.samples)
+        if len(trial.events) > self._n_events:
+            for e in trial.events[self._n_events:]:
+                self.writer.put("event", e)
+            self._n_events = len(trial.events)
+        if trial.done:
+            self._finished = True
+            self._t_end = trial.t
+            self.binding.state = BindingState.ENDED
+            self.writer.put("finish", (trial.outcome, trial.t))
+
+    def abandon(self, reason: str) -> None:
+        """The session ended: discard an uncommitted attempt (called once, after the loop stopped)."""
+        if self._started and not self._finished:
+            self.writer.put("abort", reason)
+        elif not self._started and self.binding.state in (BindingState.WAITING, BindingState.READY):
+            self.binding.state = BindingState.ABANDONED
+
+    def public_state(self) -> dict[str, Any]:
+        trial = self.trial
+        b = self.binding
+        prompts = [{"n": i + 1, "goal": e.goal, "t": round(e.t, 3)}
+                   for i, e in enumerate(x for x in trial.events if x.kind == "switch_prompt")]
+        t = self._t_end if self._t_end is not None else trial.t
+        return {"index": b.trial.index, "n_trials": b.n_trials, "mode_label": b.trial.mode_label,
+                "device": b.trial.device.value, "state": b.state, "started": self._started,
+                "t": round(t, 3), "timeout_s": b.trial.timeout_s, "first_goal": b.trial.task.goals[0],
+                "target": trial.target, "prompts": prompts, "goals": self._goals_public,
+                "grasp_phase": self.arm.grasp_status.phase.value, "done": self._finished,
+                "outcome": trial.outcome, "result": b.result, "error": b.error}
+
+    def observe(self, *, method: str, lease: LeasedCommand) -> Snapshot:
+        st = self.trial.state
+        d = self.arm.data
+        goals = tuple(ITEM_NAMES)
+        return StudySnapshot(
+            t=float(st.t), method=self.trial.spec.method.value, body_names=self._names,
+            body_pos=d.xpos[self._ids].copy(), body_quat=d.xquat[self._ids].copy(),
+            x=st.x, x_dot=st.x_dot, z=float(st.z), v_h=np.asarray(st.v_h, dtype=float),
+            goals=goals, goal_pos=np.array([self.trial.goal_positions[g] for g in goals]),
+            posterior=np.full(len(goals), 1.0 / len(goals)), g_star=None, C=0.0, beta=0.0,
+            m=float(st.m), fields={"IntGF": None, "SinGF": None, "fused": st.field},
+            f_c=np.asarray(st.f_c, dtype=float), grasp=self._grasp, lease=lease,
+            mode_label=self.binding.trial.mode_label, study=self.public_state())
+
+
+class StudyLive:
+    """The live trials of a study: bindings tab → trial attempt, and the session planner."""
+
+    def __init__(self, service: StudyService, *, policy: str = "act",
+                 config: IAGFConfig = IAGFConfig()) -> None:
+        from iagf.decision import PolicyKind
+
+        PolicyKind.parse(policy)
+        self.service = service
+        self.policy = policy
+        self.config = config
+        self._lock = threading.Lock()
+        self._by_tab: dict[str, LiveBinding] = {}
+        self._by_participant: dict[int, LiveBinding] = {}
+        self._engines: dict[str, StudyTrialEngine] = {}
+
+    # -- the participant's API -------------------------------------------------------------------
+    def bind(self, p: ParticipantRow, index: int) -> LiveBinding:
+        """Begin trial ``index`` (it must be the next step) and bind it to a new tab id.
+
+        A previous attempt of this participant that has not started its clock is superseded
+        (its session, if any, stays idle until its tab closes); one whose clock runs is
+        abandoned first, so two attempts never record at once.
+        """
+        from participants.storage import Conflict
+
+        with self._lock:
+            old = self._by_participant.get(p.id)
+        if old is not None and old.state in (BindingState.RUNNING, BindingState.ENDED):
+            raise Conflict(f"trial {old.trial.index + 1} is {old.state} in another tab; "
+                           "close that tab first")
+        row = self.service.begin_trial(p, index)
+        b = LiveBinding(tab=secrets.token_urlsafe(16), participant=p, trial=row,
+                        n_trials=self.service.config.n_trials)
+        with self._lock:
+            if old is not None and old.state in (BindingState.WAITING, BindingState.READY):
+                old.state = BindingState.ABANDONED
+            self._by_participant[p.id] = b
+            self._by_tab[b.tab] = b
+            self._forget_stale()
+        log.info("participant %s: trial %d bound to a live session", p.code, index)
+        return b
+
+    def _forget_stale(self) -> None:
+        now = time.monotonic()
+        for tab, b in list(self._by_tab.items()):
+            if b.state in (BindingState.WAITING, BindingState.ABANDONED, BindingState.COMMITTED,
+                           BindingState.FAILED) and now - b.created_at > BINDING_TTL_S:
+                del self._by_tab[tab]
+
+    def binding(self, tab: str) -> LiveBinding | None:
+        with self._lock:
+            return self._by_tab.get(tab)
+
+    def binding_of(self, p: ParticipantRow, tab: str) -> LiveBinding | None:
+        b = self.binding(tab)
+        return b if b is not None and b.participant.id == p.id else None
+
+    def go(self, p: ParticipantRow, tab: str) -> LiveBinding:
+        """Start the trial clock of the participant's bound trial (its session must be ready)."""
+        from participants.storage import Conflict, NotFound
+
+        b = self.binding_of(p, tab)
+        if b is None:
+            raise NotFound("no live trial for this tab")
+        if b.state == BindingState.WAITING:
+            raise Conflict("the trial's scene is not connected yet; wait for it")
+        if b.state != BindingState.READY or b.go.is_set():
+            raise Conflict(f"the trial cannot start: it is {b.state}")
+        b.go.set()
+        return b
+
+    # -- the session registry's hook ---------------------------------------------------------
+    def plan_for(self, tab: str) -> SessionPlan | None:
+        """The study session of a bound tab; None (free play) for any other tab."""
+        b = self.binding(tab)
+        if b is None:
+            return None
+        if b.state != BindingState.WAITING:
+            raise SessionRefused(f"trial attempt is {b.state}; start the trial again from the study page")
+        from app.study_view import ParticipantView
+
+        try:
+            engine = StudyTrialEngine(b, self.service, policy=self.policy, config=self.config)
+        except (IAGFError, OSError, ValueError) as exc:
+            b.state, b.error = BindingState.FAILED, f"the trial could not be set up: {exc}"
+            log.exception("participant %s trial %d: engine failed", b.participant.code, b.trial.index)
+            raise SessionRefused(b.error) from exc
+        with self._lock:
+            self._engines[tab] = engine
+        b.state = BindingState.READY
+
+        def on_end(session: Any, reason: str) -> None:
+            with self._lock:
+                eng = self._engines.pop(tab, None)
+            if eng is not None:
+                eng.abandon(reason)
+
+        return SessionPlan(make_engine=lambda _method: engine, make_view=ParticipantView,
+                           method=b.trial.mode_label, on_end=on_end)
+
+    def engine(self, tab: str) -> StudyTrialEngine | None:
+        with self._lock:
+            return self._engines.get(tab)
+
+
+@dataclass(frozen=True)
+class StudySettings:
+    """Study mode of the server (``iagf-sa serve --db …``).
+
+    db: SQLite file or SQLAlchemy URL; researcher_token: the dashboard's credential (≥ 16
+    characters; never logged, never in ``repr``); output_dir: MCAP recordings, exports and the
+    analysis; config: the protocol for a new study (an existing study in ``db`` keeps its own);
+    policy: the robot's policies ("act", the paper's learned ones, or "analytic").
+    """
+
+    db: str
+    researcher_token: str = field(repr=False)
+    output_dir: str
+    config: Any = None  # participants.study.StudyConfig | None
+    policy: str = "act"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.researcher_token, str) or len(self.researcher_token) < 16:
+            raise ValueError("the researcher token must be at least 16 characters")
+        if not self.db:
+            raise ValueError("the study database (db) must be a path or SQLAlchemy URL")
+        if not self.output_dir:
+            raise ValueError("the study output_dir must be a folder path")
+
+
+def mount_study(api: Any, settings: StudySettings) -> StudyLive:
+    """Add the study routes (pages, APIs, the live trial websocket) to ``api``; returns the live
+    trials, whose :meth:`StudyLive.plan_for` the session registry consults."""
+    from app.routes_study import study_router
+    from participants.storage import StudyStore
+
+    Path(settings.output_dir).mkdir(parents=True, exist_ok=True)
+    store = StudyStore(settings.db)
+    router = study_router(store, researcher_token=settings.researcher_token,
+                          output_dir=settings.output_dir, config=settings.config,
+                          live_policy=settings.policy)
+    api.include_router(router)
+    api.state.study_store = store
+    return router.live  # type: ignore[attr-defined]
+
+
+__all__ = ["BindingState", "LiveBinding", "StudyLive", "StudySettings", "StudySnapshot",
+           "StudyTrialEngine", "TrialWriter", "mount_study"]

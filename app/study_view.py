@@ -1,0 +1,76 @@
+"""The participant's 3-D scene in a study trial: the arm, the desk and the items — nothing else.
+
+The same scene as free play (:class:`app.scene.SceneView`: the Panda's meshes, the desk, the
+items from the MuJoCo model, the labels A, B, C), without what would tell the participant
+about the method or the robot's inference: no field overlay (its nodes exist but never become
+visible), no direction arrows, no posterior colours or numbers on the goals, no researcher
+panel (no GUI at all: the trial's HUD is HTML, ``web_assets/study/study-live.js``). The
+switching line is never drawn anywhere.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+from app.engine import Snapshot
+from app.scene import OverlayFlags, SceneView
+
+
+class ParticipantScene(SceneView):
+    """A :class:`SceneView` whose updates only move the bodies."""
+
+    def __init__(self, client: Any, *, model: Any) -> None:
+        super().__init__(client, model=model,
+                         flags=OverlayFlags(IntGF=False, SinGF=False, fused=False, arrows=False))
+
+    def update(self, snap: Snapshot, *, labels: bool = False) -> None:
+        for name, pos, quat in zip(snap.body_names, snap.body_pos, snap.body_quat):
+            f = self._frames.get(name)
+            if f is not None:
+                f.position = pos
+                f.wxyz = quat
+
+    def describe(self) -> dict[str, Any]:
+        out = super().describe()
+        out["participant"] = True
+        return out
+
+
+class ParticipantView:
+    """The study session's :class:`app.sessions.View` (built and updated by its publisher)."""
+
+    def __init__(self, client: Any, session: Any) -> None:
+        self.client = client
+        self.session = session
+        self._scene: ParticipantScene | None = None
+
+    def build(self) -> None:
+        snap = None
+        while snap is None and self.session.alive:
+            snap = self.session.snapshot()
+            if snap is None:
+                threading.Event().wait(0.01)
+        if snap is None:
+            return
+        with self.client.atomic():
+            self._scene = ParticipantScene(self.client, model=self.session.engine_model())
+            self._scene.build(snap)
+        self.client.flush()
+
+    def update(self, snap: Snapshot, *, plots: bool) -> None:
+        if self._scene is None:
+            return
+        with self.client.atomic():
+            self._scene.update(snap)
+        self.client.flush()
+
+    def describe(self) -> dict[str, Any]:
+        scene = self._scene
+        out: dict[str, Any] = {"built": scene is not None, "panel": False}
+        if scene is not None:
+            out.update(scene.describe())
+        return out
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,143 @@
+// The participant's trial page: a heads-up card over the 3-D scene.
+//
+// The server runs the trial; this page only shows it. It reads the study part of the state
+// messages the server pushes over the input websocket (iagf_input.js re-dispatches every message
+// as an "iagf-message" event): the trial's time, whether it has started or ended, and the switch
+// prompts. Each new prompt is announced once, aloud (iagfStudyAudio.announceGoal). The page
+// never learns the method: the server sends only the block's "Mode k" label.
+(function () {
+  "use strict";
+  const me = document.currentScript;
+  const API = me.dataset.api, HOME = me.dataset.home;
+  const input = document.querySelector("script[data-tab]");
+  const tab = input && input.dataset.tab;
+  const token = sessionStorage.getItem("iagf-token") || "";
+  const COUNTDOWN_S = 3;
+  const st = { phase: "loading", info: null, study: null, announced: 0, wsEnded: false, goSent: false,
+               leaving: false, prompts: [] };
+  window.iagfStudyLive = st;  // for tests
+
+  async function call(method, path) {
+    const r = await fetch(API + path, { method, headers: { "X-Participant-Token": token } });
+    const data = await r.json().catch(() => ({}));
+    if (!r.ok) throw new Error(typeof data.detail === "string" ? data.detail : r.status + " " + r.statusText);
+    return data;
+  }
+
+  // ------------------------------------------------------------------ the card
+  let card = null;
+  const els = {};
+  function el(tag, cls, text) {
+    const e = document.createElement(tag);
+    if (cls) e.className = cls;
+    if (text !== undefined) e.textContent = text;
+    return e;
+  }
+  function build() {
+    card = el("section", "sl-card");
+    card.id = "study-hud";
+    card.setAttribute("aria-live", "polite");
+    els.meta = el("div", "sl-meta", "Loading the trial…");
+    els.goal = el("div", "sl-goal", "");
+    els.goal.id = "study-goal";
+    els.sub = el("div", "sl-sub", "");
+    els.bar = el("div", "sl-bar"); els.fill = el("div", "sl-fill"); els.bar.append(els.fill);
+    els.btn = el("button", "sl-btn", "Start trial");
+    els.btn.id = "study-go"; els.btn.type = "button"; els.btn.hidden = true;
+    els.btn.addEventListener("click", start);
+    els.home = el("a", "sl-link", "Back to the study page");
+    els.home.href = HOME; els.home.hidden = true;
+    card.append(els.meta, els.goal, els.sub, els.bar, els.btn, els.home);
+    document.body.append(card);
+    els.flash = el("div", "sl-flash"); els.flash.id = "study-flash";
+    document.body.append(els.flash);
+  }
+  function deviceName(d) { return d === "haptic" ? "3D mouse" : "gamepad"; }
+  function fmt(s) { s = Math.max(0, Math.floor(s)); return Math.floor(s / 60) + ":" + String(s % 60).padStart(2, "0"); }
+  function flash(text) {
+    els.flash.textContent = text;
+    els.flash.classList.remove("on"); void els.flash.offsetWidth; els.flash.classList.add("on");
+  }
+
+  function render() {
+    if (!card) return;
+    const i = st.info, s = st.study;
+    if (i) els.meta.textContent = `Trial ${i.index + 1} of ${i.n_trials}  ·  ${i.mode_label}  ·  ${deviceName(i.device)}`;
+    els.btn.hidden = st.phase !== "ready";
+    els.home.hidden = !(st.phase === "error" || st.phase === "lost");
+    els.bar.hidden = !(st.phase === "running");
+    card.dataset.phase = st.phase;
+    if (st.phase === "loading") {
+      els.goal.textContent = "Preparing the robot…"; els.sub.textContent = "The scene is loading.";
+    } else if (st.phase === "ready") {
+      els.goal.textContent = `Go to item ${i.first_goal}`;
+      els.sub.textContent = i.scenario === "S1" ? "Steer the gripper over the item and grasp it."
+        : "Steer the gripper toward the item and grasp it. If a new item is announced, switch to it.";
+    } else if (st.phase === "countdown") {
+      els.goal.textContent = `Go to item ${i.first_goal}`;
+    } else if (st.phase === "running" && s) {
+      els.goal.textContent = (s.prompts.length ? "Switch to item " : "Go to item ") + s.target;
+      els.sub.textContent = `Time ${fmt(s.t)}`;
+      els.fill.style.width = Math.min(100, 100 * s.t / s.timeout_s).toFixed(1) + "%";
+    } else if (st.phase === "ended" && s) {
+      els.goal.textContent = s.outcome === "success" ? "Item grasped — well done" : s.outcome === "timeout" ? "Time is up" : "That was another item";
+      els.sub.textContent = s.state === "committed" ? "Saved. The next step opens in a moment…" : "Saving…";
+    } else if (st.phase === "error") {
+      els.goal.textContent = "Something went wrong"; els.sub.textContent = st.error || "";
+    } else if (st.phase === "lost") {
+      els.goal.textContent = "Connection lost"; els.sub.textContent = "This trial will be repeated. Go back to the study page to continue.";
+    }
+  }
+
+  // ------------------------------------------------------------------ the trial
+  async function start() {
+    if (st.phase !== "ready") return;
+    st.phase = "countdown"; render();
+    // The click is the user gesture that lets the page speak: name the first goal aloud.
+    window.iagfStudyAudio.announceGoal(st.info.first_goal, { first: true });
+    for (let k = COUNTDOWN_S; k > 0; k--) { els.sub.textContent = `Starting in ${k}…`; await new Promise((r) => setTimeout(r, 1000)); }
+    try { await call("POST", `/live/${tab}/go`); st.goSent = true; }
+    catch (e) { st.phase = "error"; st.error = e.message; render(); }
+  }
+
+  function onState(s) {
+    st.study = s;
+    for (const p of s.prompts) {
+      if (p.n > st.announced) {
+        st.announced = p.n;
+        st.prompts.push(p.goal);
+        window.iagfStudyAudio.announceGoal(p.goal);
+        flash(`Switch to item ${p.goal}`);
+      }
+    }
+    if (s.state === "failed") { st.phase = "error"; st.error = s.error; }
+    else if (s.done || s.state === "ended" || s.state === "committed") st.phase = "ended";
+    else if (s.started) st.phase = "running";
+    else if (st.phase === "loading" && s.state === "ready") st.phase = "ready";
+    else if (s.state === "abandoned") { st.phase = "error"; st.error = "This trial was restarted elsewhere."; }
+    if (s.state === "committed" && !st.leaving) {
+      st.leaving = true;
+      setTimeout(() => location.assign(HOME), 1800);
+    }
+    render();
+  }
+
+  window.addEventListener("iagf-message", (ev) => {
+    const m = ev.detail;
+    if (m.type === "state" && m.study) onState(m.study);
+    else if (m.type === "ended" && !st.leaving) { st.wsEnded = true; if (st.phase !== "ended") { st.phase = "lost"; render(); } }
+    else if (m.type === "error" && m.fatal && !st.leaving) { st.phase = "error"; st.error = m.error; render(); }
+  });
+
+  async function init() {
+    build();
+    if (!token || !tab) { st.phase = "error"; st.error = "Open this page from your personal study link."; render(); return; }
+    try {
+      st.info = await call("GET", `/live/${tab}`);
+    } catch (e) { location.replace(HOME); return; }
+    if (!["waiting", "ready"].includes(st.info.state)) { location.replace(HOME); return; }
+    render();
+  }
+  if (document.readyState === "loading") document.addEventListener("DOMContentLoaded", init);
+  else init();
+})();
