@@ -11,6 +11,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from app.cli_headless import add_evaluate, add_smoke
+from app.cli_policies import register as add_policy_commands
 from app.serve import add_serve
 from iagf.errors import IAGFError
 
@@ -74,15 +75,13 @@ def _run_analyze(args: argparse.Namespace) -> int:
         store.close()
 
 
-from app import cli_policies  # noqa: E402  (collect, train)
-
 REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [
     add_serve,
     _add_demo,
     _add_analyze,
     add_smoke,
     add_evaluate,
-    cli_policies.register,
+    add_policy_commands,
 ]
 
 
