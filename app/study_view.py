@@ -4,8 +4,9 @@ The same scene as free play (:class:`app.scene.SceneView`: the Panda's meshes, t
 items from the MuJoCo model, the labels A, B, C), without what would tell the participant
 about the method or the robot's inference: no field overlay (its nodes exist but never become
 visible), no direction arrows, no posterior colours or numbers on the goals, no researcher
-panel (no GUI at all: the trial's HUD is HTML, ``web_assets/study/study-live.js``). The
-switching line is never drawn anywhere.
+panel. Its only GUI is a short "how to steer" note (which also keeps viser's own server
+controls — connection URL, scene tree — out of the participant's view); the trial's HUD is
+HTML (``web_assets/study/study-live.js``). The switching line is never drawn anywhere.
 """
 
 from __future__ import annotations
@@ -15,6 +16,16 @@ from typing import Any
 
 from app.engine import Snapshot
 from app.scene import OverlayFlags, SceneView
+
+
+#: The participant's only GUI (the view is from behind the robot's base).
+HOW_TO_STEER = """**How to steer**
+
+- Push the stick (or the 3D mouse cap) **away from you** to move the gripper away from the
+  robot's base; left and right move it sideways.
+- Stop over the item and press **A** (gamepad) or the **left button** (3D mouse) to grasp.
+- Keyboard: **W A S D** or the arrow keys, **Space** to grasp.
+"""
 
 
 class ParticipantScene(SceneView):
@@ -54,6 +65,10 @@ class ParticipantView:
         if snap is None:
             return
         with self.client.atomic():
+            self.client.gui.configure_theme(control_layout="collapsible", control_width="small",
+                                            show_logo=False, show_share_button=False,
+                                            brand_color=(33, 78, 140))
+            self.client.gui.add_markdown(HOW_TO_STEER)
             self._scene = ParticipantScene(self.client, model=self.session.engine_model())
             self._scene.build(snap)
         self.client.flush()
