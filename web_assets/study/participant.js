@@ -35,28 +35,55 @@
   let poll = null;
   async function refresh() { render(await call("GET", "/next")); }
 
+  const STEPS = [["consent", "Consent"], ["tutorial", "Tutorial"], ["practice", "Practice"],
+                 ["trial", "Trials & questionnaires"], ["done", "Finished"]];
+  function renderSteps(kind) {
+    const k = kind === "questionnaire" ? "trial" : kind;
+    const at = STEPS.findIndex(([s]) => s === k);
+    document.getElementById("steps").replaceChildren(...STEPS.map(([s, label], i) =>
+      el("li", { class: i < at ? "done" : i === at ? "now" : "", text: label })));
+  }
+  const DEVICE = { joystick: "Gamepad", haptic: "3D mouse" };
+
   function render(step) {
     clearTimeout(poll);
     main.replaceChildren();
     window.iagfStudyStep = step;  // for tests and the scene script
+    renderSteps(step.kind);
+    if (step.code) document.getElementById("who").textContent = "Participant " + step.code;
     if (step.kind === "consent") {
-      main.append(el("h2", { text: "Informed consent" }), el("p", { text: step.text }),
-        el("p", { class: "muted", text: "Version " + step.version }),
-        el("button", { id: "agree", on: { click: async () => render(await call("POST", "/consent", { version: step.version })) } }, "I agree"));
+      main.append(el("div", { class: "kicker", text: "Step 1" }), el("h2", { text: "Informed consent" }),
+        el("div", { class: "consent-text" }, el("p", { text: step.text })),
+        el("p", { class: "muted", text: "Consent form version " + step.version + ". We never ask for your name or e-mail address." }),
+        el("div", { class: "actions" },
+          el("button", { id: "agree", on: { click: async () => render(await call("POST", "/consent", { version: step.version })) } }, "I agree")));
     } else if (step.kind === "tutorial" || step.kind === "practice") {
-      main.append(el("h2", { text: step.kind === "tutorial" ? "Tutorial" : "Practice" }), el("p", { text: step.text }),
-        el("p", { class: "muted", text: "About " + Math.round(step.duration_s / 60) + " min" }),
-        el("button", { id: "phase-done", on: { click: async () => render(await call("POST", "/phase/" + step.kind + "/done")) } }, "Done"));
+      const tut = step.kind === "tutorial";
+      main.append(el("div", { class: "kicker", text: tut ? "Step 2" : "Step 3" }),
+        el("h2", { text: tut ? "Tutorial" : "Practice" }), el("p", { class: "lead", text: step.text }),
+        el("p", { class: "muted", text: "About " + Math.max(1, Math.round(step.duration_s / 60)) + " min, guided by the researcher." }),
+        el("div", { class: "actions" },
+          el("button", { id: "phase-done", on: { click: async () => render(await call("POST", "/phase/" + step.kind + "/done")) } },
+            tut ? "Tutorial finished" : "Practice finished")));
     } else if (step.kind === "trial") {
-      const dev = step.device === "haptic" ? "3D mouse / haptic device" : "gamepad";
-      main.append(el("h2", { text: `Trial ${step.index + 1} of ${step.n_trials}` }),
-        el("p", { text: `Device: ${dev}. Collaboration: ${step.mode_label}.` }),
-        el("p", { text: `Steer the gripper to item ${step.first_goal} and grasp it. If you hear a new item named, switch to it.` }),
-        el("button", { id: "start", on: { click: async (ev) => { ev.target.disabled = true; const r = await call("POST", `/trials/${step.index}/live`).catch(() => { ev.target.disabled = false; }); if (r) location.assign(r.url); } } }, "Open the trial"));
+      const pct = Math.round(100 * step.index / step.n_trials);
+      main.append(el("div", { class: "kicker", text: `Trial ${step.index + 1} of ${step.n_trials}` }),
+        el("div", { class: "bar" }, el("div", { style: `width:${pct}%` })),
+        el("h2", { text: `Next: go to item ${step.first_goal}` }),
+        el("p", { class: "lead", text: "Steer the gripper to the item and grasp it. If you hear a new item named, switch to that item." }),
+        el("dl", { class: "facts" },
+          el("dt", { text: "Device" }), el("dd", { text: DEVICE[step.device] || step.device }),
+          el("dt", { text: "Collaboration" }), el("dd", { text: step.mode_label }),
+          el("dt", { text: "Time limit" }), el("dd", { text: Math.round(step.timeout_s) + " s" })),
+        el("p", { class: "muted", text: step.status === "running" ? "This trial was interrupted; it starts again from the beginning." : "Take a short break whenever you need one before opening the trial." }),
+        el("div", { class: "actions" },
+          el("button", { id: "start", on: { click: async (ev) => { ev.target.disabled = true; const r = await call("POST", `/trials/${step.index}/live`).catch(() => { ev.target.disabled = false; }); if (r) location.assign(r.url); } } }, "Open the trial")));
     } else if (step.kind === "questionnaire") {
       renderForm(step);
     } else if (step.kind === "done") {
-      main.append(el("h2", { text: "Thank you!" }), el("p", { text: "You have completed the study." }));
+      main.append(el("h2", { text: "Thank you!" }),
+        el("p", { class: "lead", text: "You have completed all trials and questionnaires." }),
+        el("p", { class: "muted", text: "The researcher will now ask you a few questions about the collaboration modes and the devices. You may close this page." }));
     }
   }
 
@@ -64,8 +91,9 @@
     const f = step.form, answers = {}, touched = {};
     const submit = el("button", { id: "submit", disabled: "" }, "Submit");
     const check = () => { const ok = f.items.every(it => answers[it.key] !== undefined && (f.instrument !== "CAS" || touched[it.key])); submit.disabled = !ok; };
-    main.append(el("h2", { text: `${f.instrument === "CAS" ? "Communicative Assistance Scale" : "System Usability Scale"} — ${step.mode_label} (${step.device})` }),
-      el("p", { class: "muted", text: f.instrument === "CAS" ? "Rate each statement from 0 to 100 by moving its slider. Every slider must be moved." : "Choose one answer per statement: 1 = strongly disagree, 5 = strongly agree." }));
+    main.append(el("div", { class: "kicker", text: `Questionnaire · ${DEVICE[step.device] || step.device} · ${step.remaining} form${step.remaining > 1 ? "s" : ""} left` }),
+      el("h2", { text: `${f.instrument === "CAS" ? "Communicative Assistance Scale" : "System Usability Scale"} — ${step.mode_label}` }),
+      el("p", { class: "muted", text: `Think of collaboration ${step.mode_label} with the ${(DEVICE[step.device] || step.device).toLowerCase()}. ` + (f.instrument === "CAS" ? "Rate each statement from 0 to 100 by moving its slider. Every slider must be moved." : "Choose one answer per statement: 1 = strongly disagree, 5 = strongly agree.") }));
     const form = el("form", { id: "form" });
     f.items.forEach((it, i) => {
       const box = el("div", { class: "item untouched", "data-key": it.key }, el("p", { text: `${i + 1}. ${it.text}` }));
@@ -94,10 +122,10 @@
       if (f.instrument === "CAS") body.touched = Object.fromEntries(f.items.map(it => [it.key, !!touched[it.key]]));
       render(await call("POST", "/questionnaire", body));
     });
-    form.append(submit);
+    form.append(el("div", { class: "actions" }, submit));
     main.append(form);
   }
 
-  if (!token) { main.replaceChildren(el("p", { text: "This page needs your personal study link." })); }
+  if (!token) { renderSteps("consent"); main.replaceChildren(el("h2", { text: "Personal link needed" }), el("p", { text: "This page needs your personal study link. Please open the link the researcher gave you." })); }
   else refresh().catch(() => {});
 })();

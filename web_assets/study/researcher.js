@@ -11,13 +11,27 @@
     if (!r.ok) { const d = await r.json().catch(() => ({})); $("error").textContent = r.status + ": " + (d.detail || r.statusText); throw new Error(r.status); }
     return r;
   }
+  const NEXT = { consent: ["not started", ""], tutorial: ["tutorial", "run"], practice: ["practice", "run"],
+                 trial: ["trials", "run"], questionnaire: ["questionnaire", "run"], done: ["done", "ok"] };
   async function refresh() {
     const data = await (await call("GET", "/progress")).json();
+    $("study-id").textContent = "Study " + data.study_id.slice(0, 8) + " · " + data.n_trials + " trials per participant";
     const tb = $("progress").querySelector("tbody"); tb.replaceChildren();
+    const done = data.participants.filter((p) => p.next === "done").length;
+    $("summary").textContent = `${data.participants.length} participant(s), ${done} finished`;
+    if (!data.participants.length) {
+      const td = document.createElement("td"); td.colSpan = 7; td.className = "empty";
+      td.textContent = "No participants yet — create one and send them their link.";
+      tb.append(document.createElement("tr")); tb.lastChild.append(td);
+    }
     for (const p of data.participants) {
       const tr = document.createElement("tr");
-      for (const v of [p.code, p.ordinal + 1, p.consented ? "yes" : "no", `${p.trials_done}/${p.trials_total}`, p.timeouts, `${p.forms_done}/${p.forms_total}`, p.next]) {
-        const td = document.createElement("td"); td.textContent = v; tr.append(td);
+      const [label, cls] = NEXT[p.next] || [p.next, ""];
+      for (const v of [p.code, p.ordinal + 1, p.consented ? "yes" : "no", `${p.trials_done} / ${p.trials_total}`, p.timeouts, `${p.forms_done} / ${p.forms_total}`, null]) {
+        const td = document.createElement("td");
+        if (v === null) { const s = document.createElement("span"); s.className = "pill " + cls; s.textContent = label; td.append(s); }
+        else td.textContent = v;
+        tr.append(td);
       }
       tb.append(tr);
     }
@@ -26,7 +40,7 @@
   $("create").onclick = async () => {
     const p = await (await call("POST", "/participants")).json();
     const url = new URL(p.link, location.href).href;
-    const box = $("newlink"); box.replaceChildren();
+    const box = $("newlink"); box.replaceChildren(); box.className = "link-box";
     const c = document.createElement("code"); c.className = "link"; c.id = "participant-link"; c.textContent = url;
     const note = document.createElement("p"); note.className = "muted";
     note.textContent = `Participant ${p.code}: send this link now — it is shown only once.`;
@@ -42,7 +56,7 @@
     const res = await (await call("POST", "/analyze")).json();
     const html = await (await call("GET", "/analysis/report.html")).blob();
     const a = document.createElement("a"); a.href = URL.createObjectURL(html); a.target = "_blank"; a.id = "report-link";
-    a.textContent = `Open report (${res.files.length} files written)`; $("report").replaceChildren(a);
+    a.textContent = `Open the report (${res.files.length} files written)`; $("report").replaceChildren(a);
   };
   if (cred) refresh().catch(() => {});
 })();
