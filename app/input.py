@@ -29,7 +29,7 @@ MAX_MESSAGE_BYTES = 4096
 LEASE_S = 0.150
 #: Accepted input rate per connection [messages/s] (sustained) and burst [messages].
 RATE_PER_S = 250.0
-RATE_BURST = 50.0
+RATE_BURST = 250.0  # one second's worth: messages that queue up while the server is busy arrive together
 #: Largest accepted sequence number (JavaScript's Number.MAX_SAFE_INTEGER).
 MAX_SEQ = 2**53 - 1
 

@@ -307,5 +307,5 @@ async def _serve_input(ws: WebSocket, session: Any) -> None:
         with contextlib.suppress(asyncio.CancelledError, Exception):
             await send_task
         if ws.application_state != WebSocketState.DISCONNECTED:
-            with contextlib.suppress(RuntimeError):
+            with contextlib.suppress(RuntimeError, WebSocketDisconnect):  # the client left first
                 await ws.close()

@@ -157,7 +157,7 @@ def test_session_input_moves_the_arm_validates_and_leases(client: TestClient) ->
             assert st["lease"]["live"] is False and st["state"]["v_h"] == [0.0, 0.0]
             assert np.hypot(*st["state"]["x_dot"]) < 0.01  # the arm holds
             # a flood is capped, and the session survives it
-            for i in range(400):
+            for i in range(1500):  # far beyond the cap's one-second burst
                 ws.send_text(json.dumps({"type": "ping", "seq": seq + 1 + i, "t": 1.0}))
             capped = False
             deadline = time.monotonic() + 5
