@@ -11,6 +11,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from app.cli_headless import add_evaluate, add_smoke
+from app.cli_policies import register as add_policy_commands
 from app.serve import add_serve
 from iagf.errors import IAGFError
 
@@ -80,6 +81,7 @@ REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_analyze,
     add_smoke,
     add_evaluate,
+    add_policy_commands,
 ]
 
 

@@ -98,6 +98,28 @@ ViewFactory = Callable[[Any, "Session"], View]
 InputSink = Callable[[dict[str, Any]], None]
 
 
+class SessionRefused(Exception):
+    """A :data:`SessionPlanner` refuses a session for this tab (the message says why)."""
+
+
+@dataclass(frozen=True)
+class SessionPlan:
+    """What a tab's session runs instead of free play (a study trial, :mod:`app.study_live`).
+
+    ``method`` is what the session reports as its method (a study reports its "Mode k" label,
+    never the method); ``on_end(session, reason)`` runs once after the session has stopped.
+    """
+
+    make_engine: EngineFactory
+    make_view: ViewFactory | None
+    method: str
+    on_end: Callable[["Session", str], None] | None = None
+
+
+#: ``plan_for(tab)``: the tab's plan, None for free play; raises SessionRefused to refuse.
+SessionPlanner = Callable[[str], SessionPlan | None]
+
+
 @dataclass
 class _Shared:
     """State written by the loop thread, read by others (guarded by ``Session._lock``)."""
@@ -129,8 +151,12 @@ class Session:
         settings: SessionSettings,
         method: str,
         on_failed: Callable[[Session], None] | None = None,
+        isolation: str | None = None,
     ) -> None:
         self.tab = tab
+        self.isolation = isolation or settings.isolation
+        if self.isolation not in ISOLATIONS:
+            raise ValueError(f"isolation must be one of {ISOLATIONS}, got {self.isolation!r}")
         self.client = client
         self.settings = settings
         self.created_at = time.time()
@@ -157,7 +183,7 @@ class Session:
         self.ended_at: float | None = None
         self.end_reason: str | None = None
         name = tab[:6]
-        if settings.isolation == "process":
+        if self.isolation == "process":
             self._loop_threads = [
                 threading.Thread(target=self._run_receiver, name=f"recv-{name}", daemon=True),
                 threading.Thread(target=self._run_forwarder, name=f"fwd-{name}", daemon=True)]
@@ -169,7 +195,7 @@ class Session:
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
-        if self.settings.isolation == "process":
+        if self.isolation == "process":
             ctx = _mp_context()
             self._conn, child = ctx.Pipe(duplex=True)
             self._process = ctx.Process(
@@ -302,7 +328,7 @@ class Session:
             "id": self.tab,
             "alive": self.alive,
             "method": self._method,
-            "isolation": self.settings.isolation,
+            "isolation": self.isolation,
             "created_at": self.created_at,
             "ended_at": self.ended_at,
             "end_reason": self.end_reason,
@@ -479,6 +505,18 @@ def _mp_context() -> Any:
         return _MP_CTX
 
 
+def isolation_for(make_engine: EngineFactory, wanted: str) -> str:
+    """``wanted``, except "thread" for a factory that cannot cross into a process (a closure
+    over live objects, e.g. a study trial's engine that records into the server's store)."""
+    if wanted != "process":
+        return wanted
+    try:
+        pickle.dumps(make_engine)
+    except Exception:
+        return "thread"
+    return "process"
+
+
 def new_tab_id() -> str:
     """A random tab id (what the page makes itself; used when it sent none)."""
     return secrets.token_urlsafe(16)
@@ -495,15 +533,9 @@ class SessionRegistry:
         settings: SessionSettings = SessionSettings(),
         default_method: str = "IAGF-SA",
         max_sessions: int = 16,
+        plan_for: SessionPlanner | None = None,
     ) -> None:
-        if settings.isolation == "process":
-            try:
-                pickle.dumps(make_engine)
-            except Exception as exc:
-                raise ValueError(
-                    f"make_engine must be picklable (a module-level function) for sessions in "
-                    f"their own process; got {make_engine!r} ({exc}); or use "
-                    f"SessionSettings(isolation='thread')") from None
+        self._plan_for = plan_for
         self._make_engine = make_engine
         self._make_view = make_view
         self.settings = settings
@@ -511,8 +543,8 @@ class SessionRegistry:
         self.max_sessions = max_sessions
         self._lock = threading.Lock()
         self._live: dict[str, Session] = {}
-        self._closing: dict[str, Session] = {}  # ended, still being joined
         self.ended: deque[dict[str, Any]] = deque(maxlen=64)
+        self._closing: dict[str, Session] = {}  # ended, threads still being joined
         self._changed = threading.Condition(self._lock)
 
     def start(self, tab: str, client: Any) -> Session | None:
@@ -530,9 +562,18 @@ class SessionRegistry:
             with self._lock:
                 self._closing[tab] = old
             self._finish(old, "replaced")
-        session = Session(tab=tab, client=client, make_engine=self._make_engine,
-                          make_view=self._make_view, settings=self.settings,
-                          method=self.default_method, on_failed=self._failed)
+        try:
+            plan = self._plan_for(tab) if self._plan_for is not None else None
+        except SessionRefused as exc:
+            log.warning("refusing a session for tab %s: %s", short(tab), exc)
+            return None
+        if plan is None:
+            plan = SessionPlan(self._make_engine, self._make_view, self.default_method)
+        session = Session(tab=tab, client=client, make_engine=plan.make_engine,
+                          make_view=plan.make_view, settings=self.settings,
+                          method=plan.method, on_failed=self._failed,
+                          isolation=isolation_for(plan.make_engine, self.settings.isolation))
+        session.plan = plan
         with self._lock:
             self._live[tab] = session
             self._changed.notify_all()
@@ -554,6 +595,12 @@ class SessionRegistry:
 
     def _finish(self, session: Session, reason: str) -> None:
         session.close(reason)
+        plan = getattr(session, "plan", None)
+        if plan is not None and plan.on_end is not None:
+            try:
+                plan.on_end(session, reason)
+            except Exception:
+                log.exception("session %s: on_end failed", short(session.tab))
         summary = session.status()
         summary.pop("state", None)
         with self._lock:
@@ -581,7 +628,7 @@ class SessionRegistry:
             return list(self._live.values())
 
     def find_ended(self, tab: str) -> dict[str, Any] | None:
-        """The summary of an ended session (also while it is still being joined)."""
+        """The summary of an ended session (also while its threads are still being joined)."""
         with self._lock:
             closing = self._closing.get(tab)
             for s in reversed(self.ended):

@@ -119,7 +119,7 @@ def main() -> int:
     ap.add_argument("--clients", type=int, nargs="+", default=[1, 4])
     a = ap.parse_args()
     port = free_port()
-    env = dict(os.environ, PYTHONPATH=os.getcwd(), IAGF_RESEARCHER_TOKEN=CREDENTIAL)
+    env = dict(os.environ, PYTHONPATH=os.getcwd(), IAGF_SA_RESEARCHER_TOKEN=CREDENTIAL)
     proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
                              "--log-level", "warning"], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
