@@ -19,6 +19,9 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
                    help="extra page origin allowed to open the websockets (repeatable)")
     p.add_argument("--cors-origin", action="append", default=[], metavar="URL",
                    help="origin allowed cross-origin HTTP reads (repeatable; none by default)")
+    p.add_argument("--isolation", default="process", choices=("process", "thread"),
+                   help="where each free-play session's 1 kHz loop runs: its own process (own "
+                        "interpreter lock) or a thread of the server [default: process]")
     p.add_argument("--max-sessions", type=int, default=16, help="concurrent tabs [default: 16]")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
     g = p.add_argument_group("study mode", "run the paper's user study (pages under /study/)")
@@ -119,6 +122,7 @@ def run_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from app.server import ServerSettings, create_app
+    from app.sessions import SessionSettings
     from app.viewer import MAX_VISER_MESSAGE_BYTES
 
     if not 0 < args.port < 65536:
@@ -132,6 +136,7 @@ def run_serve(args: argparse.Namespace) -> int:
         settings = ServerSettings(allowed_origins=tuple(args.allow_origin),
                                   cors_origins=tuple(args.cors_origin),
                                   researcher_token=_env_token(),
+                                  session=SessionSettings(isolation=args.isolation),
                                   default_method=args.method, max_sessions=args.max_sessions,
                                   study=study_settings(args))
     except ValueError as exc:

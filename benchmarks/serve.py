@@ -117,11 +117,13 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--clients", type=int, nargs="+", default=[1, 4])
+    ap.add_argument("--isolation", choices=("process", "thread"), default="process",
+                    help="where the sessions' loops run (iagf-sa serve --isolation)")
     a = ap.parse_args()
     port = free_port()
     env = dict(os.environ, PYTHONPATH=os.getcwd(), IAGF_SA_RESEARCHER_TOKEN=CREDENTIAL)
     proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
-                             "--log-level", "warning"], env=env,
+                             "--log-level", "warning", "--isolation", a.isolation], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         base = f"127.0.0.1:{port}"
@@ -135,7 +137,8 @@ def main() -> int:
             if time.monotonic() > deadline:
                 raise RuntimeError("server did not start")
             time.sleep(0.2)
-        print(f"iagf-sa serve on {base}; {a.seconds:.0f} s per run; loopback, headless clients")
+        print(f"iagf-sa serve on {base}; {a.seconds:.0f} s per run; loopback, headless clients; "
+              f"loops in a {a.isolation}")
         print(f"{'clients':>7} {'updates/s/client':>17} {'latency p50':>12} {'p95':>8} "
               f"{'tick jitter p50':>16} {'p99':>8} {'missed':>8} {'dropped':>8} {'ticks':>8}")
         for n in a.clients:
