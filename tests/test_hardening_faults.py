@@ -97,6 +97,11 @@ class Tab:
         raise AssertionError(f"no {kind!r} message; last: {got[-3:]}")
 
     def close(self) -> None:
+        try:
+            self.viser.close(1000)  # inside the block: the client must not cancel the proxy
+            _wait(lambda: not self.session.alive, timeout=10, what="the session to end")
+        except Exception:
+            pass
         for cm in (self._input_cm, self._viser_cm):
             try:
                 cm.__exit__(None, None, None)

@@ -97,3 +97,10 @@ def test_garbage_on_a_live_input_websocket_changes_nothing() -> None:
                 assert st_["alive"] and st_["error"] is None and st_["applied_seq"] == seq
                 assert s.input_accepted > accepted
                 assert np.array(s.snapshot().x)[0] > x0[0]  # still steerable
+            # close inside the block and wait for the end (the test client would otherwise
+            # cancel the server's proxy handler while it is still closing)
+            vws.close(1000)
+            deadline = time.monotonic() + 10
+            while s.alive and time.monotonic() < deadline:
+                time.sleep(0.05)
+            time.sleep(0.2)
