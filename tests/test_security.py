@@ -287,7 +287,7 @@ def test_tokens_and_tab_ids_never_appear_in_server_logs(tmp_path) -> None:
                                          "grasp": False, "device": "gamepad"}))
                     time.sleep(0.5)
             deadline = time.monotonic() + 10
-            while http.get(f"/api/sessions/{tab}", headers=R).json().get("alive", True):
+            while http.get(f"/api/sessions/{tab}", headers=R).json().get("ended_at") is None:
                 assert time.monotonic() < deadline
                 time.sleep(0.1)
     finally:
