@@ -109,7 +109,7 @@ class TrialEngine:
 
         spec = TrialSpec(method=Method.parse(self.method), task=TASKS[Scenario.S1][0],
                          timeout_s=FREE_PLAY_TIMEOUT_S, policy=self.policy, config=self.config,
-                         seed=self.seed)
+                         seed=self.seed, free_play=True)
         self.trial = Trial(spec)
         self.arm = self.trial.arm
         self.model = self.arm.model

@@ -74,6 +74,8 @@ class TrialSpec:
     timeout_s: the trial ends unsuccessfully after this much simulated time [s].
     policy: "act" (learned policies, the paper's method) or "analytic" (ablation, fast).
     use_intent_field / use_singularity_field: ablations of IntGF / SinGF in IAGF-SA.
+    free_play: the browser's free play — grasping any item ends the trial successfully (the
+        task's goals still seed the switch prompts, which free play does not use).
     """
 
     method: Method
@@ -85,6 +87,7 @@ class TrialSpec:
     policy: str = "act"
     use_intent_field: bool = True
     use_singularity_field: bool = True
+    free_play: bool = False
     config: IAGFConfig = field(default_factory=IAGFConfig)
 
     def __post_init__(self) -> None:
@@ -422,7 +425,10 @@ class Trial:
             return
         self._grasp_seen = status.t_done
         final = self.spec.task.final_goal
-        if status.phase is GraspPhase.GRASPED and status.item == final and len(self._prompts) >= len(self.spec.task.goals) - 1:
+        if status.phase is GraspPhase.GRASPED and self.spec.free_play:
+            self.events.append(TrialEvent(self.t, "grasp_success", goal=status.item))
+            self._finish("success")
+        elif status.phase is GraspPhase.GRASPED and status.item == final and len(self._prompts) >= len(self.spec.task.goals) - 1:
             self.events.append(TrialEvent(self.t, "grasp_success", goal=status.item))
             self._finish("success")
         elif status.phase is GraspPhase.GRASPED:

@@ -125,6 +125,13 @@ def test_wrong_item_and_timeout_are_recorded():
     assert [e.goal for e in trial.events if e.kind == "grasp_wrong"] == ["A"]
     assert math.isnan(trial.metrics()["completion_time"])
 
+    free = Trial(TrialSpec(method="NA", task="B", seed=0, policy="analytic", timeout_s=20, free_play=True))
+    drive_to(free, "A")
+    free.step(cmd(0, 0, grasp=True), 0.05)
+    while not free.done:
+        free.step(cmd(0, 0), 0.1)
+    assert free.outcome == "success" and free.events[-1].goal == "A"  # free play: any item
+
     short = Trial(TrialSpec(method="SA", task="B", seed=0, policy="analytic", timeout_s=0.5))
     short.step(cmd(0.05, 0), 2.0)
     assert short.done and short.outcome == "timeout" and short.events[-1].kind == "timeout"
