@@ -258,7 +258,7 @@ class SceneView:
             if show:
                 thick, every = FIELD_STYLE[key]
                 line.points = _segments(outline_points(sample), every)
-                line.colors = mode_color(sample.mode)
+                line.colors = np.array(mode_color(sample.mode), dtype=np.uint8)  # viser casts arrays only
             if line.visible != show:
                 line.visible = show
         self._update_arrows(snap)

@@ -125,13 +125,17 @@ class HapticDevice:
 
     Handle range ``reach`` [m] maps to full deflection; the guidance force acts on the handle
     times ``force_scale`` (dimensionless). Integration substep ``dt`` [s].
+
+    ``force_scale`` maps the largest guidance force the field produces at the speed cap,
+    K_d·(d1 + d2)·v_max = 10·4·0.25 = 10 N, onto the device's 3.3 N peak force (3D Systems
+    Touch): 3.3 / 10 = 0.33.
     """
 
     reach: float = 0.04
     K_arm: float = 300.0
     B_arm: float = 12.0
     m_hand: float = 0.4
-    force_scale: float = 0.1
+    force_scale: float = 0.33
     dt: float = 0.001
 
     kind: str = "haptic"

@@ -10,7 +10,7 @@ Per 1 ms tick (:meth:`Trial.tick`)::
         field (always evaluated, applied in IAGF-SA only):
             IntGF(v_h, v_r,I; C)  ⊕  SinGF(v_h, v_r,S; m(q))  →  mode, d_h
     every tick:
-        x_d ← x_d + ẋ_d·Δt  (the reference, kept within ``leash`` of x)
+        x_d = x + τ·ẋ_d   (the blended action a_SA as the next position, from the current x)
         f_c = −K_d·d_h·ẋ (passive) or K_p·d_h·(x_d − x) (active);  0 in NA and SA
         Eq. 1 → operational-space torques → mj_step  (:class:`iagf.sim.arm.SimArm`)
 
@@ -19,9 +19,12 @@ Choices the paper leaves open, documented here:
 * The robot only assists while the human commands: with ‖v_h‖ < ``min_speed`` the reference
   stops (ẋ_d = 0, x_d = x) and the arm holds — in every method. This is also what the input
   lease relies on: a stale or missing input holds the arm.
-* The reference x_d integrates ẋ_d between decision steps, so a steady command is tracked at
-  its own speed (x_d = x + τ·v alone would add a lead of K·τ/D). It never runs more than
-  ``leash`` = τ·max_speed ahead of x, so a field that slows the arm is felt as lag, not windup.
+* x_d is the paper's action format, the next end-effector position x + τ·ẋ_d, taken from the
+  current x at every tick, and ẋ_d the blended velocity. Eq. 1 then settles at the speed
+  ẋ = (1 + K·τ/D)·ẋ_d (plain impedance, NA and SA); the stiffness field adds K_p·d_h to K along
+  the commanded direction — agile where the human agrees with the robot — and the damping field
+  adds K_d·d_h to D — sluggish where they disagree: ẋ = (1 + (K + K_p·d_h)·τ/D)·ẋ_d (active) and
+  ẋ = (1 + K·τ/D)/(1 + K_d·d_h/D)·ẋ_d (passive), under the controller's speed cap.
 * With no human direction (‖v_h‖ < min_speed) no field is defined (d_h needs v_h), f_c = 0.
 * v_r,I is the direction of π_{g*}'s action; v_r,S is the paper's sign(Δm)·Δx over consecutive
   decision steps, and, where that is undefined (the arm did not move), the direction of the
@@ -222,7 +225,6 @@ class Trial:
         self.decision.reset()
         self.dt = float(self.arm.model.opt.timestep)
         self.ticks_per_decision = max(1, int(round(cfg.policy_period / self.dt)))
-        self.leash = cfg.horizon * cfg.max_speed
         self._tick = 0
         self._cmd = HumanCommand.zero()
         self._grasp_was_down = False
@@ -296,12 +298,8 @@ class Trial:
             self._decide()
         self._handle_grasp_button()
         x, x_dot = self.arm.measured_plane_state()
-        if self._xd_dot[0] != 0.0 or self._xd_dot[1] != 0.0:
-            self._x_d = self._x_d + self._xd_dot * self.dt
-            e = self._x_d - x
-            n = math.hypot(e[0], e[1])
-            if n > self.leash:
-                self._x_d = x + e * (self.leash / n)
+        if not self._idle:
+            self._x_d = x + self.config.horizon * self._xd_dot  # else: held where idling began
         if self._f_mode is FieldMode.PASSIVE:
             self._f_c = -self.config.K_d * self._f_dh * x_dot
         elif self._f_mode is FieldMode.ACTIVE:

@@ -87,6 +87,14 @@ def test_gamepad_moves_the_ee_and_the_scene_has_the_overlay(browser, live_server
         assert scene["built"] and "panda_hand" in scene["bodies"] and scene["goals"] == 3
         assert set(scene["overlay"]) == {"IntGF", "SinGF", "fused"}
         assert set(scene["arrows"]) == {"v_h", "v_r"}
+        # while the operator steers, the fused field is drawn (IAGF-SA) and the scene keeps
+        # being published: no crash in the publisher
+        deadline = time.monotonic() + 20
+        while not s.status()["scene"]["overlay"]["fused"]["visible"] and time.monotonic() < deadline:
+            time.sleep(0.1)
+        st = s.status()
+        assert st["scene"]["overlay"]["fused"]["visible"] and st["scene"]["overlay"]["fused"]["segments"] > 10
+        assert st["error"] is None and st["publishes"] > 10
         # the page shows our panel and the researcher GUI
         assert page.locator("#iagf-input-panel").is_visible()
         assert page.get_by_text("Field overlay").first.is_visible()

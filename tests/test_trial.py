@@ -77,12 +77,45 @@ def test_blending_is_absent_in_na_only(runs):
     assert all(np.array_equal(s.a_SA, s.a_h) for s in na)
 
 
-def test_na_executes_the_raw_human_command():
+def test_na_executes_the_raw_human_command_at_eq1_steady_state():
+    """NA: x_d = x + τ·v_h, ẋ_d = v_h; Eq. 1 settles at ẋ = (1 + K·τ/D)·v_h along v_h."""
     trial = Trial(TrialSpec(method="NA", task="B", seed=0, policy="act"))
-    trial.step(cmd(0.0, 0.1), 1.0)
+    trial.step(cmd(0.0, 0.08), 1.0)
     v = trial.arm.x_dot
+    c = trial.config
     assert math.degrees(math.atan2(v[0], v[1])) == pytest.approx(0.0, abs=5.0)
-    assert float(np.linalg.norm(v)) == pytest.approx(0.1, rel=0.1)
+    assert float(np.linalg.norm(v)) == pytest.approx((1 + c.K * c.horizon / c.D) * 0.08, rel=0.08)
+
+
+def _speeds(method, v, seconds, **kw):
+    trial = Trial(TrialSpec(method=method, seed=0, policy="act", **kw))
+    speeds, ms = [], []
+    for _ in range(int(seconds / 0.05)):
+        trial.step(cmd(*v), 0.05)
+        speeds.append(float(np.linalg.norm(trial.arm.x_dot)))
+        ms.append(trial.samples[-1].m)
+    return np.array(speeds), np.array(ms), trial
+
+
+def test_stiffness_field_makes_motion_toward_the_inferred_goal_agile():
+    """Confident and aligned: IntGF-S adds K_p·d_h to K, so IAGF-SA moves faster than SA."""
+    sa, _, _ = _speeds("SA", (0.02, 0.1), 1.2, task="A")
+    iagf, _, trial = _speeds("IAGF-SA", (0.02, 0.1), 1.2, task="A")
+    last = trial.samples[-1]
+    assert last.applied and last.field_mode == "active" and last.C > trial.config.C_th
+    assert iagf[-5:].mean() > 1.2 * sa[-5:].mean()
+
+
+def test_damping_field_resists_motion_toward_a_singularity():
+    """SinGF-D (IntGF ablated): toward the base column m falls below m_th; IAGF-SA damps the
+    motion that lowers m, so it is slower there and keeps m higher than SA."""
+    sa, m_sa, _ = _speeds("SA", (-0.1, 0.0), 2.5, task="C", use_intent_field=False)
+    iagf, m_iagf, trial = _speeds("IAGF-SA", (-0.1, 0.0), 2.5, task="C", use_intent_field=False)
+    passive = [s for s in trial.samples if s.applied]
+    assert passive and all(s.field_mode == "passive" for s in passive)
+    assert min(s.m for s in passive) < trial.config.m_th
+    assert iagf[-10:].mean() < 0.75 * sa[-10:].mean()
+    assert m_iagf.min() > m_sa.min()
 
 
 @pytest.mark.parametrize("method", list(Method))
