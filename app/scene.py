@@ -106,6 +106,16 @@ def outline_points(sample: FieldSample, *, n: int = OUTLINE_POINTS,
     return np.column_stack([pts[:, :2], np.zeros(len(pts))])
 
 
+def first_snapshot(session) -> Snapshot | None:
+    """Wait (publisher thread) for the session's first snapshot; None if it ended first."""
+    snap = None
+    while snap is None and session.alive:
+        snap = session.snapshot()
+        if snap is None:
+            threading.Event().wait(0.01)
+    return snap
+
+
 def mode_color(mode: FieldMode) -> tuple[int, int, int]:
     return COLOR_PASSIVE if mode is FieldMode.PASSIVE else COLOR_ACTIVE
 
@@ -300,11 +310,7 @@ class SessionView:
         self._lock = threading.Lock()
 
     def build(self) -> None:
-        snap = None
-        while snap is None and self.session.alive:
-            snap = self.session.snapshot()
-            if snap is None:
-                threading.Event().wait(0.01)
+        snap = first_snapshot(self.session)
         if snap is None:
             return
         model = self.session.engine_model()

@@ -15,7 +15,7 @@ import threading
 from typing import Any
 
 from app.engine import Snapshot
-from app.scene import OverlayFlags, SceneView
+from app.scene import OverlayFlags, SceneView, first_snapshot
 
 
 #: The participant's only GUI (the view is from behind the robot's base).
@@ -57,11 +57,7 @@ class ParticipantView:
         self._scene: ParticipantScene | None = None
 
     def build(self) -> None:
-        snap = None
-        while snap is None and self.session.alive:
-            snap = self.session.snapshot()
-            if snap is None:
-                threading.Event().wait(0.01)
+        snap = first_snapshot(self.session)
         if snap is None:
             return
         with self.client.atomic():
