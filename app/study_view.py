@@ -11,7 +11,6 @@ HTML (``web_assets/study/study-live.js``). The switching line is never drawn any
 
 from __future__ import annotations
 
-import threading
 from typing import Any
 
 from app.engine import Snapshot
