@@ -96,25 +96,52 @@ async def one_client(base: str, seconds: float, out: dict, delay: float = 0.0) -
     out[tab] = {"ups": len([u for u in updates if u >= t0]) / elapsed, "lat": lat}
 
 
-async def run(base: str, n: int, seconds: float) -> dict:
+async def run(base: str, n: int, seconds: float, rss=None) -> dict:
     out: dict = {}
     async with httpx.AsyncClient(base_url=f"http://{base}") as http:
         tasks = [asyncio.create_task(one_client(base, seconds, out, delay=0.5 * i))
                  for i in range(n)]
         while len((await http.get("/api/sessions")).json()["live"]) < n:
             await asyncio.sleep(0.2)
-        await asyncio.sleep(seconds * 0.8 + 2.5)
+        await asyncio.sleep(seconds * 0.5)
+        rss_mb = rss() if rss else None
+        await asyncio.sleep(seconds * 0.3 + 2.5)
         live = (await http.get("/api/sessions")).json()["live"]
         await asyncio.gather(*tasks)
     ticks = [s for s in live if s["id"] in out]
-    return {"clients": out, "sessions": ticks}
+    return {"clients": out, "sessions": ticks, "rss_mb": rss_mb}
 
 
-def main() -> int:
+def tree_rss_mb(pid: int) -> float:
+    """Resident memory [MB] of ``pid`` and all its descendants (Linux /proc)."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+                children.setdefault(ppid, []).append(int(entry))
+            except (OSError, IndexError, ValueError):
+                pass
+    total, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        todo.extend(children.get(p, []))
+        try:
+            with open(f"/proc/{p}/status") as f:
+                total += next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
+        except (OSError, StopIteration):
+            pass
+    return total / 1024.0
+
+
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--clients", type=int, nargs="+", default=[1, 4])
-    a = ap.parse_args()
+    ap.add_argument("--json", default=None, help="write the figures to this JSON file")
+    a = ap.parse_args(argv)
+    results: dict = {"seconds": a.seconds, "runs": []}
     port = free_port()
     env = dict(os.environ, PYTHONPATH=os.getcwd())
     proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port),
@@ -132,11 +159,13 @@ def main() -> int:
             if time.monotonic() > deadline:
                 raise RuntimeError("server did not start")
             time.sleep(0.2)
+        time.sleep(1.0)
+        results["rss_idle_mb"] = tree_rss_mb(proc.pid)
         print(f"iagf-sa serve on {base}; {a.seconds:.0f} s per run; loopback, headless clients")
         print(f"{'clients':>7} {'updates/s/client':>17} {'latency p50':>12} {'p95':>8} "
               f"{'tick jitter p50':>16} {'p99':>8} {'missed':>8} {'dropped':>8} {'ticks':>8}")
         for n in a.clients:
-            r = asyncio.run(run(base, n, a.seconds))
+            r = asyncio.run(run(base, n, a.seconds, rss=lambda: tree_rss_mb(proc.pid)))
             ups = [c["ups"] for c in r["clients"].values()]
             lat = np.concatenate([c["lat"] for c in r["clients"].values()] or [[np.nan]])
             ss = r["sessions"]
@@ -148,7 +177,16 @@ def main() -> int:
             print(f"{n:>7} {np.median(ups):>13.1f} (min {min(ups):.0f}) "
                   f"{np.percentile(lat, 50):>7.1f} ms {np.percentile(lat, 95):>5.1f} ms "
                   f"{j50:>12.3f} ms {j99:>5.2f} ms {missed:>8d} {dropped:>8d} {ticks:>8d}")
+            results["runs"].append({
+                "clients": n, "updates_per_s_median": float(np.median(ups)), "updates_per_s_min": float(min(ups)),
+                "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p95_ms": float(np.percentile(lat, 95)),
+                "tick_jitter_p50_ms": float(j50), "tick_jitter_p99_ms": float(j99), "missed_ticks": int(missed),
+                "dropped_ticks": int(dropped), "ticks": int(ticks), "rss_mb": r.get("rss_mb"),
+            })
             time.sleep(2.0)
+        if a.json:
+            with open(a.json, "w") as f:
+                json.dump(results, f, indent=2)
     finally:
         proc.terminate()
         proc.wait(timeout=20)

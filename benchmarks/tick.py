@@ -1,37 +1,48 @@
-"""Cost of one 1 kHz tick of SimArm, split into physics, kinematics and controller.
+"""Cost of one 1 kHz tick, split into physics, controller, kinematics, field and decision.
 
-Run: ``python -m benchmarks.tick`` from the repository root. Prints median and p99 [µs] of:
-physics (mj_step1 + mj_step2), controller (command validation + operational-space torques,
-including MuJoCo's Jacobian and inertia solve), kinematics (pinocchio m(q) — done at the
-decision rate in the product, shown per call for comparison), and the whole ``SimArm.tick``.
+Run: ``python -m benchmarks.tick [--ticks 5000] [--json FILE]`` from the repository root.
+Prints median and p99 [µs], per call and amortized per 1 ms tick, of:
+
+* physics: ``mj_step1 + mj_step2`` (every tick);
+* controller: command validation + operational-space torques, including MuJoCo's Jacobian and
+  inertia solve (every tick);
+* kinematics: pinocchio m(q) (once per decision step, 1/policy_rate s);
+* field: IntGF + SinGF + fusion + f_c of one decision step, as :class:`iagf.trial.Trial` runs
+  them (once per decision step);
+* decision: the decision step (3 ACT policies + encoder + posterior + blending, one thread);
+* ``SimArm.tick`` as a whole.
+
+Clock: ``time.perf_counter`` around each part (the machine may be shared; medians are robust).
 GUIDE §3 puts the physics + kinematics floor near 35 µs on this machine kind.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
+import sys
 import time
 
 import mujoco
 import numpy as np
 
+from iagf.config import IAGFConfig
 from iagf.sim.arm import SimArm
 from iagf.sim.controller import validate_command
 
-N = 5000
 
-
-def _stats(name: str, t: np.ndarray) -> None:
+def _med_p99(t) -> dict:
     t = np.asarray(t) * 1e6
-    print(f"{name:<34s} median {np.median(t):7.1f} µs   p99 {np.percentile(t, 99):7.1f} µs")
+    return {"median_us": float(np.median(t)), "p99_us": float(np.percentile(t, 99))}
 
 
-def main() -> None:
+def _arm_parts(n: int) -> dict:
     arm = SimArm(seed=None)
     m, d, ctl = arm.model, arm.data, arm.controller
     x0 = arm.x
     clock = time.perf_counter
     phys, ctrl, kin, total = [], [], [], []
-    for i in range(N):
+    for i in range(n):
         x_d = x0 + np.array([0.05 * np.sin(i * 1e-3), 0.05 * (1 - np.cos(i * 1e-3))])
         v = np.array([0.05 * np.cos(i * 1e-3), 0.05 * np.sin(i * 1e-3)])
         t0 = clock()
@@ -48,20 +59,95 @@ def main() -> None:
         ctrl.append(t2 - t1)
         kin.append(t4 - t3)
     arm.reset(None)
-    for i in range(N):
+    for i in range(n):
         x_d = x0 + np.array([0.05 * np.sin(i * 1e-3), 0.05 * (1 - np.cos(i * 1e-3))])
         v = np.array([0.05 * np.cos(i * 1e-3), 0.05 * np.sin(i * 1e-3)])
         t0 = clock()
         arm.tick(x_d, v, np.zeros(2))
         total.append(clock() - t0)
-    print(f"SimArm tick, {N} ticks (nv={m.nv}, 3 items resting on the desk)")
-    _stats("physics (mj_step1 + mj_step2)", phys)
-    _stats("controller (validate + OSC)", ctrl)
-    _stats("kinematics (pinocchio m(q))", kin)
-    _stats("physics + controller", np.add(phys, ctrl))
-    _stats("SimArm.tick total", total)
-    print("floor (GUIDE §3, physics + kinematics) ≈ 35 µs; 20× real time needs ≲ 50 µs")
+    return {"physics": _med_p99(phys), "controller": _med_p99(ctrl), "kinematics": _med_p99(kin),
+            "physics+controller": _med_p99(np.add(phys, ctrl)), "simarm_tick": _med_p99(total)}
+
+
+def _field_and_decision(n: int) -> dict:
+    """Field evaluation and decision step of a moving IAGF-SA trial, per decision step."""
+    import torch
+
+    from iagf.command import HumanCommand
+    from iagf.trial import Trial, TrialSpec
+
+    torch.set_num_threads(1)
+    trial = Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy="act"))
+    fields, decisions = [], []
+    clock = time.perf_counter
+    orig_step = trial.decision.step
+    orig_fields = trial._fields
+
+    def timed_step(*a, **k):
+        t0 = clock()
+        r = orig_step(*a, **k)
+        decisions.append(clock() - t0)
+        return r
+
+    def timed_fields(*a, **k):
+        t0 = clock()
+        r = orig_fields(*a, **k)
+        fields.append(clock() - t0)
+        return r
+
+    trial.decision.step = timed_step
+    trial._fields = timed_fields
+    k = 0
+    while len(decisions) < n and not trial.done:
+        ph = 2 * np.pi * k * trial.dt / 8.0
+        trial.set_command(HumanCommand(v=np.array([0.12 * np.cos(ph), 0.12 * np.sin(ph)]), grasp=False))
+        trial.tick()
+        k += 1
+        if trial.t > 30:
+            trial = Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy="act"))
+            orig_step, orig_fields = trial.decision.step, trial._fields
+            trial.decision.step, trial._fields = timed_step, timed_fields
+    return {"field": _med_p99(fields), "decision": _med_p99(decisions), "decisions": len(decisions)}
+
+
+def measure(ticks: int = 5000, decisions: int = 300) -> dict:
+    """All parts, per call and amortized per 1 ms tick (decision-rate parts ÷ ticks/decision)."""
+    cfg = IAGFConfig()
+    per_decision = int(round(cfg.policy_period / 1e-3))
+    arm = _arm_parts(ticks)
+    fd = _field_and_decision(decisions)
+    amort = {
+        "physics_us": arm["physics"]["median_us"],
+        "controller_us": arm["controller"]["median_us"],
+        "kinematics_us": arm["kinematics"]["median_us"] / per_decision,
+        "field_us": fd["field"]["median_us"] / per_decision,
+        "decision_us": fd["decision"]["median_us"] / per_decision,
+    }
+    amort["sum_us"] = sum(amort.values())
+    return {"per_call": {**arm, "field": fd["field"], "decision": fd["decision"]},
+            "ticks_per_decision": per_decision, "amortized_per_tick": amort}
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--ticks", type=int, default=5000)
+    ap.add_argument("--decisions", type=int, default=300)
+    ap.add_argument("--json", default=None, help="write the figures to this JSON file")
+    a = ap.parse_args(argv)
+    r = measure(a.ticks, a.decisions)
+    print(f"1 kHz tick, {a.ticks} ticks; decision-rate parts every {r['ticks_per_decision']} ticks")
+    print(f"{'part':<24s} {'per call median':>16s} {'p99':>10s} {'per tick':>10s}")
+    pc, am = r["per_call"], r["amortized_per_tick"]
+    for name, key in (("physics", "physics"), ("controller", "controller"), ("kinematics m(q)", "kinematics"),
+                      ("field", "field"), ("decision step", "decision")):
+        print(f"{name:<24s} {pc[key]['median_us']:13.1f} µs {pc[key]['p99_us']:7.1f} µs {am[key + '_us']:7.1f} µs")
+    print(f"{'sum per tick':<24s} {'':>16s} {'':>10s} {am['sum_us']:7.1f} µs")
+    print(f"{'SimArm.tick (whole)':<24s} {pc['simarm_tick']['median_us']:13.1f} µs {pc['simarm_tick']['p99_us']:7.1f} µs")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(r, f, indent=2)
+    return r
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

@@ -351,27 +351,11 @@ class Trial:
             v_r_S = g / ng if ng > 1e-12 else None
         self._m_prev, self._m = m_now, m_now
         self._x_prev_decision = x.copy()
-        # the fields, along the human's direction
-        intent = singular = fused = None
-        if not self._idle:
-            v_hat = v_h / math.hypot(v_h[0], v_h[1])
-            if self.spec.use_intent_field and np.any(out.v_r_I):
-                intent = intent_field(v_hat, out.v_r_I, C=out.C, C_th=cfg.C_th, d1=cfg.d1)
-            if self.spec.use_singularity_field:
-                singular = singularity_field(v_hat, v_r_S, m=m_now, m_th=cfg.m_th, m_crit=cfg.m_crit, d1=cfg.d1)
-            if intent is not None:
-                fused = fuse(intent, singular, alpha=cfg.alpha)
-            else:
-                fused = singular
+        intent, singular, fused, f_c = self._fields(v_h, out, m_now, v_r_S, x, x_dot)
         self._intent, self._singular, self._field = intent, singular, fused
         applied = method is Method.IAGF_SA and fused is not None
         self._f_mode = fused.mode if applied else None
         self._f_dh = fused.d_h if applied else 0.0
-        f_c = (
-            guidance_force(fused, K_p=cfg.K_p, K_d=cfg.K_d, x_d=self._x_d, x=x, x_dot=x_dot)
-            if applied
-            else np.zeros(2)
-        )
         # switch prompts: crossing the line on the way to the goal pursued now
         n_switch = len(self.spec.task.goals) - 1
         if len(self._prompts) < n_switch and not self.done:
@@ -402,6 +386,31 @@ class Trial:
                 applied=applied,
             )
         )
+
+    def _fields(self, v_h, out: DecisionOutput, m_now: float, v_r_S, x, x_dot):
+        """IntGF, SinGF and their fusion along the human's direction, and f_c (zero unless applied).
+
+        Returns (intent, singular, fused, f_c); the fields are None where not defined.
+        """
+        cfg = self.config
+        intent = singular = fused = None
+        if not self._idle:
+            v_hat = v_h / math.hypot(v_h[0], v_h[1])
+            if self.spec.use_intent_field and np.any(out.v_r_I):
+                intent = intent_field(v_hat, out.v_r_I, C=out.C, C_th=cfg.C_th, d1=cfg.d1)
+            if self.spec.use_singularity_field:
+                singular = singularity_field(v_hat, v_r_S, m=m_now, m_th=cfg.m_th, m_crit=cfg.m_crit, d1=cfg.d1)
+            if intent is not None:
+                fused = fuse(intent, singular, alpha=cfg.alpha)
+            else:
+                fused = singular
+        applied = self.spec.method is Method.IAGF_SA and fused is not None
+        f_c = (
+            guidance_force(fused, K_p=cfg.K_p, K_d=cfg.K_d, x_d=self._x_d, x=x, x_dot=x_dot)
+            if applied
+            else np.zeros(2)
+        )
+        return intent, singular, fused, f_c
 
     _idle = True
 

@@ -1,0 +1,185 @@
+"""``make bench``: every benchmark under ``benchmarks/``, one table, one JSON file.
+
+    python -m benchmarks [--quick] [--json runs/bench.json] [--skip NAME ...]
+
+Runs each benchmark in its own subprocess with a time limit (a benchmark that fails or runs
+out of time is reported as such; the peer never fails the run), then prints one table — each
+figure next to its target (issue 9) with met / missed — and writes all raw figures to one JSON
+file. Full mode takes about 8–10 minutes on the 2-core machine, ``--quick`` about 3.
+
+Clocks: tick parts use ``perf_counter`` medians; the headless real-time factor is judged on the
+process's CPU time (= one core's time, robust to other jobs on a shared machine) and its wall
+time is shown beside it. The machine's load average at the start and end is recorded: served
+figures (jitter, latency) are only meaningful on an otherwise idle machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+#: name → (module args full, module args quick, timeout full [s], timeout quick [s])
+PLAN: dict[str, tuple[list[str], list[str], float, float]] = {
+    "tick": (["benchmarks.tick", "--ticks", "5000", "--decisions", "300"],
+             ["benchmarks.tick", "--ticks", "2000", "--decisions", "100"], 120, 60),
+    "headless": (["benchmarks.headless", "--repeats", "2"],
+                 ["benchmarks.headless", "--repeats", "1", "--policies", "act"], 240, 120),
+    "memory": (["benchmarks.memory"], ["benchmarks.memory"], 90, 90),
+    "serve1": (["benchmarks.serve", "--clients", "1", "--seconds", "60"],
+               ["benchmarks.serve", "--clients", "1", "--seconds", "10"], 150, 60),
+    "serve4": (["benchmarks.serve", "--clients", "4", "--seconds", "20"],
+               ["benchmarks.serve", "--clients", "4", "--seconds", "8"], 120, 60),
+    "sweep": (["benchmarks.headless", "--policies", "--sweep"],
+              ["benchmarks.headless", "--policies", "--sweep", "--sweep-participants", "2"], 420, 180),
+    "peer": (["benchmarks.peer_robosuite"], ["benchmarks.peer_robosuite", "--seconds", "5"], 600, 400),
+}
+
+
+def _run(name: str, args: list[str], timeout: float, tmp: Path) -> dict:
+    out = tmp / f"{name}.json"
+    env = dict(os.environ, PYTHONPATH=os.getcwd(), OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    t0 = time.perf_counter()
+    try:
+        p = subprocess.run([sys.executable, "-m", *args, "--json", str(out)], env=env, timeout=timeout,
+                           capture_output=True, text=True)
+    except subprocess.TimeoutExpired as exc:
+        return {"error": f"did not finish within {timeout:.0f} s", "stdout": (exc.stdout or b"")[-2000:].decode(errors="replace")
+                if isinstance(exc.stdout, bytes) else (exc.stdout or "")[-2000:]}
+    wall = time.perf_counter() - t0
+    sys.stdout.write(p.stdout)
+    if p.returncode != 0 or not out.exists():
+        return {"error": f"exit status {p.returncode}", "stderr": p.stderr[-3000:], "wall_s": wall}
+    r = json.loads(out.read_text())
+    r["bench_wall_s"] = wall
+    return r
+
+
+def _row(rows: list, figure: str, value, unit: str, target: str, ok: bool | None) -> None:
+    rows.append((figure, value, unit, target, "met" if ok is True else "MISSED" if ok is False else "—"))
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, str):
+        return v
+    if isinstance(v, int):
+        return str(v)
+    return f"{v:.3g}" if abs(v) < 100 else f"{v:.0f}"
+
+
+def table(res: dict) -> list[tuple]:
+    """The summary rows (figure, value, unit, target, met/missed)."""
+    rows: list[tuple] = []
+    t = res.get("tick", {})
+    if "amortized_per_tick" in t:
+        a = t["amortized_per_tick"]
+        for k, label in (("physics_us", "tick: physics (mj_step1+2)"), ("controller_us", "tick: controller (validate+OSC)"),
+                         ("kinematics_us", "tick: kinematics m(q), amortized"), ("field_us", "tick: field, amortized"),
+                         ("decision_us", "tick: decision step, amortized")):
+            _row(rows, label, a[k], "µs", "", None)
+        _row(rows, "tick: sum of the parts", a["sum_us"], "µs", "≤ 50 (20× RT)", a["sum_us"] <= 50)
+        d = t["per_call"]["decision"]
+        _row(rows, "decision step (ACT) median", d["median_us"] / 1e3, "ms", "≤ 2 ms", d["median_us"] <= 2000)
+    else:
+        _row(rows, "tick split", t.get("error", "not run"), "", "", None)
+    h = res.get("headless", {})
+    for r in h.get("rtf", []):
+        is_target = r["method"] == "IAGF-SA" and r["policy"] == "act"
+        _row(rows, f"headless RTF {r['method']} ({r['policy']}), CPU", r["rtf_cpu_median"], "×",
+             "≥ 20×" if is_target else "", (r["rtf_cpu_median"] >= 20) if is_target else None)
+        _row(rows, f"headless RTF {r['method']} ({r['policy']}), wall", r["rtf_median"], "×", "", None)
+    if "error" in h:
+        _row(rows, "headless RTF", h["error"], "", "≥ 20×", False)
+    for key, n in (("serve1", 1), ("serve4", 4)):
+        s = res.get(key, {})
+        runs = s.get("runs", [])
+        if not runs:
+            _row(rows, f"served, {n} session(s)", s.get("error", "not run"), "", "", None)
+            continue
+        r = runs[0]
+        secs = s.get("seconds")
+        if n == 1:
+            _row(rows, f"served 1 session {secs:.0f} s: missed ticks", r["missed_ticks"], "", "0", r["missed_ticks"] == 0)
+            _row(rows, "served 1 session: tick jitter p99", r["tick_jitter_p99_ms"], "ms", "< 1 ms", r["tick_jitter_p99_ms"] < 1.0)
+        else:
+            frac = (r["missed_ticks"] + r["dropped_ticks"]) / max(1, r["ticks"])
+            _row(rows, "served 4 sessions: missed+dropped / ticks", frac * 100, "%", "real time: dropped 0, missed ≤ 1 %",
+                 r["dropped_ticks"] == 0 and frac <= 0.01)
+            _row(rows, "served 4 sessions: tick jitter p99", r["tick_jitter_p99_ms"], "ms", "", None)
+        _row(rows, f"served {n}: scene updates/s per client (min)", r["updates_per_s_min"], "/s", "≥ 30", r["updates_per_s_min"] >= 30)
+        _row(rows, f"served {n}: input→state latency p50", r["latency_p50_ms"], "ms", "", None)
+        _row(rows, f"served {n}: input→state latency p95", r["latency_p95_ms"], "ms", "≤ 30 ms", r["latency_p95_ms"] <= 30)
+        if r.get("rss_mb") is not None and s.get("rss_idle_mb") is not None:
+            per = (r["rss_mb"] - s["rss_idle_mb"]) / n
+            _row(rows, f"served {n}: RSS growth per session", per, "MB", "≤ 300 MB", per <= 300)
+            _row(rows, f"served {n}: server RSS total", r["rss_mb"], "MB", "", None)
+    m = res.get("memory", {})
+    if "trial_process_rss_mb" in m:
+        _row(rows, "RSS of one headless trial process", m["trial_process_rss_mb"], "MB", "≤ 300 MB",
+             m["trial_process_rss_mb"] <= 300)
+    sw = res.get("sweep", {}).get("sweep")
+    if sw:
+        _row(rows, f"{sw['participants']}-participant evaluation wall ({sw['workers']} workers)", sw["wall_s"], "s",
+             "", None)
+        _row(rows, "  its trials / simulated s", f"{sw['trials']} / {sw['sim_s']:.0f}", "", "", None)
+    elif "sweep" in res:
+        _row(rows, "12-participant evaluation", res["sweep"].get("error", "not run"), "", "", None)
+    p = res.get("peer", {})
+    if "ratio_wall" in p:
+        _row(rows, "peer: robosuite Lift OSC_POSE wall / ours (per sim s)", p["ratio_wall"], "×", "", None)
+    elif "peer" in res:
+        _row(rows, "peer: robosuite", p.get("error") or p.get("unavailable") or "not run", "", "", None)
+    return rows
+
+
+def print_table(rows: list[tuple]) -> None:
+    w = max(len(r[0]) for r in rows)
+    print()
+    print(f"{'figure':<{w}}  {'value':>9} {'unit':<3}  {'target':<34} result")
+    print("-" * (w + 58))
+    for fig, v, unit, target, ok in rows:
+        print(f"{fig:<{w}}  {_fmt(v):>9} {unit:<3}  {target:<34} {ok}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="short runs (about 3 min)")
+    ap.add_argument("--json", default="runs/bench.json", help="where to write all figures")
+    ap.add_argument("--skip", nargs="*", default=[], choices=sorted(PLAN), help="benchmarks to leave out")
+    a = ap.parse_args(argv)
+    res: dict = {"meta": {"quick": a.quick, "python": platform.python_version(), "cpus": os.cpu_count(),
+                          "loadavg_start": os.getloadavg(), "started": time.strftime("%Y-%m-%dT%H:%M:%S")}}
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, (full, quick, tf, tq) in PLAN.items():
+            if name in a.skip:
+                continue
+            print(f"== {name} ==", flush=True)
+            res[name] = _run(name, quick if a.quick else full, tq if a.quick else tf, Path(tmp))
+            if "error" in res[name]:
+                print(f"   {name}: {res[name]['error']}")
+    res["meta"]["loadavg_end"] = os.getloadavg()
+    res["meta"]["total_wall_s"] = time.perf_counter() - t0
+    rows = table(res)
+    res["table"] = [dict(zip(("figure", "value", "unit", "target", "result"), r)) for r in rows]
+    print_table(rows)
+    print(f"\ntotal {res['meta']['total_wall_s']:.0f} s; load average start {res['meta']['loadavg_start'][0]:.1f}, "
+          f"end {res['meta']['loadavg_end'][0]:.1f} (2 cores: > 1 means other jobs shared the machine)")
+    out = Path(a.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=2, default=str))
+    print(f"figures written to {out}")
+    failed = [n for n in PLAN if n in res and n != "peer" and "error" in res[n]]
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

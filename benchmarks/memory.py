@@ -1,0 +1,47 @@
+"""Resident memory of one headless trial process (the per-session cost without the server).
+
+    python -m benchmarks.memory [--json FILE]
+
+Runs, in this process, one IAGF-SA trial with the learned policies driven by the simulated
+operator for 10 simulated seconds, and reports the peak resident set size [MB]
+(``ru_maxrss``) before the trial (imports only) and after it. The served per-session growth is
+measured by :mod:`benchmarks.serve` (RSS of the server's process tree with 1 and 4 sessions).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:")) / 1024.0
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
+    from iagf.simulate import run_trial
+    from iagf.trial import TrialSpec
+
+    before = _rss_mb()
+    run = run_trial(TrialSpec(method="IAGF-SA", task="A->C", seed=3, timeout_s=10.0, policy="act"))
+    r = {"imports_rss_mb": before, "trial_process_rss_mb": _rss_mb(),
+         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "sim_s": run.trial.t}
+    print(f"headless trial process: RSS {r['trial_process_rss_mb']:.0f} MB (imports alone {before:.0f} MB, "
+          f"peak {r['peak_rss_mb']:.0f} MB) after {r['sim_s']:.1f} simulated s")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(r, f, indent=2)
+    return r
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
