@@ -19,6 +19,14 @@ from iagf.scenarios import Scenario
 from iagf.trial import Trial, TrialSpec
 
 
+#: How often the simulated operator acts [Hz]: the browser app samples the gamepad / SpaceMouse /
+#: keyboard and sends the command at 60 Hz (``web_assets/iagf_input.js`` SEND_HZ), so the
+#: simulated operator reaches the trial through the same input rate as a person does. (It was
+#: 100 Hz; the human model's own time constants — 0.2 s visual delay, 0.1 s noise filter — are
+#: far slower than either rate.)
+OPERATOR_RATE = 60.0
+
+
 @dataclass(frozen=True)
 class OperatorRun:
     """A finished headless trial and the operator that drove it."""
@@ -50,7 +58,7 @@ def run_trial(
     *,
     params: OperatorParams | None = None,
     operator_seed: int = 0,
-    operator_rate: float = 100.0,
+    operator_rate: float = OPERATOR_RATE,
     decision: DecisionLoop | None = None,
 ) -> OperatorRun:
     """Run ``spec`` to its end with a simulated operator; returns the finished trial.
@@ -69,11 +77,15 @@ def run_trial(
         max_speed=spec.config.max_speed,
         rng=np.random.default_rng(operator_seed),
     )
-    every = max(1, int(round(1.0 / (operator_rate * trial.dt))))
+    # act on the ticks where ⌊tick·rate·dt⌋ steps up: operator_rate on average, like a browser timer
+    per_tick = operator_rate * trial.dt
     seen = 0
     tick = 0
+    slot = -1
     while not trial.done:
-        if tick % every == 0:
+        now = int(tick * per_tick + 1e-9)
+        if now != slot:
+            slot = now
             trial.set_command(operator.act(observe(trial)))
         trial.tick()
         tick += 1

@@ -291,22 +291,34 @@ class Trial:
             return
         if self._tick % self.ticks_per_decision == 0:
             self._decide()
-        self._handle_grasp_button()
-        x, x_dot = self.arm.measured_plane_state()
-        if self._xd_dot[0] != 0.0 or self._xd_dot[1] != 0.0:
-            self._x_d = self._x_d + self._xd_dot * self.dt
-            e = self._x_d - x
-            n = math.hypot(e[0], e[1])
+        if self._cmd.grasp or self._grasp_was_down:
+            self._handle_grasp_button()
+        # the reference and f_c in Python floats (the same IEEE operations as on (2,) arrays)
+        x0, x1, v0, v1 = self.arm.measured_plane_xy()
+        r0, r1 = self._ref
+        s0, s1 = self._vref
+        if s0 != 0.0 or s1 != 0.0:
+            dt = self.dt
+            r0 = r0 + s0 * dt
+            r1 = r1 + s1 * dt
+            e0, e1 = r0 - x0, r1 - x1
+            n = math.hypot(e0, e1)
             if n > self.leash:
-                self._x_d = x + e * (self.leash / n)
-        if self._f_mode is FieldMode.PASSIVE:
-            self._f_c = -self.config.K_d * self._f_dh * x_dot
-        elif self._f_mode is FieldMode.ACTIVE:
-            self._f_c = self.config.K_p * self._f_dh * (self._x_d - x)
+                k = self.leash / n
+                r0, r1 = x0 + e0 * k, x1 + e1 * k
+            self._ref = (r0, r1)
+        mode = self._f_mode
+        if mode is FieldMode.PASSIVE:
+            k = -self.config.K_d * self._f_dh
+            f0, f1 = k * v0, k * v1
+        elif mode is FieldMode.ACTIVE:
+            k = self.config.K_p * self._f_dh
+            f0, f1 = k * (r0 - x0), k * (r1 - x1)
         else:
-            self._f_c = np.zeros(2)
+            f0 = f1 = 0.0
+        self._fref = (f0, f1)
         try:
-            self.arm.tick(self._x_d, self._xd_dot, self._f_c)
+            self.arm.tick_xy(r0, r1, s0, s1, f0, f1)
         except CommandRefused as exc:
             self.events.append(TrialEvent(self.t, "command_refused", detail=str(exc)))
             self.arm.hold()
@@ -413,6 +425,31 @@ class Trial:
         return intent, singular, fused, f_c
 
     _idle = True
+
+    # the reference x_d [m], ẋ_d [m/s] and f_c [N], kept as floats for the 1 kHz loop
+    @property
+    def _x_d(self) -> NDArray[np.float64]:
+        return np.array(self._ref)
+
+    @_x_d.setter
+    def _x_d(self, value) -> None:
+        self._ref = (float(value[0]), float(value[1]))
+
+    @property
+    def _xd_dot(self) -> NDArray[np.float64]:
+        return np.array(self._vref)
+
+    @_xd_dot.setter
+    def _xd_dot(self, value) -> None:
+        self._vref = (float(value[0]), float(value[1]))
+
+    @property
+    def _f_c(self) -> NDArray[np.float64]:
+        return np.array(self._fref)
+
+    @_f_c.setter
+    def _f_c(self, value) -> None:
+        self._fref = (float(value[0]), float(value[1]))
 
     # -- grasping -----------------------------------------------------------------------------
 

@@ -15,7 +15,14 @@ from numpy.typing import ArrayLike, NDArray
 from iagf.config import IAGFConfig
 from iagf.errors import CommandRefused
 from iagf.robot.kinematics import Q_READY, R_TOOL_DOWN, PandaKinematics
-from iagf.sim.controller import CommandLimits, HoldGains, OperationalSpaceController, check_offset, validate_command
+from iagf.sim.controller import (
+    CommandLimits,
+    HoldGains,
+    OperationalSpaceController,
+    check_command_xy,
+    check_offset_xy,
+    validate_command,
+)
 from iagf.sim.grasp import GraspParams, GraspPhase, GraspPrimitive, GraspStatus
 from iagf.sim.scene import DEFAULT_LAYOUT, ITEM_NAMES, Layout, build_model
 
@@ -75,6 +82,7 @@ class SimArm:
         self._right_geoms = {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] == right}
         self._hold_xy: NDArray[np.float64] | None = None
         self._x = self.data.site_xpos[self.controller.site][:2].copy()
+        self._site_pos = self.data.site_xpos[self.controller.site]
         self._synced = True
 
     # ------------------------------------------------------------------ stepping
@@ -87,7 +95,22 @@ class SimArm:
         """
         try:
             xd, vd, fc = validate_command(x_d, xd_dot, f_c, self.limits)
-            self._step(xd, vd, fc, check=True)
+            self._step(*xd.tolist(), *vd.tolist(), *fc.tolist(), check=True)
+        except CommandRefused:
+            if self._hold_xy is None:
+                self._hold_xy = self.x.copy()
+            raise
+        self._hold_xy = None
+
+    def tick_xy(self, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float) -> None:
+        """:meth:`tick` with the command as six floats: x_d [m], ẋ_d [m/s], f_c [N] (x, y each).
+
+        The same checks (finite, reach, |ẋ_d|, |f_c|, |x_d − x|) and the same refusal; what the
+        1 kHz loop of :class:`iagf.trial.Trial` calls.
+        """
+        try:
+            check_command_xy(xd0, xd1, vd0, vd1, f0, f1, self.limits)
+            self._step(xd0, xd1, vd0, vd1, f0, f1, check=True)
         except CommandRefused:
             if self._hold_xy is None:
                 self._hold_xy = self.x.copy()
@@ -98,27 +121,37 @@ class SimArm:
         """Hold the TCP where it was when holding began, for ``steps`` ticks (ẋ_d = 0, f_c = 0)."""
         if self._hold_xy is None:
             self._hold_xy = self.x.copy()
+        h0, h1 = self._hold_xy.tolist()
         for _ in range(steps):
-            self._step(self._hold_xy, _ZERO2, _ZERO2)
+            self._step(h0, h1, 0.0, 0.0, 0.0, 0.0)
 
-    def _step(self, xd, vd, fc, check: bool = False) -> None:
+    def _step(self, xd0, xd1, vd0, vd1, f0, f1, check: bool = False) -> None:
         mj = self._mj
         m, d = self.model, self.data
         mj.mj_step1(m, d)  # derived quantities only: state and time do not change here
         self._synced = True
         if check:
-            check_offset(xd, d.site_xpos[self.controller.site], self.limits)
+            p = self._site_pos
+            check_offset_xy(xd0, xd1, float(p[0]), float(p[1]), self.limits)
         gp = self.grasp_primitive
         if gp.status.phase is not GraspPhase.IDLE:
             if gp.active and self._grasp_xy is not None:
-                xd, vd, fc = self._grasp_xy, _ZERO2, _ZERO2
+                (xd0, xd1), vd0, vd1, f0, f1 = self._grasp_xy.tolist(), 0.0, 0.0, 0.0, 0.0
             z_d, finger = gp.step(d.time, m.opt.timestep, self.layout.plane_z, self._items_now(), self._touching)
             self.controller.z_d = z_d
             d.ctrl[7] = finger
             d.ctrl[8] = finger
-        self.controller.compute(d, xd, vd, fc)
+        self.controller.compute_xy(d, xd0, xd1, vd0, vd1, f0, f1)
         mj.mj_step2(m, d)
         self._synced = False
+
+    def measured_plane_xy(self) -> tuple[float, float, float, float]:
+        """:meth:`measured_plane_state` as four floats (x0, x1, ẋ0, ẋ1) [m], [m/s]."""
+        meas = self.controller._meas
+        if meas is None:
+            x, v = self.x, self.x_dot
+            return float(x[0]), float(x[1]), float(v[0]), float(v[1])
+        return meas
 
     def _sync(self) -> None:
         if not self._synced:

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from operator import sub as _sub
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -118,28 +119,46 @@ def validate_command(
             raise CommandRefused(f"{name} must be a numeric (2,) vector, got {v!r}; the arm holds") from exc
         if a.shape != (2,):
             raise CommandRefused(f"{name} must have shape (2,) in the desk plane, got {a.shape}; the arm holds")
-        if not (math.isfinite(a[0]) and math.isfinite(a[1])):
-            raise CommandRefused(f"{name} must be finite, got {a.tolist()}; the arm holds")
         out.append(a)
     xd, vd, fc = out
-    r = math.hypot(xd[0], xd[1])
+    check_command_xy(*xd.tolist(), *vd.tolist(), *fc.tolist(), limits)
+    return xd, vd, fc
+
+
+def check_command_xy(
+    x0: float, x1: float, v0: float, v1: float, f0: float, f1: float, limits: CommandLimits
+) -> None:
+    """The checks of :func:`validate_command` on a command given as six Python floats.
+
+    x_d = (x0, x1) [m], ẋ_d = (v0, v1) [m/s], f_c = (f0, f1) [N]: each finite, x_d within the
+    reach annulus, |ẋ_d| and |f_c| within ``limits``; else :class:`CommandRefused`. The 1 kHz
+    loop of :class:`iagf.trial.Trial` calls this directly (no arrays to build per tick).
+    """
+    for name, a, b in (("x_d", x0, x1), ("xd_dot", v0, v1), ("f_c", f0, f1)):
+        if not (math.isfinite(a) and math.isfinite(b)):
+            raise CommandRefused(f"{name} must be finite, got {[a, b]}; the arm holds")
+    r = math.hypot(x0, x1)
     if not limits.r_min <= r <= limits.r_max:
         raise CommandRefused(
-            f"x_d={xd.tolist()} lies {r:.3f} m from the base, outside the reach [{limits.r_min}, {limits.r_max}] m; the arm holds"
+            f"x_d={[x0, x1]} lies {r:.3f} m from the base, outside the reach [{limits.r_min}, {limits.r_max}] m; the arm holds"
         )
-    if math.hypot(vd[0], vd[1]) > limits.max_speed:
-        raise CommandRefused(f"|xd_dot|={math.hypot(vd[0], vd[1]):.3f} m/s exceeds {limits.max_speed} m/s; the arm holds")
-    if math.hypot(fc[0], fc[1]) > limits.max_force:
-        raise CommandRefused(f"|f_c|={math.hypot(fc[0], fc[1]):.1f} N exceeds {limits.max_force} N; the arm holds")
-    return xd, vd, fc
+    if math.hypot(v0, v1) > limits.max_speed:
+        raise CommandRefused(f"|xd_dot|={math.hypot(v0, v1):.3f} m/s exceeds {limits.max_speed} m/s; the arm holds")
+    if math.hypot(f0, f1) > limits.max_force:
+        raise CommandRefused(f"|f_c|={math.hypot(f0, f1):.1f} N exceeds {limits.max_force} N; the arm holds")
 
 
 def check_offset(x_d: NDArray[np.float64], x: NDArray[np.float64], limits: CommandLimits) -> None:
     """:class:`CommandRefused` if x_d lies more than ``limits.max_offset`` [m] from the TCP x."""
-    dist = math.hypot(x_d[0] - x[0], x_d[1] - x[1])
+    check_offset_xy(float(x_d[0]), float(x_d[1]), float(x[0]), float(x[1]), limits)
+
+
+def check_offset_xy(xd0: float, xd1: float, x0: float, x1: float, limits: CommandLimits) -> None:
+    """:func:`check_offset` on floats: x_d = (xd0, xd1), x = (x0, x1) [m]."""
+    dist = math.hypot(xd0 - x0, xd1 - x1)
     if dist > limits.max_offset:
         raise CommandRefused(
-            f"x_d={x_d.tolist()} is {dist:.3f} m from the TCP, more than {limits.max_offset} m; the arm holds"
+            f"x_d={[xd0, xd1]} is {dist:.3f} m from the TCP, more than {limits.max_offset} m; the arm holds"
         )
 
 
@@ -180,31 +199,56 @@ class OperationalSpaceController:
         assert np.array_equal(self.arm_dof, np.arange(7)) and np.array_equal(self.arm_qpos, np.arange(7))
         self.q_lo = model.jnt_range[:7, 0].copy()
         self.q_hi = model.jnt_range[:7, 1].copy()
-        self._jac = np.zeros((6, nv))
+        # rows 0–5: the TCP Jacobian of this step (0–2 translation, 3–5 rotation); 6–11: the last step's
+        self._jac12 = np.zeros((12, nv))
+        self._jp, self._jr = self._jac12[0:3], self._jac12[3:6]
+        self._jac6, self._jac_prev = self._jac12[:6], self._jac12[6:]
+        self._J12, self._J = self._jac12[:, :7], self._jac12[:6, :7]
+        self._JT = self._J.T
         self._X = np.zeros((6, nv))
-        self._J_prev = np.zeros((6, 7))
+        self._X7 = self._X[:, :7]
+        self._X7T = self._X7.T
         self._has_prev = False
-        self._a = np.zeros(6)
         self._L = np.zeros((6, 6))
         self._F = np.zeros(6)
-        self._F2 = np.zeros(6)
-        self._tau0 = np.zeros(7)
+        self._rhs = np.zeros(6)
         self._eye6 = gains.reg * np.eye(6)
-        self._D6 = np.array([0.0, 0.0, gains.D_z, gains.D_R, gains.D_R, gains.D_R])
+        self._data = None
+        self._meas: tuple[float, float, float, float] | None = None
         self._law_coeffs = tuple(tuple(float(v) for v in A.ravel()) for A in (self.law.MinvK, self.law.MinvD, self.law.Minv))
-        self._q_mid = 0.5 * (self.q_lo + self.q_hi)
-        self._q_soft = 0.5 * (self.q_hi - self.q_lo) - gains.limit_margin
+        # the joint-limit spring acts outside [q_lo + margin, q_hi − margin]; the speed damping above 95 %
+        self._lo_soft = (self.q_lo + gains.limit_margin).tolist()
+        self._hi_soft = (self.q_hi - gains.limit_margin).tolist()
         self._v_soft = 0.95 * JOINT_VEL_LIMIT
+        self._v_soft_l = self._v_soft.tolist()
+        self._q_posture_l = self.q_posture.tolist()
         self.a_xy = (0.0, 0.0)  # last commanded planar acceleration (after the caps) [m/s²]
         self.tau = np.zeros(7)
-        # the planar TCP state measured at the start of the last step [m], [m/s] (None before one)
-        self.x_meas: NDArray[np.float64] | None = None
-        self.xdot_meas: NDArray[np.float64] | None = None
 
     def reset(self) -> None:
         """Forget the previous Jacobian and measurement (after a state reset)."""
         self._has_prev = False
-        self.x_meas = self.xdot_meas = None
+        self._meas = None
+
+    # the planar TCP state measured at the start of the last step [m], [m/s] (None before one)
+    @property
+    def x_meas(self) -> NDArray[np.float64] | None:
+        return None if self._meas is None else np.array(self._meas[:2])
+
+    @property
+    def xdot_meas(self) -> NDArray[np.float64] | None:
+        return None if self._meas is None else np.array(self._meas[2:])
+
+    def _bind(self, data) -> None:
+        """Cache views into ``data``'s arrays (their memory lives as long as ``data``)."""
+        self._data = data
+        site = self.site
+        self._q = data.qpos[:7]
+        self._qd = data.qvel[:7]
+        self._pos = data.site_xpos[site]
+        self._Rt = data.site_xmat[site].reshape(3, 3).T
+        self._bias = data.qfrc_bias[:7]
+        self._ctrl = data.ctrl[:7]
 
     def compute(self, data, x_d, xd_dot, f_c) -> NDArray[np.float64]:
         """Arm torques τ (7,) [N·m] for the validated planar command; also written to ctrl.
@@ -212,80 +256,91 @@ class OperationalSpaceController:
         Torques beyond the URDF efforts are clamped by the motors' ``ctrlrange``
         (:data:`JOINT_TORQUE_LIMIT`); the returned τ is the clamped value.
         """
+        return self.compute_xy(data, float(x_d[0]), float(x_d[1]), float(xd_dot[0]), float(xd_dot[1]),
+                               float(f_c[0]), float(f_c[1]))
+
+    def compute_xy(self, data, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float):
+        """:meth:`compute` with the validated command as six floats: x_d [m], ẋ_d [m/s], f_c [N].
+
+        Written for the 1 kHz budget (few numpy calls; 6- and 2-vectors as Python floats):
+        Λ(a − J̇q̇) + (the null-space term) is solved in one Cholesky solve,
+        F = Λ(a − J̇q̇ − J M⁻¹ τ_0), τ = Jᵀ F + τ_0 + h, which equals the module docstring's
+        τ = Jᵀ Λ (a − J̇q̇) + h + (I − Jᵀ Λ J M⁻¹) τ_0.
+        """
         mj = self._mj
+        if data is not self._data:
+            self._bind(data)
         g = self.gains
-        jac = self._jac
-        site = self.site
-        mj.mj_jacSite(self.model, data, jac[:3], jac[3:], site)
-        J = jac[:, :7]
-        qd = data.qvel[:7]
-        q = data.qpos[:7]
-        v6 = J @ qd
-        pos = data.site_xpos[site]
-        self.x_meas = pos[:2].copy()
-        self.xdot_meas = v6[:2].copy()
+        mj.mj_jacSite(self.model, data, self._jp, self._jr, self.site)
+        qd = self._qd
+        # v6 = J q̇ (rows 0–5) and J_prev q̇ (rows 6–11) in one product
+        vl = (self._J12 @ qd).tolist()
+        p0, p1, p2 = self._pos.tolist()
+        xv0, xv1 = vl[0], vl[1]
+        self._meas = (p0, p1, xv0, xv1)
         # Eq. 1 in the plane (coefficients of ImpedanceLaw as floats), then speed / accel caps.
         (k00, k01, k10, k11), (d00, d01, d10, d11), (m00, m01, m10, m11) = self._law_coeffs
-        e0, e1 = float(x_d[0]) - float(pos[0]), float(x_d[1]) - float(pos[1])
-        xd0, xd1 = float(v6[0]), float(v6[1])
-        w0, w1 = float(xd_dot[0]) - xd0, float(xd_dot[1]) - xd1
-        f0, f1 = float(f_c[0]), float(f_c[1])
+        e0, e1 = xd0 - p0, xd1 - p1
+        w0, w1 = vd0 - xv0, vd1 - xv1
         a0 = k00 * e0 + k01 * e1 + d00 * w0 + d01 * w1 + m00 * f0 + m01 * f1
         a1 = k10 * e0 + k11 * e1 + d10 * w0 + d11 * w1 + m10 * f0 + m11 * f1
         dt = self.dt
-        n0, n1 = xd0 + a0 * dt, xd1 + a1 * dt
+        n0, n1 = xv0 + a0 * dt, xv1 + a1 * dt
         sp = math.hypot(n0, n1)
         if sp > self.max_speed:
             s = self.max_speed / sp
-            a0, a1 = (n0 * s - xd0) / dt, (n1 * s - xd1) / dt
+            a0, a1 = (n0 * s - xv0) / dt, (n1 * s - xv1) / dt
         an = math.hypot(a0, a1)
         if an > PANDA_MAX_ACCEL:
             a0, a1 = a0 * (PANDA_MAX_ACCEL / an), a1 * (PANDA_MAX_ACCEL / an)
         self.a_xy = (a0, a1)
-        # Height and orientation hold.
-        R = data.site_xmat[site]  # row-major 3×3 of the TCP
-        Re = self.R_d @ R.reshape(3, 3).T
+        # Height and orientation hold: e_R from R_e = R_d Rᵀ (its skew part), minus damping.
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = (self.R_d @ self._Rt).ravel().tolist()
         K_R = 0.5 * g.K_R
-        a = self._a
-        a[0] = a0
-        a[1] = a1
-        a[2] = g.K_z * (self.z_d - float(pos[2]))
-        a[3] = K_R * float(Re[2, 1] - Re[1, 2])
-        a[4] = K_R * float(Re[0, 2] - Re[2, 0])
-        a[5] = K_R * float(Re[1, 0] - Re[0, 1])
-        a -= self._D6 * v6
+        D_z, D_R = g.D_z, g.D_R
+        a2 = g.K_z * (self.z_d - p2) - D_z * vl[2]
+        a3 = K_R * (r21 - r12) - D_R * vl[3]
+        a4 = K_R * (r02 - r20) - D_R * vl[4]
+        a5 = K_R * (r10 - r01) - D_R * vl[5]
         # − J̇ q̇ by differencing the Jacobian of the previous step.
         if self._has_prev:
-            a -= (v6 - self._J_prev @ qd) * (1.0 / dt)
+            inv = 1.0 / dt
+            a0 -= (xv0 - vl[6]) * inv
+            a1 -= (xv1 - vl[7]) * inv
+            a2 -= (vl[2] - vl[8]) * inv
+            a3 -= (vl[3] - vl[9]) * inv
+            a4 -= (vl[4] - vl[10]) * inv
+            a5 -= (vl[5] - vl[11]) * inv
         self._has_prev = True
-        np.copyto(self._J_prev, J)
+        np.copyto(self._jac_prev, self._jac6)
         # X = J M⁻¹ (rows) from the factorised inertia of this step; Λ⁻¹ = J M⁻¹ Jᵀ + λI.
-        mj.mj_solveM(self.model, data, self._X, jac)
-        X = self._X[:, :7]
+        mj.mj_solveM(self.model, data, self._X, self._jac6)
         L = self._L
-        np.matmul(J, X.T, out=L)
+        np.matmul(self._J, self._X7T, out=L)
         L += self._eye6
         mj.mju_cholFactor(L, 0.0)
-        tau0 = self._tau0
-        np.subtract(self.q_posture, q, out=tau0)
-        tau0 *= g.K_n
-        tau0 -= g.D_n * qd
+        # τ_0 = K_n (q_posture − q) − D_n q̇ (null-space posture task)
+        ql = self._q.tolist()
+        qdl = qd.tolist()
+        K_n, D_n = g.K_n, g.D_n
+        tau0 = np.array([K_n * (qp - qi) - D_n * vi for qp, qi, vi in zip(self._q_posture_l, ql, qdl)])
+        rhs = self._rhs
+        rhs[:] = (a0, a1, a2, a3, a4, a5)
+        rhs -= self._X7 @ tau0
         F = self._F
-        F2 = self._F2
-        mj.mju_cholSolve(F, L, a)
-        mj.mju_cholSolve(F2, L, X @ tau0)
-        F -= F2
-        tau = J.T @ F
+        mj.mju_cholSolve(F, L, rhs)
+        tau = self._JT @ F
         tau += tau0
-        tau += data.qfrc_bias[:7]
+        tau += self._bias
         # Joint position limits (spring inside the margin) and joint speed limits (damping).
-        if (np.abs(q - self._q_mid) > self._q_soft).any():
+        if min(map(_sub, ql, self._lo_soft)) < 0.0 or max(map(_sub, ql, self._hi_soft)) > 0.0:
+            q = self._q
             m_ = g.limit_margin
             tau += g.limit_k * (np.maximum(m_ - (q - self.q_lo), 0.0) - np.maximum(m_ - (self.q_hi - q), 0.0))
-        if (np.abs(qd) > self._v_soft).any():
+        if max(map(_sub, map(abs, qdl), self._v_soft_l)) > 0.0:
             tau -= 20.0 * np.sign(qd) * np.maximum(np.abs(qd) - self._v_soft, 0.0)
         np.minimum(tau, JOINT_TORQUE_LIMIT, out=tau)
         np.maximum(tau, -JOINT_TORQUE_LIMIT, out=tau)
-        data.ctrl[:7] = tau
+        np.copyto(self._ctrl, tau)
         self.tau = tau
         return tau

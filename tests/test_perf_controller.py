@@ -1,0 +1,120 @@
+"""The fast operational-space controller gives the torques of the textbook formulation.
+
+:meth:`OperationalSpaceController.compute_xy` is written for the 1 kHz budget (Python floats
+for the 6-vectors, one Cholesky solve). This test runs, on the same MuJoCo data every tick, a
+straightforward reference — the previous implementation, verbatim in structure:
+τ = Jᵀ Λ (a − J̇q̇) + h + Nᵀ τ_0 with two solves — and requires the same torques, along a
+trajectory that exercises the speed cap, the guidance force, the joint-limit spring and the
+joint-speed damping.
+"""
+
+import math
+
+import mujoco
+import numpy as np
+
+from iagf.sim.arm import SimArm
+from iagf.sim.controller import JOINT_TORQUE_LIMIT, PANDA_MAX_ACCEL
+
+
+class ReferenceOSC:
+    """The module docstring's torque law, computed the direct way (own Jacobian history)."""
+
+    def __init__(self, ctl):
+        self.c = ctl
+        self.J_prev = None
+
+    def torques(self, data, x_d, xd_dot, f_c):
+        c, g, m = self.c, self.c.gains, self.c.model
+        jac = np.zeros((6, m.nv))
+        mujoco.mj_jacSite(m, data, jac[:3], jac[3:], c.site)
+        J = jac[:, :7]
+        q, qd = data.qpos[:7].copy(), data.qvel[:7].copy()
+        v6 = J @ qd
+        pos = data.site_xpos[c.site]
+        a_xy = c.law.MinvK @ (x_d - pos[:2]) + c.law.MinvD @ (xd_dot - v6[:2]) + c.law.Minv @ f_c
+        n = v6[:2] + a_xy * c.dt
+        if np.linalg.norm(n) > c.max_speed:
+            a_xy = (n * (c.max_speed / np.linalg.norm(n)) - v6[:2]) / c.dt
+        if np.linalg.norm(a_xy) > PANDA_MAX_ACCEL:
+            a_xy = a_xy * (PANDA_MAX_ACCEL / np.linalg.norm(a_xy))
+        Re = c.R_d @ data.site_xmat[c.site].reshape(3, 3).T
+        e_R = 0.5 * np.array([Re[2, 1] - Re[1, 2], Re[0, 2] - Re[2, 0], Re[1, 0] - Re[0, 1]])
+        a = np.concatenate([a_xy, [g.K_z * (c.z_d - pos[2])], g.K_R * e_R])
+        a -= np.array([0, 0, g.D_z, g.D_R, g.D_R, g.D_R]) * v6
+        if self.J_prev is not None:
+            a -= (v6 - self.J_prev @ qd) / c.dt
+        self.J_prev = J.copy()
+        Minv = np.zeros((m.nv, m.nv))
+        mujoco.mj_solveM(m, data, Minv, np.eye(m.nv))
+        Minv = Minv[:7, :7]  # rows/cols of the arm (the full inverse restricted to the arm DOFs)
+        Lam = np.linalg.inv(J @ Minv @ J.T + g.reg * np.eye(6))
+        tau0 = g.K_n * (c.q_posture - q) - g.D_n * qd
+        N_T = np.eye(7) - J.T @ Lam @ J @ Minv
+        tau = J.T @ Lam @ a + data.qfrc_bias[:7] + N_T @ tau0
+        lo, hi, mg = c.q_lo, c.q_hi, g.limit_margin
+        tau += g.limit_k * (np.maximum(mg - (q - lo), 0.0) - np.maximum(mg - (hi - q), 0.0))
+        v_soft = c._v_soft
+        tau -= 20.0 * np.sign(qd) * np.maximum(np.abs(qd) - v_soft, 0.0)
+        return np.clip(tau, -JOINT_TORQUE_LIMIT, JOINT_TORQUE_LIMIT)
+
+
+def _drive(arm, ref, commands):
+    d, m = arm.data, arm.model
+    worst = 0.0
+    for x_d, v_d, f_c in commands:
+        mujoco.mj_step1(m, d)
+        expected = ref.torques(d, x_d, v_d, f_c)
+        got = arm.controller.compute(d, x_d, v_d, f_c)
+        np.testing.assert_allclose(got, expected, rtol=1e-7, atol=1e-7)
+        np.testing.assert_array_equal(d.ctrl[:7], got)
+        worst = max(worst, float(np.max(np.abs(got - expected))))
+        mujoco.mj_step2(m, d)
+    return worst
+
+
+def test_fast_osc_equals_reference_along_a_varied_trajectory():
+    arm = SimArm(seed=3)
+    ref = ReferenceOSC(arm.controller)
+    x0 = arm.x
+    cmds = []
+    for i in range(600):  # circle with guidance force, then a far step (speed cap)
+        ph = 2 * math.pi * i / 600
+        cmds.append((x0 + 0.04 * np.array([math.cos(ph) - 1, math.sin(ph)]),
+                     0.04 * 2 * math.pi / 0.6 * np.array([-math.sin(ph), math.cos(ph)]),
+                     np.array([3.0 * math.cos(3 * ph), -2.0])))
+    cmds += [(x0 + np.array([0.0, 0.25]), np.zeros(2), np.zeros(2))] * 300
+    assert _drive(arm, ref, cmds) < 1e-7
+
+
+def test_fast_osc_equals_reference_at_joint_position_and_speed_limits():
+    arm = SimArm(seed=None)
+    d = arm.data
+    c = arm.controller
+    d.qpos[6] = c.q_hi[6] - 0.02  # inside the joint-limit margin: the spring acts
+    d.qvel[5] = 2.55  # above 95 % of 2.61 rad/s: the speed damping acts
+    mujoco.mj_forward(arm.model, d)
+    ref = ReferenceOSC(c)
+    x = d.site_xpos[c.site][:2].copy()
+    q_lo_spring = []
+    for _ in range(3):
+        mujoco.mj_step1(arm.model, d)
+        expected = ref.torques(d, x, np.zeros(2), np.zeros(2))
+        got = c.compute(d, x, np.zeros(2), np.zeros(2))
+        np.testing.assert_allclose(got, expected, rtol=1e-7, atol=1e-7)
+        q_lo_spring.append(d.qpos[6])
+        mujoco.mj_step2(arm.model, d)
+    # and the limit terms really were active (the test would not notice them otherwise)
+    assert c.q_hi[6] - q_lo_spring[0] < c.gains.limit_margin
+
+
+def test_measured_plane_state_is_the_step_start_tcp_state():
+    arm = SimArm(seed=None)
+    x0, v0 = arm.measured_plane_state()
+    np.testing.assert_array_equal(x0, arm.x)
+    arm.tick(arm.x + [0.01, 0.0], np.zeros(2), np.zeros(2))
+    before = arm.x
+    arm.tick(arm.x + [0.01, 0.0], np.zeros(2), np.zeros(2))
+    x, v = arm.measured_plane_state()
+    np.testing.assert_array_equal(x, before)
+    assert x.shape == (2,) and v.shape == (2,) and x.dtype == np.float64

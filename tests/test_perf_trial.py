@@ -1,0 +1,114 @@
+"""The 1 kHz fast paths of the trial loop give the same numbers as the array-based reference.
+
+``Trial.tick`` keeps x_d, ẋ_d and f_c as Python floats and calls ``SimArm.tick_xy``; the
+reference below is the previous tick written on (2,) arrays through the validated
+``SimArm.tick``. Both must produce bit-identical trajectories; ``check_command_xy`` must refuse
+exactly what ``validate_command`` refuses, with the same message.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from iagf.errors import CommandRefused
+from iagf.field import FieldMode
+from iagf.sim.controller import CommandLimits, check_command_xy, validate_command
+from iagf.simulate import OPERATOR_RATE, run_trial
+from iagf.trial import HumanCommand, Trial, TrialEvent, TrialSpec
+
+
+class ArrayTrial(Trial):
+    """The tick of the trial pipeline on numpy (2,) arrays and the validated SimArm.tick."""
+
+    def tick(self) -> None:
+        if self.done:
+            self.arm.hold()
+            self._tick += 1
+            return
+        if self._tick % self.ticks_per_decision == 0:
+            self._decide()
+        self._handle_grasp_button()
+        x, x_dot = self.arm.measured_plane_state()
+        x_d, xd_dot = self._x_d, self._xd_dot
+        if xd_dot[0] != 0.0 or xd_dot[1] != 0.0:
+            x_d = x_d + xd_dot * self.dt
+            e = x_d - x
+            n = math.hypot(e[0], e[1])
+            if n > self.leash:
+                x_d = x + e * (self.leash / n)
+            self._x_d = x_d
+        if self._f_mode is FieldMode.PASSIVE:
+            f_c = -self.config.K_d * self._f_dh * x_dot
+        elif self._f_mode is FieldMode.ACTIVE:
+            f_c = self.config.K_p * self._f_dh * (x_d - x)
+        else:
+            f_c = np.zeros(2)
+        self._f_c = f_c
+        try:
+            self.arm.tick(x_d, xd_dot, f_c)
+        except CommandRefused as exc:
+            self.events.append(TrialEvent(self.t, "command_refused", detail=str(exc)))
+            self.arm.hold()
+        self._tick += 1
+        self._check_grasp()
+        if not self.done and self.t >= self.spec.timeout_s - 1e-12:
+            self._finish("timeout")
+            self.events.append(TrialEvent(self.t, "timeout"))
+
+
+@pytest.mark.parametrize("method", ["IAGF-SA", "NA"])
+def test_float_tick_equals_array_tick(method):
+    spec = TrialSpec(method=method, task="A->C", seed=4, timeout_s=1.5, policy="analytic")
+    fast, ref = Trial(spec), ArrayTrial(spec)
+    for k in range(1500):
+        if k % 17 == 0:
+            ph = k * 1e-3 * 2.0
+            cmd = HumanCommand(v=np.array([0.15 * math.cos(ph), 0.15 * math.sin(ph)]), grasp=False)
+            fast.set_command(cmd)
+            ref.set_command(cmd)
+        fast.tick()
+        ref.tick()
+    assert any(s.applied for s in fast.samples) == (method == "IAGF-SA")
+    np.testing.assert_array_equal(fast.arm.data.qpos, ref.arm.data.qpos)
+    np.testing.assert_array_equal(fast._f_c, ref._f_c)
+    assert len(fast.samples) == len(ref.samples)
+    for a, b in zip(fast.samples, ref.samples):
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.f_c, b.f_c)
+        assert a.d_h == b.d_h and a.field_mode == b.field_mode
+
+
+def test_run_trial_is_deterministic_at_the_browser_input_rate():
+    assert OPERATOR_RATE == 60.0
+    spec = TrialSpec(method="IAGF-SA", task="B", seed=2, timeout_s=3.0, policy="analytic")
+    a, b = run_trial(spec, operator_seed=1).trial, run_trial(spec, operator_seed=1).trial
+    np.testing.assert_array_equal(a.arm.data.qpos, b.arm.data.qpos)
+    assert [s.v_h.tolist() for s in a.samples] == [s.v_h.tolist() for s in b.samples]
+
+
+LIM = CommandLimits()
+BAD = [
+    ((np.nan, 0.5), (0.0, 0.0), (0.0, 0.0)),
+    ((0.5, 0.0), (0.0, np.inf), (0.0, 0.0)),
+    ((0.5, 0.0), (0.0, 0.0), (-np.inf, 0.0)),
+    ((0.05, 0.0), (0.0, 0.0), (0.0, 0.0)),  # inside r_min
+    ((0.9, 0.0), (0.0, 0.0), (0.0, 0.0)),  # beyond r_max
+    ((0.5, 0.0), (1.5, 1.5), (0.0, 0.0)),  # too fast
+    ((0.5, 0.0), (0.0, 0.0), (90.0, 60.0)),  # too much force
+]
+
+
+@pytest.mark.parametrize("x_d, v, f", BAD)
+def test_float_checks_refuse_what_validate_command_refuses(x_d, v, f):
+    with pytest.raises(CommandRefused) as ref:
+        validate_command(np.array(x_d), np.array(v), np.array(f), LIM)
+    with pytest.raises(CommandRefused) as fast:
+        check_command_xy(*x_d, *v, *f, LIM)
+    assert str(fast.value) == str(ref.value)
+
+
+def test_float_checks_accept_a_valid_command():
+    check_command_xy(0.5, 0.1, 0.2, -0.1, 3.0, 1.0, LIM)
+    xd, vd, fc = validate_command([0.5, 0.1], [0.2, -0.1], [3.0, 1.0], LIM)
+    assert xd.dtype == np.float64 and xd.shape == vd.shape == fc.shape == (2,)
