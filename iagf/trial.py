@@ -10,7 +10,7 @@ Per 1 ms tick (:meth:`Trial.tick`)::
         field (always evaluated, applied in IAGF-SA only):
             IntGF(v_h, v_r,I; C)  ⊕  SinGF(v_h, v_r,S; m(q))  →  mode, d_h
     every tick:
-        x_d ← x_d + ẋ_d·Δt  (the reference, kept within ``leash`` of x)
+        x_d = x + τ·ẋ_d   (the blended action a_SA as the next position, from the current x)
         f_c = −K_d·d_h·ẋ (passive) or K_p·d_h·(x_d − x) (active);  0 in NA and SA
         Eq. 1 → operational-space torques → mj_step  (:class:`iagf.sim.arm.SimArm`)
 
@@ -19,9 +19,12 @@ Choices the paper leaves open, documented here:
 * The robot only assists while the human commands: with ‖v_h‖ < ``min_speed`` the reference
   stops (ẋ_d = 0, x_d = x) and the arm holds — in every method. This is also what the input
   lease relies on: a stale or missing input holds the arm.
-* The reference x_d integrates ẋ_d between decision steps, so a steady command is tracked at
-  its own speed (x_d = x + τ·v alone would add a lead of K·τ/D). It never runs more than
-  ``leash`` = τ·max_speed ahead of x, so a field that slows the arm is felt as lag, not windup.
+* x_d is the paper's action format, the next end-effector position x + τ·ẋ_d, taken from the
+  current x at every tick, and ẋ_d the blended velocity. Eq. 1 then settles at the speed
+  ẋ = (1 + K·τ/D)·ẋ_d (plain impedance, NA and SA); the stiffness field adds K_p·d_h to K along
+  the commanded direction — agile where the human agrees with the robot — and the damping field
+  adds K_d·d_h to D — sluggish where they disagree: ẋ = (1 + (K + K_p·d_h)·τ/D)·ẋ_d (active) and
+  ẋ = (1 + K·τ/D)/(1 + K_d·d_h/D)·ẋ_d (passive), under the controller's speed cap.
 * With no human direction (‖v_h‖ < min_speed) no field is defined (d_h needs v_h), f_c = 0.
 * v_r,I is the direction of π_{g*}'s action; v_r,S is the paper's sign(Δm)·Δx over consecutive
   decision steps, and, where that is undefined (the arm did not move), the direction of the
@@ -74,6 +77,8 @@ class TrialSpec:
     timeout_s: the trial ends unsuccessfully after this much simulated time [s].
     policy: "act" (learned policies, the paper's method) or "analytic" (ablation, fast).
     use_intent_field / use_singularity_field: ablations of IntGF / SinGF in IAGF-SA.
+    free_play: the browser's free play — grasping any item ends the trial successfully (the
+        task's goals still seed the switch prompts, which free play does not use).
     """
 
     method: Method
@@ -85,6 +90,7 @@ class TrialSpec:
     policy: str = "act"
     use_intent_field: bool = True
     use_singularity_field: bool = True
+    free_play: bool = False
     config: IAGFConfig = field(default_factory=IAGFConfig)
 
     def __post_init__(self) -> None:
@@ -219,7 +225,6 @@ class Trial:
         self.decision.reset()
         self.dt = float(self.arm.model.opt.timestep)
         self.ticks_per_decision = max(1, int(round(cfg.policy_period / self.dt)))
-        self.leash = cfg.horizon * cfg.max_speed
         self._tick = 0
         self._cmd = HumanCommand.zero()
         self._grasp_was_down = False
@@ -293,20 +298,15 @@ class Trial:
             self._decide()
         if self._cmd.grasp or self._grasp_was_down:
             self._handle_grasp_button()
-        # the reference and f_c in Python floats (the same IEEE operations as on (2,) arrays)
+        # x_d and f_c in Python floats (the same IEEE operations as on (2,) arrays)
         x0, x1, v0, v1 = self.arm.measured_plane_xy()
-        r0, r1 = self._ref
         s0, s1 = self._vref
-        if s0 != 0.0 or s1 != 0.0:
-            dt = self.dt
-            r0 = r0 + s0 * dt
-            r1 = r1 + s1 * dt
-            e0, e1 = r0 - x0, r1 - x1
-            n = math.hypot(e0, e1)
-            if n > self.leash:
-                k = self.leash / n
-                r0, r1 = x0 + e0 * k, x1 + e1 * k
+        if not self._idle:
+            h = self.config.horizon
+            r0, r1 = x0 + h * s0, x1 + h * s1  # x_d = x + τ·ẋ_d
             self._ref = (r0, r1)
+        else:
+            r0, r1 = self._ref  # held where idling began
         mode = self._f_mode
         if mode is FieldMode.PASSIVE:
             k = -self.config.K_d * self._f_dh
@@ -468,7 +468,10 @@ class Trial:
             return
         self._grasp_seen = status.t_done
         final = self.spec.task.final_goal
-        if status.phase is GraspPhase.GRASPED and status.item == final and len(self._prompts) >= len(self.spec.task.goals) - 1:
+        if status.phase is GraspPhase.GRASPED and self.spec.free_play:
+            self.events.append(TrialEvent(self.t, "grasp_success", goal=status.item))
+            self._finish("success")
+        elif status.phase is GraspPhase.GRASPED and status.item == final and len(self._prompts) >= len(self.spec.task.goals) - 1:
             self.events.append(TrialEvent(self.t, "grasp_success", goal=status.item))
             self._finish("success")
         elif status.phase is GraspPhase.GRASPED:

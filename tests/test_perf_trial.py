@@ -30,14 +30,10 @@ class ArrayTrial(Trial):
             self._decide()
         self._handle_grasp_button()
         x, x_dot = self.arm.measured_plane_state()
-        x_d, xd_dot = self._x_d, self._xd_dot
-        if xd_dot[0] != 0.0 or xd_dot[1] != 0.0:
-            x_d = x_d + xd_dot * self.dt
-            e = x_d - x
-            n = math.hypot(e[0], e[1])
-            if n > self.leash:
-                x_d = x + e * (self.leash / n)
-            self._x_d = x_d
+        xd_dot = self._xd_dot
+        if not self._idle:
+            self._x_d = x + self.config.horizon * xd_dot  # else: held where idling began
+        x_d = self._x_d
         if self._f_mode is FieldMode.PASSIVE:
             f_c = -self.config.K_d * self._f_dh * x_dot
         elif self._f_mode is FieldMode.ACTIVE:
