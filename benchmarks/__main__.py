@@ -37,7 +37,7 @@ PLAN: dict[str, tuple[list[str], list[str], float, float]] = {
     "serve4": (["benchmarks.serve", "--clients", "4", "--seconds", "20"],
                ["benchmarks.serve", "--clients", "4", "--seconds", "8"], 120, 60),
     "sweep": (["benchmarks.headless", "--policies", "--sweep"],
-              ["benchmarks.headless", "--policies", "--sweep", "--sweep-participants", "2"], 420, 180),
+              ["benchmarks.headless", "--policies", "--sweep", "--sweep-participants", "2"], 600, 180),
     "peer": (["benchmarks.peer_robosuite"], ["benchmarks.peer_robosuite", "--seconds", "5"], 600, 400),
 }
 
