@@ -119,7 +119,7 @@ def table(res: dict) -> list[tuple]:
         _row(rows, f"served {n}: input→state latency p95", r["latency_p95_ms"], "ms", "≤ 30 ms", r["latency_p95_ms"] <= 30)
         if r.get("rss_mb") is not None and s.get("rss_idle_mb") is not None:
             per = (r["rss_mb"] - s["rss_idle_mb"]) / n
-            if n == 1:  # includes the one-time lazy imports (torch, MuJoCo, pinocchio) of the first session
+            if n == 1:  # includes the one-time lazy imports (MuJoCo, pinocchio, viser) of the first session
                 _row(rows, "served 1: RSS growth, first session (incl. one-time imports)", per, "MB", "", None)
             else:
                 _row(rows, f"served {n}: RSS growth per session", per, "MB", "≤ 300 MB", per <= 300)

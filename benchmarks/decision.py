@@ -1,7 +1,7 @@
 """Cost of one decision step (all goals' policies + goal inference + blending) on the CPU.
 
 Run: ``python -m benchmarks.decision``. Prints median / p99 [ms] for the ACT and the analytic
-policy library, each over states along a straight approach, torch limited to one thread.
+policy library, each over states along a straight approach, BLAS limited to one thread.
 """
 
 from __future__ import annotations
@@ -12,12 +12,12 @@ import numpy as np
 
 
 def bench(kind: str, n: int = 3000) -> tuple[float, float]:
-    import torch
+    from threadpoolctl import threadpool_limits
 
     from iagf.decision import make_decision
     from iagf.policies.observation import PolicyObservation
 
-    torch.set_num_threads(1)
+    threadpool_limits(1)  # one BLAS thread: the runtime needs no torch
     items = np.array([[0.60, 0.25], [0.70, -0.05], [0.34, -0.22]])
     loop = make_decision(kind)
     xs = np.linspace([0.52, 0.0], [0.60, 0.24], n)

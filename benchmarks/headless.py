@@ -3,7 +3,7 @@
 Run: ``python -m benchmarks.headless [--sweep] [--repeats 3]`` from the repository root.
 
 Real-time factor = simulated seconds / seconds of whole trials driven by the simulated
-operator on ONE core (torch and BLAS limited to one thread), inference and policies included,
+operator on ONE core (BLAS limited to one thread; the runtime never imports torch), inference and policies included,
 by two clocks: wall (``perf_counter``) and this process's CPU time (``process_time``: what the
 trial costs on one core, robust to other jobs sharing the machine).
 The target (issue 6 / 9) is IAGF-SA with the learned policies at least 20× real time.
@@ -70,10 +70,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--policies", nargs="*", default=["act", "analytic"], help="none: sweep only")
     ap.add_argument("--json", default=None, help="write the figures to this JSON file")
     args = ap.parse_args(argv)
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import torch
+    from threadpoolctl import threadpool_limits
 
-    torch.set_num_threads(1)
+    threadpool_limits(1)  # one core: the real-time factor of the issue is per core
     results = {"rtf": []}
     print(f"{'method':8s} {'policy':8s} {'RTF median':>10s} {'RTF min':>8s} {'µs/tick':>8s} {'RTF cpu':>8s} {'cpu µs/tick':>11s}")
     for policy in args.policies:

@@ -25,9 +25,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
-    import torch
+    from threadpoolctl import threadpool_limits
 
-    torch.set_num_threads(1)
+    threadpool_limits(1)  # one BLAS thread: the runtime needs no torch
     from iagf.simulate import run_trial
     from iagf.trial import TrialSpec
 

@@ -71,12 +71,12 @@ def _arm_parts(n: int) -> dict:
 
 def _field_and_decision(n: int) -> dict:
     """Field evaluation and decision step of a moving IAGF-SA trial, per decision step."""
-    import torch
+    from threadpoolctl import threadpool_limits
 
     from iagf.command import HumanCommand
     from iagf.trial import Trial, TrialSpec
 
-    torch.set_num_threads(1)
+    threadpool_limits(1)  # one BLAS thread: the runtime needs no torch
     trial = Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy="act"))
     fields, decisions = [], []
     clock = time.perf_counter

@@ -119,14 +119,10 @@ def run_job(job: Job) -> dict:
 
 
 def _init_worker() -> None:
-    # one BLAS / torch thread per process: the work is many small trials, not big matrices
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    try:
-        import torch
+    # one BLAS thread per process: the work is many small trials, not big matrices
+    from threadpoolctl import threadpool_limits
 
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover - torch is a dependency
-        pass
+    threadpool_limits(1)
 
 
 def run_jobs(

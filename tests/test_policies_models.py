@@ -123,13 +123,13 @@ def test_act_weights_roundtrip_and_format_errors(tmp_path):
         ACTPolicies.load(tmp_path)
 
     meta_path.write_text(json.dumps(meta))
-    state = torch.load(tmp_path / "act.pt", weights_only=True)
-    state["head.weight"] = torch.zeros(3, 32, 3)
-    torch.save(state, tmp_path / "act.pt")
+    state = dict(np.load(tmp_path / "act.npz"))
+    state["head.weight"] = np.zeros((3, 32, 3), dtype=np.float32)
+    np.savez(tmp_path / "act.npz", **state)
     with pytest.raises(ModelFormatError, match="head.weight.*iagf-sa train"):
         ACTPolicies.load(tmp_path)
     del state["head.weight"]
-    torch.save(state, tmp_path / "act.pt")
+    np.savez(tmp_path / "act.npz", **state)
     with pytest.raises(ModelFormatError, match="missing.*head.weight"):
         ACTPolicies.load(tmp_path)
     with pytest.raises(ModelFormatError, match="not found.*iagf-sa train"):
@@ -153,7 +153,27 @@ def test_encoder_numpy_matches_torch_and_format_errors(tmp_path):
         enc.embed(np.zeros((2, 5, 2)))
     # A torch state dict from another architecture is refused.
     other = make_encoder_net(EncoderHyper(hidden=32), seed=1)
-    torch.save(other.state_dict(), tmp_path / "encoder.pt")
+    np.savez(tmp_path / "encoder.npz", **{k: v.numpy() for k, v in other.state_dict().items()})
     with pytest.raises(ModelFormatError, match="shape"):
         CommandEncoder.load(tmp_path)
     assert set(encoder_shapes(h)) == set(net.state_dict())
+
+
+def test_running_the_policies_never_imports_torch():
+    """The shipped weights are numpy arrays: a session or a headless trial runs without torch."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from iagf.trial import Trial, TrialSpec; "
+            "t = Trial(TrialSpec(method='IAGF-SA', task='A')); [t.tick() for _ in range(120)]; "
+            "print('torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
+
+
+def test_a_corrupt_weights_file_is_refused(tmp_path):
+    _saved_act(tmp_path)
+    (tmp_path / "act.npz").write_bytes(b"not a zip file")
+    with pytest.raises(ModelFormatError, match="cannot be read.*iagf-sa train"):
+        ACTPolicies.load(tmp_path)

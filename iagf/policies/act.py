@@ -398,7 +398,7 @@ class ACTPolicies:
 
     @classmethod
     def load(cls, directory: Path | None = None, **kwargs: Any) -> "ACTPolicies":
-        """Load ``act.pt``/``act.json`` from ``directory`` (default: the packaged weights)."""
+        """Load ``act.npz``/``act.json`` from ``directory`` (default: the packaged weights)."""
         w, meta = load_weights(directory, WEIGHTS_NAME, kind="act", expected_shapes=_act_expected_shapes)
         return cls(w, meta, **kwargs)
 

@@ -38,7 +38,7 @@ def write_model_card(summary: dict[str, Any], weights_dir: Path | None = None, *
     figs = card_validation(weights_dir, config=config)
     act, enc = summary["act"], summary["encoder"]
     counts = summary["manifest"]["counts"]
-    sizes = {p.name: p.stat().st_size for p in sorted(d.glob("*.pt"))}
+    sizes = {p.name: p.stat().st_size for p in sorted(d.glob("*.npz"))}
     lines = [
         "# Model card: IAGF-SA robot decision (ACT policies π_g + command encoder)",
         "",

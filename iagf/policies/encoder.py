@@ -106,7 +106,7 @@ class CommandEncoder:
 
     @classmethod
     def load(cls, directory: Path | None = None) -> "CommandEncoder":
-        """Load ``encoder.pt``/``encoder.json`` (default: the packaged weights)."""
+        """Load ``encoder.npz``/``encoder.json`` (default: the packaged weights)."""
         w, meta = load_weights(directory, WEIGHTS_NAME, kind="encoder", expected_shapes=_expected)
         return cls(w, meta)
 

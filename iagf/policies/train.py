@@ -13,7 +13,7 @@
    positive is the true goal's window at the same state). Human windows are scaled by
    U(0.6, 1.4) so the embedding ignores the operator's speed.
 
-Weights land in ``iagf/policies/weights/`` (``act.pt/json``, ``encoder.pt/json``) with
+Weights land in ``iagf/policies/weights/`` (``act.npz/json``, ``encoder.npz/json``) with
 ``MODEL_CARD.md``. Reads and writes files: call it from the CLI, never from run-time code.
 """
 
