@@ -10,7 +10,7 @@ Per 1 ms tick (:meth:`Trial.tick`)::
         field (always evaluated, applied in IAGF-SA only):
             IntGF(v_h, v_r,I; C)  ⊕  SinGF(v_h, v_r,S; m(q))  →  mode, d_h
     every tick:
-        x_d ← x_d + ẋ_d·Δt  (the reference, kept within ``leash`` of x)
+        x_d = x + τ·ẋ_d   (the blended action a_SA as the next position, from the current x)
         f_c = −K_d·d_h·ẋ (passive) or K_p·d_h·(x_d − x) (active);  0 in NA and SA
         Eq. 1 → operational-space torques → mj_step  (:class:`iagf.sim.arm.SimArm`)
 
@@ -19,9 +19,12 @@ Choices the paper leaves open, documented here:
 * The robot only assists while the human commands: with ‖v_h‖ < ``min_speed`` the reference
   stops (ẋ_d = 0, x_d = x) and the arm holds — in every method. This is also what the input
   lease relies on: a stale or missing input holds the arm.
-* The reference x_d integrates ẋ_d between decision steps, so a steady command is tracked at
-  its own speed (x_d = x + τ·v alone would add a lead of K·τ/D). It never runs more than
-  ``leash`` = τ·max_speed ahead of x, so a field that slows the arm is felt as lag, not windup.
+* x_d is the paper's action format, the next end-effector position x + τ·ẋ_d, taken from the
+  current x at every tick, and ẋ_d the blended velocity. Eq. 1 then settles at the speed
+  ẋ = (1 + K·τ/D)·ẋ_d (plain impedance, NA and SA); the stiffness field adds K_p·d_h to K along
+  the commanded direction — agile where the human agrees with the robot — and the damping field
+  adds K_d·d_h to D — sluggish where they disagree: ẋ = (1 + (K + K_p·d_h)·τ/D)·ẋ_d (active) and
+  ẋ = (1 + K·τ/D)/(1 + K_d·d_h/D)·ẋ_d (passive), under the controller's speed cap.
 * With no human direction (‖v_h‖ < min_speed) no field is defined (d_h needs v_h), f_c = 0.
 * v_r,I is the direction of π_{g*}'s action; v_r,S is the paper's sign(Δm)·Δx over consecutive
   decision steps, and, where that is undefined (the arm did not move), the direction of the
@@ -74,6 +77,8 @@ class TrialSpec:
     timeout_s: the trial ends unsuccessfully after this much simulated time [s].
     policy: "act" (learned policies, the paper's method) or "analytic" (ablation, fast).
     use_intent_field / use_singularity_field: ablations of IntGF / SinGF in IAGF-SA.
+    free_play: the browser's free play — grasping any item ends the trial successfully (the
+        task's goals still seed the switch prompts, which free play does not use).
     """
 
     method: Method
@@ -85,6 +90,7 @@ class TrialSpec:
     policy: str = "act"
     use_intent_field: bool = True
     use_singularity_field: bool = True
+    free_play: bool = False
     config: IAGFConfig = field(default_factory=IAGFConfig)
 
     def __post_init__(self) -> None:
@@ -219,7 +225,6 @@ class Trial:
         self.decision.reset()
         self.dt = float(self.arm.model.opt.timestep)
         self.ticks_per_decision = max(1, int(round(cfg.policy_period / self.dt)))
-        self.leash = cfg.horizon * cfg.max_speed
         self._tick = 0
         self._cmd = HumanCommand.zero()
         self._grasp_was_down = False
@@ -291,22 +296,29 @@ class Trial:
             return
         if self._tick % self.ticks_per_decision == 0:
             self._decide()
-        self._handle_grasp_button()
-        x, x_dot = self.arm.measured_plane_state()
-        if self._xd_dot[0] != 0.0 or self._xd_dot[1] != 0.0:
-            self._x_d = self._x_d + self._xd_dot * self.dt
-            e = self._x_d - x
-            n = math.hypot(e[0], e[1])
-            if n > self.leash:
-                self._x_d = x + e * (self.leash / n)
-        if self._f_mode is FieldMode.PASSIVE:
-            self._f_c = -self.config.K_d * self._f_dh * x_dot
-        elif self._f_mode is FieldMode.ACTIVE:
-            self._f_c = self.config.K_p * self._f_dh * (self._x_d - x)
+        if self._cmd.grasp or self._grasp_was_down:
+            self._handle_grasp_button()
+        # x_d and f_c in Python floats (the same IEEE operations as on (2,) arrays)
+        x0, x1, v0, v1 = self.arm.measured_plane_xy()
+        s0, s1 = self._vref
+        if not self._idle:
+            h = self.config.horizon
+            r0, r1 = x0 + h * s0, x1 + h * s1  # x_d = x + τ·ẋ_d
+            self._ref = (r0, r1)
         else:
-            self._f_c = np.zeros(2)
+            r0, r1 = self._ref  # held where idling began
+        mode = self._f_mode
+        if mode is FieldMode.PASSIVE:
+            k = -self.config.K_d * self._f_dh
+            f0, f1 = k * v0, k * v1
+        elif mode is FieldMode.ACTIVE:
+            k = self.config.K_p * self._f_dh
+            f0, f1 = k * (r0 - x0), k * (r1 - x1)
+        else:
+            f0 = f1 = 0.0
+        self._fref = (f0, f1)
         try:
-            self.arm.tick(self._x_d, self._xd_dot, self._f_c)
+            self.arm.tick_xy(r0, r1, s0, s1, f0, f1)
         except CommandRefused as exc:
             self.events.append(TrialEvent(self.t, "command_refused", detail=str(exc)))
             self.arm.hold()
@@ -351,27 +363,11 @@ class Trial:
             v_r_S = g / ng if ng > 1e-12 else None
         self._m_prev, self._m = m_now, m_now
         self._x_prev_decision = x.copy()
-        # the fields, along the human's direction
-        intent = singular = fused = None
-        if not self._idle:
-            v_hat = v_h / math.hypot(v_h[0], v_h[1])
-            if self.spec.use_intent_field and np.any(out.v_r_I):
-                intent = intent_field(v_hat, out.v_r_I, C=out.C, C_th=cfg.C_th, d1=cfg.d1)
-            if self.spec.use_singularity_field:
-                singular = singularity_field(v_hat, v_r_S, m=m_now, m_th=cfg.m_th, m_crit=cfg.m_crit, d1=cfg.d1)
-            if intent is not None:
-                fused = fuse(intent, singular, alpha=cfg.alpha)
-            else:
-                fused = singular
+        intent, singular, fused, f_c = self._fields(v_h, out, m_now, v_r_S, x, x_dot)
         self._intent, self._singular, self._field = intent, singular, fused
         applied = method is Method.IAGF_SA and fused is not None
         self._f_mode = fused.mode if applied else None
         self._f_dh = fused.d_h if applied else 0.0
-        f_c = (
-            guidance_force(fused, K_p=cfg.K_p, K_d=cfg.K_d, x_d=self._x_d, x=x, x_dot=x_dot)
-            if applied
-            else np.zeros(2)
-        )
         # switch prompts: crossing the line on the way to the goal pursued now
         n_switch = len(self.spec.task.goals) - 1
         if len(self._prompts) < n_switch and not self.done:
@@ -403,7 +399,57 @@ class Trial:
             )
         )
 
+    def _fields(self, v_h, out: DecisionOutput, m_now: float, v_r_S, x, x_dot):
+        """IntGF, SinGF and their fusion along the human's direction, and f_c (zero unless applied).
+
+        Returns (intent, singular, fused, f_c); the fields are None where not defined.
+        """
+        cfg = self.config
+        intent = singular = fused = None
+        if not self._idle:
+            v_hat = v_h / math.hypot(v_h[0], v_h[1])
+            if self.spec.use_intent_field and np.any(out.v_r_I):
+                intent = intent_field(v_hat, out.v_r_I, C=out.C, C_th=cfg.C_th, d1=cfg.d1)
+            if self.spec.use_singularity_field:
+                singular = singularity_field(v_hat, v_r_S, m=m_now, m_th=cfg.m_th, m_crit=cfg.m_crit, d1=cfg.d1)
+            if intent is not None:
+                fused = fuse(intent, singular, alpha=cfg.alpha)
+            else:
+                fused = singular
+        applied = self.spec.method is Method.IAGF_SA and fused is not None
+        f_c = (
+            guidance_force(fused, K_p=cfg.K_p, K_d=cfg.K_d, x_d=self._x_d, x=x, x_dot=x_dot)
+            if applied
+            else np.zeros(2)
+        )
+        return intent, singular, fused, f_c
+
     _idle = True
+
+    # the reference x_d [m], ẋ_d [m/s] and f_c [N], kept as floats for the 1 kHz loop
+    @property
+    def _x_d(self) -> NDArray[np.float64]:
+        return np.array(self._ref)
+
+    @_x_d.setter
+    def _x_d(self, value) -> None:
+        self._ref = (float(value[0]), float(value[1]))
+
+    @property
+    def _xd_dot(self) -> NDArray[np.float64]:
+        return np.array(self._vref)
+
+    @_xd_dot.setter
+    def _xd_dot(self, value) -> None:
+        self._vref = (float(value[0]), float(value[1]))
+
+    @property
+    def _f_c(self) -> NDArray[np.float64]:
+        return np.array(self._fref)
+
+    @_f_c.setter
+    def _f_c(self, value) -> None:
+        self._fref = (float(value[0]), float(value[1]))
 
     # -- grasping -----------------------------------------------------------------------------
 
@@ -422,7 +468,10 @@ class Trial:
             return
         self._grasp_seen = status.t_done
         final = self.spec.task.final_goal
-        if status.phase is GraspPhase.GRASPED and status.item == final and len(self._prompts) >= len(self.spec.task.goals) - 1:
+        if status.phase is GraspPhase.GRASPED and self.spec.free_play:
+            self.events.append(TrialEvent(self.t, "grasp_success", goal=status.item))
+            self._finish("success")
+        elif status.phase is GraspPhase.GRASPED and status.item == final and len(self._prompts) >= len(self.spec.task.goals) - 1:
             self.events.append(TrialEvent(self.t, "grasp_success", goal=status.item))
             self._finish("success")
         elif status.phase is GraspPhase.GRASPED:
