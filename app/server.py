@@ -113,6 +113,11 @@ class App:
             default_method=settings.default_method, max_sessions=settings.max_sessions,
             plan_for=plan_for)
         self.host = ViserHost(on_claimed=self._claimed, on_released=self._released)
+        if settings.session.isolation == "process":
+            from app.sessions import prewarm_loop_processes
+
+            threading.Thread(target=prewarm_loop_processes, name="loop-prewarm",
+                             daemon=True).start()
         self.started_at = time.time()
 
     # viser threads call these; they must not block viser's event loop.

@@ -505,6 +505,15 @@ def _mp_context() -> Any:
         return _MP_CTX
 
 
+def prewarm_loop_processes() -> None:
+    """Start the loop processes' fork server now (it imports MuJoCo, pinocchio and the
+    pipeline once, a few seconds), so the first session does not wait for it."""
+    _mp_context()
+    from multiprocessing import forkserver
+
+    forkserver.ensure_running()
+
+
 def isolation_for(make_engine: EngineFactory, wanted: str) -> str:
     """``wanted``, except "thread" for a factory that cannot cross into a process (a closure
     over live objects, e.g. a study trial's engine that records into the server's store)."""
