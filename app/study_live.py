@@ -267,9 +267,13 @@ class StudyTrialEngine:
 
         if not self._started:
             v_h, grasp = np.zeros(2), False  # nothing moves before the trial starts
+        key = (float(v_h[0]), float(v_h[1]), bool(grasp))
+        if key == getattr(self, "_last_key", None):
+            return  # unchanged: validated once, not at every tick
         self._v_h, self._grasp = v_h, grasp
         self.trial.set_command(HumanCommand.from_velocity(v_h, grasp=grasp,
                                                           max_speed=self.config.max_speed))
+        self._last_key = key
 
     def tick(self) -> None:
         if not self._started:

@@ -115,13 +115,20 @@ class TrialEngine:
         self.model = self.arm.model
         self._names, self._ids = rendered_bodies(self.model)
         self._done_at: float | None = None
+        self._last_key: tuple[float, float, bool] | None = None  # new trial: resend the command
 
     def command(self, v_h: NDArray[np.float64], grasp: bool) -> None:
+        """The leased command, validated into a :class:`~iagf.command.HumanCommand` only when it
+        changes (the loop calls this every tick; the input arrives at ~60 Hz)."""
         from iagf.command import HumanCommand
 
+        key = (float(v_h[0]), float(v_h[1]), bool(grasp))
+        if key == self._last_key:
+            return
         self._v_h, self._grasp = v_h, grasp
         self.trial.set_command(HumanCommand.from_velocity(v_h, grasp=grasp,
                                                           max_speed=self.config.max_speed))
+        self._last_key = key
 
     def tick(self) -> None:
         trial = self.trial

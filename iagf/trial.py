@@ -357,7 +357,7 @@ class Trial:
         # manipulability and the singularity direction over consecutive decision steps
         m_now = arm.manipulability()
         v_r_S = singularity_direction(self._m_prev, m_now, self._x_prev_decision, x)
-        if v_r_S is None:
+        if v_r_S is None and not self._idle and m_now <= cfg.m_th:  # only where SinGF needs it
             g = arm.manipulability_gradient()[:2]
             ng = math.hypot(g[0], g[1])
             v_r_S = g / ng if ng > 1e-12 else None
