@@ -19,13 +19,6 @@ Human model (:class:`GoalDirectedOperator`)
       (tremor-free voluntary noise is coloured, not white).
     * Grasp: pressed once the seen end-effector stays within ``grasp_radius`` [m] of the final
       goal at under ``grasp_speed`` [m/s] for ``grasp_dwell`` [s].
-    * Gain adaptation: operators adapt their own gain to the controlled element's so that the
-      loop keeps its crossover frequency (McRuer & Jex 1967, crossover model), within about a
-      second of a gain change (Young 1969, adaptive manual control). The model estimates the
-      plant's velocity gain Ĝ along its command — seen velocity over commanded velocity, both
-      low-pass filtered with ``adapt_tau`` [s] — and divides its command by Ĝ (clipped to
-      [0.3, 3]). A field that makes the arm agile or sluggish is therefore felt in the
-      transients, as it is by people, not ignored.
 
 Devices
     * :class:`JoystickDevice` (Xbox stick): rate control; the deflection is the intended
@@ -93,7 +86,6 @@ class OperatorParams:
     grasp_radius: float = 0.006  # [m]
     grasp_speed: float = 0.015  # [m/s]
     grasp_dwell: float = 0.2  # [s]
-    adapt_tau: float = 1.0  # [s]; 0 disables the gain adaptation
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
@@ -191,11 +183,6 @@ class GoalDirectedOperator:
         self._p = np.zeros(2)
         self._p_dot = np.zeros(2)
         self._haptic_t: float | None = None
-        # gain adaptation: filtered commanded and seen velocity [m/s], estimated plant gain
-        self._cmd_f = np.zeros(2)
-        self._seen_v_f = np.zeros(2)
-        self._v_cmd_prev = np.zeros(2)
-        self.plant_gain = 1.0
 
     # -- intent ---------------------------------------------------------------------------------
 
@@ -208,24 +195,12 @@ class GoalDirectedOperator:
         h = self.params.hesitation
         return h > 0 and any(t_p <= obs.t < t_p + self.params.switch_reaction + h for t_p in obs.prompts)
 
-    def _seen_state(self, obs: OperatorObservation) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Position and velocity of the end-effector as seen ``visual_delay`` ago."""
-        self._seen.append((obs.t, np.array(obs.x, dtype=float), np.array(obs.x_dot, dtype=float)))
+    def _seen_position(self, obs: OperatorObservation) -> NDArray[np.float64]:
+        self._seen.append((obs.t, np.array(obs.x, dtype=float)))
         cutoff = obs.t - self.params.visual_delay + 1e-9  # tolerate float time stamps
         while len(self._seen) > 1 and self._seen[1][0] <= cutoff:
             self._seen.popleft()
-        return self._seen[0][1], self._seen[0][2]
-
-    def _adapt_gain(self, seen_v: NDArray[np.float64], dt: float) -> None:
-        tau = self.params.adapt_tau
-        if tau <= 0 or dt <= 0:
-            return
-        a = math.exp(-dt / tau)
-        self._cmd_f = a * self._cmd_f + (1 - a) * self._v_cmd_prev
-        self._seen_v_f = a * self._seen_v_f + (1 - a) * seen_v
-        c2 = float(self._cmd_f @ self._cmd_f)
-        if c2 > 0.02**2:  # only while the operator is really commanding a motion
-            self.plant_gain = float(np.clip((self._seen_v_f @ self._cmd_f) / c2, 0.3, 3.0))
+        return self._seen[0][1]
 
     # -- one decision ---------------------------------------------------------------------------
 
@@ -234,8 +209,7 @@ class GoalDirectedOperator:
         p = self.params
         dt = 0.0 if self._last_t is None else max(0.0, obs.t - self._last_t)
         self._last_t = obs.t
-        x_seen, v_seen = self._seen_state(obs)
-        self._adapt_gain(v_seen, dt)
+        x_seen = self._seen_position(obs)
         goal = self.current_goal(obs)
         final = goal == obs.goal_sequence[-1] and len(obs.prompts) >= len(obs.goal_sequence) - 1
         err = obs.goals[goal] - x_seen
@@ -262,10 +236,8 @@ class GoalDirectedOperator:
                     self._grasped = True
             else:
                 self._near_since = None
-        v = v / self.plant_gain  # command for the wanted end-effector velocity
         if obs.grasp_busy or self._grasped:
             v = np.zeros(2)
-        self._v_cmd_prev = v
         return v, grasp
 
     def retry_grasp(self) -> None:

@@ -26,7 +26,6 @@ def obs(t, x, *, seq=("A",), prompts=(), f_c=(0.0, 0.0), x_dot=(0.0, 0.0), busy=
 
 
 def make(device=None, seed=0, **kw):
-    kw.setdefault("adapt_tau", 0.0)  # these observations have no plant behind them
     params = OperatorParams(noise_sd=0.0, noise_floor=0.0, **kw)
     return GoalDirectedOperator(params, device or JoystickDevice(), max_speed=0.25, rng=np.random.default_rng(seed))
 
@@ -110,21 +109,3 @@ def test_invalid_parameters():
         OperatorParams(visual_delay=-1)
     with pytest.raises(IAGFError, match="device must be"):
         device_named("wiimote")
-
-
-def test_operator_adapts_its_gain_to_the_plant():
-    """Crossover-model adaptation: against an arm twice as fast as commanded, the operator's
-    command settles near half of what it wants, within a few adaptation time constants."""
-    op = make(visual_delay=0.0, adapt_tau=0.5, approach_gain=0.5)
-    x = np.array([0.3, 0.0])
-    v_arm = np.zeros(2)
-    for k in range(400):  # 4 s at 100 Hz; the "arm" moves at 2× the command
-        cmd = op.act(obs(k * 0.01, x, x_dot=v_arm))
-        v_arm = 2.0 * cmd.v
-        x = x + 0.01 * v_arm
-    assert op.plant_gain == pytest.approx(2.0, rel=0.1)
-    # with adaptation off the gain estimate stays 1
-    fixed = make(visual_delay=0.0, adapt_tau=0.0)
-    for k in range(100):
-        fixed.act(obs(k * 0.01, [0.3, 0.0], x_dot=(0.3, 0.0)))
-    assert fixed.plant_gain == 1.0
