@@ -96,9 +96,10 @@ def test_gamepad_moves_the_ee_and_the_scene_has_the_overlay(browser, live_server
         assert st["scene"]["overlay"]["fused"]["visible"] and st["scene"]["overlay"]["fused"]["segments"] > 10
         assert st["error"] is None and st["publishes"] > 10
         # the page shows our panel and the researcher GUI
-        assert page.locator("#iagf-input-panel").is_visible()
-        assert page.get_by_text("Field overlay").first.is_visible()
-        assert page.get_by_text("Xbox 360 Controller", exact=False).first.is_visible()
+        # (waited for: viser builds its GUI panel a moment after the scene on a busy machine)
+        page.locator("#iagf-input-panel").wait_for(state="visible", timeout=30000)
+        page.get_by_text("Field overlay").first.wait_for(state="visible", timeout=30000)
+        page.get_by_text("Xbox 360 Controller", exact=False).first.wait_for(state="visible", timeout=30000)
         page.screenshot(path=str(artifacts / "browser_gamepad.png"))
     finally:
         ctx.close()
