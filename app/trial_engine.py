@@ -1,10 +1,7 @@
 """The session's engine: ``iagf.trial.Trial`` behind the :class:`app.engine.Engine` protocol.
 
 The trial pipeline (sim + decision + field + controller) lives in ``iagf/trial.py``; this module
-only converts: the human command in, a :class:`app.engine.Snapshot` out. When ``iagf.trial`` is
-not importable (the pipeline not merged yet) :func:`make_trial_engine` falls back to
-:class:`ArmEngine`, the bare :class:`iagf.sim.arm.SimArm` executing the raw human command
-(NA: x_d = a_h = x + τ·v_h, ẋ_d = v_h, f_c = 0) for every method, and says so in the log.
+only converts: the human command in, a :class:`app.engine.Snapshot` out.
 """
 
 from __future__ import annotations
@@ -17,8 +14,6 @@ from numpy.typing import NDArray
 from app.engine import Engine, Snapshot
 from app.input import LeasedCommand
 from iagf.config import IAGFConfig
-from iagf.errors import CommandRefused
-from iagf.sim.arm import SimArm
 from iagf.sim.scene import ITEM_NAMES
 
 log = logging.getLogger("iagf.app.engine")
@@ -41,47 +36,6 @@ def _body_id(model, name: str) -> int:
     import mujoco
 
     return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
-
-
-class ArmEngine:
-    """Fallback engine: the bare SimArm under the raw human command (NA for every method)."""
-
-    def __init__(self, method: str, *, config: IAGFConfig = IAGFConfig(), seed: int = 0) -> None:
-        self.config = config
-        self.arm = SimArm(config=config, seed=seed)
-        self.model = self.arm.model
-        self._names, self._ids = rendered_bodies(self.model)
-        self._v_h = np.zeros(2)
-        self._grasp = False
-
-    def command(self, v_h: NDArray[np.float64], grasp: bool) -> None:
-        self._v_h = v_h
-        if grasp and not self._grasp:
-            self.arm.start_grasp()
-        self._grasp = grasp
-
-    def tick(self) -> None:
-        x = self.arm.x
-        try:
-            self.arm.tick(x + self.config.horizon * self._v_h, self._v_h)
-        except CommandRefused:
-            self.arm.hold()  # e.g. a target outside the reach: the arm holds where it is
-
-    def observe(self, *, method: str, lease: LeasedCommand) -> Snapshot:
-        arm = self.arm
-        x = arm.x  # (syncs the kinematics: xpos/xquat below are of this state)
-        d = arm.data
-        items = arm.item_positions()
-        goals = tuple(ITEM_NAMES)
-        return Snapshot(
-            t=float(arm.time), method=method, body_names=self._names,
-            body_pos=d.xpos[self._ids].copy(), body_quat=d.xquat[self._ids].copy(),
-            x=x, x_dot=arm.x_dot.copy(), z=float(arm.z), v_h=self._v_h.copy(),
-            goals=goals, goal_pos=np.array([items[g][:2] for g in goals]),
-            posterior=np.full(len(goals), 1.0 / len(goals)), g_star=None, C=0.0, beta=0.0,
-            m=float(arm.manipulability()), fields={"IntGF": None, "SinGF": None, "fused": None},
-            f_c=np.zeros(2), grasp=self._grasp, lease=lease,
-        )
 
 
 #: Free play: an S1 task (the trial needs one); a finished trial restarts after this [s].
@@ -165,22 +119,7 @@ class TrialEngine:
 
 
 def make_trial_engine(method: str) -> Engine:
-    """The engine of one free-play session for ``method`` ("NA", "SA" or "IAGF-SA").
-
-    The trial pipeline with the learned (ACT) policies; the analytic policies when the ACT
-    weights cannot be loaded; the bare arm (raw input, see :class:`ArmEngine`) when the
-    pipeline cannot run at all (not importable, or no packaged encoder weights).
-    """
-    try:
-        import iagf.trial  # noqa: F401
-    except ImportError as exc:
-        log.warning("iagf.trial not importable (%s): session runs the bare arm under the raw "
-                    "input for %s", exc, method)
-        return ArmEngine(method)
-    for policy in ("act", "analytic"):
-        try:
-            return TrialEngine(method, policy=policy)
-        except (OSError, ValueError) as exc:
-            log.warning("trial pipeline with %s policies unavailable: %s", policy, exc)
-    log.warning("session runs the bare arm under the raw input for %s", method)
-    return ArmEngine(method)
+    """The engine of one free-play session for ``method`` ("NA", "SA" or "IAGF-SA"): the trial
+    pipeline with the learned (ACT) policies. Missing or malformed weights raise
+    :class:`iagf.errors.ModelFormatError` (the session ends and its page says what to run)."""
+    return TrialEngine(method, policy="act")

@@ -21,14 +21,14 @@ from fastapi.testclient import TestClient
 
 from app.server import ServerSettings, create_app
 from app.sessions import SessionSettings
-from app.trial_engine import ArmEngine
+from app.trial_engine import TrialEngine
 from app.viser_wire import SUBPROTOCOL, camera_message_bytes
 
 FAULT_AFTER_TICKS = 300
 
 
-class FaultyEngine(ArmEngine):
-    """The bare arm, failing in its ``FAULT_AFTER_TICKS``-th tick (an injected engine fault)."""
+class FaultyEngine(TrialEngine):
+    """The session's real engine, failing in its ``FAULT_AFTER_TICKS``-th tick (an injected fault)."""
 
     def __init__(self, method: str) -> None:
         super().__init__(method)
@@ -42,8 +42,8 @@ class FaultyEngine(ArmEngine):
 
 
 def engine_with_a_faulty_method(method: str):
-    """Module-level (picklable) factory: "SA" gets the faulty engine, the others the bare arm."""
-    return FaultyEngine(method) if method == "SA" else ArmEngine(method)
+    """Module-level (picklable) factory: "SA" gets the faulty engine, the others the real one."""
+    return FaultyEngine(method) if method == "SA" else TrialEngine(method)
 
 
 def _app(isolation: str):
