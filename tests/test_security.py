@@ -247,6 +247,13 @@ def test_tokens_and_tab_ids_never_appear_in_server_logs(tmp_path) -> None:
     old_level = root.level
     root.addHandler(cap)
     root.setLevel(logging.DEBUG)
+    # An earlier uvicorn in this process (another test's server) may have applied uvicorn's
+    # default logging config, which stops its loggers propagating: undo that for this test.
+    uv = [logging.getLogger(n) for n in ("uvicorn", "uvicorn.error", "uvicorn.access")]
+    uv_state = [(lg.propagate, lg.disabled, lg.level) for lg in uv]
+    for lg in uv:
+        lg.propagate, lg.disabled = True, False
+        lg.setLevel(logging.DEBUG)
     api, router, store = build_app(tmp_path)
     port = _free_port()
     server = uvicorn.Server(uvicorn.Config(api, host="127.0.0.1", port=port, log_config=None,
@@ -295,6 +302,9 @@ def test_tokens_and_tab_ids_never_appear_in_server_logs(tmp_path) -> None:
         thread.join(timeout=20)
         root.removeHandler(cap)
         root.setLevel(old_level)
+        for lg, (prop, dis, lvl) in zip(uv, uv_state):
+            lg.propagate, lg.disabled = prop, dis
+            lg.setLevel(lvl)
         store.close()
     text = "\n".join(cap.lines)
     # the logs did record the traffic (else this test could not fail) ...

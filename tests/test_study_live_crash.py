@@ -106,7 +106,7 @@ def test_sigkill_mid_trial_then_resume(tmp_path):
         server.stop()
         raise
     p.close()
-    # what the crash left: trial 0 committed with its recording, trial 1 running, a .part file
+    # what the crash left: trial 0 committed with its recording, trial 1 running
     store = StudyStore(tmp_path / "study.sqlite")
     pid = store.participant_by_token(created["token"]).id
     before = store.trials(pid)
@@ -115,7 +115,8 @@ def test_sigkill_mid_trial_then_resume(tmp_path):
     assert before[0].status in ("completed", "timeout") and before[1].status == "running", before
     assert len(answers_before) == 8 + 10
     assert not Path(server_rec := before[0].mcap_path).with_name("trial_001.mcap").exists()
-    assert list(Path(server_rec).parent.glob("trial_001.mcap.part"))
+    # (a trial_001.mcap.part may or may not exist yet: the recorder thread opens it when it
+    # drains its first samples; what matters is that no finished recording claims trial 1)
     rec0 = read_trial(before[0].mcap_path)
     assert rec0.outcome["status"] == before[0].status
 
