@@ -235,6 +235,7 @@ class Trial:
         items = self.arm.item_positions()
         self._items_xy = np.array([items[g][:2] for g in GOALS])
         self.goal_positions = {g: self._items_xy[i].copy() for i, g in enumerate(GOALS)}
+        self._workspace = tuple(float(v) for v in self.arm.layout.workspace)
         x = self.arm.x
         self._x_d = x.copy()
         self._xd_dot = np.zeros(2)
@@ -303,7 +304,16 @@ class Trial:
         s0, s1 = self._vref
         if not self._idle:
             h = self.config.horizon
-            r0, r1 = x0 + h * s0, x1 + h * s1  # x_d = x + τ·ẋ_d
+            # x_d = x + τ·ẋ_d, kept inside the layout's workspace box: a command that would leave
+            # it slides along the edge (ẋ_d is made consistent with the clamped x_d)
+            lo0, hi0, lo1, hi1 = self._workspace
+            r0, r1 = x0 + h * s0, x1 + h * s1
+            if not lo0 <= r0 <= hi0:
+                r0 = min(max(r0, lo0), hi0)
+                s0 = (r0 - x0) / h
+            if not lo1 <= r1 <= hi1:
+                r1 = min(max(r1, lo1), hi1)
+                s1 = (r1 - x1) / h
             self._ref = (r0, r1)
         else:
             r0, r1 = self._ref  # held where idling began

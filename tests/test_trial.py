@@ -130,6 +130,19 @@ def test_no_input_holds_the_arm_in_every_method(method):
     assert float(np.linalg.norm(trial.arm.x - x0)) < 0.002  # the robot never moves on its own
 
 
+@pytest.mark.parametrize("deflection", [(0.0, -1.0), (1.0, 0.0), (-1.0, 0.0), (0.7, 0.7)])
+def test_the_arm_stays_in_the_workspace_box(deflection):
+    """Full deflection toward any edge: the TCP stops at the desk's workspace box and slides
+    along it, it never sweeps off the desk."""
+    trial = Trial(TrialSpec(method="IAGF-SA", task="A", seed=0, policy="analytic"))
+    x_lo, x_hi, y_lo, y_hi = trial.arm.layout.workspace
+    for _ in range(60):
+        trial.step(HumanCommand.from_deflection(deflection, max_speed=V), 0.05)
+        x = trial.arm.x
+        assert x_lo - 0.01 <= x[0] <= x_hi + 0.01 and y_lo - 0.01 <= x[1] <= y_hi + 0.01, x
+    assert trial.arm.warnings == 0
+
+
 def test_speed_cap_holds_under_full_deflection():
     trial = Trial(TrialSpec(method="IAGF-SA", task="A", seed=0, policy="act"))
     peak = 0.0

@@ -96,7 +96,8 @@ class Layout:
     """A named desk layout: items, start pose of the TCP, task-plane height, switching line.
 
     start_xy: TCP start position in the plane [m]; plane_z: TCP height while the operator
-    steers [m]; jitter: half-width [m] of the uniform perturbation ``jittered`` applies to
+    steers [m]; workspace: (x_min, x_max, y_min, y_max) [m], the box over the desk the TCP is
+    kept in (commands that would leave it slide along its edge); jitter: half-width [m] of the uniform perturbation ``jittered`` applies to
     every item and to the start position ("varied initial conditions").
     """
 
@@ -106,6 +107,7 @@ class Layout:
     plane_z: float
     switch_fraction: float = 0.4
     jitter: float = 0.015
+    workspace: tuple[float, float, float, float] = (0.22, 0.82, -0.45, 0.45)
 
     def __post_init__(self) -> None:
         names = tuple(i.name for i in self.items)
@@ -115,6 +117,15 @@ class Layout:
             raise IAGFError(f"Layout.switch_fraction must lie in (0, 1), got {self.switch_fraction}")
         if not 0.05 <= self.plane_z <= 0.5:
             raise IAGFError(f"Layout.plane_z must lie in [0.05, 0.5] m, got {self.plane_z}")
+        x_lo, x_hi, y_lo, y_hi = self.workspace
+        if not (0.15 <= x_lo < x_hi <= 0.85 and -0.85 <= y_lo < y_hi <= 0.85):
+            raise IAGFError(
+                f"Layout.workspace (x_min, x_max, y_min, y_max) must be a box inside the reach, "
+                f"got {self.workspace}"
+            )
+        for it in self.items:
+            if not (x_lo <= it.xy[0] <= x_hi and y_lo <= it.xy[1] <= y_hi):
+                raise IAGFError(f"Layout {self.name!r}: item {it.name} at {it.xy} lies outside the workspace")
 
     def item(self, name: str) -> Item:
         for it in self.items:
