@@ -234,15 +234,21 @@ def create_app(
     async def viser_ws(ws: WebSocket, tab: str) -> None:
         await serve_viser(ws, tab)
 
+    async def refused(ws: WebSocket, tab: str, what: str) -> bool:
+        """Close (and say True for) a websocket from a foreign Origin or with a malformed tab id."""
+        if not origin_allowed(ws.headers, settings.allowed_origins):
+            log.warning("%s websocket refused: Origin %r not allowed", what, ws.headers.get("origin"))
+            await ws.close(code=1008, reason="origin not allowed")
+            return True
+        if not TAB_RE.match(tab):
+            await ws.close(code=1008, reason="tab must be 16-64 characters [A-Za-z0-9_-]")
+            return True
+        return False
+
     async def serve_viser(ws: WebSocket, tab: str) -> None:
         """Check and accept a tab's viser websocket, then proxy it (study pages use it too)."""
         st: App = api.state.iagf
-        if not origin_allowed(ws.headers, settings.allowed_origins):
-            log.warning("viser websocket refused: Origin %r not allowed", ws.headers.get("origin"))
-            await ws.close(code=1008, reason="origin not allowed")
-            return
-        if not TAB_RE.match(tab):
-            await ws.close(code=1008, reason="bad tab id")
+        if await refused(ws, tab, "viser"):
             return
         wanted = st.host.subprotocol
         offered = ws.scope.get("subprotocols") or []
@@ -258,12 +264,7 @@ def create_app(
     @api.websocket("/ws/input")
     async def input_ws(ws: WebSocket, tab: str = Query("")) -> None:
         st: App = api.state.iagf
-        if not origin_allowed(ws.headers, settings.allowed_origins):
-            log.warning("input websocket refused: Origin %r not allowed", ws.headers.get("origin"))
-            await ws.close(code=1008, reason="origin not allowed")
-            return
-        if not TAB_RE.match(tab):
-            await ws.close(code=1008, reason="tab must be 16-64 characters [A-Za-z0-9_-]")
+        if await refused(ws, tab, "input"):
             return
         await ws.accept()
         session = await asyncio.to_thread(st.registry.wait_for, tab, settings.session_wait_s)
