@@ -81,7 +81,8 @@ def test_gamepad_moves_the_ee_and_the_scene_has_the_overlay(browser, live_server
         x0 = x_of(s)
         page.evaluate("window.__pad.axes[0] = 1")  # stick right -> -y
         dx = wait_moved(s, x0, (0.0, -1.0))
-        assert abs(dx[0]) < 0.5 * abs(dx[1]), dx
+        # the commanded direction dominates (IAGF-SA blends in the robot's pull toward a goal)
+        assert abs(dx[0]) < abs(dx[1]), dx
         assert s.status()["lease"]["live"]
         scene = s.status()["scene"]
         assert scene["built"] and "panda_hand" in scene["bodies"] and scene["goals"] == 3
