@@ -184,7 +184,9 @@ async def _run(base: str, n: int, seconds: float, credential: str) -> LoadResult
                     and all(c.states > 0 for c in clients)):
                 break
             if time.monotonic() > deadline:
-                raise RuntimeError(f"only {len(st)} of {n} sessions came up")
+                ready = sum(1 for s in st.values() if (s.get("scene") or {}).get("built"))
+                raise RuntimeError(f"after 180 s: {len(st)} of {n} sessions live, {ready} with their "
+                                   f"scene built, {sum(c.states > 0 for c in clients)} clients receiving states")
             await asyncio.sleep(0.25)
         await asyncio.sleep(1.0)
         before, t0 = await window_status(), time.perf_counter()
