@@ -16,6 +16,19 @@ from numpy.typing import ArrayLike, NDArray
 from iagf.errors import CommandRefused
 
 
+def _plane_pair(name: str, value: ArrayLike, what: str) -> NDArray[np.float64]:
+    """``value`` as two finite floats, else :class:`CommandRefused` naming ``name``."""
+    try:
+        a = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise CommandRefused(f"{name} must be two numbers {what}, got {value!r}") from exc
+    if a.shape != (2,):
+        raise CommandRefused(f"{name} must have 2 components {what}, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise CommandRefused(f"{name} must be finite, got {a.tolist()}")
+    return a
+
+
 @dataclass(frozen=True, eq=False)
 class HumanCommand:
     """A human command: plane velocity ``v`` [m/s] and whether the grasp button is held."""
@@ -26,14 +39,7 @@ class HumanCommand:
     @classmethod
     def from_velocity(cls, v: ArrayLike, *, grasp: bool = False, max_speed: float) -> "HumanCommand":
         """Validated command; refuses non-finite values and speeds above ``max_speed`` [m/s]."""
-        try:
-            a = np.asarray(v, dtype=np.float64).reshape(-1)
-        except (TypeError, ValueError) as exc:
-            raise CommandRefused(f"v must be a 2-vector of numbers [m/s], got {v!r}") from exc
-        if a.shape != (2,):
-            raise CommandRefused(f"v must be a 2-vector [m/s] in the desk plane, got shape {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise CommandRefused(f"v must be finite, got {a.tolist()}")
+        a = _plane_pair("v", v, "[m/s] in the desk plane")
         speed = float(np.hypot(a[0], a[1]))
         if speed > max_speed * (1 + 1e-9):
             raise CommandRefused(f"|v| = {speed:.4g} m/s exceeds the speed cap {max_speed} m/s")
@@ -51,14 +57,7 @@ class HumanCommand:
         A deflection whose norm exceeds 1 (a square stick's corner) is scaled back to the unit
         circle; components outside [−1, 1] or non-finite values are refused.
         """
-        try:
-            d = np.asarray(deflection, dtype=np.float64).reshape(-1)
-        except (TypeError, ValueError) as exc:
-            raise CommandRefused(f"deflection must be two numbers, got {deflection!r}") from exc
-        if d.shape != (2,):
-            raise CommandRefused(f"deflection must have 2 components, got shape {d.shape}")
-        if not np.all(np.isfinite(d)):
-            raise CommandRefused(f"deflection must be finite, got {d.tolist()}")
+        d = _plane_pair("deflection", deflection, "(device axes)")
         if np.any(np.abs(d) > 1.0 + 1e-9):
             raise CommandRefused(f"deflection components must lie in [-1, 1], got {d.tolist()}")
         n = math.hypot(d[0], d[1])
