@@ -256,6 +256,7 @@ class StudyTrialEngine:
         self._v_h = np.zeros(2)
         self._grasp = False
         self._started = False
+        self._last_key: tuple[float, float, bool] | None = None  # last command validated
         self._finished = False
         self._t_end: float | None = None
         self._n_samples = 0
@@ -268,7 +269,7 @@ class StudyTrialEngine:
         if not self._started:
             v_h, grasp = np.zeros(2), False  # nothing moves before the trial starts
         key = (float(v_h[0]), float(v_h[1]), bool(grasp))
-        if key == getattr(self, "_last_key", None):
+        if key == self._last_key:
             return  # unchanged: validated once, not at every tick
         self._v_h, self._grasp = v_h, grasp
         self.trial.set_command(HumanCommand.from_velocity(v_h, grasp=grasp,
