@@ -38,62 +38,84 @@ class TickStats:
     jitter_max: float
 
 
-#: Ticks a loop may run ahead of its deadline in one wake-up (see :class:`FixedRateClock`).
-LEAD_TICKS = 3
+#: Ticks may start up to this many periods before their deadlines (see :class:`FixedRateClock`).
+LEAD_TICKS = 14
+#: A burst wakes this many periods before its first tick's deadline (wake-up latency margin).
+SLACK_TICKS = 5
 
 
 class FixedRateClock:
-    """Deadlines every ``period`` [s]; ``wait()`` blocks until the next one is due.
+    """Deadlines every ``period`` [s]; ``wait()`` blocks until the next tick may start.
 
-    With ``lead_ticks`` = n > 0 a tick may start up to n periods before its deadline, so the loop
-    wakes about once every n + 1 periods and runs that many ticks back to back: simulated time
-    still follows wall time (it never leads by more than n periods), while the thread sleeps and
-    wakes far less often. On this product's VMs a thread that sleeps 1 ms wakes with cold caches
-    and each tick then costs 3–4× more; bursts keep them warm (measured: missed ticks of a
-    served loop 254 → 9 per 6 s with n = 3). Lateness is measured against each tick's own
-    deadline, as before.
+    The loop runs in bursts. A tick may start up to ``lead_ticks`` = L periods before its
+    deadline; when the next tick is earlier than that, the burst ends and the clock sleeps until
+    ``slack_ticks`` = S periods before that tick's deadline, then runs the ticks now within the
+    lead back to back: about L − S + 1 ticks per wake-up (10 with the defaults), one wake-up
+    every 10 ms. Simulated time so follows wall time — a tick never starts more than L periods
+    early, nor later than its deadline unless the machine held the process for more than S
+    periods — and the thread wakes a tenth as often as one tick per sleep.
+
+    Why bursts: on this product's VMs the first tick after a sleep costs ~5× a warm one
+    (measured: 350 µs vs 55–70 µs for the whole trial tick; caches and branch predictors go cold
+    across the wake-up), so with one tick per sleep a served session took ~0.35 core; in bursts
+    of 10 it takes ~0.1. With L = S = 0 every tick sleeps until its own deadline.
+
+    Lateness is measured against each tick's own deadline and kept in a ring of the last
+    ``keep`` ticks for percentiles; ``wakeups`` counts the sleeps.
     """
 
     def __init__(self, period: float, *, max_catchup: int = 20, keep: int = 20_000,
-                 lead_ticks: int = LEAD_TICKS) -> None:
+                 lead_ticks: int = LEAD_TICKS, slack_ticks: int = SLACK_TICKS) -> None:
         if not period > 0:
             raise ValueError(f"period must be > 0 s, got {period!r}")
         if lead_ticks < 0:
             raise ValueError(f"lead_ticks must be >= 0, got {lead_ticks!r}")
+        if not 0 <= slack_ticks <= lead_ticks:
+            raise ValueError(f"slack_ticks must be in [0, lead_ticks={lead_ticks}], "
+                             f"got {slack_ticks!r}")
         self.period = period
         self.lead = lead_ticks * period
+        self.slack = slack_ticks * period
         self.max_catchup = max_catchup
         self._t0 = time.perf_counter()
         self._k = 0
-        self._late: deque[float] = deque(maxlen=keep)
+        self._late = np.zeros(keep)
+        self._n_late = 0
         self.ticks = 0
         self.missed = 0
         self.dropped = 0
+        self.wakeups = 0
 
     def wait(self) -> float:
-        """Block until the next tick is due; return its lateness [s] (≥ 0)."""
+        """Block until the next tick may start; return its lateness [s] (≥ 0)."""
         deadline = self._t0 + self._k * self.period
         now = time.perf_counter()
         if now < deadline - self.lead:
-            # Plain sleep (no spin: a spinning thread would hold the GIL from viser's threads);
-            # sleep until the earliest start allowed, then run the burst of ticks up to now.
-            time.sleep(deadline - self.lead - now)
+            # End of a burst. Plain sleep (no spin: a spinning thread would hold the GIL from
+            # the process's other threads) until the slack before this tick's deadline.
+            time.sleep(deadline - self.slack - now)
+            self.wakeups += 1
             now = time.perf_counter()
-        late = max(0.0, now - deadline)
-        behind = int(late / self.period)
-        if behind > self.max_catchup:
-            # A long stall (GC, machine busy): skip the backlog and re-anchor at now.
-            self.dropped += behind
-            self._t0, self._k = now, 0
-        if late > self.period:
+        late = now - deadline
+        if late < 0.0:
+            late = 0.0
+        elif late > self.period:
             self.missed += 1
-        self._late.append(late)
+            behind = int(late / self.period)
+            if behind > self.max_catchup:
+                # A long stall (GC, machine busy): skip the backlog and re-anchor at now.
+                self.dropped += behind
+                self._t0, self._k = now, 0
+        self._late[self._n_late % len(self._late)] = late
+        self._n_late += 1
         self._k += 1
         self.ticks += 1
         return late
 
     def stats(self) -> TickStats:
-        late = np.asarray(list(self._late) or [0.0], dtype=float)  # list(): one atomic copy
+        late = self._late[:min(self._n_late, len(self._late))].copy()
+        if not len(late):
+            late = np.zeros(1)
         return TickStats(
             ticks=self.ticks,
             missed=self.missed,
@@ -252,10 +274,21 @@ def run_loop_process(conn: Any, make_engine: EngineFactory, method: str, options
         except (OSError, EOFError):
             done.set()  # the session went away
 
+    # A reader thread blocks on the pipe and queues what arrives, so a tick drains a deque
+    # (no system call: a poll of the pipe every tick cost ~6 % of the loop process's CPU).
+    received: deque[tuple[str, Any, float]] = deque()
+
+    def reader() -> None:
+        try:
+            while not done.is_set():
+                received.append(conn.recv())
+        except (OSError, EOFError):
+            received.append(("stop", None, time.perf_counter()))  # the session went away
+
     def inbox() -> Iterable[tuple[str, Any, float]]:
         msgs = []
-        while conn.poll():
-            msgs.append(conn.recv())
+        while received:
+            msgs.append(received.popleft())
         return msgs
 
     try:
@@ -263,6 +296,7 @@ def run_loop_process(conn: Any, make_engine: EngineFactory, method: str, options
         send(("ready", loop.engine.model))
         out = threading.Thread(target=sender, args=(loop,), name="loop-sender", daemon=True)
         out.start()
+        threading.Thread(target=reader, name="loop-reader", daemon=True).start()
         loop.run(inbox=inbox, publish=publish, stopped=done.is_set)
     except (EOFError, OSError):
         pass  # the session's end of the pipe closed: nobody to tell

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 import threading
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -106,6 +107,44 @@ def outline_points(sample: FieldSample, *, n: int = OUTLINE_POINTS,
     return np.column_stack([pts[:, :2], np.zeros(len(pts))])
 
 
+def field_shape_key(sample: FieldSample) -> tuple:
+    """What decides a field's drawn outline (mode, lengths, v_r; a hybrid's parts and α)."""
+    return (sample.mode, sample.d1, sample.d2, tuple(sample.v_r.tolist()), sample.alpha,
+            tuple(field_shape_key(c) for c in sample.components))
+
+
+#: Pose changes smaller than this are not sent [m, and unit-quaternion components].
+POSE_TOL = 1e-7
+
+
+def set_pose(frame: Any, position: list[float], wxyz: list[float] | None) -> int:
+    """Set a viser scene node's position (and orientation unless None); return messages queued.
+
+    The same state and the same messages as viser's ``frame.position = …`` / ``frame.wxyz = …``
+    setters (``SetPositionMessage`` / ``SetOrientationMessage``, viser pinned in
+    pyproject.toml), without their per-call casting and ``np.allclose``: at 40 publishes/s per
+    tab, times ~14 bodies, those setters were a quarter of the server's CPU with four tabs.
+    A component that moved by no more than :data:`POSE_TOL` is not sent.
+    """
+    from viser import _messages
+
+    impl = frame._impl
+    sent = 0
+    for cur, new, make in ((impl.position, position, _messages.SetPositionMessage),
+                           (impl.wxyz, wxyz, _messages.SetOrientationMessage)):
+        if new is None:
+            continue
+        old = cur.tolist()
+        if all(abs(a - b) <= POSE_TOL for a, b in zip(old, new)):
+            continue
+        if not all(math.isfinite(v) for v in new):
+            raise ValueError(f"{impl.name}: non-finite pose {new!r}")
+        cur[:] = new
+        impl.api._queue_scene_message(make(impl.name, tuple(new)))
+        sent += 1
+    return sent
+
+
 def first_snapshot(session) -> Snapshot | None:
     """Wait (publisher thread) for the session's first snapshot; None if it ended first."""
     snap = None
@@ -148,7 +187,9 @@ class SceneView:
         self._lines: dict[str, Any] = {}
         self._arrows: dict[str, Any] = {}
         self._markers: list[Any] = []
+        self._marker_colors: list[tuple[int, int, int] | None] = []
         self._labels: list[Any] = []
+        self._shapes: dict[str, tuple] = {}  # field key -> shape last drawn
 
     def build(self, snap: Snapshot) -> None:
         sc = self.client.scene
@@ -174,6 +215,7 @@ class SceneView:
             self._markers.append(sc.add_cylinder(
                 f"/goals/{g}/marker", radius=0.05, height=0.003, color=COLOR_GOAL_LOW,
                 position=(gx, gy, 0.0015), cast_shadow=False, receive_shadow=False))
+            self._marker_colors.append(COLOR_GOAL_LOW)
             self._labels.append(sc.add_label(
                 f"/goals/{g}/label", f"{g}", position=(gx, gy, 0.12), anchor="bottom-center",
                 font_screen_scale=1.1))
@@ -255,25 +297,33 @@ class SceneView:
         }
 
     def update(self, snap: Snapshot, *, labels: bool = False) -> None:
-        for name, pos, quat in zip(snap.body_names, snap.body_pos, snap.body_quat):
-            f = self._frames.get(name)
+        frames = self._frames
+        for name, pos, quat in zip(snap.body_names, snap.body_pos.tolist(),
+                                   snap.body_quat.tolist()):
+            f = frames.get(name)
             if f is not None:
-                f.position = pos
-                f.wxyz = quat
-        self._frames["__overlay"].position = (float(snap.x[0]), float(snap.x[1]), float(snap.z))
+                set_pose(f, pos, quat)
+        set_pose(frames["__overlay"], [float(snap.x[0]), float(snap.x[1]), float(snap.z)], None)
         for key in FIELD_KEYS:
             sample = snap.fields.get(key)
             line = self._lines[key]
             show = sample is not None and getattr(self.flags, key)
             if show:
-                thick, every = FIELD_STYLE[key]
-                line.points = _segments(outline_points(sample), every)
-                line.colors = np.array(mode_color(sample.mode), dtype=np.uint8)  # viser casts arrays only
+                assert sample is not None
+                shape = field_shape_key(sample)
+                if self._shapes.get(key) != shape:  # the outline changes at the decision rate
+                    self._shapes[key] = shape
+                    thick, every = FIELD_STYLE[key]
+                    line.points = _segments(outline_points(sample), every)
+                    line.colors = np.array(mode_color(sample.mode), dtype=np.uint8)  # viser casts arrays only
             if line.visible != show:
                 line.visible = show
         self._update_arrows(snap)
         for i, marker in enumerate(self._markers):
-            marker.color = goal_color(snap.posterior[i])
+            color = goal_color(snap.posterior[i])
+            if self._marker_colors[i] != color:
+                self._marker_colors[i] = color
+                marker.color = color
         if labels:
             for i, label in enumerate(self._labels):
                 star = " ★" if snap.g_star == i else ""

@@ -22,6 +22,7 @@ the stiffness (active) field.
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -107,16 +108,24 @@ def radial_length(u: ArrayLike, v_r: ArrayLike, *, d1: float, d2: float, mode: F
     return d1 + mode.sign * d2 * float(u_ @ v)
 
 
+@functools.lru_cache(maxsize=32)
 def _directions(dim: int, n: int) -> NDArray[np.float64]:
-    """n unit directions: φ_k ∈ (−π, π] in 2-D, a Fibonacci lattice on the sphere in 3-D."""
+    """n unit directions: φ_k ∈ (−π, π] in 2-D, a Fibonacci lattice on the sphere in 3-D.
+
+    Cached per (dim, n) — the overlay asks for the same set at every publish — and returned
+    read-only, so no caller can alter the shared array.
+    """
     if dim == 2:
         phi = -math.pi + 2.0 * math.pi * (np.arange(n) + 1) / n
-        return np.stack([np.cos(phi), np.sin(phi)], axis=1)
-    k = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * k / n
-    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
-    theta = math.pi * (3.0 - math.sqrt(5.0)) * k
-    return np.stack([r * np.cos(theta), r * np.sin(theta), z], axis=1)
+        u = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    else:
+        k = np.arange(n) + 0.5
+        z = 1.0 - 2.0 * k / n
+        r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+        theta = math.pi * (3.0 - math.sqrt(5.0)) * k
+        u = np.stack([r * np.cos(theta), r * np.sin(theta), z], axis=1)
+    u.flags.writeable = False
+    return u
 
 
 def field_outline(

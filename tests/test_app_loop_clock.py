@@ -1,4 +1,4 @@
-"""The loop's fixed-rate clock: ticks in bursts, never ahead of wall time by more than the lead."""
+"""The loop's fixed-rate clock: ticks in bursts, never further ahead of wall time than the lead."""
 
 from __future__ import annotations
 
@@ -6,13 +6,13 @@ import time
 
 import pytest
 
-from app.loop import FixedRateClock
+from app.loop import LEAD_TICKS, SLACK_TICKS, FixedRateClock
 
 
-@pytest.mark.parametrize("lead", [0, 3])
-def test_ticks_never_run_more_than_the_lead_ahead_of_their_deadline(lead):
+@pytest.mark.parametrize(("lead", "slack"), [(0, 0), (3, 1), (LEAD_TICKS, SLACK_TICKS)])
+def test_ticks_never_run_more_than_the_lead_ahead_of_their_deadline(lead, slack):
     period = 0.001
-    clock = FixedRateClock(period, lead_ticks=lead)
+    clock = FixedRateClock(period, lead_ticks=lead, slack_ticks=slack)
     t0 = clock._t0
     for k in range(300):
         clock.wait()
@@ -24,6 +24,28 @@ def test_ticks_never_run_more_than_the_lead_ahead_of_their_deadline(lead):
     assert clock.ticks == 300
 
 
-def test_bad_lead_is_refused():
-    with pytest.raises(ValueError, match="lead_ticks"):
-        FixedRateClock(0.001, lead_ticks=-1)
+def test_the_clock_wakes_once_per_burst_of_lead_minus_slack_plus_one_ticks():
+    clock = FixedRateClock(0.001, lead_ticks=11, slack_ticks=2)
+    for _ in range(500):
+        clock.wait()
+    # 500 ticks in bursts of 10: ~50 sleeps (a stalled machine makes bursts longer, not shorter)
+    assert 40 <= clock.wakeups <= 55, clock.wakeups
+    one_per_tick = FixedRateClock(0.001, lead_ticks=0, slack_ticks=0)
+    for _ in range(100):
+        one_per_tick.wait()
+    assert one_per_tick.wakeups >= 90
+
+
+def test_lateness_is_kept_in_a_bounded_ring():
+    clock = FixedRateClock(1e-4, keep=50, lead_ticks=0, slack_ticks=0)
+    for _ in range(120):
+        clock.wait()
+    st = clock.stats()
+    assert st.ticks == 120 and 0.0 <= st.jitter_p50 <= st.jitter_p99 <= st.jitter_max
+
+
+@pytest.mark.parametrize(("lead", "slack", "match"), [(-1, 0, "lead_ticks"), (2, 3, "slack_ticks"),
+                                                      (2, -1, "slack_ticks")])
+def test_bad_lead_or_slack_is_refused(lead, slack, match):
+    with pytest.raises(ValueError, match=match):
+        FixedRateClock(0.001, lead_ticks=lead, slack_ticks=slack)

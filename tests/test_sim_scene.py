@@ -64,3 +64,19 @@ def test_bad_layouts_are_refused():
     with pytest.raises(IAGFError, match="shape"):
         Item("A", "glue", "sphere", (0.01,), 0.02, (0.5, 0), (1, 1, 1, 1))
     assert set(LAYOUTS) >= {"default", "mirrored"}
+
+
+def test_resting_items_sleep_and_the_arm_stays_awake():
+    """MuJoCo's sleeping (mjENBL_SLEEP) skips the resting items' contacts (~3× cheaper step);
+    the arm, which the controller drives every tick, never sleeps."""
+    from iagf.sim.arm import SimArm
+
+    arm = SimArm(seed=None)
+    m, d = arm.model, arm.data
+    assert m.opt.enableflags & mujoco.mjtEnableBit.mjENBL_SLEEP
+    arm.hold(1500)
+    for it in arm.layout.items:
+        b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"item_{it.name}")
+        assert d.body_awake[b] == 0, f"item {it.name} is awake at rest"
+    hand = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "panda_hand")
+    assert d.body_awake[hand] == 1
