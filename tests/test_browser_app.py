@@ -64,6 +64,19 @@ def wait_moved(session, x0, direction, *, dist=0.02, timeout=20.0) -> np.ndarray
     raise AssertionError(f"EE did not move along {direction}: moved {x_of(session) - x0}")
 
 
+def lease_goes_live(session, timeout: float = 5.0) -> bool:
+    """Whether the device's stream keeps (re)granting the lease: live within ``timeout`` s.
+
+    A starved headless browser can leave a gap longer than the 150 ms lease between two of its
+    60 Hz sends, so one instantaneous read may catch a lapse; the lease must come back."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if session.status()["lease"]["live"]:
+            return True
+        time.sleep(0.02)
+    return False
+
+
 def open_page(browser, server, *scripts):
     ctx = browser.new_context(viewport={"width": 1400, "height": 900})
     for s in scripts:
@@ -83,7 +96,7 @@ def test_gamepad_moves_the_ee_and_the_scene_has_the_overlay(browser, live_server
         dx = wait_moved(s, x0, (0.0, -1.0))
         # the commanded direction dominates (IAGF-SA blends in the robot's pull toward a goal)
         assert abs(dx[0]) < abs(dx[1]), dx
-        assert s.status()["lease"]["live"]
+        assert lease_goes_live(s), s.status()["lease"]
         scene = s.status()["scene"]
         assert scene["built"] and "panda_hand" in scene["bodies"] and scene["goals"] == 3
         assert set(scene["overlay"]) == {"IntGF", "SinGF", "fused"}
@@ -95,7 +108,12 @@ def test_gamepad_moves_the_ee_and_the_scene_has_the_overlay(browser, live_server
             time.sleep(0.1)
         st = s.status()
         assert st["scene"]["overlay"]["fused"]["visible"] and st["scene"]["overlay"]["fused"]["segments"] > 10
-        assert st["error"] is None and st["publishes"] > 10
+        published = st["publishes"]
+        deadline = time.monotonic() + 10
+        while s.status()["publishes"] < published + 10 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        st = s.status()
+        assert st["error"] is None and st["publishes"] >= published + 10, st["publishes"]
         # the page shows our panel and the researcher GUI
         # (waited for: viser builds its GUI panel a moment after the scene on a busy machine)
         page.locator("#iagf-input-panel").wait_for(state="visible", timeout=30000)
@@ -132,7 +150,7 @@ def test_spacemouse_moves_the_ee(browser, live_server):
         page.evaluate("window.__hidTimer = setInterval(() => window.__hid.push(0, -350, 0), 16)")
         dx = wait_moved(s, x0, (1.0, 0.0))
         assert abs(dx[1]) < 0.5 * dx[0], dx
-        assert s.status()["lease"]["live"]
+        assert lease_goes_live(s), s.status()["lease"]
         assert page.evaluate("window.iagfInput.state.device") == "spacemouse"
     finally:
         ctx.close()
