@@ -86,6 +86,16 @@ class FixedRateClock:
         self.dropped = 0
         self.wakeups = 0
 
+    def start(self, *, ticked: bool = False) -> None:
+        """Anchor the deadlines at now: the next tick is due one period from here.
+
+        ``ticked``: a tick just ran without :meth:`wait` (it is counted, with no lateness).
+        """
+        self._t0 = time.perf_counter()
+        self._k = 1
+        if ticked:
+            self.ticks += 1
+
     def wait(self) -> float:
         """Block until the next tick may start; return its lateness [s] (≥ 0)."""
         deadline = self._t0 + self._k * self.period
@@ -200,17 +210,29 @@ class ControlLoop:
 
     def run(self, *, inbox: Inbox, publish: Callable[[LoopReport], None],
             stopped: Callable[[], bool]) -> None:
-        """Tick until ``stopped()`` or a ``("stop", …)`` message; exceptions propagate."""
+        """Tick until ``stopped()`` or a ``("stop", …)`` message; exceptions propagate.
+
+        The clock's deadlines are anchored after the first tick of each engine (the loop's
+        first, and the first after a method change or a restart): building an engine and its
+        first tick (cold caches, the policies' first call: ~2.5 ms) are set-up, not lateness.
+        """
+        fresh = True
         while not stopped():
-            self.clock.wait()
+            if not fresh:
+                self.clock.wait()
             now = time.perf_counter()
+            renewed = False
             for kind, arg, t in inbox():
                 if kind == "stop":
                     return
                 self.handle(kind, arg, t)
+                renewed = renewed or kind in ("method", "reset")
             cmd = self.lease.command(now)
             self.engine.command(np.asarray(cmd.u, dtype=float) * self.max_speed, cmd.grasp)
             self.engine.tick()
+            if fresh or renewed:
+                self.clock.start(ticked=fresh)
+                fresh = False
             if self._was_live and not cmd.live:
                 self.lease_events.append(
                     LeaseEvent(cmd.reason, self._last_input_at, cmd.expired_at, now, cmd.seq))
@@ -237,6 +259,7 @@ def run_loop_process(conn: Any, make_engine: EngineFactory, method: str, options
     ``("error", text)`` before it exits on an exception. Running each loop in its own process
     gives it its own interpreter lock: no other session, publisher or proxy can delay its ticks.
     """
+    import gc
     import signal
     import sys
 
@@ -293,6 +316,10 @@ def run_loop_process(conn: Any, make_engine: EngineFactory, method: str, options
 
     try:
         loop = ControlLoop(make_engine, method, **options)
+        # What exists now (modules, the model, the policies) lives as long as the process: keep
+        # it out of the cyclic collector, so a full collection scans only what ticks allocate.
+        gc.collect()
+        gc.freeze()
         send(("ready", loop.engine.model))
         out = threading.Thread(target=sender, args=(loop,), name="loop-sender", daemon=True)
         out.start()

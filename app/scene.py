@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from viser import _messages as _viser_messages
 
 from app.engine import FIELD_KEYS, Snapshot
 from iagf.field import FieldMode, FieldSample
@@ -126,12 +127,10 @@ def set_pose(frame: Any, position: list[float], wxyz: list[float] | None) -> int
     tab, times ~14 bodies, those setters were a quarter of the server's CPU with four tabs.
     A component that moved by no more than :data:`POSE_TOL` is not sent.
     """
-    from viser import _messages
-
     impl = frame._impl
     sent = 0
-    for cur, new, make in ((impl.position, position, _messages.SetPositionMessage),
-                           (impl.wxyz, wxyz, _messages.SetOrientationMessage)):
+    for cur, new, make in ((impl.position, position, _viser_messages.SetPositionMessage),
+                           (impl.wxyz, wxyz, _viser_messages.SetOrientationMessage)):
         if new is None:
             continue
         old = cur.tolist()
@@ -161,9 +160,10 @@ def mode_color(mode: FieldMode) -> tuple[int, int, int]:
 
 def goal_color(p: float) -> tuple[int, int, int]:
     """Marker colour for posterior probability ``p``: grey (0) to green (1)."""
-    p = float(np.clip(p, 0.0, 1.0))
-    lo, hi = np.array(COLOR_GOAL_LOW), np.array(COLOR_GOAL_HIGH)
-    return tuple(int(v) for v in np.round(lo + (hi - lo) * p))  # type: ignore[return-value]
+    p = min(1.0, max(0.0, float(p)))
+    lo, hi = COLOR_GOAL_LOW, COLOR_GOAL_HIGH
+    return (round(lo[0] + (hi[0] - lo[0]) * p), round(lo[1] + (hi[1] - lo[1]) * p),
+            round(lo[2] + (hi[2] - lo[2]) * p))
 
 
 @dataclass
@@ -190,6 +190,9 @@ class SceneView:
         self._marker_colors: list[tuple[int, int, int] | None] = []
         self._labels: list[Any] = []
         self._shapes: dict[str, tuple] = {}  # field key -> shape last drawn
+        self._arrow_key: tuple | None = None
+        self._lines_shown: dict[str, bool] = {}
+        self._arrows_shown = False
 
     def build(self, snap: Snapshot) -> None:
         sc = self.client.scene
@@ -316,7 +319,8 @@ class SceneView:
                     thick, every = FIELD_STYLE[key]
                     line.points = _segments(outline_points(sample), every)
                     line.colors = np.array(mode_color(sample.mode), dtype=np.uint8)  # viser casts arrays only
-            if line.visible != show:
+            if self._lines_shown.get(key) != show:
+                self._lines_shown[key] = show
                 line.visible = show
         self._update_arrows(snap)
         for i, marker in enumerate(self._markers):
@@ -331,18 +335,22 @@ class SceneView:
 
     def _update_arrows(self, snap: Snapshot) -> None:
         fused = snap.fields.get("fused")
-        speed = float(np.hypot(*snap.v_h))
+        speed = math.hypot(float(snap.v_h[0]), float(snap.v_h[1]))
         show = self.flags.arrows and fused is not None and speed > 1e-9
-        if show:
+        key = None if fused is None else (field_shape_key(fused), fused.d_h,
+                                          tuple(fused.v_h.tolist()))
+        if show and key != self._arrow_key:  # the arrows change with the field (decision rate)
             assert fused is not None
+            self._arrow_key = key
             v_h = np.asarray(fused.v_h, dtype=float)[:2]
             v_r = np.asarray(fused.v_r, dtype=float)[:2]
             d_r = fused.radius(v_r) if v_r.any() else 0.0
             for key, v, d in (("v_h", v_h, fused.d_h), ("v_r", v_r, d_r)):
                 tip = np.array([v[0], v[1], 0.0]) * d * FIELD_SCALE_M
                 self._arrows[key].points = np.array([[[0.0, 0.0, 0.0], tip]])
-        for a in self._arrows.values():
-            if a.visible != show:
+        if show != self._arrows_shown:
+            self._arrows_shown = show
+            for a in self._arrows.values():
                 a.visible = show
 
 

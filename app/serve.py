@@ -147,5 +147,8 @@ def run_serve(args: argparse.Namespace) -> int:
           f":{args.port}/" + (" (study: /study/, researcher: /study/researcher)" if args.db else ""),
           flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
-                ws_max_size=MAX_VISER_MESSAGE_BYTES, ws_ping_interval=5.0, ws_ping_timeout=5.0)
+                ws_max_size=MAX_VISER_MESSAGE_BYTES, ws_ping_interval=5.0, ws_ping_timeout=5.0,
+                # viser's frames are zstd-compressed already and input messages are ~100 bytes:
+                # per-message deflate only cost the server CPU (~4 % with four tabs)
+                ws_per_message_deflate=False)
     return 0
