@@ -248,7 +248,8 @@ class ControlLoop:
 STATS_EVERY_S = 0.25
 
 
-def run_loop_process(conn: Any, make_engine: EngineFactory, method: str, options: dict) -> None:
+def run_loop_process(conn: Any, make_engine: EngineFactory, method: str, options: dict, *,
+                     nice: int = 0) -> None:
     """A session's control loop in its own process (the target of ``multiprocessing``).
 
     Talks to its session over one duplex pipe ``conn``: receives loop messages (see
@@ -258,12 +259,17 @@ def run_loop_process(conn: Any, make_engine: EngineFactory, method: str, options
     pickling and the writing), ``("stats", TickStats)`` every :data:`STATS_EVERY_S`, and
     ``("error", text)`` before it exits on an exception. Running each loop in its own process
     gives it its own interpreter lock: no other session, publisher or proxy can delay its ticks.
+    ``nice`` > 0 lowers the process's priority (a best-effort session, :mod:`app.priority`).
     """
     import gc
     import signal
     import sys
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the server, which stops us
+    if nice:
+        from app.priority import lower_thread_priority
+
+        lower_thread_priority(nice)  # a best-effort session (before its threads: they inherit)
     sys.setswitchinterval(5e-4)
     send_lock = threading.Lock()
 

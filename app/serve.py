@@ -23,6 +23,9 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
                    help="where each free-play session's 1 kHz loop runs: its own process (own "
                         "interpreter lock) or a thread of the server [default: process]")
     p.add_argument("--max-sessions", type=int, default=16, help="concurrent tabs [default: 16]")
+    p.add_argument("--realtime-sessions", type=int, default=None, metavar="N",
+                   help="sessions whose loops run at full priority; later ones run best-effort "
+                        "at a lower priority [default: 2 per CPU core]")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
     g = p.add_argument_group("study mode", "run the paper's user study (pages under /study/)")
     g.add_argument("--db", default=None, metavar="PATH|URL",
@@ -130,13 +133,13 @@ def run_serve(args: argparse.Namespace) -> int:
         return 2
     logging.basicConfig(level=args.log_level.upper(),
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    # The control loops need the GIL back within a tick: hand it over every 0.5 ms (default 5 ms).
-    sys.setswitchinterval(5e-4)
     try:
         settings = ServerSettings(allowed_origins=tuple(args.allow_origin),
                                   cors_origins=tuple(args.cors_origin),
                                   researcher_token=_env_token(),
-                                  session=SessionSettings(isolation=args.isolation),
+                                  session=SessionSettings(
+                                      isolation=args.isolation,
+                                      realtime_sessions=args.realtime_sessions),
                                   default_method=args.method, max_sessions=args.max_sessions,
                                   study=study_settings(args))
     except ValueError as exc:

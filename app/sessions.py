@@ -34,9 +34,11 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import pickle
 import queue
 import secrets
+import sys
 import threading
 import time
 from collections import deque
@@ -47,6 +49,7 @@ from typing import Any, Protocol
 from app.engine import Engine, EngineFactory, Snapshot
 from app.input import LEASE_S, DeviceInput, InputMessage, LeasedCommand, Ping, Visibility
 from app.loop import ControlLoop, LeaseEvent, LoopReport, TickStats, run_loop_process
+from app.priority import BEST_EFFORT_NICE, lower_thread_priority
 from app.security import short
 from iagf.config import IAGFConfig
 
@@ -54,6 +57,13 @@ log = logging.getLogger("iagf.app.sessions")
 
 
 ISOLATIONS = ("process", "thread")
+#: The interpreter's switch interval while a session's loop runs in a thread of the server [s],
+#: and otherwise (Python's default) [s]; see SessionRegistry._set_switch_interval.
+THREAD_LOOP_SWITCH_S = 5e-4
+DEFAULT_SWITCH_S = 5e-3
+#: Scene updates per second of a best-effort session (half the default 40: its share of the
+#: server's CPU halves with it; see app.priority).
+BEST_EFFORT_PUBLISH_HZ = 20.0
 
 
 @dataclass(frozen=True)
@@ -68,8 +78,16 @@ class SessionSettings:
     #: Where the control loop runs: "process" (its own process and interpreter lock, so no
     #: other session, publisher or the proxy can delay its ticks) or "thread" (in the server).
     isolation: str = "process"
+    #: Sessions whose loops run at full priority; later ones (while that many are live) run
+    #: best-effort at a lower priority (see :mod:`app.priority`). None: 2 per CPU core, what
+    #: this product's 2-core VMs hold in real time with their scenes (benchmarks/serve.py).
+    realtime_sessions: int | None = None
 
     def __post_init__(self) -> None:
+        rt = self.realtime_sessions
+        if rt is not None and (isinstance(rt, bool) or not isinstance(rt, int) or rt < 0):
+            raise ValueError(f"SessionSettings.realtime_sessions must be an integer >= 0 or None, "
+                             f"got {rt!r}")
         if self.isolation not in ISOLATIONS:
             raise ValueError(f"SessionSettings.isolation must be one of {ISOLATIONS}, "
                              f"got {self.isolation!r}")
@@ -79,6 +97,13 @@ class SessionSettings:
                 raise ValueError(f"SessionSettings.{name} must be a positive number, got {v!r}")
         if self.publish_hz > self.physics_hz:
             raise ValueError("SessionSettings.publish_hz must not exceed physics_hz")
+
+    @property
+    def realtime_capacity(self) -> int:
+        """How many sessions run at full priority at once."""
+        if self.realtime_sessions is not None:
+            return self.realtime_sessions
+        return 2 * (os.cpu_count() or 1)
 
     def loop_options(self) -> dict[str, float]:
         """The :class:`app.loop.ControlLoop` options these settings give."""
@@ -152,8 +177,12 @@ class Session:
         method: str,
         on_failed: Callable[[Session], None] | None = None,
         isolation: str | None = None,
+        realtime: bool = True,
     ) -> None:
         self.tab = tab
+        #: Full priority (True), or best-effort: its loop and publisher run at nice
+        #: +BEST_EFFORT_NICE, so the realtime sessions keep their loops on a loaded machine.
+        self.realtime = realtime
         self.isolation = isolation or settings.isolation
         if self.isolation not in ISOLATIONS:
             raise ValueError(f"isolation must be one of {ISOLATIONS}, got {self.isolation!r}")
@@ -200,12 +229,20 @@ class Session:
             self._conn, child = ctx.Pipe(duplex=True)
             self._process = ctx.Process(
                 target=run_loop_process, name=f"iagf-loop-{self.tab[:6]}", daemon=True,
-                args=(child, self._make_engine, self._method, self.settings.loop_options()))
+                args=(child, self._make_engine, self._method, self._loop_options()),
+                kwargs={"nice": 0 if self.realtime else BEST_EFFORT_NICE})
             self._process.start()
             child.close()
         for t in self._loop_threads:
             t.start()
         self._pub_thread.start()
+
+    def _loop_options(self) -> dict[str, float]:
+        """The loop's options: a best-effort session publishes at most BEST_EFFORT_PUBLISH_HZ."""
+        options = self.settings.loop_options()
+        if not self.realtime:
+            options["publish_hz"] = min(options["publish_hz"], BEST_EFFORT_PUBLISH_HZ)
+        return options
 
     @property
     def alive(self) -> bool:
@@ -329,6 +366,7 @@ class Session:
             "alive": self.alive,
             "method": self._method,
             "isolation": self.isolation,
+            "priority": "realtime" if self.realtime else "best-effort",
             "created_at": self.created_at,
             "ended_at": self.ended_at,
             "end_reason": self.end_reason,
@@ -397,8 +435,10 @@ class Session:
                 return msgs
 
     def _run_loop_thread(self) -> None:
+        if not self.realtime:
+            lower_thread_priority(BEST_EFFORT_NICE)
         try:
-            core = ControlLoop(self._make_engine, self._method, **self.settings.loop_options())
+            core = ControlLoop(self._make_engine, self._method, **self._loop_options())
             self._core = core
             self._model = core.engine.model
             self._model_ready.set()
@@ -453,6 +493,8 @@ class Session:
 
     def _run_publisher(self) -> None:
         view: View | None = None
+        if not self.realtime:
+            lower_thread_priority(BEST_EFFORT_NICE)
         try:
             if self._make_view is not None:
                 view = self._make_view(self.client, self)
@@ -578,20 +620,35 @@ class SessionRegistry:
             return None
         if plan is None:
             plan = SessionPlan(self._make_engine, self._make_view, self.default_method)
+        with self._lock:
+            realtime = (sum(s.realtime for s in self._live.values())
+                        < self.settings.realtime_capacity)
         session = Session(tab=tab, client=client, make_engine=plan.make_engine,
                           make_view=plan.make_view, settings=self.settings,
                           method=plan.method, on_failed=self._failed,
-                          isolation=isolation_for(plan.make_engine, self.settings.isolation))
+                          isolation=isolation_for(plan.make_engine, self.settings.isolation),
+                          realtime=realtime)
         session.plan = plan
         with self._lock:
             self._live[tab] = session
             self._changed.notify_all()
+            self._set_switch_interval()
         session.start()
-        log.info("session %s started (%s)", short(tab), session.method)
+        log.info("session %s started (%s, %s)", short(tab), session.method,
+                 "realtime" if realtime else "best-effort: the realtime sessions are full")
         return session
 
     def _failed(self, session: Session) -> None:
         threading.Thread(target=self.end, args=(session.tab, "crashed"), daemon=True).start()
+
+    def _set_switch_interval(self) -> None:
+        """The interpreter's thread switch interval (call with the lock held): short while a
+        loop runs in a thread of this process, which needs the interpreter lock back within a
+        tick; otherwise the default 5 ms — with 0.5 ms, the ~3 threads per session and the
+        event loop hand the lock back and forth so often that the event loop's cost rose by
+        a third with eight tabs (benchmarks/load.py)."""
+        threaded = any(s.isolation == "thread" for s in self._live.values())
+        sys.setswitchinterval(THREAD_LOOP_SWITCH_S if threaded else DEFAULT_SWITCH_S)
 
     def end(self, tab: str, reason: str) -> None:
         with self._lock:
@@ -599,6 +656,7 @@ class SessionRegistry:
             if session is not None:
                 self._closing[tab] = session
             self._changed.notify_all()
+            self._set_switch_interval()
         if session is not None:
             self._finish(session, reason)
 

@@ -70,6 +70,7 @@ class SessionWindow:
     jitter_p99_ms: float
     alive: bool
     error: str | None
+    priority: str = "realtime"
 
     @property
     def holds(self) -> bool:
@@ -199,12 +200,12 @@ async def _run(base: str, n: int, seconds: float, credential: str) -> LoadResult
     for c in clients:
         a, b = after.get(c.tab), before.get(c.tab)
         if a is None or b is None:
-            sessions.append(SessionWindow(c.tab, 0.0, 0, 0, math.nan, False, "session gone"))
+            sessions.append(SessionWindow(c.tab, 0.0, 0, 0, math.nan, False, "session gone", "?"))
             continue
         sessions.append(SessionWindow(
             c.tab, (a["ticks"] - b["ticks"]) / (t1 - t0), a["missed_ticks"] - b["missed_ticks"],
             a["dropped_ticks"] - b["dropped_ticks"], a["tick_jitter_p99_s"] * 1e3, a["alive"],
-            a["error"]))
+            a["error"], a.get("priority", "realtime")))
     return LoadResult(clients, sessions, t1 - t0, health[0], health[1], t0=t0)
 
 
@@ -254,9 +255,20 @@ class Server:
         return self.proc.poll() is None
 
 
-def run_load(*, clients: int = 8, seconds: float = 60.0, isolation: str = "process") -> LoadResult:
-    """Run the load against a fresh server; the result of the measurement window."""
+#: The load generator's nice value once the server runs: remote browsers take none of the
+#: server's CPU, so the clients on loopback take what the server leaves over.
+CLIENT_NICE = 10
+
+
+def run_load(*, clients: int = 8, seconds: float = 60.0, isolation: str = "process",
+             client_nice: int = CLIENT_NICE) -> LoadResult:
+    """Run the load against a fresh server; the result of the measurement window.
+
+    The server starts at this process's priority; then this process (the clients) lowers its
+    own by ``client_nice`` (it stays lowered: a benchmark process runs one load)."""
     with Server(isolation=isolation, max_sessions=max(16, clients)) as server:
+        if client_nice > 0:
+            os.nice(client_nice)
         result = asyncio.run(_run(server.base, clients, seconds, server.credential))
         if not server.alive:
             result.health_failed += 1
@@ -266,18 +278,21 @@ def run_load(*, clients: int = 8, seconds: float = 60.0, isolation: str = "proce
 
 def report(r: LoadResult) -> str:
     lines = [f"{'session':<8} {'tick Hz':>8} {'missed':>7} {'dropped':>8} {'p99 ms':>7} "
-             f"{'updates/s':>9} {'lat p50':>8} {'p95':>6} {'holds':>5}"]
+             f"{'updates/s':>9} {'lat p50':>8} {'p95':>6} {'holds':>5} priority"]
     ups = r.updates_per_s()
     for s, c, u in zip(r.sessions, r.clients, ups):
         lat = np.asarray(c.latency_ms or [math.inf])
         lines.append(f"{s.tab[:6]:<8} {s.tick_hz:>8.1f} {s.missed:>7d} {s.dropped:>8d} "
                      f"{s.jitter_p99_ms:>7.2f} {u:>9.1f} {np.percentile(lat, 50):>8.1f} "
-                     f"{np.percentile(lat, 95):>6.1f} {'yes' if s.holds else 'no':>5}")
+                     f"{np.percentile(lat, 95):>6.1f} {'yes' if s.holds else 'no':>5} "
+                     f"{s.priority}")
     held = sum(s.holds for s in r.sessions)
+    rt = [s for s in r.sessions if s.priority == "realtime"]
     p99 = max(s.jitter_p99_ms for s in r.sessions)
     lines.append(f"window {r.window_s:.1f} s; server up: {r.server_up} ({r.health_ok} health "
                  f"checks ok, {r.health_failed} failed); sessions holding 1 kHz: {held} of "
-                 f"{len(r.sessions)}; tick p99 (worst) {p99:.2f} ms; missed ticks "
+                 f"{len(r.sessions)} ({sum(s.holds for s in rt)} of the {len(rt)} realtime); "
+                 f"tick p99 (worst) {p99:.2f} ms; missed ticks "
                  f"{sum(s.missed for s in r.sessions)}; dropped {sum(s.dropped for s in r.sessions)}; "
                  f"updates/s/client median {np.median(ups):.1f}")
     return "\n".join(lines)
@@ -288,12 +303,15 @@ def main() -> int:
     ap.add_argument("--clients", type=int, default=8)
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--isolation", choices=("process", "thread"), default="process")
+    ap.add_argument("--client-nice", type=int, default=CLIENT_NICE,
+                    help="the clients' nice value once the server runs [default: %(default)s]")
     ap.add_argument("--need", type=int, default=None,
                     help="sessions that must hold 1 kHz for exit status 0 [default: clients/2]")
     a = ap.parse_args()
     print(f"load: {a.clients} clients, {a.seconds:.0f} s window, loops in a {a.isolation}; "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}", flush=True)
-    r = run_load(clients=a.clients, seconds=a.seconds, isolation=a.isolation)
+    r = run_load(clients=a.clients, seconds=a.seconds, isolation=a.isolation,
+                 client_nice=a.client_nice)
     print(report(r))
     need = a.clients // 2 if a.need is None else a.need
     ok = (r.server_up and all(s.alive and s.error is None for s in r.sessions)

@@ -1,0 +1,50 @@
+"""CPU priority of best-effort sessions: the sessions a machine can hold keep real time.
+
+Two cores hold about four served sessions in real time (``benchmarks/serve.py``). With more,
+an even share of the CPU would make *every* loop miss ticks (measured with 8 clients: 0 of 8
+held 1 kHz). So the first :attr:`app.sessions.SessionSettings.realtime_capacity` live sessions
+run at full priority and any later one runs *best-effort*: its loop (process or thread) and
+its scene publisher run at nice +:data:`BEST_EFFORT_NICE`; on a loaded machine the realtime
+sessions keep their 1 kHz loops and the best-effort ones are what degrades. The priority is
+decided when a session starts (a best-effort session stays best-effort: an unprivileged
+process can lower a priority, never raise it back); the API shows it per session.
+
+Linux ``nice`` is per thread: :func:`lower_thread_priority` raises a thread's nice value (no
+privilege needed). Elsewhere than Linux, or where the call is refused, nothing changes (a debug
+line says so).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+
+log = logging.getLogger("iagf.app.priority")
+
+#: How much lower a best-effort session runs: nice +10 weighs 110 against 1024 at nice 0 (CFS).
+BEST_EFFORT_NICE = 10
+
+
+def lower_thread_priority(increment: int = BEST_EFFORT_NICE,
+                          native_id: int | None = None) -> bool:
+    """Raise the nice value of thread ``native_id`` (default: the calling thread) by
+    ``increment`` (≥ 0); True when it took effect."""
+    if increment < 0:
+        raise ValueError(f"increment must be >= 0 (only lowering is allowed), got {increment!r}")
+    if not hasattr(os, "setpriority") or not os.path.isdir("/proc/self/task"):
+        return False
+    tid = threading.get_native_id() if native_id is None else native_id
+    try:
+        now = os.getpriority(os.PRIO_PROCESS, tid)
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, now + increment))
+    except OSError as exc:
+        log.debug("could not lower the priority of thread %d: %s", tid, exc)
+        return False
+    return True
+
+
+def thread_nice(native_id: int | None = None) -> int:
+    """The nice value of thread ``native_id`` (default: the calling thread)."""
+    tid = threading.get_native_id() if native_id is None else native_id
+    return os.getpriority(os.PRIO_PROCESS, tid)
