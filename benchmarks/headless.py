@@ -74,6 +74,11 @@ def main(argv: list[str] | None = None) -> dict:
 
     threadpool_limits(1)  # one core: the real-time factor of the issue is per core
     results = {"rtf": []}
+    from iagf.simulate import run_trial
+    from iagf.trial import TrialSpec
+
+    for policy in args.policies:  # warm-up: imports and the policies' first call are not a trial's
+        run_trial(TrialSpec(method="IAGF-SA", task="B", seed=0, timeout_s=0.5, policy=policy))
     print(f"{'method':8s} {'policy':8s} {'RTF median':>10s} {'RTF min':>8s} {'µs/tick':>8s} {'RTF cpu':>8s} {'cpu µs/tick':>11s}")
     for policy in args.policies:
         for method in ("NA", "SA", "IAGF-SA"):

@@ -64,11 +64,12 @@ def wait_moved(session, x0, direction, *, dist=0.02, timeout=20.0) -> np.ndarray
     raise AssertionError(f"EE did not move along {direction}: moved {x_of(session) - x0}")
 
 
-def lease_goes_live(session, timeout: float = 5.0) -> bool:
+def lease_goes_live(session, timeout: float = 20.0) -> bool:
     """Whether the device's stream keeps (re)granting the lease: live within ``timeout`` s.
 
     A starved headless browser can leave a gap longer than the 150 ms lease between two of its
-    60 Hz sends, so one instantaneous read may catch a lapse; the lease must come back."""
+    60 Hz sends — seconds long while the first page of a run builds its scene in software
+    WebGL — so one instantaneous read may catch a lapse; the lease must come back."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if session.status()["lease"]["live"]:
