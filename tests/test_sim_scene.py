@@ -80,3 +80,25 @@ def test_resting_items_sleep_and_the_arm_stays_awake():
         assert d.body_awake[b] == 0, f"item {it.name} is awake at rest"
     hand = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "panda_hand")
     assert d.body_awake[hand] == 1
+
+
+@pytest.mark.parametrize(("name", "seed"), [("default", None), ("default", 5), ("mirrored", 9)])
+def test_the_cached_model_equals_a_fresh_compile_field_by_field(name, seed):
+    """build_model copies a cached compile and places the items: it must be the same model."""
+    from iagf.sim.scene import compile_model
+
+    lay = LAYOUTS[name] if seed is None else LAYOUTS[name].jittered(seed)
+    a, b = build_model(lay), compile_model(lay)
+    arrays = [f for f in dir(b) if not f.startswith("_") and isinstance(getattr(b, f), np.ndarray)]
+    assert len(arrays) > 100
+    differ = [f for f in arrays if not np.array_equal(getattr(a, f), getattr(b, f))]
+    assert differ == []
+    # stat.center / stat.extent frame MuJoCo's own viewer camera (unused: viser draws the scene)
+    viewer_only = {"stat.center", "stat.extent"}
+    for struct in ("stat", "opt"):
+        sa, sb = getattr(a, struct), getattr(b, struct)
+        for f in dir(sb):
+            if (not f.startswith("_") and f"{struct}.{f}" not in viewer_only
+                    and isinstance(getattr(sb, f), (float, int, np.ndarray))):
+                assert np.array_equal(getattr(sa, f), getattr(sb, f)), f"{struct}.{f}"
+    assert build_model(lay) is not build_model(lay)  # each call gets its own copy

@@ -19,9 +19,10 @@ documented next to :data:`DEFAULT_LAYOUT`.
 
 from __future__ import annotations
 
+import copy
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -322,7 +323,7 @@ def build_mjcf(layout: Layout) -> str:
         for n in ("panda_finger_joint1", "panda_finger_joint2")
     )
     items = "\n".join(_item_mjcf(it) for it in layout.items)
-    return f"""<mujoco model="iagf_desk_{layout.name}">
+    return f"""<mujoco model="iagf_desk_{layout.name.split('~')[0]}">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.001" integrator="implicitfast"><flag sleep="enable"/></option>
   <size memory="4M"/>
@@ -351,8 +352,48 @@ def build_mjcf(layout: Layout) -> str:
 </mujoco>"""
 
 
-def build_model(layout: Layout = DEFAULT_LAYOUT):
-    """The compiled ``mujoco.MjModel`` of the scene (1 ms step; see the module docstring)."""
+def compile_model(layout: Layout = DEFAULT_LAYOUT):
+    """``build_mjcf(layout)`` compiled by MuJoCo (a fresh compile every call, ~16 ms)."""
     import mujoco
 
     return mujoco.MjModel.from_xml_string(build_mjcf(layout))
+
+
+_COMPILED: dict[tuple, object] = {}  # shape key -> a compiled model (items anywhere)
+
+
+def _shape_key(layout: Layout) -> tuple:
+    """Everything of ``layout`` the compiled model depends on, except where the items stand."""
+    items = tuple(tuple((f.name, getattr(it, f.name)) for f in fields(it) if f.name != "xy")
+                  for it in layout.items)
+    rest = tuple((f.name, getattr(layout, f.name)) for f in fields(layout)
+                 if f.name not in ("name", "items", "start_xy"))
+    return layout.name.split("~")[0], items, rest
+
+
+def build_model(layout: Layout = DEFAULT_LAYOUT):
+    """The compiled ``mujoco.MjModel`` of the scene (1 ms step; see the module docstring).
+
+    Equal to :func:`compile_model` field by field (tested; only ``stat.center`` / ``extent``,
+    which frame MuJoCo's own viewer, keep the first compile's values), ~10× faster: a layout's model is
+    compiled once, then each call copies it and places the items — their body positions and
+    their free joints' initial ``qpos0``, rounded as the MJCF text rounds them. Trials of one
+    layout differ only there (``Layout.jittered``).
+    """
+    import mujoco
+
+    key = _shape_key(layout)
+    base = _COMPILED.get(key)
+    if base is None:
+        base = _COMPILED.setdefault(key, compile_model(layout))
+    model = copy.copy(base)
+    for it in layout.items:
+        x, y = (float(f"{v:.10g}") for v in it.xy)
+        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"item_{it.name}")
+        j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"item_{it.name}_free")
+        model.body_pos[b, :2] = (x, y)
+        adr = model.jnt_qposadr[j]
+        model.qpos0[adr:adr + 2] = (x, y)
+        model.qpos_spring[adr:adr + 2] = (x, y)
+    mujoco.mj_setConst(model, mujoco.MjData(model))  # what depends on them (light_poscom0, …)
+    return model
