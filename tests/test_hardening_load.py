@@ -20,7 +20,7 @@ from benchmarks.load import report, run_load
 
 @pytest.mark.slow  # 4 scenes to build and send: ~10 s on an idle 2-core machine, more when busy
 def test_four_clients_keep_the_server_and_every_session_up() -> None:
-    r = run_load(clients=4, seconds=3.0)
+    r = run_load(clients=4, seconds=3.0, client_nice=0)  # never renice the test process
     print(report(r))
     assert r.server_up, r.server_log
     assert len(r.sessions) == 4
