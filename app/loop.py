@@ -8,6 +8,12 @@ the tick starts. A tick that starts more than one period after its deadline is *
 clock catches up by running late ticks back to back (so simulated time keeps pace with wall
 time) up to ``max_catchup`` ticks, beyond which it drops the backlog and re-anchors. Lateness is
 kept in a bounded ring for percentiles. Times are seconds of ``time.perf_counter``.
+
+Why catch up: a trial's times (completion time, time to the switch prompt) are simulated
+time, and they must be the times the participant lived. A stall of up to :data:`MAX_CATCHUP`
+ticks (50 ms, two scene frames) is caught up — counted as missed ticks — so simulated time stays
+on wall time; only a longer one (a suspended machine) is dropped, where catching up would be a
+visible jump of the arm.
 """
 
 from __future__ import annotations
@@ -38,6 +44,8 @@ class TickStats:
     jitter_max: float
 
 
+#: Ticks of backlog the clock catches up after a stall; a longer backlog is dropped (see above).
+MAX_CATCHUP = 50
 #: Ticks may start up to this many periods before their deadlines (see :class:`FixedRateClock`).
 LEAD_TICKS = 14
 #: A burst wakes this many periods before its first tick's deadline (wake-up latency margin).
@@ -64,7 +72,7 @@ class FixedRateClock:
     ``keep`` ticks for percentiles; ``wakeups`` counts the sleeps.
     """
 
-    def __init__(self, period: float, *, max_catchup: int = 20, keep: int = 20_000,
+    def __init__(self, period: float, *, max_catchup: int | None = None, keep: int = 20_000,
                  lead_ticks: int = LEAD_TICKS, slack_ticks: int = SLACK_TICKS) -> None:
         if not period > 0:
             raise ValueError(f"period must be > 0 s, got {period!r}")
@@ -76,7 +84,7 @@ class FixedRateClock:
         self.period = period
         self.lead = lead_ticks * period
         self.slack = slack_ticks * period
-        self.max_catchup = max_catchup
+        self.max_catchup = MAX_CATCHUP if max_catchup is None else max_catchup
         self._t0 = time.perf_counter()
         self._k = 0
         self._late = np.zeros(keep)
