@@ -49,3 +49,16 @@ def test_lateness_is_kept_in_a_bounded_ring():
 def test_bad_lead_or_slack_is_refused(lead, slack, match):
     with pytest.raises(ValueError, match=match):
         FixedRateClock(0.001, lead_ticks=lead, slack_ticks=slack)
+
+
+@pytest.mark.parametrize(("max_catchup", "dropped"), [(500, False), (5, True)])
+def test_a_stall_within_the_catch_up_bound_is_caught_up_and_a_longer_one_dropped(max_catchup,
+                                                                                  dropped):
+    clock = FixedRateClock(0.001, lead_ticks=0, slack_ticks=0, max_catchup=max_catchup)
+    for _ in range(5):
+        clock.wait()
+    time.sleep(0.02)  # the process held for 20 ms
+    for _ in range(5):
+        clock.wait()
+    assert clock.missed >= 1
+    assert (clock.dropped > 0) is dropped
