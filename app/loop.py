@@ -46,10 +46,13 @@ class TickStats:
 
 #: Ticks of backlog the clock catches up after a stall; a longer backlog is dropped (see above).
 MAX_CATCHUP = 50
-#: Ticks may start up to this many periods before their deadlines (see :class:`FixedRateClock`).
-LEAD_TICKS = 14
-#: A burst wakes this many periods before its first tick's deadline (wake-up latency margin).
-SLACK_TICKS = 5
+#: Ticks may start up to this many periods before their deadlines (see :class:`FixedRateClock`):
+#: 19 ms, under one 25 ms scene frame, so no frame shows more than one frame's lead.
+LEAD_TICKS = 19
+#: A burst wakes this many periods before its first tick's deadline: the margin for the machine
+#: to hold the process before a tick is late (measured on 2 cores with 1 served session over
+#: 60 s: slack 5 ms → 20 missed ticks, 10 ms → 0 and 4).
+SLACK_TICKS = 10
 
 
 class FixedRateClock:
@@ -66,7 +69,7 @@ class FixedRateClock:
     Why bursts: on this product's VMs the first tick after a sleep costs ~5× a warm one
     (measured: 350 µs vs 55–70 µs for the whole trial tick; caches and branch predictors go cold
     across the wake-up), so with one tick per sleep a served session took ~0.35 core; in bursts
-    of 10 it takes ~0.1. With L = S = 0 every tick sleeps until its own deadline.
+    of 10 it takes ~0.15. With L = S = 0 every tick sleeps until its own deadline.
 
     Lateness is measured against each tick's own deadline and kept in a ring of the last
     ``keep`` ticks for percentiles; ``wakeups`` counts the sleeps.
