@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from iagf.control import as_vector
+from iagf.control import all_finite, as_vector
 from iagf.errors import IAGFError
 
 
@@ -60,6 +60,6 @@ def robot_action(posterior: ArrayLike, actions: ArrayLike) -> NDArray[np.float64
     a = np.asarray(actions, dtype=np.float64)
     if a.ndim != 2 or a.shape[0] != p.shape[0]:
         raise IAGFError(f"actions must have shape ({p.shape[0]}, dim), got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not all_finite(a):
         raise IAGFError("actions must be finite")
     return p @ a

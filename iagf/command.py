@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from iagf.control import all_finite
 from iagf.errors import CommandRefused
 
 
@@ -24,7 +25,7 @@ def _plane_pair(name: str, value: ArrayLike, what: str) -> NDArray[np.float64]:
         raise CommandRefused(f"{name} must be two numbers {what}, got {value!r}") from exc
     if a.shape != (2,):
         raise CommandRefused(f"{name} must have 2 components {what}, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not all_finite(a):
         raise CommandRefused(f"{name} must be finite, got {a.tolist()}")
     return a
 

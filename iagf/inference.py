@@ -19,6 +19,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from iagf.control import all_finite
 from iagf.errors import IAGFError
 
 SUM_TOL = 1e-6
@@ -36,7 +37,7 @@ def as_distribution(name: str, p: ArrayLike) -> NDArray[np.float64]:
         raise IAGFError(f"{name} must be a numeric vector, got {p!r}") from exc
     if a.ndim != 1 or a.size == 0:
         raise IAGFError(f"{name} must be a non-empty 1-D vector, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not all_finite(a):
         raise IAGFError(f"{name} must be finite, got {a.tolist()}")
     if np.any(a < 0):
         raise IAGFError(f"{name} must be non-negative, got {a.tolist()}")
@@ -53,7 +54,7 @@ def _similarities(name: str, s: ArrayLike, n: int) -> NDArray[np.float64]:
         raise IAGFError(f"{name} must be a numeric vector, got {s!r}") from exc
     if a.shape != (n,):
         raise IAGFError(f"{name} must have shape ({n},) like the prior, got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not all_finite(a):
         raise IAGFError(f"{name} must be finite, got {a.tolist()}")
     if np.any(np.abs(a) > 1.0 + COS_TOL):
         raise IAGFError(f"{name} holds cosine similarities and must lie in [-1, 1], got {a.tolist()}")

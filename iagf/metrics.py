@@ -29,6 +29,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from iagf.control import all_finite
 from iagf.errors import IAGFError
 
 #: Default radius [m] of "near the target" for the alignment time.
@@ -44,7 +45,7 @@ def _array(name: str, value, shape: tuple) -> np.ndarray:
         raise IAGFError(f"{name} must be numeric, got {type(value).__name__}") from None
     if a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape)):
         raise IAGFError(f"{name} must have shape {shape} (None = any), got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not all_finite(a):
         raise IAGFError(f"{name} must be finite")
     return a
 

@@ -45,3 +45,15 @@ def test_invalid_arguments(args, words):
     with pytest.raises(IAGFError) as exc:
         impedance_acceleration(*args)
     assert words in str(exc.value)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 16, 17, 200])
+def test_all_finite_small_and_large(n):
+    from iagf.control import all_finite
+
+    a = np.linspace(-1e300, 1e300, n)
+    assert all_finite(a) and all_finite(a.reshape(1, -1))
+    for bad in (np.nan, np.inf, -np.inf):
+        b = a.copy()
+        b[-1] = bad
+        assert not all_finite(b) and not all_finite(b.reshape(1, -1))

@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from iagf.control import as_vector
+from iagf.control import all_finite, as_vector
 from iagf.errors import IAGFError
 
 
@@ -45,7 +45,7 @@ class PolicyObservation:
             raise IAGFError(f"items must be a (G, 2) array of plane positions, got {items!r}") from exc
         if it.ndim != 2 or it.shape[1] != 2 or it.shape[0] < 1:
             raise IAGFError(f"items must have shape (G, 2), got {it.shape}")
-        if not np.all(np.isfinite(it)):
+        if not all_finite(it):
             raise IAGFError("items must be finite")
         zf = float(z)
         gf = float(gripper)

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from iagf.control import all_finite
 from iagf.errors import IAGFError
 from iagf.robot.model import FINGER_JOINTS, TCP_FRAME, load_pinocchio_model
 
@@ -75,7 +76,7 @@ class PandaKinematics:
         q = np.asarray(q, dtype=np.float64)
         if q.shape != (7,):
             raise IAGFError(f"q must have shape (7,) [rad], got {q.shape}")
-        if not np.all(np.isfinite(q)):
+        if not all_finite(q):
             raise IAGFError(f"q must be finite, got {q.tolist()}")
         return q
 
@@ -162,7 +163,7 @@ class PandaKinematics:
         pin = self._pin
         p = np.asarray(p, dtype=np.float64)
         R = np.asarray(R, dtype=np.float64)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
+        if p.shape != (3,) or not all_finite(p):
             raise IAGFError(f"p must be a finite (3,) position [m], got {p!r}")
         q = self._q(q0).copy()
         qp = self._q(q_posture)
