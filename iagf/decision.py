@@ -23,6 +23,7 @@ Pure: no clocks; the caller calls :meth:`DecisionLoop.step` once per decision pe
 
 from __future__ import annotations
 
+import math
 import enum
 from collections import deque
 from dataclasses import dataclass
@@ -129,7 +130,7 @@ class DecisionLoop:
         G = len(self.goals)
         s_enc = np.zeros(G)
         s_dir = np.zeros(G)
-        updated = bool(np.linalg.norm(v) >= cfg.min_speed)
+        updated = bool(math.sqrt(float(v @ v)) >= cfg.min_speed)  # ‖v‖, as np.linalg.norm
         if updated:
             self._human.append(v)
             self._robot.append(u_g)
@@ -144,7 +145,7 @@ class DecisionLoop:
         beta = beta_from_confidence(C, beta_max=cfg.beta_max, C0=cfg.beta_C0)
         a_SA = blend(a_h, a_r, beta=beta)
         d = a_g[g_star] - x
-        n = float(np.linalg.norm(d))
+        n = math.sqrt(float(d @ d))
         v_r_I = d / n if n > 1e-9 else np.zeros(2)
         return DecisionOutput(
             posterior=self.posterior.copy(),

@@ -65,7 +65,7 @@ def _unit(name: str, value: ArrayLike, dim: int | None = None) -> NDArray[np.flo
     v = as_vector(name, value, dim)
     if v.shape[0] not in (2, 3):
         raise IAGFError(f"{name} must have dimension 2 or 3, got {v.shape[0]}")
-    n = float(np.linalg.norm(v))
+    n = math.sqrt(float(v @ v))  # = np.linalg.norm(v) for a real vector, ~4× cheaper
     if n == 0.0:
         raise IAGFError(f"{name} must be a unit vector, got the zero vector")
     if abs(n - 1.0) > UNIT_TOL:
@@ -356,7 +356,7 @@ def singularity_direction(
     xp = as_vector("x_prev", x_prev)
     xn = as_vector("x_now", x_now, xp.shape[0])
     dx = xn - xp
-    n = float(np.linalg.norm(dx))
+    n = math.sqrt(float(dx @ dx))
     dm = m_now - m_prev
     if n < eps or dm == 0.0:
         return None

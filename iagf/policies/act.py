@@ -302,9 +302,9 @@ class _NumpyACT:
         return x @ self.w[f"{name}.weight"] + self.w[f"{name}.bias"]
 
     def _norm(self, name: str, x: NDArray) -> NDArray:
-        mu = x.mean(axis=-1, keepdims=True)
-        c = x - mu
-        var = (c * c).mean(axis=-1, keepdims=True)
+        # LayerNorm; the means as ndarray.mean computes them (a sum, then / n), in fewer calls
+        c = x - np.add.reduce(x, axis=-1, keepdims=True) / x.shape[-1]
+        var = np.add.reduce(c * c, axis=-1, keepdims=True) / x.shape[-1]
         return c / np.sqrt(var + 1e-5) * self.w[f"{name}.weight"] + self.w[f"{name}.bias"]
 
     def _attn(self, name: str, q_in: NDArray, kv_in: NDArray) -> NDArray:

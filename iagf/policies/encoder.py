@@ -82,8 +82,8 @@ def make_encoder_net(h: EncoderHyper, seed: int = 0):
 
 def cosine(a: NDArray, b: NDArray, eps: float = 1e-9) -> NDArray:
     """Row-wise cosine similarity of the last axis; 0 where either vector is ~0."""
-    na = np.linalg.norm(a, axis=-1)
-    nb = np.linalg.norm(b, axis=-1)
+    na = np.sqrt(np.add.reduce(a * a, axis=-1))  # = np.linalg.norm(a, axis=-1), fewer calls
+    nb = np.sqrt(np.add.reduce(b * b, axis=-1))
     ok = (na > eps) & (nb > eps)
     return np.where(ok, (a * b).sum(axis=-1) / np.maximum(na * nb, eps * eps), 0.0)
 

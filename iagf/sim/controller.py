@@ -214,6 +214,8 @@ class OperationalSpaceController:
         self._rhs = np.zeros(6)
         self._eye6 = gains.reg * np.eye(6)
         self._data = None
+        self._R_d_key: object = None
+        self._R_d_cache: tuple = ()
         self._meas: tuple[float, float, float, float] | None = None
         self._law_coeffs = tuple(tuple(float(v) for v in A.ravel()) for A in (self.law.MinvK, self.law.MinvD, self.law.Minv))
         # the joint-limit spring acts outside [q_lo + margin, q_hi − margin]; the speed damping above 95 %
@@ -239,6 +241,14 @@ class OperationalSpaceController:
     def xdot_meas(self) -> NDArray[np.float64] | None:
         return None if self._meas is None else np.array(self._meas[2:])
 
+    def _R_d_rows(self) -> tuple:
+        """R_d's rows as Python floats (recomputed only when R_d is replaced)."""
+        R_d = self.R_d
+        if self._R_d_key is not R_d:
+            self._R_d_key = R_d
+            self._R_d_cache = tuple(tuple(row) for row in R_d.tolist())
+        return self._R_d_cache
+
     def _bind(self, data) -> None:
         """Cache views into ``data``'s arrays (their memory lives as long as ``data``)."""
         self._data = data
@@ -247,6 +257,7 @@ class OperationalSpaceController:
         self._qd = data.qvel[:7]
         self._pos = data.site_xpos[site]
         self._Rt = data.site_xmat[site].reshape(3, 3).T
+        self._xmat = data.site_xmat[site]
         self._bias = data.qfrc_bias[:7]
         self._ctrl = data.ctrl[:7]
 
@@ -295,13 +306,18 @@ class OperationalSpaceController:
             a0, a1 = a0 * (PANDA_MAX_ACCEL / an), a1 * (PANDA_MAX_ACCEL / an)
         self.a_xy = (a0, a1)
         # Height and orientation hold: e_R from R_e = R_d Rᵀ (its skew part), minus damping.
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = (self.R_d @ self._Rt).ravel().tolist()
+        # the skew part of R_e: (R_e)_ij = Σ_k (R_d)_ik R_jk, R row-major in site_xmat
+        (d0, d1, d2), (d3, d4, d5), (d6, d7, d8) = self._R_d_rows()
+        R0, R1, R2, R3, R4, R5, R6, R7, R8 = self._xmat.tolist()
+        e21_12 = (d6 * R3 + d7 * R4 + d8 * R5) - (d3 * R6 + d4 * R7 + d5 * R8)
+        e02_20 = (d0 * R6 + d1 * R7 + d2 * R8) - (d6 * R0 + d7 * R1 + d8 * R2)
+        e10_01 = (d3 * R0 + d4 * R1 + d5 * R2) - (d0 * R3 + d1 * R4 + d2 * R5)
         K_R = 0.5 * g.K_R
         D_z, D_R = g.D_z, g.D_R
         a2 = g.K_z * (self.z_d - p2) - D_z * vl[2]
-        a3 = K_R * (r21 - r12) - D_R * vl[3]
-        a4 = K_R * (r02 - r20) - D_R * vl[4]
-        a5 = K_R * (r10 - r01) - D_R * vl[5]
+        a3 = K_R * e21_12 - D_R * vl[3]
+        a4 = K_R * e02_20 - D_R * vl[4]
+        a5 = K_R * e10_01 - D_R * vl[5]
         # − J̇ q̇ by differencing the Jacobian of the previous step.
         if self._has_prev:
             inv = 1.0 / dt
@@ -330,8 +346,7 @@ class OperationalSpaceController:
         F = self._F
         mj.mju_cholSolve(F, L, rhs)
         tau = self._JT @ F
-        tau += tau0
-        tau += self._bias
+        tau += tau0 + self._bias
         # Joint position limits (spring inside the margin) and joint speed limits (damping).
         if min(map(_sub, ql, self._lo_soft)) < 0.0 or max(map(_sub, ql, self._hi_soft)) > 0.0:
             q = self._q
