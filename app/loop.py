@@ -3,7 +3,8 @@
 :class:`ControlLoop` is what one session runs every tick (inbox, input lease, engine step,
 snapshot at the publish rate); :func:`run_loop_process` runs it in a child process.
 
-``FixedRateClock.wait()`` sleeps until the next deadline ``t0 + k·period`` and reports how late
+``FixedRateClock.wait()`` blocks until the next tick may start — the loop runs in bursts of
+ticks a little ahead of their deadlines ``t0 + k·period`` (see the class) — and reports how late
 the tick starts. A tick that starts more than one period after its deadline is *missed*; the
 clock catches up by running late ticks back to back (so simulated time keeps pace with wall
 time) up to ``max_catchup`` ticks, beyond which it drops the backlog and re-anchors. Lateness is
