@@ -41,7 +41,7 @@ class HumanCommand:
     def from_velocity(cls, v: ArrayLike, *, grasp: bool = False, max_speed: float) -> "HumanCommand":
         """Validated command; refuses non-finite values and speeds above ``max_speed`` [m/s]."""
         a = _plane_pair("v", v, "[m/s] in the desk plane")
-        speed = float(np.hypot(a[0], a[1]))
+        speed = math.hypot(*a.tolist())
         if speed > max_speed * (1 + 1e-9):
             raise CommandRefused(f"|v| = {speed:.4g} m/s exceeds the speed cap {max_speed} m/s")
         if not isinstance(grasp, (bool, np.bool_)):
@@ -59,9 +59,10 @@ class HumanCommand:
         circle; components outside [−1, 1] or non-finite values are refused.
         """
         d = _plane_pair("deflection", deflection, "(device axes)")
-        if np.any(np.abs(d) > 1.0 + 1e-9):
+        d0, d1 = d.tolist()
+        if abs(d0) > 1.0 + 1e-9 or abs(d1) > 1.0 + 1e-9:
             raise CommandRefused(f"deflection components must lie in [-1, 1], got {d.tolist()}")
-        n = math.hypot(d[0], d[1])
+        n = math.hypot(d0, d1)
         if n > 1.0:
             d = d / n
         return cls.from_velocity(d * max_speed, grasp=grasp, max_speed=max_speed)

@@ -153,6 +153,11 @@ def device_named(name: str) -> Device:
     raise IAGFError(f"device must be 'joystick' or 'haptic', got {name!r}")
 
 
+def _norm2(v: NDArray[np.float64]) -> float:
+    """‖v‖ of a plane vector: sqrt(v·v), what np.linalg.norm computes, in fewer calls."""
+    return math.sqrt(float(v @ v))
+
+
 class GoalDirectedOperator:
     """The human model of the module docstring, driving one device.
 
@@ -215,7 +220,7 @@ class GoalDirectedOperator:
         err = obs.goals[goal] - x_seen
         pace = p.pace * self.max_speed * (p.hesitation_speed if self._hesitating(obs) else 1.0)
         v = p.approach_gain * err
-        speed = float(np.linalg.norm(v))
+        speed = _norm2(v)
         if speed > pace:
             v *= pace / speed
             speed = pace
@@ -227,8 +232,8 @@ class GoalDirectedOperator:
         v = v + self._noise
         grasp = False
         if final and not self._grasped and not obs.grasp_busy:
-            close = float(np.linalg.norm(err)) < p.grasp_radius
-            slow = float(np.linalg.norm(obs.x_dot)) < p.grasp_speed
+            close = _norm2(err) < p.grasp_radius
+            slow = _norm2(obs.x_dot) < p.grasp_speed
             if close and slow:
                 self._near_since = obs.t if self._near_since is None else self._near_since
                 if obs.t - self._near_since >= p.grasp_dwell:
@@ -249,14 +254,14 @@ class GoalDirectedOperator:
         v, grasp = self.intended_velocity(obs)
         deflection = v / self.max_speed
         if isinstance(self.device, JoystickDevice):
-            n = float(np.linalg.norm(deflection))
+            n = _norm2(deflection)
             if n < self.device.deadzone:
                 deflection = np.zeros(2)
             elif n > 1.0:
                 deflection = deflection / n
         else:
             deflection = self._haptic(deflection, obs)
-        n = float(np.linalg.norm(deflection))
+        n = _norm2(deflection)
         if n > 1.0:
             deflection = deflection / n
         deflection = np.clip(deflection, -1.0, 1.0)
