@@ -20,83 +20,37 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import math
 import os
 import secrets
-import socket
 import subprocess
 import sys
 import time
 
 import httpx
 import numpy as np
-import websockets
 
-from app.viser_wire import SUBPROTOCOL, camera_message_bytes, frame_names
+from benchmarks.load import ClientStats, _client, free_port
 
-WATCH = "/world/panda_link7"
 #: The researcher credential the benchmark's server gets (its /api/sessions is researcher-only).
 CREDENTIAL = secrets.token_urlsafe(24)
 RESEARCHER = {"Authorization": f"Bearer {CREDENTIAL}"}
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 async def one_client(base: str, seconds: float, out: dict, delay: float = 0.0) -> None:
-    await asyncio.sleep(delay)
-    tab = secrets.token_urlsafe(16)
-    updates: list[float] = []
-    lat: list[float] = []
-    async with websockets.connect(f"ws://{base}/session/{tab}", subprotocols=[SUBPROTOCOL],
-                                  max_size=None, compression=None) as vws:
-        await vws.send(camera_message_bytes())
-
-        async def read_viser() -> None:
-            async for f in vws:
-                if isinstance(f, bytes) and WATCH in frame_names(f):
-                    updates.append(time.perf_counter())
-
-        reader = asyncio.create_task(read_viser())
-        async with websockets.connect(f"ws://{base}/ws/input?tab={tab}") as iws:
-            hello = json.loads(await iws.recv())
-            assert hello["type"] == "hello", hello
-            sent: dict[int, float] = {}
-            last_seen = -1
-
-            async def read_input() -> None:
-                nonlocal last_seen
-                async for raw in iws:
-                    m = json.loads(raw)
-                    if m.get("type") == "state" and m["seq"] > last_seen and m["seq"] in sent:
-                        last_seen = m["seq"]
-                        lat.append(time.time() * 1e3 - sent[m["seq"]])
-
-            rin = asyncio.create_task(read_input())
-            while last_seen < 0 and not sent:  # wait for the first state (scene built)
-                await asyncio.sleep(0.05)
-                if hello and len(updates) > 0:
-                    break
-            await asyncio.sleep(1.0)
-            updates.clear()
-            t0 = time.perf_counter()
-            seq = 0
-            while time.perf_counter() - t0 < seconds:
-                seq += 1
-                ph = 2 * math.pi * (time.perf_counter() - t0) / 4.0
-                t_ms = time.time() * 1e3
-                sent[seq] = t_ms
-                await iws.send(json.dumps({"type": "input", "seq": seq, "t": t_ms,
-                                           "v": [0.6 * math.cos(ph), 0.6 * math.sin(ph)],
-                                           "grasp": False, "device": "gamepad"}))
-                await asyncio.sleep(1 / 60)
-            elapsed = time.perf_counter() - t0
-            rin.cancel()
-        reader.cancel()
-    out[tab] = {"ups": len([u for u in updates if u >= t0]) / elapsed, "lat": lat}
+    """One tab (``benchmarks.load``'s client: viser through the proxy + a 60 Hz input stream),
+    measured for ``seconds`` after its first state and one more second."""
+    st = ClientStats(secrets.token_urlsafe(16))
+    stop = asyncio.Event()
+    task = asyncio.create_task(_client(base, stop, st, delay))
+    while st.states == 0 and not task.done():  # wait for the first state (scene built)
+        await asyncio.sleep(0.05)
+    await asyncio.sleep(1.0)
+    t0 = time.perf_counter()
+    await asyncio.sleep(seconds)
+    elapsed = time.perf_counter() - t0
+    stop.set()
+    await task
+    out[st.tab] = {"ups": sum(u >= t0 for u in st.updates) / elapsed, "lat": st.latency_ms}
 
 
 async def run(base: str, n: int, seconds: float, rss=None) -> dict:
