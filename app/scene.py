@@ -307,13 +307,14 @@ class SceneView:
             if f is not None:
                 set_pose(f, pos, quat)
         set_pose(frames["__overlay"], [float(snap.x[0]), float(snap.x[1]), float(snap.z)], None)
+        shapes = {k: field_shape_key(f) for k, f in snap.fields.items() if f is not None}
         for key in FIELD_KEYS:
             sample = snap.fields.get(key)
             line = self._lines[key]
             show = sample is not None and getattr(self.flags, key)
             if show:
                 assert sample is not None
-                shape = field_shape_key(sample)
+                shape = shapes[key]
                 if self._shapes.get(key) != shape:  # the outline changes at the decision rate
                     self._shapes[key] = shape
                     thick, every = FIELD_STYLE[key]
@@ -322,7 +323,7 @@ class SceneView:
             if self._lines_shown.get(key) != show:
                 self._lines_shown[key] = show
                 line.visible = show
-        self._update_arrows(snap)
+        self._update_arrows(snap, shapes.get("fused"))
         for i, marker in enumerate(self._markers):
             color = goal_color(snap.posterior[i])
             if self._marker_colors[i] != color:
@@ -333,11 +334,11 @@ class SceneView:
                 star = " ★" if snap.g_star == i else ""
                 label.text = f"{snap.goals[i]}  {snap.posterior[i]:.2f}{star}"
 
-    def _update_arrows(self, snap: Snapshot) -> None:
+    def _update_arrows(self, snap: Snapshot, fused_shape: tuple | None) -> None:
         fused = snap.fields.get("fused")
         speed = math.hypot(float(snap.v_h[0]), float(snap.v_h[1]))
         show = self.flags.arrows and fused is not None and speed > 1e-9
-        key = None if fused is None else (field_shape_key(fused), fused.d_h,
+        key = None if fused is None else (fused_shape, fused.d_h,
                                           tuple(fused.v_h.tolist()))
         if show and key != self._arrow_key:  # the arrows change with the field (decision rate)
             assert fused is not None

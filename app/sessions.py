@@ -620,16 +620,15 @@ class SessionRegistry:
             return None
         if plan is None:
             plan = SessionPlan(self._make_engine, self._make_view, self.default_method)
-        with self._lock:
-            realtime = (sum(s.realtime for s in self._live.values())
-                        < self.settings.realtime_capacity)
         session = Session(tab=tab, client=client, make_engine=plan.make_engine,
                           make_view=plan.make_view, settings=self.settings,
                           method=plan.method, on_failed=self._failed,
-                          isolation=isolation_for(plan.make_engine, self.settings.isolation),
-                          realtime=realtime)
+                          isolation=isolation_for(plan.make_engine, self.settings.isolation))
         session.plan = plan
-        with self._lock:
+        with self._lock:  # the priority is decided where the session joins: no two take one slot
+            realtime = (sum(s.realtime for s in self._live.values())
+                        < self.settings.realtime_capacity)
+            session.realtime = realtime  # read first by start() below
             self._live[tab] = session
             self._changed.notify_all()
             self._set_switch_interval()
