@@ -23,10 +23,12 @@ def add_smoke(sub: argparse._SubParsersAction) -> None:
 
 
 def run_smoke(args: argparse.Namespace) -> int:
+    from app.priority import one_blas_thread
     from iagf.methods import Method
     from iagf.simulate import run_trial
     from iagf.trial import TrialSpec
 
+    one_blas_thread()  # trials are many tiny products: a second BLAS thread only waits
     failures: list[str] = []
     print(f"smoke: task {args.task}, {args.device}, policy {args.policy}, seed {args.seed}")
     print(f"{'method':8s} {'outcome':10s} {'sim [s]':>8s} {'wall [s]':>8s} {'RTF':>6s} "

@@ -48,12 +48,14 @@ class TickStats:
 #: Ticks of backlog the clock catches up after a stall; a longer backlog is dropped (see above).
 MAX_CATCHUP = 50
 #: Ticks may start up to this many periods before their deadlines (see :class:`FixedRateClock`):
-#: 19 ms, under one 25 ms scene frame, so no frame shows more than one frame's lead.
-LEAD_TICKS = 19
+#: 24 ms, under one 25 ms scene frame, so no frame shows more than one frame's lead.
+LEAD_TICKS = 24
 #: A burst wakes this many periods before its first tick's deadline: the margin for the machine
-#: to hold the process before a tick is late (measured on 2 cores with 1 served session over
-#: 60 s: slack 5 ms → 20 missed ticks, 10 ms → 0 and 4).
-SLACK_TICKS = 10
+#: to hold the process before a tick is late. The product's 2-core VMs hold *every* process for
+#: ~10 ms about every 20 s (an idle 1 ms sleeper sees the same gaps: ``benchmarks/serve.py``'s
+#: host probe); 1 served session over 60 s: slack 5 ms → 20 missed ticks, 10 ms → 0–19, 15 ms
+#: absorbs those stalls (what remains are the rarer ~75 ms ones).
+SLACK_TICKS = 15
 
 
 class FixedRateClock:
@@ -99,11 +101,14 @@ class FixedRateClock:
         self.wakeups = 0
 
     def start(self, *, ticked: bool = False) -> None:
-        """Anchor the deadlines at now: the next tick is due one period from here.
+        """Anchor the deadlines: the next tick is due the slack plus one period from now.
 
+        The slack gives the first ticks the margin a burst's first tick has (started at now
+        they had one period: a session's first ticks, cold and on a machine busy building its
+        page, missed whenever the process was held for more than 1 ms).
         ``ticked``: a tick just ran without :meth:`wait` (it is counted, with no lateness).
         """
-        self._t0 = time.perf_counter()
+        self._t0 = time.perf_counter() + self.slack
         self._k = 1
         if ticked:
             self.ticks += 1
@@ -221,14 +226,21 @@ class ControlLoop:
             raise ValueError(f"unknown loop message {kind!r}")
 
     def run(self, *, inbox: Inbox, publish: Callable[[LoopReport], None],
-            stopped: Callable[[], bool]) -> None:
+            stopped: Callable[[], bool], echo: Callable[[dict[str, Any]], None] | None = None) -> None:
         """Tick until ``stopped()`` or a ``("stop", …)`` message; exceptions propagate.
 
         The clock's deadlines are anchored after the first tick of each engine (the loop's
         first, and the first after a method change or a restart): building an engine and its
         first tick (cold caches, the policies' first call: ~2.5 ms) are set-up, not lateness.
+
+        ``echo``: called with the input websocket's state message
+        (:meth:`app.engine.Snapshot.input_feedback`) right after the first tick that applies a
+        new live input, so the page hears that its input was applied (and the rumble its
+        resistance) without waiting for the next publish (up to 1/publish_hz later). ~30 µs per
+        input (60 per second).
         """
         fresh = True
+        echoed = -1
         while not stopped():
             if not fresh:
                 self.clock.wait()
@@ -249,6 +261,9 @@ class ControlLoop:
                 self.lease_events.append(
                     LeaseEvent(cmd.reason, self._last_input_at, cmd.expired_at, now, cmd.seq))
             self._was_live = cmd.live
+            if echo is not None and cmd.live and cmd.seq != echoed:
+                echoed = cmd.seq
+                echo(self.engine.observe(method=self.method, lease=cmd).input_feedback(t_echo=cmd.t_client))
             if self.clock.ticks % self.period_ticks == 0:
                 snap = self.engine.observe(method=self.method, lease=cmd)
                 c = self.clock
@@ -267,8 +282,9 @@ def run_loop_process(conn: Any, make_engine: EngineFactory, method: str, options
     Talks to its session over one duplex pipe ``conn``: receives loop messages (see
     :class:`ControlLoop`; ``("stop", None, t)`` ends it); sends ``("ready", model)`` once (the
     MuJoCo model, for drawing the static scene), then ``("report", LoopReport)`` at the publish
-    rate (latest wins: a slow reader never stalls the loop — a sender thread does the
-    pickling and the writing), ``("stats", TickStats)`` every :data:`STATS_EVERY_S`, and
+    rate and ``("echo", state message)`` when a new input is applied (each latest wins: a
+    slow reader never stalls the loop — a sender thread does the pickling and the writing),
+    ``("stats", TickStats)`` every :data:`STATS_EVERY_S`, and
     ``("error", text)`` before it exits on an exception. Running each loop in its own process
     gives it its own interpreter lock: no other session, publisher or proxy can delay its ticks.
     ``nice`` > 0 lowers the process's priority (a best-effort session, :mod:`app.priority`).
@@ -278,9 +294,10 @@ def run_loop_process(conn: Any, make_engine: EngineFactory, method: str, options
     import sys
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the server, which stops us
-    if nice:
-        from app.priority import lower_thread_priority
+    from app.priority import lower_thread_priority, one_blas_thread
 
+    one_blas_thread()  # no BLAS worker threads to wait for (see there)
+    if nice:
         lower_thread_priority(nice)  # a best-effort session (before its threads: they inherit)
     sys.setswitchinterval(5e-4)
     send_lock = threading.Lock()
@@ -290,6 +307,7 @@ def run_loop_process(conn: Any, make_engine: EngineFactory, method: str, options
             conn.send(msg)
 
     slot: list[LoopReport | None] = [None]
+    echo_slot: list[dict | None] = [None]
     ready = threading.Condition()
     done = threading.Event()
 
@@ -298,14 +316,22 @@ def run_loop_process(conn: Any, make_engine: EngineFactory, method: str, options
             slot[0] = report
             ready.notify()
 
+    def echo(msg: dict) -> None:
+        with ready:
+            echo_slot[0] = msg
+            ready.notify()
+
     def sender(loop: ControlLoop) -> None:
         last_stats = 0.0
         try:
             while not done.is_set():
                 with ready:
-                    while slot[0] is None and not done.is_set():
+                    while slot[0] is None and echo_slot[0] is None and not done.is_set():
                         ready.wait(0.1)
                     report, slot[0] = slot[0], None
+                    echoed, echo_slot[0] = echo_slot[0], None
+                if echoed is not None:
+                    send(("echo", echoed))
                 if report is not None:
                     send(("report", report))
                 now = time.perf_counter()
@@ -342,7 +368,7 @@ def run_loop_process(conn: Any, make_engine: EngineFactory, method: str, options
         out = threading.Thread(target=sender, args=(loop,), name="loop-sender", daemon=True)
         out.start()
         threading.Thread(target=reader, name="loop-reader", daemon=True).start()
-        loop.run(inbox=inbox, publish=publish, stopped=done.is_set)
+        loop.run(inbox=inbox, publish=publish, stopped=done.is_set, echo=echo)
     except (EOFError, OSError):
         pass  # the session's end of the pipe closed: nobody to tell
     except BaseException as exc:  # noqa: BLE001 - reported to the session, then we exit

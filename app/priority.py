@@ -48,3 +48,18 @@ def thread_nice(native_id: int | None = None) -> int:
     """The nice value of thread ``native_id`` (default: the calling thread)."""
     tid = threading.get_native_id() if native_id is None else native_id
     return os.getpriority(os.PRIO_PROCESS, tid)
+
+
+def one_blas_thread() -> None:
+    """Limit this process's BLAS (OpenBLAS via numpy) to one thread, for the rest of its life.
+
+    The control loop's matrices are tiny (6×7 Jacobians, the policies' 32-wide layers). With
+    OpenBLAS's default of one thread per core, some products hand work to a second BLAS thread
+    that busy-waits; on a loaded machine that thread is not scheduled and the caller spins:
+    measured in a served loop process, decision ticks of 4–16 ms of CPU (against ~0.5 ms),
+    each one a burst of missed ticks; with another process busy on the second core, 77 ticks
+    over 2 ms of CPU in 120 s of a trial with OpenBLAS's default, 1 with one thread.
+    """
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)

@@ -145,6 +145,9 @@ def run_serve(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"iagf-sa serve: {exc}", file=sys.stderr)
         return 2
+    from app.priority import one_blas_thread
+
+    one_blas_thread()  # the server's own loops (thread isolation) and publishers: no BLAS spinning
     app = create_app(settings)
     print(f"IAGF-SA: open http://{'localhost' if args.host in ('0.0.0.0', '::') else args.host}"
           f":{args.port}/" + (" (study: /study/, researcher: /study/researcher)" if args.db else ""),

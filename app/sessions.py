@@ -22,7 +22,10 @@ tick's time, hand the engine the human command ``v_h = u · max_speed`` [m/s] an
 Every ``physics_hz / publish_hz`` ticks the loop hands out an :class:`app.loop.LoopReport`
 (an :class:`app.engine.Snapshot` and the lease); the session's *publisher thread* renders it
 into this tab's viser scene inside ``client.atomic()`` + ``client.flush()`` and sends the state
-to the tab's input websocket (the latency echo, the lease status, the rumble strength).
+to the tab's input websocket (the latency echo, the lease status, the rumble strength). The
+loop also echoes each newly applied input at once, so the page hears of it within one burst of
+ticks rather than at the next publish; while those echoes flow the publisher leaves its state
+message out.
 
 A session ends when its viser client disconnects (tab closed, reloaded, network gone), or when
 its loop crashes (the page is told, with ``{"type": "error", "fatal": true}``, then
@@ -188,6 +191,8 @@ class Session:
             raise ValueError(f"isolation must be one of {ISOLATIONS}, got {self.isolation!r}")
         self.client = client
         self.settings = settings
+        #: the publisher skips its state message when the loop echoed an input this recently [s]
+        self._echo_fresh_s = 1.0 / settings.publish_hz
         self.created_at = time.time()
         self._make_engine = make_engine
         self._make_view = make_view
@@ -442,7 +447,8 @@ class Session:
             self._core = core
             self._model = core.engine.model
             self._model_ready.set()
-            core.run(inbox=self._drain_inbox, publish=self._take_report, stopped=self._stop.is_set)
+            core.run(inbox=self._drain_inbox, publish=self._take_report, stopped=self._stop.is_set,
+                     echo=self._echo)
         except Exception as exc:  # a crash ends this session only, and tells its page
             import traceback
 
@@ -468,6 +474,8 @@ class Session:
                 kind, *rest = conn.recv()
                 if kind == "report":
                     self._take_report(rest[0])
+                elif kind == "echo":
+                    self._echo(rest[0])
                 elif kind == "stats":
                     with self._lock:
                         self._shared.stats = rest[0]
@@ -484,7 +492,14 @@ class Session:
             code = self._process.exitcode
             self._fail(f"the simulation process exited (code {code})")
 
+    def _echo(self, msg: dict[str, Any]) -> None:
+        """The loop applied a new input: its state message goes to the page now."""
+        self._echoed_at = time.perf_counter()
+        self._send(msg)
+
     # ------------------------------------------------------------------ publisher thread
+    _echoed_at = -math.inf  # when the loop last echoed an applied input [perf_counter s]
+
     def _send(self, msg: dict[str, Any]) -> None:
         with self._sink_lock:
             sink = self._sink
@@ -516,8 +531,12 @@ class Session:
                 if view is not None:
                     view.update(snap, plots=self.publishes % self.settings.plot_every == 0)
                 self.publishes += 1
-                self.publish_times.append(time.perf_counter())
-                self._send(snap.input_feedback(t_echo=t_echo))
+                now = time.perf_counter()
+                self.publish_times.append(now)
+                # the state message at the publish rate, unless the loop's echoes of applied
+                # inputs (60 per second while the page sends) already keep the page current
+                if now - self._echoed_at > self._echo_fresh_s:
+                    self._send(snap.input_feedback(t_echo=t_echo))
         except Exception:
             log.exception("session %s: publisher crashed", short(self.tab))
         finally:

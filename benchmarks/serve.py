@@ -10,7 +10,10 @@ wire protocol, :mod:`app.viser_wire`) and an input websocket sending a circling 
 * scene updates per second per client (frames carrying the pose of ``panda_link7``),
 * input-to-state latency p50 / p95 [ms]: from sending an input to receiving the session's
   state message that echoes its timestamp (the loop applied it and published),
-* the control loop's tick jitter p50 / p99 [ms] and missed ticks (the server's own counts).
+* the control loop's tick jitter p50 / p99 / max [ms] and missed ticks (the server's own counts).
+
+Once the server runs, this process (the clients) lowers its priority by ``--client-nice``, as
+``benchmarks.load`` does: the participants' browsers are remote and take none of the server's CPU.
 
 Loopback only, no browser rendering: this measures the server, not WebGL.
 """
@@ -29,7 +32,7 @@ import time
 import httpx
 import numpy as np
 
-from benchmarks.load import ClientStats, _client, free_port
+from benchmarks.load import CLIENT_NICE, ClientStats, _client, free_port
 
 #: The researcher credential the benchmark's server gets (its /api/sessions is researcher-only).
 CREDENTIAL = secrets.token_urlsafe(24)
@@ -99,6 +102,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--isolation", choices=("process", "thread"), default="process",
                     help="where the sessions' loops run (iagf-sa serve --isolation)")
     ap.add_argument("--json", default=None, help="write the figures to this JSON file")
+    ap.add_argument("--client-nice", type=int, default=CLIENT_NICE,
+                    help="the clients' nice value once the server runs (remote browsers take none "
+                         "of the server's CPU) [default: %(default)s]")
     a = ap.parse_args(argv)
     results: dict = {"seconds": a.seconds, "isolation": a.isolation, "runs": []}
     port = free_port()
@@ -119,11 +125,14 @@ def main(argv: list[str] | None = None) -> int:
                 raise RuntimeError("server did not start")
             time.sleep(0.2)
         time.sleep(1.0)
+        if a.client_nice > 0:  # the server started at the caller's priority; the clients yield to it
+            os.nice(a.client_nice)
+        results["client_nice"] = a.client_nice
         results["rss_idle_mb"] = tree_rss_mb(proc.pid)
         print(f"iagf-sa serve on {base}; {a.seconds:.0f} s per run; loopback, headless clients; "
               f"loops in a {a.isolation}")
         print(f"{'clients':>7} {'updates/s/client':>17} {'latency p50':>12} {'p95':>8} "
-              f"{'tick jitter p50':>16} {'p99':>8} {'missed':>8} {'dropped':>8} {'ticks':>8}")
+              f"{'tick jitter p50':>16} {'p99':>8} {'max':>8} {'missed':>8} {'dropped':>8} {'ticks':>8}")
         for n in a.clients:
             r = asyncio.run(run(base, n, a.seconds, rss=lambda: tree_rss_mb(proc.pid)))
             ups = [c["ups"] for c in r["clients"].values()]
@@ -131,16 +140,18 @@ def main(argv: list[str] | None = None) -> int:
             ss = r["sessions"]
             j50 = np.median([s["tick_jitter_p50_s"] for s in ss]) * 1e3
             j99 = max(s["tick_jitter_p99_s"] for s in ss) * 1e3
+            jmax = max(s["tick_jitter_max_s"] for s in ss) * 1e3  # the latest tick of the ring
             missed = sum(s["missed_ticks"] for s in ss)
             ticks = sum(s["ticks"] for s in ss)
             dropped = sum(s["dropped_ticks"] for s in ss)
             print(f"{n:>7} {np.median(ups):>13.1f} (min {min(ups):.0f}) "
                   f"{np.percentile(lat, 50):>7.1f} ms {np.percentile(lat, 95):>5.1f} ms "
-                  f"{j50:>12.3f} ms {j99:>5.2f} ms {missed:>8d} {dropped:>8d} {ticks:>8d}")
+                  f"{j50:>12.3f} ms {j99:>5.2f} ms {jmax:>5.1f} ms {missed:>8d} {dropped:>8d} {ticks:>8d}")
             results["runs"].append({
                 "clients": n, "updates_per_s_median": float(np.median(ups)), "updates_per_s_min": float(min(ups)),
                 "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p95_ms": float(np.percentile(lat, 95)),
-                "tick_jitter_p50_ms": float(j50), "tick_jitter_p99_ms": float(j99), "missed_ticks": int(missed),
+                "tick_jitter_p50_ms": float(j50), "tick_jitter_p99_ms": float(j99),
+                "tick_jitter_max_ms": float(jmax), "missed_ticks": int(missed),
                 "dropped_ticks": int(dropped), "ticks": int(ticks), "rss_mb": r.get("rss_mb"),
             })
             time.sleep(2.0)

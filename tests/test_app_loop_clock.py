@@ -62,3 +62,19 @@ def test_a_stall_within_the_catch_up_bound_is_caught_up_and_a_longer_one_dropped
         clock.wait()
     assert clock.missed >= 1
     assert (clock.dropped > 0) is dropped
+
+
+def test_start_gives_the_first_ticks_the_slack_as_margin():
+    clock = FixedRateClock(0.001, lead_ticks=LEAD_TICKS, slack_ticks=SLACK_TICKS)
+    clock.start()
+    time.sleep((SLACK_TICKS - 3) * 0.001)  # held right after the start, for less than the slack
+    for _ in range(5):
+        clock.wait()
+    assert clock.missed == 0
+    # anchored at now, the same hold made the first ticks late
+    bare = FixedRateClock(0.001, lead_ticks=LEAD_TICKS, slack_ticks=0)
+    bare.start()
+    time.sleep((SLACK_TICKS - 3) * 0.001)
+    for _ in range(5):
+        bare.wait()
+    assert bare.missed >= 1

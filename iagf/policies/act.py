@@ -37,9 +37,11 @@ Inference runs in numpy (:class:`ACTPolicies`), mirroring :class:`ACTNet`'s forw
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import deque
 from dataclasses import asdict, dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +50,7 @@ from numpy.typing import NDArray
 
 from iagf.errors import IAGFError, ModelFormatError
 from iagf.policies.observation import PolicyObservation
-from iagf.policies.store import RETRAIN_HINT, load_weights
+from iagf.policies.store import RETRAIN_HINT, default_weights_dir, load_weights
 
 OBS_DIM = 8  # [x(2), z, gripper, p_g(2), p_g - x(2)]
 PROPRIO = slice(0, 4)
@@ -297,6 +299,9 @@ class _NumpyACT:
         self.latent_tok = self.w["latent_in.bias"] + self.w["enc_pos"][:, 0:1]
         q = self.w["queries"]
         self.q0 = self._norm("dec.0.norm1", q + self._attn("dec.0.self_attn", q, q))
+        # read-only: one network may serve every trial of a process (:func:`_cached_net`)
+        for a in (*self.w.values(), self.latent_tok, self.q0):
+            a.flags.writeable = False
 
     def _lin(self, name: str, x: NDArray) -> NDArray:
         return x @ self.w[f"{name}.weight"] + self.w[f"{name}.bias"]
@@ -382,7 +387,14 @@ class ACTPolicies:
     ``act(obs)`` → a_g (G, 2) [m] for every goal: one batched forward, then temporal ensembling.
     """
 
-    def __init__(self, weights: dict[str, NDArray], meta: dict[str, Any], *, ensemble_m: float | None = None) -> None:
+    def __init__(
+        self,
+        weights: dict[str, NDArray] | None,
+        meta: dict[str, Any],
+        *,
+        ensemble_m: float | None = None,
+        net: "_NumpyACT | None" = None,
+    ) -> None:
         self.meta = meta
         self.hyper = ACTHyper(**meta["hyper"])
         self.goals = tuple(meta["goals"])
@@ -392,15 +404,27 @@ class ACTPolicies:
         self.action_scale = float(norm["action_scale"])
         if self.obs_mean.shape != (OBS_DIM,) or self.obs_std.shape != (OBS_DIM,) or not self.action_scale > 0:
             raise ModelFormatError(f"ACT normalisation has wrong shapes or scale; {RETRAIN_HINT}")
-        self.net = _NumpyACT(weights, self.hyper)
+        if net is None and weights is None:
+            raise IAGFError("ACTPolicies needs weights or a built network")
+        self.net = _NumpyACT(weights, self.hyper) if net is None else net
         m = float(meta.get("ensemble_m", 0.01)) if ensemble_m is None else float(ensemble_m)
         self.ensembler = TemporalEnsembler(self.hyper.chunk, m=m)
 
     @classmethod
     def load(cls, directory: Path | None = None, **kwargs: Any) -> "ACTPolicies":
-        """Load ``act.npz``/``act.json`` from ``directory`` (default: the packaged weights)."""
-        w, meta = load_weights(directory, WEIGHTS_NAME, kind="act", expected_shapes=_act_expected_shapes)
-        return cls(w, meta, **kwargs)
+        """Load ``act.npz``/``act.json`` from ``directory`` (default: the packaged weights).
+
+        The checked, read-only network is built once per process and file version
+        (:func:`_cached_net`) and shared by the instances; each has its own ensembling state.
+        """
+        directory = default_weights_dir() if directory is None else Path(directory)
+        try:
+            stamp = tuple(_file_stamp(directory / f"{WEIGHTS_NAME}{ext}") for ext in (".json", ".npz"))
+        except OSError:  # missing or unreadable: load_weights says what is wrong
+            w, meta = load_weights(directory, WEIGHTS_NAME, kind="act", expected_shapes=_act_expected_shapes)
+            return cls(w, meta, **kwargs)
+        net, meta = _cached_net(str(directory.resolve()), stamp)
+        return cls(None, copy.deepcopy(meta), net=net, **kwargs)
 
     def reset(self) -> None:
         self.ensembler.reset()
@@ -417,3 +441,20 @@ class ACTPolicies:
     def act(self, obs: PolicyObservation) -> NDArray[np.float64]:
         u = self.ensembler.push(self.chunk(obs))
         return obs.x[None, :] + u
+
+
+def _file_stamp(path: Path) -> tuple[int, int, int]:
+    """(inode, size, mtime [ns]) of ``path``: a rewritten weights file gets a new stamp."""
+    st = path.stat()
+    return st.st_ino, st.st_size, st.st_mtime_ns
+
+
+@lru_cache(maxsize=4)
+def _cached_net(directory: str, stamp: tuple) -> tuple[_NumpyACT, dict[str, Any]]:
+    """The checked network and metadata of ``directory``'s ACT weights at file version ``stamp``.
+
+    Loading and checking the 52 tensors costs ~6 ms, a sixth of a second per minute of trials in
+    the evaluation; the network is read-only, so one per process serves every trial.
+    """
+    w, meta = load_weights(Path(directory), WEIGHTS_NAME, kind="act", expected_shapes=_act_expected_shapes)
+    return _NumpyACT(w, ACTHyper(**meta["hyper"])), meta

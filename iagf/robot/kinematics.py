@@ -30,6 +30,7 @@ sign(Δm)·Δx, so it can serve as the singularity direction v_r,S when the arm 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -53,16 +54,31 @@ class Pose:
     R: NDArray[np.float64]
 
 
+@lru_cache(maxsize=1)
+def _arm_model():
+    """The 7-joint reduced pinocchio model (fingers locked), built once per process.
+
+    Parsing the URDF and reducing the model costs ~2.5 ms; kinematics only read the model (all
+    results go to each instance's own ``pinocchio.Data``), so every instance shares it.
+    """
+    import pinocchio as pin
+
+    full = load_pinocchio_model()
+    lock = [full.getJointId(name) for name in FINGER_JOINTS]
+    return pin.buildReducedModel(full, lock, pin.neutral(full))
+
+
 class PandaKinematics:
-    """Pinocchio kinematics of the 7-DOF Panda arm to the TCP frame ``panda_hand_tcp``."""
+    """Pinocchio kinematics of the 7-DOF Panda arm to the TCP frame ``panda_hand_tcp``.
+
+    ``model`` is shared by every instance of the process (read only); ``data`` is this one's.
+    """
 
     def __init__(self) -> None:
         import pinocchio as pin
 
         self._pin = pin
-        full = load_pinocchio_model()
-        lock = [full.getJointId(name) for name in FINGER_JOINTS]
-        self.model = pin.buildReducedModel(full, lock, pin.neutral(full))
+        self.model = _arm_model()
         self.data = self.model.createData()
         self.frame_id = self.model.getFrameId(TCP_FRAME)
         self.nq = self.model.nq
