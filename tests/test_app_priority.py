@@ -91,3 +91,19 @@ def test_lowering_a_priority_is_refused_for_a_negative_increment_and_works_per_t
     t.join()
     assert seen["ok"] and seen["after"] == min(19, seen["before"] + 3)
     assert thread_nice() == seen["before"]  # the calling thread kept its priority
+
+
+def test_one_blas_thread_limits_openblas_for_the_process():
+    import subprocess
+    import sys
+
+    code = ("from threadpoolctl import threadpool_info\n"
+            "import numpy\n"
+            "before = max(i['num_threads'] for i in threadpool_info())\n"
+            "from app.priority import one_blas_thread\n"
+            "one_blas_thread()\n"
+            "after = [i['num_threads'] for i in threadpool_info()]\n"
+            "print(before, max(after))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**__import__("os").environ, "OPENBLAS_NUM_THREADS": "2"}).stdout.split()
+    assert out == ["2", "1"], out

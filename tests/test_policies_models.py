@@ -177,3 +177,21 @@ def test_a_corrupt_weights_file_is_refused(tmp_path):
     (tmp_path / "act.npz").write_bytes(b"not a zip file")
     with pytest.raises(ModelFormatError, match="cannot be read.*iagf-sa train"):
         ACTPolicies.load(tmp_path)
+
+
+def test_loaded_act_networks_are_shared_read_only_and_follow_the_files(tmp_path):
+    a, b = ACTPolicies.load(), ACTPolicies.load()
+    assert a.net is b.net and a.ensembler is not b.ensembler  # one network, own ensembling
+    with pytest.raises(ValueError, match="read-only"):
+        a.net.w["head.bias"][...] = 0.0
+    np.testing.assert_array_equal(a.act(obs()), b.act(obs()))
+    # rewritten weights (same shapes and size, new values) are loaded anew, not served stale
+    _saved_act(tmp_path)
+    first = ACTPolicies.load(tmp_path)
+    assert ACTPolicies.load(tmp_path).net is first.net
+    state = dict(np.load(tmp_path / "act.npz"))
+    state["head.bias"] = state["head.bias"] + np.float32(0.5)
+    np.savez(tmp_path / "act.npz", **state)
+    again = ACTPolicies.load(tmp_path)
+    assert again.net is not first.net
+    np.testing.assert_allclose(again.net.w["head.bias"], first.net.w["head.bias"] + 0.5, atol=1e-6)

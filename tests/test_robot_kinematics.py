@@ -89,3 +89,15 @@ def test_bad_joint_vectors_are_refused(kin):
         kin.manipulability(np.full(7, np.nan))
     with pytest.raises(IAGFError, match="not reachable"):
         kin.inverse_kinematics([2.0, 0.0, 0.2])
+
+
+def test_instances_share_the_model_and_keep_their_own_data():
+    from iagf.robot.kinematics import Q_READY
+
+    a, b = PandaKinematics(), PandaKinematics()
+    assert a.model is b.model and a.data is not b.data
+    q2 = Q_READY + 0.3
+    pa = a.fk(Q_READY).p
+    b.fk(q2)  # b's computation does not touch a's results
+    np.testing.assert_array_equal(a.data.oMf[a.frame_id].translation, pa)
+    assert not np.allclose(b.fk(q2).p, pa)

@@ -37,7 +37,6 @@ Inference runs in numpy (:class:`ACTPolicies`), mirroring :class:`ACTNet`'s forw
 
 from __future__ import annotations
 
-import copy
 import math
 from collections import deque
 from dataclasses import asdict, dataclass
@@ -414,17 +413,18 @@ class ACTPolicies:
     def load(cls, directory: Path | None = None, **kwargs: Any) -> "ACTPolicies":
         """Load ``act.npz``/``act.json`` from ``directory`` (default: the packaged weights).
 
-        The checked, read-only network is built once per process and file version
-        (:func:`_cached_net`) and shared by the instances; each has its own ensembling state.
+        The checked, read-only network and its metadata are built once per process and file
+        content (:func:`_cached_net`) and shared by the instances (treat ``meta`` as read-only);
+        each instance has its own ensembling state.
         """
         directory = default_weights_dir() if directory is None else Path(directory)
         try:
-            stamp = tuple(_file_stamp(directory / f"{WEIGHTS_NAME}{ext}") for ext in (".json", ".npz"))
+            digest = _files_digest(directory / f"{WEIGHTS_NAME}.json", directory / f"{WEIGHTS_NAME}.npz")
         except OSError:  # missing or unreadable: load_weights says what is wrong
             w, meta = load_weights(directory, WEIGHTS_NAME, kind="act", expected_shapes=_act_expected_shapes)
             return cls(w, meta, **kwargs)
-        net, meta = _cached_net(str(directory.resolve()), stamp)
-        return cls(None, copy.deepcopy(meta), net=net, **kwargs)
+        net, meta = _cached_net(str(directory.resolve()), digest)
+        return cls(None, meta, net=net, **kwargs)
 
     def reset(self) -> None:
         self.ensembler.reset()
@@ -443,15 +443,21 @@ class ACTPolicies:
         return obs.x[None, :] + u
 
 
-def _file_stamp(path: Path) -> tuple[int, int, int]:
-    """(inode, size, mtime [ns]) of ``path``: a rewritten weights file gets a new stamp."""
-    st = path.stat()
-    return st.st_ino, st.st_size, st.st_mtime_ns
+def _files_digest(*paths: Path) -> str:
+    """BLAKE2b of the files' bytes (~0.3 ms for the shipped 285 kB): rewritten weights, even of
+    the same size within one file-time tick, get a new digest."""
+    import hashlib
+
+    h = hashlib.blake2b(digest_size=16)
+    for p in paths:
+        h.update(p.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()
 
 
 @lru_cache(maxsize=4)
-def _cached_net(directory: str, stamp: tuple) -> tuple[_NumpyACT, dict[str, Any]]:
-    """The checked network and metadata of ``directory``'s ACT weights at file version ``stamp``.
+def _cached_net(directory: str, digest: str) -> tuple[_NumpyACT, dict[str, Any]]:
+    """The checked network and metadata of ``directory``'s ACT weights with content ``digest``.
 
     Loading and checking the 52 tensors costs ~6 ms, a sixth of a second per minute of trials in
     the evaluation; the network is read-only, so one per process serves every trial.
