@@ -67,8 +67,8 @@ def test_observation_validation():
         PolicyObservation.make((0.5, np.nan), 0.2, 0.0, ITEMS)
 
 
-def test_numpy_act_matches_torch_forward():
-    h = ACTHyper()
+@pytest.mark.parametrize("h", [ACTHyper(), ACTHyper(enc_layers=2, dec_layers=2, heads=2)])
+def test_numpy_act_matches_torch_forward(h):
     net = make_act_net(3, h, seed=3)
     f = torch.randn(3, 1, 8)
     with torch.no_grad():

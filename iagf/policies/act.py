@@ -38,7 +38,6 @@ Inference runs in numpy (:class:`ACTPolicies`), mirroring :class:`ACTNet`'s forw
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -278,28 +277,54 @@ def make_act_net(G: int, hyper: ACTHyper, seed: int = 0):
 
 
 def _softmax(x: NDArray) -> NDArray:
-    e = np.exp(x - x.max(axis=-1, keepdims=True))
-    return e / e.sum(axis=-1, keepdims=True)
+    # the reductions as ufunc.reduce: ndarray.max / .sum cost ~2 µs more each on these shapes
+    e = np.exp(x - np.maximum.reduce(x, axis=-1, keepdims=True))
+    return e / np.add.reduce(e, axis=-1, keepdims=True)
 
 
 class _NumpyACT:
     """Batched forward of G ACT networks at z = 0 for one observation each: f (G, 8) → (G, k, 2).
 
-    The first decoder layer's self-attention acts on the constant learned queries only, so it is
-    precomputed once at load time.
+    Precomputed at load time (mathematically the same network, ~10 % fewer numpy calls):
+
+    * the first decoder layer's self-attention acts on the constant learned queries only, so its
+      output q0 is a constant, and so is the cross-attention query projection of q0;
+    * the proprio and goal tokens come from one product with a block-diagonal weight (the zero
+      blocks add exact zeros), their biases and positions summed into one;
+    * each self-attention's q, k, v projections are one product with the three weights side by
+      side, and the cross-attention's k, v likewise.
     """
 
     def __init__(self, w: dict[str, NDArray], hyper: ACTHyper) -> None:
         self.w = {k: v.astype(np.float64) for k, v in w.items()}
         self.h = hyper
-        G = self.w["queries"].shape[0]
+        w = self.w
+        G = w["queries"].shape[0]
         self.G = G
+        d, H = hyper.d, hyper.heads
+        self.dh = d // H
+        self.scale = 1.0 / math.sqrt(self.dh)
         # Constant latent token (z = 0 → bias only) plus its position.
-        self.latent_tok = self.w["latent_in.bias"] + self.w["enc_pos"][:, 0:1]
-        q = self.w["queries"]
+        self.latent_tok = w["latent_in.bias"] + w["enc_pos"][:, 0:1]
+        W_in = np.zeros((G, OBS_DIM, 2 * d))
+        W_in[:, PROPRIO, :d] = w["proprio_in.weight"]
+        W_in[:, GOAL, d:] = w["goal_in.weight"]
+        self.W_in = W_in
+        self.b_in = np.concatenate([w["proprio_in.bias"] + w["enc_pos"][:, 1:2],
+                                    w["goal_in.bias"] + w["enc_pos"][:, 2:3]], axis=2)
+        self.fused: dict[str, tuple[NDArray, NDArray]] = {}
+        attn = [(f"enc.{i}.attn", "qkv") for i in range(hyper.enc_layers)]
+        attn += [(f"dec.{i}.self_attn", "qkv") for i in range(1, hyper.dec_layers)]
+        attn += [(f"dec.{i}.cross_attn", "kv") for i in range(hyper.dec_layers)]
+        for name, parts in attn:
+            self.fused[name] = (np.concatenate([w[f"{name}.{c}.weight"] for c in parts], axis=2),
+                                np.concatenate([w[f"{name}.{c}.bias"] for c in parts], axis=2))
+        q = w["queries"]
         self.q0 = self._norm("dec.0.norm1", q + self._attn("dec.0.self_attn", q, q))
+        self.q0_cross = self._heads(self._lin("dec.0.cross_attn.q", self.q0))
         # read-only: one network may serve every trial of a process (:func:`_cached_net`)
-        for a in (*self.w.values(), self.latent_tok, self.q0):
+        for a in (*w.values(), self.latent_tok, self.W_in, self.b_in, self.q0, self.q0_cross,
+                  *(m for pair in self.fused.values() for m in pair)):
             a.flags.writeable = False
 
     def _lin(self, name: str, x: NDArray) -> NDArray:
@@ -311,34 +336,54 @@ class _NumpyACT:
         var = np.add.reduce(c * c, axis=-1, keepdims=True) / x.shape[-1]
         return c / np.sqrt(var + 1e-5) * self.w[f"{name}.weight"] + self.w[f"{name}.bias"]
 
+    def _heads(self, x: NDArray) -> NDArray:
+        """(G, T, d) → (G, H, T, dh)."""
+        G, T, _ = x.shape
+        return x.reshape(G, T, self.h.heads, self.dh).transpose(0, 2, 1, 3)
+
+    def _mix(self, name: str, q: NDArray, k: NDArray, v: NDArray) -> NDArray:
+        """Scaled dot-product attention of heads q (G, H, Tq, dh), kᵀ (G, H, dh, Tk), v, then
+        the output projection: (G, Tq, d)."""
+        G, _, Tq, _ = q.shape
+        a = _softmax((q @ k) * self.scale)
+        return self._lin(f"{name}.o", (a @ v).transpose(0, 2, 1, 3).reshape(G, Tq, self.h.d))
+
     def _attn(self, name: str, q_in: NDArray, kv_in: NDArray) -> NDArray:
-        G, Tq, d = q_in.shape
-        Tk = kv_in.shape[1]
-        H = self.h.heads
-        dh = d // H
-        q = self._lin(f"{name}.q", q_in).reshape(G, Tq, H, dh).transpose(0, 2, 1, 3)
+        """Multi-head attention with separate projections (used once, at load time)."""
+        G, Tk, _ = kv_in.shape
+        H, dh = self.h.heads, self.dh
         k = self._lin(f"{name}.k", kv_in).reshape(G, Tk, H, dh).transpose(0, 2, 3, 1)
-        v = self._lin(f"{name}.v", kv_in).reshape(G, Tk, H, dh).transpose(0, 2, 1, 3)
-        a = _softmax((q @ k) * (1.0 / math.sqrt(dh)))
-        o = (a @ v).transpose(0, 2, 1, 3).reshape(G, Tq, d)
-        return self._lin(f"{name}.o", o)
+        v = self._heads(self._lin(f"{name}.v", kv_in))
+        return self._mix(name, self._heads(self._lin(f"{name}.q", q_in)), k, v)
+
+    def _self_attn(self, name: str, x: NDArray) -> NDArray:
+        G, T, _ = x.shape
+        W, b = self.fused[name]
+        qkv = (x @ W + b).reshape(G, T, 3, self.h.heads, self.dh)
+        return self._mix(name, qkv[:, :, 0].transpose(0, 2, 1, 3), qkv[:, :, 1].transpose(0, 2, 3, 1),
+                         qkv[:, :, 2].transpose(0, 2, 1, 3))
+
+    def _cross_attn(self, name: str, q_heads: NDArray, mem: NDArray) -> NDArray:
+        G, T, _ = mem.shape
+        W, b = self.fused[name]
+        kv = (mem @ W + b).reshape(G, T, 2, self.h.heads, self.dh)
+        return self._mix(name, q_heads, kv[:, :, 0].transpose(0, 2, 3, 1), kv[:, :, 1].transpose(0, 2, 1, 3))
 
     def __call__(self, f: NDArray) -> NDArray:
-        w = self.w
-        f3 = f[:, None, :]
-        prop = f3[..., PROPRIO] @ w["proprio_in.weight"] + w["proprio_in.bias"] + w["enc_pos"][:, 1:2]
-        goal = f3[..., GOAL] @ w["goal_in.weight"] + w["goal_in.bias"] + w["enc_pos"][:, 2:3]
-        mem = np.concatenate([self.latent_tok, prop, goal], axis=1)
+        G, d = self.G, self.h.d
+        tok = (f[:, None, :] @ self.W_in + self.b_in).reshape(G, 2, d)
+        mem = np.concatenate([self.latent_tok, tok], axis=1)
         for i in range(self.h.enc_layers):
             n = f"enc.{i}"
-            mem = self._norm(f"{n}.norm1", mem + self._attn(f"{n}.attn", mem, mem))
+            mem = self._norm(f"{n}.norm1", mem + self._self_attn(f"{n}.attn", mem))
             mem = self._norm(f"{n}.norm2", mem + self._lin(f"{n}.ff2", np.maximum(self._lin(f"{n}.ff1", mem), 0)))
         q = self.q0
         for i in range(self.h.dec_layers):
             n = f"dec.{i}"
             if i > 0:
-                q = self._norm(f"{n}.norm1", q + self._attn(f"{n}.self_attn", q, q))
-            q = self._norm(f"{n}.norm2", q + self._attn(f"{n}.cross_attn", q, mem))
+                q = self._norm(f"{n}.norm1", q + self._self_attn(f"{n}.self_attn", q))
+            q_heads = self.q0_cross if i == 0 else self._heads(self._lin(f"{n}.cross_attn.q", q))
+            q = self._norm(f"{n}.norm2", q + self._cross_attn(f"{n}.cross_attn", q_heads, mem))
             q = self._norm(f"{n}.norm3", q + self._lin(f"{n}.ff2", np.maximum(self._lin(f"{n}.ff1", q), 0)))
         return self._lin("head", q)
 
@@ -358,21 +403,35 @@ class TemporalEnsembler:
             raise IAGFError(f"ensemble m must be finite, got {m!r}")
         self.k = chunk
         self.m = float(m)
-        self._chunks: deque[NDArray] = deque(maxlen=chunk)
+        # the last k chunks in a ring (allocated at the first push, for its shape); for n chunks
+        # present, the ages of their predictions for this step (oldest first) and the weights
+        self._ring: NDArray | None = None
+        self._head = -1
+        self._n = 0
+        self._ages = [np.arange(n - 1, -1, -1) for n in range(chunk + 1)]
+        self._weights = []
+        for n in range(chunk + 1):
+            w = np.exp(-self.m * np.arange(n))
+            self._weights.append(w / w.sum() if n else w)
 
     def reset(self) -> None:
-        self._chunks.clear()
+        self._head, self._n = -1, 0
 
     def push(self, chunk: NDArray) -> NDArray:
         if chunk.ndim != 3 or chunk.shape[1] != self.k:
             raise IAGFError(f"chunk must have shape (G, {self.k}, D), got {chunk.shape}")
-        self._chunks.append(chunk)
-        n = len(self._chunks)
-        # Newest chunk is at index n-1 and predicts this step at position 0; the chunk pushed
-        # a steps earlier predicts it at position a.
-        preds = np.stack([self._chunks[n - 1 - a][:, a] for a in range(n - 1, -1, -1)])  # oldest first
-        w = np.exp(-self.m * np.arange(n))
-        return np.tensordot(w / w.sum(), preds, axes=1)
+        k = self.k
+        if self._ring is None or self._ring.shape[1:] != chunk.shape:
+            self._ring = np.empty((k, *chunk.shape))
+            self._head, self._n = -1, 0
+        self._head = (self._head + 1) % k
+        self._ring[self._head] = chunk
+        n = self._n = min(self._n + 1, k)
+        # The newest chunk predicts this step at position 0; the chunk pushed a steps earlier
+        # (ring slot head − a) predicts it at position a: (n, G, D), oldest first.
+        ages = self._ages[n]
+        preds = self._ring[(self._head - ages) % k, :, ages]
+        return np.tensordot(self._weights[n], preds, axes=1)
 
 
 def _act_expected_shapes(meta: dict[str, Any]) -> dict[str, tuple[int, ...]]:
