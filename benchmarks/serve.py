@@ -10,7 +10,9 @@ wire protocol, :mod:`app.viser_wire`) and an input websocket sending a circling 
 * scene updates per second per client (frames carrying the pose of ``panda_link7``),
 * input-to-state latency p50 / p95 [ms]: from sending an input to receiving the session's
   state message that echoes its timestamp (the loop applied it and published),
-* the control loop's tick jitter p50 / p99 / max [ms] and missed ticks (the server's own counts).
+* the control loop's tick jitter p50 / p99 / max [ms] and missed ticks (the server's own counts),
+* the machine's own stalls over the same run (:mod:`benchmarks.hostprobe`): a VM whose host
+  holds every process for > 10 ms makes the loop miss ticks that no code of ours can keep.
 
 Once the server runs, this process (the clients) lowers its priority by ``--client-nice``, as
 ``benchmarks.load`` does: the participants' browsers are remote and take none of the server's CPU.
@@ -32,6 +34,7 @@ import time
 import httpx
 import numpy as np
 
+from benchmarks.hostprobe import HostProbe, summary
 from benchmarks.load import CLIENT_NICE, ClientStats, _client, free_port
 
 #: The researcher credential the benchmark's server gets (its /api/sessions is researcher-only).
@@ -57,6 +60,16 @@ async def one_client(base: str, seconds: float, out: dict, delay: float = 0.0) -
 
 
 async def run(base: str, n: int, seconds: float, rss=None) -> dict:
+    """One measurement with ``n`` clients, the machine's own stalls probed alongside."""
+    probe = HostProbe.start()
+    try:
+        result = await _run(base, n, seconds, rss)
+    finally:
+        host = summary(probe.stop())
+    return {**result, "host": host}
+
+
+async def _run(base: str, n: int, seconds: float, rss) -> dict:
     out: dict = {}
     async with httpx.AsyncClient(base_url=f"http://{base}", headers=RESEARCHER) as http:
         tasks = [asyncio.create_task(one_client(base, seconds, out, delay=0.5 * i))
@@ -132,7 +145,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"iagf-sa serve on {base}; {a.seconds:.0f} s per run; loopback, headless clients; "
               f"loops in a {a.isolation}")
         print(f"{'clients':>7} {'updates/s/client':>17} {'latency p50':>12} {'p95':>8} "
-              f"{'tick jitter p50':>16} {'p99':>8} {'max':>8} {'missed':>8} {'dropped':>8} {'ticks':>8}")
+              f"{'tick jitter p50':>16} {'p99':>8} {'max':>8} {'missed':>8} {'dropped':>8} {'ticks':>8}"
+              f" {'host stalls >10 ms':>19} {'max':>8}")
         for n in a.clients:
             r = asyncio.run(run(base, n, a.seconds, rss=lambda: tree_rss_mb(proc.pid)))
             ups = [c["ups"] for c in r["clients"].values()]
@@ -146,13 +160,15 @@ def main(argv: list[str] | None = None) -> int:
             dropped = sum(s["dropped_ticks"] for s in ss)
             print(f"{n:>7} {np.median(ups):>13.1f} (min {min(ups):.0f}) "
                   f"{np.percentile(lat, 50):>7.1f} ms {np.percentile(lat, 95):>5.1f} ms "
-                  f"{j50:>12.3f} ms {j99:>5.2f} ms {jmax:>5.1f} ms {missed:>8d} {dropped:>8d} {ticks:>8d}")
+                  f"{j50:>12.3f} ms {j99:>5.2f} ms {jmax:>5.1f} ms {missed:>8d} {dropped:>8d} {ticks:>8d}"
+                  f" {r['host']['host_stalls_over_10ms']:>19d} {r['host']['host_stall_max_ms']:>5.1f} ms")
             results["runs"].append({
                 "clients": n, "updates_per_s_median": float(np.median(ups)), "updates_per_s_min": float(min(ups)),
                 "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p95_ms": float(np.percentile(lat, 95)),
                 "tick_jitter_p50_ms": float(j50), "tick_jitter_p99_ms": float(j99),
                 "tick_jitter_max_ms": float(jmax), "missed_ticks": int(missed),
                 "dropped_ticks": int(dropped), "ticks": int(ticks), "rss_mb": r.get("rss_mb"),
+                **r["host"],
             })
             time.sleep(2.0)
         if a.json:
