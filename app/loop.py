@@ -74,8 +74,12 @@ class FixedRateClock:
     across the wake-up), so with one tick per sleep a served session took ~0.35 core; in bursts
     of 10 it takes ~0.15. With L = S = 0 every tick sleeps until its own deadline.
 
+    :meth:`poke` (any thread: a new input arrived) ends the sleep early: the ticks now within
+    the lead run at once, so an input waits for no burst (up to 10 ms) before it is applied and
+    echoed. The lead bound holds all the same.
+
     Lateness is measured against each tick's own deadline and kept in a ring of the last
-    ``keep`` ticks for percentiles; ``wakeups`` counts the sleeps.
+    ``keep`` ticks for percentiles; ``wakeups`` counts the sleeps, ``poked`` those cut short.
     """
 
     def __init__(self, period: float, *, max_catchup: int | None = None, keep: int = 20_000,
@@ -99,6 +103,12 @@ class FixedRateClock:
         self.missed = 0
         self.dropped = 0
         self.wakeups = 0
+        self.poked = 0
+        self._poke = threading.Event()
+
+    def poke(self) -> None:
+        """Wake the clock's sleep now (thread-safe); a poke while it runs ends its next sleep."""
+        self._poke.set()
 
     def start(self, *, ticked: bool = False) -> None:
         """Anchor the deadlines: the next tick is due the slack plus one period from now.
@@ -118,11 +128,16 @@ class FixedRateClock:
         deadline = self._t0 + self._k * self.period
         now = time.perf_counter()
         if now < deadline - self.lead:
-            # End of a burst. Plain sleep (no spin: a spinning thread would hold the GIL from
-            # the process's other threads) until the slack before this tick's deadline.
-            time.sleep(deadline - self.slack - now)
+            # End of a burst. Sleep (no spin: a spinning thread would hold the GIL from the
+            # process's other threads) until the slack before this tick's deadline, or a poke.
+            if self._poke.wait(deadline - self.slack - now):
+                self._poke.clear()
+                self.poked += 1
             self.wakeups += 1
             now = time.perf_counter()
+            if now < deadline - self.lead:  # poked before this tick may start: not long
+                time.sleep(deadline - self.lead - now)
+                now = time.perf_counter()
         late = now - deadline
         if late < 0.0:
             late = 0.0
@@ -345,12 +360,16 @@ def run_loop_process(conn: Any, make_engine: EngineFactory, method: str, options
     # (no system call: a poll of the pipe every tick cost ~6 % of the loop process's CPU).
     received: deque[tuple[str, Any, float]] = deque()
 
-    def reader() -> None:
+    def reader(clock: FixedRateClock) -> None:
         try:
             while not done.is_set():
-                received.append(conn.recv())
+                msg = conn.recv()
+                received.append(msg)
+                if msg[0] in ("input", "stop"):
+                    clock.poke()  # apply (or stop) now, not at the next burst
         except (OSError, EOFError):
             received.append(("stop", None, time.perf_counter()))  # the session went away
+            clock.poke()
 
     def inbox() -> Iterable[tuple[str, Any, float]]:
         msgs = []
@@ -367,7 +386,7 @@ def run_loop_process(conn: Any, make_engine: EngineFactory, method: str, options
         send(("ready", loop.engine.model))
         out = threading.Thread(target=sender, args=(loop,), name="loop-sender", daemon=True)
         out.start()
-        threading.Thread(target=reader, name="loop-reader", daemon=True).start()
+        threading.Thread(target=reader, args=(loop.clock,), name="loop-reader", daemon=True).start()
         loop.run(inbox=inbox, publish=publish, stopped=done.is_set, echo=echo)
     except (EOFError, OSError):
         pass  # the session's end of the pipe closed: nobody to tell

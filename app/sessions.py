@@ -22,10 +22,10 @@ tick's time, hand the engine the human command ``v_h = u · max_speed`` [m/s] an
 Every ``physics_hz / publish_hz`` ticks the loop hands out an :class:`app.loop.LoopReport`
 (an :class:`app.engine.Snapshot` and the lease); the session's *publisher thread* renders it
 into this tab's viser scene inside ``client.atomic()`` + ``client.flush()`` and sends the state
-to the tab's input websocket (the latency echo, the lease status, the rumble strength). The
-loop also echoes each newly applied input at once, so the page hears of it within one burst of
-ticks rather than at the next publish; while those echoes flow the publisher leaves its state
-message out.
+to the tab's input websocket (the latency echo, the lease status, the rumble strength). A new
+input wakes the loop's clock (:meth:`app.loop.FixedRateClock.poke`) and the loop echoes it on the
+tick that applies it, so the page hears of it in a few milliseconds rather than at the next
+burst and publish; while those echoes flow the publisher leaves its state message out.
 
 A session ends when its viser client disconnects (tab closed, reloaded, network gone), or when
 its loop crashes (the page is told, with ``{"type": "error", "fatal": true}``, then
@@ -288,6 +288,9 @@ class Session:
         """Enqueue a validated input message received at server time ``now`` [perf_counter s]."""
         if isinstance(msg, DeviceInput):
             self._inbox.put(("input", msg, now))
+            core = self._core
+            if core is not None:  # a loop in a thread: apply it now, not at the next burst
+                core.clock.poke()
         elif isinstance(msg, Visibility):
             self._inbox.put(("visibility", msg.hidden, now))
         elif isinstance(msg, Ping):

@@ -78,3 +78,18 @@ def test_start_gives_the_first_ticks_the_slack_as_margin():
     for _ in range(5):
         bare.wait()
     assert bare.missed >= 1
+
+
+def test_a_poke_ends_the_sleep_between_bursts_within_the_lead():
+    import threading
+
+    period, lead = 0.001, 2000  # a burst of 2 s of ticks at once, then a ~2 s sleep
+    clock = FixedRateClock(period, lead_ticks=lead, slack_ticks=0)
+    clock.start()
+    t0 = time.perf_counter()
+    threading.Timer(0.2, clock.poke).start()
+    while clock.wakeups == 0:  # the burst, then the sleep the poke cuts short
+        clock.wait()
+    assert time.perf_counter() - t0 < 1.5 and clock.poked == 1
+    # and the lead still bounds how early a tick runs
+    assert time.perf_counter() >= clock._t0 + (clock._k - 1) * period - lead * period - 1e-6
