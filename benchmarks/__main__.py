@@ -114,6 +114,9 @@ def table(res: dict) -> list[tuple]:
             _row(rows, "served 4 sessions: missed+dropped / ticks", frac * 100, "%", "real time: dropped 0, missed ≤ 1 %",
                  r["dropped_ticks"] == 0 and frac <= 0.01)
             _row(rows, "served 4 sessions: tick jitter p99", r["tick_jitter_p99_ms"], "ms", "", None)
+        if "host_stalls_over_10ms" in r:  # the machine's own stalls over the run (benchmarks.hostprobe)
+            _row(rows, f"served {n}: host stalls > 10 ms / longest", f"{r['host_stalls_over_10ms']} / "
+                 f"{r['host_stall_max_ms']:.0f} ms", "", "", None)
         _row(rows, f"served {n}: scene updates/s per client (min)", r["updates_per_s_min"], "/s", "≥ 30", r["updates_per_s_min"] >= 30)
         _row(rows, f"served {n}: input→state latency p50", r["latency_p50_ms"], "ms", "", None)
         _row(rows, f"served {n}: input→state latency p95", r["latency_p95_ms"], "ms", "≤ 30 ms", r["latency_p95_ms"] <= 30)
