@@ -200,8 +200,8 @@ class ControlLoop:
 
     Each tick (``1/physics_hz`` s, paced by :class:`FixedRateClock`): apply the queued messages
     (``("input", DeviceInput, t)``, ``("visibility", hidden, t)``, ``("connect"|"disconnect",
-    None, t)``, ``("method", name, t)``, ``("reset", None, t)``; ``t`` the server time it arrived
-    [perf_counter s]), read the lease at the tick's time, hand the engine
+    None, t)``, ``("method", name, t)``, ``("reset", None, t)``, ``("echo", on, t)``; ``t`` the
+    server time it arrived [perf_counter s]), read the lease at the tick's time, hand the engine
     ``v_h = u · max_speed`` [m/s] and step it once; every ``physics_hz / publish_hz`` ticks hand
     a :class:`LoopReport` to ``publish``. The same code runs in a session's loop thread or in its
     own process (:func:`run_loop_process`). It owns the engine: nothing else touches it.
@@ -216,6 +216,8 @@ class ControlLoop:
         self.lease = InputLease(lease_s=lease_s)
         self.clock = FixedRateClock(1.0 / physics_hz)
         self.period_ticks = max(1, round(physics_hz / publish_hz))
+        #: echo applied inputs at once (``("echo", True, t)``; the session's registry decides)
+        self.echo_inputs = False
         self.input_accepted = 0
         self.lease_events: deque[LeaseEvent] = deque(maxlen=16)
         self._last_input_at: float | None = None
@@ -232,6 +234,8 @@ class ControlLoop:
             self.lease.connect()
         elif kind == "disconnect":
             self.lease.disconnect(t)
+        elif kind == "echo":
+            self.echo_inputs = bool(arg)
         elif kind == "method":
             self.method = arg
             self.engine = self._make_engine(arg)
@@ -248,7 +252,7 @@ class ControlLoop:
         first, and the first after a method change or a restart): building an engine and its
         first tick (cold caches, the policies' first call: ~2.5 ms) are set-up, not lateness.
 
-        ``echo``: called with the input websocket's state message
+        ``echo``: while :attr:`echo_inputs`, called with the input websocket's state message
         (:meth:`app.engine.Snapshot.input_feedback`) right after the first tick that applies a
         new live input, so the page hears that its input was applied (and the rumble its
         resistance) without waiting for the next publish (up to 1/publish_hz later). ~30 µs per
@@ -276,7 +280,7 @@ class ControlLoop:
                 self.lease_events.append(
                     LeaseEvent(cmd.reason, self._last_input_at, cmd.expired_at, now, cmd.seq))
             self._was_live = cmd.live
-            if echo is not None and cmd.live and cmd.seq != echoed:
+            if echo is not None and self.echo_inputs and cmd.live and cmd.seq != echoed:
                 echoed = cmd.seq
                 echo(self.engine.observe(method=self.method, lease=cmd).input_feedback(t_echo=cmd.t_client))
             if self.clock.ticks % self.period_ticks == 0:

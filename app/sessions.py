@@ -85,12 +85,19 @@ class SessionSettings:
     #: best-effort at a lower priority (see :mod:`app.priority`). None: 2 per CPU core, what
     #: this product's 2-core VMs hold in real time with their scenes (benchmarks/serve.py).
     realtime_sessions: int | None = None
+    #: While at most this many sessions are live, each loop echoes every applied input to its
+    #: page at once (input→state p95 15 → 7 ms with one tab); with more, the extra messages cost
+    #: the loaded server's event loop a quarter of every tab's scene rate (4 tabs on 2 cores:
+    #: 39 → 30 updates/s), so the state rides with the scene at the publish rate. None: one per
+    #: two CPU cores, at least one.
+    echo_sessions: int | None = None
 
     def __post_init__(self) -> None:
-        rt = self.realtime_sessions
-        if rt is not None and (isinstance(rt, bool) or not isinstance(rt, int) or rt < 0):
-            raise ValueError(f"SessionSettings.realtime_sessions must be an integer >= 0 or None, "
-                             f"got {rt!r}")
+        for name in ("realtime_sessions", "echo_sessions"):
+            n = getattr(self, name)
+            if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 0):
+                raise ValueError(f"SessionSettings.{name} must be an integer >= 0 or None, "
+                                 f"got {n!r}")
         if self.isolation not in ISOLATIONS:
             raise ValueError(f"SessionSettings.isolation must be one of {ISOLATIONS}, "
                              f"got {self.isolation!r}")
@@ -107,6 +114,13 @@ class SessionSettings:
         if self.realtime_sessions is not None:
             return self.realtime_sessions
         return 2 * (os.cpu_count() or 1)
+
+    @property
+    def echo_capacity(self) -> int:
+        """Up to how many live sessions the loops echo inputs at once."""
+        if self.echo_sessions is not None:
+            return self.echo_sessions
+        return max(1, (os.cpu_count() or 1) // 2)
 
     def loop_options(self) -> dict[str, float]:
         """The :class:`app.loop.ControlLoop` options these settings give."""
@@ -295,6 +309,14 @@ class Session:
             self._inbox.put(("visibility", msg.hidden, now))
         elif isinstance(msg, Ping):
             self._send({"type": "pong", "seq": msg.seq, "t": msg.t_client})
+
+    def set_echo(self, on: bool) -> None:
+        """Tell the loop whether to echo applied inputs at once (the registry decides)."""
+        if on != self._echo_on:
+            self._echo_on = on
+            self._inbox.put(("echo", on, time.perf_counter()))
+
+    _echo_on = False
 
     def input_connected(self, sink: InputSink) -> None:
         with self._sink_lock:
@@ -654,6 +676,7 @@ class SessionRegistry:
             self._live[tab] = session
             self._changed.notify_all()
             self._set_switch_interval()
+            self._set_echo()
         session.start()
         log.info("session %s started (%s, %s)", short(tab), session.method,
                  "realtime" if realtime else "best-effort: the realtime sessions are full")
@@ -671,6 +694,13 @@ class SessionRegistry:
         threaded = any(s.isolation == "thread" for s in self._live.values())
         sys.setswitchinterval(THREAD_LOOP_SWITCH_S if threaded else DEFAULT_SWITCH_S)
 
+    def _set_echo(self) -> None:
+        """Input echoes on in every live session while few are live (call with the lock held;
+        see SessionSettings.echo_sessions)."""
+        on = len(self._live) <= self.settings.echo_capacity
+        for s in self._live.values():
+            s.set_echo(on)
+
     def end(self, tab: str, reason: str) -> None:
         with self._lock:
             session = self._live.pop(tab, None)
@@ -678,6 +708,7 @@ class SessionRegistry:
                 self._closing[tab] = session
             self._changed.notify_all()
             self._set_switch_interval()
+            self._set_echo()
         if session is not None:
             self._finish(session, reason)
 

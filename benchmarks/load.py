@@ -123,9 +123,13 @@ async def _client(base: str, stop: asyncio.Event, st: ClientStats, delay: float)
                         kind = m.get("type")
                         if kind == "state":
                             st.states += 1
-                            if m["seq"] > last_seen and m["seq"] in sent:
+                            if m["seq"] > last_seen and m.get("live"):
+                                # the first state naming seq s tells the page that every input
+                                # up to s was applied: each of them is measured, echoed or not
                                 last_seen = m["seq"]
-                                st.latency_ms.append(time.time() * 1e3 - sent.pop(m["seq"]))
+                                now_ms = time.time() * 1e3
+                                for s_ in [s_ for s_ in sent if s_ <= last_seen]:
+                                    st.latency_ms.append(now_ms - sent.pop(s_))
                         elif kind == "error":
                             st.errors.append(m.get("error", ""))
                         elif kind == "ended":

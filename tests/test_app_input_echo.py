@@ -49,6 +49,7 @@ def _inputs(n: int, every_ticks: int):
 def test_the_loop_echoes_every_new_input_once_right_after_applying_it():
     loop = ControlLoop(make_trial_engine, "IAGF-SA", physics_hz=1000.0, publish_hz=2.0,
                        lease_s=0.15, max_speed=0.25)
+    loop.handle("echo", True, 0.0)  # what the registry sends while few sessions are live
     echoes: list[tuple[int, dict]] = []
     reports: list[int] = []
     loop.run(inbox=_inputs(40, 16), publish=lambda r: reports.append(r.ticks),
@@ -65,6 +66,7 @@ def test_the_loop_echoes_every_new_input_once_right_after_applying_it():
 def test_no_echo_without_a_live_lease():
     loop = ControlLoop(make_trial_engine, "IAGF-SA", physics_hz=1000.0, publish_hz=2.0,
                        lease_s=0.15, max_speed=0.25)
+    loop.handle("echo", True, 0.0)
     echoes: list[dict] = []
     calls = [0]
 
@@ -87,42 +89,65 @@ def test_no_echo_without_a_live_lease():
 @pytest.fixture(scope="module")
 def slow_publish_client():
     app = create_app(ServerSettings(session_wait_s=0.5, researcher_token=CRED,
-                                    session=SessionSettings(publish_hz=2.0)), with_view=False)
+                                    session=SessionSettings(publish_hz=2.0, echo_sessions=1)),
+                     with_view=False)
     with TestClient(app, headers={"Authorization": f"Bearer {CRED}"}) as c:
         yield c
 
 
-def test_a_served_session_echoes_inputs_from_its_loop_process(slow_publish_client):
+def _wait_session(client, tab: str) -> None:
+    deadline = time.monotonic() + 30
+    while client.get(f"/api/sessions/{tab}").json().get("state") is None:
+        assert time.monotonic() < deadline, "session did not start"
+        time.sleep(0.05)
+
+
+def _seqs_heard(client, tab: str, first: int) -> set[int]:
+    """Send 60 inputs at 60 Hz on ``tab``'s input websocket; the live seqs its states named."""
+    with client.websocket_connect(f"/ws/input?tab={tab}") as ws:
+        assert ws.receive_json()["type"] == "hello"
+        seen: set[int] = set()
+        done = threading.Event()
+
+        def read():
+            while not done.is_set():
+                try:
+                    m = ws.receive_json()
+                except Exception:  # closed below
+                    return
+                if m.get("type") == "state" and m.get("live"):
+                    seen.add(m["seq"])
+
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        last = first + 59
+        for seq in range(first, last + 1):  # one second at 60 Hz
+            ws.send_text(json.dumps({"type": "input", "seq": seq, "t": 5000.0 + seq,
+                                     "v": [0.3, 0.0], "grasp": False, "device": "gamepad"}))
+            time.sleep(1 / 60)
+        end = time.monotonic() + 3
+        while last not in seen and time.monotonic() < end:
+            time.sleep(0.02)
+        done.set()
+        ws.send_text(json.dumps({"type": "ping", "seq": last + 1, "t": 1.0}))  # wakes the reader
+        reader.join(timeout=5)
+        return set(seen)
+
+
+def test_a_served_session_echoes_inputs_from_its_loop_process_while_few_are_live(slow_publish_client):
     client = slow_publish_client
-    tab = secrets.token_urlsafe(16)
+    tab, other = secrets.token_urlsafe(16), secrets.token_urlsafe(16)
     with client.websocket_connect(f"/session/{tab}", subprotocols=[SUBPROTOCOL]) as viser_ws:
         viser_ws.send_bytes(camera_message_bytes())
-        deadline = time.monotonic() + 30
-        while client.get(f"/api/sessions/{tab}").json().get("state") is None:
-            assert time.monotonic() < deadline, "session did not start"
-            time.sleep(0.05)
+        _wait_session(client, tab)
         assert client.get(f"/api/sessions/{tab}").json()["isolation"] == "process"
-        with client.websocket_connect(f"/ws/input?tab={tab}") as ws:
-            assert ws.receive_json()["type"] == "hello"
-            seen: set[int] = set()
-            done = threading.Event()
-
-            def read():
-                while not done.is_set():
-                    m = ws.receive_json()
-                    if m.get("type") == "state" and m.get("live"):
-                        seen.add(m["seq"])
-
-            reader = threading.Thread(target=read, daemon=True)
-            reader.start()
-            for seq in range(1, 61):  # one second at 60 Hz
-                ws.send_text(json.dumps({"type": "input", "seq": seq, "t": 5000.0 + seq,
-                                         "v": [0.3, 0.0], "grasp": False, "device": "gamepad"}))
-                time.sleep(1 / 60)
-            end = time.monotonic() + 5
-            while 60 not in seen and time.monotonic() < end:
-                time.sleep(0.02)
-            done.set()
-            # inputs that arrive within one burst of ticks are applied together (the latest
-            # is echoed): most, not all, of the 60 — but far more than the ≤ 3 publishes
-            assert len(seen) >= 30 and 60 in seen, sorted(seen)
+        seen = _seqs_heard(client, tab, 1)
+        # inputs that arrive within one burst of ticks are applied together (the latest is
+        # echoed): most, not all, of the 60 — but far more than the ≤ 3 publishes at 2 Hz
+        assert len(seen) >= 30 and 60 in seen, sorted(seen)
+        # a second live session (echo_sessions=1): the states ride with the 2 Hz scene again
+        with client.websocket_connect(f"/session/{other}", subprotocols=[SUBPROTOCOL]) as second:
+            second.send_bytes(camera_message_bytes())
+            _wait_session(client, other)
+            seen = _seqs_heard(client, tab, 1000)
+            assert len(seen) <= 6, sorted(seen)
