@@ -8,8 +8,9 @@ wire protocol, :mod:`app.viser_wire`) and an input websocket sending a circling 
 60 Hz — and prints, per client count:
 
 * scene updates per second per client (frames carrying the pose of ``panda_link7``),
-* input-to-state latency p50 / p95 [ms]: from sending an input to receiving the session's
-  state message that echoes its timestamp (the loop applied it and published),
+* input-to-state latency p50 / p95 [ms]: from sending an input to receiving the first live
+  state message whose sequence number covers it (the loop applied it: its own echo, or a later
+  input's, or the state sent with a scene frame) — every input is counted,
 * the control loop's tick jitter p50 / p99 / max [ms] and missed ticks (the server's own counts),
 * the machine's own stalls over the same run (:mod:`benchmarks.hostprobe`): a VM whose host
   holds every process for > 10 ms makes the loop miss ticks that no code of ours can keep.
