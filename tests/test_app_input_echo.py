@@ -151,3 +151,11 @@ def test_a_served_session_echoes_inputs_from_its_loop_process_while_few_are_live
             _wait_session(client, other)
             seen = _seqs_heard(client, tab, 1000)
             assert len(seen) <= 6, sorted(seen)
+
+
+@pytest.mark.parametrize("name", ["echo_sessions", "realtime_sessions"])
+@pytest.mark.parametrize("bad", [-1, True, 1.5, "2"])
+def test_session_counts_must_be_integers_of_at_least_zero(name, bad):
+    with pytest.raises(ValueError, match=name):
+        SessionSettings(**{name: bad})
+    assert SessionSettings(**{name: 0}) is not None
