@@ -151,6 +151,19 @@ def test_a_served_session_echoes_inputs_from_its_loop_process_while_few_are_live
             _wait_session(client, other)
             seen = _seqs_heard(client, tab, 1000)
             assert len(seen) <= 6, sorted(seen)
+            _close(client, second, other)
+        _close(client, viser_ws, tab)
+
+
+def _close(client, viser_ws, tab: str) -> None:
+    """Close a tab's viser websocket from inside its block and wait for its session to end (a
+    TestClient leaving the block first cancels the proxy under it)."""
+    viser_ws.close(1000)
+    deadline = time.monotonic() + 10
+    while client.get(f"/api/sessions/{tab}").status_code == 200 and time.monotonic() < deadline:
+        if not client.get(f"/api/sessions/{tab}").json().get("alive", False):
+            break
+        time.sleep(0.05)
 
 
 @pytest.mark.parametrize("name", ["echo_sessions", "realtime_sessions"])
