@@ -280,11 +280,14 @@ class ControlLoop:
                 self.lease_events.append(
                     LeaseEvent(cmd.reason, self._last_input_at, cmd.expired_at, now, cmd.seq))
             self._was_live = cmd.live
+            publishing = self.clock.ticks % self.period_ticks == 0
+            snap = self.engine.observe(method=self.method, lease=cmd) if publishing else None
             if echo is not None and self.echo_inputs and cmd.live and cmd.seq != echoed:
                 echoed = cmd.seq
-                echo(self.engine.observe(method=self.method, lease=cmd).input_feedback(t_echo=cmd.t_client))
-            if self.clock.ticks % self.period_ticks == 0:
-                snap = self.engine.observe(method=self.method, lease=cmd)
+                if snap is None:
+                    snap = self.engine.observe(method=self.method, lease=cmd)
+                echo(snap.input_feedback(t_echo=cmd.t_client))
+            if publishing:
                 c = self.clock
                 publish(LoopReport(snap, cmd, c.ticks, c.missed, c.dropped, self.input_accepted,
                                    tuple(self.lease_events)))

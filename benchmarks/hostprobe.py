@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 SLEEP_S = 0.005
 MIN_STALL_S = 0.005
+#: Stalls longer than this are counted in the summary [s] (the loop's slack is 15 ms).
+REPORT_OVER_S = 0.010
 
 _CHILD = """
 import json, sys, time, select
@@ -53,8 +55,8 @@ class HostProbe:
         return [tuple(s) for s in json.loads(out or "[]")]
 
 
-def summary(stalls: list[tuple[float, float]], *, over_s: float = 0.010) -> dict:
-    """Count of stalls over ``over_s`` and the longest one [ms]."""
-    long = [s for _, s in stalls if s > over_s]
+def summary(stalls: list[tuple[float, float]]) -> dict:
+    """Count of stalls over :data:`REPORT_OVER_S` (10 ms) and the longest one [ms]."""
+    long = [s for _, s in stalls if s > REPORT_OVER_S]
     return {"host_stalls_over_10ms": len(long),
             "host_stall_max_ms": round(max((s for _, s in stalls), default=0.0) * 1e3, 1)}

@@ -314,13 +314,13 @@ class _NumpyACT:
                                     w["goal_in.bias"] + w["enc_pos"][:, 2:3]], axis=2)
         self.fused: dict[str, tuple[NDArray, NDArray]] = {}
         attn = [(f"enc.{i}.attn", "qkv") for i in range(hyper.enc_layers)]
-        attn += [(f"dec.{i}.self_attn", "qkv") for i in range(1, hyper.dec_layers)]
+        attn += [(f"dec.{i}.self_attn", "qkv") for i in range(hyper.dec_layers)]
         attn += [(f"dec.{i}.cross_attn", "kv") for i in range(hyper.dec_layers)]
         for name, parts in attn:
             self.fused[name] = (np.concatenate([w[f"{name}.{c}.weight"] for c in parts], axis=2),
                                 np.concatenate([w[f"{name}.{c}.bias"] for c in parts], axis=2))
         q = w["queries"]
-        self.q0 = self._norm("dec.0.norm1", q + self._attn("dec.0.self_attn", q, q))
+        self.q0 = self._norm("dec.0.norm1", q + self._self_attn("dec.0.self_attn", q))
         self.q0_cross = self._heads(self._lin("dec.0.cross_attn.q", self.q0))
         # read-only: one network may serve every trial of a process (:func:`_cached_net`)
         for a in (*w.values(), self.latent_tok, self.W_in, self.b_in, self.q0, self.q0_cross,
@@ -347,14 +347,6 @@ class _NumpyACT:
         G, _, Tq, _ = q.shape
         a = _softmax((q @ k) * self.scale)
         return self._lin(f"{name}.o", (a @ v).transpose(0, 2, 1, 3).reshape(G, Tq, self.h.d))
-
-    def _attn(self, name: str, q_in: NDArray, kv_in: NDArray) -> NDArray:
-        """Multi-head attention with separate projections (used once, at load time)."""
-        G, Tk, _ = kv_in.shape
-        H, dh = self.h.heads, self.dh
-        k = self._lin(f"{name}.k", kv_in).reshape(G, Tk, H, dh).transpose(0, 2, 3, 1)
-        v = self._heads(self._lin(f"{name}.v", kv_in))
-        return self._mix(name, self._heads(self._lin(f"{name}.q", q_in)), k, v)
 
     def _self_attn(self, name: str, x: NDArray) -> NDArray:
         G, T, _ = x.shape
