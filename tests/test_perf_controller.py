@@ -1,17 +1,17 @@
-"""The fast operational-space controller gives the torques of the textbook formulation.
+"""The compiled operational-space controller gives the torques of the textbook formulation.
 
-:meth:`OperationalSpaceController.compute_xy` is written for the 1 kHz budget (Python floats
-for the 6-vectors, one Cholesky solve). This test runs, on the same MuJoCo data every tick, a
-straightforward reference — the previous implementation, verbatim in structure:
-τ = Jᵀ Λ (a − J̇q̇) + h + Nᵀ τ_0 with two solves — and requires the same torques, along a
-trajectory that exercises the speed cap, the guidance force, the joint-limit spring and the
-joint-speed damping.
+:meth:`OperationalSpaceController.compute_xy` runs the law in one numba-compiled call
+(:mod:`iagf.sim.osc_kernel`). This test runs, on the same MuJoCo data every tick, a
+straightforward numpy reference — τ = Jᵀ Λ (a − J̇q̇) + h + Nᵀ τ_0 with two solves — and requires
+the same torques, along a trajectory that exercises the speed cap, the guidance force, the
+joint-limit spring and the joint-speed damping.
 """
 
 import math
 
 import mujoco
 import numpy as np
+import pytest
 
 from iagf.sim.arm import SimArm
 from iagf.sim.controller import JOINT_TORQUE_LIMIT, PANDA_MAX_ACCEL
@@ -118,3 +118,36 @@ def test_measured_plane_state_is_the_step_start_tcp_state():
     x, v = arm.measured_plane_state()
     np.testing.assert_array_equal(x, before)
     assert x.shape == (2,) and v.shape == (2,) and x.dtype == np.float64
+
+
+def test_kernel_refuses_arrays_of_the_wrong_dtype_or_layout_instead_of_recompiling():
+    from iagf.sim import osc_kernel
+
+    arm = SimArm(seed=None)
+    c = arm.controller
+    mujoco.mj_step1(arm.model, arm.data)
+    x = arm.x
+    c.compute_xy(arm.data, float(x[0]), float(x[1]), 0.0, 0.0, 0.0, 0.0)
+    good = list(c._args)
+    tail = (float(x[0]), float(x[1]), 0.0, 0.0, 0.0, 0.0, c.z_d, True)
+    before = arm.data.ctrl.copy()
+    for k, bad in ((1, np.asfortranarray(c._X)), (2, arm.data.qpos[:14:2]), (8, c._P.astype(np.float32))):
+        args = good.copy()
+        args[k] = bad
+        with pytest.raises(TypeError):
+            osc_kernel.osc_torques(*args, *tail)
+    np.testing.assert_array_equal(arm.data.ctrl, before)  # nothing was written
+    assert len(osc_kernel.osc_torques.signatures) == 1
+
+
+def test_torques_are_bit_identical_between_two_runs_of_one_trajectory():
+    runs = []
+    for _ in range(2):
+        arm = SimArm(seed=5)
+        x0 = arm.x
+        taus = []
+        for i in range(200):
+            arm.tick(x0 + [0.001 * i, 0.0], np.array([0.2, 0.0]), np.array([1.0, -0.5]))
+            taus.append(arm.controller.tau.copy())
+        runs.append(np.array(taus))
+    np.testing.assert_array_equal(runs[0], runs[1])

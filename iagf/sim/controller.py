@@ -16,10 +16,11 @@ Torque (Khatib's operational-space formulation; M(q) joint inertia, h = Coriolis
     τ_0 = K_n (q_posture − q) − D_n q̇      (null-space posture task)
 
 with J the 6×7 TCP Jacobian. The loop uses MuJoCo's own quantities of the current step
-(``mj_jacSite``, ``mj_solveM`` on the factorised inertia, ``qfrc_bias``) and pre-allocated
-buffers; Eq. 1 is evaluated in the pre-validated form :class:`ImpedanceLaw` (identical to
-:func:`iagf.control.impedance_acceleration`, which validates its inputs on every call and
-costs ~60 µs — longer than the whole 1 ms tick budget of ~50 µs).
+(``mj_jacSite``, ``mj_solveM`` on the factorised inertia, ``qfrc_bias``); the rest of the law
+runs in one compiled call (:mod:`iagf.sim.osc_kernel`, numba), with Eq. 1 in the pre-validated
+form of :class:`ImpedanceLaw` (identical to :func:`iagf.control.impedance_acceleration`, which
+validates its inputs on every call and costs ~60 µs — longer than the whole tick budget of
+~50 µs at 20× real time).
 
 Limits (GUIDE §3 safety facts): joint torques are clipped to the URDF efforts (87 / 12 N·m);
 near a joint position limit a spring pushes back; joint speeds above 95 % of the URDF limits
@@ -30,7 +31,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from operator import sub as _sub
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -166,7 +166,9 @@ class OperationalSpaceController:
     """Computes the seven arm torques of one 1 ms tick from MuJoCo data (module docstring).
 
     Call :meth:`compute` after ``mj_step1`` (positions/velocities, inertia and bias of the
-    current step are then up to date) and before ``mj_step2``.
+    current step are then up to date) and before ``mj_step2``. The gains, R_d and q_posture are
+    fixed at construction (they are compiled into the kernel's parameters; R_d and q_posture
+    are read-only arrays); z_d may change at every tick (the grasp primitive lowers it).
     """
 
     def __init__(
@@ -181,7 +183,10 @@ class OperationalSpaceController:
     ) -> None:
         import mujoco
 
+        from iagf.sim import osc_kernel
+
         self._mj = mujoco
+        self._kernel = osc_kernel.osc_torques
         self.model = model
         self.config = config
         self.gains = gains
@@ -190,6 +195,8 @@ class OperationalSpaceController:
         self.z_d = float(z_d)
         self.R_d = np.array(R_d, dtype=np.float64)
         self.q_posture = np.array(q_posture, dtype=np.float64)
+        self.R_d.flags.writeable = False
+        self.q_posture.flags.writeable = False
         self.site = model.site("tcp").id
         nv = model.nv
         self.nv = nv
@@ -202,28 +209,18 @@ class OperationalSpaceController:
         # rows 0–5: the TCP Jacobian of this step (0–2 translation, 3–5 rotation); 6–11: the last step's
         self._jac12 = np.zeros((12, nv))
         self._jp, self._jr = self._jac12[0:3], self._jac12[3:6]
-        self._jac6, self._jac_prev = self._jac12[:6], self._jac12[6:]
-        self._J12, self._J = self._jac12[:, :7], self._jac12[:6, :7]
-        self._JT = self._J.T
-        self._X = np.zeros((6, nv))
-        self._X7 = self._X[:, :7]
-        self._X7T = self._X7.T
+        self._jac6 = self._jac12[:6]
+        self._X = np.zeros((6, nv))  # J M⁻¹
         self._has_prev = False
-        self._L = np.zeros((6, 6))
-        self._F = np.zeros(6)
-        self._rhs = np.zeros(6)
-        self._eye6 = gains.reg * np.eye(6)
-        self._data = None
-        self._R_d_key: object = None
-        self._R_d_cache: tuple = ()
-        self._meas: tuple[float, float, float, float] | None = None
-        self._law_coeffs = tuple(tuple(float(v) for v in A.ravel()) for A in (self.law.MinvK, self.law.MinvD, self.law.Minv))
-        # the joint-limit spring acts outside [q_lo + margin, q_hi − margin]; the speed damping above 95 %
-        self._lo_soft = (self.q_lo + gains.limit_margin).tolist()
-        self._hi_soft = (self.q_hi - gains.limit_margin).tolist()
         self._v_soft = 0.95 * JOINT_VEL_LIMIT
-        self._v_soft_l = self._v_soft.tolist()
-        self._q_posture_l = self.q_posture.tolist()
+        self._P = osc_kernel.pack_params(
+            dt=self.dt, max_speed=self.max_speed, max_accel=PANDA_MAX_ACCEL, MinvK=self.law.MinvK,
+            MinvD=self.law.MinvD, Minv=self.law.Minv, gains=gains, R_d=self.R_d, q_posture=self.q_posture,
+            q_lo=self.q_lo, q_hi=self.q_hi, v_soft=self._v_soft, tau_max=JOINT_TORQUE_LIMIT,
+        )
+        self._out = np.zeros(osc_kernel.OUT_SIZE)
+        self._data = None
+        self._meas: tuple[float, float, float, float] | None = None
         self.a_xy = (0.0, 0.0)  # last commanded planar acceleration (after the caps) [m/s²]
         self.tau = np.zeros(7)
 
@@ -241,31 +238,18 @@ class OperationalSpaceController:
     def xdot_meas(self) -> NDArray[np.float64] | None:
         return None if self._meas is None else np.array(self._meas[2:])
 
-    def _R_d_rows(self) -> tuple:
-        """R_d's rows as Python floats (recomputed only when R_d is replaced)."""
-        R_d = self.R_d
-        if self._R_d_key is not R_d:
-            self._R_d_key = R_d
-            self._R_d_cache = tuple(tuple(row) for row in R_d.tolist())
-        return self._R_d_cache
-
     def _bind(self, data) -> None:
         """Cache views into ``data``'s arrays (their memory lives as long as ``data``)."""
         self._data = data
         site = self.site
-        self._q = data.qpos[:7]
-        self._qd = data.qvel[:7]
-        self._pos = data.site_xpos[site]
-        self._Rt = data.site_xmat[site].reshape(3, 3).T
-        self._xmat = data.site_xmat[site]
-        self._bias = data.qfrc_bias[:7]
-        self._ctrl = data.ctrl[:7]
+        self._args = (self._jac12, self._X, data.qpos[:7], data.qvel[:7], data.site_xpos[site],
+                      data.site_xmat[site], data.qfrc_bias[:7], data.ctrl[:7], self._P, self._out)
 
     def compute(self, data, x_d, xd_dot, f_c) -> NDArray[np.float64]:
         """Arm torques τ (7,) [N·m] for the validated planar command; also written to ctrl.
 
-        Torques beyond the URDF efforts are clamped by the motors' ``ctrlrange``
-        (:data:`JOINT_TORQUE_LIMIT`); the returned τ is the clamped value.
+        Torques beyond the URDF efforts are clipped to :data:`JOINT_TORQUE_LIMIT` (the motors'
+        ``ctrlrange``); the returned τ is the clipped value.
         """
         return self.compute_xy(data, float(x_d[0]), float(x_d[1]), float(xd_dot[0]), float(xd_dot[1]),
                                float(f_c[0]), float(f_c[1]))
@@ -273,89 +257,19 @@ class OperationalSpaceController:
     def compute_xy(self, data, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float):
         """:meth:`compute` with the validated command as six floats: x_d [m], ẋ_d [m/s], f_c [N].
 
-        Written for the 1 kHz budget (few numpy calls; 6- and 2-vectors as Python floats):
-        Λ(a − J̇q̇) + (the null-space term) is solved in one Cholesky solve,
-        F = Λ(a − J̇q̇ − J M⁻¹ τ_0), τ = Jᵀ F + τ_0 + h, which equals the module docstring's
-        τ = Jᵀ Λ (a − J̇q̇) + h + (I − Jᵀ Λ J M⁻¹) τ_0.
+        MuJoCo fills the TCP Jacobian J and X = J M⁻¹ (on the factorised inertia of this step);
+        the rest of the law runs in one compiled call, :func:`iagf.sim.osc_kernel.osc_torques`.
         """
         mj = self._mj
         if data is not self._data:
             self._bind(data)
-        g = self.gains
         mj.mj_jacSite(self.model, data, self._jp, self._jr, self.site)
-        qd = self._qd
-        # v6 = J q̇ (rows 0–5) and J_prev q̇ (rows 6–11) in one product
-        vl = (self._J12 @ qd).tolist()
-        p0, p1, p2 = self._pos.tolist()
-        xv0, xv1 = vl[0], vl[1]
-        self._meas = (p0, p1, xv0, xv1)
-        # Eq. 1 in the plane (coefficients of ImpedanceLaw as floats), then speed / accel caps.
-        (k00, k01, k10, k11), (d00, d01, d10, d11), (m00, m01, m10, m11) = self._law_coeffs
-        e0, e1 = xd0 - p0, xd1 - p1
-        w0, w1 = vd0 - xv0, vd1 - xv1
-        a0 = k00 * e0 + k01 * e1 + d00 * w0 + d01 * w1 + m00 * f0 + m01 * f1
-        a1 = k10 * e0 + k11 * e1 + d10 * w0 + d11 * w1 + m10 * f0 + m11 * f1
-        dt = self.dt
-        n0, n1 = xv0 + a0 * dt, xv1 + a1 * dt
-        sp = math.hypot(n0, n1)
-        if sp > self.max_speed:
-            s = self.max_speed / sp
-            a0, a1 = (n0 * s - xv0) / dt, (n1 * s - xv1) / dt
-        an = math.hypot(a0, a1)
-        if an > PANDA_MAX_ACCEL:
-            a0, a1 = a0 * (PANDA_MAX_ACCEL / an), a1 * (PANDA_MAX_ACCEL / an)
-        self.a_xy = (a0, a1)
-        # Height and orientation hold: e_R from R_e = R_d Rᵀ (its skew part), minus damping.
-        # the skew part of R_e: (R_e)_ij = Σ_k (R_d)_ik R_jk, R row-major in site_xmat
-        (d0, d1, d2), (d3, d4, d5), (d6, d7, d8) = self._R_d_rows()
-        R0, R1, R2, R3, R4, R5, R6, R7, R8 = self._xmat.tolist()
-        e21_12 = (d6 * R3 + d7 * R4 + d8 * R5) - (d3 * R6 + d4 * R7 + d5 * R8)
-        e02_20 = (d0 * R6 + d1 * R7 + d2 * R8) - (d6 * R0 + d7 * R1 + d8 * R2)
-        e10_01 = (d3 * R0 + d4 * R1 + d5 * R2) - (d0 * R3 + d1 * R4 + d2 * R5)
-        K_R = 0.5 * g.K_R
-        D_z, D_R = g.D_z, g.D_R
-        a2 = g.K_z * (self.z_d - p2) - D_z * vl[2]
-        a3 = K_R * e21_12 - D_R * vl[3]
-        a4 = K_R * e02_20 - D_R * vl[4]
-        a5 = K_R * e10_01 - D_R * vl[5]
-        # − J̇ q̇ by differencing the Jacobian of the previous step.
-        if self._has_prev:
-            inv = 1.0 / dt
-            a0 -= (xv0 - vl[6]) * inv
-            a1 -= (xv1 - vl[7]) * inv
-            a2 -= (vl[2] - vl[8]) * inv
-            a3 -= (vl[3] - vl[9]) * inv
-            a4 -= (vl[4] - vl[10]) * inv
-            a5 -= (vl[5] - vl[11]) * inv
-        self._has_prev = True
-        np.copyto(self._jac_prev, self._jac6)
-        # X = J M⁻¹ (rows) from the factorised inertia of this step; Λ⁻¹ = J M⁻¹ Jᵀ + λI.
         mj.mj_solveM(self.model, data, self._X, self._jac6)
-        L = self._L
-        np.matmul(self._J, self._X7T, out=L)
-        L += self._eye6
-        mj.mju_cholFactor(L, 0.0)
-        # τ_0 = K_n (q_posture − q) − D_n q̇ (null-space posture task)
-        ql = self._q.tolist()
-        qdl = qd.tolist()
-        K_n, D_n = g.K_n, g.D_n
-        tau0 = np.array([K_n * (qp - qi) - D_n * vi for qp, qi, vi in zip(self._q_posture_l, ql, qdl)])
-        rhs = self._rhs
-        rhs[:] = (a0, a1, a2, a3, a4, a5)
-        rhs -= self._X7 @ tau0
-        F = self._F
-        mj.mju_cholSolve(F, L, rhs)
-        tau = self._JT @ F
-        tau += tau0 + self._bias
-        # Joint position limits (spring inside the margin) and joint speed limits (damping).
-        if min(map(_sub, ql, self._lo_soft)) < 0.0 or max(map(_sub, ql, self._hi_soft)) > 0.0:
-            q = self._q
-            m_ = g.limit_margin
-            tau += g.limit_k * (np.maximum(m_ - (q - self.q_lo), 0.0) - np.maximum(m_ - (self.q_hi - q), 0.0))
-        if max(map(_sub, map(abs, qdl), self._v_soft_l)) > 0.0:
-            tau -= 20.0 * np.sign(qd) * np.maximum(np.abs(qd) - self._v_soft, 0.0)
-        np.minimum(tau, JOINT_TORQUE_LIMIT, out=tau)
-        np.maximum(tau, -JOINT_TORQUE_LIMIT, out=tau)
-        np.copyto(self._ctrl, tau)
+        self._kernel(*self._args, xd0, xd1, vd0, vd1, f0, f1, self.z_d, self._has_prev)
+        self._has_prev = True
+        a0, a1, p0, p1, v0, v1 = self._out[:6].tolist()
+        self._meas = (p0, p1, v0, v1)
+        self.a_xy = (a0, a1)
+        tau = self._out[6:].copy()
         self.tau = tau
         return tau
