@@ -86,10 +86,11 @@ class SessionSettings:
     #: this product's 2-core VMs hold in real time with their scenes (benchmarks/serve.py).
     realtime_sessions: int | None = None
     #: While at most this many sessions are live, each loop echoes every applied input to its
-    #: page at once (input→state p95 15 → 7 ms with one tab); with more, the extra messages cost
-    #: the loaded server's event loop a quarter of every tab's scene rate (4 tabs on 2 cores:
-    #: 39 → 30 updates/s), so the state rides with the scene at the publish rate. None: one per
-    #: two CPU cores, at least one.
+    #: page at once (4 tabs on 2 cores: input→state p50 21–24 → 6–9 ms, p95 36–50 → 15–31 ms,
+    #: scene rate unchanged at 39–40 updates/s). Past the realtime sessions the machine is
+    #: saturated and the extra messages cost scene rate (6 tabs on 2 cores: 30.5 → 26.7
+    #: updates/s), so the state rides with the scene at the publish rate. None: as many as
+    #: realtime sessions (:attr:`realtime_capacity`).
     echo_sessions: int | None = None
 
     def __post_init__(self) -> None:
@@ -120,7 +121,7 @@ class SessionSettings:
         """Up to how many live sessions the loops echo inputs at once."""
         if self.echo_sessions is not None:
             return self.echo_sessions
-        return max(1, (os.cpu_count() or 1) // 2)
+        return self.realtime_capacity
 
     def loop_options(self) -> dict[str, float]:
         """The :class:`app.loop.ControlLoop` options these settings give."""
@@ -553,15 +554,16 @@ class Session:
                     serial = self._shared.snapshot_serial
                     t_echo = self._shared.applied_t_client
                 assert snap is not None
+                # the state message at the publish rate, unless the loop's echoes of applied
+                # inputs (60 per second while the page sends) already keep the page current;
+                # first, so that it does not wait for the scene update (a few ms of this
+                # process's interpreter, more while other sessions' publishers hold it)
+                if time.perf_counter() - self._echoed_at > self._echo_fresh_s:
+                    self._send(snap.input_feedback(t_echo=t_echo))
                 if view is not None:
                     view.update(snap, plots=self.publishes % self.settings.plot_every == 0)
                 self.publishes += 1
-                now = time.perf_counter()
-                self.publish_times.append(now)
-                # the state message at the publish rate, unless the loop's echoes of applied
-                # inputs (60 per second while the page sends) already keep the page current
-                if now - self._echoed_at > self._echo_fresh_s:
-                    self._send(snap.input_feedback(t_echo=t_echo))
+                self.publish_times.append(time.perf_counter())
         except Exception:
             log.exception("session %s: publisher crashed", short(self.tab))
         finally:
@@ -572,8 +574,9 @@ class Session:
                     log.exception("session %s: view close failed", short(self.tab))
 
 
-#: Modules the loop processes' fork server imports once, so each session starts in ~0.1 s.
-LOOP_PRELOAD = ("app.loop", "app.trial_engine")
+#: Modules the loop processes' fork server imports once, so each session starts in ~0.1 s
+#: (the compiled torque kernel too: numba and its cached code take ~0.7 s to load).
+LOOP_PRELOAD = ("app.loop", "app.trial_engine", "iagf.sim.osc_kernel")
 _MP_LOCK = threading.Lock()
 _MP_CTX: Any = None
 

@@ -56,9 +56,15 @@ class ClientStats:
     tab: str
     updates: list[float] = field(default_factory=list)  # perf_counter of frames moving WATCH
     states: int = 0
-    latency_ms: list[float] = field(default_factory=list)
+    #: (perf_counter when sent, input-to-state latency [ms]) of every input whose state came
+    latency: list[tuple[float, float]] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
     ended: str | None = None
+
+    def latency_ms(self, t0: float = -math.inf, t1: float = math.inf) -> list[float]:
+        """Latencies [ms] of the inputs sent in [t0, t1] (perf_counter s): a window's steady
+        state, without the inputs a tab sends while its session is still starting."""
+        return [ms for sent, ms in self.latency if t0 <= sent <= t1]
 
 
 @dataclass
@@ -85,6 +91,7 @@ class LoadResult:
     health_ok: int
     health_failed: int
     t0: float = 0.0
+    t1: float = math.inf
     server_log: str = ""
 
     @property
@@ -129,7 +136,8 @@ async def _client(base: str, stop: asyncio.Event, st: ClientStats, delay: float)
                                 last_seen = m["seq"]
                                 now_ms = time.time() * 1e3
                                 for s_ in [s_ for s_ in sent if s_ <= last_seen]:
-                                    st.latency_ms.append(now_ms - sent.pop(s_))
+                                    t_ms, t_perf = sent.pop(s_)
+                                    st.latency.append((t_perf, now_ms - t_ms))
                         elif kind == "error":
                             st.errors.append(m.get("error", ""))
                         elif kind == "ended":
@@ -141,7 +149,7 @@ async def _client(base: str, stop: asyncio.Event, st: ClientStats, delay: float)
                     seq += 1
                     ph = 2 * math.pi * (time.perf_counter() - t0) / 4.0
                     t_ms = time.time() * 1e3
-                    sent[seq] = t_ms
+                    sent[seq] = (t_ms, time.perf_counter())
                     if len(sent) > 600:
                         sent.pop(next(iter(sent)))
                     await iws.send(json.dumps({"type": "input", "seq": seq, "t": t_ms,
@@ -210,7 +218,7 @@ async def _run(base: str, n: int, seconds: float, credential: str) -> LoadResult
             c.tab, (a["ticks"] - b["ticks"]) / (t1 - t0), a["missed_ticks"] - b["missed_ticks"],
             a["dropped_ticks"] - b["dropped_ticks"], a["tick_jitter_p99_s"] * 1e3, a["alive"],
             a["error"], a.get("priority", "realtime")))
-    return LoadResult(clients, sessions, t1 - t0, health[0], health[1], t0=t0)
+    return LoadResult(clients, sessions, t1 - t0, health[0], health[1], t0=t0, t1=t1)
 
 
 class Server:
@@ -285,7 +293,7 @@ def report(r: LoadResult) -> str:
              f"{'updates/s':>9} {'lat p50':>8} {'p95':>6} {'holds':>5} priority"]
     ups = r.updates_per_s()
     for s, c, u in zip(r.sessions, r.clients, ups):
-        lat = np.asarray(c.latency_ms or [math.inf])
+        lat = np.asarray(c.latency_ms(r.t0, r.t1) or [math.inf])
         lines.append(f"{s.tab[:6]:<8} {s.tick_hz:>8.1f} {s.missed:>7d} {s.dropped:>8d} "
                      f"{s.jitter_p99_ms:>7.2f} {u:>9.1f} {np.percentile(lat, 50):>8.1f} "
                      f"{np.percentile(lat, 95):>6.1f} {'yes' if s.holds else 'no':>5} "

@@ -10,7 +10,8 @@ wire protocol, :mod:`app.viser_wire`) and an input websocket sending a circling 
 * scene updates per second per client (frames carrying the pose of ``panda_link7``),
 * input-to-state latency p50 / p95 [ms]: from sending an input to receiving the first live
   state message whose sequence number covers it (the loop applied it: its own echo, or a later
-  input's, or the state sent with a scene frame) — every input is counted,
+  input's, or the state sent with a scene frame) — every input sent in the window is counted
+  (those a tab sends while its session is still starting are not steady state),
 * the control loop's tick jitter p50 / p99 / max [ms] and missed ticks (the server's own counts),
 * the machine's own stalls over the same run (:mod:`benchmarks.hostprobe`): a VM whose host
   holds every process for > 10 ms makes the loop miss ticks that no code of ours can keep.
@@ -57,7 +58,8 @@ async def one_client(base: str, seconds: float, out: dict, delay: float = 0.0) -
     elapsed = time.perf_counter() - t0
     stop.set()
     await task
-    out[st.tab] = {"ups": sum(u >= t0 for u in st.updates) / elapsed, "lat": st.latency_ms}
+    out[st.tab] = {"ups": sum(u >= t0 for u in st.updates) / elapsed,
+                   "lat": st.latency_ms(t0, t0 + elapsed)}
 
 
 async def run(base: str, n: int, seconds: float, rss=None) -> dict:

@@ -172,3 +172,12 @@ def test_session_counts_must_be_integers_of_at_least_zero(name, bad):
     with pytest.raises(ValueError, match=name):
         SessionSettings(**{name: bad})
     assert SessionSettings(**{name: 0}) is not None
+
+
+def test_echo_capacity_defaults_to_the_realtime_sessions():
+    """Echoes flow while every live session is realtime (benchmarked: free for 4 tabs on 2
+    cores), and stop once best-effort sessions join."""
+    assert SessionSettings().echo_capacity == SessionSettings().realtime_capacity
+    assert SessionSettings(realtime_sessions=3).echo_capacity == 3
+    assert SessionSettings(realtime_sessions=3, echo_sessions=1).echo_capacity == 1
+    assert SessionSettings(echo_sessions=0).echo_capacity == 0
