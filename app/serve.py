@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import sys
 
@@ -152,9 +153,17 @@ def run_serve(args: argparse.Namespace) -> int:
     print(f"IAGF-SA: open http://{'localhost' if args.host in ('0.0.0.0', '::') else args.host}"
           f":{args.port}/" + (" (study: /study/, researcher: /study/researcher)" if args.db else ""),
           flush=True)
-    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
-                ws_max_size=MAX_VISER_MESSAGE_BYTES, ws_ping_interval=5.0, ws_ping_timeout=5.0,
-                # viser's frames are zstd-compressed already and input messages are ~100 bytes:
-                # per-message deflate only cost the server CPU (~4 % with four tabs)
-                ws_per_message_deflate=False)
-    return 0
+    config = uvicorn.Config(
+        app, host=args.host, port=args.port, log_level=args.log_level,
+        ws_max_size=MAX_VISER_MESSAGE_BYTES, ws_ping_interval=5.0, ws_ping_timeout=5.0,
+        # viser's frames are zstd-compressed already and input messages are ~100 bytes:
+        # per-message deflate only cost the server CPU (~4 % with four tabs)
+        ws_per_message_deflate=False)
+    config.load()  # uvicorn's protocol modules, imported before the heap is settled
+    from app.heap import settle_heap
+
+    settle_heap()  # no 70–200 ms collector pauses once sessions run (see app.heap)
+    server = uvicorn.Server(config)
+    with contextlib.suppress(KeyboardInterrupt):
+        server.run()
+    return 0 if server.started else 3

@@ -1,0 +1,46 @@
+"""Short garbage-collector pauses in the server process, so no tab's input or scene waits.
+
+Python's cyclic collector stops every thread of a process while it scans. In the server, the
+first session imports ~1000 more modules (MuJoCo, pinocchio, trimesh, the scene's meshes) and
+the heap then held ~160 000 tracked objects: each full collection held the event loop, every
+publisher and every input hop for 70–200 ms (measured with four tabs: 2–3 of them a minute),
+the tail of the input→state latency.
+
+:func:`settle_heap` runs once at start-up, before the server listens: it loads what every
+session's scene needs (the Panda's meshes, MuJoCo's model of the desk), collects, and moves
+everything alive then into the collector's permanent generation (:func:`gc.freeze`). Later
+collections scan only what sessions create. Frozen objects are still freed when their last
+reference goes; only reference cycles among them would stay, and start-up makes none worth
+counting.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import time
+
+log = logging.getLogger("iagf.app.heap")
+
+
+def warm_session_modules() -> None:
+    """Import and load, once per process, what the first session's scene would load lazily."""
+    import mujoco  # noqa: F401  (the loop's model arrives pickled; drawing reads it)
+
+    from app.scene import SessionView, panda_visuals  # noqa: F401
+    from iagf.sim.scene import DEFAULT_LAYOUT, build_model
+
+    panda_visuals()  # trimesh, COLLADA, the meshes as GLB (cached for every session)
+    build_model(DEFAULT_LAYOUT)
+
+
+def settle_heap() -> int:
+    """:func:`warm_session_modules`, a full collection, then :func:`gc.freeze`; returns the
+    number of objects frozen."""
+    t0 = time.perf_counter()
+    warm_session_modules()
+    gc.collect()
+    gc.freeze()
+    n = gc.get_freeze_count()
+    log.info("heap settled: %d objects frozen in %.2f s", n, time.perf_counter() - t0)
+    return n
