@@ -49,7 +49,7 @@ def _arm_parts(n: int) -> dict:
         mujoco.mj_step1(m, d)
         t1 = clock()
         xd, vd, fc = validate_command(x_d, v, np.zeros(2), arm.limits)
-        ctl.compute(d, xd, vd, fc)
+        ctl.compute_xy(d, *xd.tolist(), *vd.tolist(), *fc.tolist())  # as SimArm.tick_xy does
         t2 = clock()
         mujoco.mj_step2(m, d)
         t3 = clock()

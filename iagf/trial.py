@@ -471,8 +471,8 @@ class Trial:
         self._grasp_was_down = down
 
     def _check_grasp(self) -> None:
-        status = self.arm.grasp_status
-        if not status.phase.finished or status.t_done is None:
+        status = self.arm.grasp_primitive.status
+        if status.t_done is None or not status.phase.finished:  # t_done: set only when finished
             return
         if getattr(self, "_grasp_seen", None) == status.t_done:
             return

@@ -134,9 +134,10 @@ def check_command_xy(
     reach annulus, |ẋ_d| and |f_c| within ``limits``; else :class:`CommandRefused`. The 1 kHz
     loop of :class:`iagf.trial.Trial` calls this directly (no arrays to build per tick).
     """
-    for name, a, b in (("x_d", x0, x1), ("xd_dot", v0, v1), ("f_c", f0, f1)):
-        if not (math.isfinite(a) and math.isfinite(b)):
-            raise CommandRefused(f"{name} must be finite, got {[a, b]}; the arm holds")
+    if not math.isfinite(x0 + x1 + v0 + v1 + f0 + f1):  # one test per tick; which one, below
+        for name, a, b in (("x_d", x0, x1), ("xd_dot", v0, v1), ("f_c", f0, f1)):
+            if not (math.isfinite(a) and math.isfinite(b)):
+                raise CommandRefused(f"{name} must be finite, got {[a, b]}; the arm holds")
     r = math.hypot(x0, x1)
     if not limits.r_min <= r <= limits.r_max:
         raise CommandRefused(
@@ -222,7 +223,11 @@ class OperationalSpaceController:
         self._data = None
         self._meas: tuple[float, float, float, float] | None = None
         self.a_xy = (0.0, 0.0)  # last commanded planar acceleration (after the caps) [m/s²]
-        self.tau = np.zeros(7)
+
+    @property
+    def tau(self) -> NDArray[np.float64]:
+        """The arm torques (7,) [N·m] of the last step, clipped (a copy; zeros before one)."""
+        return self._out[6:].copy()
 
     def reset(self) -> None:
         """Forget the previous Jacobian and measurement (after a state reset)."""
@@ -251,11 +256,13 @@ class OperationalSpaceController:
         Torques beyond the URDF efforts are clipped to :data:`JOINT_TORQUE_LIMIT` (the motors'
         ``ctrlrange``); the returned τ is the clipped value.
         """
-        return self.compute_xy(data, float(x_d[0]), float(x_d[1]), float(xd_dot[0]), float(xd_dot[1]),
-                               float(f_c[0]), float(f_c[1]))
+        self.compute_xy(data, float(x_d[0]), float(x_d[1]), float(xd_dot[0]), float(xd_dot[1]),
+                        float(f_c[0]), float(f_c[1]))
+        return self.tau
 
-    def compute_xy(self, data, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float):
-        """:meth:`compute` with the validated command as six floats: x_d [m], ẋ_d [m/s], f_c [N].
+    def compute_xy(self, data, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float) -> None:
+        """:meth:`compute` with the validated command as six floats: x_d [m], ẋ_d [m/s], f_c [N]
+        (the torques go to ``data.ctrl``; :attr:`tau` reads them back).
 
         MuJoCo fills the TCP Jacobian J and X = J M⁻¹ (on the factorised inertia of this step);
         the rest of the law runs in one compiled call, :func:`iagf.sim.osc_kernel.osc_torques`.
@@ -270,6 +277,3 @@ class OperationalSpaceController:
         a0, a1, p0, p1, v0, v1 = self._out[:6].tolist()
         self._meas = (p0, p1, v0, v1)
         self.a_xy = (a0, a1)
-        tau = self._out[6:].copy()
-        self.tau = tau
-        return tau
