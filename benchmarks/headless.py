@@ -7,6 +7,9 @@ operator on ONE core (BLAS limited to one thread; the runtime never imports torc
 by two clocks: wall (``perf_counter``) and this process's CPU time (``process_time``: what the
 trial costs on one core, robust to other jobs sharing the machine).
 The target (issue 6 / 9) is IAGF-SA with the learned policies at least 20× real time.
+The three methods run in turn on each trial (NA, SA, IAGF-SA on task 1, then on task 2, …):
+this machine's speed drifts by up to 2× within minutes, and method after method would hand
+a slow spell to one of them.
 ``--sweep`` also times ``iagf-sa evaluate --participants 12`` on all local cores.
 """
 
@@ -21,33 +24,40 @@ import tempfile
 import time
 
 
-def rtf(method: str, policy: str, repeats: int) -> dict:
-    from iagf.simulate import run_trial
-    from iagf.trial import TrialSpec
+METHODS = ("NA", "SA", "IAGF-SA")
+TASKS = ("A->C", "B", "C->B->C")
 
-    ratios, cpu_ratios, us_per_tick, cpu_us_per_tick = [], [], [], []
-    tasks = ("A->C", "B", "C->B->C")
-    for r in range(repeats):
-        for k, task in enumerate(tasks):
-            spec = TrialSpec(method=method, task=task, seed=100 + 10 * r + k, timeout_s=40, policy=policy)
-            t0, c0 = time.perf_counter(), time.process_time()
-            trial = run_trial(spec, operator_seed=r).trial
-            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-            ticks = trial.t / trial.dt
-            ratios.append(trial.t / wall)
-            cpu_ratios.append(trial.t / cpu)
-            us_per_tick.append(wall / ticks * 1e6)
-            cpu_us_per_tick.append(cpu / ticks * 1e6)
+
+def _summary(method: str, policy: str, runs: list[tuple[float, float, float]]) -> dict:
+    """runs: (simulated s, wall s, CPU s) per trial."""
+    dt = 1e-3  # the physics step [s]: one tick
     return {
         "method": method,
         "policy": policy,
-        "rtf_median": statistics.median(ratios),
-        "rtf_min": min(ratios),
-        "rtf_cpu_median": statistics.median(cpu_ratios),
-        "us_per_tick_median": statistics.median(us_per_tick),
-        "cpu_us_per_tick_median": statistics.median(cpu_us_per_tick),
-        "trials": len(ratios),
+        "rtf_median": statistics.median(t / w for t, w, _ in runs),
+        "rtf_min": min(t / w for t, w, _ in runs),
+        "rtf_cpu_median": statistics.median(t / c for t, _, c in runs),
+        "us_per_tick_median": statistics.median(w / (t / dt) * 1e6 for t, w, _ in runs),
+        "cpu_us_per_tick_median": statistics.median(c / (t / dt) * 1e6 for t, _, c in runs),
+        "trials": len(runs),
     }
+
+
+def rtf_interleaved(policy: str, repeats: int, methods=METHODS) -> list[dict]:
+    """Every method on the same trials, run in turn trial by trial (method innermost), so a
+    slow spell of a shared machine weighs on every method alike, not on whichever ran then."""
+    from iagf.simulate import run_trial
+    from iagf.trial import TrialSpec
+
+    runs: dict[str, list[tuple[float, float, float]]] = {m: [] for m in methods}
+    for r in range(repeats):
+        for k, task in enumerate(TASKS):
+            for method in methods:
+                spec = TrialSpec(method=method, task=task, seed=100 + 10 * r + k, timeout_s=40, policy=policy)
+                t0, c0 = time.perf_counter(), time.process_time()
+                trial = run_trial(spec, operator_seed=r).trial
+                runs[method].append((trial.t, time.perf_counter() - t0, time.process_time() - c0))
+    return [_summary(m, policy, runs[m]) for m in methods]
 
 
 def sweep(workers: int, participants: int = 12) -> dict:
@@ -81,8 +91,8 @@ def main(argv: list[str] | None = None) -> dict:
         run_trial(TrialSpec(method="IAGF-SA", task="B", seed=0, timeout_s=0.5, policy=policy))
     print(f"{'method':8s} {'policy':8s} {'RTF median':>10s} {'RTF min':>8s} {'µs/tick':>8s} {'RTF cpu':>8s} {'cpu µs/tick':>11s}")
     for policy in args.policies:
-        for method in ("NA", "SA", "IAGF-SA"):
-            r = rtf(method, policy, args.repeats)
+        for r in rtf_interleaved(policy, args.repeats):
+            method = r["method"]
             results["rtf"].append(r)
             print(f"{method:8s} {policy:8s} {r['rtf_median']:10.1f} {r['rtf_min']:8.1f} {r['us_per_tick_median']:8.1f} "
                   f"{r['rtf_cpu_median']:8.1f} {r['cpu_us_per_tick_median']:11.1f}")
