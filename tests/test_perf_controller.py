@@ -151,3 +151,26 @@ def test_torques_are_bit_identical_between_two_runs_of_one_trajectory():
             taus.append(arm.controller.tau.copy())
         runs.append(np.array(taus))
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_kernel_compiles_in_process_when_no_cache_location_is_writable():
+    """A read-only install with no writable home: numba finds no cache locator. The kernel is
+    then compiled in the process (with a warning) instead of the import failing."""
+    import os
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    code = ("import logging, numba.core.caching as c\n"
+            "logging.basicConfig()\n"
+            "c.CacheImpl._locator_classes = []  # what a read-only tree and home leave\n"
+            "from iagf.sim.arm import SimArm\n"
+            "import numpy as np\n"
+            "arm = SimArm(seed=None); x = arm.x\n"
+            "arm.tick(x, np.zeros(2), np.zeros(2))\n"
+            "print('ticked', np.all(np.isfinite(arm.controller.tau)))\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True,
+                       timeout=300, env=dict(os.environ, PYTHONPATH=root))
+    assert r.returncode == 0, r.stderr
+    assert "ticked True" in r.stdout
+    assert "no writable cache for the torque kernel" in r.stderr
