@@ -575,8 +575,8 @@ class Session:
 
 
 #: Modules the loop processes' fork server imports once, so each session starts in ~0.1 s
-#: (the compiled torque kernel too: numba and its cached code take ~0.7 s to load).
-LOOP_PRELOAD = ("app.loop", "app.trial_engine", "iagf.sim.osc_kernel")
+#: (app.loop_warm: the compiled kernels and the ACT network, ~1 s to load per process).
+LOOP_PRELOAD = ("app.loop", "app.trial_engine", "app.loop_warm")
 _MP_LOCK = threading.Lock()
 _MP_CTX: Any = None
 

@@ -153,9 +153,9 @@ def test_torques_are_bit_identical_between_two_runs_of_one_trajectory():
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
-def test_kernel_compiles_in_process_when_no_cache_location_is_writable():
-    """A read-only install with no writable home: numba finds no cache locator. The kernel is
-    then compiled in the process (with a warning) instead of the import failing."""
+def test_kernels_compile_in_process_when_no_cache_location_is_writable():
+    """A read-only install with no writable home: numba finds no cache locator. The torque and
+    ACT kernels are then compiled in the process (with a warning) instead of the import failing."""
     import os
     import subprocess
     import sys
@@ -165,12 +165,15 @@ def test_kernel_compiles_in_process_when_no_cache_location_is_writable():
             "logging.basicConfig()\n"
             "c.CacheImpl._locator_classes = []  # what a read-only tree and home leave\n"
             "from iagf.sim.arm import SimArm\n"
+            "from iagf.policies.act import ACTPolicies\n"
             "import numpy as np\n"
             "arm = SimArm(seed=None); x = arm.x\n"
             "arm.tick(x, np.zeros(2), np.zeros(2))\n"
-            "print('ticked', np.all(np.isfinite(arm.controller.tau)))\n")
+            "u = ACTPolicies.load().net(np.zeros((3, 8)))\n"
+            "print('ticked', np.all(np.isfinite(arm.controller.tau)), np.all(np.isfinite(u)))\n")
     r = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True,
                        timeout=300, env=dict(os.environ, PYTHONPATH=root))
     assert r.returncode == 0, r.stderr
-    assert "ticked True" in r.stdout
-    assert "no writable cache for the torque kernel" in r.stderr
+    assert "ticked True True" in r.stdout
+    assert "no writable cache for osc_torques" in r.stderr
+    assert "no writable cache for act_forward" in r.stderr

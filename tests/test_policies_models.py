@@ -77,6 +77,8 @@ def test_numpy_act_matches_torch_forward(h):
     assert {k: tuple(v.shape) for k, v in state.items()} == inference_shapes(3, h)
     un = _NumpyACT(state, h)(f[:, 0].numpy().astype(np.float64))
     np.testing.assert_allclose(un, u, atol=1e-5)
+    with pytest.raises(IAGFError, match="features must have shape"):  # never out of bounds
+        _NumpyACT(state, h)(np.zeros((2, 8)))
 
 
 def test_temporal_ensembling_weights_oldest_first():

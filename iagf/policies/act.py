@@ -285,10 +285,11 @@ def _softmax(x: NDArray) -> NDArray:
 class _NumpyACT:
     """Batched forward of G ACT networks at z = 0 for one observation each: f (G, 8) → (G, k, 2).
 
-    Precomputed at load time (mathematically the same network, ~10 % fewer numpy calls):
+    The forward runs in one compiled call (:func:`iagf.policies.act_kernel.act_forward`) on
+    weights staged at load time (mathematically the same network):
 
     * the first decoder layer's self-attention acts on the constant learned queries only, so its
-      output q0 is a constant, and so is the cross-attention query projection of q0;
+      output q0 is a constant (computed here with numpy);
     * the proprio and goal tokens come from one product with a block-diagonal weight (the zero
       blocks add exact zeros), their biases and positions summed into one;
     * each self-attention's q, k, v projections are one product with the three weights side by
@@ -321,11 +322,49 @@ class _NumpyACT:
                                 np.concatenate([w[f"{name}.{c}.bias"] for c in parts], axis=2))
         q = w["queries"]
         self.q0 = self._norm("dec.0.norm1", q + self._self_attn("dec.0.self_attn", q))
-        self.q0_cross = self._heads(self._lin("dec.0.cross_attn.q", self.q0))
+        self._args = self._stage()
         # read-only: one network may serve every trial of a process (:func:`_cached_net`)
-        for a in (*w.values(), self.latent_tok, self.W_in, self.b_in, self.q0, self.q0_cross,
-                  *(m for pair in self.fused.values() for m in pair)):
+        for a in (*w.values(), self.latent_tok, self.W_in, self.b_in, self.q0,
+                  *(m for pair in self.fused.values() for m in pair), *self._args):
             a.flags.writeable = False
+        from iagf.policies.act_kernel import act_forward
+
+        self._forward = act_forward
+        self(np.zeros((G, OBS_DIM)))  # compiled (or loaded from the cache) now, not in a decision
+
+    def _stage(self) -> tuple[NDArray, ...]:
+        """The arguments of :func:`iagf.policies.act_kernel.act_forward` before ``heads``:
+        C-contiguous float64, each layer's weights stacked (L, G, …)."""
+        w, h = self.w, self.h
+
+        def stack(names: list[str]) -> NDArray:
+            if not names:
+                return np.zeros((0, self.G, 1, 1))
+            return np.ascontiguousarray(np.stack([w[n] if n in w else self._fused_part(n) for n in names]))
+
+        enc = [f"enc.{i}" for i in range(h.enc_layers)]
+        dec = [f"dec.{i}" for i in range(h.dec_layers)]
+        e = [stack([f"{n}.attn.qkv.{p}" for n in enc]) for p in ("weight", "bias")]
+        e += [stack([f"{n}.{part}" for n in enc]) for part in (
+            "attn.o.weight", "attn.o.bias", "norm1.weight", "norm1.bias", "ff1.weight", "ff1.bias",
+            "ff2.weight", "ff2.bias", "norm2.weight", "norm2.bias")]
+        d = [stack([f"{n}.self_attn.qkv.{p}" for n in dec]) for p in ("weight", "bias")]
+        d += [stack([f"{n}.{part}" for n in dec]) for part in (
+            "self_attn.o.weight", "self_attn.o.bias", "norm1.weight", "norm1.bias",
+            "cross_attn.q.weight", "cross_attn.q.bias")]
+        d += [stack([f"{n}.cross_attn.kv.{p}" for n in dec]) for p in ("weight", "bias")]
+        d += [stack([f"{n}.{part}" for n in dec]) for part in (
+            "cross_attn.o.weight", "cross_attn.o.bias", "norm2.weight", "norm2.bias",
+            "ff1.weight", "ff1.bias", "ff2.weight", "ff2.bias", "norm3.weight", "norm3.bias")]
+        c = np.ascontiguousarray
+        return (c(self.W_in), c(self.b_in), c(self.latent_tok), c(self.q0), *e, *d,
+                c(w["head.weight"]), c(w["head.bias"]))
+
+    def _fused_part(self, name: str) -> NDArray:
+        """``<layer>.<attn>.qkv|kv.weight|bias``: the fused projection of :attr:`fused`."""
+        layer, _, kind = name.rsplit(".", 2)
+        W, b = self.fused[layer]
+        return W if kind == "weight" else b
 
     def _lin(self, name: str, x: NDArray) -> NDArray:
         return x @ self.w[f"{name}.weight"] + self.w[f"{name}.bias"]
@@ -335,11 +374,6 @@ class _NumpyACT:
         c = x - np.add.reduce(x, axis=-1, keepdims=True) / x.shape[-1]
         var = np.add.reduce(c * c, axis=-1, keepdims=True) / x.shape[-1]
         return c / np.sqrt(var + 1e-5) * self.w[f"{name}.weight"] + self.w[f"{name}.bias"]
-
-    def _heads(self, x: NDArray) -> NDArray:
-        """(G, T, d) → (G, H, T, dh)."""
-        G, T, _ = x.shape
-        return x.reshape(G, T, self.h.heads, self.dh).transpose(0, 2, 1, 3)
 
     def _mix(self, name: str, q: NDArray, k: NDArray, v: NDArray) -> NDArray:
         """Scaled dot-product attention of heads q (G, H, Tq, dh), kᵀ (G, H, dh, Tk), v, then
@@ -355,29 +389,13 @@ class _NumpyACT:
         return self._mix(name, qkv[:, :, 0].transpose(0, 2, 1, 3), qkv[:, :, 1].transpose(0, 2, 3, 1),
                          qkv[:, :, 2].transpose(0, 2, 1, 3))
 
-    def _cross_attn(self, name: str, q_heads: NDArray, mem: NDArray) -> NDArray:
-        G, T, _ = mem.shape
-        W, b = self.fused[name]
-        kv = (mem @ W + b).reshape(G, T, 2, self.h.heads, self.dh)
-        return self._mix(name, q_heads, kv[:, :, 0].transpose(0, 2, 3, 1), kv[:, :, 1].transpose(0, 2, 1, 3))
-
     def __call__(self, f: NDArray) -> NDArray:
-        G, d = self.G, self.h.d
-        tok = (f[:, None, :] @ self.W_in + self.b_in).reshape(G, 2, d)
-        mem = np.concatenate([self.latent_tok, tok], axis=1)
-        for i in range(self.h.enc_layers):
-            n = f"enc.{i}"
-            mem = self._norm(f"{n}.norm1", mem + self._self_attn(f"{n}.attn", mem))
-            mem = self._norm(f"{n}.norm2", mem + self._lin(f"{n}.ff2", np.maximum(self._lin(f"{n}.ff1", mem), 0)))
-        q = self.q0
-        for i in range(self.h.dec_layers):
-            n = f"dec.{i}"
-            if i > 0:
-                q = self._norm(f"{n}.norm1", q + self._self_attn(f"{n}.self_attn", q))
-            q_heads = self.q0_cross if i == 0 else self._heads(self._lin(f"{n}.cross_attn.q", q))
-            q = self._norm(f"{n}.norm2", q + self._cross_attn(f"{n}.cross_attn", q_heads, mem))
-            q = self._norm(f"{n}.norm3", q + self._lin(f"{n}.ff2", np.maximum(self._lin(f"{n}.ff1", q), 0)))
-        return self._lin("head", q)
+        """û (G, k, 2) normalised actions for the normalised features f (G, 8)."""
+        if f.shape != (self.G, OBS_DIM):
+            raise IAGFError(f"features must have shape ({self.G}, {OBS_DIM}), got {f.shape}")
+        out = np.empty((self.G, self.h.chunk, 2))
+        self._forward(np.ascontiguousarray(f, dtype=np.float64), *self._args, self.h.heads, out)
+        return out
 
 
 class TemporalEnsembler:

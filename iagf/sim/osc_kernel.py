@@ -25,11 +25,12 @@ in another order), and every run of the same trial is bit-identical.
 
 from __future__ import annotations
 
-import logging
 import math
 
 import numba
 import numpy as np
+
+from iagf.jit import compiled
 
 # layout of the constant parameter vector P
 P_DT = 0  # physics step [s]
@@ -81,7 +82,8 @@ def pack_params(*, dt, max_speed, max_accel, MinvK, MinvD, Minv, gains, R_d, q_p
     return P
 
 
-def _osc_torques(jac12, X, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, vd0, vd1, f0, f1, z_d, has_prev):
+@compiled(_SIGNATURE)
+def osc_torques(jac12, X, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, vd0, vd1, f0, f1, z_d, has_prev):
     """Arm torques of one tick (module docstring), written to ``ctrl`` (7,) and ``out[6:13]``.
 
     jac12 (12, nv): rows 0–5 this step's TCP Jacobian (translation, rotation), rows 6–11 the
@@ -194,17 +196,3 @@ def _osc_torques(jac12, X, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, vd0, 
         ctrl[j] = t
         out[6 + j] = t
 
-
-def _compile():
-    """The compiled kernel, from (or into) numba's on-disk cache; compiled afresh (~2 s) when no
-    cache location is writable (a read-only install and no writable home: set
-    ``NUMBA_CACHE_DIR`` to keep it)."""
-    try:
-        return numba.njit(_SIGNATURE, cache=True, nogil=True)(_osc_torques)
-    except RuntimeError as exc:  # numba: "cannot cache function …: no locator available"
-        logging.getLogger("iagf.sim.osc_kernel").warning(
-            "no writable cache for the torque kernel (%s): compiling it in this process", exc)
-        return numba.njit(_SIGNATURE, cache=False, nogil=True)(_osc_torques)
-
-
-osc_torques = _compile()

@@ -1,0 +1,166 @@
+"""The ACT forward pass at inference (z = 0), compiled (numba): one call per decision step.
+
+:class:`iagf.policies.act._NumpyACT` stages the shipped weights once (per layer stacks, fused
+projections, the constant decoder queries q0) and calls :func:`act_forward`, which runs, for
+each goal g, exactly the network of :func:`iagf.policies.act.make_act_net` in eval mode::
+
+    mem = [latent token, proprio token, goal token]            (3, d), positions added
+    encoder layer:  mem = LN₁(mem + MHA(mem, mem));  mem = LN₂(mem + FF(mem))
+    q = q0 (the first decoder layer's self-attention on the constant learned queries)
+    decoder layer l:  (l > 0) q = LN₁(q + MHA(q, q));
+                      q = LN₂(q + MHA(q, mem));  q = LN₃(q + FF(q))
+    û = q W_head + b_head                                        (k, 2) normalised actions
+
+with MHA the multi-head scaled dot-product attention (``heads`` heads of d/heads) followed by
+its output projection, FF = W₂ ReLU(W₁ x + b₁) + b₂ and LN the layer norm (ε = 1e-5). The
+numpy formulation it replaces took ~50 small array operations (~150–250 µs on this project's
+machines); this is one call (``benchmarks.decision``). It agrees with torch to 1e-5
+(tests/test_policies_models.py) and is deterministic.
+
+Arrays are float64 and C-contiguous; layer stacks have shape (L, G, …).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from iagf.jit import compiled
+
+LN_EPS = 1e-5
+
+
+@compiled()
+def _linear(x, W, b, out):
+    """out (T, n) = x (T, m) @ W (m, n) + b (1, n)."""
+    T, m = x.shape
+    n = W.shape[1]
+    for t in range(T):
+        for j in range(n):
+            out[t, j] = b[0, j]
+        for i in range(m):
+            xi = x[t, i]
+            for j in range(n):
+                out[t, j] += xi * W[i, j]
+
+
+@compiled()
+def _add_layernorm(x, y, w, b):
+    """x ← LN(x + y) · w + b, row-wise (w, b: (1, d))."""
+    T, d = x.shape
+    for t in range(T):
+        s = 0.0
+        for j in range(d):
+            x[t, j] += y[t, j]
+            s += x[t, j]
+        mean = s / d
+        v = 0.0
+        for j in range(d):
+            c = x[t, j] - mean
+            v += c * c
+        inv = 1.0 / math.sqrt(v / d + LN_EPS)
+        for j in range(d):
+            x[t, j] = (x[t, j] - mean) * inv * w[0, j] + b[0, j]
+
+
+@compiled()
+def _attention(q, qo, k, ko, v, vo, heads, dh, out):
+    """out (Tq, heads·dh): per head h, softmax(q_h k_hᵀ / √dh) v_h, with q_h the columns
+    qo + h·dh … of q (Tq, ·), k_h and v_h likewise of k, v (Tk, ·)."""
+    Tq = q.shape[0]
+    Tk = k.shape[0]
+    scale = 1.0 / math.sqrt(dh)
+    s = np.empty(Tk)
+    for h in range(heads):
+        c = h * dh
+        for t in range(Tq):
+            mx = -np.inf
+            for u in range(Tk):
+                a = 0.0
+                for j in range(dh):
+                    a += q[t, qo + c + j] * k[u, ko + c + j]
+                a *= scale
+                s[u] = a
+                if a > mx:
+                    mx = a
+            tot = 0.0
+            for u in range(Tk):
+                s[u] = math.exp(s[u] - mx)
+                tot += s[u]
+            for j in range(dh):
+                a = 0.0
+                for u in range(Tk):
+                    a += s[u] * v[u, vo + c + j]
+                out[t, c + j] = a / tot
+
+
+@compiled()
+def _feed_forward(x, W1, b1, W2, b2, hid, out):
+    _linear(x, W1, b1, hid)
+    for t in range(hid.shape[0]):
+        for j in range(hid.shape[1]):
+            if hid[t, j] < 0.0:
+                hid[t, j] = 0.0
+    _linear(hid, W2, b2, out)
+
+
+@compiled()
+def act_forward(f, W_in, b_in, latent_tok, q0,
+                 e_Wqkv, e_bqkv, e_Wo, e_bo, e_n1w, e_n1b, e_W1, e_b1, e_W2, e_b2, e_n2w, e_n2b,
+                 s_Wqkv, s_bqkv, s_Wo, s_bo, d_n1w, d_n1b,
+                 c_Wq, c_bq, c_Wkv, c_bkv, c_Wo, c_bo, d_n2w, d_n2b,
+                 d_W1, d_b1, d_W2, d_b2, d_n3w, d_n3b,
+                 head_W, head_b, heads, out):
+    """û (G, k, 2) into ``out`` for normalised features f (G, 8) (module docstring)."""
+    G = f.shape[0]
+    k, d = q0.shape[1], q0.shape[2]
+    dh = d // heads
+    Le, Ld = e_Wqkv.shape[0], c_Wq.shape[0]
+    ff = e_W1.shape[3] if Le > 0 else d_W1.shape[3]
+    T = 3
+    mem = np.empty((T, d))
+    tok = np.empty((1, 2 * d))
+    qkv_m = np.empty((T, 3 * d))
+    att_m = np.empty((T, d))
+    o_m = np.empty((T, d))
+    hid_m = np.empty((T, ff))
+    q = np.empty((k, d))
+    qkv_q = np.empty((k, 3 * d))
+    qc = np.empty((k, d))
+    kv = np.empty((T, 2 * d))
+    att_q = np.empty((k, d))
+    o_q = np.empty((k, d))
+    hid_q = np.empty((k, ff))
+    for g in range(G):
+        # tokens: the latent (z = 0: its bias), then proprio and goal from one product
+        _linear(f[g:g + 1], W_in[g], b_in[g], tok)
+        for j in range(d):
+            mem[0, j] = latent_tok[g, 0, j]
+            mem[1, j] = tok[0, j]
+            mem[2, j] = tok[0, d + j]
+        for l in range(Le):
+            _linear(mem, e_Wqkv[l, g], e_bqkv[l, g], qkv_m)
+            _attention(qkv_m, 0, qkv_m, d, qkv_m, 2 * d, heads, dh, att_m)
+            _linear(att_m, e_Wo[l, g], e_bo[l, g], o_m)
+            _add_layernorm(mem, o_m, e_n1w[l, g], e_n1b[l, g])
+            _feed_forward(mem, e_W1[l, g], e_b1[l, g], e_W2[l, g], e_b2[l, g], hid_m, o_m)
+            _add_layernorm(mem, o_m, e_n2w[l, g], e_n2b[l, g])
+        for t in range(k):
+            for j in range(d):
+                q[t, j] = q0[g, t, j]
+        for l in range(Ld):
+            if l > 0:
+                _linear(q, s_Wqkv[l, g], s_bqkv[l, g], qkv_q)
+                _attention(qkv_q, 0, qkv_q, d, qkv_q, 2 * d, heads, dh, att_q)
+                _linear(att_q, s_Wo[l, g], s_bo[l, g], o_q)
+                _add_layernorm(q, o_q, d_n1w[l, g], d_n1b[l, g])
+            _linear(q, c_Wq[l, g], c_bq[l, g], qc)
+            _linear(mem, c_Wkv[l, g], c_bkv[l, g], kv)
+            _attention(qc, 0, kv, 0, kv, d, heads, dh, att_q)
+            _linear(att_q, c_Wo[l, g], c_bo[l, g], o_q)
+            _add_layernorm(q, o_q, d_n2w[l, g], d_n2b[l, g])
+            _feed_forward(q, d_W1[l, g], d_b1[l, g], d_W2[l, g], d_b2[l, g], hid_q, o_q)
+            _add_layernorm(q, o_q, d_n3w[l, g], d_n3b[l, g])
+        _linear(q, head_W[g], head_b[g], out[g])
+
