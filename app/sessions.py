@@ -556,8 +556,7 @@ class Session:
                 assert snap is not None
                 # the state message at the publish rate, unless the loop's echoes of applied
                 # inputs (60 per second while the page sends) already keep the page current;
-                # first, so that it does not wait for the scene update (a few ms of this
-                # process's interpreter, more while other sessions' publishers hold it)
+                # before the scene update, which it does not depend on
                 if time.perf_counter() - self._echoed_at > self._echo_fresh_s:
                     self._send(snap.input_feedback(t_echo=t_echo))
                 if view is not None:
