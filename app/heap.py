@@ -7,7 +7,7 @@ publisher and every input hop for 70–200 ms (measured with four tabs: 2–3 of
 the tail of the input→state latency.
 
 :func:`settle_heap` runs once at start-up, before the server listens: it loads what every
-session's scene needs (the Panda's meshes, MuJoCo's model of the desk), collects, and moves
+session's scene needs (MuJoCo, the engine's modules, the Panda's meshes), collects, and moves
 everything alive then into the collector's permanent generation (:func:`gc.freeze`). Later
 collections scan only what sessions create. Frozen objects are still freed when their last
 reference goes; only reference cycles among them would stay, and start-up makes none worth
@@ -27,11 +27,10 @@ def warm_session_modules() -> None:
     """Import and load, once per process, what the first session's scene would load lazily."""
     import mujoco  # noqa: F401  (the loop's model arrives pickled; drawing reads it)
 
-    from app.scene import SessionView, panda_visuals  # noqa: F401
-    from iagf.sim.scene import DEFAULT_LAYOUT, build_model
+    import app.trial_engine  # noqa: F401  (the default engine factory and the desk's scene)
+    from app.scene import panda_visuals
 
     panda_visuals()  # trimesh, COLLADA, the meshes as GLB (cached for every session)
-    build_model(DEFAULT_LAYOUT)
 
 
 def settle_heap() -> int:

@@ -28,17 +28,16 @@ METHODS = ("NA", "SA", "IAGF-SA")
 TASKS = ("A->C", "B", "C->B->C")
 
 
-def _summary(method: str, policy: str, runs: list[tuple[float, float, float]]) -> dict:
-    """runs: (simulated s, wall s, CPU s) per trial."""
-    dt = 1e-3  # the physics step [s]: one tick
+def _summary(method: str, policy: str, runs: list[tuple[float, float, float, float]]) -> dict:
+    """runs: (simulated s, wall s, CPU s, ticks) per trial."""
     return {
         "method": method,
         "policy": policy,
-        "rtf_median": statistics.median(t / w for t, w, _ in runs),
-        "rtf_min": min(t / w for t, w, _ in runs),
-        "rtf_cpu_median": statistics.median(t / c for t, _, c in runs),
-        "us_per_tick_median": statistics.median(w / (t / dt) * 1e6 for t, w, _ in runs),
-        "cpu_us_per_tick_median": statistics.median(c / (t / dt) * 1e6 for t, _, c in runs),
+        "rtf_median": statistics.median(t / w for t, w, _, _ in runs),
+        "rtf_min": min(t / w for t, w, _, _ in runs),
+        "rtf_cpu_median": statistics.median(t / c for t, _, c, _ in runs),
+        "us_per_tick_median": statistics.median(w / n * 1e6 for _, w, _, n in runs),
+        "cpu_us_per_tick_median": statistics.median(c / n * 1e6 for _, _, c, n in runs),
         "trials": len(runs),
     }
 
@@ -49,14 +48,15 @@ def rtf_interleaved(policy: str, repeats: int, methods=METHODS) -> list[dict]:
     from iagf.simulate import run_trial
     from iagf.trial import TrialSpec
 
-    runs: dict[str, list[tuple[float, float, float]]] = {m: [] for m in methods}
+    runs: dict[str, list[tuple[float, float, float, float]]] = {m: [] for m in methods}
     for r in range(repeats):
         for k, task in enumerate(TASKS):
             for method in methods:
                 spec = TrialSpec(method=method, task=task, seed=100 + 10 * r + k, timeout_s=40, policy=policy)
                 t0, c0 = time.perf_counter(), time.process_time()
                 trial = run_trial(spec, operator_seed=r).trial
-                runs[method].append((trial.t, time.perf_counter() - t0, time.process_time() - c0))
+                runs[method].append((trial.t, time.perf_counter() - t0, time.process_time() - c0,
+                                     trial.t / trial.dt))
     return [_summary(m, policy, runs[m]) for m in methods]
 
 

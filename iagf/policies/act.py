@@ -335,36 +335,31 @@ class _NumpyACT:
     def _stage(self) -> tuple[NDArray, ...]:
         """The arguments of :func:`iagf.policies.act_kernel.act_forward` before ``heads``:
         C-contiguous float64, each layer's weights stacked (L, G, …)."""
-        w, h = self.w, self.h
+        w, h, fused = self.w, self.h, self.fused
 
-        def stack(names: list[str]) -> NDArray:
-            if not names:
-                return np.zeros((0, self.G, 1, 1))
-            return np.ascontiguousarray(np.stack([w[n] if n in w else self._fused_part(n) for n in names]))
+        def stack(arrays: list[NDArray]) -> NDArray:
+            return np.ascontiguousarray(np.stack(arrays)) if arrays else np.zeros((0, self.G, 1, 1))
+
+        def params(layers: list[str], parts: tuple[str, ...]) -> list[NDArray]:
+            return [stack([w[f"{n}.{part}"] for n in layers]) for part in parts]
+
+        def projections(layers: list[str]) -> list[NDArray]:  # the fused (W, b) of each layer
+            return [stack([fused[n][i] for n in layers]) for i in (0, 1)]
 
         enc = [f"enc.{i}" for i in range(h.enc_layers)]
         dec = [f"dec.{i}" for i in range(h.dec_layers)]
-        e = [stack([f"{n}.attn.qkv.{p}" for n in enc]) for p in ("weight", "bias")]
-        e += [stack([f"{n}.{part}" for n in enc]) for part in (
+        e = projections([f"{n}.attn" for n in enc]) + params(enc, (
             "attn.o.weight", "attn.o.bias", "norm1.weight", "norm1.bias", "ff1.weight", "ff1.bias",
-            "ff2.weight", "ff2.bias", "norm2.weight", "norm2.bias")]
-        d = [stack([f"{n}.self_attn.qkv.{p}" for n in dec]) for p in ("weight", "bias")]
-        d += [stack([f"{n}.{part}" for n in dec]) for part in (
+            "ff2.weight", "ff2.bias", "norm2.weight", "norm2.bias"))
+        d = projections([f"{n}.self_attn" for n in dec]) + params(dec, (
             "self_attn.o.weight", "self_attn.o.bias", "norm1.weight", "norm1.bias",
-            "cross_attn.q.weight", "cross_attn.q.bias")]
-        d += [stack([f"{n}.cross_attn.kv.{p}" for n in dec]) for p in ("weight", "bias")]
-        d += [stack([f"{n}.{part}" for n in dec]) for part in (
+            "cross_attn.q.weight", "cross_attn.q.bias"))
+        d += projections([f"{n}.cross_attn" for n in dec]) + params(dec, (
             "cross_attn.o.weight", "cross_attn.o.bias", "norm2.weight", "norm2.bias",
-            "ff1.weight", "ff1.bias", "ff2.weight", "ff2.bias", "norm3.weight", "norm3.bias")]
+            "ff1.weight", "ff1.bias", "ff2.weight", "ff2.bias", "norm3.weight", "norm3.bias"))
         c = np.ascontiguousarray
         return (c(self.W_in), c(self.b_in), c(self.latent_tok), c(self.q0), *e, *d,
                 c(w["head.weight"]), c(w["head.bias"]))
-
-    def _fused_part(self, name: str) -> NDArray:
-        """``<layer>.<attn>.qkv|kv.weight|bias``: the fused projection of :attr:`fused`."""
-        layer, _, kind = name.rsplit(".", 2)
-        W, b = self.fused[layer]
-        return W if kind == "weight" else b
 
     def _lin(self, name: str, x: NDArray) -> NDArray:
         return x @ self.w[f"{name}.weight"] + self.w[f"{name}.bias"]

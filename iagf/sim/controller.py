@@ -222,7 +222,12 @@ class OperationalSpaceController:
         self._out = np.zeros(osc_kernel.OUT_SIZE)
         self._data = None
         self._meas: tuple[float, float, float, float] | None = None
-        self.a_xy = (0.0, 0.0)  # last commanded planar acceleration (after the caps) [m/s²]
+
+    @property
+    def a_xy(self) -> tuple[float, float]:
+        """The last commanded planar acceleration, after the caps [m/s²] (zeros before a step)."""
+        a0, a1 = self._out[:2].tolist()
+        return a0, a1
 
     @property
     def tau(self) -> NDArray[np.float64]:
@@ -274,6 +279,5 @@ class OperationalSpaceController:
         mj.mj_solveM(self.model, data, self._X, self._jac6)
         self._kernel(*self._args, xd0, xd1, vd0, vd1, f0, f1, self.z_d, self._has_prev)
         self._has_prev = True
-        a0, a1, p0, p1, v0, v1 = self._out[:6].tolist()
+        p0, p1, v0, v1 = self._out[2:6].tolist()
         self._meas = (p0, p1, v0, v1)
-        self.a_xy = (a0, a1)
