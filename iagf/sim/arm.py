@@ -135,9 +135,11 @@ class SimArm:
             check_offset_xy(xd0, xd1, float(p[0]), float(p[1]), self.limits)
         gp = self.grasp_primitive
         if gp.status.phase is not GraspPhase.IDLE:
-            if gp.active and self._grasp_xy is not None:
-                (xd0, xd1), vd0, vd1, f0, f1 = self._grasp_xy.tolist(), 0.0, 0.0, 0.0, 0.0
-            z_d, finger = gp.step(d.time, m.opt.timestep, self.layout.plane_z, self._items_now(), self._touching)
+            active = gp.active
+            g0, g1, z_d, finger = gp.step(d.time, m.opt.timestep, self.layout.plane_z, self._site_pos,
+                                          self._items_now(), self._touching)
+            if active:  # the primitive owns the planar target while it runs (centring, then holding)
+                xd0, xd1, vd0, vd1, f0, f1 = g0, g1, 0.0, 0.0, 0.0, 0.0
             self.controller.z_d = z_d
             d.ctrl[7] = finger
             d.ctrl[8] = finger
@@ -161,13 +163,13 @@ class SimArm:
 
     # ------------------------------------------------------------------ grasping
     def start_grasp(self) -> None:
-        """Start the descend–close–lift primitive at the current TCP position (ignored while one runs)."""
+        """Start the grasp primitive at the current TCP position (ignored while one runs).
+
+        It centres on the item within the capture radius, if any (:mod:`iagf.sim.grasp`).
+        """
         if self.grasp_primitive.active:
             return
-        self._grasp_xy = self.x.copy()
-        self.grasp_primitive.start(self.time, self._grasp_xy, self.z, self.item_positions())
-
-    _grasp_xy: NDArray[np.float64] | None = None
+        self.grasp_primitive.start(self.time, self.x, self.z, self.item_positions())
 
     @property
     def grasp_status(self) -> GraspStatus:

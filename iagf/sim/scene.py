@@ -239,7 +239,14 @@ def _origin(el) -> tuple[list[float], list[float]]:
 #: Joint armature [kg·m²] (reflected rotor inertia; the Panda's is of this order) — it also
 #: keeps the 1 ms explicit integration of the light wrist stable.
 ARM_ARMATURE = 0.1
-#: Gripper: finger position servo [N/m], its damping [N·s/m] and force limit [N].
+#: Gripper: finger position servo [N/m], its damping [N·s/m] and force limit [N] per finger.
+#: The Franka Hand's geometry comes from the URDF of example-robot-data unchanged: stroke 80 mm
+#: (finger joints 0–0.04 m each, libfranka's ``max_width`` ≈ 0.08 m) and per finger a rubber
+#: fingertip pad of 17.5 × 15.2 × 18.5 mm (width across the closing direction × thickness ×
+#: height), its gripping face flush with the finger's joint frame, its centre at the TCP
+#: (0.1034 m below the hand flange). mujoco_menagerie's ``franka_emika_panda/hand.xml`` models
+#: the same pad as 17 × 8 × 17 mm. The force limit is libfranka/frankx's default grasp force
+#: (20 N), inside the Hand's 70 N continuous rating.
 FINGER_KP, FINGER_KV, FINGER_FORCE = 1000.0, 30.0, 20.0
 
 
