@@ -100,7 +100,11 @@ class Layout:
 
     start_xy: TCP start position in the plane [m]; plane_z: TCP height while the operator
     steers [m]; workspace: (x_min, x_max, y_min, y_max) [m], the box over the desk the TCP is
-    kept in (commands that would leave it slide along its edge); jitter: half-width [m] of the uniform perturbation ``jittered`` applies to
+    kept in (commands that would leave it slide along its edge); reach: the largest horizontal
+    distance [m] of the TCP from the base's z axis it is kept within as well — the arm straightens
+    beyond it (at the task plane under the posture task m(q) falls from ≈ 0.077 at 0.77 m to
+    ≈ 0.037 at 0.80 m and 0 at 0.81 m, along every heading); 0.78 m keeps the stretched singular
+    pose out of reach of every method while the box's corners lie farther out; jitter: half-width [m] of the uniform perturbation ``jittered`` applies to
     every item and to the start position ("varied initial conditions").
     """
 
@@ -111,6 +115,7 @@ class Layout:
     switch_fraction: float = 0.4
     jitter: float = 0.015
     workspace: tuple[float, float, float, float] = (0.22, 0.82, -0.45, 0.45)
+    reach: float = 0.78
 
     def __post_init__(self) -> None:
         names = tuple(i.name for i in self.items)
@@ -126,6 +131,8 @@ class Layout:
                 f"Layout.workspace (x_min, x_max, y_min, y_max) must be a box inside the reach, "
                 f"got {self.workspace}"
             )
+        if not 0.3 <= self.reach <= 0.85:
+            raise IAGFError(f"Layout.reach must lie in [0.3, 0.85] m, got {self.reach}")
         for it in self.items:
             if not (x_lo <= it.xy[0] <= x_hi and y_lo <= it.xy[1] <= y_hi):
                 raise IAGFError(f"Layout {self.name!r}: item {it.name} at {it.xy} lies outside the workspace")
@@ -191,6 +198,21 @@ DEFAULT_LAYOUT = Layout(
     plane_z=0.20,
 )
 
+#: Free play where SinGF can be felt (workspace as the default's). C stands by the base column
+#: at (0.33, −0.06): m ≈ 0.029 with the TCP over it (SinGF-D, m_crit < m ≤ m_th), and 2–5 cm
+#: further toward the base m ≤ m_crit = 0.025 (SinGF-S; the elbow's joint limit stops the TCP
+#: at x ≈ 0.27–0.29 m with m ≈ 0.022–0.024). On the way there m falls below m_th = 0.05 at
+#: x ≈ 0.47 m. B stands near the edge of reach at (0.76, −0.06) (m ≈ 0.08 over it); 4 cm
+#: beyond, the stretching arm drops to m ≈ 0.002 within 3 mm. Values measured with the
+#: controller's posture task at plane_z = 0.2 m (``tests/test_sim_singular.py``). The learned
+#: policies were trained on the default and mirrored layouts: here they are outside their data.
+SINGULAR_LAYOUT = Layout(
+    name="singular",
+    items=_items((0.62, 0.22), (0.76, -0.06), (0.33, -0.06)),
+    start_xy=(0.52, 0.0),
+    plane_z=0.20,
+)
+
 #: All layouts by name.
 LAYOUTS: dict[str, Layout] = {
     "default": DEFAULT_LAYOUT,
@@ -201,6 +223,7 @@ LAYOUTS: dict[str, Layout] = {
         start_xy=(0.56, 0.0),
         plane_z=0.20,
     ),
+    "singular": SINGULAR_LAYOUT,
 }
 
 
