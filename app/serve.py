@@ -16,6 +16,9 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port", type=int, default=8080, help="port to listen on [default: 8080]")
     p.add_argument("--method", default="IAGF-SA", choices=("NA", "SA", "IAGF-SA"),
                    help="method a new session starts with [default: IAGF-SA]")
+    p.add_argument("--layout", default="default", metavar="NAME",
+                   help="desk layout of free play, e.g. 'singular' (an item by the base column "
+                        "and one near the edge of reach, to feel SinGF) [default: default]")
     p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
                    help="extra page origin allowed to open the websockets (repeatable)")
     p.add_argument("--cors-origin", action="append", default=[], metavar="URL",
@@ -147,9 +150,16 @@ def run_serve(args: argparse.Namespace) -> int:
         print(f"iagf-sa serve: {exc}", file=sys.stderr)
         return 2
     from app.priority import one_blas_thread
+    from app.trial_engine import free_play_engines
+    from iagf.errors import IAGFError
 
+    try:
+        engines = free_play_engines(args.layout)
+    except IAGFError as exc:
+        print(f"iagf-sa serve: --layout: {exc}", file=sys.stderr)
+        return 2
     one_blas_thread()  # the server's own loops (thread isolation) and publishers: no BLAS spinning
-    app = create_app(settings)
+    app = create_app(settings, make_engine=engines)
     print(f"IAGF-SA: open http://{'localhost' if args.host in ('0.0.0.0', '::') else args.host}"
           f":{args.port}/" + (" (study: /study/, researcher: /study/researcher)" if args.db else ""),
           flush=True)

@@ -47,8 +47,9 @@ class TrialEngine:
     """A free-play ``iagf.trial.Trial`` of ``method``; restarts itself when the trial ends."""
 
     def __init__(self, method: str, *, policy: str = "act", config: IAGFConfig = IAGFConfig(),
-                 seed: int = 0) -> None:
+                 seed: int = 0, layout: str = "default") -> None:
         self.method = method
+        self.layout = layout
         self.policy = policy
         self.config = config
         self.seed = seed
@@ -63,7 +64,7 @@ class TrialEngine:
 
         spec = TrialSpec(method=Method.parse(self.method), task=TASKS[Scenario.S1][0],
                          timeout_s=FREE_PLAY_TIMEOUT_S, policy=self.policy, config=self.config,
-                         seed=self.seed, free_play=True)
+                         seed=self.seed, free_play=True, layout=self.layout)
         self.trial = Trial(spec)
         self.arm = self.trial.arm
         self.model = self.arm.model
@@ -118,8 +119,21 @@ class TrialEngine:
         )
 
 
-def make_trial_engine(method: str) -> Engine:
-    """The engine of one free-play session for ``method`` ("NA", "SA" or "IAGF-SA"): the trial
-    pipeline with the learned (ACT) policies. Missing or malformed weights raise
-    :class:`iagf.errors.ModelFormatError` (the session ends and its page says what to run)."""
-    return TrialEngine(method, policy="act")
+def make_trial_engine(method: str, layout: str = "default") -> Engine:
+    """The engine of one free-play session for ``method`` ("NA", "SA" or "IAGF-SA") on the desk
+    ``layout`` (a name of :data:`iagf.sim.scene.LAYOUTS`): the trial pipeline with the learned
+    (ACT) policies. Missing or malformed weights raise :class:`iagf.errors.ModelFormatError`
+    (the session ends and its page says what to run)."""
+    return TrialEngine(method, policy="act", layout=layout)
+
+
+def free_play_engines(layout: str):
+    """``make_engine(method)`` for free play on ``layout`` (``iagf-sa serve --layout``); picklable,
+    so process-isolated loops can build it. :class:`iagf.errors.IAGFError` lists the valid
+    layouts for an unknown name."""
+    import functools
+
+    from iagf.sim.scene import get_layout
+
+    get_layout(layout)
+    return functools.partial(make_trial_engine, layout=layout)
