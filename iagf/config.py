@@ -6,10 +6,39 @@ the reason for the chosen default. Units are SI: [m], [s], [kg], [N].
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass, fields
 
 from iagf.errors import IAGFError
+
+
+class Reference(enum.Enum):
+    """How the decision step's blended action a_SA becomes Eq. 1's reference x_d between steps.
+
+    With ẋ_d the blended velocity (a_SA − x_k)/τ fixed at the decision step k (time t_k, end-effector
+    at x_k), per 1 kHz tick at time t and position x:
+
+    * ``REANCHORED``: x_d = x + τ·ẋ_d, re-anchored at the current x on every tick. Eq. 1's spring
+      then pulls with K·τ·ẋ_d, a gain on the command: steady speed (1 + K·τ/D)·ẋ_d.
+    * ``HELD``: x_d = a_SA = x_k + τ·ẋ_d, held until the next decision step (a zero-order hold of
+      the paper's x_d = a_SA). Steady speed ≈ (K·τ + D)/(K·T/2 + D)·ẋ_d with T the decision period.
+    * ``PATH``: x_d = x_k + (t − t_k)·ẋ_d, the point moving from x_k toward a_SA at ẋ_d, re-drawn
+      at each decision step. Steady speed = ẋ_d; K and the field act on the tracking error only.
+    """
+
+    REANCHORED = "reanchored"
+    HELD = "held"
+    PATH = "path"
+
+    @classmethod
+    def parse(cls, value: "Reference | str") -> "Reference":
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(value)
+        except ValueError:
+            raise IAGFError(f"unknown reference {value!r}; valid: {[k.value for k in cls]}") from None
 
 
 @dataclass(frozen=True)
@@ -69,6 +98,19 @@ class IAGFConfig:
         policy_rate: rate [Hz] of goal inference, policies and blending (the paper's policies
             run below the 1 kHz impedance loop).
         max_speed: Cartesian speed cap of commands [m/s], well under the Panda's 1.7 m/s.
+        reference: how a_SA becomes x_d between decision steps (:class:`Reference`). HELD, by
+            two criteria stated before measuring: the paper's text (Eq. 1: x_d,t = a_SA, the
+            decision step's blended next position; ẋ_d from the same blend) and the Franka
+            controllers' practice (the Cartesian impedance controller holds the equilibrium
+            pose it was last sent until the next command arrives). REANCHORED (re-evaluating
+            x + τ·ẋ_d at every 1 kHz tick) is neither: it turns Eq. 1's spring and the active
+            field into gains on the human's command. PATH is kept for ablation.
+            ``benchmarks/reference.py`` prints what each does; NA, SA and IAGF-SA share it.
+        field_damping_ratio: ζ of the damping D_a that the active field's added stiffness
+            K_p·d_h brings with it (:func:`iagf.field.active_damping`): 1 keeps Eq. 1 critically
+            damped whatever d_h (libfranka's Cartesian impedance example pairs stiffness K with
+            damping 2·√K); 0 is the paper's f_c alone, whose d_h = d1 + d2 lowers the damping
+            ratio to 0.56 (12 % overshoot, ``benchmarks/step_response.py``).
     """
 
     # Guidance field — paper values.
@@ -96,10 +138,15 @@ class IAGFConfig:
     horizon: float = 0.1
     policy_rate: float = 20.0
     max_speed: float = 0.25
+    reference: Reference = Reference.HELD
+    field_damping_ratio: float = 1.0
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "reference", Reference.parse(self.reference))
         for f in fields(self):
             value = getattr(self, f.name)
+            if isinstance(value, enum.Enum):
+                continue
             if not isinstance(value, (int, float)) or isinstance(value, bool):
                 raise IAGFError(f"IAGFConfig.{f.name} must be a number, got {value!r}")
             if not math.isfinite(value):
@@ -108,6 +155,8 @@ class IAGFConfig:
         for name in positive:
             if getattr(self, name) <= 0:
                 raise IAGFError(f"IAGFConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.field_damping_ratio < 0:
+            raise IAGFError(f"IAGFConfig.field_damping_ratio must be >= 0, got {self.field_damping_ratio!r}")
         if self.D < 0:
             raise IAGFError(f"IAGFConfig.D must be >= 0, got {self.D!r}")
         if not 0.0 < self.C_th < 1.0:

@@ -412,6 +412,24 @@ def fuse(intent: FieldSample, singular: FieldSample | None, *, alpha: float) -> 
 # Guidance force
 
 
+def active_damping(K_a: float, *, K: float, M: float, zeta: float) -> float:
+    """Damping D_a [N·s/m] that the active field's added stiffness K_a = K_p·d_h [N/m] brings.
+
+    D_a = 2·ζ·(√((K + K_a)·M) − √(K·M)): with the plain impedance critically damped
+    (D = 2·√(K·M)) and ζ = 1, the impedance with the field added, K + K_a and D + D_a, is critically
+    damped too — the practice of libfranka's Cartesian impedance example (damping 2·√K for the
+    stiffness K, at unit mass). ζ = 0 gives the paper's f_c exactly (no added damping). K [N/m],
+    M [kg]; D_a ≥ 0 and D_a = 0 for K_a = 0.
+    """
+    K_a = _finite_scalar("K_a", K_a)
+    K = _finite_scalar("K", K)
+    M = _finite_scalar("M", M)
+    zeta = _finite_scalar("zeta", zeta)
+    if K_a < 0 or K <= 0 or M <= 0 or zeta < 0:
+        raise IAGFError(f"need K_a >= 0, K > 0, M > 0, zeta >= 0; got K_a={K_a}, K={K}, M={M}, zeta={zeta}")
+    return 2.0 * zeta * (math.sqrt((K + K_a) * M) - math.sqrt(K * M))
+
+
 def guidance_force(
     sample: FieldSample,
     *,
@@ -420,22 +438,32 @@ def guidance_force(
     x_d: ArrayLike,
     x: ArrayLike,
     x_dot: ArrayLike,
+    xd_dot: ArrayLike | None = None,
+    D_a: float = 0.0,
 ) -> NDArray[np.float64]:
     """f_c [N] of a field sample (paper, Sec. "Passive Mode" / "Active Mode").
 
     PASSIVE: f_c = K_d·d_h·(0 − ẋ) — the paper sets ẋ_d = 0 so the term only damps
-    (f_cᵀẋ <= 0). ACTIVE: f_c = K_p·d_h·(x_d − x). K_p [N/m], K_d [N·s/m], x, x_d [m],
-    ẋ [m/s].
+    (f_cᵀẋ <= 0). ACTIVE: f_c = K_p·d_h·(x_d − x) + D_a·(ẋ_d − ẋ), the paper's stiffness term
+    plus the damping D_a [N·s/m] of :func:`active_damping` on the velocity error (D_a = 0: the
+    paper's term alone; ``xd_dot`` is then not needed). K_p [N/m], K_d [N·s/m], x, x_d [m],
+    ẋ, ẋ_d [m/s].
     """
     if not isinstance(sample, FieldSample):
         raise IAGFError(f"sample must be a FieldSample, got {type(sample).__name__}")
     K_p = _finite_scalar("K_p", K_p)
     K_d = _finite_scalar("K_d", K_d)
-    if K_p < 0 or K_d < 0:
-        raise IAGFError(f"gains must be >= 0, got K_p={K_p}, K_d={K_d}")
+    D_a = _finite_scalar("D_a", D_a)
+    if K_p < 0 or K_d < 0 or D_a < 0:
+        raise IAGFError(f"gains must be >= 0, got K_p={K_p}, K_d={K_d}, D_a={D_a}")
     x_ = as_vector("x", x)
     xd_ = as_vector("x_d", x_d, x_.shape[0])
     xdot_ = as_vector("x_dot", x_dot, x_.shape[0])
     if sample.mode is FieldMode.PASSIVE:
         return K_d * sample.d_h * (0.0 - xdot_)
-    return K_p * sample.d_h * (xd_ - x_)
+    f = K_p * sample.d_h * (xd_ - x_)
+    if D_a > 0.0:
+        if xd_dot is None:
+            raise IAGFError("xd_dot is needed for the active field's damping D_a > 0")
+        f = f + D_a * (as_vector("xd_dot", xd_dot, x_.shape[0]) - xdot_)
+    return f

@@ -8,6 +8,7 @@ perceives, and steps the trial tick by tick until it ends (success, wrong item o
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,7 +49,7 @@ def observe(trial: Trial) -> OperatorObservation:
         goals=trial.goal_positions,
         goal_sequence=trial.spec.task.goals,
         prompts=trial.prompts,
-        f_c=trial._f_c.copy(),
+        f_c=trial.f_c,
         grasp_busy=trial.arm.grasp_primitive.active,
     )
 
@@ -60,11 +61,13 @@ def run_trial(
     operator_seed: int = 0,
     operator_rate: float = OPERATOR_RATE,
     decision: DecisionLoop | None = None,
+    on_tick: Callable[[Trial], None] | None = None,
 ) -> OperatorRun:
     """Run ``spec`` to its end with a simulated operator; returns the finished trial.
 
     ``params`` default to the nominal operator, hesitant in S3. The operator's noise is seeded
     by ``operator_seed``; the desk by ``spec.seed``; both runs of one pair are identical.
+    ``on_tick``, if given, is called with the trial after every tick (benchmarks read it there).
     """
     if not (operator_rate > 0 and np.isfinite(operator_rate)):
         raise IAGFError(f"operator_rate must be > 0 [Hz], got {operator_rate!r}")
@@ -88,6 +91,8 @@ def run_trial(
             slot = now
             trial.set_command(operator.act(observe(trial)))
         trial.tick()
+        if on_tick is not None:
+            on_tick(trial)
         tick += 1
         if len(trial.events) > seen:
             if any(e.kind == "grasp_missed" for e in trial.events[seen:]):

@@ -10,8 +10,8 @@ Per 1 ms tick (:meth:`Trial.tick`)::
         field (always evaluated, applied in IAGF-SA only):
             IntGF(v_h, v_r,I; C)  ⊕  SinGF(v_h, v_r,S; m(q))  →  mode, d_h
     every tick:
-        x_d = x + τ·ẋ_d   (the blended action a_SA as the next position, from the current x)
-        f_c = −K_d·d_h·ẋ (passive) or K_p·d_h·(x_d − x) (active);  0 in NA and SA
+        x_d = a_SA of the last decision step, held (``IAGFConfig.reference``)
+        f_c = −K_d·d_h·ẋ (passive) or K_p·d_h·(x_d − x) + D_a·(ẋ_d − ẋ) (active);  0 in NA and SA
         Eq. 1 → operational-space torques → mj_step  (:class:`iagf.sim.arm.SimArm`)
 
 Choices the paper leaves open, documented here:
@@ -19,12 +19,13 @@ Choices the paper leaves open, documented here:
 * The robot only assists while the human commands: with ‖v_h‖ < ``min_speed`` the reference
   stops (ẋ_d = 0, x_d = x) and the arm holds — in every method. This is also what the input
   lease relies on: a stale or missing input holds the arm.
-* x_d is the paper's action format, the next end-effector position x + τ·ẋ_d, taken from the
-  current x at every tick, and ẋ_d the blended velocity. Eq. 1 then settles at the speed
-  ẋ = (1 + K·τ/D)·ẋ_d (plain impedance, NA and SA); the stiffness field adds K_p·d_h to K along
-  the commanded direction — agile where the human agrees with the robot — and the damping field
-  adds K_d·d_h to D — sluggish where they disagree: ẋ = (1 + (K + K_p·d_h)·τ/D)·ẋ_d (active) and
-  ẋ = (1 + K·τ/D)/(1 + K_d·d_h/D)·ẋ_d (passive), under the controller's speed cap.
+* x_d is the paper's a_SA, the blended next position x_k + τ·ẋ_d of decision step k, held
+  until step k + 1 (``IAGFConfig.reference``, :class:`iagf.config.Reference`: the paper's text
+  and the Franka controllers' practice), and ẋ_d the blended velocity; NA holds x_k + τ·v_h. With
+  decision period T, Eq. 1 then settles near ẋ ≈ (K·τ + D)/(K·T/2 + D)·ẋ_d in every method; the
+  stiffness field adds K_p·d_h to K — agile where the human agrees with the robot — with its
+  matched damping D_a (``IAGFConfig.field_damping_ratio``, no overshoot), and the damping field
+  adds K_d·d_h to D — sluggish where they disagree — under the controller's speed cap.
 * With no human direction (‖v_h‖ < min_speed) no field is defined (d_h needs v_h), f_c = 0.
 * v_r,I is the direction of π_{g*}'s action; v_r,S is the paper's sign(Δm)·Δx over consecutive
   decision steps, and, where that is undefined (the arm did not move), the direction of the
@@ -44,11 +45,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iagf.command import HumanCommand
-from iagf.config import IAGFConfig
+from iagf.config import IAGFConfig, Reference
 from iagf.decision import DecisionLoop, DecisionOutput, PolicyKind
 from iagf.errors import CommandRefused, IAGFError
 from iagf.methods import Method
-from iagf.field import FieldMode, FieldSample, fuse, guidance_force, intent_field, singularity_direction, singularity_field
+from iagf.field import (
+    FieldMode,
+    FieldSample,
+    active_damping,
+    fuse,
+    guidance_force,
+    intent_field,
+    singularity_direction,
+    singularity_field,
+)
 from iagf.policies.observation import PolicyObservation
 from iagf.scenarios import GOALS, Scenario, Task
 from iagf.sim.arm import SimArm
@@ -185,6 +195,19 @@ class TrialState:
     outcome: str | None  # "success", "wrong_item", "timeout" or None while running
 
 
+def _clamp_to_workspace(r0: float, r1: float, box: tuple[float, float, float, float],
+                        reach: float) -> tuple[float, float]:
+    """(r0, r1) [m] moved into the box (x_min, x_max, y_min, y_max) and then within ``reach`` [m]
+    of the base's axis (the nearest point of the disc, radially); unchanged when inside both."""
+    lo0, hi0, lo1, hi1 = box
+    r0 = min(max(r0, lo0), hi0)
+    r1 = min(max(r1, lo1), hi1)
+    d = math.hypot(r0, r1)
+    if d > reach:
+        r0, r1 = r0 * (reach / d), r1 * (reach / d)
+    return r0, r1
+
+
 @lru_cache(maxsize=1)
 def _encoder():
     """The packaged command encoder (stateless, so one instance serves every trial)."""
@@ -236,12 +259,18 @@ class Trial:
         self._items_xy = np.array([items[g][:2] for g in GOALS])
         self.goal_positions = {g: self._items_xy[i].copy() for i, g in enumerate(GOALS)}
         self._workspace = tuple(float(v) for v in self.arm.layout.workspace)
+        self._reach = float(self.arm.layout.reach)
         x = self.arm.x
         self._x_d = x.copy()
         self._xd_dot = np.zeros(2)
         self._f_mode: FieldMode | None = None
         self._f_dh = 0.0
+        self._f_Da = 0.0
         self._f_c = np.zeros(2)
+        self._reference = cfg.reference
+        self._anchor = (float(x[0]), float(x[1]))
+        self._held = self._anchor
+        self._tick_decided = 0
         self._prompts: list[float] = []
         first = self.goal_positions[spec.task.goals[0]]
         self._switch_line = self.arm.layout.switch_line(first)
@@ -304,16 +333,21 @@ class Trial:
         s0, s1 = self._vref
         if not self._idle:
             h = self.config.horizon
-            # x_d = x + τ·ẋ_d, kept inside the layout's workspace box: a command that would leave
-            # it slides along the edge (ẋ_d is made consistent with the clamped x_d)
-            lo0, hi0, lo1, hi1 = self._workspace
-            r0, r1 = x0 + h * s0, x1 + h * s1
-            if not lo0 <= r0 <= hi0:
-                r0 = min(max(r0, lo0), hi0)
-                s0 = (r0 - x0) / h
-            if not lo1 <= r1 <= hi1:
-                r1 = min(max(r1, lo1), hi1)
-                s1 = (r1 - x1) / h
+            ref = self._reference
+            if ref is Reference.PATH:
+                e = (self._tick - self._tick_decided) * self.dt
+                a0, a1 = self._anchor
+                r0, r1 = a0 + e * s0, a1 + e * s1
+            elif ref is Reference.HELD:
+                r0, r1 = self._held
+            else:
+                r0, r1 = x0 + h * s0, x1 + h * s1
+            # x_d kept inside the workspace (the held one is, from its decision step): a reference
+            # that would leave it stops at the edge and ẋ_d = (x_d − x)/τ, so it slides along it
+            c0, c1 = _clamp_to_workspace(r0, r1, self._workspace, self._reach)
+            if c0 != r0 or c1 != r1:
+                r0, r1 = c0, c1
+                s0, s1 = (r0 - x0) / h, (r1 - x1) / h
             self._ref = (r0, r1)
         else:
             r0, r1 = self._ref  # held where idling began
@@ -323,7 +357,8 @@ class Trial:
             f0, f1 = k * v0, k * v1
         elif mode is FieldMode.ACTIVE:
             k = self.config.K_p * self._f_dh
-            f0, f1 = k * (r0 - x0), k * (r1 - x1)
+            c = self._f_Da
+            f0, f1 = k * (r0 - x0) + c * (s0 - v0), k * (r1 - x1) + c * (s1 - v1)
         else:
             f0 = f1 = 0.0
         self._fref = (f0, f1)
@@ -364,6 +399,16 @@ class Trial:
         if s > cfg.max_speed:
             xd_dot = xd_dot * (cfg.max_speed / s)
         self._xd_dot = xd_dot
+        self._anchor = (float(x[0]), float(x[1]))
+        self._tick_decided = self._tick
+        # the held x_d kept inside the workspace box, ẋ_d made consistent with it on a clamped axis
+        h = cfg.horizon
+        x0, x1 = self._anchor
+        s0, s1 = self._vref
+        r0, r1 = _clamp_to_workspace(x0 + h * s0, x1 + h * s1, self._workspace, self._reach)
+        if self._reference is Reference.HELD:
+            self._vref = ((r0 - x0) / h, (r1 - x1) / h)
+        self._held = (r0, r1)
         # manipulability and the singularity direction over consecutive decision steps
         m_now = arm.manipulability()
         v_r_S = singularity_direction(self._m_prev, m_now, self._x_prev_decision, x)
@@ -378,6 +423,11 @@ class Trial:
         applied = method is Method.IAGF_SA and fused is not None
         self._f_mode = fused.mode if applied else None
         self._f_dh = fused.d_h if applied else 0.0
+        self._f_Da = (
+            active_damping(cfg.K_p * fused.d_h, K=cfg.K, M=cfg.M, zeta=cfg.field_damping_ratio)
+            if applied and fused.mode is FieldMode.ACTIVE
+            else 0.0
+        )
         # switch prompts: crossing the line on the way to the goal pursued now
         n_switch = len(self.spec.task.goals) - 1
         if len(self._prompts) < n_switch and not self.done:
@@ -427,14 +477,33 @@ class Trial:
             else:
                 fused = singular
         applied = self.spec.method is Method.IAGF_SA and fused is not None
-        f_c = (
-            guidance_force(fused, K_p=cfg.K_p, K_d=cfg.K_d, x_d=self._x_d, x=x, x_dot=x_dot)
-            if applied
-            else np.zeros(2)
-        )
+        if applied:
+            D_a = 0.0
+            if fused.mode is FieldMode.ACTIVE:
+                D_a = active_damping(cfg.K_p * fused.d_h, K=cfg.K, M=cfg.M, zeta=cfg.field_damping_ratio)
+            f_c = guidance_force(fused, K_p=cfg.K_p, K_d=cfg.K_d, x_d=self._decided_reference(x), x=x,
+                                 x_dot=x_dot, xd_dot=self._xd_dot, D_a=D_a)
+        else:
+            f_c = np.zeros(2)
         return intent, singular, fused, f_c
 
     _idle = True
+
+    def _decided_reference(self, x) -> NDArray[np.float64]:
+        """x_d [m] on the decision step's own tick (see :class:`iagf.config.Reference`)."""
+        if self._idle:
+            return np.array(x, dtype=float)
+        if self._reference is Reference.PATH:
+            return np.array(self._anchor)
+        if self._reference is Reference.HELD:
+            return np.array(self._held)
+        r = np.asarray(x, dtype=float) + self.config.horizon * self._xd_dot
+        return np.array(_clamp_to_workspace(float(r[0]), float(r[1]), self._workspace, self._reach))
+
+    @property
+    def f_c(self) -> NDArray[np.float64]:
+        """The guidance force [N] applied on the latest tick (zero in NA and SA), a copy."""
+        return np.array(self._fref)
 
     # the reference x_d [m], ẋ_d [m/s] and f_c [N], kept as floats for the 1 kHz loop
     @property

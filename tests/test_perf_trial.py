@@ -12,14 +12,18 @@ import numpy as np
 import pytest
 
 from iagf.errors import CommandRefused
-from iagf.field import FieldMode
+from dataclasses import replace
+
+from iagf.field import FieldMode, active_damping, guidance_force
 from iagf.sim.controller import CommandLimits, check_command_xy, validate_command
 from iagf.simulate import OPERATOR_RATE, run_trial
 from iagf.trial import HumanCommand, Trial, TrialEvent, TrialSpec
 
 
 class ArrayTrial(Trial):
-    """The tick of the trial pipeline on numpy (2,) arrays and the validated SimArm.tick."""
+    """The tick of the trial pipeline on numpy (2,) arrays, :func:`iagf.field.guidance_force` and
+    the validated SimArm.tick: x_d = the decision step's held a_SA (the default reference), kept
+    inside the workspace box and the reach at the decision step."""
 
     def tick(self) -> None:
         if self.done:
@@ -32,12 +36,14 @@ class ArrayTrial(Trial):
         x, x_dot = self.arm.measured_plane_state()
         xd_dot = self._xd_dot
         if not self._idle:
-            self._x_d = x + self.config.horizon * xd_dot  # else: held where idling began
+            self._x_d = np.array(self._held)  # else: held where idling began
         x_d = self._x_d
-        if self._f_mode is FieldMode.PASSIVE:
-            f_c = -self.config.K_d * self._f_dh * x_dot
-        elif self._f_mode is FieldMode.ACTIVE:
-            f_c = self.config.K_p * self._f_dh * (x_d - x)
+        if self._f_mode is not None:
+            cfg = self.config
+            D_a = active_damping(cfg.K_p * self._f_dh, K=cfg.K, M=cfg.M, zeta=cfg.field_damping_ratio)
+            sample = replace(self._field, d_h=self._f_dh)
+            f_c = guidance_force(sample, K_p=cfg.K_p, K_d=cfg.K_d, x_d=x_d, x=x, x_dot=x_dot,
+                                 xd_dot=xd_dot, D_a=D_a if self._f_mode is FieldMode.ACTIVE else 0.0)
         else:
             f_c = np.zeros(2)
         self._f_c = f_c
@@ -67,7 +73,7 @@ def test_float_tick_equals_array_tick(method):
         ref.tick()
     assert any(s.applied for s in fast.samples) == (method == "IAGF-SA")
     np.testing.assert_array_equal(fast.arm.data.qpos, ref.arm.data.qpos)
-    np.testing.assert_array_equal(fast._f_c, ref._f_c)
+    np.testing.assert_array_equal(fast.f_c, ref._f_c)
     assert len(fast.samples) == len(ref.samples)
     for a, b in zip(fast.samples, ref.samples):
         np.testing.assert_array_equal(a.x, b.x)

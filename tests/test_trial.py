@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from iagf.command import HumanCommand
+from iagf.config import IAGFConfig
 from iagf.errors import CommandRefused, IAGFError
 from iagf.methods import Method
 from iagf.simulate import run_trial
@@ -77,14 +79,80 @@ def test_blending_is_absent_in_na_only(runs):
     assert all(np.array_equal(s.a_SA, s.a_h) for s in na)
 
 
+def _steady_speed(method: str, speed: float, **cfg_kw) -> tuple[float, Trial]:
+    """Median |ẋ| [m/s] over 0.4 s after 0.8 s of a constant command toward +y."""
+    cfg = replace(IAGFConfig(), **cfg_kw)
+    trial = Trial(TrialSpec(method=method, task="B", seed=0, policy="act", config=cfg))
+    trial.step(cmd(0.0, speed), 0.8)
+    v = []
+    for _ in range(8):
+        trial.step(cmd(0.0, speed), 0.05)
+        v.append(float(np.linalg.norm(trial.arm.x_dot)))
+    return float(np.median(v)), trial
+
+
 def test_na_executes_the_raw_human_command_at_eq1_steady_state():
-    """NA: x_d = x + τ·v_h, ẋ_d = v_h; Eq. 1 settles at ẋ = (1 + K·τ/D)·v_h along v_h."""
-    trial = Trial(TrialSpec(method="NA", task="B", seed=0, policy="act"))
-    trial.step(cmd(0.0, 0.08), 1.0)
+    """NA with x_d = a_SA held between decision steps (the default): Eq. 1 settles near
+    ẋ = (K·τ + D)/(K·T/2 + D)·v_h along v_h (the spring's mean stretch over one period T)."""
+    speed, trial = _steady_speed("NA", 0.08)
     v = trial.arm.x_dot
     c = trial.config
+    T = c.policy_period
     assert math.degrees(math.atan2(v[0], v[1])) == pytest.approx(0.0, abs=5.0)
-    assert float(np.linalg.norm(v)) == pytest.approx((1 + c.K * c.horizon / c.D) * 0.08, rel=0.08)
+    assert speed == pytest.approx((c.K * c.horizon + c.D) / (c.K * T / 2 + c.D) * 0.08, rel=0.05)
+
+
+@pytest.mark.parametrize(
+    "reference, ratio",
+    [("reanchored", lambda c: 1 + c.K * c.horizon / c.D),
+     ("held", lambda c: (c.K * c.horizon + c.D) / (c.K * c.policy_period / 2 + c.D)),
+     ("path", lambda c: 1.0)],
+)
+def test_each_reference_gives_its_documented_steady_speed(reference, ratio):
+    speed, trial = _steady_speed("NA", 0.08, reference=reference)
+    assert trial.config.reference.value == reference
+    assert speed == pytest.approx(ratio(trial.config) * 0.08, rel=0.05)
+
+
+def test_held_reference_is_the_decision_steps_a_SA():
+    """Between decision steps x_d stays at the step's a_SA (NA: x_k + τ·v_h), not at x + τ·v."""
+    trial = Trial(TrialSpec(method="NA", task="B", seed=0, policy="act"))
+    trial.step(cmd(0.0, 0.08), 0.5)
+    while trial._tick % trial.ticks_per_decision != 0:
+        trial.tick()
+    trial.tick()  # the decision step's tick
+    a_SA = trial.samples[-1].a_SA
+    refs = []
+    for _ in range(trial.ticks_per_decision - 1):
+        trial.tick()
+        refs.append(trial._ref)
+    np.testing.assert_allclose(np.array(refs), np.tile(a_SA, (len(refs), 1)), atol=1e-12)
+    assert float(np.linalg.norm(trial.arm.x - trial.samples[-1].x)) > 1e-3  # the arm moved meanwhile
+
+
+def test_unknown_reference_is_refused_by_name():
+    with pytest.raises(IAGFError, match="unknown reference 'tick'.*held"):
+        IAGFConfig(reference="tick")
+    with pytest.raises(IAGFError, match="field_damping_ratio"):
+        IAGFConfig(field_damping_ratio=-1.0)
+
+
+def test_active_field_brings_its_critical_damping():
+    """IAGF-SA, confident and aligned: the recorded active f_c is K_p·d_h·(x_d − x) plus
+    D_a·(ẋ_d − ẋ) with D_a = 2·(√((K + K_p·d_h)·M) − √(K·M)); with ζ = 0 it is the paper's term."""
+    from iagf.field import active_damping
+
+    for zeta in (1.0, 0.0):
+        cfg = replace(IAGFConfig(), field_damping_ratio=zeta)
+        trial = Trial(TrialSpec(method="IAGF-SA", task="A", seed=0, policy="act", config=cfg))
+        trial.step(cmd(0.02, 0.1), 1.2)
+        s = trial.samples[-1]
+        assert s.applied and s.field_mode == "active"
+        D_a = active_damping(cfg.K_p * s.d_h, K=cfg.K, M=cfg.M, zeta=zeta)
+        assert (D_a > 5.0) if zeta else (D_a == 0.0)
+        xd_dot = (s.a_SA - s.x) / cfg.horizon
+        want = cfg.K_p * s.d_h * (s.a_SA - s.x) + D_a * (xd_dot - s.x_dot)
+        np.testing.assert_allclose(s.f_c, want, atol=1e-9)
 
 
 def _speeds(method, v, seconds, **kw):
@@ -98,12 +166,13 @@ def _speeds(method, v, seconds, **kw):
 
 
 def test_stiffness_field_makes_motion_toward_the_inferred_goal_agile():
-    """Confident and aligned: IntGF-S adds K_p·d_h to K, so IAGF-SA moves faster than SA."""
+    """Confident and aligned: IntGF-S adds K_p·d_h to K (and its matched damping D_a to D), so
+    IAGF-SA moves faster than SA toward the inferred goal."""
     sa, _, _ = _speeds("SA", (0.02, 0.1), 1.2, task="A")
     iagf, _, trial = _speeds("IAGF-SA", (0.02, 0.1), 1.2, task="A")
     last = trial.samples[-1]
     assert last.applied and last.field_mode == "active" and last.C > trial.config.C_th
-    assert iagf[-5:].mean() > 1.2 * sa[-5:].mean()
+    assert iagf[-5:].mean() > 1.04 * sa[-5:].mean()
 
 
 def test_damping_field_resists_motion_toward_a_singularity():
