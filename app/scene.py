@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 from viser import _messages as _viser_messages
 
+from app.aids import CAMERA_PRESETS, GripperAids, apply_camera
 from app.engine import FIELD_KEYS, Snapshot
 from iagf.field import FieldMode, FieldSample
 from iagf.robot.model import panda_urdf_path, visual_mesh_path
@@ -36,6 +37,8 @@ log = logging.getLogger("iagf.app.scene")
 
 #: Display scale of the field: metres per unit of radial length (d1 = 2 -> 7 cm).
 FIELD_SCALE_M = 0.035
+#: Height [m] of the item labels above the desk.
+LABEL_Z = 0.14
 #: Points on each field outline.
 OUTLINE_POINTS = 96
 #: Colours (RGB 0-255). Damping = blue, stiffness = orange; arrows as in the paper's figure.
@@ -193,13 +196,13 @@ class SceneView:
         self._arrow_key: tuple | None = None
         self._lines_shown: dict[str, bool] = {}
         self._arrows_shown = False
+        self.aids: Any = None  # app.aids.GripperAids, built with the scene
+        self._goal_body: list[int] = []
 
     def build(self, snap: Snapshot) -> None:
         sc = self.client.scene
         sc.set_up_direction("+z")
-        self.client.camera.up_direction = (0.0, 0.0, 1.0)
-        self.client.camera.position = (-0.45, 0.0, 1.15)
-        self.client.camera.look_at = (0.5, 0.0, 0.0)
+        apply_camera(self.client, next(iter(CAMERA_PRESETS)))  # the operator's view
         sc.add_light_hemisphere("/light/sky", sky_color=(255, 255, 255), ground_color=(90, 80, 70),
                                 intensity=1.2)
         sc.add_light_directional("/light/key", color=(255, 255, 255), intensity=1.4,
@@ -220,8 +223,12 @@ class SceneView:
                 position=(gx, gy, 0.0015), cast_shadow=False, receive_shadow=False))
             self._marker_colors.append(COLOR_GOAL_LOW)
             self._labels.append(sc.add_label(
-                f"/goals/{g}/label", f"{g}", position=(gx, gy, 0.12), anchor="bottom-center",
+                f"/goals/{g}/label", f"{g}", position=(gx, gy, LABEL_Z), anchor="bottom-center",
                 font_screen_scale=1.1))
+            body = f"item_{g}"
+            self._goal_body.append(snap.body_names.index(body) if body in snap.body_names else -1)
+        self.aids = GripperAids(self.client, model=self.model, body_names=snap.body_names)
+        self.aids.build(snap)
         z = snap.z
         self._frames["__overlay"] = sc.add_frame("/overlay", show_axes=False,
                                                  position=(snap.x[0], snap.x[1], z))
@@ -297,7 +304,26 @@ class SceneView:
                         for k, h in self._lines.items()},
             "arrows": {k: bool(h.visible) for k, h in self._arrows.items()},
             "goals": len(self._markers),
+            "goal_xy": [[float(v) for v in m.position[:2]] for m in self._markers],
+            "aids": None if self.aids is None else {
+                "footprint_xy": [float(v) for v in self.aids.footprint.position[:2]],
+                "drop_z": float(self.aids.drop_line.points[0, 1, 2]),
+                "graspable": self.aids.graspable,
+                "highlight": bool(self.aids.highlight.visible),
+            },
         }
+
+    def update_aids(self, snap: Snapshot) -> None:
+        """What every tab shows alike (free play and study, every method): the goal markers and
+        labels at the items' current poses, and the gripper aids (:mod:`app.aids`)."""
+        for i, b in enumerate(self._goal_body):
+            if b < 0:
+                continue
+            p = snap.body_pos[b]
+            set_pose(self._markers[i], [float(p[0]), float(p[1]), 0.0015], None)
+            set_pose(self._labels[i], [float(p[0]), float(p[1]), LABEL_Z], None)
+        if self.aids is not None:
+            self.aids.update(snap)
 
     def update(self, snap: Snapshot, *, labels: bool = False) -> None:
         frames = self._frames
@@ -306,6 +332,7 @@ class SceneView:
             f = frames.get(name)
             if f is not None:
                 set_pose(f, pos, quat)
+        self.update_aids(snap)
         set_pose(frames["__overlay"], [float(snap.x[0]), float(snap.x[1]), float(snap.z)], None)
         shapes = {k: field_shape_key(f) for k, f in snap.fields.items() if f is not None}
         for key in FIELD_KEYS:

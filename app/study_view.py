@@ -40,6 +40,7 @@ class ParticipantScene(SceneView):
             if f is not None:
                 f.position = pos
                 f.wxyz = quat
+        self.update_aids(snap)  # drop line, footprint, graspable item, inset: alike for every method
 
     def describe(self) -> dict[str, Any]:
         out = super().describe()
