@@ -37,6 +37,8 @@ DESK_Z = 0.002
 #: Top-down inset: side [m] of the desk square shown around the TCP, and its size [px].
 INSET_SPAN_M = 0.16
 INSET_PX = 176
+#: GUI order of the "View" folder: right under the panel's first line, above its other folders.
+VIEW_ORDER = 0.5
 #: Redraw the inset at most every n-th update (10 Hz at the 40 Hz publish rate).
 INSET_EVERY = 4
 
@@ -51,7 +53,8 @@ class CameraPreset:
 
 #: Camera presets by label; the first is the default view.
 CAMERA_PRESETS: dict[str, CameraPreset] = {
-    "Operator (behind the base)": CameraPreset((-0.45, 0.0, 1.15), (0.5, 0.0, 0.0)),
+    # Behind the base and 0.45 m to its left: the arm no longer hides the gripper's footprint.
+    "Operator (behind the base)": CameraPreset((-0.40, 0.45, 1.20), (0.5, -0.05, 0.0)),
     # 1 cm behind the vertical keeps viser's +z-up orbit camera defined; +x points up on screen.
     "Top-down": CameraPreset((0.49, 0.0, 1.45), (0.5, 0.0, 0.0)),
     "Side": CameraPreset((0.5, -1.25, 0.35), (0.5, 0.0, 0.08)),
@@ -131,7 +134,7 @@ class GripperAids:
             "/aids/graspable", _ring(1.0), COLOR_GRASPABLE, thickness=0.005,
             position=(x, y, DESK_Z), visible=False)
         gui = self.client.gui
-        with gui.add_folder("View"):
+        with gui.add_folder("View", order=VIEW_ORDER):
             self.camera = gui.add_dropdown("Camera", tuple(CAMERA_PRESETS),
                                            initial_value=next(iter(CAMERA_PRESETS)),
                                            hint="Operator's view, top-down or side.")
