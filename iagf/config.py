@@ -73,10 +73,21 @@ class IAGFConfig:
         gamma: weight γ of the encoder similarity against the direction similarity. The paper
             gives no value; 0.5 weighs multi-step stability and instantaneous responsiveness
             equally.
+        eta: Boltzmann rationality η of the likelihood exp(η·(γ·sim_enc + (1 − γ)·sim_dir)), the
+            inference's time scale (evidence per decision step; η = 1 is the paper's likelihood).
         switch_prob: ε of the prior mixing ``(1−ε)·P + ε/|G|`` before each update, so a change
-            of intent is never locked out. 0 is the paper exactly; 0.02 per update at
-            the 20 Hz policy rate keeps every goal above ~0.7% probability, which bounds the
-            evidence a goal switch has to overturn to a few updates.
+            of intent is never locked out (ε = 0 is the paper exactly).
+            η and ε are fitted together (``python -m benchmarks.calibration --fit``) on simulated
+            NA trials of every task and both devices, from participants disjoint from the
+            evaluation's: the pair with the best mean log-probability of the goal the operator
+            is pursuing (a proper scoring rule, so calibrated probabilities) among the pairs
+            whose hand-over fits a person's perception — after the operator turns to a new
+            goal, C < C_th within 0.2 s, the new goal confident 0.3–1.0 s after the turn, C <
+            C_th for at least half of that, g* right at half the path in ≥ 90 % of S1 trials
+            (medians). The fit never sees a method's performance; NA's posterior does not act on
+            the arm, so the replay under each pair is exact. Result: η = 0.5, ε = 0.12; the
+            unconstrained optimum (η = 1.4) confirms the new goal within 0.2 s of a turn, too
+            soon for the damping field to be felt.
         window: number of recent commands the encoder sees. Paper: 6 steps.
         min_speed: human command speeds below this [m/s] carry no direction, so the posterior
             is not updated (a resting stick says nothing about the goal).
@@ -125,7 +136,8 @@ class IAGFConfig:
     m_crit: float = 0.025
     # Goal inference.
     gamma: float = 0.5
-    switch_prob: float = 0.02
+    eta: float = 0.5
+    switch_prob: float = 0.12
     window: int = 6
     min_speed: float = 0.01
     # Blending.
@@ -151,7 +163,7 @@ class IAGFConfig:
                 raise IAGFError(f"IAGFConfig.{f.name} must be a number, got {value!r}")
             if not math.isfinite(value):
                 raise IAGFError(f"IAGFConfig.{f.name} must be finite, got {value!r}")
-        positive = ("K_p", "K_d", "d1", "alpha", "M", "K", "horizon", "policy_rate", "max_speed")
+        positive = ("K_p", "K_d", "d1", "alpha", "eta", "M", "K", "horizon", "policy_rate", "max_speed")
         for name in positive:
             if getattr(self, name) <= 0:
                 raise IAGFError(f"IAGFConfig.{name} must be > 0, got {getattr(self, name)!r}")

@@ -138,7 +138,7 @@ class DecisionLoop:
             s_enc = np.clip(self.encoder.sim_enc(w_h, w_r), -1.0, 1.0)
             s_dir = np.clip(sim_dir(v, u_g), -1.0, 1.0)
             self.posterior = update_posterior(
-                self.posterior, s_enc, s_dir, gamma=cfg.gamma, switch_prob=cfg.switch_prob
+                self.posterior, s_enc, s_dir, gamma=cfg.gamma, switch_prob=cfg.switch_prob, eta=cfg.eta
             )
         g_star, C = confidence(self.posterior)
         a_r = robot_action(self.posterior, a_g)

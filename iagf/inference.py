@@ -7,7 +7,9 @@ sim_enc(g) is the cosine similarity of the encoder embeddings of the last 6 huma
 of goal g's robot actions; sim_dir(g) the cosine of the instantaneous directions. The predicted
 goal g* maximises the posterior and the confidence is C = P(g*) − P(second most probable).
 
-Beyond the paper, an optional switch probability ε mixes the prior with the uniform
+Beyond the paper, a Boltzmann rationality η scales the exponent, exp(η·(γ·sim_enc + (1 − γ)·sim_dir))
+— the time scale of the inference: the evidence one decision step adds (η = 1 is the paper); and an
+optional switch probability ε mixes the prior with the uniform
 distribution before each update, (1 − ε)·P + ε/|G|, so that a change of intent is never locked
 out by an overconfident posterior; ε = 0 is the paper exactly.
 """
@@ -68,6 +70,7 @@ def update_posterior(
     *,
     gamma: float,
     switch_prob: float = 0.0,
+    eta: float = 1.0,
 ) -> NDArray[np.float64]:
     """One recursive Bayesian update; returns P_t(g), shape (|G|,), summing to 1.
 
@@ -77,6 +80,8 @@ def update_posterior(
         sim_dir: direction cosine similarity per goal, in [−1, 1].
         gamma: γ ∈ [0, 1], weight of ``sim_enc`` against ``sim_dir``.
         switch_prob: ε ∈ [0, 1); the prior is first mixed as (1 − ε)·P + ε/|G|.
+        eta: η > 0, Boltzmann rationality of the likelihood, exp(η·(γ·sim_enc + (1 − γ)·sim_dir));
+            η = 1 is the paper's likelihood exactly, smaller η weighs each update's evidence less.
     """
     p = as_distribution("prior", prior)
     n = p.shape[0]
@@ -85,15 +90,18 @@ def update_posterior(
     try:
         g = float(gamma)
         eps = float(switch_prob)
+        e = float(eta)
     except (TypeError, ValueError) as exc:
-        raise IAGFError(f"gamma and switch_prob must be numbers, got {gamma!r}, {switch_prob!r}") from exc
+        raise IAGFError(f"gamma, switch_prob and eta must be numbers, got {gamma!r}, {switch_prob!r}, {eta!r}") from exc
+    if not (math.isfinite(e) and e > 0.0):
+        raise IAGFError(f"eta must be a finite number > 0, got {eta!r}")
     if not (math.isfinite(g) and 0.0 <= g <= 1.0):
         raise IAGFError(f"gamma must lie in [0, 1], got {gamma!r}")
     if not (math.isfinite(eps) and 0.0 <= eps < 1.0):
         raise IAGFError(f"switch_prob must lie in [0, 1), got {switch_prob!r}")
     if eps > 0.0:
         p = (1.0 - eps) * p + eps / n
-    log_lik = g * enc + (1.0 - g) * dirs
+    log_lik = e * (g * enc + (1.0 - g) * dirs)
     with np.errstate(divide="ignore"):
         log_post = np.log(p) + log_lik
     log_post -= np.max(log_post)
