@@ -134,7 +134,7 @@ def collect(cfg: IAGFConfig, participants: int) -> list[Episode]:
                     half = None
                     if sc is Scenario.S1:
                         start = trial.samples[0].x
-                        total = float(np.hypot(*(trial.goal_positions[task.goals[0]] - start)))
+                        total = float(np.hypot(*(trial.start_goal_positions[task.goals[0]] - start)))
                         idx = [i for i, s in enumerate(trial.samples) if np.hypot(*(s.x - start)) >= 0.5 * total]
                         half = idx[0] if idx else None
                     eps.append(Episode(steps, turns, half))
@@ -218,7 +218,7 @@ def targets(cfg: IAGFConfig, trials: int, method: str = "IAGF-SA") -> dict:
                 t = np.array([s.t for s in samples])
                 if sc is Scenario.S1:
                     start = samples[0].x
-                    goal = trial.goal_positions[task.goals[0]]
+                    goal = trial.start_goal_positions[task.goals[0]]
                     total = float(np.hypot(*(goal - start)))
                     half = [i for i, s in enumerate(samples) if np.hypot(*(s.x - start)) >= 0.5 * total]
                     if half:

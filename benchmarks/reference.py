@@ -60,7 +60,7 @@ def near_goal(cfg: IAGFConfig, method: str, seed: int) -> dict:
     run = run_trial(spec, operator_seed=seed, on_tick=on_tick)
     tr = run.trial
     m = tr.metrics()
-    goal = tr.goal_positions["A"]
+    goal = tr.start_goal_positions["A"]
     t_grasp = tr.t_grasp if tr.t_grasp is not None else math.inf
     dist = np.array([np.hypot(*(s.x - goal)) for s in tr.samples if s.t <= t_grasp])
     inside = dist < ALIGNMENT_RADIUS

@@ -33,6 +33,9 @@ Choices the paper leaves open, documented here:
 * Switch prompts: the first when the end-effector crosses the switching line on the way from
   the start to the first goal; S3's second when it crosses the same kind of line on the way
   from where the first prompt was heard to the second goal (:meth:`Layout.switch_line`).
+* Items are where MuJoCo has them now: the policies' observations, the switching lines' goals,
+  :attr:`Trial.goal_positions` (the simulated operator's view) and the metrics' final goal (its
+  position when the grasp began) follow an item that was nudged — as the paper's camera does.
 """
 
 from __future__ import annotations
@@ -255,9 +258,8 @@ class Trial:
         self.samples: list[TrialSample] = []
         self.done = False
         self.outcome: str | None = None
-        items = self.arm.item_positions()
-        self._items_xy = np.array([items[g][:2] for g in GOALS])
-        self.goal_positions = {g: self._items_xy[i].copy() for i, g in enumerate(GOALS)}
+        self.start_goal_positions = self.goal_positions  # where the items stood at the start
+        self._goal_at_grasp: NDArray[np.float64] | None = None
         self._workspace = tuple(float(v) for v in self.arm.layout.workspace)
         self._reach = float(self.arm.layout.reach)
         x = self.arm.x
@@ -272,8 +274,8 @@ class Trial:
         self._held = self._anchor
         self._tick_decided = 0
         self._prompts: list[float] = []
-        first = self.goal_positions[spec.task.goals[0]]
-        self._switch_line = self.arm.layout.switch_line(first)
+        self._line_origin: NDArray[np.float64] | None = None  # None: from the layout's start
+        self._switch_line = self.arm.layout.switch_line(self.goal_positions[spec.task.goals[0]])
         self._x_prev_decision = x.copy()
         self._m_prev = self.arm.manipulability()
         self._m = self._m_prev
@@ -383,7 +385,9 @@ class Trial:
         v_h = np.array(self._cmd.v, dtype=float)
         grasping = arm.grasp_primitive.active
         gripper = 1.0 if grasping else 0.0
-        obs = PolicyObservation.make(x, arm.z, gripper, self._items_xy)
+        items = arm.item_positions()  # live MuJoCo poses: an item nudged is assisted where it is now
+        items_xy = np.array([items[g][:2] for g in GOALS])
+        obs = PolicyObservation.make(x, arm.z, gripper, items_xy)
         out = self.decision.step(obs, v_h)
         self._out = out
         self._idle = bool(math.hypot(v_h[0], v_h[1]) < cfg.min_speed) or grasping
@@ -431,12 +435,13 @@ class Trial:
         # switch prompts: crossing the line on the way to the goal pursued now
         n_switch = len(self.spec.task.goals) - 1
         if len(self._prompts) < n_switch and not self.done:
+            # the line on the way to the goal pursued now, toward where that item stands now
+            heading = items_xy[GOALS.index(self.spec.task.goals[len(self._prompts)])]
+            self._switch_line = arm.layout.switch_line(heading, origin=self._line_origin)
             if self._switch_line.signed_distance(x) >= 0.0:
                 self._prompts.append(self.t)
                 self.events.append(TrialEvent(self.t, "switch_prompt", goal=self.target))
-                if len(self._prompts) < n_switch:
-                    heading = self.goal_positions[self.spec.task.goals[len(self._prompts)]]
-                    self._switch_line = arm.layout.switch_line(heading, origin=x)
+                self._line_origin = x.copy()
         self.samples.append(
             TrialSample(
                 t=self.t,
@@ -489,6 +494,13 @@ class Trial:
 
     _idle = True
 
+    @property
+    def goal_positions(self) -> dict[str, NDArray[np.float64]]:
+        """Every item's current plane position [m] (MuJoCo), by name: what the policies, the
+        switching lines and the simulated operator see."""
+        items = self.arm.item_positions()
+        return {g: items[g][:2].copy() for g in GOALS}
+
     def _decided_reference(self, x) -> NDArray[np.float64]:
         """x_d [m] on the decision step's own tick (see :class:`iagf.config.Reference`)."""
         if self._idle:
@@ -535,6 +547,7 @@ class Trial:
     def _handle_grasp_button(self) -> None:
         down = self._cmd.grasp
         if down and not self._grasp_was_down and not self.arm.grasp_primitive.active:
+            self._goal_at_grasp = self.goal_positions[self.spec.task.final_goal]
             self.arm.start_grasp()
             self.events.append(TrialEvent(self.t, "grasp_start"))
         self._grasp_was_down = down
@@ -614,7 +627,8 @@ class Trial:
 
         Completion time runs from the trial start to the grasp command that succeeded: the grasp
         primitive that follows takes the same time in every method, so it is left out. The
-        alignment radius is about the final goal (:data:`iagf.metrics.ALIGNMENT_RADIUS`).
+        alignment radius is about the final goal (:data:`iagf.metrics.ALIGNMENT_RADIUS`), where it
+        stood when the last grasp began (where it stands now without a grasp).
         """
         from iagf.metrics import trial_metrics
 
@@ -630,6 +644,6 @@ class Trial:
             np.array([k.a_h for k in s]),
             np.array([k.a_r for k in s]),
             np.array([k.m for k in s]),
-            self.goal_positions[self.spec.task.final_goal],
+            self._goal_at_grasp if self._goal_at_grasp is not None else self.goal_positions[self.spec.task.final_goal],
             t_grasp=tg,
         ).as_dict()

@@ -297,3 +297,49 @@ def test_bad_specs(kwargs, words):
     with pytest.raises(IAGFError) as exc:
         TrialSpec(**kwargs)
     assert words in str(exc.value)
+
+
+def _move_item(trial: Trial, name: str, dxy) -> None:
+    """Slide item ``name`` on the desk by dxy [m] (its free joint), as a push would."""
+    import mujoco
+
+    m, d = trial.arm.model, trial.arm.data
+    j = m.body(f"item_{name}").jntadr[0]
+    a = m.jnt_qposadr[j]
+    d.qpos[a:a + 2] += np.asarray(dxy, dtype=float)
+    d.qvel[m.jnt_dofadr[j]:m.jnt_dofadr[j] + 6] = 0.0
+    mujoco.mj_forward(m, d)
+
+
+@pytest.mark.parametrize("method", ["SA", "IAGF-SA"])
+def test_the_assistance_goes_to_where_an_item_is_now(method):
+    """Push A 8 cm sideways mid-trial: the policies, the goal positions and the robot's intended
+    direction follow it (before: the start pose — the robot assisted toward empty desk)."""
+    trial = Trial(TrialSpec(method=method, task="A", seed=0))
+    start_A = trial.goal_positions["A"].copy()
+    trial.step(cmd(0.0, 0.1), 0.6)
+    _move_item(trial, "A", (0.0, 0.08))
+    new_A = trial.goal_positions["A"]
+    assert np.linalg.norm(new_A - start_A) == pytest.approx(0.08, abs=0.003)
+    np.testing.assert_allclose(trial.start_goal_positions["A"], start_A)
+    to_new = new_A - trial.arm.x
+    trial.step(HumanCommand(v=0.1 * to_new / np.linalg.norm(to_new), grasp=False), 0.5)
+    out = trial._out
+    x = trial.arm.x
+    u_new = (new_A - x) / np.linalg.norm(new_A - x)
+    u_old = (start_A - x) / np.linalg.norm(start_A - x)
+    assert out.g_star == 0
+    assert float(out.v_r_I @ u_new) > 0.9 and float(out.v_r_I @ u_new) > float(out.v_r_I @ u_old)
+    a_A = out.a_g[0] - x
+    assert float(a_A @ u_new) / np.linalg.norm(a_A) > 0.9  # π_A heads for A where it is now
+
+
+def test_the_switching_line_follows_the_first_goal():
+    a = Trial(TrialSpec(method="NA", task="A->C", seed=0))
+    line0 = a._switch_line
+    _move_item(a, "A", (0.0, 0.08))
+    a.step(HumanCommand.zero(), 0.06)
+    assert a._switch_line.normal != line0.normal
+    g = a.goal_positions["A"]
+    d = g - np.asarray(a.arm.layout.start_xy)
+    np.testing.assert_allclose(a._switch_line.normal, d / np.linalg.norm(d), atol=1e-9)
