@@ -10,7 +10,10 @@ so every function here takes unit vectors of dimension 2 or 3. Substituting the 
 direction v_h for u gives the radial length d_h that scales the guidance force:
 
     passive:  f_c = K_d · d_h · (ẋ_d − ẋ)  with ẋ_d := 0          [N]
-    active:   f_c = K_p · d_h · (x_d − x)                           [N]
+    active:   f_c = K_p · d_h · (x_d − x)  [+ D_a · (ẋ_d − ẋ)]       [N]
+
+where D_a (:func:`active_damping`, beyond the paper and optional) is the damping that keeps the
+impedance critically damped once the field adds the stiffness K_p·d_h.
 
 IntGF (Sec. "Intent-aware Guidance Field"): d_h,I = d1 + sign(C − C_th)·d2·v_hᵀv_r,I with d2(C)
 piecewise linear. SinGF (Sec. "Singularity-aware Guidance Field"): off above m_th, passive

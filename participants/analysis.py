@@ -266,8 +266,12 @@ def _fmt_table(df: pd.DataFrame) -> str:
     return df.to_html(index=False, float_format=lambda v: f"{v:.4g}", na_rep="–", border=0, classes="t")
 
 
-def analyze(frames: dict[str, pd.DataFrame], out_dir: str | Path) -> dict[str, Path]:
-    """Run every test, write figures, CSV tables and ``report.html``; return the written paths."""
+def analyze(frames: dict[str, pd.DataFrame], out_dir: str | Path, *,
+            extra_figures: tuple[tuple[str, Path], ...] = ()) -> dict[str, Path]:
+    """Run every test, write figures, CSV tables and ``report.html``; return the written paths.
+
+    ``extra_figures``: (title, PNG path) pairs shown in the report after the study's own figures.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     trials = trial_table(frames)
@@ -305,6 +309,7 @@ def analyze(frames: dict[str, pd.DataFrame], out_dir: str | Path) -> dict[str, P
         "cell means; Mauchly's sphericity test, Greenhouse–Geisser correction where violated; "
         "post-hoc paired t-tests, Bonferroni corrected. * p&lt;.05, ** p&lt;.01, *** p&lt;.001.</p>",
     ]
+    figs.extend(extra_figures)
     for title, p in figs:
         b64 = base64.b64encode(p.read_bytes()).decode()
         parts.append(f"<h2>{html.escape(title)}</h2><img alt='{html.escape(title)}' src='data:image/png;base64,{b64}'>")

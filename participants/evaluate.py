@@ -215,6 +215,31 @@ def hypotheses(trials: pd.DataFrame, anova: pd.DataFrame, pairwise: pd.DataFrame
     return pd.DataFrame(out)
 
 
+def confidence_course(cfg: EvaluationConfig, path: Path) -> Path:
+    """Re-run participant 1's first IAGF-SA joystick trial of each scenario and plot C(t), the
+    field's mode and d_h (:func:`participants.timecourse.plot_confidence_course`)."""
+    from dataclasses import replace
+
+    from iagf.simulate import run_trial
+    from iagf.trial import TrialSpec
+    from participants.timecourse import plot_confidence_course
+
+    params = participant_params(cfg.seed, 0)
+    panels = []
+    for scenario in cfg.scenarios:
+        plan = next((p for p in make_schedule(cfg.study, 0).trials
+                     if p.scenario == scenario and p.method.value == "IAGF-SA" and p.device.value == "joystick"), None)
+        if plan is None:
+            continue
+        task = plan.task.pipeline_task()
+        prm = params if task.scenario is Scenario.S3 else replace(params, hesitation=0.0)
+        spec = TrialSpec(method="IAGF-SA", task=task, device="joystick", seed=plan.seed,
+                         timeout_s=cfg.trial_timeout_s, policy=cfg.policy)
+        trial = run_trial(spec, params=prm, operator_seed=plan.seed).trial
+        panels.append((f"{scenario} {task.name}", trial, prm.switch_reaction))
+    return plot_confidence_course(panels, path)
+
+
 @dataclass(frozen=True)
 class EvaluationResult:
     rows: list[dict]
@@ -237,7 +262,10 @@ def evaluate(
     out.mkdir(parents=True, exist_ok=True)
     rows = run_jobs(jobs(cfg), workers=workers, progress=progress, ray_address=ray_address)
     fr = frames(rows)
-    files = analyze(fr, out)
+    course = confidence_course(cfg, out / "confidence_course.png")
+    files = analyze(fr, out, extra_figures=(("Confidence, field mode and d_h in one S1, S2 and S3 trial "
+                                             "(participant 1, IAGF-SA, joystick)", course),))
+    files["confidence_course"] = course
     trials = trial_table(fr)
     anova, pairwise = objective_stats(trials)
     hyp = hypotheses(trials, anova, pairwise)

@@ -61,12 +61,13 @@ def test_every_metric_finite_and_in_range(two_runs):
 def test_every_figure_and_table_is_written(two_runs):
     res, _ = two_runs
     for key in ("objective_joystick", "objective_haptic", "report", "hypotheses", "objective_anova",
-                "objective_pairwise", "trials_raw"):
+                "objective_pairwise", "trials_raw", "confidence_course"):
         path = res.files[key]
         assert path.exists() and path.stat().st_size > 0, key
     assert res.files["objective_joystick"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     html = res.files["report"].read_text()
     assert "<img" in html and "rANOVA" in html
+    assert "Confidence, field mode and d_h in one S1, S2" in html and html.count("<img") >= 3
     hyp = res.hypotheses
     assert set(hyp["hypothesis"]) == {"H1", "H2"}
     assert "H1: supported in" in summary_table(hyp)
