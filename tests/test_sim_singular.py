@@ -87,3 +87,21 @@ def test_singgf_s_takes_over_at_m_crit(approaches):
     assert stiff, "the trial never reached m ≤ m_crit"
     assert all(s.field_mode == "active" for s in stiff)
     assert any(np.linalg.norm(s.f_c) > 0 for s in stiff)
+
+
+def test_singgf_s_is_stiffer_steering_away_than_toward_the_singularity():
+    """At m ≤ m_crit the stiffness field's radial length along v_h is d1 + d2·v_hᵀv_r,S with
+    v_r,S = sign(Δm)·Δx: shorter than d1 while the hand keeps heading into the singular region,
+    longer than d1 once it steers away — the paper's active assistance out of it."""
+    trial, _ = _approach("IAGF-SA", seconds=3.0)
+    toward = [s for s in trial.samples if s.applied and s.m <= CFG.m_crit and s.field_mode == "active"]
+    assert toward and all(s.d_h < CFG.d1 for s in toward[2:])
+    n = len(trial.samples)
+    away = (trial.arm.x - COLUMN) / np.linalg.norm(trial.arm.x - COLUMN)
+    for _ in range(8):
+        trial.step(HumanCommand.from_velocity(away * 0.1, max_speed=CFG.max_speed), 0.05)
+    back = [s for s in trial.samples[n + 1:] if s.applied and s.field_mode == "active" and s.m <= CFG.m_crit]
+    assert back, "the retreat left m ≤ m_crit at once"
+    assert all(s.d_h > CFG.d1 for s in back)
+    # the stiffness force pulls along the retreat
+    assert all(float(np.dot(s.f_c, away)) > 0 for s in back)
