@@ -3,8 +3,9 @@
 :meth:`OperationalSpaceController.compute_xy` runs the law in one numba-compiled call
 (:mod:`iagf.sim.osc_kernel`). This test runs, on the same MuJoCo data every tick, a
 straightforward numpy reference — τ = Jᵀ Λ (a − J̇q̇) + h + Nᵀ τ_0 with two solves — and requires
-the same torques, along a trajectory that exercises the speed cap, the guidance force, the
-joint-limit spring and the joint-speed damping.
+the same torques to 1e-9 N·m, along a trajectory that exercises the speed cap, the guidance
+force, the joint-limit spring and the joint-speed damping. The command checks the kernel runs
+refuse what the Python checks refuse, with their messages, and change nothing.
 """
 
 import math
@@ -66,7 +67,7 @@ def _drive(arm, ref, commands):
         mujoco.mj_step1(m, d)
         expected = ref.torques(d, x_d, v_d, f_c)
         got = arm.controller.compute(d, x_d, v_d, f_c)
-        np.testing.assert_allclose(got, expected, rtol=1e-7, atol=1e-7)
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
         np.testing.assert_array_equal(d.ctrl[:7], got)
         worst = max(worst, float(np.max(np.abs(got - expected))))
         mujoco.mj_step2(m, d)
@@ -84,7 +85,7 @@ def test_fast_osc_equals_reference_along_a_varied_trajectory():
                      0.04 * 2 * math.pi / 0.6 * np.array([-math.sin(ph), math.cos(ph)]),
                      np.array([3.0 * math.cos(3 * ph), -2.0])))
     cmds += [(x0 + np.array([0.0, 0.25]), np.zeros(2), np.zeros(2))] * 300
-    assert _drive(arm, ref, cmds) < 1e-7
+    assert _drive(arm, ref, cmds) < 1e-9
 
 
 def test_fast_osc_equals_reference_at_joint_position_and_speed_limits():
@@ -101,7 +102,7 @@ def test_fast_osc_equals_reference_at_joint_position_and_speed_limits():
         mujoco.mj_step1(arm.model, d)
         expected = ref.torques(d, x, np.zeros(2), np.zeros(2))
         got = c.compute(d, x, np.zeros(2), np.zeros(2))
-        np.testing.assert_allclose(got, expected, rtol=1e-7, atol=1e-7)
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
         q_lo_spring.append(d.qpos[6])
         mujoco.mj_step2(arm.model, d)
     # and the limit terms really were active (the test would not notice them otherwise)
@@ -129,9 +130,9 @@ def test_kernel_refuses_arrays_of_the_wrong_dtype_or_layout_instead_of_recompili
     x = arm.x
     c.compute_xy(arm.data, float(x[0]), float(x[1]), 0.0, 0.0, 0.0, 0.0)
     good = list(c._args)
-    tail = (float(x[0]), float(x[1]), 0.0, 0.0, 0.0, 0.0, c.z_d, True)
+    tail = (float(x[0]), float(x[1]), 0.0, 0.0, 0.0, 0.0, c.z_d, True, True)
     before = arm.data.ctrl.copy()
-    for k, bad in ((1, np.asfortranarray(c._X)), (2, arm.data.qpos[:14:2]), (8, c._P.astype(np.float32))):
+    for k, bad in ((0, np.asfortranarray(c._work)), (1, arm.data.qpos[:14:2]), (7, c._P.astype(np.float32))):
         args = good.copy()
         args[k] = bad
         with pytest.raises(TypeError):
@@ -177,3 +178,52 @@ def test_kernels_compile_in_process_when_no_cache_location_is_writable():
     assert "ticked True True" in r.stdout
     assert "no writable cache for osc_torques" in r.stderr
     assert "no writable cache for act_forward" in r.stderr
+
+
+def _bad_commands(x):
+    """(x_d, ẋ_d, f_c) each refused by one check, about the TCP at x (the last: |x_d − x|)."""
+    x0, x1 = float(x[0]), float(x[1])
+    return [((np.nan, x1), (0.0, 0.0), (0.0, 0.0)), ((x0, x1), (0.0, np.inf), (0.0, 0.0)),
+            ((x0, x1), (0.0, 0.0), (-np.inf, 0.0)), ((0.05, 0.0), (0.0, 0.0), (0.0, 0.0)),
+            ((0.9, 0.0), (0.0, 0.0), (0.0, 0.0)), ((x0, x1), (1.5, 1.5), (0.0, 0.0)),
+            ((x0, x1), (0.0, 0.0), (90.0, 60.0)), ((x0 + 0.31, x1), (0.0, 0.0), (0.0, 0.0))]
+
+
+@pytest.mark.parametrize("k", range(8))
+def test_kernel_checks_refuse_what_the_python_checks_refuse_and_change_nothing(k):
+    from iagf.errors import CommandRefused
+    from iagf.sim.controller import check_command_xy, check_offset_xy
+
+    arm = SimArm(seed=2)
+    for _ in range(5):
+        arm.tick(arm.x + [0.002, 0.0], np.array([0.05, 0.0]), np.zeros(2))
+    x = arm.x
+    x_d, v, f = _bad_commands(x)[k]
+    with pytest.raises(CommandRefused) as py:
+        check_command_xy(*x_d, *v, *f, arm.limits)
+        check_offset_xy(*x_d, *x, arm.limits)
+    d, c = arm.data, arm.controller
+    before = (d.qpos.copy(), d.qvel.copy(), d.time, d.ctrl.copy(), c._work.copy(), c.measured_xy())
+    with pytest.raises(CommandRefused) as fast:
+        arm.tick_xy(*x_d, *v, *f)
+    assert str(fast.value) == str(py.value)
+    np.testing.assert_array_equal(d.qpos, before[0])
+    np.testing.assert_array_equal(d.qvel, before[1])
+    assert d.time == before[2]
+    np.testing.assert_array_equal(d.ctrl, before[3])
+    np.testing.assert_array_equal(c._work[6:12], before[4][6:12])  # the Jacobian history
+    assert c.measured_xy() == before[5]
+
+
+def test_checked_and_unchecked_ticks_give_identical_torques():
+    """The kernel's checks only refuse: an accepted command steps exactly as an unchecked one."""
+    runs = []
+    for check in (True, False):
+        arm = SimArm(seed=5)
+        x0 = arm.x
+        taus = []
+        for i in range(100):
+            arm._step(float(x0[0]) + 0.001 * i, float(x0[1]), 0.2, 0.0, 1.0, -0.5, check=check)
+            taus.append(arm.controller.tau)
+        runs.append(np.array(taus))
+    np.testing.assert_array_equal(runs[0], runs[1])

@@ -71,7 +71,8 @@ class SimArm:
         self.data.ctrl[7:9] = self._grasp_params.finger_open
         mj.mj_forward(self.model, self.data)
         self.controller = OperationalSpaceController(
-            self.model, config=self.config, z_d=self.layout.plane_z, R_d=R_TOOL_DOWN, q_posture=q0, gains=self._gains
+            self.model, config=self.config, z_d=self.layout.plane_z, R_d=R_TOOL_DOWN, q_posture=q0, gains=self._gains,
+            limits=self.limits,
         )
         self.grasp_primitive = GraspPrimitive(self.layout.items, params=self._grasp_params)
         self._item_body = {n: self.model.body(f"item_{n}").id for n in ITEM_NAMES}
@@ -109,7 +110,6 @@ class SimArm:
         1 kHz loop of :class:`iagf.trial.Trial` calls.
         """
         try:
-            check_command_xy(xd0, xd1, vd0, vd1, f0, f1, self.limits)
             self._step(xd0, xd1, vd0, vd1, f0, f1, check=True)
         except CommandRefused:
             if self._hold_xy is None:
@@ -126,15 +126,25 @@ class SimArm:
             self._step(h0, h1, 0.0, 0.0, 0.0, 0.0)
 
     def _step(self, xd0, xd1, vd0, vd1, f0, f1, check: bool = False) -> None:
+        """One physics step; with ``check`` a refused command raises before anything advances.
+
+        ``mj_step1`` only derives quantities (state and time do not change), so a command
+        refused after it leaves the arm as it was. While the grasp primitive is idle, the checks
+        run in the controller's kernel on this step's TCP position; while it runs they come
+        first, in Python, as the primitive then steps its own state and owns the target.
+        """
         mj = self._mj
         m, d = self.model, self.data
-        mj.mj_step1(m, d)  # derived quantities only: state and time do not change here
+        mj.mj_step1(m, d)
         self._synced = True
-        if check:
-            p = self._site_pos
-            check_offset_xy(xd0, xd1, float(p[0]), float(p[1]), self.limits)
         gp = self.grasp_primitive
-        if gp.status.phase is not GraspPhase.IDLE:
+        if gp.status.phase is GraspPhase.IDLE:
+            self.controller.compute_xy(d, xd0, xd1, vd0, vd1, f0, f1, check)
+        else:
+            if check:
+                p = self._site_pos
+                check_command_xy(xd0, xd1, vd0, vd1, f0, f1, self.limits)
+                check_offset_xy(xd0, xd1, float(p[0]), float(p[1]), self.limits)
             active = gp.active
             g0, g1, z_d, finger = gp.step(d.time, m.opt.timestep, self.layout.plane_z, self._site_pos,
                                           self._items_now(), self._touching)
@@ -143,13 +153,13 @@ class SimArm:
             self.controller.z_d = z_d
             d.ctrl[7] = finger
             d.ctrl[8] = finger
-        self.controller.compute_xy(d, xd0, xd1, vd0, vd1, f0, f1)
+            self.controller.compute_xy(d, xd0, xd1, vd0, vd1, f0, f1)
         mj.mj_step2(m, d)
         self._synced = False
 
     def measured_plane_xy(self) -> tuple[float, float, float, float]:
         """:meth:`measured_plane_state` as four floats (x0, x1, ẋ0, ẋ1) [m], [m/s]."""
-        meas = self.controller._meas
+        meas = self.controller.measured_xy()
         if meas is None:
             x, v = self.x, self.x_dot
             return float(x[0]), float(x[1]), float(v[0]), float(v[1])

@@ -167,9 +167,10 @@ class OperationalSpaceController:
     """Computes the seven arm torques of one 1 ms tick from MuJoCo data (module docstring).
 
     Call :meth:`compute` after ``mj_step1`` (positions/velocities, inertia and bias of the
-    current step are then up to date) and before ``mj_step2``. The gains, R_d and q_posture are
-    fixed at construction (they are compiled into the kernel's parameters; R_d and q_posture
-    are read-only arrays); z_d may change at every tick (the grasp primitive lowers it).
+    current step are then up to date) and before ``mj_step2``. The gains, R_d, q_posture and
+    the command ``limits`` are fixed at construction (they are compiled into the kernel's
+    parameters; R_d and q_posture are read-only arrays); z_d may change at every tick (the
+    grasp primitive lowers it).
     """
 
     def __init__(
@@ -181,6 +182,7 @@ class OperationalSpaceController:
         R_d: ArrayLike,
         q_posture: ArrayLike,
         gains: HoldGains = HoldGains(),
+        limits: CommandLimits = CommandLimits(),
     ) -> None:
         import mujoco
 
@@ -191,6 +193,7 @@ class OperationalSpaceController:
         self.model = model
         self.config = config
         self.gains = gains
+        self.limits = limits
         self.law = ImpedanceLaw(config.M, config.K, config.D)
         self.max_speed = config.max_speed
         self.z_d = float(z_d)
@@ -207,21 +210,21 @@ class OperationalSpaceController:
         assert np.array_equal(self.arm_dof, np.arange(7)) and np.array_equal(self.arm_qpos, np.arange(7))
         self.q_lo = model.jnt_range[:7, 0].copy()
         self.q_hi = model.jnt_range[:7, 1].copy()
-        # rows 0–5: the TCP Jacobian of this step (0–2 translation, 3–5 rotation); 6–11: the last step's
-        self._jac12 = np.zeros((12, nv))
-        self._jp, self._jr = self._jac12[0:3], self._jac12[3:6]
-        self._jac6 = self._jac12[:6]
-        self._X = np.zeros((6, nv))  # J M⁻¹
+        # rows 0–5: the TCP Jacobian of this step (0–2 translation, 3–5 rotation); 6–11: the last
+        # step's; 12–17: X = J M⁻¹ (osc_kernel.WORK_ROWS)
+        self._work = np.zeros((osc_kernel.WORK_ROWS, nv))
+        self._jp, self._jr = self._work[0:3], self._work[3:6]
+        self._jac6 = self._work[:6]
+        self._X = self._work[12:18]
         self._has_prev = False
         self._v_soft = 0.95 * JOINT_VEL_LIMIT
         self._P = osc_kernel.pack_params(
             dt=self.dt, max_speed=self.max_speed, max_accel=PANDA_MAX_ACCEL, MinvK=self.law.MinvK,
             MinvD=self.law.MinvD, Minv=self.law.Minv, gains=gains, R_d=self.R_d, q_posture=self.q_posture,
-            q_lo=self.q_lo, q_hi=self.q_hi, v_soft=self._v_soft, tau_max=JOINT_TORQUE_LIMIT,
+            q_lo=self.q_lo, q_hi=self.q_hi, v_soft=self._v_soft, tau_max=JOINT_TORQUE_LIMIT, limits=limits,
         )
         self._out = np.zeros(osc_kernel.OUT_SIZE)
         self._data = None
-        self._meas: tuple[float, float, float, float] | None = None
 
     @property
     def a_xy(self) -> tuple[float, float]:
@@ -237,22 +240,29 @@ class OperationalSpaceController:
     def reset(self) -> None:
         """Forget the previous Jacobian and measurement (after a state reset)."""
         self._has_prev = False
-        self._meas = None
+
+    def measured_xy(self) -> tuple[float, float, float, float] | None:
+        """The planar TCP state (x0, x1, ẋ0, ẋ1) [m], [m/s] measured at the start of the last
+        step, as four floats (None before one)."""
+        if not self._has_prev:
+            return None
+        p0, p1, v0, v1 = self._out[2:6].tolist()
+        return p0, p1, v0, v1
 
     # the planar TCP state measured at the start of the last step [m], [m/s] (None before one)
     @property
     def x_meas(self) -> NDArray[np.float64] | None:
-        return None if self._meas is None else np.array(self._meas[:2])
+        return self._out[2:4].copy() if self._has_prev else None
 
     @property
     def xdot_meas(self) -> NDArray[np.float64] | None:
-        return None if self._meas is None else np.array(self._meas[2:])
+        return self._out[4:6].copy() if self._has_prev else None
 
     def _bind(self, data) -> None:
         """Cache views into ``data``'s arrays (their memory lives as long as ``data``)."""
         self._data = data
         site = self.site
-        self._args = (self._jac12, self._X, data.qpos[:7], data.qvel[:7], data.site_xpos[site],
+        self._args = (self._work, data.qpos[:7], data.qvel[:7], data.site_xpos[site],
                       data.site_xmat[site], data.qfrc_bias[:7], data.ctrl[:7], self._P, self._out)
 
     def compute(self, data, x_d, xd_dot, f_c) -> NDArray[np.float64]:
@@ -265,19 +275,32 @@ class OperationalSpaceController:
                         float(f_c[0]), float(f_c[1]))
         return self.tau
 
-    def compute_xy(self, data, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float) -> None:
-        """:meth:`compute` with the validated command as six floats: x_d [m], ẋ_d [m/s], f_c [N]
-        (the torques go to ``data.ctrl``; :attr:`tau` reads them back).
+    def compute_xy(self, data, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float,
+                   check: bool = False) -> None:
+        """:meth:`compute` with the command as six floats: x_d [m], ẋ_d [m/s], f_c [N] (the
+        torques go to ``data.ctrl``; :attr:`tau` reads them back).
 
-        MuJoCo fills the TCP Jacobian J and X = J M⁻¹ (on the factorised inertia of this step);
-        the rest of the law runs in one compiled call, :func:`iagf.sim.osc_kernel.osc_torques`.
+        With ``check``, the command first passes the checks of :func:`check_command_xy` and
+        :func:`check_offset_xy` against ``limits`` (in the kernel, on the TCP position of this
+        step); a refused one raises their :class:`CommandRefused` and changes no torque, no
+        Jacobian history and no measurement. MuJoCo fills the TCP Jacobian J and X = J M⁻¹ (on
+        the factorised inertia of this step); the rest runs in one compiled call,
+        :func:`iagf.sim.osc_kernel.osc_torques`.
         """
         mj = self._mj
         if data is not self._data:
             self._bind(data)
         mj.mj_jacSite(self.model, data, self._jp, self._jr, self.site)
         mj.mj_solveM(self.model, data, self._X, self._jac6)
-        self._kernel(*self._args, xd0, xd1, vd0, vd1, f0, f1, self.z_d, self._has_prev)
+        if self._kernel(*self._args, xd0, xd1, vd0, vd1, f0, f1, self.z_d, self._has_prev, check):
+            self._raise_refusal(data, xd0, xd1, vd0, vd1, f0, f1)
         self._has_prev = True
-        p0, p1, v0, v1 = self._out[2:6].tolist()
-        self._meas = (p0, p1, v0, v1)
+
+    def _raise_refusal(self, data, xd0, xd1, vd0, vd1, f0, f1) -> None:
+        """The :class:`CommandRefused` of the kernel's refusal, with the Python checks' message."""
+        p = data.site_xpos[self.site]
+        check_command_xy(xd0, xd1, vd0, vd1, f0, f1, self.limits)
+        check_offset_xy(xd0, xd1, float(p[0]), float(p[1]), self.limits)
+        # only a bound met to the last bit can get here (C's hypot and Python's may round apart)
+        raise CommandRefused(f"x_d={[xd0, xd1]}, xd_dot={[vd0, vd1]}, f_c={[f0, f1]} is at a limit "
+                             f"of {self.limits}; the arm holds")

@@ -2,9 +2,10 @@
 
 :class:`iagf.sim.controller.OperationalSpaceController` calls :func:`osc_torques` once per
 physics step, after MuJoCo has filled the TCP Jacobian (``mj_jacSite``) and X = J M⁻¹
-(``mj_solveM``). Everything after those two calls happens here, in one compiled call instead of
-the ~20 numpy calls and ~150 Python float operations it took before (~20 µs → ~4 µs per tick on
-this project's 2-core machines, measured in ``benchmarks.tick``).
+(``mj_solveM``). Everything after those two calls happens here, in one compiled call: the
+command's checks (those of :func:`iagf.sim.controller.check_command_xy` and ``check_offset_xy``,
+when asked), then the law, instead of numpy calls and Python float operations per tick
+(figures in ``benchmarks.tick`` and the commit messages).
 
 The law is the controller module's (see its docstring for the symbols)::
 
@@ -47,23 +48,31 @@ P_Q_HI = 45  # joint upper limits (7,) [rad]
 P_MARGIN, P_LIMIT_K = 52, 53  # joint-limit spring: margin [rad], stiffness [N·m/rad]
 P_V_SOFT = 54  # joint speeds above which damping acts (7,) [rad/s]
 P_TAU_MAX = 61  # joint torque limits (7,) [N·m]
-P_SIZE = 68
+# the command's limits (:class:`iagf.sim.controller.CommandLimits`)
+P_R_MIN, P_R_MAX = 68, 69  # reach annulus of x_d [m]
+P_CMD_SPEED, P_CMD_FORCE, P_CMD_OFFSET = 70, 71, 72  # |ẋ_d| [m/s], |f_c| [N], |x_d − x| [m]
+P_SIZE = 73
 #: the joint-speed damping gain [N·m·s/rad] above P_V_SOFT (controller module docstring)
 SPEED_DAMPING = 20.0
 #: output vector: a_xy (2) [m/s²], x (2) [m], ẋ (2) [m/s] as measured this step, τ (7) [N·m]
 OUT_SIZE = 13
+#: rows of the work array: this step's Jacobian J (6), the previous step's (6), X = J M⁻¹ (6)
+WORK_ROWS = 18
+#: what :func:`osc_torques` returns: stepped, or refused (nothing written) for the command itself
+#: (non-finite, x_d outside the reach, |ẋ_d| or |f_c| too large) or for |x_d − x|
+STEPPED, REFUSED_COMMAND, REFUSED_OFFSET = 0, 1, 2
 
 _F8_1D = numba.float64[::1]
 _F8_2D = numba.float64[:, ::1]
-_SIGNATURE = numba.void(
-    _F8_2D, _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
+_SIGNATURE = numba.int64(
+    _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
     numba.float64, numba.float64, numba.float64, numba.float64, numba.float64, numba.float64,
-    numba.float64, numba.boolean,
+    numba.float64, numba.boolean, numba.boolean,
 )
 
 
 def pack_params(*, dt, max_speed, max_accel, MinvK, MinvD, Minv, gains, R_d, q_posture, q_lo, q_hi,
-                v_soft, tau_max) -> np.ndarray:
+                v_soft, tau_max, limits) -> np.ndarray:
     """The constant parameter vector P of :func:`osc_torques` (SI units, see the ``P_*`` layout)."""
     P = np.zeros(P_SIZE)
     P[P_DT], P[P_MAX_SPEED], P[P_MAX_ACCEL] = dt, max_speed, max_accel
@@ -79,20 +88,38 @@ def pack_params(*, dt, max_speed, max_accel, MinvK, MinvD, Minv, gains, R_d, q_p
     P[P_MARGIN], P[P_LIMIT_K] = gains.limit_margin, gains.limit_k
     P[P_V_SOFT:P_V_SOFT + 7] = v_soft
     P[P_TAU_MAX:P_TAU_MAX + 7] = tau_max
+    P[P_R_MIN], P[P_R_MAX] = limits.r_min, limits.r_max
+    P[P_CMD_SPEED], P[P_CMD_FORCE], P[P_CMD_OFFSET] = limits.max_speed, limits.max_force, limits.max_offset
     return P
 
 
 @compiled(_SIGNATURE)
-def osc_torques(jac12, X, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, vd0, vd1, f0, f1, z_d, has_prev):
+def osc_torques(work, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, vd0, vd1, f0, f1, z_d, has_prev, check):
     """Arm torques of one tick (module docstring), written to ``ctrl`` (7,) and ``out[6:13]``.
 
-    jac12 (12, nv): rows 0–5 this step's TCP Jacobian (translation, rotation), rows 6–11 the
-    previous step's, overwritten here with this step's; X (6, nv) = J M⁻¹; q, qd (7,) arm joint
-    positions [rad] and speeds [rad/s]; pos (3,) TCP position [m]; xmat (9,) TCP orientation,
-    row-major; bias (7,) Coriolis + gravity [N·m]; P the parameters (:func:`pack_params`);
-    out (13,) receives a_xy, x, ẋ and τ. Command: x_d = (xd0, xd1) [m], ẋ_d = (vd0, vd1) [m/s],
-    f_c = (f0, f1) [N]; z_d the height to hold [m]; has_prev: rows 6–11 hold a previous step.
+    work (18, nv): rows 0–5 this step's TCP Jacobian J (translation, rotation), rows 6–11 the
+    previous step's (overwritten here with this step's), rows 12–17 X = J M⁻¹; q, qd (7,) arm
+    joint positions [rad] and speeds [rad/s]; pos (3,) TCP position [m]; xmat (9,) TCP
+    orientation, row-major; bias (7,) Coriolis + gravity [N·m]; P the parameters
+    (:func:`pack_params`); out (13,) receives a_xy, x, ẋ and τ. Command: x_d = (xd0, xd1) [m],
+    ẋ_d = (vd0, vd1) [m/s], f_c = (f0, f1) [N]; z_d the height to hold [m]; has_prev: rows 6–11
+    hold a previous step. With ``check``, the command is first held to the limits in P (the
+    checks of ``check_command_xy`` then ``check_offset_xy``, in that order) and a refused one
+    returns :data:`REFUSED_COMMAND` or :data:`REFUSED_OFFSET` having written nothing; else
+    returns :data:`STEPPED`.
     """
+    p0, p1, p2 = pos[0], pos[1], pos[2]
+    if check:
+        if not math.isfinite(xd0 + xd1 + vd0 + vd1 + f0 + f1):
+            return REFUSED_COMMAND
+        r = math.hypot(xd0, xd1)
+        if not (P[P_R_MIN] <= r <= P[P_R_MAX]) or math.hypot(vd0, vd1) > P[P_CMD_SPEED] \
+                or math.hypot(f0, f1) > P[P_CMD_FORCE]:
+            return REFUSED_COMMAND
+        if math.hypot(xd0 - p0, xd1 - p1) > P[P_CMD_OFFSET]:
+            return REFUSED_OFFSET
+    jac12 = work[0:12]
+    X = work[12:18]
     # v = J q̇ (0–5) and J_prev q̇ (6–11)
     v = np.empty(12)
     for i in range(12):
@@ -100,7 +127,6 @@ def osc_torques(jac12, X, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, vd0, v
         for j in range(7):
             s += jac12[i, j] * qd[j]
         v[i] = s
-    p0, p1, p2 = pos[0], pos[1], pos[2]
     dt = P[P_DT]
     # Eq. 1 in the plane, then the speed and acceleration caps
     e0, e1 = xd0 - p0, xd1 - p1
@@ -134,9 +160,8 @@ def osc_torques(jac12, X, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, vd0, v
         inv = 1.0 / dt
         for i in range(6):
             a[i] -= (v[i] - v[6 + i]) * inv
-    nv = jac12.shape[1]
-    for i in range(6):
-        for j in range(nv):
+    for i in range(6):  # (the arm's 7 columns are all that rows 6–11 are read for)
+        for j in range(7):
             jac12[6 + i, j] = jac12[i, j]
     # Λ⁻¹ = J M⁻¹ Jᵀ + λI (lower triangle), then its Cholesky factor in place
     L = np.empty((6, 6))
@@ -195,4 +220,5 @@ def osc_torques(jac12, X, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, vd0, v
             t = -lim
         ctrl[j] = t
         out[6 + j] = t
+    return STEPPED
 
