@@ -30,8 +30,12 @@ LEASE_S = 0.150
 #: Accepted input rate per connection [messages/s] (sustained) and burst [messages].
 RATE_PER_S = 250.0
 RATE_BURST = 250.0  # one second's worth: messages that queue up while the server is busy arrive together
-#: Largest accepted sequence number (JavaScript's Number.MAX_SAFE_INTEGER).
-MAX_SEQ = 2**53 - 1
+#: Largest accepted sequence number: 2^31 − 1, over a year of messages at 60 Hz. Sequence
+#: numbers start afresh with each input connection (:meth:`InputLease.connect`), so neither a
+#: huge one nor a long session can leave a tab unable to send newer ones.
+MAX_SEQ = 2**31 - 1
+#: Deepest JSON nesting accepted in an input message (a valid one has depth 2).
+MAX_DEPTH = 8
 
 
 class InputRejected(ValueError):
@@ -87,7 +91,11 @@ _ALLOWED_KEYS = {
 def _finite(name: str, value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputRejected(f"{name} must be a number, got {type(value).__name__}")
-    f = float(value)
+    try:
+        f = float(value)
+    except OverflowError:
+        raise InputRejected(f"{name} must be finite, got an integer of "
+                            f"{len(str(abs(value)))} digits") from None
     if not math.isfinite(f):
         raise InputRejected(f"{name} must be finite, got {value!r}")
     return f
@@ -111,10 +119,15 @@ def parse_input_message(raw: str | bytes) -> InputMessage:
     size = len(raw.encode() if isinstance(raw, str) else raw)
     if size > MAX_MESSAGE_BYTES:
         raise InputRejected(f"message of {size} bytes exceeds the {MAX_MESSAGE_BYTES}-byte cap")
+    depth = _nesting(raw)
+    if depth > MAX_DEPTH:
+        raise InputRejected(f"message nests {depth} levels deep (at most {MAX_DEPTH})")
     try:
         obj = json.loads(raw)
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputRejected(f"message is not valid JSON: {exc}") from None
+    except ValueError as exc:  # e.g. an integer past Python's digit limit
+        raise InputRejected(f"message holds a value Python cannot read: {exc}") from None
     if not isinstance(obj, dict):
         raise InputRejected(f"message must be a JSON object, got {type(obj).__name__}")
     kind = obj.get("type")
@@ -125,7 +138,9 @@ def parse_input_message(raw: str | bytes) -> InputMessage:
         raise InputRejected(f"unknown field(s) {sorted(unknown)} in a {kind!r} message")
     seq = obj.get("seq")
     if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq <= MAX_SEQ:
-        raise InputRejected(f"seq must be an integer in [0, 2^53), got {seq!r}")
+        shown = (f"an integer of {len(str(abs(seq)))} digits"
+                 if isinstance(seq, int) and abs(seq) > 10**12 else repr(seq)[:40])
+        raise InputRejected(f"seq must be an integer in [0, 2^31), got {shown}")
     if "t" not in obj:
         raise InputRejected("t (client timestamp [ms]) is missing")
     t = _finite("t", obj["t"])
@@ -154,6 +169,30 @@ def parse_input_message(raw: str | bytes) -> InputMessage:
     if "enable" in obj and not _bool("enable", obj["enable"]):
         ux, uy, grasp = 0.0, 0.0, False
     return DeviceInput(seq=seq, t_client=t, u=(ux, uy), grasp=grasp, device=device)
+
+
+def _nesting(raw: str | bytes) -> int:
+    """The deepest bracket nesting in ``raw``, counting brackets outside JSON strings only
+    (one linear pass; the parser's recursion is never reached on deep input)."""
+    text = raw.decode("utf-8", "replace") if isinstance(raw, bytes) else raw
+    depth = deepest = 0
+    in_str = escaped = False
+    for ch in text:
+        if in_str:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_str = False
+        elif ch == '"':
+            in_str = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    return deepest
 
 
 @dataclass(frozen=True)
@@ -211,9 +250,12 @@ class InputLease:
         self._revoked_at = now
 
     def connect(self) -> None:
-        """A new input connection attached; it must still send fresh input to move."""
+        """A new input connection attached; it must still send fresh input to move, and its
+        sequence numbers start afresh (any ``seq`` ≥ 0 is newer than the last connection's)."""
         self._connected = True
         self._t_last = None
+        self._seq = -1
+        self._t_client = 0.0
 
     def command(self, now: float) -> LeasedCommand:
         """The command valid at server time ``now`` [s]."""

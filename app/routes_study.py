@@ -64,7 +64,8 @@ def _422(field: str, msg: str) -> HTTPException:
 def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | Path,
                  config: StudyConfig | None = None, prefix: str = "/study",
                  accept_client_trial_reports: bool = False,
-                 live_policy: str | None = None) -> APIRouter:
+                 live_policy: str | None = None, tab_keys: Any = None,
+                 live_rumble: bool = False) -> APIRouter:
     """Build the study router over ``store`` (its latest study, or a new one from ``config``).
 
     ``accept_client_trial_reports``: allow ``POST …/trials/{i}/complete`` with a summary from
@@ -87,7 +88,7 @@ def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | 
     if live_policy is not None:
         from app.study_live import StudyLive
 
-        live = StudyLive(service, policy=live_policy)
+        live = StudyLive(service, policy=live_policy, tab_keys=tab_keys, rumble=live_rumble)
     router.live = live  # type: ignore[attr-defined]
     expected = researcher_token.encode()
 

@@ -134,6 +134,93 @@ class BodySizeLimit:
         await send({"type": "http.response.body", "body": body})
 
 
+class TabKeys:
+    """Per-tab input credentials: ``key_for(tab) = HMAC-SHA256(server secret, tab)``.
+
+    A tab id alone (it appears in the page's address) no longer lets anyone drive or watch a
+    session: its input websocket must also present the tab's key, which only the server can
+    make. The free-play page gets its server-made tab id and key inside the page body; a study
+    trial's key goes only to the participant who bound it (``POST …/trials/{i}/live``, sent
+    with their token). Keys are never in a URL, so never in an access log. The secret is new
+    for each server process (keys of an earlier run are void).
+    """
+
+    def __init__(self, secret: bytes | None = None) -> None:
+        import secrets as _secrets
+
+        self._secret = secret if secret is not None else _secrets.token_bytes(32)
+
+    def key_for(self, tab: str) -> str:
+        """The tab's key (43 url-safe characters)."""
+        import base64
+
+        mac = hmac.new(self._secret, tab.encode("utf-8", "replace"), "sha256").digest()
+        return base64.urlsafe_b64encode(mac).rstrip(b"=").decode()
+
+    def check(self, tab: str, key: object) -> bool:
+        """True when ``key`` is the tab's key (constant-time comparison)."""
+        if not isinstance(key, str) or len(key) > 128:
+            return False
+        return hmac.compare_digest(key.encode("utf-8", "replace"), self.key_for(tab).encode())
+
+
+#: Host names a server accepts in ``Host`` by default (besides the address it is bound to).
+LOCAL_HOSTS = ("localhost", "127.0.0.1", "::1")
+
+
+def host_name(value: str) -> str:
+    """The host name of a ``Host`` header value (port dropped, brackets off, lower case)."""
+    value = value.strip().lower()
+    if value.startswith("["):  # [::1]:8080
+        return value[1:value.find("]")] if "]" in value else value
+    if value.count(":") == 1:
+        return value.split(":", 1)[0]
+    return value
+
+
+class AllowedHosts:
+    """ASGI middleware: HTTP requests and websockets whose ``Host`` is not an allowed name are
+    refused (HTTP 400 naming the host; websocket close 1008 before the handshake completes).
+
+    It is the defence against DNS rebinding: a foreign site that points its own name at this
+    server's address makes the victim's browser send ``Host: <foreign name>`` (and a matching
+    ``Origin``, which an Origin check alone then accepts). Names compare case-insensitively,
+    without the port; ``"*"`` in ``hosts`` turns the check off.
+    """
+
+    def __init__(self, app: ASGIApp, *, hosts: tuple[str, ...]) -> None:
+        self.app = app
+        self.hosts = frozenset(host_name(h) for h in hosts)
+        self.any = "*" in hosts
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if self.any or scope["type"] not in ("http", "websocket"):
+            await self.app(scope, receive, send)
+            return
+        given = ""
+        for name, value in scope.get("headers", ()):
+            if name == b"host":
+                given = value.decode("latin-1")
+                break
+        if host_name(given) in self.hosts:
+            await self.app(scope, receive, send)
+            return
+        shown = given[:80]
+        log.warning("refused a request for host %r (allowed: %s)", shown, sorted(self.hosts))
+        if scope["type"] == "websocket":
+            await send({"type": "websocket.close", "code": 1008,
+                        "reason": "host not allowed"})
+            return
+        body = json.dumps({"detail": f"Host {shown!r} is not an allowed host name of this "
+                                     f"server (allowed: {sorted(self.hosts)}; see --allow-host)"}
+                          ).encode()
+        await send({"type": "http.response.start", "status": 400,
+                    "headers": [(b"content-type", b"application/json"),
+                                (b"content-length", str(len(body)).encode()),
+                                (b"connection", b"close")]})
+        await send({"type": "http.response.body", "body": body})
+
+
 def add_cors(api: FastAPI, origins: tuple[str, ...]) -> None:
     """Allow cross-origin requests from exactly ``origins`` (none: add nothing at all)."""
     if not origins:
@@ -147,9 +234,14 @@ def add_cors(api: FastAPI, origins: tuple[str, ...]) -> None:
 
 _SECRETS = (
     (re.compile(r"(/sessions?/)[A-Za-z0-9_-]{6,}"), r"\1<tab>"),
+    (re.compile(r"(/live/)[A-Za-z0-9_-]{6,}"), r"\1<tab>"),
+    # any other path segment shaped like a server-made id (16+ url-safe characters, not all
+    # lower-case letters as route words are): a tab id wherever a route puts it
+    (re.compile(r"(?<=/)(?=[A-Za-z0-9_-]*[A-Z0-9_-])[A-Za-z0-9_-]{16,}(?=[/?#\s\"']|$)"), "<id>"),
     (re.compile(r"([?&]tab=)[^&\s\"']+"), r"\1<tab>"),
     (re.compile(r"(#t=)[^&\s\"']+"), r"\1<token>"),
-    (re.compile(r"([?&](?:t|token)=)[^&\s\"']+"), r"\1<token>"),
+    (re.compile(r"([?&](?:t|token|key)=)[^&\s\"']+"), r"\1<token>"),
+    (re.compile(r"(\"key\"\s*:\s*\")[^\"]+"), r"\1<key>"),
     (re.compile(r"(Bearer\s+)\S+", re.IGNORECASE), r"\1<credential>"),
     (re.compile(r"(X-Participant-Token['\"]?\s*[:=,]\s*['\"]?)[^'\"\s,)]+", re.IGNORECASE),
      r"\1<token>"),
@@ -164,7 +256,14 @@ def redact(text: str) -> str:
 
 
 class RedactSecrets(logging.Filter):
-    """Rewrite each record's message (after %-formatting) through :func:`redact`."""
+    """Rewrite each record so that its formatted line carries no secret.
+
+    The record keeps its shape: each string argument is redacted in place (uvicorn's access
+    formatter unpacks ``record.args`` as ``(client, method, path, version, status)``, so they
+    must stay a tuple of five), and the message template is redacted too. Only when a secret
+    would still appear after that (it sits inside a non-string argument's ``str``) is the
+    record's message replaced by the redacted line, with its ``%`` escaped and ``args = ()``.
+    """
 
     def filter(self, record: logging.LogRecord) -> bool:
         try:
@@ -172,8 +271,26 @@ class RedactSecrets(logging.Filter):
         except Exception:  # a broken format string: leave it to logging's own error report
             return True
         clean = redact(message)
-        if clean != message:
-            record.msg, record.args = clean, None
+        if clean == message:
+            return True
+        if isinstance(record.msg, str):
+            record.msg = redact(record.msg)
+        if isinstance(record.args, tuple):
+            record.args = tuple(redact(a) if isinstance(a, str) else a for a in record.args)
+        elif isinstance(record.args, dict):
+            record.args = {k: redact(v) if isinstance(v, str) else v
+                           for k, v in record.args.items()}
+        try:
+            again = record.getMessage()
+        except Exception:
+            again = None
+        if again is None or redact(again) != again:
+            if record.name == "uvicorn.access" and isinstance(record.args, tuple):
+                # keep the five arguments the access formatter unpacks; blank what leaks
+                record.args = tuple(a if isinstance(a, (int, float)) or redact(str(a)) == str(a)
+                                    else "<redacted>" for a in record.args)
+            else:
+                record.msg, record.args = clean.replace("%", "%%"), ()
         return True
 
 

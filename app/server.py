@@ -1,17 +1,25 @@
 """The FastAPI app: one port for the user.
 
 Routes:
-    GET  /                 the free-play page (viser's client + our injected input script)
-    GET  /session/{tab}    the same page (the script moves every page to its own tab path)
+    GET  /                 the free-play page (viser's client + our injected input script),
+                           with a server-made tab id and that tab's input key in its body
+    GET  /session/{tab}    the same page (a new tab id and key; the script moves the page to
+                           its tab's path)
     GET  /static/{name}    our input script and stylesheet (web_assets/)
     GET  /healthz          liveness: {"status": "ok", "sessions": n}
     GET  /api/sessions     live sessions (state, loop timing, lease) and recently ended ones
     GET  /api/sessions/{id}   (both researcher-only: ``Authorization: Bearer <credential>``)
     WS   /session/{tab}    the tab's viser websocket, proxied to the internal viser server
-    WS   /ws/input?tab=…   the tab's operator input (JSON, see :mod:`app.input`)
+    WS   /ws/input?tab=…   the tab's operator input (JSON, see :mod:`app.input`); its first
+                           message must be ``{"type": "auth", "key": <the tab's key>}``
 
 Both websockets check ``Origin``: a browser page may connect only from this server's own origin
-(or one listed in ``allowed_origins``); clients that send no Origin (not a browser) pass.
+(or one listed in ``allowed_origins``); clients that send no Origin (not a browser) pass. Every
+HTTP request and websocket must name an allowed host (``Host``; ``allowed_hosts``, default the
+localhost names): the DNS-rebinding defence.
+
+In study mode free play is closed unless the study settings open it (``free_play``): ``/``,
+``/session/{tab}`` and its websocket answer 403, so a participant meets only the study pages.
 
 Edge defences (:mod:`app.security`): HTTP bodies over ``max_body_bytes`` get 413; CORS headers
 only for the explicit ``cors_origins`` (none by default); tab ids and tokens are redacted from
@@ -39,9 +47,9 @@ from starlette.websockets import WebSocketDisconnect, WebSocketState
 from app.engine import EngineFactory
 from app.input import MAX_MESSAGE_BYTES, InputRejected, RateCap, parse_input_message
 from app.page import STATIC_FILES, WEB_ASSETS, render_page
-from app.security import (MAX_BODY_BYTES, BodySizeLimit, add_cors, check_credential,
-                          install_log_redaction, researcher_dependency)
-from app.sessions import SessionRegistry, SessionSettings, ViewFactory
+from app.security import (LOCAL_HOSTS, MAX_BODY_BYTES, AllowedHosts, BodySizeLimit, TabKeys,
+                          add_cors, check_credential, install_log_redaction, researcher_dependency)
+from app.sessions import SessionRegistry, SessionSettings, TooManyWaiting, ViewFactory
 from app.viewer import ViserHost, short
 
 log = logging.getLogger("iagf.app.server")
@@ -50,6 +58,8 @@ log = logging.getLogger("iagf.app.server")
 TAB_RE = re.compile(r"^[A-Za-z0-9_-]{16,64}$")
 #: How long an input websocket waits for its tab's session to appear [s].
 SESSION_WAIT_S = 30.0
+#: How long an input websocket may take to send its ``auth`` message [s].
+AUTH_WAIT_S = 10.0
 METHODS = ("NA", "SA", "IAGF-SA")
 
 
@@ -69,6 +79,13 @@ class ServerSettings:
     #: Origins allowed cross-origin HTTP reads (CORS); none by default.
     cors_origins: tuple[str, ...] = ()
     max_body_bytes: int = MAX_BODY_BYTES  # largest HTTP request body [bytes]
+    #: Host names (``Host`` header, port ignored) this server answers; "*" turns the check off.
+    allowed_hosts: tuple[str, ...] = LOCAL_HOSTS
+
+    @property
+    def free_play_open(self) -> bool:
+        """Free play is served: always outside study mode; in it only if the study opens it."""
+        return self.study is None or bool(getattr(self.study, "free_play", False))
 
     @property
     def credential(self) -> str | None:
@@ -83,6 +100,9 @@ class ServerSettings:
             raise ValueError(f"max_body_bytes must be a positive integer, got {self.max_body_bytes!r}")
         if self.default_method not in METHODS:
             raise ValueError(f"default_method must be one of {METHODS}, got {self.default_method!r}")
+        if not self.allowed_hosts or not all(isinstance(h, str) and h.strip()
+                                             for h in self.allowed_hosts):
+            raise ValueError(f"allowed_hosts must be non-empty host names, got {self.allowed_hosts!r}")
         for o in (*self.allowed_origins, *self.cors_origins):
             parts = urlsplit(o)
             if parts.scheme not in ("http", "https") or not parts.netloc or parts.path not in ("", "/"):
@@ -120,12 +140,13 @@ class App:
                              daemon=True).start()
         self.started_at = time.time()
 
-    # viser threads call these; they must not block viser's event loop.
+    # viser threads call these; they must not block viser's event loop. The registry runs
+    # each tab's claims and releases in order on that tab's lifecycle thread.
     def _claimed(self, tab: str, client: Any) -> None:
-        threading.Thread(target=self.registry.start, args=(tab, client), daemon=True).start()
+        self.registry.claim(tab, client)
 
     def _released(self, tab: str, client: Any) -> None:
-        threading.Thread(target=self.registry.end, args=(tab, "disconnected"), daemon=True).start()
+        self.registry.release(tab, client)
 
     def close(self) -> None:
         self.registry.close_all()
@@ -176,25 +197,37 @@ def create_app(
     api = FastAPI(title="IAGF-SA", version="0.1.0", lifespan=lifespan)
     api.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     add_cors(api, settings.cors_origins)
+    api.add_middleware(AllowedHosts, hosts=settings.allowed_hosts)  # outermost: checked first
     install_log_redaction()
     researcher = researcher_dependency(settings.credential)
+    tab_keys = TabKeys()
+    api.state.tab_keys = tab_keys
     if settings.study is not None:
         from app.study_live import mount_study
 
-        live = mount_study(api, settings.study)
+        live = mount_study(api, settings.study, tab_keys=tab_keys)
 
     def state_of(request_app: FastAPI) -> App:
         return request_app.state.iagf
 
-    page_html = render_page(title="IAGF-SA · free play", page="free-play")
+    def free_play_page() -> HTMLResponse:
+        """The free-play page with a new server-made tab id and its input key (or 403)."""
+        if not settings.free_play_open:
+            return HTMLResponse(_CLOSED_PAGE, status_code=403)
+        from app.sessions import new_tab_id
+
+        tab = new_tab_id()
+        html = render_page(title="IAGF-SA · free play", page="free-play",
+                           script_attrs={"tab": tab, "key": tab_keys.key_for(tab)})
+        return HTMLResponse(html, headers={"Cache-Control": "no-store"})
 
     @api.get("/", response_class=HTMLResponse, include_in_schema=False)
     async def index() -> HTMLResponse:
-        return HTMLResponse(page_html, headers={"Cache-Control": "no-store"})
+        return free_play_page()
 
     @api.get("/session/{tab}", response_class=HTMLResponse, include_in_schema=False)
     async def session_page(tab: str) -> HTMLResponse:
-        return HTMLResponse(page_html, headers={"Cache-Control": "no-store"})
+        return free_play_page()
 
     static_cache: dict[str, bytes] = {}
 
@@ -232,6 +265,9 @@ def create_app(
 
     @api.websocket("/session/{tab}")
     async def viser_ws(ws: WebSocket, tab: str) -> None:
+        if not settings.free_play_open:
+            await ws.close(code=1008, reason="free play is closed in study mode")
+            return
         await serve_viser(ws, tab)
 
     async def refused(ws: WebSocket, tab: str, what: str) -> bool:
@@ -267,15 +303,90 @@ def create_app(
         if await refused(ws, tab, "input"):
             return
         await ws.accept()
-        session = await asyncio.to_thread(st.registry.wait_for, tab, settings.session_wait_s)
+        try:
+            authed = await asyncio.wait_for(_authenticate(ws, tab, tab_keys), AUTH_WAIT_S)
+        except TimeoutError:
+            await _close(ws, 4401, f"no auth message within {AUTH_WAIT_S:.0f} s")
+            return
+        if not authed:
+            return
+        session = await _await_session(ws, st.registry, tab, settings.session_wait_s)
         if session is None:
-            await ws.send_text(json.dumps({"type": "error", "fatal": True,
-                                           "error": "no session for this tab"}))
-            await ws.close(code=4404, reason="no session for this tab")
             return
         await _serve_input(ws, session)
 
     return api
+
+
+_CLOSED_PAGE = """<!doctype html><meta charset="utf-8"><title>Not available</title>
+<main style="font:16px system-ui;margin:3em auto;max-width:34em"><h1>Free play is closed</h1>
+<p>This server runs a user study. Open the personal study link you were given.</p></main>"""
+
+
+async def _close(ws: WebSocket, code: int, reason: str, *, fatal: bool = True) -> None:
+    """Tell the page why (an error message), then close with ``code`` and ``reason``."""
+    with contextlib.suppress(RuntimeError, WebSocketDisconnect):
+        await ws.send_text(json.dumps({"type": "error", "fatal": fatal, "error": reason}))
+        await ws.close(code=code, reason=reason)
+
+
+async def _authenticate(ws: WebSocket, tab: str, keys: TabKeys) -> bool:
+    """Read the first message: it must be ``{"type": "auth", "key": <tab's key>}``; anything
+    else closes the socket (4401, the reason says what was wrong) and returns False."""
+    m = await ws.receive()
+    if m["type"] == "websocket.disconnect":
+        return False
+    raw = m.get("text")
+    if raw is None:
+        raw = (m.get("bytes") or b"").decode("utf-8", "replace")
+    if len(raw) > MAX_MESSAGE_BYTES:
+        await _close(ws, 4401, "the auth message is too large")
+        return False
+    try:
+        obj = json.loads(raw)
+    except (ValueError, RecursionError):
+        obj = None
+    if not isinstance(obj, dict) or obj.get("type") != "auth" or "key" not in obj:
+        await _close(ws, 4401, 'the first message must be {"type": "auth", "key": …}')
+        return False
+    if not keys.check(tab, obj["key"]):
+        log.warning("input websocket for tab %s refused: wrong key", short(tab))
+        await _close(ws, 4401, "wrong input key for this tab")
+        return False
+    return True
+
+
+async def _await_session(ws: WebSocket, registry: SessionRegistry, tab: str,
+                         timeout: float) -> Any:
+    """The tab's session, awaited without a thread; None when it did not come within
+    ``timeout`` [s] (the page is told), the client left (the wait is cancelled at once) or too
+    many others wait. Messages the client sends meanwhile are dropped (no session to take
+    them)."""
+
+    async def client_left() -> None:
+        while (await ws.receive())["type"] != "websocket.disconnect":
+            pass
+
+    waiter = asyncio.create_task(registry.wait_for_async(tab, timeout))
+    watcher = asyncio.create_task(client_left())
+    try:
+        await asyncio.wait([waiter, watcher], return_when=asyncio.FIRST_COMPLETED)
+        left = watcher.done()
+    finally:
+        for t in (waiter, watcher):
+            if not t.done():
+                t.cancel()
+        await asyncio.gather(waiter, watcher, return_exceptions=True)
+    if not waiter.cancelled() and waiter.exception() is None:
+        session = waiter.result()
+        if session is None:
+            await _close(ws, 4404, "no session for this tab")
+        elif left:
+            return None  # the client left just as the session came
+        return session
+    if not waiter.cancelled() and isinstance(waiter.exception(), TooManyWaiting):
+        await _close(ws, 1013, "too many connections waiting for a session; try again")
+    return None
 
 
 async def _serve_input(ws: WebSocket, session: Any) -> None:
@@ -305,7 +416,7 @@ async def _serve_input(ws: WebSocket, session: Any) -> None:
     tab = session.tab
     rejected = 0
     last_log = 0.0
-    session.input_connected(sink)
+    connection = session.input_connected(sink)
     send_task = asyncio.create_task(sender())
     try:
         await ws.send_text(json.dumps({"type": "hello", "session": short(tab), "method": session.method,
@@ -331,7 +442,9 @@ async def _serve_input(ws: WebSocket, session: Any) -> None:
                     last_log = now
                 put({"type": "error", "error": str(exc), "rejected": rejected})
                 continue
-            session.submit(msg, now)
+            if not session.submit(msg, now, connection=connection):
+                await _close(ws, 4409, "a newer connection took over this tab's input")
+                break
     except WebSocketDisconnect:
         pass
     finally:

@@ -225,6 +225,8 @@ class Session:
         self._conn: Any = None
         self._sink: InputSink | None = None
         self._sink_lock = threading.Lock()
+        self._input_gen = 0  # which input connection is current (guarded by _sink_lock)
+        self._started = False
         self._failed = False
         self.publishes = 0
         self.publish_times: deque[float] = deque(maxlen=400)
@@ -256,6 +258,7 @@ class Session:
         for t in self._loop_threads:
             t.start()
         self._pub_thread.start()
+        self._started = True
 
     def _loop_options(self) -> dict[str, float]:
         """The loop's options: a best-effort session publishes at most BEST_EFFORT_PUBLISH_HZ."""
@@ -282,14 +285,14 @@ class Session:
         self._inbox.put(("stop", None, time.perf_counter()))
         with self._lock:
             self._new_snapshot.notify_all()
-        if self._process is not None:
+        if self._process is not None and self._process.pid is not None:
             self._process.join(timeout=3.0)
             if self._process.is_alive():
                 log.warning("session %s: loop process did not stop; killing it", short(self.tab))
                 self._process.kill()
                 self._process.join(timeout=3.0)
         for t in (*self._loop_threads, self._pub_thread):
-            if t.is_alive() and t is not threading.current_thread():
+            if t.ident is not None and t.is_alive() and t is not threading.current_thread():
                 t.join(timeout=5.0)
         if self._conn is not None:
             self._conn.close()
@@ -299,17 +302,30 @@ class Session:
                  self._shared.ticks)
 
     # ------------------------------------------------------------------ handlers (any thread)
-    def submit(self, msg: InputMessage, now: float) -> None:
-        """Enqueue a validated input message received at server time ``now`` [perf_counter s]."""
+    def submit(self, msg: InputMessage, now: float, *, connection: int | None = None) -> bool:
+        """Enqueue a validated input message received at server time ``now`` [perf_counter s].
+
+        ``connection``: the id :meth:`input_connected` gave the connection it came on; False
+        (nothing enqueued) once a newer connection has replaced that one. The check and the
+        enqueue happen under the lock :meth:`input_connected` takes, so no message of a
+        replaced connection reaches the loop after the new connection's ``connect`` (which
+        resets the sequence numbers)."""
         if isinstance(msg, DeviceInput):
-            self._inbox.put(("input", msg, now))
+            with self._sink_lock:
+                if connection is not None and connection != self._input_gen:
+                    return False
+                self._inbox.put(("input", msg, now))
             core = self._core
             if core is not None:  # a loop in a thread: apply it now, not at the next burst
                 core.clock.poke()
         elif isinstance(msg, Visibility):
-            self._inbox.put(("visibility", msg.hidden, now))
+            with self._sink_lock:
+                if connection is not None and connection != self._input_gen:
+                    return False
+                self._inbox.put(("visibility", msg.hidden, now))
         elif isinstance(msg, Ping):
             self._send({"type": "pong", "seq": msg.seq, "t": msg.t_client})
+        return True
 
     def set_echo(self, on: bool) -> None:
         """Tell the loop whether to echo applied inputs at once (the registry decides)."""
@@ -319,12 +335,22 @@ class Session:
 
     _echo_on = False
 
-    def input_connected(self, sink: InputSink) -> None:
+    def input_connected(self, sink: InputSink) -> int:
+        """A new input connection attached: it replaces any older one (whose messages are
+        refused from now on) and starts its own sequence numbers. Returns its id."""
         with self._sink_lock:
             self._sink = sink
-        self._inbox.put(("connect", None, time.perf_counter()))
+            self._input_gen += 1
+            gen = self._input_gen
+            self._inbox.put(("connect", None, time.perf_counter()))
         if self._shared.error is not None:  # it crashed before this page connected
             self._send({"type": "error", "fatal": True, "error": self._shared.error})
+        return gen
+
+    def input_current(self, connection: int) -> bool:
+        """Whether ``connection`` is still this session's input connection."""
+        with self._sink_lock:
+            return connection == self._input_gen
 
     def input_disconnected(self, sink: InputSink) -> None:
         with self._sink_lock:
@@ -619,8 +645,24 @@ def new_tab_id() -> str:
     return secrets.token_urlsafe(16)
 
 
+#: Most input websockets that may wait for their tab's session at once (more are refused).
+MAX_WAITERS = 256
+
+
+class TooManyWaiting(Exception):
+    """More input websockets wait for sessions than :data:`MAX_WAITERS`."""
+
+
 class SessionRegistry:
-    """All live sessions by tab id, and the last ended ones (thread-safe)."""
+    """All live sessions by tab id, and the last ended ones (thread-safe).
+
+    Lifecycle order (invariant): the claims and releases of one tab — a viser client connecting,
+    disconnecting, a loop crashing — run one after another, in the order they happened, on
+    that tab's lifecycle thread (:meth:`claim`, :meth:`release`); a release therefore never
+    runs before the start it undoes has registered and started its session, and it ends only
+    the session of the client it names (not a newer one of the same tab). Different tabs'
+    lifecycles run concurrently.
+    """
 
     def __init__(
         self,
@@ -643,6 +685,105 @@ class SessionRegistry:
         self.ended: deque[dict[str, Any]] = deque(maxlen=64)
         self._closing: dict[str, Session] = {}  # ended, threads still being joined
         self._changed = threading.Condition(self._lock)
+        self._ops: dict[str, deque[tuple[Any, ...]]] = {}  # per-tab lifecycle queues
+        self._waiters: dict[str, list[tuple[Any, Any]]] = {}  # tab -> [(event loop, future)]
+        self._n_waiters = 0
+
+    # ------------------------------------------------------------------ lifecycle (ordered)
+    def claim(self, tab: str, client: Any) -> None:
+        """A viser client of ``tab`` connected: start its session (returns at once)."""
+        self._post(tab, ("start", client))
+
+    def release(self, tab: str, client: Any) -> None:
+        """That client disconnected: end the session it started (returns at once)."""
+        self._post(tab, ("end", client, None, "disconnected"))
+
+    def _post(self, tab: str, op: tuple[Any, ...]) -> None:
+        with self._lock:
+            q = self._ops.get(tab)
+            first = q is None
+            if first:
+                q = self._ops[tab] = deque()
+            q.append(op)
+        if first:
+            threading.Thread(target=self._run_ops, args=(tab,), name=f"life-{tab[:6]}",
+                             daemon=True).start()
+
+    def _run_ops(self, tab: str) -> None:
+        while True:
+            with self._lock:
+                q = self._ops[tab]
+                if not q:
+                    del self._ops[tab]
+                    self._changed.notify_all()
+                    return
+                op = q.popleft()
+            try:
+                if op[0] == "start":
+                    self.start(tab, op[1])
+                else:
+                    _, client, session, reason = op
+                    self.end(tab, reason, client=client, session=session)
+            except Exception:
+                log.exception("session %s: lifecycle step %s failed", short(tab), op[0])
+
+    def settled(self) -> bool:
+        """No claim or release is queued or running (for tests and the soak benchmark)."""
+        with self._lock:
+            return not self._ops
+
+    # ------------------------------------------------------------------ waiting (event loop)
+    async def wait_for_async(self, tab: str, timeout: float) -> Session | None:
+        """Await the tab's session (None after ``timeout`` [s]) without holding a thread.
+
+        Cancelling the awaiting task (its client left) removes the waiter at once. Raises
+        :class:`TooManyWaiting` when :data:`MAX_WAITERS` already wait."""
+        import asyncio
+
+        loop = asyncio.get_running_loop()
+        fut: asyncio.Future[Session] = loop.create_future()
+        entry = (loop, fut)
+        with self._lock:
+            session = self._live.get(tab)
+            if session is not None:
+                return session
+            if self._n_waiters >= MAX_WAITERS:
+                raise TooManyWaiting(f"{self._n_waiters} input connections already wait "
+                                     "for their sessions")
+            self._waiters.setdefault(tab, []).append(entry)
+            self._n_waiters += 1
+        try:
+            return await asyncio.wait_for(fut, timeout)
+        except TimeoutError:
+            return None
+        finally:
+            with self._lock:
+                entries = self._waiters.get(tab)
+                if entries is not None and entry in entries:
+                    entries.remove(entry)
+                    self._n_waiters -= 1
+                    if not entries:
+                        del self._waiters[tab]
+
+    @property
+    def waiting(self) -> int:
+        """How many input websockets wait for a session now."""
+        with self._lock:
+            return self._n_waiters
+
+    def _wake_waiters(self, tab: str, session: Session) -> None:
+        """Hand the new session to the tab's waiters (call with the lock held)."""
+        for loop, fut in self._waiters.pop(tab, []):
+            self._n_waiters -= 1
+
+            def deliver(fut: Any = fut) -> None:
+                if not fut.done():
+                    fut.set_result(session)
+
+            try:
+                loop.call_soon_threadsafe(deliver)
+            except RuntimeError:  # that event loop has closed
+                pass
 
     def start(self, tab: str, client: Any) -> Session | None:
         """Create and start the session of a newly connected tab (None when full)."""
@@ -672,20 +813,38 @@ class SessionRegistry:
                           isolation=isolation_for(plan.make_engine, self.settings.isolation))
         session.plan = plan
         with self._lock:  # the priority is decided where the session joins: no two take one slot
+            if len(self._live) >= self.max_sessions:  # others joined while the plan was made
+                log.error("refusing a session for tab %s: %d sessions live", short(tab),
+                          len(self._live))
+                return None
             realtime = (sum(s.realtime for s in self._live.values())
                         < self.settings.realtime_capacity)
             session.realtime = realtime  # read first by start() below
+            # registered before it starts (so no two starts take one slot); only this tab's
+            # lifecycle thread can end it, after this method returns
             self._live[tab] = session
-            self._changed.notify_all()
             self._set_switch_interval()
             self._set_echo()
-        session.start()
+        try:
+            session.start()
+        except Exception:
+            log.exception("session %s: could not start", short(tab))
+            with self._lock:
+                if self._live.get(tab) is session:
+                    del self._live[tab]
+                self._set_switch_interval()
+                self._set_echo()
+            session.close("failed to start")
+            return None
+        with self._lock:
+            self._changed.notify_all()
+            self._wake_waiters(tab, session)
         log.info("session %s started (%s, %s)", short(tab), session.method,
                  "realtime" if realtime else "best-effort: the realtime sessions are full")
         return session
 
     def _failed(self, session: Session) -> None:
-        threading.Thread(target=self.end, args=(session.tab, "crashed"), daemon=True).start()
+        self._post(session.tab, ("end", None, session, "crashed"))
 
     def _set_switch_interval(self) -> None:
         """The interpreter's thread switch interval (call with the lock held): short while a
@@ -703,10 +862,18 @@ class SessionRegistry:
         for s in self._live.values():
             s.set_echo(on)
 
-    def end(self, tab: str, reason: str) -> None:
+    def end(self, tab: str, reason: str, *, client: Any = None,
+            session: Session | None = None) -> None:
+        """End the tab's live session — only if it is ``session`` / belongs to ``client``
+        when given (a release of an older client never ends a newer session of the tab)."""
         with self._lock:
-            session = self._live.pop(tab, None)
+            live = self._live.get(tab)
+            if live is not None and ((session is not None and live is not session)
+                                     or (client is not None and live.client is not client)):
+                live = None
+            session = live
             if session is not None:
+                del self._live[tab]
                 self._closing[tab] = session
             self._changed.notify_all()
             self._set_switch_interval()

@@ -27,10 +27,19 @@ newer attempt) abandons the trial: its partial recording is discarded and the tr
 ``running`` in the store, so the participant resumes at it (StudyService.next_step). A server
 crash leaves the same state (plus a ``.part`` file the next attempt overwrites).
 
-The method never reaches the participant's page: the session reports the block's "Mode k"
-label as its method, the state messages and ``/api/sessions`` show only the label, and the
-participant's scene has neither the field overlay nor the researcher panel; the switching line
-is never drawn (it exists only inside the trial).
+Blinding (a property of study mode): nothing the participant's browser receives or shows
+differs by method except the arm's motion. The session reports the block's "Mode k" label as
+its method; every message on the input socket has the same fields with the same meaning under
+NA, SA and IAGF-SA (:meth:`StudySnapshot.input_feedback`: no field resistance; a ``rumble``
+that is 0 unless :attr:`StudySettings.rumble` turns it on for every method alike, and then
+computed from the arm's motion and the participant's own command only); the participant's
+scene has neither the field overlay nor the researcher panel; the switching line is never
+drawn (it exists only inside the trial). Free play (with its method selector) is closed in
+study mode unless :attr:`StudySettings.free_play` opens it.
+
+A trial's tab id is in its page's address; driving the trial also needs the tab's input key
+(:class:`app.security.TabKeys`), which only the bound participant receives (``input_key`` of
+``POST …/trials/{i}/live`` and ``GET /api/me/live/{tab}``).
 """
 
 from __future__ import annotations
@@ -94,10 +103,12 @@ class LiveBinding:
     result: dict[str, Any] | None = None
     mcap_path: str | None = None
 
+    input_key: str = field(default="", repr=False)  # the tab's input credential
+
     def public(self) -> dict[str, Any]:
         """What the participant's page may know (never the method)."""
         t = self.trial
-        return {"tab": self.tab, "state": self.state, "index": t.index, "n_trials": self.n_trials,
+        return {"tab": self.tab, "input_key": self.input_key, "state": self.state, "index": t.index, "n_trials": self.n_trials,
                 "mode_label": t.mode_label, "device": t.device.value, "scenario": t.scenario,
                 "first_goal": t.task.goals[0], "timeout_s": t.timeout_s,
                 "result": self.result, "error": self.error}
@@ -199,27 +210,43 @@ class TrialWriter:
                  b.participant.code, b.trial.index, status, t_end, self.samples)
 
 
+def motion_rumble(v_h: NDArray[np.float64], x_dot: NDArray[np.float64], live: bool) -> float:
+    """A rumble strength in [0, 1] from the arm's motion and the participant's own command only:
+    the share of the commanded speed ``|v_h|`` [m/s] the end-effector's velocity ``x_dot``
+    [m/s] does not deliver along it, ``clip(1 − (x_dot · v_h) / |v_h|², 0, 1)``. The same rule
+    under every method (it reads nothing of the field), so it tells the participant nothing
+    their eyes do not; 0 without a live command."""
+    speed2 = float(v_h @ v_h)
+    if not live or speed2 < 1e-12:
+        return 0.0
+    return float(np.clip(1.0 - float(x_dot @ v_h) / speed2, 0.0, 1.0))
+
+
 @dataclass(frozen=True, eq=False)
 class StudySnapshot(Snapshot):
-    """A study session's snapshot: what its page is sent names the mode label, not the method.
+    """A study session's snapshot: what its page is sent is the same under every method.
 
-    ``method`` stays the real method for the server's own use (the rumble strength of the
-    field's resistance, :attr:`Snapshot.resistance`); ``study`` is the public trial state.
+    ``method`` stays the real method for the server's own use; the page is sent the mode
+    label instead, and no field quantity (no ``resistance``). ``study`` is the public trial
+    state; ``rumble_on``: the study's rumble setting (:func:`motion_rumble`, else 0).
     """
 
     mode_label: str = ""
     study: dict[str, Any] = field(default_factory=dict)
+    rumble_on: bool = False
 
     def to_json(self) -> dict[str, Any]:
         return {"t": self.t, "method": self.mode_label, "x": self.x.tolist(), "z": self.z,
                 "study": self.study}
 
     def input_feedback(self, *, t_echo: float) -> dict[str, Any]:
-        out = super().input_feedback(t_echo=t_echo)
-        out["method"] = self.mode_label
-        out["x_dot"] = [round(float(v), 5) for v in self.x_dot]
-        out["study"] = self.study
-        return out
+        lease = self.lease
+        rumble = motion_rumble(self.v_h, self.x_dot, lease.live) if self.rumble_on else 0.0
+        return {"type": "state", "seq": lease.seq, "t": t_echo, "live": lease.live,
+                "reason": lease.reason, "x": [round(float(v), 5) for v in self.x],
+                "v_h": [round(float(v), 4) for v in self.v_h], "method": self.mode_label,
+                "x_dot": [round(float(v), 5) for v in self.x_dot],
+                "rumble": round(rumble, 3), "study": self.study}
 
 
 class StudyTrialEngine:
@@ -232,11 +259,12 @@ class StudyTrialEngine:
     """
 
     def __init__(self, binding: LiveBinding, service: StudyService, *, policy: str = "act",
-                 config: IAGFConfig = IAGFConfig()) -> None:
+                 config: IAGFConfig = IAGFConfig(), rumble: bool = False) -> None:
         from iagf.trial import Trial, TrialSpec
 
         t = binding.trial
         self.binding = binding
+        self.rumble = rumble
         self.config = config
         spec = TrialSpec(method=t.method.value, task=t.task.pipeline_task(), device=t.device.value,
                          seed=int(t.seed), timeout_s=float(t.timeout_s), policy=policy, config=config)
@@ -333,21 +361,28 @@ class StudyTrialEngine:
             posterior=np.full(len(goals), 1.0 / len(goals)), g_star=None, C=0.0, beta=0.0,
             m=float(st.m), fields={"IntGF": None, "SinGF": None, "fused": st.field},
             f_c=np.asarray(st.f_c, dtype=float), grasp=self._grasp, lease=lease,
-            mode_label=self.binding.trial.mode_label, study=self.public_state())
+            mode_label=self.binding.trial.mode_label, study=self.public_state(),
+            rumble_on=self.rumble)
 
 
 class StudyLive:
     """The live trials of a study: bindings tab → trial attempt, and the session planner."""
 
     def __init__(self, service: StudyService, *, policy: str = "act",
-                 config: IAGFConfig = IAGFConfig()) -> None:
+                 config: IAGFConfig = IAGFConfig(), tab_keys: Any = None,
+                 rumble: bool = False) -> None:
+        from app.security import TabKeys
         from iagf.decision import PolicyKind
 
         PolicyKind.parse(policy)
         self.service = service
         self.policy = policy
         self.config = config
+        self.rumble = rumble
+        #: the server's tab keys (shared with its input websocket), app.security.TabKeys
+        self.tab_keys = tab_keys if tab_keys is not None else TabKeys()
         self._lock = threading.Lock()
+        self._binding_now: set[int] = set()  # participants whose bind is in progress
         self._by_tab: dict[str, LiveBinding] = {}
         self._by_participant: dict[int, LiveBinding] = {}
         self._engines: dict[str, StudyTrialEngine] = {}
@@ -357,25 +392,40 @@ class StudyLive:
         """Begin trial ``index`` (it must be the next step) and bind it to a new tab id.
 
         A previous attempt of this participant that has not started its clock is superseded
-        (its session, if any, stays idle until its tab closes); one whose clock runs is
-        abandoned first, so two attempts never record at once.
+        (its session, if any, stays idle until its tab closes); one whose clock runs refuses
+        the new one (Conflict), so two attempts never record at once.
+
+        Atomic per participant: the check of the previous attempt, ``begin_trial`` and the new
+        binding happen as one step; a second bind of the same participant arriving meanwhile
+        (a double click, two tabs) gets Conflict (409) and changes nothing.
         """
         from participants.storage import Conflict
 
         with self._lock:
-            old = self._by_participant.get(p.id)
-        if old is not None and old.state in (BindingState.RUNNING, BindingState.ENDED):
-            raise Conflict(f"trial {old.trial.index + 1} is {old.state} in another tab; "
-                           "close that tab first")
-        row = self.service.begin_trial(p, index)
-        b = LiveBinding(tab=secrets.token_urlsafe(16), participant=p, trial=row,
-                        n_trials=self.service.config.n_trials)
-        with self._lock:
-            if old is not None and old.state in (BindingState.WAITING, BindingState.READY):
-                old.state = BindingState.ABANDONED
-            self._by_participant[p.id] = b
-            self._by_tab[b.tab] = b
-            self._forget_stale()
+            if p.id in self._binding_now:
+                raise Conflict("this trial is being started in another request; "
+                               "wait for it or reload the study page")
+            self._binding_now.add(p.id)
+        try:
+            with self._lock:
+                old = self._by_participant.get(p.id)
+                if old is not None and old.state in (BindingState.RUNNING, BindingState.ENDED):
+                    raise Conflict(f"trial {old.trial.index + 1} is {old.state} in another tab; "
+                                   "close that tab first")
+            row = self.service.begin_trial(p, index)
+            tab = secrets.token_urlsafe(16)
+            b = LiveBinding(tab=tab, participant=p, trial=row,
+                            n_trials=self.service.config.n_trials,
+                            input_key=self.tab_keys.key_for(tab))
+            with self._lock:
+                if old is not None and old.state in (BindingState.WAITING, BindingState.READY):
+                    old.state = BindingState.ABANDONED
+                self._by_participant[p.id] = b
+                self._by_tab[b.tab] = b
+                self._forget_stale()
+        finally:
+            with self._lock:
+                self._binding_now.discard(p.id)
         log.info("participant %s: trial %d bound to a live session", p.code, index)
         return b
 
@@ -419,7 +469,8 @@ class StudyLive:
         from app.study_view import ParticipantView
 
         try:
-            engine = StudyTrialEngine(b, self.service, policy=self.policy, config=self.config)
+            engine = StudyTrialEngine(b, self.service, policy=self.policy, config=self.config,
+                                      rumble=self.rumble)
         except (IAGFError, OSError, ValueError) as exc:
             b.state, b.error = BindingState.FAILED, f"the trial could not be set up: {exc}"
             log.exception("participant %s trial %d: engine failed", b.participant.code, b.trial.index)
@@ -457,6 +508,12 @@ class StudySettings:
     output_dir: str
     config: Any = None  # participants.study.StudyConfig | None
     policy: str = "act"
+    #: Serve free play (its method selector, the researcher panel) beside the study; off:
+    #: participants reach only the study pages.
+    free_play: bool = False
+    #: Gamepad rumble in trials, the same rule for every method (:func:`motion_rumble`); off:
+    #: no rumble at all (the paper's protocol has no haptic channel).
+    rumble: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.researcher_token, str) or len(self.researcher_token) < 16:
@@ -467,7 +524,7 @@ class StudySettings:
             raise ValueError("the study output_dir must be a folder path")
 
 
-def mount_study(api: Any, settings: StudySettings) -> StudyLive:
+def mount_study(api: Any, settings: StudySettings, *, tab_keys: Any = None) -> StudyLive:
     """Add the study routes (pages, APIs, the live trial websocket) to ``api``; returns the live
     trials, whose :meth:`StudyLive.plan_for` the session registry consults."""
     from app.routes_study import study_router
@@ -477,7 +534,8 @@ def mount_study(api: Any, settings: StudySettings) -> StudyLive:
     store = StudyStore(settings.db)
     router = study_router(store, researcher_token=settings.researcher_token,
                           output_dir=settings.output_dir, config=settings.config,
-                          live_policy=settings.policy)
+                          live_policy=settings.policy, tab_keys=tab_keys,
+                          live_rumble=settings.rumble)
     api.include_router(router)
     api.state.study_store = store
     return router.live  # type: ignore[attr-defined]

@@ -60,3 +60,25 @@ async def viser_frames(ws: Any) -> AsyncIterator[bytes]:
     async for data in ws:
         if isinstance(data, bytes):
             yield data
+
+
+def free_play_tab(base_url: str, *, timeout: float = 30.0) -> tuple[str, str]:
+    """A tab id and its input key from the server's free-play page at ``base_url`` (what the
+    page's script reads from its ``data-tab`` and ``data-key`` attributes)."""
+    import re
+
+    import httpx
+
+    html = httpx.get(base_url.rstrip("/") + "/", timeout=timeout).text
+    tab = re.search(r'data-tab="([A-Za-z0-9_-]+)"', html)
+    key = re.search(r'data-key="([A-Za-z0-9_-]+)"', html)
+    if tab is None or key is None:
+        raise RuntimeError(f"{base_url} served no free-play page (is free play closed?)")
+    return tab.group(1), key.group(1)
+
+
+def auth_message(key: str) -> str:
+    """The first message of an input websocket: the tab's key."""
+    import json
+
+    return json.dumps({"type": "auth", "key": key})

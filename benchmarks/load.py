@@ -38,7 +38,8 @@ import httpx
 import numpy as np
 import websockets
 
-from app.viser_wire import SUBPROTOCOL, camera_message_bytes, frame_names
+from app.viser_wire import (SUBPROTOCOL, auth_message, camera_message_bytes, frame_names,
+                             free_play_tab)
 
 WATCH = "/world/panda_link7"
 #: A loop holds 1 kHz when it runs at least this many ticks per wall-clock second [Hz].
@@ -104,6 +105,8 @@ class LoadResult:
 
 async def _client(base: str, stop: asyncio.Event, st: ClientStats, delay: float) -> None:
     await asyncio.sleep(delay)
+    # the server makes the tab id and its input key (the free-play page carries both)
+    st.tab, key = await asyncio.to_thread(free_play_tab, f"http://{base}")
     async with websockets.connect(f"ws://{base}/session/{st.tab}", subprotocols=[SUBPROTOCOL],
                                   max_size=None, compression=None) as vws:
         await vws.send(camera_message_bytes())
@@ -116,6 +119,7 @@ async def _client(base: str, stop: asyncio.Event, st: ClientStats, delay: float)
         reader = asyncio.create_task(read_viser())
         try:
             async with websockets.connect(f"ws://{base}/ws/input?tab={st.tab}") as iws:
+                await iws.send(auth_message(key))
                 hello = json.loads(await iws.recv())
                 if hello.get("type") != "hello":
                     st.errors.append(f"no hello: {hello}")
@@ -186,9 +190,8 @@ async def _run(base: str, n: int, seconds: float, credential: str) -> LoadResult
 
         async def window_status() -> dict[str, dict]:
             live = (await http.get("/api/sessions")).json()["live"]
-            return {s["id"]: s for s in live if s["id"] in tabs}
+            return {s["id"]: s for s in live if s["id"] in {c.tab for c in clients}}
 
-        tabs = {c.tab for c in clients}
         hp = asyncio.create_task(poll_health())
         deadline = time.monotonic() + 180
         while True:  # every session up, its scene sent, and its page receiving states

@@ -95,7 +95,9 @@ def _check_keys(obj, keys: Sequence[str], where: str) -> Mapping:
 
 def _number(value, where: str, lo: float, hi: float, *, integer: bool) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise QuestionnaireError(where, f"must be a number in [{lo}, {hi}], got {value!r}")
+        raise QuestionnaireError(where, f"must be a number in [{lo}, {hi}], got {_shown(value)}")
+    if isinstance(value, int) and not lo <= value <= hi:  # before any float(): no overflow
+        raise QuestionnaireError(where, f"must lie in [{lo}, {hi}], got {_shown(value)}")
     if not math.isfinite(value):
         raise QuestionnaireError(where, f"must be finite, got {value!r}")
     if integer and value != int(value):
@@ -103,6 +105,14 @@ def _number(value, where: str, lo: float, hi: float, *, integer: bool) -> float:
     if not lo <= value <= hi:
         raise QuestionnaireError(where, f"must lie in [{lo}, {hi}], got {value!r}")
     return float(value)
+
+
+def _shown(value) -> str:
+    """``value`` as an error message may quote it (a huge integer by its digit count)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**12:
+        return f"an integer of {len(str(abs(value)))} digits"
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def validate_cas(answers, touched) -> Response:

@@ -86,3 +86,10 @@ def browser():
 def artifacts() -> Path:
     ARTIFACTS.mkdir(exist_ok=True)
     return ARTIFACTS
+
+
+def input_auth(app, tab: str) -> str:
+    """The first message of a tab's input websocket (its server-made key, app.security.TabKeys)."""
+    import json
+
+    return json.dumps({"type": "auth", "key": app.state.tab_keys.key_for(tab)})

@@ -106,6 +106,7 @@ class Participant:
 
         drain_task = asyncio.create_task(drain())
         inp = await websockets.connect(f"{self.ws_base}/ws/input?tab={tab}")
+        await inp.send(json.dumps({"type": "auth", "key": b["input_key"]}))
         try:
             seq = 0
             grasp_hold_until = -1.0

@@ -13,6 +13,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from app.server import ServerSettings, create_app
 from app.viser_wire import SUBPROTOCOL, camera_message_bytes
+from tests.conftest import input_auth
 
 
 CRED = "test-researcher-credential-" + secrets.token_hex(8)
@@ -22,7 +23,7 @@ R = {"Authorization": f"Bearer {CRED}"}
 @pytest.fixture(scope="module")
 def client():
     app = create_app(ServerSettings(session_wait_s=0.5, researcher_token=CRED), with_view=False)
-    with TestClient(app, headers=R) as c:
+    with TestClient(app, headers=R, base_url="http://localhost") as c:
         yield c
 
 
@@ -73,11 +74,11 @@ def test_static_files_and_nothing_else(client: TestClient) -> None:
 def test_websockets_refuse_a_foreign_origin(client: TestClient) -> None:
     evil = {"origin": "http://evil.example"}
     with pytest.raises(WebSocketDisconnect) as e:
-        with client.websocket_connect(f"/ws/input?tab={tab_id()}", headers=evil) as ws:
+        with client.websocket_connect(f"ws://localhost/ws/input?tab={tab_id()}", headers=evil) as ws:
             ws.receive_text()
     assert e.value.code == 1008
     with pytest.raises(WebSocketDisconnect) as e:
-        with client.websocket_connect(f"/session/{tab_id()}", subprotocols=[SUBPROTOCOL],
+        with client.websocket_connect(f"ws://localhost/session/{tab_id()}", subprotocols=[SUBPROTOCOL],
                                       headers=evil) as ws:
             ws.receive_bytes()
     assert e.value.code == 1008
@@ -85,14 +86,16 @@ def test_websockets_refuse_a_foreign_origin(client: TestClient) -> None:
 
 def test_bad_tab_wrong_viewer_version_and_missing_session(client: TestClient) -> None:
     with pytest.raises(WebSocketDisconnect) as e:
-        with client.websocket_connect("/ws/input?tab=short") as ws:
+        with client.websocket_connect("ws://localhost/ws/input?tab=short") as ws:
             ws.receive_text()
     assert e.value.code == 1008
     with pytest.raises(WebSocketDisconnect) as e:
-        with client.websocket_connect(f"/session/{tab_id()}", subprotocols=["viser-v0.0.1"]) as ws:
+        with client.websocket_connect(f"ws://localhost/session/{tab_id()}", subprotocols=["viser-v0.0.1"]) as ws:
             ws.receive_bytes()
     assert e.value.code == 1002
-    with client.websocket_connect(f"/ws/input?tab={tab_id()}") as ws:
+    tab = tab_id()
+    with client.websocket_connect(f"ws://localhost/ws/input?tab={tab}") as ws:
+        ws.send_text(input_auth(client.app, tab))
         m = ws.receive_json()
         assert m["type"] == "error" and m["fatal"] and "no session" in m["error"]
 
@@ -110,12 +113,13 @@ def send_for(ws, seconds: float, v, seq0: int, hz: float = 60.0) -> int:
 
 def test_session_input_moves_the_arm_validates_and_leases(client: TestClient) -> None:
     tab = tab_id()
-    with client.websocket_connect(f"/session/{tab}", subprotocols=[SUBPROTOCOL]) as viser_ws:
+    with client.websocket_connect(f"ws://localhost/session/{tab}", subprotocols=[SUBPROTOCOL]) as viser_ws:
         viser_ws.send_bytes(camera_message_bytes())
         s0 = wait_session(client, tab)
         assert s0["alive"] and s0["method"] == "IAGF-SA"
         x0 = np.array(s0["state"]["x"])
-        with client.websocket_connect(f"/ws/input?tab={tab}") as ws:
+        with client.websocket_connect(f"ws://localhost/ws/input?tab={tab}") as ws:
+            ws.send_text(input_auth(client.app, tab))
             hello = ws.receive_json()
             assert hello["type"] == "hello" and hello["lease_ms"] == 150
             # +x: away from the base

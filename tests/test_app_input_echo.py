@@ -22,6 +22,7 @@ from app.server import ServerSettings, create_app
 from app.sessions import SessionSettings
 from app.trial_engine import make_trial_engine
 from app.viser_wire import SUBPROTOCOL, camera_message_bytes
+from tests.conftest import input_auth
 
 CRED = "test-researcher-credential-" + secrets.token_hex(8)
 
@@ -91,7 +92,7 @@ def slow_publish_client():
     app = create_app(ServerSettings(session_wait_s=0.5, researcher_token=CRED,
                                     session=SessionSettings(publish_hz=2.0, echo_sessions=1)),
                      with_view=False)
-    with TestClient(app, headers={"Authorization": f"Bearer {CRED}"}) as c:
+    with TestClient(app, headers={"Authorization": f"Bearer {CRED}"}, base_url="http://localhost") as c:
         yield c
 
 
@@ -104,7 +105,8 @@ def _wait_session(client, tab: str) -> None:
 
 def _seqs_heard(client, tab: str, first: int) -> set[int]:
     """Send 60 inputs at 60 Hz on ``tab``'s input websocket; the live seqs its states named."""
-    with client.websocket_connect(f"/ws/input?tab={tab}") as ws:
+    with client.websocket_connect(f"ws://localhost/ws/input?tab={tab}") as ws:
+        ws.send_text(input_auth(client.app, tab))
         assert ws.receive_json()["type"] == "hello"
         seen: set[int] = set()
         done = threading.Event()
@@ -137,7 +139,7 @@ def _seqs_heard(client, tab: str, first: int) -> set[int]:
 def test_a_served_session_echoes_inputs_from_its_loop_process_while_few_are_live(slow_publish_client):
     client = slow_publish_client
     tab, other = secrets.token_urlsafe(16), secrets.token_urlsafe(16)
-    with client.websocket_connect(f"/session/{tab}", subprotocols=[SUBPROTOCOL]) as viser_ws:
+    with client.websocket_connect(f"ws://localhost/session/{tab}", subprotocols=[SUBPROTOCOL]) as viser_ws:
         viser_ws.send_bytes(camera_message_bytes())
         _wait_session(client, tab)
         assert client.get(f"/api/sessions/{tab}").json()["isolation"] == "process"
@@ -146,7 +148,7 @@ def test_a_served_session_echoes_inputs_from_its_loop_process_while_few_are_live
         # echoed): most, not all, of the 60 — but far more than the ≤ 3 publishes at 2 Hz
         assert len(seen) >= 30 and 60 in seen, sorted(seen)
         # a second live session (echo_sessions=1): the states ride with the 2 Hz scene again
-        with client.websocket_connect(f"/session/{other}", subprotocols=[SUBPROTOCOL]) as second:
+        with client.websocket_connect(f"ws://localhost/session/{other}", subprotocols=[SUBPROTOCOL]) as second:
             second.send_bytes(camera_message_bytes())
             _wait_session(client, other)
             seen = _seqs_heard(client, tab, 1000)

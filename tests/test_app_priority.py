@@ -28,7 +28,7 @@ def _app(isolation: str, realtime: int):
 
 def test_sessions_beyond_the_realtime_capacity_run_best_effort() -> None:
     base = os.getpriority(os.PRIO_PROCESS, 0)
-    with TestClient(_app("process", realtime=1)) as client:
+    with TestClient(_app("process", realtime=1), base_url="http://localhost") as client:
         registry = client.app.state.iagf.registry
         a, b = Tab(client, registry), Tab(client, registry)
         try:
@@ -62,7 +62,7 @@ def test_sessions_beyond_the_realtime_capacity_run_best_effort() -> None:
 def test_the_switch_interval_is_short_only_while_a_loop_runs_in_a_thread() -> None:
     before = sys.getswitchinterval()
     try:
-        with TestClient(_app("thread", realtime=4)) as client:
+        with TestClient(_app("thread", realtime=4), base_url="http://localhost") as client:
             registry = client.app.state.iagf.registry
             a = Tab(client, registry)
             try:

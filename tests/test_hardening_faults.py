@@ -23,6 +23,7 @@ from app.server import ServerSettings, create_app
 from app.sessions import SessionSettings
 from app.trial_engine import TrialEngine
 from app.viser_wire import SUBPROTOCOL, camera_message_bytes
+from tests.conftest import input_auth
 
 FAULT_AFTER_TICKS = 300
 
@@ -67,13 +68,14 @@ class Tab:
 
     def __init__(self, client: TestClient, registry) -> None:
         self.id = secrets.token_urlsafe(16)
-        self._viser_cm = client.websocket_connect(f"/session/{self.id}", subprotocols=[SUBPROTOCOL])
+        self._viser_cm = client.websocket_connect(f"ws://localhost/session/{self.id}", subprotocols=[SUBPROTOCOL])
         self.viser = self._viser_cm.__enter__()
         self.viser.send_bytes(camera_message_bytes())
         self.session = _wait(lambda: (s := registry.get(self.id)) and s.snapshot() and s,
                              what="session")
-        self._input_cm = client.websocket_connect(f"/ws/input?tab={self.id}")
+        self._input_cm = client.websocket_connect(f"ws://localhost/ws/input?tab={self.id}")
         self.input = self._input_cm.__enter__()
+        self.input.send_text(input_auth(client.app, self.id))
         assert self.input.receive_json()["type"] == "hello"
         self.seq = 0
 
@@ -122,7 +124,7 @@ def _other_keeps_running(other: Tab) -> None:
 
 @pytest.mark.parametrize("isolation", ["process", "thread"])
 def test_an_engine_exception_ends_only_its_session_and_tells_its_page(isolation: str) -> None:
-    with TestClient(_app(isolation)) as client:
+    with TestClient(_app(isolation), base_url="http://localhost") as client:
         registry = client.app.state.iagf.registry
         a, b = Tab(client, registry), Tab(client, registry)
         try:
@@ -143,7 +145,7 @@ def test_an_engine_exception_ends_only_its_session_and_tells_its_page(isolation:
 
 
 def test_a_killed_loop_process_ends_only_its_session() -> None:
-    with TestClient(_app("process")) as client:
+    with TestClient(_app("process"), base_url="http://localhost") as client:
         registry = client.app.state.iagf.registry
         a, b = Tab(client, registry), Tab(client, registry)
         try:

@@ -24,7 +24,7 @@ EXAMPLES = 12
 
 
 def _send(client: TestClient, case) -> tuple[int, str]:
-    kw = case.as_transport_kwargs(base_url="http://testserver")
+    kw = case.as_transport_kwargs(base_url="http://localhost")
     body = {}
     if "json" in kw:
         body["content"] = json.dumps(kw["json"], allow_nan=True).encode()
@@ -42,7 +42,7 @@ def _send(client: TestClient, case) -> tuple[int, str]:
 def fuzz_env(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("fuzz")
     api, router, store = build_app(tmp)
-    with TestClient(api, raise_server_exceptions=False) as client:
+    with TestClient(api, raise_server_exceptions=False, base_url="http://localhost") as client:
         made = client.post("/study/api/researcher/participants", headers=R).json()
         yield client, api, made["token"], store
     store.close()

@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 from app.input import MAX_MESSAGE_BYTES, DeviceInput, InputRejected, parse_input_message
 from app.server import ServerSettings, create_app
 from app.viser_wire import SUBPROTOCOL, camera_message_bytes
+from tests.conftest import input_auth
 
 json_values = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True, allow_infinity=True)
@@ -59,7 +60,7 @@ def test_the_parser_accepts_valid_or_refuses_clearly(raw):
         return
     if isinstance(msg, DeviceInput):
         assert all(math.isfinite(u) for u in msg.u) and math.hypot(*msg.u) <= 1.0 + 1e-12
-    assert 0 <= msg.seq < 2**53 and math.isfinite(msg.t_client)
+    assert 0 <= msg.seq < 2**31 and math.isfinite(msg.t_client)
 
 
 @pytest.mark.filterwarnings("ignore::hypothesis.errors.NonInteractiveExampleWarning")
@@ -67,16 +68,17 @@ def test_garbage_on_a_live_input_websocket_changes_nothing() -> None:
     garbage = [messages.example() for _ in range(150)]
     app = create_app(ServerSettings(session_wait_s=5.0, researcher_token="r" * 24),
                      with_view=False)
-    with TestClient(app) as client:
+    with TestClient(app, base_url="http://localhost") as client:
         reg = client.app.state.iagf.registry
         tab = secrets.token_urlsafe(16)
-        with client.websocket_connect(f"/session/{tab}", subprotocols=[SUBPROTOCOL]) as vws:
+        with client.websocket_connect(f"ws://localhost/session/{tab}", subprotocols=[SUBPROTOCOL]) as vws:
             vws.send_bytes(camera_message_bytes())
             deadline = time.monotonic() + 30
             while (s := reg.get(tab)) is None or s.snapshot() is None:
                 assert time.monotonic() < deadline
                 time.sleep(0.05)
-            with client.websocket_connect(f"/ws/input?tab={tab}") as ws:
+            with client.websocket_connect(f"ws://localhost/ws/input?tab={tab}") as ws:
+                ws.send_text(input_auth(client.app, tab))
                 assert ws.receive_json()["type"] == "hello"
                 x0 = np.array(s.snapshot().x)
                 for i, raw in enumerate(garbage):
@@ -85,7 +87,7 @@ def test_garbage_on_a_live_input_websocket_changes_nothing() -> None:
                         time.sleep(0.25)  # stay under the rate cap: test validation, not the cap
                 # garbage moved nothing that a valid message would not have moved
                 accepted = s.input_accepted
-                seq = 2**53 - 100  # above any sequence number the garbage may have granted
+                seq = 2**31 - 100  # above any sequence number the garbage may have granted
                 for _ in range(40):
                     seq += 1
                     ws.send_text(json.dumps(dict(VALID, seq=seq, t=time.time() * 1e3, v=[1.0, 0.0])))

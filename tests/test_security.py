@@ -30,6 +30,7 @@ from app.routes_study import study_router
 from app.security import redact
 from app.server import ServerSettings, create_app
 from app.viser_wire import SUBPROTOCOL, camera_message_bytes
+from tests.conftest import input_auth
 from participants import storage
 from participants.storage import StudyStore
 from participants.study import StudyConfig
@@ -56,7 +57,7 @@ def build_app(tmp_path: Path, *, token: str | None = CRED, **settings):
 @pytest.fixture
 def env(tmp_path):
     api, router, store = build_app(tmp_path)
-    with TestClient(api) as c:
+    with TestClient(api, base_url="http://localhost") as c:
         yield c, api, router, store
     store.close()
 
@@ -103,7 +104,7 @@ def test_every_non_public_route_refuses_without_the_right_credential(env) -> Non
 
 def test_no_credential_configured_means_researcher_session_routes_are_off(tmp_path) -> None:
     api, _, store = build_app(tmp_path, token=None)
-    with TestClient(api) as c:
+    with TestClient(api, base_url="http://localhost") as c:
         r = c.get("/api/sessions", headers=R)
         assert r.status_code == 401 and "no researcher credential configured" in r.text
     store.close()
@@ -116,7 +117,7 @@ def test_cors_is_an_explicit_list_and_off_by_default(tmp_path) -> None:
     pre = {**evil, "Access-Control-Request-Method": "GET",
            "Access-Control-Request-Headers": "authorization"}
     api, _, store = build_app(tmp_path)
-    with TestClient(api) as c:
+    with TestClient(api, base_url="http://localhost") as c:
         r = c.get("/healthz", headers=evil)
         assert r.status_code == 200 and "access-control-allow-origin" not in r.headers
         r = c.options("/api/sessions", headers=pre)
@@ -124,7 +125,7 @@ def test_cors_is_an_explicit_list_and_off_by_default(tmp_path) -> None:
     store.close()
     lab = "https://lab.example.org"
     api, _, store = build_app(tmp_path, cors_origins=(lab,))
-    with TestClient(api) as c:
+    with TestClient(api, base_url="http://localhost") as c:
         r = c.get("/healthz", headers={"Origin": lab})
         assert r.headers["access-control-allow-origin"] == lab
         r = c.options("/api/sessions", headers={**pre, "Origin": lab})
@@ -136,24 +137,26 @@ def test_cors_is_an_explicit_list_and_off_by_default(tmp_path) -> None:
         ServerSettings(cors_origins=("*",))
 
 
-@pytest.mark.parametrize("origin", ["http://evil.example", "null", "http://testserver:8081",
-                                    "https://testserver.evil.example", "file://", "ws://testserver"])
+@pytest.mark.parametrize("origin", ["http://evil.example", "null", "http://localhost:8081",
+                                    "https://localhost.evil.example", "file://", "ws://localhost"])
 def test_websockets_refuse_foreign_origins(env, origin: str) -> None:
     client, *_ = env
     tab = secrets.token_urlsafe(16)
     for path, proto in ((f"/ws/input?tab={tab}", None), (f"/session/{tab}", [SUBPROTOCOL])):
         with pytest.raises(WebSocketDisconnect) as e:
-            with client.websocket_connect(path, subprotocols=proto, headers={"origin": origin}) as ws:
+            with client.websocket_connect("ws://localhost" + path, subprotocols=proto,
+                                          headers={"origin": origin}) as ws:
                 ws.receive_text()
         assert e.value.code == 1008, (path, origin)
 
 
 def test_websockets_accept_own_and_listed_origins(tmp_path) -> None:
     api, _, store = build_app(tmp_path, allowed_origins=("https://lab.example.org",))
-    with TestClient(api) as c:
-        for origin in ("http://testserver", "HTTP://TESTSERVER/", "https://lab.example.org"):
-            with c.websocket_connect(f"/ws/input?tab={secrets.token_urlsafe(16)}",
-                                     headers={"origin": origin}) as ws:
+    with TestClient(api, base_url="http://localhost") as c:
+        for origin in ("http://localhost", "HTTP://LOCALHOST/", "https://lab.example.org"):
+            tab = secrets.token_urlsafe(16)
+            with c.websocket_connect(f"ws://localhost/ws/input?tab={tab}", headers={"origin": origin}) as ws:
+                ws.send_text(input_auth(api, tab))
                 m = ws.receive_json()  # accepted: the server answers (no session for this tab)
                 assert m["type"] == "error" and "no session" in m["error"]
     store.close()
@@ -286,6 +289,7 @@ def test_tokens_and_tab_ids_never_appear_in_server_logs(tmp_path) -> None:
                     assert time.monotonic() < deadline
                     time.sleep(0.1)
                 with connect(f"ws://127.0.0.1:{port}/ws/input?tab={tab}") as iws:
+                    iws.send(input_auth(api, tab))
                     assert json.loads(iws.recv())["type"] == "hello"
                     iws.send(json.dumps({"type": "input", "seq": 1, "t": 1.0, "v": [0.5, 0],
                                          "grasp": False, "device": "gamepad"}))

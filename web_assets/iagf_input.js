@@ -14,8 +14,12 @@
  *        the view; they pass through whenever a text field has focus.
  *    The server treats the command as a 150 ms lease (it never trusts this script for that).
  * 3. An on-page device tester: raw and processed deflection, deadzone and sensitivity, the
- *    server's lease status and the input-to-state latency; rumble that encodes the field's
- *    resistance (server-computed) on a toggle.
+ *    server's lease status and the input-to-state latency; rumble on a toggle, of the strength
+ *    the server sends (free play: the field's resistance; a study: the same rule for every
+ *    method, or none) — this script computes no feedback of its own.
+ * The input socket's first message is {"type": "auth", key}: the tab's key, which the server
+ * put in the free-play page (data-key) or gave the study page (sessionStorage, set by the
+ * participant page when it bound the trial). A tab id alone drives nothing.
  */
 (function () {
   "use strict";
@@ -38,6 +42,10 @@
   const given = script && script.dataset.tab;
   const tab = given && /^[A-Za-z0-9_-]{16,64}$/.test(given) ? given : newTabId();
   history.replaceState(null, "", ((script && script.dataset.base) || "/session/") + tab);
+  function inputKey() {
+    if (script && script.dataset.key) return script.dataset.key;
+    try { return sessionStorage.getItem("iagf-input-key:" + tab) || ""; } catch (e) { return ""; }
+  }
 
   const settings = loadSettings();
   function loadSettings() {
@@ -170,9 +178,9 @@
     const proto = location.protocol === "https:" ? "wss:" : "ws:";
     const ws = new WebSocket(`${proto}//${location.host}/ws/input?tab=${encodeURIComponent(tab)}`);
     st.ws = ws;
-    ws.onopen = () => { st.wsOpen = true; backoff = 250; sendVisibility(); render(); };
+    ws.onopen = () => { st.wsOpen = true; backoff = 250; ws.send(JSON.stringify({ type: "auth", key: inputKey() })); render(); };
     ws.onclose = () => {
-      st.wsOpen = false; render();
+      st.wsOpen = false; st.hello = null; render();
       if (!st.ended) setTimeout(connect, backoff);
       backoff = Math.min(backoff * 2, 4000);
     };
@@ -181,14 +189,14 @@
       try { m = JSON.parse(ev.data); } catch (e) { return; }
       window.dispatchEvent(new CustomEvent("iagf-message", { detail: m }));  // study pages listen
       if (m.type === "state") onState(m);
-      else if (m.type === "hello") { st.hello = m; }
+      else if (m.type === "hello") { st.hello = m; sendVisibility(); }
       else if (m.type === "error") { st.lastError = m.error; if (m.fatal) render(); }
       else if (m.type === "ended") { st.ended = true; st.lastError = "session ended: " + m.reason; render(); }
     };
   }
   function now() { return performance.timeOrigin + performance.now(); }
   function send(obj) {
-    if (!st.ws || st.ws.readyState !== 1) return false;
+    if (!st.ws || st.ws.readyState !== 1 || !st.hello) return false;
     st.ws.send(JSON.stringify(obj));
     st.sent++;
     return true;
@@ -210,10 +218,13 @@
     }
     const pad = st.raw.gamepad && st.raw.gamepad.pad;
     const t = performance.now();
-    if (settings.rumble && pad && pad.vibrationActuator && m.resistance > 0.02 && t - lastRumble > 100) {
+    // the strength is the server's: "rumble" (a study: the same rule for every method, 0 when
+    // the study has no rumble) or, in free play, the field's "resistance"
+    const strength = typeof m.rumble === "number" ? m.rumble : typeof m.resistance === "number" ? m.resistance : 0;
+    if (settings.rumble && pad && pad.vibrationActuator && strength > 0.02 && t - lastRumble > 100) {
       lastRumble = t;
       pad.vibrationActuator.playEffect("dual-rumble",
-        { duration: 120, strongMagnitude: Math.min(1, m.resistance), weakMagnitude: Math.min(1, m.resistance * 0.5) })
+        { duration: 120, strongMagnitude: Math.min(1, strength), weakMagnitude: Math.min(1, strength * 0.5) })
         .catch(() => {});
     }
   }
@@ -252,6 +263,7 @@
     return el("label", { class: "iagf-check" }, [inp, el("span", { text: label })]);
   }
   function build() {
+    if (root) return;  // one panel per page, whoever asks first (render's timer or page load)
     const sel = el("select", { "data-setting": "device", onchange: (e) => { settings.device = e.target.value; saveSettings(); } },
       ["auto", "gamepad", "spacemouse", "keyboard"].map((d) => el("option", { value: d, text: d })));
     sel.value = settings.device;
@@ -304,8 +316,8 @@
       `seq     ${st.seq}\n` +
       `x [m]   ${srv ? "[" + srv.x[0].toFixed(3) + ", " + srv.x[1].toFixed(3) + "]" : "—"}\n` +
       `method  ${srv ? srv.method : "—"}\n` +
-      `latency ${isNaN(lat) ? "—" : lat.toFixed(0) + " ms"}\n` +
-      `resist  ${srv ? srv.resistance.toFixed(2) : "—"}`;
+      `latency ${isNaN(lat) ? "—" : lat.toFixed(0) + " ms"}` +
+      (srv && typeof srv.resistance === "number" ? `\nresist  ${srv.resistance.toFixed(2)}` : "");
     els.err.textContent = st.lastError || "";
     drawPad();
   }

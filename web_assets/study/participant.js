@@ -77,7 +77,7 @@
           el("dt", { text: "Time limit" }), el("dd", { text: Math.round(step.timeout_s) + " s" })),
         el("p", { class: "muted", text: step.status === "running" ? "This trial was interrupted; it starts again from the beginning." : "Take a short break whenever you need one before opening the trial." }),
         el("div", { class: "actions" },
-          el("button", { id: "start", on: { click: async (ev) => { ev.target.disabled = true; const r = await call("POST", `/trials/${step.index}/live`).catch(() => { ev.target.disabled = false; }); if (r) location.assign(r.url); } } }, "Open the trial")));
+          el("button", { id: "start", on: { click: async (ev) => { ev.target.disabled = true; const r = await call("POST", `/trials/${step.index}/live`).catch(() => { ev.target.disabled = false; }); if (r) { try { sessionStorage.setItem("iagf-input-key:" + r.tab, r.input_key); } catch (e) { /* private mode */ } location.assign(r.url); } } } }, "Open the trial")));
     } else if (step.kind === "questionnaire") {
       renderForm(step);
     } else if (step.kind === "done") {

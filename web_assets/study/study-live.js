@@ -134,6 +134,9 @@
     if (!token || !tab) { st.phase = "error"; st.error = "Open this page from your personal study link."; render(); return; }
     try {
       st.info = await call("GET", `/live/${tab}`);
+      // the input socket's key (iagf_input.js reads it at each connect), also when this page
+      // was opened without the participant page
+      try { sessionStorage.setItem("iagf-input-key:" + tab, st.info.input_key || ""); } catch (e) { /* private mode */ }
     } catch (e) { location.replace(HOME); return; }
     if (!["waiting", "ready"].includes(st.info.state)) { location.replace(HOME); return; }
     render();
