@@ -7,6 +7,11 @@ out of time is reported as such; the peer never fails the run), then prints one 
 figure next to its target (issue 9) with met / missed — and writes all raw figures to one JSON
 file. Full mode takes about 8–10 minutes on the 2-core machine, ``--quick`` about 3.
 
+Machines of this kind differ by 2× and more, so the CPU model is printed, and every time of a
+tick is shown next to its ratio to the physics floor (the bare ``mj_step1 + mj_step2`` of the
+same scene measured in the same run, column ``× floor``); targets on the tick are judged on that
+ratio (issue 21), not on the absolute time.
+
 Clocks: tick parts use ``perf_counter`` medians; the headless real-time factor is judged on the
 process's CPU time (= one core's time, robust to other jobs on a shared machine) and its wall
 time is shown beside it. The machine's load average at the start and end is recorded: served
@@ -61,8 +66,9 @@ def _run(name: str, args: list[str], timeout: float, tmp: Path) -> dict:
     return r
 
 
-def _row(rows: list, figure: str, value, unit: str, target: str, ok: bool | None) -> None:
-    rows.append((figure, value, unit, target, "met" if ok is True else "MISSED" if ok is False else "—"))
+def _row(rows: list, figure: str, value, unit: str, target: str, ok: bool | None, ratio: float | None = None) -> None:
+    """One summary row; ``ratio``: the value as a multiple of the physics floor of its run."""
+    rows.append((figure, value, unit, ratio, target, "met" if ok is True else "MISSED" if ok is False else "—"))
 
 
 def _fmt(v) -> str:
@@ -81,13 +87,20 @@ def table(res: dict) -> list[tuple]:
     t = res.get("tick", {})
     if "amortized_per_tick" in t:
         a = t["amortized_per_tick"]
-        for k, label in (("physics_us", "tick: physics (mj_step1+2)"), ("controller_us", "tick: controller (validate+OSC)"),
+        floor = a["physics_us"]
+        for k, label in (("physics_us", "tick: physics (mj_step1+2), the floor"),
+                         ("controller_us", "tick: controller (checks+OSC)"),
                          ("kinematics_us", "tick: kinematics m(q), amortized"), ("field_us", "tick: field, amortized"),
                          ("decision_us", "tick: decision step, amortized")):
-            _row(rows, label, a[k], "µs", "", None)
-        _row(rows, "tick: sum of the parts", a["sum_us"], "µs", "≤ 50 (20× RT)", a["sum_us"] <= 50)
+            _row(rows, label, a[k], "µs", "", None, a[k] / floor)
+        _row(rows, "tick: sum of the parts", a["sum_us"], "µs", "", None, a["sum_us"] / floor)
+        w = t.get("whole_tick")
+        if w:
+            _row(rows, "tick: IAGF-SA Trial.tick, decision amortised", w["tick_us"], "µs", "≤ 1.6× floor",
+                 w["ratio"] <= 1.6, w["ratio"])
         d = t["per_call"]["decision"]
-        _row(rows, "decision step (ACT) median", d["median_us"] / 1e3, "ms", "≤ 2 ms", d["median_us"] <= 2000)
+        _row(rows, "decision step (ACT) median", d["median_us"] / 1e3, "ms", "≤ 2 ms", d["median_us"] <= 2000,
+             d["median_us"] / floor)
     else:
         _row(rows, "tick split", t.get("error", "not run"), "", "", None)
     h = res.get("headless", {})
@@ -96,6 +109,9 @@ def table(res: dict) -> list[tuple]:
         _row(rows, f"headless RTF {r['method']} ({r['policy']}), CPU", r["rtf_cpu_median"], "×",
              "≥ 20×" if is_target else "", (r["rtf_cpu_median"] >= 20) if is_target else None)
         _row(rows, f"headless RTF {r['method']} ({r['policy']}), wall", r["rtf_median"], "×", "", None)
+        if r.get("cpu_ratio_to_physics") is not None:
+            _row(rows, f"headless {r['method']} ({r['policy']}): CPU per tick, operator incl.",
+                 r["cpu_us_per_tick_median"], "µs", "", None, r["cpu_ratio_to_physics"])
     if "error" in h:
         _row(rows, "headless RTF", h["error"], "", "≥ 20×", False)
     for key, n in (("serve1", 1), ("serve4", 4)):
@@ -149,10 +165,11 @@ def table(res: dict) -> list[tuple]:
 def print_table(rows: list[tuple]) -> None:
     w = max(len(r[0]) for r in rows)
     print()
-    print(f"{'figure':<{w}}  {'value':>9} {'unit':<3}  {'target':<34} result")
-    print("-" * (w + 58))
-    for fig, v, unit, target, ok in rows:
-        print(f"{fig:<{w}}  {_fmt(v):>9} {unit:<3}  {target:<34} {ok}")
+    print(f"{'figure':<{w}}  {'value':>9} {'unit':<3}  {'× floor':>7}  {'target':<34} result")
+    print("-" * (w + 67))
+    for fig, v, unit, ratio, target, ok in rows:
+        rt = f"{ratio:6.2f}×" if ratio is not None else ""
+        print(f"{fig:<{w}}  {_fmt(v):>9} {unit:<3}  {rt:>7}  {target:<34} {ok}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -161,8 +178,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default="runs/bench.json", help="where to write all figures")
     ap.add_argument("--skip", nargs="*", default=[], choices=sorted(PLAN), help="benchmarks to leave out")
     a = ap.parse_args(argv)
+    from benchmarks.tick import cpu_model
+
     res: dict = {"meta": {"quick": a.quick, "python": platform.python_version(), "cpus": os.cpu_count(),
+                          "cpu_model": cpu_model(),
                           "loadavg_start": os.getloadavg(), "started": time.strftime("%Y-%m-%dT%H:%M:%S")}}
+    print(f"CPU: {res['meta']['cpu_model']} ({res['meta']['cpus']} logical cores)", flush=True)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         for name, (full, quick, tf, tq) in PLAN.items():
@@ -175,7 +196,8 @@ def main(argv: list[str] | None = None) -> int:
     res["meta"]["loadavg_end"] = os.getloadavg()
     res["meta"]["total_wall_s"] = time.perf_counter() - t0
     rows = table(res)
-    res["table"] = [dict(zip(("figure", "value", "unit", "target", "result"), r)) for r in rows]
+    res["table"] = [dict(zip(("figure", "value", "unit", "ratio_to_physics", "target", "result"), r)) for r in rows]
+    print(f"\nCPU: {res['meta']['cpu_model']}; × floor = the figure / the physics step (mj_step1+2) of its run")
     print_table(rows)
     print(f"\ntotal {res['meta']['total_wall_s']:.0f} s; load average start {res['meta']['loadavg_start'][0]:.1f}, "
           f"end {res['meta']['loadavg_end'][0]:.1f} (2 cores: > 1 means other jobs shared the machine)")

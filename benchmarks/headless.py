@@ -11,6 +11,10 @@ The three methods run in turn on each trial (NA, SA, IAGF-SA on task 1, then on 
 this machine's speed drifts by up to 2× within minutes, and method after method would hand
 a slow spell to one of them.
 ``--sweep`` also times ``iagf-sa evaluate --participants 12`` on all local cores.
+
+The CPU time per tick is also given as a ratio to the physics floor: the CPU time of a bare
+``mj_step1 + mj_step2`` of a trial's scene, measured in this process before and after the trials
+(machines of this kind differ by 2× and more; the ratio much less). The CPU model is printed.
 """
 
 from __future__ import annotations
@@ -60,6 +64,27 @@ def rtf_interleaved(policy: str, repeats: int, methods=METHODS) -> list[dict]:
     return [_summary(m, policy, runs[m]) for m in methods]
 
 
+def physics_floor_us(ticks: int = 5000, block: int = 50) -> float:
+    """CPU time [µs] of one bare ``mj_step1 + mj_step2`` of a trial's desk scene (the arm at its
+    start pose, held): the median over blocks of ``block`` steps."""
+    import mujoco
+    import numpy as np
+
+    from iagf.sim.arm import SimArm
+
+    arm = SimArm(seed=100)
+    arm.hold(200)  # settled contacts, as in a trial
+    m, d = arm.model, arm.data
+    per = []
+    for _ in range(ticks // block):
+        c0 = time.process_time()
+        for _ in range(block):
+            mujoco.mj_step1(m, d)
+            mujoco.mj_step2(m, d)
+        per.append((time.process_time() - c0) / block * 1e6)
+    return float(np.median(per))
+
+
 def sweep(workers: int, participants: int = 12) -> dict:
     from participants.evaluate import EvaluationConfig, evaluate
 
@@ -87,15 +112,27 @@ def main(argv: list[str] | None = None) -> dict:
     from iagf.simulate import run_trial
     from iagf.trial import TrialSpec
 
+    from benchmarks.tick import cpu_model
+
     for policy in args.policies:  # warm-up: imports and the policies' first call are not a trial's
         run_trial(TrialSpec(method="IAGF-SA", task="B", seed=0, timeout_s=0.5, policy=policy))
-    print(f"{'method':8s} {'policy':8s} {'RTF median':>10s} {'RTF min':>8s} {'µs/tick':>8s} {'RTF cpu':>8s} {'cpu µs/tick':>11s}")
+    floors = [physics_floor_us()]
+    rows = []
     for policy in args.policies:
-        for r in rtf_interleaved(policy, args.repeats):
-            method = r["method"]
-            results["rtf"].append(r)
-            print(f"{method:8s} {policy:8s} {r['rtf_median']:10.1f} {r['rtf_min']:8.1f} {r['us_per_tick_median']:8.1f} "
-                  f"{r['rtf_cpu_median']:8.1f} {r['cpu_us_per_tick_median']:11.1f}")
+        rows += rtf_interleaved(policy, args.repeats)
+    if args.policies:
+        floors.append(physics_floor_us())
+    floor = statistics.median(floors)
+    results["cpu"], results["physics_floor_cpu_us"] = cpu_model(), floor
+    print(f"CPU: {results['cpu']}; physics floor (bare mj_step1+2, CPU time) {floor:.1f} µs "
+          f"(before / after: {' / '.join(f'{f:.1f}' for f in floors)})")
+    print(f"{'method':8s} {'policy':8s} {'RTF median':>10s} {'RTF min':>8s} {'µs/tick':>8s} {'RTF cpu':>8s} "
+          f"{'cpu µs/tick':>11s} {'× floor':>8s}")
+    for r in rows:
+        r["cpu_ratio_to_physics"] = r["cpu_us_per_tick_median"] / floor
+        results["rtf"].append(r)
+        print(f"{r['method']:8s} {r['policy']:8s} {r['rtf_median']:10.1f} {r['rtf_min']:8.1f} {r['us_per_tick_median']:8.1f} "
+              f"{r['rtf_cpu_median']:8.1f} {r['cpu_us_per_tick_median']:11.1f} {r['cpu_ratio_to_physics']:7.2f}×")
     if args.sweep:
         s = sweep(os.cpu_count() or 1, args.sweep_participants)
         results["sweep"] = s

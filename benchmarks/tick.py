@@ -4,16 +4,22 @@ Run: ``python -m benchmarks.tick [--ticks 5000] [--json FILE]`` from the reposit
 Prints median and p99 [µs], per call and amortized per 1 ms tick, of:
 
 * physics: ``mj_step1 + mj_step2`` (every tick);
-* controller: command validation + operational-space torques, including MuJoCo's Jacobian and
-  inertia solve (every tick);
+* controller: the command's checks + operational-space torques in one compiled call, including
+  MuJoCo's Jacobian and inertia solve, as ``SimArm.tick_xy`` runs them (every tick);
 * kinematics: pinocchio m(q) (once per decision step, 1/policy_rate s);
 * field: IntGF + SinGF + fusion + f_c of one decision step, as :class:`iagf.trial.Trial` runs
   them (once per decision step);
 * decision: the decision step (3 ACT policies + encoder + posterior + blending, one thread);
-* ``SimArm.tick`` as a whole.
+* ``SimArm.tick_xy`` as a whole (what ``Trial.tick`` calls);
+* the whole IAGF-SA tick: ``Trial.tick`` of a moving IAGF-SA trial (ACT policies), the decision
+  step amortised over its period — what issue 21 judges, as a ratio to the physics floor.
+
+Each figure is printed next to its ratio to the physics floor, the bare ``mj_step1 + mj_step2``
+of the same scene measured in the same run (for the whole tick: on a copy of the trial's own
+MuJoCo data, in blocks interleaved with the trial's), and the CPU model is printed with them:
+machines of this kind differ by 2× and more, the ratios much less.
 
 Clock: ``time.perf_counter`` around each part (the machine may be shared; medians are robust).
-GUIDE §3 puts the physics + kinematics floor near 35 µs on this machine kind.
 """
 
 from __future__ import annotations
@@ -28,7 +34,20 @@ import numpy as np
 
 from iagf.config import IAGFConfig
 from iagf.sim.arm import SimArm
-from iagf.sim.controller import validate_command
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; ``platform.processor()`` where there is none)."""
+    import platform
+
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def _med_p99(t) -> dict:
@@ -45,11 +64,11 @@ def _arm_parts(n: int) -> dict:
     for i in range(n):
         x_d = x0 + np.array([0.05 * np.sin(i * 1e-3), 0.05 * (1 - np.cos(i * 1e-3))])
         v = np.array([0.05 * np.cos(i * 1e-3), 0.05 * np.sin(i * 1e-3)])
+        xd0, xd1, vd0, vd1 = *x_d.tolist(), *v.tolist()
         t0 = clock()
         mujoco.mj_step1(m, d)
         t1 = clock()
-        xd, vd, fc = validate_command(x_d, v, np.zeros(2), arm.limits)
-        ctl.compute_xy(d, *xd.tolist(), *vd.tolist(), *fc.tolist())  # as SimArm.tick_xy does
+        ctl.compute_xy(d, xd0, xd1, vd0, vd1, 0.0, 0.0, True)  # checked, as SimArm.tick_xy does
         t2 = clock()
         mujoco.mj_step2(m, d)
         t3 = clock()
@@ -62,8 +81,9 @@ def _arm_parts(n: int) -> dict:
     for i in range(n):
         x_d = x0 + np.array([0.05 * np.sin(i * 1e-3), 0.05 * (1 - np.cos(i * 1e-3))])
         v = np.array([0.05 * np.cos(i * 1e-3), 0.05 * np.sin(i * 1e-3)])
+        xd0, xd1, vd0, vd1 = *x_d.tolist(), *v.tolist()
         t0 = clock()
-        arm.tick(x_d, v, np.zeros(2))
+        arm.tick_xy(xd0, xd1, vd0, vd1, 0.0, 0.0)
         total.append(clock() - t0)
     return {"physics": _med_p99(phys), "controller": _med_p99(ctrl), "kinematics": _med_p99(kin),
             "physics+controller": _med_p99(np.add(phys, ctrl)), "simarm_tick": _med_p99(total)}
@@ -110,6 +130,50 @@ def _field_and_decision(n: int) -> dict:
     return {"field": _med_p99(fields), "decision": _med_p99(decisions), "decisions": len(decisions)}
 
 
+def whole_tick(ticks: int = 20000, block: int = 50) -> dict:
+    """``Trial.tick`` of a moving IAGF-SA trial (ACT) per tick, decision step amortised, and the
+    bare physics step of the same scene, both per tick [µs] and their ratio.
+
+    The trial runs in blocks of ``block`` ticks (one decision period); after each, a copy of its
+    MuJoCo data is stepped ``block`` times bare (``mj_step1 + mj_step2``), so both clocks see the
+    same scene, contacts and machine state. Medians over blocks; ``ratio`` is the median of the
+    per-block ratios.
+    """
+    from threadpoolctl import threadpool_limits
+
+    from iagf.command import HumanCommand
+    from iagf.trial import Trial, TrialSpec
+
+    threadpool_limits(1)
+    spec = TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy="act", timeout_s=1e6)
+    trial = Trial(spec)
+    m = trial.arm.model
+    bare = mujoco.MjData(m)
+    clock = time.perf_counter
+    tick_us, floor_us = [], []
+    k = 0
+    while k < ticks:
+        t0 = clock()
+        for _ in range(block):
+            if k % 17 == 0:  # the operator's ~60 Hz: a slow circle at 0.12 m/s
+                ph = 2 * np.pi * k * 1e-3 / 8.0
+                trial.set_command(HumanCommand(v=np.array([0.12 * np.cos(ph), 0.12 * np.sin(ph)]), grasp=False))
+            trial.tick()
+            k += 1
+        t1 = clock()
+        mujoco.mj_copyData(bare, m, trial.arm.data)
+        t2 = clock()
+        for _ in range(block):
+            mujoco.mj_step1(m, bare)
+            mujoco.mj_step2(m, bare)
+        t3 = clock()
+        tick_us.append((t1 - t0) / block * 1e6)
+        floor_us.append((t3 - t2) / block * 1e6)
+    tick_us, floor_us = np.array(tick_us), np.array(floor_us)
+    return {"tick_us": float(np.median(tick_us)), "floor_us": float(np.median(floor_us)),
+            "ratio": float(np.median(tick_us / floor_us)), "blocks": len(tick_us), "block": block}
+
+
 def measure(ticks: int = 5000, decisions: int = 300) -> dict:
     """All parts, per call and amortized per 1 ms tick (decision-rate parts ÷ ticks/decision)."""
     cfg = IAGFConfig()
@@ -124,8 +188,13 @@ def measure(ticks: int = 5000, decisions: int = 300) -> dict:
         "decision_us": fd["decision"]["median_us"] / per_decision,
     }
     amort["sum_us"] = sum(amort.values())
-    return {"per_call": {**arm, "field": fd["field"], "decision": fd["decision"]},
-            "ticks_per_decision": per_decision, "amortized_per_tick": amort}
+    floor = amort["physics_us"]
+    ratios = {k.replace("_us", ""): v / floor for k, v in amort.items()}
+    ratios["simarm_tick"] = arm["simarm_tick"]["median_us"] / floor
+    whole = whole_tick(4 * ticks, per_decision)
+    return {"cpu": cpu_model(), "per_call": {**arm, "field": fd["field"], "decision": fd["decision"]},
+            "ticks_per_decision": per_decision, "amortized_per_tick": amort,
+            "ratio_to_physics": ratios, "whole_tick": whole}
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -135,14 +204,22 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--json", default=None, help="write the figures to this JSON file")
     a = ap.parse_args(argv)
     r = measure(a.ticks, a.decisions)
-    print(f"1 kHz tick, {a.ticks} ticks; decision-rate parts every {r['ticks_per_decision']} ticks")
-    print(f"{'part':<24s} {'per call median':>16s} {'p99':>10s} {'per tick':>10s}")
-    pc, am = r["per_call"], r["amortized_per_tick"]
+    print(f"CPU: {r['cpu']}")
+    print(f"1 kHz tick, {a.ticks} ticks; decision-rate parts every {r['ticks_per_decision']} ticks; "
+          f"× = per tick / the physics floor (mj_step1+2) of this run")
+    print(f"{'part':<24s} {'per call median':>16s} {'p99':>10s} {'per tick':>10s} {'× floor':>8s}")
+    pc, am, rt = r["per_call"], r["amortized_per_tick"], r["ratio_to_physics"]
     for name, key in (("physics", "physics"), ("controller", "controller"), ("kinematics m(q)", "kinematics"),
                       ("field", "field"), ("decision step", "decision")):
-        print(f"{name:<24s} {pc[key]['median_us']:13.1f} µs {pc[key]['p99_us']:7.1f} µs {am[key + '_us']:7.1f} µs")
-    print(f"{'sum per tick':<24s} {'':>16s} {'':>10s} {am['sum_us']:7.1f} µs")
-    print(f"{'SimArm.tick (whole)':<24s} {pc['simarm_tick']['median_us']:13.1f} µs {pc['simarm_tick']['p99_us']:7.1f} µs")
+        print(f"{name:<24s} {pc[key]['median_us']:13.1f} µs {pc[key]['p99_us']:7.1f} µs {am[key + '_us']:7.1f} µs "
+              f"{rt[key]:7.2f}×")
+    print(f"{'sum per tick':<24s} {'':>16s} {'':>10s} {am['sum_us']:7.1f} µs {rt['sum']:7.2f}×")
+    print(f"{'SimArm.tick_xy (whole)':<24s} {pc['simarm_tick']['median_us']:13.1f} µs {pc['simarm_tick']['p99_us']:7.1f} µs "
+          f"{pc['simarm_tick']['median_us']:7.1f} µs {rt['simarm_tick']:7.2f}×")
+    w = r["whole_tick"]
+    print(f"{'IAGF-SA Trial.tick':<24s} {'':>16s} {'':>10s} {w['tick_us']:7.1f} µs {w['ratio']:7.2f}×  "
+          f"(decision amortised; floor {w['floor_us']:.1f} µs on the trial's own scene, {w['blocks']} interleaved blocks; "
+          f"target ≤ 1.6×)")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(r, f, indent=2)
