@@ -271,7 +271,7 @@ class Trial:
         self._f_c = np.zeros(2)
         self._reference = cfg.reference
         self._anchor = (float(x[0]), float(x[1]))
-        self._held = self._anchor
+        self._set_held(*self._anchor)
         self._tick_decided = 0
         self._prompts: list[float] = []
         self._line_origin: NDArray[np.float64] | None = None  # None: from the layout's start
@@ -346,10 +346,16 @@ class Trial:
                 r0, r1 = x0 + h * s0, x1 + h * s1
             # x_d kept inside the workspace (the held one is, from its decision step): a reference
             # that would leave it stops at the edge and ẋ_d = (x_d − x)/τ, so it slides along it
-            c0, c1 = _clamp_to_workspace(r0, r1, self._workspace, self._reach)
-            if c0 != r0 or c1 != r1:
-                r0, r1 = c0, c1
-                s0, s1 = (r0 - x0) / h, (r1 - x1) / h
+            if ref is Reference.HELD:  # the held x_d's clamp, computed once per decision step
+                moved = self._held_clamped
+                if moved is not None:
+                    r0, r1 = moved
+                    s0, s1 = (r0 - x0) / h, (r1 - x1) / h
+            else:
+                c0, c1 = _clamp_to_workspace(r0, r1, self._workspace, self._reach)
+                if c0 != r0 or c1 != r1:
+                    r0, r1 = c0, c1
+                    s0, s1 = (r0 - x0) / h, (r1 - x1) / h
             self._ref = (r0, r1)
         else:
             r0, r1 = self._ref  # held where idling began
@@ -371,7 +377,7 @@ class Trial:
             self.arm.hold()
         self._tick += 1
         self._check_grasp()
-        if not self.done and self.t >= self.spec.timeout_s - 1e-12:
+        if not self.done and self._tick * self.dt >= self.spec.timeout_s - 1e-12:  # self.t
             self._finish("timeout")
             self.events.append(TrialEvent(self.t, "timeout"))
 
@@ -412,7 +418,7 @@ class Trial:
         r0, r1 = _clamp_to_workspace(x0 + h * s0, x1 + h * s1, self._workspace, self._reach)
         if self._reference is Reference.HELD:
             self._vref = ((r0 - x0) / h, (r1 - x1) / h)
-        self._held = (r0, r1)
+        self._set_held(r0, r1)
         # manipulability and the singularity direction over consecutive decision steps
         m_now = arm.manipulability()
         v_r_S = singularity_direction(self._m_prev, m_now, self._x_prev_decision, x)
@@ -500,6 +506,13 @@ class Trial:
         switching lines and the simulated operator see."""
         items = self.arm.item_positions()
         return {g: items[g][:2].copy() for g in GOALS}
+
+    def _set_held(self, r0: float, r1: float) -> None:
+        """Hold x_d = (r0, r1) [m] until the next decision step; ``_held_clamped`` is what the
+        tick's workspace clamp makes of it (None: unchanged), the same on every tick of the step."""
+        self._held = (r0, r1)
+        c = _clamp_to_workspace(r0, r1, self._workspace, self._reach)
+        self._held_clamped = None if c == (r0, r1) else c
 
     def _decided_reference(self, x) -> NDArray[np.float64]:
         """x_d [m] on the decision step's own tick (see :class:`iagf.config.Reference`)."""

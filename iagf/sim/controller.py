@@ -259,11 +259,17 @@ class OperationalSpaceController:
         return self._out[4:6].copy() if self._has_prev else None
 
     def _bind(self, data) -> None:
-        """Cache views into ``data``'s arrays (their memory lives as long as ``data``)."""
+        """Cache views into ``data``'s arrays (their memory lives as long as ``data``) and the
+        three calls of a tick with their fixed arguments bound."""
+        from functools import partial
+
+        mj, site = self._mj, self.site
         self._data = data
-        site = self.site
         self._args = (self._work, data.qpos[:7], data.qvel[:7], data.site_xpos[site],
                       data.site_xmat[site], data.qfrc_bias[:7], data.ctrl[:7], self._P, self._out)
+        self._jacobian = partial(mj.mj_jacSite, self.model, data, self._jp, self._jr, site)  # J
+        self._solve_inertia = partial(mj.mj_solveM, self.model, data, self._X, self._jac6)  # X = J M⁻¹
+        self._law = partial(self._kernel, *self._args)
 
     def compute(self, data, x_d, xd_dot, f_c) -> NDArray[np.float64]:
         """Arm torques τ (7,) [N·m] for the validated planar command; also written to ctrl.
@@ -287,12 +293,11 @@ class OperationalSpaceController:
         the factorised inertia of this step); the rest runs in one compiled call,
         :func:`iagf.sim.osc_kernel.osc_torques`.
         """
-        mj = self._mj
         if data is not self._data:
             self._bind(data)
-        mj.mj_jacSite(self.model, data, self._jp, self._jr, self.site)
-        mj.mj_solveM(self.model, data, self._X, self._jac6)
-        if self._kernel(*self._args, xd0, xd1, vd0, vd1, f0, f1, self.z_d, self._has_prev, check):
+        self._jacobian()
+        self._solve_inertia()
+        if self._law(xd0, xd1, vd0, vd1, f0, f1, self.z_d, self._has_prev, check):
             self._raise_refusal(data, xd0, xd1, vd0, vd1, f0, f1)
         self._has_prev = True
 
