@@ -200,7 +200,8 @@ class ControlLoop:
 
     Each tick (``1/physics_hz`` s, paced by :class:`FixedRateClock`): apply the queued messages
     (``("input", DeviceInput, t)``, ``("visibility", hidden, t)``, ``("connect"|"disconnect",
-    None, t)``, ``("method", name, t)``, ``("reset", None, t)``, ``("echo", on, t)``; ``t`` the
+    None, t)``, ``("method", name, t)``, ``("layout", name, t)`` (free play: the desk layout, restarting the
+    trial), ``("reset", None, t)``, ``("echo", on, t)``; ``t`` the
     server time it arrived [perf_counter s]), read the lease at the tick's time, hand the engine
     ``v_h = u · max_speed`` [m/s] and step it once; every ``physics_hz / publish_hz`` ticks hand
     a :class:`LoopReport` to ``publish``. The same code runs in a session's loop thread or in its
@@ -239,6 +240,12 @@ class ControlLoop:
         elif kind == "method":
             self.method = arg
             self.engine = self._make_engine(arg)
+        elif kind == "layout":
+            relayout = getattr(self._make_engine, "with_layout", None)
+            if relayout is None:
+                raise ValueError("this session's engines have no layouts to switch")
+            self._make_engine = relayout(arg)
+            self.engine = self._make_engine(self.method)
         elif kind == "reset":
             self.engine = self._make_engine(self.method)
         else:
@@ -269,7 +276,7 @@ class ControlLoop:
                 if kind == "stop":
                     return
                 self.handle(kind, arg, t)
-                renewed = renewed or kind in ("method", "reset")
+                renewed = renewed or kind in ("method", "reset", "layout")
             cmd = self.lease.command(now)
             self.engine.command(np.asarray(cmd.u, dtype=float) * self.max_speed, cmd.grasp)
             self.engine.tick()

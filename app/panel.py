@@ -22,6 +22,7 @@ import numpy as np
 from app.engine import Snapshot
 from app.scene import COLOR_ACTIVE, COLOR_HUMAN, COLOR_PASSIVE, COLOR_ROBOT, OverlayFlags
 from iagf.config import IAGFConfig
+from iagf.sim.scene import LAYOUTS
 
 METHODS = ("NA", "SA", "IAGF-SA")
 METHOD_HELP = {
@@ -87,6 +88,13 @@ class ResearcherPanel:
                                            hint="Switching restarts the free-play trial.")
             self.method_help = gui.add_markdown(METHOD_HELP[self.session.method])
             restart = gui.add_button("Restart trial", hint="Back to the start pose.")
+            layout = getattr(self.session, "layout", None)
+            self.layout = None
+            if layout is not None:
+                self.layout = gui.add_dropdown(
+                    "Layout", tuple(LAYOUTS), initial_value=layout,
+                    hint="Desk layout; 'singular' puts C by the base column, where SinGF acts. "
+                         "Switching restarts the trial.")
 
         @self.method.on_update
         def _(_: Any) -> None:
@@ -98,6 +106,13 @@ class ResearcherPanel:
         @restart.on_click
         def _(_: Any) -> None:
             self.session.request_reset()
+
+        if self.layout is not None:
+            @self.layout.on_update
+            def _(_: Any) -> None:
+                value = self.layout.value
+                if value in LAYOUTS and value != self.session.layout:
+                    self.session.request_layout(value)
 
         with gui.add_folder("Field overlay"):
             toggles = {

@@ -364,6 +364,23 @@ class Session:
         self._method = method
         self._inbox.put(("method", method, time.perf_counter()))
 
+    def request_layout(self, layout: str) -> None:
+        """Switch the free-play desk layout (restarts the trial); refuses an unknown name or an
+        engine factory without layouts (study sessions) with :class:`iagf.errors.IAGFError`."""
+        from iagf.errors import IAGFError
+        from iagf.sim.scene import get_layout
+
+        get_layout(layout)
+        if not hasattr(self._make_engine, "with_layout"):
+            raise IAGFError("this session's desk layout is fixed (study mode)")
+        self._layout = layout
+        self._inbox.put(("layout", layout, time.perf_counter()))
+
+    @property
+    def layout(self) -> str | None:
+        """The free-play layout asked for last (None: the engine factory's own)."""
+        return getattr(self, "_layout", None) or getattr(self._make_engine, "layout", None)
+
     def request_reset(self) -> None:
         self._inbox.put(("reset", None, time.perf_counter()))
 

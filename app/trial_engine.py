@@ -6,6 +6,8 @@ only converts: the human command in, a :class:`app.engine.Snapshot` out.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import logging
 
 import numpy as np
@@ -127,13 +129,27 @@ def make_trial_engine(method: str, layout: str = "default") -> Engine:
     return TrialEngine(method, policy="act", layout=layout)
 
 
-def free_play_engines(layout: str):
-    """``make_engine(method)`` for free play on ``layout`` (``iagf-sa serve --layout``); picklable,
-    so process-isolated loops can build it. :class:`iagf.errors.IAGFError` lists the valid
-    layouts for an unknown name."""
-    import functools
+@dataclass(frozen=True)
+class FreePlayEngines:
+    """``make_engine(method)`` of free play on the desk ``layout``; picklable, so process-isolated
+    loops can build it. :meth:`with_layout` is how a session switches layout (the researcher
+    panel's "Layout" menu)."""
 
-    from iagf.sim.scene import get_layout
+    layout: str = "default"
 
-    get_layout(layout)
-    return functools.partial(make_trial_engine, layout=layout)
+    def __post_init__(self) -> None:
+        from iagf.sim.scene import get_layout
+
+        get_layout(self.layout)  # IAGFError listing the valid layouts
+
+    def __call__(self, method: str) -> Engine:
+        return make_trial_engine(method, layout=self.layout)
+
+    def with_layout(self, layout: str) -> "FreePlayEngines":
+        return FreePlayEngines(layout)
+
+
+def free_play_engines(layout: str) -> FreePlayEngines:
+    """``make_engine(method)`` for free play on ``layout`` (``iagf-sa serve --layout``).
+    :class:`iagf.errors.IAGFError` lists the valid layouts for an unknown name."""
+    return FreePlayEngines(layout)
