@@ -55,6 +55,7 @@ class QuestionnaireIn(_Strict):
     instrument: str
     answers: Any
     touched: Any = None
+    pairs: Any = None  # the weighted NASA-TLX's 15 pairwise choices
 
 
 def _422(field: str, msg: str) -> HTTPException:
@@ -218,7 +219,8 @@ def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | 
     @router.post("/api/me/questionnaire")
     def questionnaire(body: QuestionnaireIn, p: ParticipantRow = Depends(participant)):
         guard(service.submit_questionnaire, p, device=body.device, mode_label=body.mode_label,
-              instrument=body.instrument, answers=body.answers, touched=body.touched)
+              instrument=body.instrument, answers=body.answers, touched=body.touched,
+              pairs=body.pairs)
         return service.next_step(p)
 
     return router

@@ -7,7 +7,9 @@ Mauchly's test checks sphericity; when it is violated (p < .05) the Greenhouse�
 corrected p is used (pingouin 0.7, ``rm_anova(correction=True)``). Post-hoc paired t-tests with
 Bonferroni correction (``pairwise_tests(padjust="bonf")``); stars mark p < .05 *, < .01 **,
 < .001 *** and are drawn only where the omnibus test is significant, as in the paper. The same
-per device for every CAS item and for the SUS score.
+per device for every CAS item and for the SUS score, and — when the study gave the optional
+NASA-TLX (Hart & Staveland 1988) — for the raw TLX (mean of the six subscales, 0–100, higher =
+more workload), the weighted TLX where the pairwise comparisons were given, and each subscale.
 
 Outputs: PNG figures laid out like the paper's (objective metrics per scenario, one figure per
 device; CAS per item; SUS), CSV tables of the tests, one self-contained HTML report (figures
@@ -27,7 +29,10 @@ import numpy as np
 import pandas as pd
 
 from iagf.metrics import METRIC_NAMES
-from participants.questionnaires import CAS_ITEMS, CAS_KEYS, SUS_KEYS, sus_score
+from participants.questionnaires import (
+    CAS_ITEMS, CAS_KEYS, SUS_KEYS, TLX_KEYS, TLX_NAMES, TLX_SCALES, TLX_WEIGHT_KEYS, QuestionnaireError,
+    raw_tlx, sus_score, weighted_tlx,
+)
 from participants.study import Device, Method
 
 METHOD_ORDER = [m.value for m in Method]
@@ -75,6 +80,39 @@ def questionnaire_tables(frames: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame,
         vals = g.set_index("item").loc[list(SUS_KEYS), "value"].tolist()
         rows.append(dict(participant_id=pid, device=dev, method=meth, sus=sus_score(vals)))
     return cas, pd.DataFrame(rows, columns=["participant_id", "device", "method", "sus"])
+
+
+TLX_COLUMNS = ["participant_id", "device", "method", *TLX_KEYS, "raw_tlx", "weighted_tlx"]
+
+
+def tlx_table(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """NASA-TLX per participant × device × method: the six ratings, raw and weighted TLX (0–100).
+
+    ``weighted_tlx`` is ``nan`` for a raw-only form. A stored form whose ratings or weights are
+    inconsistent (a weight outside 0–5, weights not summing to 15) raises
+    :class:`QuestionnaireError` naming the participant, device and method: the analysis never
+    silently scores a corrupted form.
+    """
+    a = frames["answers"]
+    a = a[a["instrument"] == "TLX"]
+    rows = []
+    for (pid, dev, meth), g in a.groupby(["participant_id", "device", "method"]):
+        v = g.set_index("item")["value"]
+        where = f"TLX of participant {pid}, {dev}/{meth}"
+        missing = [k for k in TLX_KEYS if k not in v.index]
+        if missing:
+            raise QuestionnaireError(f"answers.{missing[0]}", f"{where}: rating missing in the store")
+        ratings = [float(v[k]) for k in TLX_KEYS]
+        try:
+            raw = raw_tlx(ratings)
+            w = None
+            if any(k in v.index for k in TLX_WEIGHT_KEYS):
+                w = weighted_tlx(ratings, [float(v.get(k, np.nan)) for k in TLX_WEIGHT_KEYS])
+        except QuestionnaireError as e:
+            raise QuestionnaireError(e.field, f"{where}: {e.reason}") from None
+        rows.append(dict(participant_id=pid, device=dev, method=meth, **dict(zip(TLX_KEYS, ratings)),
+                         raw_tlx=raw, weighted_tlx=np.nan if w is None else w))
+    return pd.DataFrame(rows, columns=TLX_COLUMNS)
 
 
 # --- statistics -----------------------------------------------------------------------------
@@ -179,6 +217,17 @@ def sus_stats(sus: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
     return _grouped_tests(sus, ["device"], ["sus"])
 
 
+def tlx_dvs(tlx: pd.DataFrame) -> list[str]:
+    """The TLX variables tested: raw TLX, weighted TLX (if any form has weights), each subscale."""
+    weighted = ["weighted_tlx"] if tlx["weighted_tlx"].notna().any() else []
+    return ["raw_tlx", *weighted, *TLX_KEYS]
+
+
+def tlx_stats(tlx: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """rANOVA across methods + Bonferroni pairs per device, for every variable of :func:`tlx_dvs`."""
+    return _grouped_tests(tlx, ["device"], tlx_dvs(tlx))
+
+
 # --- figures --------------------------------------------------------------------------------
 def _bars(ax, groups: list[str], data: dict, pairs: pd.DataFrame | None, *, pair_key) -> None:
     """Grouped bars (mean ± SE) per group × method with significance brackets."""
@@ -261,6 +310,41 @@ def plot_subjective(cas: pd.DataFrame, sus: pd.DataFrame, cas_pairs: pd.DataFram
     return path
 
 
+TLX_SCORE_LABELS = {"raw_tlx": "Raw TLX", "weighted_tlx": "Weighted TLX"}
+
+
+def plot_tlx(tlx: pd.DataFrame, pairs: pd.DataFrame, devices: list[str], path: Path) -> Path:
+    """NASA-TLX laid out like the CAS/SUS figure: per device (columns), the six subscales (top)
+    and the overall score(s) (bottom), mean ± SE per method, Bonferroni stars where the omnibus
+    test is significant. 0–100, higher = more workload (Performance: 0 = perfect)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scores = [d for d in tlx_dvs(tlx) if d in TLX_SCORE_LABELS]
+    fig, axes = plt.subplots(2, len(devices), figsize=(7 * len(devices), 6.5), squeeze=False,
+                             gridspec_kw={"height_ratios": [1.2, 1]})
+    for j, dev in enumerate(devices):
+        t = tlx[tlx["device"] == dev]
+        tp = pairs[pairs["device"] == dev] if not pairs.empty else None
+        data = {(k, m): g[k].tolist() for m, g in t.groupby("method") for k in TLX_KEYS}
+        _bars(axes[0, j], list(TLX_KEYS), data, tp, pair_key=lambda df, g: df["dv"] == g)
+        axes[0, j].set_xticks(range(len(TLX_KEYS)), [TLX_NAMES[k].replace(" ", "\n") for k in TLX_KEYS],
+                              fontsize=8)
+        axes[0, j].set_title(f"({'ab'[j % 2]}) NASA-TLX subscales, {dev}", fontsize=10)
+        data = {(d, m): g[d].tolist() for m, g in t.groupby("method") for d in scores}
+        _bars(axes[1, j], scores, data, tp, pair_key=lambda df, g: df["dv"] == g)
+        axes[1, j].set_xticks(range(len(scores)), [TLX_SCORE_LABELS[d] for d in scores])
+        axes[1, j].set_title(f"({'cd'[j % 2]}) NASA-TLX score, {dev}", fontsize=10)
+        for ax in axes[:, j]:
+            ax.set_ylabel("workload (0–100)", fontsize=8)
+    axes[0, 0].legend(fontsize=8, frameon=False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 # --- report ---------------------------------------------------------------------------------
 def _fmt_table(df: pd.DataFrame) -> str:
     return df.to_html(index=False, float_format=lambda v: f"{v:.4g}", na_rep="–", border=0, classes="t")
@@ -279,7 +363,13 @@ def analyze(frames: dict[str, pd.DataFrame], out_dir: str | Path, *,
     obj_t, obj_p = objective_stats(trials) if not trials.empty else (pd.DataFrame(), pd.DataFrame())
     cas_t, cas_p = cas_stats(cas) if not cas.empty else (pd.DataFrame(), pd.DataFrame())
     sus_t, sus_p = sus_stats(sus) if not sus.empty else (pd.DataFrame(), pd.DataFrame())
+    tlx = tlx_table(frames)
+    tlx_t, tlx_p = tlx_stats(tlx) if not tlx.empty else (pd.DataFrame(), pd.DataFrame())
     written: dict[str, Path] = {}
+    if not tlx.empty:  # only studies that gave the optional NASA-TLX
+        for name, df in (("tlx_anova", tlx_t), ("tlx_pairwise", tlx_p), ("tlx_scores", tlx)):
+            written[name] = out / f"{name}.csv"
+            df.to_csv(written[name], index=False)
     for name, df in (("objective_anova", obj_t), ("objective_pairwise", obj_p), ("cas_anova", cas_t),
                      ("cas_pairwise", cas_p), ("sus_anova", sus_t), ("sus_pairwise", sus_p),
                      ("sus_scores", sus), ("trial_metrics", trials.drop(columns=["code"]))):
@@ -296,6 +386,11 @@ def analyze(frames: dict[str, pd.DataFrame], out_dir: str | Path, *,
         p = plot_subjective(cas, sus, cas_p, sus_p, qdev, out / "subjective.png")
         written["subjective"] = p
         figs.append(("CAS and SUS", p))
+    if not tlx.empty:
+        tdev = [d.value for d in Device if d.value in set(tlx["device"])]
+        p = plot_tlx(tlx, tlx_p, tdev, out / "tlx.png")
+        written["tlx"] = p
+        figs.append(("NASA-TLX", p))
     n_part = int(trials["participant_id"].nunique()) if not trials.empty else 0
     parts = [
         "<!doctype html><html><head><meta charset='utf-8'><title>IAGF-SA study report</title>",
@@ -315,9 +410,18 @@ def analyze(frames: dict[str, pd.DataFrame], out_dir: str | Path, *,
         parts.append(f"<h2>{html.escape(title)}</h2><img alt='{html.escape(title)}' src='data:image/png;base64,{b64}'>")
     for title, df in (("Objective metrics: rANOVA", obj_t), ("Objective metrics: pairwise (Bonferroni)", obj_p),
                       ("CAS: rANOVA per item", cas_t), ("CAS: pairwise", cas_p),
-                      ("SUS: rANOVA", sus_t), ("SUS: pairwise", sus_p)):
+                      ("SUS: rANOVA", sus_t), ("SUS: pairwise", sus_p),
+                      *((("NASA-TLX: rANOVA (raw TLX, weighted TLX, each subscale)", tlx_t),
+                         ("NASA-TLX: pairwise", tlx_p)) if not tlx.empty else ())):
         parts.append(f"<h2>{html.escape(title)}</h2>" + (_fmt_table(df) if not df.empty else "<p>no data</p>"))
     parts.append("<h2>CAS items</h2><ol>" + "".join(f"<li>{html.escape(t)}</li>" for t in CAS_ITEMS) + "</ol>")
+    if not tlx.empty:
+        parts.append("<h2>NASA-TLX subscales (Hart &amp; Staveland 1988)</h2><p>Each 0–100, higher = more "
+                     "workload; raw TLX = their mean, weighted TLX = Σ w·r / 15 from the 15 pairwise "
+                     "comparisons.</p><ul>" + "".join(
+                         f"<li><b>{html.escape(k)}</b> {html.escape(n)}: {html.escape(q)} "
+                         f"(0 = {html.escape(anc[0])}, 100 = {html.escape(anc[1])})</li>"
+                         for k, n, q, anc in TLX_SCALES) + "</ul>")
     parts.append("</body></html>")
     written["report"] = out / "report.html"
     written["report"].write_text("\n".join(parts), encoding="utf-8")
@@ -354,9 +458,16 @@ def anonymise(frames: dict[str, pd.DataFrame]) -> dict[str, pd.DataFrame]:
 
 
 def export(frames: dict[str, pd.DataFrame], out_dir: str | Path, *, anonymised: bool = False) -> list[Path]:
-    """Write every table as ``<name>.csv`` and ``<name>.parquet``; return the paths."""
+    """Write every table as ``<name>.csv`` and ``<name>.parquet``; return the paths.
+
+    A study that gave the NASA-TLX also gets ``tlx_scores`` (one row per participant × device ×
+    method: the six ratings, raw and weighted TLX), derived before anonymising so it carries the
+    same random participant ids as ``answers``.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if "answers" in frames and (frames["answers"]["instrument"] == "TLX").any():
+        frames = {**frames, "tlx_scores": tlx_table(frames)}
     frames = anonymise(frames) if anonymised else frames
     paths = []
     for name, df in frames.items():

@@ -41,6 +41,18 @@ class Device(str, Enum):
 from iagf.scenarios import GOALS  # noqa: E402  (one list of goals for the product)
 
 
+class TLXMode(str, Enum):
+    """Whether and how the NASA-TLX (Hart & Staveland 1988) is given after each device block.
+
+    ``off`` (the paper's protocol: CAS and SUS only), ``raw`` (six 0–100 subscales, score = their
+    mean) or ``weighted`` (the six ratings plus the 15 pairwise comparisons, score = Σ w·r / 15).
+    """
+
+    OFF = "off"
+    RAW = "raw"
+    WEIGHTED = "weighted"
+
+
 @dataclass(frozen=True)
 class Task:
     """One task: the goal sequence the participant is asked to follow.
@@ -185,6 +197,8 @@ class StudyConfig:
         tutorial_s, practice_s: durations of the phases [s] (paper: 300 s, 600 s).
         trial_timeout_s: a trial without a successful grasp ends after this [s].
         consent: text and version.
+        tlx: NASA-TLX after each device block, one form per method next to CAS and SUS
+            (:class:`TLXMode`; default ``off``, so the paper's protocol is unchanged).
     """
 
     seed: int = 0
@@ -196,6 +210,7 @@ class StudyConfig:
     practice_s: float = PRACTICE_S
     trial_timeout_s: float = TRIAL_TIMEOUT_S
     consent: Consent = CONSENT
+    tlx: TLXMode = TLXMode.OFF
 
     def __post_init__(self) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -228,6 +243,16 @@ class StudyConfig:
                 raise IAGFError(f"StudyConfig.{name} must be a finite number >= 0, got {v!r}")
         if self.trial_timeout_s <= 0:
             raise IAGFError(f"StudyConfig.trial_timeout_s must be > 0, got {self.trial_timeout_s!r}")
+        try:
+            object.__setattr__(self, "tlx", TLXMode(self.tlx))
+        except ValueError:
+            raise IAGFError(f"StudyConfig.tlx: {self.tlx!r} is not one of "
+                            f"{[m.value for m in TLXMode]}") from None
+
+    @property
+    def instruments(self) -> tuple[str, ...]:
+        """The questionnaires given for every method after each device block, in order."""
+        return ("CAS", "SUS") + (("TLX",) if self.tlx is not TLXMode.OFF else ())
 
     @property
     def scenarios(self) -> tuple[Scenario, ...]:
@@ -263,6 +288,7 @@ class StudyConfig:
         d = asdict(self)
         d["methods"] = [m.value for m in self.methods]
         d["devices"] = [x.value for x in self.devices]
+        d["tlx"] = self.tlx.value
         return json.dumps(d, sort_keys=True)
 
     @classmethod
@@ -276,5 +302,5 @@ class StudyConfig:
 
 __all__ = [
     "CONSENT", "Consent", "Device", "GOALS", "Method", "Phase", "PhaseKind", "SCENARIOS",
-    "SCENARIO_BY_ID", "Scenario", "StudyConfig", "Task",
+    "SCENARIO_BY_ID", "Scenario", "StudyConfig", "TLXMode", "Task",
 ]

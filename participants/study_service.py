@@ -1,7 +1,9 @@
 """The study's flow over the store: what a participant does next, and what the app calls.
 
 Order per participant: consent → tutorial → practice → trials of device block 1 → CAS and SUS
-for every method of block 1 → trials of block 2 → questionnaires of block 2 → done.
+(and the NASA-TLX when ``StudyConfig.tlx`` is on) for every method of block 1 → trials of block
+2 → questionnaires of block 2 → done. Every form is the same for every method except its
+"Mode k" label.
 
 The live trial is run by the app's session; it asks :meth:`StudyService.begin_trial` for the
 full :class:`~participants.storage.TrialRow` (method included) and calls
@@ -16,11 +18,11 @@ from pathlib import Path
 
 from iagf.errors import IAGFError
 from iagf.metrics import TrialMetrics
-from participants.questionnaires import Instrument, definition, validate
+from participants.questionnaires import QuestionnaireError, definition, validate
 from participants.recording import read_trial
 from participants.schedule import make_schedule, mode_label_to_method
 from participants.storage import Conflict, NotFound, ParticipantRow, StudyStore, TrialRow, TrialStatus
-from participants.study import Device, Method, PhaseKind, StudyConfig
+from participants.study import Device, Method, PhaseKind, StudyConfig, TLXMode
 
 
 class StudyService:
@@ -70,10 +72,10 @@ class StudyService:
         done = self.store.answered(p.id)
         forms = []
         for i, m in enumerate(sched.method_order):
-            for inst in Instrument:
-                if (device.value, m.value, inst.value) not in done:
+            for inst in self.config.instruments:
+                if (device.value, m.value, inst) not in done:
                     forms.append(dict(device=device.value, device_block=device_block,
-                                      mode_label=f"Mode {i + 1}", instrument=inst.value))
+                                      mode_label=f"Mode {i + 1}", instrument=inst))
         return forms
 
     def next_step(self, p: ParticipantRow) -> dict:
@@ -95,8 +97,8 @@ class StudyService:
             forms = self.pending_forms(p, b)
             if forms:
                 f = forms[0]
-                return {"kind": "questionnaire", **f, "form": definition(f["instrument"]),
-                        "remaining": len(forms)}
+                form = definition(f["instrument"], tlx_weighted=self.config.tlx is TLXMode.WEIGHTED)
+                return {"kind": "questionnaire", **f, "form": form, "remaining": len(forms)}
         return {"kind": "done", "n_trials": len(trials)}
 
     @staticmethod
@@ -138,9 +140,17 @@ class StudyService:
 
     # --- questionnaires --------------------------------------------------------------------
     def submit_questionnaire(self, p: ParticipantRow, *, device: str, mode_label: str, instrument: str,
-                             answers, touched=None) -> None:
-        """Validate and store one form (raises QuestionnaireError naming the field; stores nothing then)."""
-        response = validate(instrument, answers, touched)
+                             answers, touched=None, pairs=None) -> None:
+        """Validate and store one form (raises QuestionnaireError naming the field; stores nothing then).
+
+        ``pairs``: the 15 pairwise choices of the weighted NASA-TLX (``StudyConfig.tlx ==
+        "weighted"``); a TLX form in a study without the TLX is refused on ``instrument``.
+        """
+        if instrument == "TLX" and self.config.tlx is TLXMode.OFF:
+            raise QuestionnaireError("instrument", "this study does not use the NASA-TLX; "
+                                                   f"its questionnaires are {list(self.config.instruments)}")
+        response = validate(instrument, answers, touched, pairs,
+                            tlx_weighted=self.config.tlx is TLXMode.WEIGHTED)
         try:
             dev = Device(device)
         except ValueError:
@@ -165,7 +175,7 @@ class StudyService:
                             trials_done=len(ended), trials_total=len(trials),
                             timeouts=sum(t.status == TrialStatus.TIMEOUT for t in trials),
                             forms_done=len(self.store.answered(p.id)),
-                            forms_total=len(self.config.devices) * len(self.config.methods) * len(Instrument),
+                            forms_total=len(self.config.devices) * len(self.config.methods) * len(self.config.instruments),
                             next=self.next_step(p)["kind"]))
         return out
 
