@@ -197,15 +197,11 @@ class AllowedHosts:
         if self.any or scope["type"] not in ("http", "websocket"):
             await self.app(scope, receive, send)
             return
-        given = ""
-        for name, value in scope.get("headers", ()):
-            if name == b"host":
-                given = value.decode("latin-1")
-                break
-        if host_name(given) in self.hosts:
+        given = [v.decode("latin-1") for n, v in scope.get("headers", ()) if n == b"host"]
+        if len(given) == 1 and host_name(given[0]) in self.hosts:
             await self.app(scope, receive, send)
             return
-        shown = given[:80]
+        shown = ", ".join(given)[:80] if given else "(none)"
         log.warning("refused a request for host %r (allowed: %s)", shown, sorted(self.hosts))
         if scope["type"] == "websocket":
             await send({"type": "websocket.close", "code": 1008,

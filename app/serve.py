@@ -21,6 +21,11 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
                         "and one near the edge of reach, to feel SinGF) [default: default]")
     p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
                    help="extra page origin allowed to open the websockets (repeatable)")
+    p.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                   help="host name this server answers besides localhost, 127.0.0.1, ::1 and the "
+                        "--host address (repeatable; the name in the address bar, e.g. "
+                        "study.example.org; '*' turns the check off). Requests naming any other "
+                        "host are refused: the DNS-rebinding defence")
     p.add_argument("--cors-origin", action="append", default=[], metavar="URL",
                    help="origin allowed cross-origin HTTP reads (repeatable; none by default)")
     p.add_argument("--isolation", default="process", choices=("process", "thread"),
@@ -44,6 +49,12 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
                         "one is written to DIR/researcher-token)")
     g.add_argument("--policy", default="act", choices=("act", "analytic"),
                    help="robot policies in study trials [default: act, the learned ones]")
+    g.add_argument("--free-play", action="store_true",
+                   help="also serve free play (its method selector and researcher panel) in "
+                        "study mode [default: closed; participants reach only /study/]")
+    g.add_argument("--study-rumble", action="store_true",
+                   help="gamepad rumble in study trials, the same motion-based rule under every "
+                        "method [default: no rumble]")
     p.set_defaults(func=run_serve)
 
 
@@ -104,7 +115,9 @@ def study_settings(args: argparse.Namespace):
     token, source = researcher_token(args)
     try:
         settings = StudySettings(db=args.db, researcher_token=token, output_dir=args.study_out,
-                                 config=config, policy=args.policy)
+                                 config=config, policy=args.policy,
+                                 free_play=getattr(args, "free_play", False),
+                                 rumble=getattr(args, "study_rumble", False))
     except ValueError as exc:
         raise ValueError(f"researcher credential from {source}: {exc}") from None
     print(f"IAGF-SA study mode: database {_safe_db(args.db)}, output {args.study_out}, "
@@ -125,6 +138,16 @@ def _safe_db(db: str) -> str:
     return db
 
 
+def allowed_hosts(args: argparse.Namespace) -> tuple[str, ...]:
+    """The host names the server answers: the localhost names, the bound address (unless it
+    is a wildcard) and every --allow-host."""
+    from app.security import LOCAL_HOSTS
+
+    bound = () if args.host in ("0.0.0.0", "::", "") else (args.host,)
+    names = [*LOCAL_HOSTS, *bound, *getattr(args, "allow_host", [])]
+    return tuple(dict.fromkeys(n.strip() for n in names if n.strip()))
+
+
 def run_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -139,6 +162,7 @@ def run_serve(args: argparse.Namespace) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         settings = ServerSettings(allowed_origins=tuple(args.allow_origin),
+                                  allowed_hosts=allowed_hosts(args),
                                   cors_origins=tuple(args.cors_origin),
                                   researcher_token=_env_token(),
                                   session=SessionSettings(

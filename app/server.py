@@ -206,6 +206,7 @@ def create_app(
         from app.study_live import mount_study
 
         live = mount_study(api, settings.study, tab_keys=tab_keys)
+    api.state.study_live = live
 
     def state_of(request_app: FastAPI) -> App:
         return request_app.state.iagf

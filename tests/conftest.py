@@ -28,7 +28,7 @@ def _free_port() -> int:
 class LiveServer:
     """uvicorn serving ``create_app()`` in a thread on 127.0.0.1:<free port>."""
 
-    def __init__(self, **app_kwargs) -> None:
+    def __init__(self, *, uvicorn_options: dict | None = None, **app_kwargs) -> None:
         import uvicorn
 
         from app.server import create_app
@@ -36,8 +36,9 @@ class LiveServer:
 
         self.app = create_app(**app_kwargs)
         self.port = _free_port()
-        config = uvicorn.Config(self.app, host="127.0.0.1", port=self.port, log_level="warning",
-                                ws_max_size=MAX_VISER_MESSAGE_BYTES, lifespan="on")
+        options = dict(log_level="warning", ws_max_size=MAX_VISER_MESSAGE_BYTES, lifespan="on")
+        options.update(uvicorn_options or {})
+        config = uvicorn.Config(self.app, host="127.0.0.1", port=self.port, **options)
         self.server = uvicorn.Server(config)
         self.thread = threading.Thread(target=self.server.run, daemon=True)
 
