@@ -343,3 +343,23 @@ def test_the_switching_line_follows_the_first_goal():
     g = a.goal_positions["A"]
     d = g - np.asarray(a.arm.layout.start_xy)
     np.testing.assert_allclose(a._switch_line.normal, d / np.linalg.norm(d), atol=1e-9)
+
+
+@pytest.mark.parametrize("method", ["NA", "SA", "IAGF-SA"])
+def test_pushing_every_edge_keeps_the_box_the_reach_and_away_from_the_stretched_pose(method):
+    """Full deflection toward each of 8 headings for 5 s: the TCP stays in the workspace box and
+    within the reach, and m(q) never falls to the stretched arm's (≈ 0 past 0.80 m)."""
+    for k in range(8):
+        a = k * math.pi / 4
+        trial = Trial(TrialSpec(method=method, task="A", seed=0, policy="analytic", timeout_s=30.0))
+        lay = trial.arm.layout
+        x_lo, x_hi, y_lo, y_hi = lay.workspace
+        m_min = 1.0
+        for _ in range(100):
+            trial.step(HumanCommand.from_deflection([math.cos(a), math.sin(a)], max_speed=V), 0.05)
+            x = trial.arm.x
+            assert x_lo - 0.01 <= x[0] <= x_hi + 0.01 and y_lo - 0.01 <= x[1] <= y_hi + 0.01, (k, x)
+            assert math.hypot(*x) <= lay.reach + 0.01, (k, x)
+            m_min = min(m_min, trial.samples[-1].m)
+        assert m_min > 0.02, (method, k, m_min)
+        assert trial.arm.warnings == 0
