@@ -19,6 +19,11 @@ camera observations), one thread each:
 * ours, the whole product: an IAGF-SA trial with the learned policies, the fields and the
   simulated operator (:func:`iagf.simulate.run_trial`).
 
+Like for like with robosuite's clock, which starts after ``make``, ``reset`` and five warm-up
+steps: ours starts at the trial's first tick (building the scene, the IK and loading the
+policies are left out), after a short warm-up trial (the first trial of a process also loads
+the compiled kernels and the policies' weights).
+
 Ratios are robosuite's wall (and CPU) time over ours; > 1 means robosuite is slower.
 """
 
@@ -127,11 +132,20 @@ def ours(seconds: float) -> dict:
     arm.hold(n)
     hold = {"sim_s": seconds, "wall_per_sim_s": (time.perf_counter() - t0) / seconds,
             "cpu_per_sim_s": (time.process_time() - c0) / seconds}
+    run_trial(TrialSpec(method="IAGF-SA", task="B", seed=0, timeout_s=0.5, policy="act"))  # warm-up
     spec = TrialSpec(method="IAGF-SA", task="A->C", seed=100, timeout_s=seconds, policy="act")
-    t0, c0 = time.perf_counter(), time.process_time()
-    tr = run_trial(spec).trial
-    trial = {"sim_s": tr.t, "wall_per_sim_s": (time.perf_counter() - t0) / tr.t,
-             "cpu_per_sim_s": (time.process_time() - c0) / tr.t, "outcome": tr.outcome}
+    start: list[tuple[float, float, float]] = []  # clocks and sim time after the first tick
+
+    def first_tick(trial) -> None:
+        if not start:
+            start.append((time.perf_counter(), time.process_time(), trial.t))
+
+    tr = run_trial(spec, on_tick=first_tick).trial
+    t1, c1 = time.perf_counter(), time.process_time()
+    t0, c0, sim0 = start[0]
+    sim = tr.t - sim0
+    trial = {"sim_s": sim, "wall_per_sim_s": (t1 - t0) / sim, "cpu_per_sim_s": (c1 - c0) / sim,
+             "outcome": tr.outcome}
     return {"arm_hold": hold, "iagf_sa_trial": trial}
 
 
