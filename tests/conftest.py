@@ -94,3 +94,40 @@ def input_auth(app, tab: str) -> str:
     import json
 
     return json.dumps({"type": "auth", "key": app.state.tab_keys.key_for(tab)})
+
+
+_HOST_FACTOR: list[float] = []
+#: Bounds of :func:`host_factor` (1: the CPU is ours; more: it is shared that many ways).
+HOST_FACTOR_MAX = 8.0
+
+
+def host_factor() -> float:
+    """How many times slower than on a quiet host this machine runs now (≥ 1), measured once
+    per test process: the wall time a fixed busy loop takes over the CPU time it got. A busy
+    host (other CPU-bound work, a CI box, a laptop) gives this process a share of a core;
+    deadlines that a test cannot avoid (a browser rendering in software, a real-time trial)
+    are multiplied by this factor, so they bound a hang, never the machine's speed. Set
+    ``IAGF_HOST_FACTOR`` to override."""
+    import os
+
+    if not _HOST_FACTOR:
+        given = os.environ.get("IAGF_HOST_FACTOR")
+        if given:
+            _HOST_FACTOR.append(max(1.0, float(given)))
+        else:
+            ratios = []
+            for _ in range(3):
+                w0, c0 = time.perf_counter(), time.process_time()
+                x = 0
+                while time.process_time() - c0 < 0.05:
+                    x += 1
+                ratios.append((time.perf_counter() - w0) / max(time.process_time() - c0, 1e-3))
+            ratios.sort()
+            _HOST_FACTOR.append(min(HOST_FACTOR_MAX, max(1.0, ratios[1])))
+    return _HOST_FACTOR[0]
+
+
+def scaled(seconds: float) -> float:
+    """A deadline [s] for this host: ``seconds`` (what a quiet host needs, with margin) times
+    :func:`host_factor`."""
+    return seconds * host_factor()

@@ -73,18 +73,25 @@ class Participant:
 
     # ------------------------------------------------------------------ one live trial
     def run_trial(self, index: int, *, params: OperatorParams = FAST, seed: int = 0,
-                  stop_when=None, wall_limit_s: float = 60.0) -> LiveRun:
+                  stop_when=None, wall_limit_s: float | None = None) -> LiveRun:
         """Bind, open the trial page's websockets, start and drive the trial to its commit.
 
         ``stop_when(run) -> bool``: return early (websockets left open until return) — e.g. to
         SIGKILL the server mid-trial.
         """
+        from tests.conftest import scaled
+
+        if wall_limit_s is None:
+            wall_limit_s = scaled(60.0)
         b = self.bind(index)
         return asyncio.run(self._drive(b, params=params, seed=seed, stop_when=stop_when,
                                        wall_limit_s=wall_limit_s))
 
     async def _drive(self, b: dict[str, Any], *, params: OperatorParams, seed: int, stop_when,
                      wall_limit_s: float) -> LiveRun:
+        from tests.conftest import scaled
+
+        recv_timeout = scaled(10.0)
         tab = b["tab"]
         run = LiveRun(tab=tab)
         cfg = IAGFConfig()
@@ -114,7 +121,7 @@ class Participant:
             deadline = time.monotonic() + wall_limit_s
             async with httpx.AsyncClient(base_url=self.base, headers=self.http.headers) as ah:
                 while time.monotonic() < deadline:
-                    raw = await asyncio.wait_for(inp.recv(), timeout=10.0)
+                    raw = await asyncio.wait_for(inp.recv(), timeout=recv_timeout)
                     m = json.loads(raw)
                     if m.get("type") == "hello":
                         run.hello = m

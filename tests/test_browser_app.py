@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+from tests.conftest import scaled
 
 pytestmark = pytest.mark.browser
 
@@ -36,6 +37,7 @@ Object.defineProperty(Navigator.prototype, 'hid', {configurable: true, get: () =
 
 
 def session_of(server, page, timeout: float = 60.0):
+    timeout = scaled(timeout)
     """The page's tab id and its live session once its scene is built."""
     deadline = time.monotonic() + timeout
     tab = None
@@ -54,6 +56,7 @@ def x_of(session) -> np.ndarray:
 
 
 def wait_moved(session, x0, direction, *, dist=0.02, timeout=20.0) -> np.ndarray:
+    timeout = scaled(timeout)
     d = np.asarray(direction, float)
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -65,6 +68,7 @@ def wait_moved(session, x0, direction, *, dist=0.02, timeout=20.0) -> np.ndarray
 
 
 def lease_goes_live(session, timeout: float = 20.0) -> bool:
+    timeout = scaled(timeout)
     """Whether the device's stream keeps (re)granting the lease: live within ``timeout`` s.
 
     A starved headless browser can leave a gap longer than the 150 ms lease between two of its
@@ -104,22 +108,22 @@ def test_gamepad_moves_the_ee_and_the_scene_has_the_overlay(browser, live_server
         assert set(scene["arrows"]) == {"v_h", "v_r"}
         # while the operator steers, the fused field is drawn (IAGF-SA) and the scene keeps
         # being published: no crash in the publisher
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + scaled(20)
         while not s.status()["scene"]["overlay"]["fused"]["visible"] and time.monotonic() < deadline:
             time.sleep(0.1)
         st = s.status()
         assert st["scene"]["overlay"]["fused"]["visible"] and st["scene"]["overlay"]["fused"]["segments"] > 10
         published = st["publishes"]
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + scaled(10)
         while s.status()["publishes"] < published + 10 and time.monotonic() < deadline:
             time.sleep(0.05)
         st = s.status()
         assert st["error"] is None and st["publishes"] >= published + 10, st["publishes"]
         # the page shows our panel and the researcher GUI
         # (waited for: viser builds its GUI panel a moment after the scene on a busy machine)
-        page.locator("#iagf-input-panel").wait_for(state="visible", timeout=30000)
-        page.get_by_text("Field overlay").first.wait_for(state="visible", timeout=30000)
-        page.get_by_text("Xbox 360 Controller", exact=False).first.wait_for(state="visible", timeout=30000)
+        page.locator("#iagf-input-panel").wait_for(state="visible", timeout=scaled(30) * 1000)
+        page.get_by_text("Field overlay").first.wait_for(state="visible", timeout=scaled(30) * 1000)
+        page.get_by_text("Xbox 360 Controller", exact=False).first.wait_for(state="visible", timeout=scaled(30) * 1000)
         page.screenshot(path=str(artifacts / "browser_gamepad.png"))
     finally:
         ctx.close()
@@ -145,7 +149,7 @@ def test_spacemouse_moves_the_ee(browser, live_server):
     ctx, page = open_page(browser, live_server, FAKE_HID)
     try:
         tab, s = session_of(live_server, page)
-        page.wait_for_function("window.__hid && window.__hid.opened", timeout=20000)
+        page.wait_for_function("window.__hid && window.__hid.opened", timeout=scaled(20) * 1000)
         x0 = x_of(s)
         # push the cap away from the operator (ty < 0) -> +x, keep pushing like a real device
         page.evaluate("window.__hidTimer = setInterval(() => window.__hid.push(0, -350, 0), 16)")
@@ -164,7 +168,7 @@ def test_reload_gives_a_new_session_and_ends_the_old(browser, live_server):
         page.reload()
         new_tab, s = session_of(live_server, page)
         assert new_tab != old_tab
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + scaled(10)
         while live_server.registry.get(old_tab) is not None and time.monotonic() < deadline:
             time.sleep(0.05)
         ended = live_server.registry.find_ended(old_tab)
@@ -188,7 +192,7 @@ def test_lease_holds_the_arm_when_input_stops_or_the_tab_hides(browser, live_ser
         ev = s.lease_events()[-1]
         assert ev.reason == "stale"
         assert ev.expired_at - ev.last_input_at == pytest.approx(0.150, abs=1e-9)
-        assert ev.observed_at - ev.last_input_at <= 0.150 + 0.05
+        assert ev.observed_at - ev.last_input_at <= 0.150 + scaled(0.05)
         snap = s.snapshot()
         assert not snap.lease.live and np.hypot(*snap.v_h) == 0.0
         x_a = x_of(s)
@@ -199,7 +203,7 @@ def test_lease_holds_the_arm_when_input_stops_or_the_tab_hides(browser, live_ser
         wait_moved(s, x_of(s), (1.0, 0.0), dist=0.01)
         page.evaluate("""Object.defineProperty(document, 'hidden', {configurable: true, get: () => true});
                          document.dispatchEvent(new Event('visibilitychange'));""")
-        deadline = time.monotonic() + 5
+        deadline = time.monotonic() + scaled(5)
         while s.snapshot().lease.reason != "hidden" and time.monotonic() < deadline:
             time.sleep(0.02)
         assert s.snapshot().lease.reason == "hidden"

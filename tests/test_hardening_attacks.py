@@ -103,6 +103,40 @@ def test_a_connect_reset_storm_leaves_no_ghost_session() -> None:
         server.stop()
 
 
+def test_a_release_right_after_its_claim_ends_the_session_the_claim_started() -> None:
+    """The storm's race made deterministic: the planner takes 0.3 s (a study trial's engine
+    is built there), and the disconnect is reported meanwhile. With a thread per claim and
+    per release the release found nothing to end and the claim then started a session no
+    client would ever end (5 of 5 left running); in order, each ends."""
+    from app.sessions import SessionRegistry, SessionSettings
+    from app.trial_engine import make_trial_engine
+
+    def slow_plan(tab: str):
+        time.sleep(0.3)
+        return None  # free play
+
+    reg = SessionRegistry(make_engine=make_trial_engine, make_view=None,
+                          settings=SessionSettings(isolation="thread"), plan_for=slow_plan)
+    tabs = [secrets.token_urlsafe(16) for _ in range(5)]
+    try:
+        for tab in tabs:
+            client = object()
+            reg.claim(tab, client)
+            reg.release(tab, client)
+        # a release of an older client never ends the newer session of the same tab
+        old, new = object(), object()
+        reg.claim(tabs[0] + "x", old)
+        reg.claim(tabs[0] + "x", new)  # a reconnect: replaces the old one
+        reg.release(tabs[0] + "x", old)  # the old client's late disconnect
+        wait_until(reg.settled, 60, "the lifecycles to run")
+        assert [s.tab for s in reg.live()] == [tabs[0] + "x"]
+        assert reg.get(tabs[0] + "x").client is new
+        ended = {s["id"]: s["end_reason"] for s in reg.ended}
+        assert all(ended.get(t) == "disconnected" for t in tabs), ended
+    finally:
+        reg.close_all()
+
+
 # ------------------------------------------------------------------------------ 2. starvation
 def test_input_sockets_waiting_for_sessions_hold_no_thread_and_leave_with_their_client() -> None:
     wait_s = 60.0

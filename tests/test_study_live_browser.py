@@ -14,7 +14,7 @@ from app.server import ServerSettings
 from app.study_live import StudySettings
 from participants.storage import StudyStore
 from participants.study import StudyConfig
-from tests.conftest import LiveServer
+from tests.conftest import LiveServer, scaled
 
 pytestmark = pytest.mark.browser
 CRED = "browser-researcher-credential-01"
@@ -67,10 +67,10 @@ def test_participant_page_hides_the_method_and_speaks_the_switch_prompt(browser,
         page.locator("h2", has_text="Practice").wait_for()
         page.click("#phase-done")  # practice
         page.locator("#start").click()  # open the first trial
-        page.wait_for_url("**/study/session/**", timeout=20_000)
+        page.wait_for_url("**/study/session/**", timeout=scaled(20) * 1000)
         tab = page.url.rsplit("/", 1)[-1]
         go = page.locator("#study-go")
-        go.wait_for(state="visible", timeout=60_000)  # the scene is connected, the trial ready
+        go.wait_for(state="visible", timeout=scaled(60) * 1000)  # the scene is connected, the trial ready
         hud = page.locator("#study-hud").inner_text().lower()
         assert "mode 1" in hud and "trial 1 of 6" in hud and "back to" not in hud
         status = httpx.get(f"{server.url}/api/sessions/{tab}",
@@ -82,7 +82,7 @@ def test_participant_page_hides_the_method_and_speaks_the_switch_prompt(browser,
         assert not any(scene["arrows"].values())
         go.click()
         page.evaluate("window.__autopilot = true")
-        deadline = time.monotonic() + 40
+        deadline = time.monotonic() + scaled(40)
         while time.monotonic() < deadline and len(page.evaluate("window.__spoken")) < 2:
             time.sleep(0.2)
         spoken = page.evaluate("window.__spoken")
@@ -90,7 +90,7 @@ def test_participant_page_hides_the_method_and_speaks_the_switch_prompt(browser,
         trial = store.trials(store.participant_by_token(created["token"]).id)[0]
         store.close()
         assert spoken[:2] == [f"Go to item {trial.task.goals[0]}", f"Switch to item {trial.task.goals[1]}"]
-        page.locator("#study-goal", has_text=f"Switch to item {trial.task.goals[1]}").wait_for(timeout=5_000)
+        page.locator("#study-goal", has_text=f"Switch to item {trial.task.goals[1]}").wait_for(timeout=scaled(5) * 1000)
         text = page.evaluate("document.body.innerText")
         for hidden in ("IAGF", "NA ", "SA ", "Field overlay", "IntGF", "Method"):
             assert hidden not in text, hidden
