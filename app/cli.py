@@ -12,6 +12,7 @@ from collections.abc import Callable, Sequence
 
 from app.cli_headless import add_evaluate, add_smoke
 from app.cli_policies import register as add_policy_commands
+from app.cli_replay import add_replay
 from app.serve import add_serve
 from iagf.errors import IAGFError
 
@@ -82,6 +83,7 @@ REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [
     add_smoke,
     add_evaluate,
     add_policy_commands,
+    add_replay,
 ]
 
 

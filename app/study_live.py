@@ -64,7 +64,7 @@ from iagf.config import IAGFConfig
 from iagf.errors import IAGFError
 from iagf.metrics import TrialMetrics
 from iagf.sim.scene import ITEM_NAMES
-from participants.recording import TrialRecorder
+from participants.recording import FRAME_PERIOD_S, TrialFrame, TrialRecorder
 from participants.recording import TrialSample as RecordedSample
 from participants.storage import ParticipantRow, TrialRow, TrialStatus
 from participants.study_service import StudyService
@@ -126,7 +126,8 @@ def _recorded(s: Any, events: tuple[str, ...]) -> RecordedSample:
 class TrialWriter:
     """The recorder thread of one binding: MCAP writes and the commit, off the loop thread.
 
-    The engine (loop thread) puts ``("sample", s)``, ``("event", e)``, ``("finish", …)`` and
+    The engine (loop thread) puts ``("sample", s)``, ``("event", e)``, ``("frame", f)`` (a
+    :class:`participants.recording.TrialFrame`, for the replay), ``("finish", …)`` and
     ``("abort", reason)``; the thread writes each decision step's sample with the events of
     its step [t_k, t_{k+1}), every event on ``/trial/event``, and at the end closes the file and
     commits the trial in one transaction.
@@ -169,6 +170,8 @@ class TrialWriter:
                         rec.write(_recorded(pending, step))
                         self.samples += 1
                     pending = item
+                elif kind == "frame":
+                    rec.frame(item)
                 elif kind == "event":
                     events.append(item)
                     rec.event(item.t, item.kind, **{k: v for k, v in (("goal", item.goal),
@@ -289,6 +292,9 @@ class StudyTrialEngine:
         self._t_end: float | None = None
         self._n_samples = 0
         self._n_events = 0
+        #: a scene frame for the replay every this many ticks (FRAME_PERIOD_S of trial time)
+        self._frame_every = max(1, round(FRAME_PERIOD_S / self.trial.dt))
+        self._ticks = 0
 
     # -- Engine --------------------------------------------------------------------------------
     def command(self, v_h: NDArray[np.float64], grasp: bool) -> None:
@@ -315,6 +321,9 @@ class StudyTrialEngine:
         trial.tick()
         if self._finished:
             return
+        if self._ticks % self._frame_every == 0 or trial.done:
+            self.writer.put("frame", TrialFrame.of_trial(trial, grasp=self._grasp))
+        self._ticks += 1
         if len(trial.samples) > self._n_samples:
             for s in trial.samples[self._n_samples:]:
                 self.writer.put("sample", s)

@@ -7,6 +7,13 @@ Channels (JSON messages with JSON-Schema schemas, log time = trial time t in ns)
   d_h, guidance force f_c [N], manipulability m(q), and the events of that step.
 * ``/trial/event`` — discrete events (``switch_prompt``, ``grasp``, ``timeout``, …) with data.
 * ``/trial/outcome`` — one message at the end: status, t_grasp, duration.
+* ``/trial/frame`` — one :class:`TrialFrame` every :data:`FRAME_PERIOD_S` of trial time: what
+  the 3-D scene shows (joint positions q [rad], finger joints [m], item poses as their free
+  joints' qpos, the IntGF / SinGF / fused field samples with mode, d_h, v_r, v_h, and the
+  state the researcher's overlay and plots read). From it the replay
+  (:mod:`app.replay`) recomputes every body's pose with MuJoCo's forward kinematics of the
+  same model, so a replayed frame is the frame the live view drew. Files recorded before this
+  channel existed stay readable (:func:`read_trial`); they cannot be replayed.
 
 The trial spec is stored as MCAP metadata ``trial``. The recorder writes ``<path>.part`` and
 renames it to ``<path>`` only when the trial ends, so a finished path is always a complete,
@@ -18,6 +25,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import struct
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +35,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from iagf.errors import IAGFError
+from iagf.field import FieldMode, FieldSample
 from iagf.metrics import ALIGNMENT_RADIUS, TrialMetrics, trial_metrics
 
 _VEC2 = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
@@ -64,6 +73,45 @@ OUTCOME_SCHEMA = {
                    "duration_s": {"type": "number"}},
     "required": ["status", "duration_s"],
 }
+
+_FIELD_JSON = {
+    "type": ["object", "null"],
+    "description": "a field sample: mode (passive | active), source, d1, d2, d_h, v_r, v_h "
+                   "(unit, plane), alpha and components (a hybrid's fused parts)",
+}
+FRAME_SCHEMA = {
+    "title": "iagf_sa.TrialFrame",
+    "type": "object",
+    "properties": {
+        "t": {"type": "number", "description": "trial time [s]"},
+        "q": {"type": "array", "items": {"type": "number"}, "minItems": 7, "maxItems": 7,
+              "description": "arm joint positions q [rad]"},
+        "gripper": {**_VEC2, "description": "finger joint positions [m] (opening = their sum)"},
+        "items": {"type": "object", "additionalProperties": {
+            "type": "array", "items": {"type": "number"}, "minItems": 7, "maxItems": 7},
+            "description": "item name -> free-joint qpos: position [m], quaternion (w, x, y, z)"},
+        "x_dot": {**_VEC2, "description": "end-effector velocity [m/s]"},
+        "v_h": {**_VEC2, "description": "human command velocity [m/s]"},
+        "posterior": {"type": "array", "items": {"type": "number"}},
+        "g_star": {"type": ["integer", "null"]},
+        "C": {"type": "number"}, "beta": {"type": "number"}, "m": {"type": "number"},
+        "f_c": {**_VEC2, "description": "guidance force [N]"},
+        "grasp": {"type": "boolean", "description": "grasp command on"},
+        "grasp_phase": {"type": "string"},
+        "fields": {"type": "object", "properties": {k: _FIELD_JSON for k in ("IntGF", "SinGF", "fused")}},
+    },
+    "required": ["t", "q", "gripper", "items", "x_dot", "v_h", "posterior", "g_star", "C", "beta",
+                 "m", "f_c", "grasp", "fields"],
+}
+#: Trial time between two scene frames [s] (40 Hz: the live view's publish rate).
+FRAME_PERIOD_S = 0.025
+#: The channels a recording can replay from, and what each holds (for "what is missing").
+REPLAY_CHANNELS = {
+    "/trial/sample": "the decision-step series (posterior, C, β, m, d_h) for the plots",
+    "/trial/frame": "the scene frames (joint positions q, gripper opening, item poses, "
+                    "field samples with mode/d_h/v_r)",
+}
+TRIAL_TOPICS = ("/trial/sample", "/trial/event", "/trial/outcome", "/trial/frame")
 
 FIELD_MODES = ("none", "passive", "active")
 _VEC_FIELDS = ("a_h", "a_r", "a_SA", "x", "x_dot", "f_c")
@@ -118,6 +166,93 @@ class TrialSample:
                 "field_mode": self.field_mode, "events": list(self.events)}
 
 
+def field_to_json(f: FieldSample | None) -> dict | None:
+    """A field sample as JSON (None stays None); :func:`field_from_json` inverts it exactly
+    (floats round-trip through JSON bit for bit)."""
+    if f is None:
+        return None
+    return {"mode": f.mode.value, "source": f.source, "d1": float(f.d1), "d2": float(f.d2),
+            "d_h": float(f.d_h), "v_r": [float(v) for v in f.v_r], "v_h": [float(v) for v in f.v_h],
+            "alpha": None if f.alpha is None else float(f.alpha),
+            "components": [field_to_json(c) for c in f.components]}
+
+
+def field_from_json(d: dict | None) -> FieldSample | None:
+    if d is None:
+        return None
+    return FieldSample(mode=FieldMode(d["mode"]), d1=float(d["d1"]), d2=float(d["d2"]),
+                       d_h=float(d["d_h"]), v_r=np.array(d["v_r"], dtype=float),
+                       v_h=np.array(d["v_h"], dtype=float), source=str(d["source"]),
+                       components=tuple(field_from_json(c) for c in d.get("components") or ()),
+                       alpha=None if d.get("alpha") is None else float(d["alpha"]))
+
+
+@dataclass(frozen=True, eq=False)
+class TrialFrame:
+    """What the scene shows at trial time ``t`` [s] (see ``/trial/frame`` above).
+
+    q (7,) [rad]; gripper (2,) finger joints [m]; items: name -> free-joint qpos (7,)
+    (position [m], unit quaternion w, x, y, z); x_dot, v_h (2,) [m/s]; f_c (2,) [N]; fields:
+    "IntGF", "SinGF", "fused" -> :class:`iagf.field.FieldSample` or None.
+    """
+
+    t: float
+    q: tuple[float, ...]
+    gripper: tuple[float, float]
+    items: dict[str, tuple[float, ...]]
+    x_dot: tuple[float, float]
+    v_h: tuple[float, float]
+    posterior: tuple[float, ...]
+    g_star: int | None
+    C: float
+    beta: float
+    m: float
+    f_c: tuple[float, float]
+    grasp: bool
+    grasp_phase: str
+    fields: dict[str, FieldSample | None]
+
+    @classmethod
+    def of_trial(cls, trial, *, grasp: bool) -> TrialFrame:
+        """The frame of an ``iagf.trial.Trial`` now (read on its owner's thread: a copy).
+
+        ``grasp``: the grasp command the session executes. The qpos layout is the desk
+        scene's (:func:`iagf.sim.scene.build_model`): 7 arm joints, 2 finger joints, then one
+        free joint ``item_<name>_free`` per item.
+        """
+        st = trial.state  # brings the kinematics up to date, as the live view's snapshot does
+        model, qpos = trial.arm.model, trial.arm.data.qpos
+        items = {}
+        for g in trial.goal_positions:
+            adr = int(model.jnt_qposadr[model.joint(f"item_{g}_free").id])
+            items[g] = tuple(float(v) for v in qpos[adr:adr + 7])
+        return cls(t=float(st.t), q=tuple(float(v) for v in qpos[:7]),
+                   gripper=(float(qpos[7]), float(qpos[8])), items=items,
+                   x_dot=tuple(float(v) for v in st.x_dot), v_h=tuple(float(v) for v in st.v_h),
+                   posterior=tuple(float(p) for p in st.posterior),
+                   g_star=int(st.g_star) if trial.samples else None, C=float(st.C),
+                   beta=float(st.beta), m=float(st.m), f_c=tuple(float(v) for v in st.f_c),
+                   grasp=bool(grasp), grasp_phase=str(st.grasp_phase),
+                   fields={"IntGF": st.intent, "SinGF": st.singular, "fused": st.field})
+
+    def to_json(self) -> dict:
+        return {"t": self.t, "q": list(self.q), "gripper": list(self.gripper),
+                "items": {k: list(v) for k, v in self.items.items()}, "x_dot": list(self.x_dot),
+                "v_h": list(self.v_h), "posterior": list(self.posterior), "g_star": self.g_star,
+                "C": self.C, "beta": self.beta, "m": self.m, "f_c": list(self.f_c),
+                "grasp": self.grasp, "grasp_phase": self.grasp_phase,
+                "fields": {k: field_to_json(v) for k, v in self.fields.items()}}
+
+    @classmethod
+    def from_json(cls, d: dict) -> TrialFrame:
+        return cls(t=float(d["t"]), q=tuple(d["q"]), gripper=tuple(d["gripper"]),
+                   items={k: tuple(v) for k, v in d["items"].items()}, x_dot=tuple(d["x_dot"]),
+                   v_h=tuple(d["v_h"]), posterior=tuple(d["posterior"]), g_star=d["g_star"],
+                   C=float(d["C"]), beta=float(d["beta"]), m=float(d["m"]), f_c=tuple(d["f_c"]),
+                   grasp=bool(d["grasp"]), grasp_phase=str(d.get("grasp_phase", "")),
+                   fields={k: field_from_json(d["fields"].get(k)) for k in ("IntGF", "SinGF", "fused")})
+
+
 def _ns(t: float) -> int:
     return max(0, int(round(t * 1e9)))
 
@@ -135,7 +270,8 @@ class TrialRecorder:
         self._w.add_metadata("trial", {k: json.dumps(v) for k, v in dict(spec).items()})
         ch = {}
         for topic, schema in (("/trial/sample", SAMPLE_SCHEMA), ("/trial/event", EVENT_SCHEMA),
-                              ("/trial/outcome", OUTCOME_SCHEMA)):
+                              ("/trial/outcome", OUTCOME_SCHEMA),
+                              ("/trial/frame", FRAME_SCHEMA)):
             sid = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
             ch[topic] = self._w.register_channel(topic, "json", sid)
         self._ch = ch
@@ -156,6 +292,12 @@ class TrialRecorder:
             raise IAGFError(f"TrialSample.t must increase: {sample.t} after {self._last_t}")
         self._last_t = sample.t
         self._add("/trial/sample", sample.t, sample.to_json())
+
+    def frame(self, frame: TrialFrame) -> None:
+        """One scene frame on ``/trial/frame`` (log time = its trial time)."""
+        if not isinstance(frame, TrialFrame):
+            raise IAGFError(f"frame() takes a TrialFrame, got {type(frame).__name__}")
+        self._add("/trial/frame", frame.t, frame.to_json())
 
     def event(self, t: float, kind: str, **data) -> None:
         self._add("/trial/event", t, {"t": float(t), "kind": str(kind), "data": data})
@@ -187,9 +329,21 @@ class TrialRecorder:
             self.abort()
 
 
+class RecordingError(IAGFError):
+    """A file that is not a readable IAGF-SA trial recording; the message names the problem."""
+
+
+#: The first bytes of every MCAP file.
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
 @dataclass(frozen=True)
 class TrialRecording:
-    """A trial read back: spec, the sample series as arrays, events and outcome."""
+    """A trial read back: spec, the sample series as arrays, events and outcome.
+
+    ``frames``: the scene frames (``/trial/frame``), read only with ``read_trial(frames=True)``;
+    ``topics``: every channel the file has.
+    """
 
     spec: dict
     series: dict[str, np.ndarray]  # t (N,), vectors (N, 2), posterior (N, G), scalars (N,)
@@ -197,36 +351,81 @@ class TrialRecording:
     step_events: tuple[tuple[str, ...], ...]
     events: tuple[dict, ...]
     outcome: dict = field(default_factory=dict)
+    frames: tuple[TrialFrame, ...] = ()
+    topics: tuple[str, ...] = ()
 
     def metrics(self, goal_xy, *, radius: float = ALIGNMENT_RADIUS) -> TrialMetrics:
         s = self.series
         return trial_metrics(s["t"], s["x"], s["a_h"], s["a_r"], s["m"], goal_xy,
                              t_grasp=self.outcome.get("t_grasp"), radius=radius)
 
+    def missing_for_replay(self) -> dict[str, str]:
+        """Channel -> what it would hold, for each channel the replay needs that this file lacks."""
+        return {t: what for t, what in REPLAY_CHANNELS.items() if t not in self.topics}
 
-def read_trial(path: str | Path) -> TrialRecording:
+
+def read_trial(path: str | Path, *, frames: bool = False) -> TrialRecording:
+    """Read a trial's MCAP file. Raises :class:`RecordingError` naming the problem for a missing
+    file, a file that is not MCAP, a truncated or damaged MCAP file, an MCAP file of another
+    tool (no ``/trial/sample`` channel) and a message that does not match its schema."""
+    from mcap.exceptions import McapError
+
     path = Path(path)
     if not path.is_file():
-        raise IAGFError(f"no trial recording at {path}")
-    samples, evs, outcome, spec = [], [], {}, {}
+        raise RecordingError(f"no trial recording at {path}")
     with open(path, "rb") as f:
-        reader = make_reader(f)
-        for md in reader.iter_metadata():
-            if md.name == "trial":
-                spec = {k: json.loads(v) for k, v in md.metadata.items()}
-        for _schema, channel, message in reader.iter_messages(log_time_order=True):
-            payload = json.loads(message.data)
-            if channel.topic == "/trial/sample":
-                samples.append(payload)
-            elif channel.topic == "/trial/event":
-                evs.append(payload)
-            elif channel.topic == "/trial/outcome":
-                outcome = payload
-    series: dict[str, np.ndarray] = {"t": np.array([s["t"] for s in samples], dtype=float)}
-    for n in _VEC_FIELDS:
-        series[n] = np.array([s[n] for s in samples], dtype=float).reshape(-1, 2)
-    for n in _SCALAR_FIELDS:
-        series[n] = np.array([s[n] for s in samples], dtype=float)
-    series["posterior"] = np.array([s["posterior"] for s in samples], dtype=float)
-    return TrialRecording(spec, series, tuple(s["field_mode"] for s in samples),
-                          tuple(tuple(s["events"]) for s in samples), tuple(evs), outcome)
+        head = f.read(len(MCAP_MAGIC))
+    if head != MCAP_MAGIC:
+        raise RecordingError(f"{path} is not an MCAP file (it does not start with the MCAP magic bytes)")
+    samples, evs, outcome, spec, frame_list = [], [], {}, {}, []
+    topics: set[str] = set()
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            header = reader.get_header()
+            summary = reader.get_summary()
+            if summary is None:
+                raise RecordingError(f"{path} is a truncated MCAP file (no summary section); "
+                                     "a trial still being recorded is a '.part' file")
+            topics = {c.topic for c in summary.channels.values()}
+            if "/trial/sample" not in topics:
+                raise RecordingError(
+                    f"{path} is an MCAP file but not an IAGF-SA trial recording: it has no "
+                    f"/trial/sample channel (channels: {sorted(topics) or 'none'}; written by "
+                    f"{header.library or 'an unnamed library'!r})")
+            for md in reader.iter_metadata():
+                if md.name == "trial":
+                    spec = {k: json.loads(v) for k, v in md.metadata.items()}
+            wanted = [t for t in TRIAL_TOPICS if frames or t != "/trial/frame"]
+            for _schema, channel, message in reader.iter_messages(topics=wanted, log_time_order=True):
+                payload = json.loads(message.data)
+                if channel.topic == "/trial/sample":
+                    samples.append(payload)
+                elif channel.topic == "/trial/event":
+                    evs.append(payload)
+                elif channel.topic == "/trial/outcome":
+                    outcome = payload
+                elif channel.topic == "/trial/frame":
+                    frame_list.append(TrialFrame.from_json(payload))
+    except RecordingError:
+        raise
+    except (McapError, EOFError, struct.error, ValueError, OSError) as exc:
+        raise RecordingError(f"{path} is a truncated or damaged MCAP file "
+                             f"({type(exc).__name__}: {exc})") from exc
+    except (KeyError, TypeError, IAGFError) as exc:
+        raise RecordingError(f"{path}: a message does not match the IAGF-SA trial schema "
+                             f"({type(exc).__name__}: {exc})") from exc
+    try:
+        series: dict[str, np.ndarray] = {"t": np.array([s["t"] for s in samples], dtype=float)}
+        for n in _VEC_FIELDS:
+            series[n] = np.array([s[n] for s in samples], dtype=float).reshape(-1, 2)
+        for n in _SCALAR_FIELDS:
+            series[n] = np.array([s[n] for s in samples], dtype=float)
+        series["posterior"] = np.array([s["posterior"] for s in samples], dtype=float)
+        modes = tuple(s["field_mode"] for s in samples)
+        step_events = tuple(tuple(s["events"]) for s in samples)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RecordingError(f"{path}: a /trial/sample message does not match the IAGF-SA "
+                             f"trial schema ({type(exc).__name__}: {exc})") from exc
+    return TrialRecording(spec, series, modes, step_events, tuple(evs), outcome,
+                          frames=tuple(frame_list), topics=tuple(sorted(topics)))
