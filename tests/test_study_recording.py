@@ -48,7 +48,8 @@ def test_round_trip_and_metrics(tmp_path):
     # the file is standard MCAP with JSON-schema channels
     with open(path, "rb") as f:
         summ = make_reader(f).get_summary()
-    assert {c.topic for c in summ.channels.values()} == {"/trial/sample", "/trial/event", "/trial/outcome"}
+    assert {c.topic for c in summ.channels.values()} == {"/trial/sample", "/trial/event", "/trial/outcome",
+                                                            "/trial/frame"}
     assert {s.encoding for s in summ.schemas.values()} == {"jsonschema"}
     assert json.loads(next(iter(summ.schemas.values())).data)["type"] == "object"
     assert summ.statistics.message_count == n + 3
