@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 HOST   ?= 127.0.0.1
 PORT   ?= 8080
 
-.PHONY: install install-test chromium postgresql run test smoke bench clean
+.PHONY: install install-test chromium postgresql run test test-busy soak smoke bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -47,6 +47,19 @@ run: install
 
 test: install-test
 	$(BIN)/python -m pytest -q
+
+# The suite on a busy machine: two CPU-bound processes run beside it and stop with it.
+test-busy: install-test
+	@$(BIN)/python -c 'while True: pass' & a=$$!; $(BIN)/python -c 'while True: pass' & b=$$!; \
+	  echo "test-busy: CPU-bound processes $$a $$b beside the suite"; \
+	  status=0; $(BIN)/python -m pytest -q || status=$$?; kill $$a $$b; exit $$status
+
+# Not in CI: 8 browser-less clients, connect/reset storms and slow clients against a served
+# app for SOAK_SECONDS, then the server's sessions, threads, memory and open files must be
+# back to their baseline (benchmarks/soak.py prints the figures).
+SOAK_SECONDS ?= 600
+soak: install-test
+	$(BIN)/python -m benchmarks.soak --seconds $(SOAK_SECONDS)
 
 smoke: install
 	$(BIN)/iagf-sa smoke
