@@ -172,6 +172,46 @@ def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | 
         media = {".html": "text/html", ".png": "image/png", ".csv": "text/csv"}[path.suffix]
         return FileResponse(path, media_type=media)
 
+    # --- researcher: replay of recorded trials (app.replay_server) ------------------------
+    from app.replay_server import ReplayHub, add_replay_routes
+
+    replays = ReplayHub()
+    router.replays = replays  # type: ignore[attr-defined]
+
+    def _participant_by_code(code: str) -> ParticipantRow:
+        for p in service.store.participants(service.study_id):
+            if p.code == code:
+                return p
+        raise HTTPException(404, detail=f"no participant {code!r} in this study")
+
+    @router.get("/api/researcher/participants/{code}/recordings", dependencies=[Depends(researcher)])
+    def recordings(code: str):
+        """The participant's trials that have a recording (index, status, method, task)."""
+        p = _participant_by_code(code)
+        return {"code": code, "trials": [
+            {"index": t.index, "status": t.status, "method": t.method.value,
+             "mode_label": t.mode_label, "device": t.device.value, "task": t.task.id,
+             "duration_s": t.duration_s}
+            for t in service.store.trials(p.id) if t.mcap_path]}
+
+    @router.post("/api/researcher/participants/{code}/trials/{index}/replay",
+                 dependencies=[Depends(researcher)])
+    def open_replay(code: str, index: int):
+        """Open the replay of a recorded trial: its page's address (an unguessable id, given
+        only here, to a signed-in researcher). 404 no such trial or recording; 422 a recording
+        that cannot be replayed (the detail names the problem)."""
+        p = _participant_by_code(code)
+        row = next((t for t in service.store.trials(p.id) if t.index == index), None)
+        if row is None or not row.mcap_path:
+            raise HTTPException(404, detail=f"participant {code} has no recorded trial {index}")
+        try:
+            rid = replays.open(row.mcap_path)
+        except IAGFError as e:
+            raise HTTPException(422, detail=str(e)) from None
+        return {"url": f"{prefix}/replay/{rid}"}
+
+    add_replay_routes(router, replays)
+
     # --- participant API -------------------------------------------------------------------
     @router.get("/api/me/next")
     def next_step(p: ParticipantRow = Depends(participant)):

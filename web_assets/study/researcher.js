@@ -34,7 +34,36 @@
         tr.append(td);
       }
       tb.append(tr);
+      if (p.trials_done > 0) tb.append(recordingsRow(p.code));
     }
+  }
+  // One row under a participant: their recorded trials, each with a Replay button that opens
+  // the trial's replay page (its address comes from the researcher API only).
+  function recordingsRow(code) {
+    const tr = document.createElement("tr"); tr.className = "recordings";
+    const td = document.createElement("td"); td.colSpan = 7; tr.append(td);
+    const show = document.createElement("button"); show.textContent = "Recorded trials…";
+    show.className = "show-recordings"; show.dataset.code = code; td.append(show);
+    show.onclick = async () => {
+      const list = await (await call("GET", `/participants/${encodeURIComponent(code)}/recordings`)).json();
+      show.remove();
+      if (!list.trials.length) { td.append("no recordings yet"); return; }
+      for (const t of list.trials) {
+        const b = document.createElement("button"); b.className = "replay";
+        b.dataset.code = code; b.dataset.index = t.index;
+        b.textContent = `Replay ${t.index + 1} (${t.method}, ${t.task}, ${t.status})`;
+        b.onclick = async () => {
+          const win = window.open("about:blank", "_blank");
+          try {
+            const r = await (await call("POST", `/participants/${encodeURIComponent(code)}/trials/${t.index}/replay`)).json();
+            b.dataset.url = r.url;
+            if (win) win.location = r.url; else location.assign(r.url);
+          } catch (e) { if (win) win.close(); }
+        };
+        td.append(b, " ");
+      }
+    };
+    return tr;
   }
   $("refresh").onclick = refresh;
   $("create").onclick = async () => {
