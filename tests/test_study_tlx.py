@@ -428,3 +428,44 @@ def test_a_corrupted_stored_form_is_refused_not_scored(tlx_frames):
     a.loc[victim, "value"] = a.loc[victim, "value"] + 1  # weights now sum to 16
     with pytest.raises(QuestionnaireError, match="sum to 15"):
         tlx_table(frames)
+
+
+# --- storage: SQLite file and a real PostgreSQL (which enforces answers.item's VARCHAR(8)) ------
+@pytest.fixture(scope="module")
+def pg_server():
+    from tests.study_pg import start_postgres
+
+    server = start_postgres()
+    if isinstance(server, str):
+        pytest.skip(f"PostgreSQL test skipped: {server}")
+    yield server
+    server.stop()
+
+
+@pytest.mark.parametrize("backend", ["sqlite", "postgresql"])
+def test_weighted_tlx_is_stored_durably(backend, request, tmp_path):
+    if backend == "sqlite":
+        url = str(tmp_path / "study.sqlite")
+    else:
+        from tests.study_pg import new_database
+
+        url = new_database(request.getfixturevalue("pg_server"), f"tlx_{abs(hash(tmp_path)) % 10**8}")
+    store = StudyStore(url)
+    config = StudyConfig.shortened(seed=2, tlx="weighted")
+    sid = store.create_study(config)
+    p, _ = store.create_participant(sid)
+    a, t, pr = tlx_form("SA", np.random.default_rng(4))
+    store.submit_answers(p.id, device="haptic", method="SA", response=validate("TLX", a, t, pr, tlx_weighted=True))
+    store.close()
+    store = StudyStore(url)  # a fresh connection sees the committed form and the study's TLX mode
+    try:
+        assert store.study_config(sid).tlx is TLXMode.WEIGHTED
+        assert ("haptic", "SA", "TLX") in store.answered(p.id)
+        rows = {r["item"]: r["value"] for r in store.answers(p.id)}
+        assert len(rows) == 27 and {k: rows[k] for k in TLX_KEYS} == {k: float(v) for k, v in a.items()}
+        service = StudyService(store, sid, recordings_dir=tmp_path / "rec")
+        assert service.config.instruments == ("CAS", "SUS", "TLX")
+        scores = tlx_table(store.frames(sid))
+        assert scores["raw_tlx"].iloc[0] == pytest.approx(np.mean(list(a.values())))
+    finally:
+        store.close()
