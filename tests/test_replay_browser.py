@@ -116,3 +116,57 @@ def test_replay_page_play_pause_scrub(replay_server, browser, artifacts):
         assert view.speed == 0.25
     finally:
         ctx.close()
+
+
+# ------------------------------------------------------------------ the dashboard's Replay button
+from tests.test_replay import CRED, recorded  # noqa: E402,F401  (a recorded study trial)
+
+
+@pytest.fixture(scope="module")
+def study_server(recorded):  # noqa: F811
+    import uvicorn
+    from fastapi import FastAPI
+
+    from app.routes_study import study_router
+    from app.viewer import MAX_VISER_MESSAGE_BYTES
+
+    _path, _snaps, _engine, _service, store, d = recorded
+    api = FastAPI()
+    router = study_router(store, researcher_token=CRED, output_dir=d)
+    api.include_router(router)
+    port = _free_port()
+    server = uvicorn.Server(uvicorn.Config(api, host="127.0.0.1", port=port, log_level="warning",
+                                           ws_max_size=MAX_VISER_MESSAGE_BYTES))
+    th = threading.Thread(target=server.run, daemon=True)
+    th.start()
+    deadline = time.monotonic() + 30
+    while not server.started:
+        assert time.monotonic() < deadline and th.is_alive(), "the study server did not start"
+        time.sleep(0.05)
+    yield f"http://127.0.0.1:{port}", router
+    server.should_exit = True
+    th.join(timeout=20)
+    router.replays.stop()
+
+
+def test_dashboard_replay_button_opens_the_trial(study_server, browser):
+    base, router = study_server
+    ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+    page = ctx.new_page()
+    try:
+        page.goto(base + "/study/researcher")
+        page.fill("#cred", CRED)
+        page.click("#login")
+        page.click("button.show-recordings")
+        button = page.locator("button.replay").first
+        assert "Replay 1" in button.inner_text()
+        with ctx.expect_page() as popup:
+            button.click()
+        replay_page = popup.value
+        replay_page.wait_for_url("**/study/replay/**", timeout=scaled(30) * 1000)
+        rid = replay_page.url.rsplit("/", 1)[-1]
+        view = _wait(lambda: next((v for v in router.replays.views(rid) if v.shown > 0), None),
+                     "the replay scene of the dashboard's trial")
+        assert view.replay.summary()["index"] == 0 and len(view.replay.frames) > 40
+    finally:
+        ctx.close()
