@@ -338,7 +338,7 @@ def plot_tlx(tlx: pd.DataFrame, pairs: pd.DataFrame, devices: list[str], path: P
         axes[1, j].set_title(f"({'cd'[j % 2]}) NASA-TLX score, {dev}", fontsize=10)
         for ax in axes[:, j]:
             ax.set_ylabel("workload (0–100)", fontsize=8)
-    axes[0, 0].legend(fontsize=8, frameon=False)
+    axes[1, 0].legend(fontsize=8, loc="lower right", framealpha=0.9)  # over the bars' low end
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -21,8 +21,8 @@ from app.routes_study import study_router
 from iagf.metrics import trial_metrics
 from participants.analysis import analyze, export, tlx_stats, tlx_table
 from participants.questionnaires import (
-    CAS_KEYS, SUS_KEYS, TLX_KEYS, TLX_PAIR_KEYS, TLX_PAIRS, QuestionnaireError, definition, raw_tlx,
-    tlx_weights, validate, validate_cas, validate_sus, validate_tlx, weighted_tlx,
+    SUS_KEYS, TLX_KEYS, TLX_PAIR_KEYS, TLX_PAIRS, QuestionnaireError, definition, raw_tlx,
+    tlx_weights, validate, validate_tlx, weighted_tlx,
 )
 from participants.schedule import make_schedule, mode_label_to_method
 from participants.storage import StudyStore
