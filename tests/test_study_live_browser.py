@@ -73,8 +73,15 @@ def test_participant_page_hides_the_method_and_speaks_the_switch_prompt(browser,
         go.wait_for(state="visible", timeout=scaled(60) * 1000)  # the scene is connected, the trial ready
         hud = page.locator("#study-hud").inner_text().lower()
         assert "mode 1" in hud and "trial 1 of 6" in hud and "back to" not in hud
-        status = httpx.get(f"{server.url}/api/sessions/{tab}",
-                           headers={"Authorization": f"Bearer {CRED}"}).json()
+        # the page's "start" waits for its own scene connection; the server builds the session's
+        # view on its publisher thread (slower on a busy machine): wait for that, not a time
+        deadline = time.monotonic() + scaled(60)
+        while True:
+            status = httpx.get(f"{server.url}/api/sessions/{tab}",
+                               headers={"Authorization": f"Bearer {CRED}"}).json()
+            if (status.get("scene") or {}).get("built") or time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
         assert status["method"].startswith("Mode ") and status["state"]["method"] == status["method"]
         scene = status["scene"]
         assert scene["built"] and scene["participant"] and scene["panel"] is False
