@@ -34,6 +34,8 @@ RATE_BURST = 250.0  # one second's worth: messages that queue up while the serve
 #: numbers start afresh with each input connection (:meth:`InputLease.connect`), so neither a
 #: huge one nor a long session can leave a tab unable to send newer ones.
 MAX_SEQ = 2**31 - 1
+#: Largest round trip a page may report in ``rtt`` [ms] (a minute; anything longer is a lie).
+MAX_RTT_MS = 60_000.0
 #: Deepest JSON nesting accepted in an input message (a valid one has depth 2).
 MAX_DEPTH = 8
 
@@ -59,6 +61,8 @@ class DeviceInput:
     u: tuple[float, float]
     grasp: bool
     device: Device
+    #: the page's latest measured input→state round trip [ms] (``rtt``), None if not sent
+    rtt_ms: float | None = None
 
 
 @dataclass(frozen=True)
@@ -82,7 +86,7 @@ InputMessage = DeviceInput | Visibility | Ping
 
 _TYPES = ("input", "visibility", "ping")
 _ALLOWED_KEYS = {
-    "input": {"type", "seq", "t", "v", "grasp", "device", "enable"},
+    "input": {"type", "seq", "t", "v", "grasp", "device", "enable", "rtt"},
     "visibility": {"type", "seq", "t", "hidden"},
     "ping": {"type", "seq", "t"},
 }
@@ -112,7 +116,8 @@ def parse_input_message(raw: str | bytes) -> InputMessage:
 
     Format (JSON object): ``{"type": "input", "seq": int ≥ 0, "t": client time [ms],
     "v": [u_x, u_y] with u_x² + u_y² ≤ 1, "grasp": bool, "device": "gamepad" | "spacemouse" |
-    "keyboard", "enable"?: bool}``; ``{"type": "visibility", "seq", "t", "hidden": bool}``;
+    "keyboard", "enable"?: bool, "rtt"?: 0 ≤ ms ≤ 60000}`` (``rtt``: the page's latest measured
+    input→state round trip, recorded in the trial's network statistics, never used to steer); ``{"type": "visibility", "seq", "t", "hidden": bool}``;
     ``{"type": "ping", "seq", "t"}``. An input with ``enable: false`` (dead-man released)
     is read as zero deflection and no grasp.
     """
@@ -168,7 +173,12 @@ def parse_input_message(raw: str | bytes) -> InputMessage:
         ) from None
     if "enable" in obj and not _bool("enable", obj["enable"]):
         ux, uy, grasp = 0.0, 0.0, False
-    return DeviceInput(seq=seq, t_client=t, u=(ux, uy), grasp=grasp, device=device)
+    rtt = None
+    if "rtt" in obj:
+        rtt = _finite("rtt", obj["rtt"])
+        if not 0.0 <= rtt <= MAX_RTT_MS:
+            raise InputRejected(f"rtt must be in [0, {MAX_RTT_MS:.0f}] ms, got {rtt!r}")
+    return DeviceInput(seq=seq, t_client=t, u=(ux, uy), grasp=grasp, device=device, rtt_ms=rtt)
 
 
 def _nesting(raw: str | bytes) -> int:

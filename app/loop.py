@@ -31,6 +31,7 @@ import numpy as np
 
 from app.engine import Engine, EngineFactory, Snapshot
 from app.input import InputLease, LeasedCommand
+from app.netstats import NetStats
 
 
 @dataclass(frozen=True)
@@ -206,13 +207,18 @@ class ControlLoop:
     ``v_h = u · max_speed`` [m/s] and step it once; every ``physics_hz / publish_hz`` ticks hand
     a :class:`LoopReport` to ``publish``. The same code runs in a session's loop thread or in its
     own process (:func:`run_loop_process`). It owns the engine: nothing else touches it.
+
+    :attr:`net` (:class:`app.netstats.NetStats`) sees every accepted input's receipt time and
+    every live → not-live transition of the lease (and back) at the tick that executes it; an
+    engine with an ``attach_network(net)`` method (a study trial) is handed it when built.
     """
 
     def __init__(self, make_engine: EngineFactory, method: str, *, physics_hz: float,
                  publish_hz: float, lease_s: float, max_speed: float) -> None:
         self._make_engine = make_engine
         self.method = method
-        self.engine: Engine = make_engine(method)
+        self.net = NetStats()
+        self.engine: Engine = self._attached(make_engine(method))
         self.max_speed = max_speed
         self.lease = InputLease(lease_s=lease_s)
         self.clock = FixedRateClock(1.0 / physics_hz)
@@ -224,11 +230,18 @@ class ControlLoop:
         self._last_input_at: float | None = None
         self._was_live = False
 
+    def _attached(self, engine: Engine) -> Engine:
+        hook = getattr(engine, "attach_network", None)
+        if hook is not None:
+            hook(self.net)
+        return engine
+
     def handle(self, kind: str, arg: Any, t: float) -> None:
         if kind == "input":
             if self.lease.grant(arg, t):
                 self._last_input_at = t
                 self.input_accepted += 1
+                self.net.arrival(t, arg.t_client, getattr(arg, "rtt_ms", None))
         elif kind == "visibility":
             self.lease.set_hidden(arg, t)
         elif kind == "connect":
@@ -239,15 +252,15 @@ class ControlLoop:
             self.echo_inputs = bool(arg)
         elif kind == "method":
             self.method = arg
-            self.engine = self._make_engine(arg)
+            self.engine = self._attached(self._make_engine(arg))
         elif kind == "layout":
             relayout = getattr(self._make_engine, "with_layout", None)
             if relayout is None:
                 raise ValueError("this session's engines have no layouts to switch")
             self._make_engine = relayout(arg)
-            self.engine = self._make_engine(self.method)
+            self.engine = self._attached(self._make_engine(self.method))
         elif kind == "reset":
-            self.engine = self._make_engine(self.method)
+            self.engine = self._attached(self._make_engine(self.method))
         else:
             raise ValueError(f"unknown loop message {kind!r}")
 
@@ -286,6 +299,9 @@ class ControlLoop:
             if self._was_live and not cmd.live:
                 self.lease_events.append(
                     LeaseEvent(cmd.reason, self._last_input_at, cmd.expired_at, now, cmd.seq))
+                self.net.lapse(now, cmd.reason)
+            elif cmd.live and not self._was_live:
+                self.net.resume(now)
             self._was_live = cmd.live
             publishing = self.clock.ticks % self.period_ticks == 0
             snap = self.engine.observe(method=self.method, lease=cmd) if publishing else None

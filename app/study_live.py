@@ -127,10 +127,12 @@ class TrialWriter:
     """The recorder thread of one binding: MCAP writes and the commit, off the loop thread.
 
     The engine (loop thread) puts ``("sample", s)``, ``("event", e)``, ``("frame", f)`` (a
-    :class:`participants.recording.TrialFrame`, for the replay), ``("finish", …)`` and
-    ``("abort", reason)``; the thread writes each decision step's sample with the events of
-    its step [t_k, t_{k+1}), every event on ``/trial/event``, and at the end closes the file and
-    commits the trial in one transaction.
+    :class:`participants.recording.TrialFrame`, for the replay), ``("network", summary)`` (the
+    trial's :class:`app.netstats.NetStats` summary, just before the finish), ``("finish", …)``
+    and ``("abort", reason)``; the thread writes each decision step's sample with the events of
+    its step [t_k, t_{k+1}), every event on ``/trial/event``, the network summary on
+    ``/trial/network``, and at the end closes the file and commits the trial (with its network
+    summary) in one transaction.
     """
 
     def __init__(self, binding: LiveBinding, service: StudyService, trial: Any, *,
@@ -144,6 +146,7 @@ class TrialWriter:
         self._thread = threading.Thread(target=self._run, daemon=True,
                                         name=f"rec-{binding.participant.code}-{binding.trial.index}")
         self.samples = 0
+        self.network: dict[str, Any] | None = None
         self.done = threading.Event()
 
     def start(self) -> None:
@@ -172,6 +175,9 @@ class TrialWriter:
                     pending = item
                 elif kind == "frame":
                     rec.frame(item)
+                elif kind == "network":
+                    t_net, self.network = item
+                    rec.network(t_net, self.network)
                 elif kind == "event":
                     events.append(item)
                     rec.event(item.t, item.kind, **{k: v for k, v in (("goal", item.goal),
@@ -205,7 +211,7 @@ class TrialWriter:
         t_grasp = self.trial.t_grasp
         path = rec.close(status=status, t_grasp=t_grasp, duration_s=t_end)
         self.service.end_trial(b.participant, b.trial.index, status=status, metrics=metrics,
-                               duration_s=t_end, mcap_path=path)
+                               duration_s=t_end, mcap_path=path, network=self.network)
         b.mcap_path = str(path)
         b.result = {"status": status, "duration_s": round(t_end, 3)}
         b.state = BindingState.COMMITTED
@@ -295,6 +301,12 @@ class StudyTrialEngine:
         #: a scene frame for the replay every this many ticks (FRAME_PERIOD_S of trial time)
         self._frame_every = max(1, round(FRAME_PERIOD_S / self.trial.dt))
         self._ticks = 0
+        self._net: Any = None  # the loop's app.netstats.NetStats (attach_network)
+
+    def attach_network(self, net: Any) -> None:
+        """The loop's :class:`app.netstats.NetStats`: its window restarts when the trial clock
+        starts, and its summary is recorded with the trial when it ends (loop thread only)."""
+        self._net = net
 
     # -- Engine --------------------------------------------------------------------------------
     def command(self, v_h: NDArray[np.float64], grasp: bool) -> None:
@@ -316,6 +328,8 @@ class StudyTrialEngine:
                 return
             self._started = True
             self.binding.state = BindingState.RUNNING
+            if self._net is not None:
+                self._net.reset(time.perf_counter())
             self.writer.start()
         trial = self.trial
         trial.tick()
@@ -336,6 +350,8 @@ class StudyTrialEngine:
             self._finished = True
             self._t_end = trial.t
             self.binding.state = BindingState.ENDED
+            if self._net is not None:
+                self.writer.put("network", (trial.t, self._net.summary(time.perf_counter())))
             self.writer.put("finish", (trial.outcome, trial.t))
 
     def abandon(self, reason: str) -> None:

@@ -7,6 +7,10 @@ Channels (JSON messages with JSON-Schema schemas, log time = trial time t in ns)
   d_h, guidance force f_c [N], manipulability m(q), and the events of that step.
 * ``/trial/event`` — discrete events (``switch_prompt``, ``grasp``, ``timeout``, …) with data.
 * ``/trial/outcome`` — one message at the end: status, t_grasp, duration.
+* ``/trial/network`` — one message at the end (before the outcome): the trial's network
+  quality as the server saw it (:data:`NETWORK_KEYS`: input inter-arrival p50/p95/max [ms],
+  the page's reported round trip p50/p95 [ms], lease lapses and the time held after them [s];
+  see ``app.netstats``). Files recorded before this channel existed read back with ``{}``.
 * ``/trial/frame`` — one :class:`TrialFrame` every :data:`FRAME_PERIOD_S` of trial time: what
   the 3-D scene shows (joint positions q [rad], finger joints [m], item poses as their free
   joints' qpos, the IntGF / SinGF / fused field samples with mode, d_h, v_r, v_h, and the
@@ -74,6 +78,16 @@ OUTCOME_SCHEMA = {
     "required": ["status", "duration_s"],
 }
 
+#: The ``/trial/network`` message's keys (``app.netstats.NETWORK_FIELDS``; None: not measured).
+NETWORK_KEYS = ("inputs", "inter_arrival_p50_ms", "inter_arrival_p95_ms", "inter_arrival_max_ms",
+                "send_gap_max_ms", "owd_var_p95_ms", "rtt_p50_ms", "rtt_p95_ms",
+                "lapses", "stale_lapses", "held_s")
+NETWORK_SCHEMA = {
+    "title": "iagf_sa.TrialNetwork", "type": "object",
+    "properties": {k: {"type": ["number", "null"]} for k in NETWORK_KEYS},
+    "required": list(NETWORK_KEYS),
+}
+
 _FIELD_JSON = {
     "type": ["object", "null"],
     "description": "a field sample: mode (passive | active), source, d1, d2, d_h, v_r, v_h "
@@ -111,7 +125,7 @@ REPLAY_CHANNELS = {
     "/trial/frame": "the scene frames (joint positions q, gripper opening, item poses, "
                     "field samples with mode/d_h/v_r)",
 }
-TRIAL_TOPICS = ("/trial/sample", "/trial/event", "/trial/outcome", "/trial/frame")
+TRIAL_TOPICS = ("/trial/sample", "/trial/event", "/trial/outcome", "/trial/frame", "/trial/network")
 
 FIELD_MODES = ("none", "passive", "active")
 _VEC_FIELDS = ("a_h", "a_r", "a_SA", "x", "x_dot", "f_c")
@@ -271,7 +285,7 @@ class TrialRecorder:
         ch = {}
         for topic, schema in (("/trial/sample", SAMPLE_SCHEMA), ("/trial/event", EVENT_SCHEMA),
                               ("/trial/outcome", OUTCOME_SCHEMA),
-                              ("/trial/frame", FRAME_SCHEMA)):
+                              ("/trial/frame", FRAME_SCHEMA), ("/trial/network", NETWORK_SCHEMA)):
             sid = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
             ch[topic] = self._w.register_channel(topic, "json", sid)
         self._ch = ch
@@ -301,6 +315,20 @@ class TrialRecorder:
 
     def event(self, t: float, kind: str, **data) -> None:
         self._add("/trial/event", t, {"t": float(t), "kind": str(kind), "data": data})
+
+    def network(self, t: float, summary: Mapping) -> None:
+        """The trial's network summary on ``/trial/network`` (keys :data:`NETWORK_KEYS`, each a
+        finite number or None; anything else is refused)."""
+        missing = [k for k in NETWORK_KEYS if k not in summary]
+        if missing or set(summary) - set(NETWORK_KEYS):
+            raise IAGFError(f"network summary must have exactly the keys {list(NETWORK_KEYS)}; "
+                            f"missing {missing}, extra {sorted(set(summary) - set(NETWORK_KEYS))}")
+        for k in NETWORK_KEYS:
+            v = summary[k]
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                  or not math.isfinite(v)):
+                raise IAGFError(f"network summary {k} must be a finite number or None, got {v!r}")
+        self._add("/trial/network", t, {k: summary[k] for k in NETWORK_KEYS})
 
     def close(self, *, status: str, t_grasp: float | None, duration_s: float) -> Path:
         """Write the outcome, finish the file and move it to its final path."""
@@ -353,6 +381,7 @@ class TrialRecording:
     outcome: dict = field(default_factory=dict)
     frames: tuple[TrialFrame, ...] = ()
     topics: tuple[str, ...] = ()
+    network: dict = field(default_factory=dict)  # /trial/network ({} in older files)
 
     def metrics(self, goal_xy, *, radius: float = ALIGNMENT_RADIUS) -> TrialMetrics:
         s = self.series
@@ -377,7 +406,7 @@ def read_trial(path: str | Path, *, frames: bool = False) -> TrialRecording:
         head = f.read(len(MCAP_MAGIC))
     if head != MCAP_MAGIC:
         raise RecordingError(f"{path} is not an MCAP file (it does not start with the MCAP magic bytes)")
-    samples, evs, outcome, spec, frame_list = [], [], {}, {}, []
+    samples, evs, outcome, spec, frame_list, network = [], [], {}, {}, [], {}
     topics: set[str] = set()
     try:
         with open(path, "rb") as f:
@@ -407,6 +436,8 @@ def read_trial(path: str | Path, *, frames: bool = False) -> TrialRecording:
                     outcome = payload
                 elif channel.topic == "/trial/frame":
                     frame_list.append(TrialFrame.from_json(payload))
+                elif channel.topic == "/trial/network":
+                    network = payload
     except RecordingError:
         raise
     except (McapError, EOFError, struct.error, ValueError, OSError) as exc:
@@ -428,4 +459,4 @@ def read_trial(path: str | Path, *, frames: bool = False) -> TrialRecording:
         raise RecordingError(f"{path}: a /trial/sample message does not match the IAGF-SA "
                              f"trial schema ({type(exc).__name__}: {exc})") from exc
     return TrialRecording(spec, series, modes, step_events, tuple(evs), outcome,
-                          frames=tuple(frame_list), topics=tuple(sorted(topics)))
+                          frames=tuple(frame_list), topics=tuple(sorted(topics)), network=network)

@@ -30,6 +30,7 @@ from sqlalchemy.engine import Engine
 from iagf.errors import IAGFError
 from iagf.metrics import METRIC_NAMES, TrialMetrics
 from participants.questionnaires import Response
+from participants.recording import NETWORK_KEYS
 from participants.schedule import make_schedule
 from participants.study import Device, Method, PhaseKind, StudyConfig, Task
 
@@ -40,6 +41,12 @@ class NotFound(IAGFError):
 
 class Conflict(IAGFError):
     """The request does not fit the current state (already done, out of order)."""
+
+
+#: A trial's network quality (``participants.recording.NETWORK_KEYS``), stored in nullable
+#: ``net_<key>`` columns of ``trials`` (Float; None where not measured or for trials ended before
+#: these columns existed). A database made before them gets them on open (:func:`_add_columns`).
+NETWORK_COLUMNS = tuple(f"net_{k}" for k in NETWORK_KEYS)
 
 
 class TrialStatus:
@@ -99,6 +106,7 @@ trials = sa.Table(
     sa.Column("duration_s", sa.Float),
     *(sa.Column(name, sa.Float) for name in METRIC_NAMES),
     sa.Column("mcap_path", sa.String(1000)),
+    *(sa.Column(name, sa.Float) for name in NETWORK_COLUMNS),
     sa.UniqueConstraint("participant_id", "idx"),
     sa.CheckConstraint(f"status IN {TrialStatus.ALL!r}", name="trial_status"),
 )
@@ -169,6 +177,7 @@ class TrialRow:
     duration_s: float | None
     metrics: TrialMetrics | None
     mcap_path: str | None
+    network: dict | None = None  # NETWORK_KEYS → number or None; None: nothing recorded
 
 
 def _participant(r) -> ParticipantRow:
@@ -184,9 +193,11 @@ def _trial(r) -> TrialRow:
     metrics = None
     if r.status in TrialStatus.ENDED:
         metrics = TrialMetrics(**{n: _nan_if_none(getattr(r, n)) for n in METRIC_NAMES})
+    net = {k: getattr(r, c) for k, c in zip(NETWORK_KEYS, NETWORK_COLUMNS)}
     return TrialRow(r.participant_id, r.idx, Device(r.device), Method(r.method), r.scenario,
                     Task.parse(r.task), r.device_block, r.mode_label, r.seed, r.timeout_s,
-                    r.status, r.attempts, r.duration_s, metrics, r.mcap_path)
+                    r.status, r.attempts, r.duration_s, metrics, r.mcap_path,
+                    net if any(v is not None for v in net.values()) else None)
 
 
 class StudyStore:
@@ -198,6 +209,7 @@ class StudyStore:
         if self.engine.dialect.name == "sqlite":
             sa.event.listen(self.engine, "connect", _sqlite_pragmas)
         metadata.create_all(self.engine)
+        _add_columns(self.engine, trials, NETWORK_COLUMNS)
 
     def close(self) -> None:
         self.engine.dispose()
@@ -333,8 +345,10 @@ class StudyStore:
         return self.trial(participant_id, index)
 
     def finish_trial(self, participant_id: int, index: int, *, status: str, metrics: TrialMetrics,
-                     duration_s: float, mcap_path: str | None = None) -> TrialRow:
-        """Commit a trial's end (status, summary metrics, MCAP path) in one transaction."""
+                     duration_s: float, mcap_path: str | None = None,
+                     network: dict | None = None) -> TrialRow:
+        """Commit a trial's end (status, summary metrics, MCAP path and, when given, its network
+        summary: :data:`NETWORK_KEYS` → finite number or None) in one transaction."""
         if status not in TrialStatus.ENDED:
             raise IAGFError(f"status must be one of {TrialStatus.ENDED}, got {status!r}")
         if not isinstance(metrics, TrialMetrics):
@@ -343,6 +357,15 @@ class StudyStore:
                 or not math.isfinite(duration_s) or duration_s < 0:
             raise IAGFError(f"duration_s must be a finite number >= 0 [s], got {duration_s!r}")
         values = {n: (None if math.isnan(v) else v) for n, v in metrics.as_dict().items()}
+        if network is not None:
+            unknown = set(network) - set(NETWORK_KEYS)
+            if unknown:
+                raise IAGFError(f"network has unknown key(s) {sorted(unknown)}; known: {list(NETWORK_KEYS)}")
+            for k, v in network.items():
+                if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                      or not math.isfinite(v)):
+                    raise IAGFError(f"network {k} must be a finite number or None, got {v!r}")
+            values.update({f"net_{k}": (None if v is None else float(v)) for k, v in network.items()})
         with self.engine.begin() as c:
             n = c.execute(trials.update()
                           .where(trials.c.participant_id == participant_id, trials.c.idx == index,
@@ -413,6 +436,19 @@ class StudyStore:
                                       .order_by(events.c.id), c),
             }
         return out
+
+
+def _add_columns(engine: Engine, table: sa.Table, names: tuple[str, ...]) -> None:
+    """Add the nullable columns ``names`` of ``table`` that an older database lacks (``ALTER
+    TABLE … ADD COLUMN``, SQLite and PostgreSQL alike; existing rows read None)."""
+    have = {c["name"] for c in sa.inspect(engine).get_columns(table.name)}
+    missing = [table.c[n] for n in names if n not in have]
+    if not missing:
+        return
+    with engine.begin() as c:
+        for col in missing:
+            kind = col.type.compile(dialect=engine.dialect)
+            c.execute(sa.text(f'ALTER TABLE {table.name} ADD COLUMN {col.name} {kind}'))
 
 
 def _sqlite_pragmas(dbapi_conn, _record) -> None:

@@ -123,10 +123,12 @@ class StudyService:
         return self.recordings_dir / self.study_id / p.code / f"trial_{index:03d}.mcap"
 
     def end_trial(self, p: ParticipantRow, index: int, *, status: str, metrics: TrialMetrics,
-                  duration_s: float, mcap_path: str | Path | None = None) -> TrialRow:
-        """Commit the end of a running trial (one transaction)."""
+                  duration_s: float, mcap_path: str | Path | None = None,
+                  network: dict | None = None) -> TrialRow:
+        """Commit the end of a running trial (one transaction; ``network``: its network summary)."""
         return self.store.finish_trial(p.id, index, status=status, metrics=metrics, duration_s=duration_s,
-                                       mcap_path=None if mcap_path is None else str(mcap_path))
+                                       mcap_path=None if mcap_path is None else str(mcap_path),
+                                       network=network)
 
     def end_trial_from_recording(self, p: ParticipantRow, index: int, mcap_path: str | Path, *,
                                  goal_xy) -> TrialRow:
@@ -136,7 +138,8 @@ class StudyService:
         if status not in TrialStatus.ENDED:
             raise IAGFError(f"recording {mcap_path} has no final outcome (status {status!r})")
         return self.end_trial(p, index, status=status, metrics=rec.metrics(goal_xy),
-                              duration_s=float(rec.outcome["duration_s"]), mcap_path=mcap_path)
+                              duration_s=float(rec.outcome["duration_s"]), mcap_path=mcap_path,
+                              network=rec.network or None)
 
     # --- questionnaires --------------------------------------------------------------------
     def submit_questionnaire(self, p: ParticipantRow, *, device: str, mode_label: str, instrument: str,
