@@ -81,7 +81,6 @@ class ResearcherPanel:
 
     def build(self, snap: Snapshot) -> None:
         gui = self.client.gui
-        cfg = self.config
         gui.add_markdown("**IAGF-SA** · free play — steer the end-effector to an item and grasp it.")
         with gui.add_folder("Method"):
             self.method = gui.add_dropdown("Method", METHODS, initial_value=self.session.method,
@@ -129,7 +128,13 @@ class ResearcherPanel:
                     setattr(self.flags, key, bool(box.value))
             bind()
         self.toggles = toggles
+        self.build_plots(snap)
 
+    def build_plots(self, snap: Snapshot) -> None:
+        """The read-only part: the summary line, the three live plots and the status line
+        (what :meth:`update` fills; the spectator's panel, :mod:`app.spectator_view`, too)."""
+        gui = self.client.gui
+        cfg = self.config
         goals = snap.goals
         self._p = [deque(maxlen=self._n) for _ in goals]
         empty = np.zeros(0)

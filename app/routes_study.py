@@ -19,7 +19,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from fastapi import APIRouter, Depends, Header, HTTPException, WebSocket
+from fastapi import APIRouter, Depends, Header, HTTPException, Request, WebSocket
 from fastapi.responses import FileResponse, HTMLResponse, Response
 from pydantic import BaseModel, ConfigDict
 
@@ -212,6 +212,9 @@ def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | 
 
     add_replay_routes(router, replays)
 
+    # --- researcher: live spectating of running sessions (app.spectate) -------------------
+    _add_spectate_routes(router, service, live, prefix=prefix, researcher=researcher)
+
     # --- participant API -------------------------------------------------------------------
     @router.get("/api/me/next")
     def next_step(p: ParticipantRow = Depends(participant)):
@@ -264,6 +267,58 @@ def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | 
         return service.next_step(p)
 
     return router
+
+
+def _add_spectate_routes(router: APIRouter, service: StudyService, live, *, prefix: str,
+                         researcher) -> None:
+    """``GET /api/researcher/live`` (the running sessions: free play and study trials) and
+    ``POST /api/researcher/live/{id}/spectate`` (a read-only live view's address: an
+    unguessable id given only here, to the researcher credential; 404 naming an unknown or
+    ended session), then the view's page and websocket (:func:`app.spectate.add_spectate_routes`).
+    A study trial's method name is listed and shown only if the study's
+    ``StudyConfig.spectator_sees_method`` allows it; free play's always."""
+    from app.security import short
+    from app.spectate import SessionGone, SpectateHub, add_spectate_routes
+
+    hub = SpectateHub()
+    router.spectate = hub  # type: ignore[attr-defined]
+
+    def describe(s) -> dict[str, Any]:
+        b = live.binding(s.tab) if live is not None else None
+        if b is None:
+            return {"id": s.tab, "kind": "free play", "title": f"free play {short(s.tab)}",
+                    "method": s.method, "participant": None, "trial": None,
+                    "spectators": hub.watching(s)}
+        see = service.config.spectator_sees_method
+        return {"id": s.tab, "kind": "study", "participant": b.participant.code,
+                "trial": b.trial.index, "mode_label": b.trial.mode_label,
+                "title": f"participant {b.participant.code} · trial {b.trial.index + 1} "
+                         f"({b.trial.mode_label})",
+                "method": b.trial.method.value if see else None, "spectators": hub.watching(s)}
+
+    @router.get("/api/researcher/live", dependencies=[Depends(researcher)])
+    def live_sessions(request: Request):
+        """The running sessions a researcher may watch."""
+        return {"sessions": [describe(s) for s in request.app.state.iagf.registry.live() if s.alive]}
+
+    @router.post("/api/researcher/live/{tab}/spectate", dependencies=[Depends(researcher)])
+    def spectate(tab: str, request: Request):
+        registry = request.app.state.iagf.registry
+        s = registry.get(tab)
+        if s is None or not s.alive:
+            ended = registry.find_ended(tab)
+            if ended is not None:
+                raise HTTPException(404, detail=f"session {short(tab)} has ended "
+                                                f"({ended.get('end_reason') or 'ended'})")
+            raise HTTPException(404, detail="no running session has this id")
+        d = describe(s)
+        try:
+            sid = hub.open(s, method=d["method"], title=d["title"])
+        except SessionGone as e:
+            raise HTTPException(404, detail=f"session {short(tab)}: {e}") from None
+        return {"url": f"{prefix}/spectate/{sid}", **{k: d[k] for k in ("kind", "title", "method")}}
+
+    add_spectate_routes(router, hub)
 
 
 def _add_live_routes(router: APIRouter, live, *, prefix: str, participant, guard) -> None:

@@ -454,6 +454,7 @@ class Session:
             "publishes": self.publishes,
             "publish_hz": self._publish_hz(),
             "input_accepted": self.input_accepted,
+            "spectators": self.spectators,
             "applied_seq": applied,
             "lease": None if lease is None else {
                 "live": lease.live, "reason": lease.reason, "u": list(lease.u),
@@ -466,6 +467,29 @@ class Session:
         describe = getattr(view, "describe", None)
         out["scene"] = describe() if describe is not None else None
         return out
+
+    # ------------------------------------------------------------------ spectators (read-only)
+    #: Researchers watching this session (app.spectate); they hold no lease, no input
+    #: connection and no viser client of this session, and never write to its inbox.
+    spectators = 0
+
+    def spectator_joined(self) -> None:
+        with self._lock:
+            self.spectators += 1
+
+    def spectator_left(self) -> None:
+        with self._lock:
+            self.spectators = max(0, self.spectators - 1)
+
+    def wait_snapshot(self, serial: int, timeout: float) -> tuple[Snapshot | None, int]:
+        """The latest snapshot and its serial once its serial differs from ``serial``, or after
+        ``timeout`` [s], or once the session stops (read-only: for spectators, whose drawing
+        runs on their own threads and never delays this session's publisher or loop)."""
+        with self._lock:
+            if (self._shared.snapshot_serial == serial and not self._stop.is_set()
+                    and self._shared.error is None):
+                self._new_snapshot.wait(timeout)
+            return self._shared.snapshot, self._shared.snapshot_serial
 
     # ------------------------------------------------------------------ the loop's output
     def _take_report(self, report: LoopReport) -> None:

@@ -162,14 +162,16 @@ class Consent:
 
 #: Consent text. It asks for no name or e-mail; the participant is known only by a code.
 CONSENT = Consent(
-    version="2026-05-v1",
+    version="2026-06-v2",
     text=(
         "You are invited to take part in a study of shared-autonomy teleoperation of a simulated "
         "robot arm. You will steer the arm with a gamepad or a 3D mouse to grasp items on a desk, "
         "under three collaboration modes, and answer two short questionnaires after each device. "
         "The session takes about 60 minutes. We record your control inputs, the simulated "
         "robot's states and your questionnaire answers under a pseudonymous code; we do not ask "
-        "for or store your name, e-mail address or any other personal data. Participation is "
+        "for or store your name, e-mail address or any other personal data. A researcher may "
+        "watch your session live on their screen (the simulated robot and your control inputs; "
+        "no camera, no microphone). Participation is "
         "voluntary and you may stop at any time without giving a reason; data recorded until "
         "then may be kept in pseudonymised form unless you ask the researcher to delete it. "
         "By pressing 'I agree' you confirm that you have read this text and consent to take part."
@@ -199,6 +201,8 @@ class StudyConfig:
         consent: text and version.
         tlx: NASA-TLX after each device block, one form per method next to CAS and SUS
             (:class:`TLXMode`; default ``off``, so the paper's protocol is unchanged).
+        spectator_sees_method: a researcher watching a trial live (``app.spectate``) sees the
+            trial's method name; default False: the live view shows the blind mode label only.
     """
 
     seed: int = 0
@@ -211,6 +215,7 @@ class StudyConfig:
     trial_timeout_s: float = TRIAL_TIMEOUT_S
     consent: Consent = CONSENT
     tlx: TLXMode = TLXMode.OFF
+    spectator_sees_method: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -243,6 +248,9 @@ class StudyConfig:
                 raise IAGFError(f"StudyConfig.{name} must be a finite number >= 0, got {v!r}")
         if self.trial_timeout_s <= 0:
             raise IAGFError(f"StudyConfig.trial_timeout_s must be > 0, got {self.trial_timeout_s!r}")
+        if not isinstance(self.spectator_sees_method, bool):
+            raise IAGFError("StudyConfig.spectator_sees_method must be true or false, "
+                            f"got {self.spectator_sees_method!r}")
         try:
             object.__setattr__(self, "tlx", TLXMode(self.tlx))
         except ValueError:
