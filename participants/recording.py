@@ -285,7 +285,7 @@ class TrialRecorder:
         ch = {}
         for topic, schema in (("/trial/sample", SAMPLE_SCHEMA), ("/trial/event", EVENT_SCHEMA),
                               ("/trial/outcome", OUTCOME_SCHEMA),
-                              ("/trial/frame", FRAME_SCHEMA), ("/trial/network", NETWORK_SCHEMA)):
+                              ("/trial/frame", FRAME_SCHEMA)):
             sid = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
             ch[topic] = self._w.register_channel(topic, "json", sid)
         self._ch = ch
@@ -328,6 +328,10 @@ class TrialRecorder:
             if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
                                   or not math.isfinite(v)):
                 raise IAGFError(f"network summary {k} must be a finite number or None, got {v!r}")
+        if "/trial/network" not in self._ch:  # registered when first written (older readers)
+            sid = self._w.register_schema(NETWORK_SCHEMA["title"], "jsonschema",
+                                          json.dumps(NETWORK_SCHEMA).encode())
+            self._ch["/trial/network"] = self._w.register_channel("/trial/network", "json", sid)
         self._add("/trial/network", t, {k: summary[k] for k in NETWORK_KEYS})
 
     def close(self, *, status: str, t_grasp: float | None, duration_s: float) -> Path:

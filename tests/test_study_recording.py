@@ -78,3 +78,40 @@ def test_recorder_refuses_time_going_back_and_abort(tmp_path):
     assert list(tmp_path.iterdir()) == []
     with pytest.raises(IAGFError, match="no trial recording"):
         read_trial(tmp_path / "t.mcap")
+
+
+def _network(**kw):
+    from participants.recording import NETWORK_KEYS
+
+    d = dict.fromkeys(NETWORK_KEYS, None)
+    d.update(inputs=600, inter_arrival_p50_ms=16.7, inter_arrival_p95_ms=30.1,
+             inter_arrival_max_ms=48.0, rtt_p50_ms=152.0, rtt_p95_ms=175.0, lapses=1,
+             stale_lapses=1, held_s=0.45)
+    d.update(kw)
+    return d
+
+
+def test_the_network_summary_is_a_channel_of_its_own_and_reads_back(tmp_path):
+    path = tmp_path / "n.mcap"
+    rec = TrialRecorder(path, spec={})
+    rec.write(sample(0.0, 0.0))
+    rec.network(0.0, _network())
+    rec.close(status="timeout", t_grasp=None, duration_s=0.0)
+    r = read_trial(path)
+    assert r.network == _network() and "/trial/network" in r.topics
+    plain = tmp_path / "plain.mcap"  # a trial without one (an older file) reads back {}
+    rec = TrialRecorder(plain, spec={})
+    rec.write(sample(0.0, 0.0))
+    rec.close(status="timeout", t_grasp=None, duration_s=0.0)
+    assert read_trial(plain).network == {} and "/trial/network" not in read_trial(plain).topics
+
+
+@pytest.mark.parametrize("bad, msg", [
+    (dict(rtt_p50_ms=math.nan), "rtt_p50_ms must be a finite"), (dict(lapses="1"), "lapses must be"),
+    (dict(held_s=True), "held_s must be"), (dict(extra=1.0), "extra"),
+])
+def test_a_bad_network_summary_is_refused(tmp_path, bad, msg):
+    rec = TrialRecorder(tmp_path / "b.mcap", spec={})
+    with pytest.raises(IAGFError, match=msg):
+        rec.network(0.0, _network(**bad))
+    rec.abort()

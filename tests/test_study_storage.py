@@ -139,3 +139,60 @@ def test_answers_round_trip_and_no_double_submit(store):
     f = store.frames(sid)
     assert set(f) == {"studies", "participants", "trials", "answers", "events"}
     assert "token_sha256" not in f["participants"].columns and len(f["answers"]) == 18
+
+
+def _net(**kw):
+    from participants.recording import NETWORK_KEYS
+
+    d = dict.fromkeys(NETWORK_KEYS, None)
+    d.update(inputs=612, inter_arrival_p50_ms=16.6, inter_arrival_p95_ms=29.0,
+             inter_arrival_max_ms=47.5, rtt_p50_ms=151.0, rtt_p95_ms=178.0, lapses=1,
+             stale_lapses=1, held_s=0.42)
+    d.update(kw)
+    return d
+
+
+def test_a_trials_network_summary_round_trips_and_is_exported(store):
+    from participants.storage import NETWORK_COLUMNS
+
+    sid = store.create_study(StudyConfig.shortened(seed=1))
+    p, _ = store.create_participant(sid)
+    store.start_trial(p.id, 0)
+    t0 = store.finish_trial(p.id, 0, status="completed", metrics=M(), duration_s=3.0, network=_net())
+    assert t0.network == _net()
+    store.start_trial(p.id, 1)  # a trial ended without one (scripted): None, not zeros
+    assert store.finish_trial(p.id, 1, status="timeout", metrics=M(), duration_s=3.0).network is None
+    df = store.frames(sid)["trials"]
+    assert set(NETWORK_COLUMNS) <= set(df.columns)
+    assert df.loc[df.idx == 0, "net_rtt_p95_ms"].item() == 178.0
+    assert df.loc[df.idx == 1, "net_rtt_p95_ms"].isna().all()
+    store.start_trial(p.id, 2)
+    for bad, msg in ((_net(rtt_p50_ms=math.inf), "rtt_p50_ms must be a finite"),
+                     ({"nope": 1.0}, "unknown key"), (_net(lapses=True), "lapses must be")):
+        with pytest.raises(ValueError, match=msg):
+            store.finish_trial(p.id, 2, status="completed", metrics=M(), duration_s=1.0, network=bad)
+    assert store.trial(p.id, 2).status == "running"  # nothing stored by a refused end
+
+
+def test_a_database_made_before_the_network_columns_gets_them_on_open(store):
+    from participants.storage import NETWORK_COLUMNS
+
+    sid = store.create_study(StudyConfig.shortened(seed=1))
+    p, _ = store.create_participant(sid)
+    store.start_trial(p.id, 0)
+    store.finish_trial(p.id, 0, status="completed", metrics=M(), duration_s=3.0)
+    with store.engine.begin() as c:  # the schema as it was before: no net_* columns
+        for col in NETWORK_COLUMNS:
+            c.execute(sa.text(f"ALTER TABLE trials DROP COLUMN {col}"))
+    assert not set(NETWORK_COLUMNS) & {c["name"] for c in sa.inspect(store.engine).get_columns("trials")}
+    again = StudyStore(store.url)
+    try:
+        have = {c["name"] for c in sa.inspect(again.engine).get_columns("trials")}
+        assert set(NETWORK_COLUMNS) <= have
+        assert again.trial(p.id, 0).network is None and again.trial(p.id, 0).status == "completed"
+        again.start_trial(p.id, 1)
+        assert again.finish_trial(p.id, 1, status="completed", metrics=M(), duration_s=2.0,
+                                  network=_net()).network == _net()
+        StudyStore(store.url).close()  # opening an up-to-date database changes nothing
+    finally:
+        again.close()
