@@ -43,6 +43,8 @@ PLAN: dict[str, tuple[list[str], list[str], float, float]] = {
                ["benchmarks.serve", "--clients", "4", "--seconds", "8"], 120, 60),
     "sweep": (["benchmarks.headless", "--policies", "--sweep"],
               ["benchmarks.headless", "--policies", "--sweep", "--sweep-participants", "2"], 600, 180),
+    "spectate": (["benchmarks.spectate", "--seconds", "15"],
+                 ["benchmarks.spectate", "--seconds", "6"], 150, 90),
     "peer": (["benchmarks.peer_robosuite"], ["benchmarks.peer_robosuite", "--seconds", "5"], 600, 400),
 }
 
@@ -143,6 +145,20 @@ def table(res: dict) -> list[tuple]:
             else:
                 _row(rows, f"served {n}: RSS growth per session", per, "MB", "≤ 300 MB", per <= 300)
             _row(rows, f"served {n}: server RSS total", r["rss_mb"], "MB", "", None)
+    sp = res.get("spectate", {})
+    if "spectators_0" in sp:  # live spectating: the participant's session alone, then watched
+        for key in sorted(k for k in sp if k.startswith("spectators_")):
+            w, n = sp[key], key.split("_")[1]
+            _row(rows, f"spectate, {n} spectators: missed ticks / ticks", f"{w['missed_ticks']} / {w['ticks']}",
+                 "", "", None)
+            _row(rows, f"spectate, {n} spectators: tick jitter p99", w["tick_jitter_p99_ms"], "ms", "", None)
+            _row(rows, f"spectate, {n} spectators: participant scene updates/s",
+                 w["participant_updates_per_s"], "/s", "", None)
+            if w["spectator_updates_per_s"]:
+                _row(rows, f"spectate, {n} spectators: spectator scene updates/s (min)",
+                     min(w["spectator_updates_per_s"]), "/s", "", None)
+    elif "spectate" in res:
+        _row(rows, "spectate", sp.get("error", "not run"), "", "", None)
     m = res.get("memory", {})
     if "trial_process_rss_mb" in m:
         _row(rows, "RSS of one headless trial process", m["trial_process_rss_mb"], "MB", "≤ 300 MB",

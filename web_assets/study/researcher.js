@@ -36,6 +36,38 @@
       tb.append(tr);
       if (p.trials_done > 0) tb.append(recordingsRow(p.code));
     }
+    await liveSessions();
+  }
+  // The running sessions (study trials and free play), each with a Watch button that opens a
+  // read-only live view (its address comes from the researcher API only).
+  async function liveSessions() {
+    let box = $("live-sessions");
+    if (!box) {
+      const card = document.createElement("section"); card.className = "card";
+      const h = document.createElement("h3"); h.textContent = "Live sessions";
+      box = document.createElement("div"); box.id = "live-sessions";
+      card.append(h, box); $("progress").closest("section").after(card);
+    }
+    const list = await (await call("GET", "/live")).json();
+    box.replaceChildren();
+    if (!list.sessions.length) { box.textContent = "No session is running."; box.className = "muted"; return; }
+    box.className = "";
+    for (const s of list.sessions) {
+      const row = document.createElement("div"); row.className = "row";
+      const b = document.createElement("button"); b.className = "spectate"; b.dataset.id = s.id;
+      b.textContent = "Watch";
+      const label = document.createElement("span");
+      label.textContent = `${s.title}${s.method ? " · " + s.method : ""} · ${s.spectators} watching`;
+      b.onclick = async () => {
+        const win = window.open("about:blank", "_blank");
+        try {
+          const r = await (await call("POST", `/live/${encodeURIComponent(s.id)}/spectate`)).json();
+          b.dataset.url = r.url;
+          if (win) win.location = r.url; else location.assign(r.url);
+        } catch (e) { if (win) win.close(); }
+      };
+      row.append(b, " ", label); box.append(row);
+    }
   }
   // One row under a participant: their recorded trials, each with a Replay button that opens
   // the trial's replay page (its address comes from the researcher API only).
