@@ -139,3 +139,13 @@ class NetStats:
         """:func:`quality` of the window so far (its rtt p95 and stale lapses per minute)."""
         minutes = max(1.0 / 60.0, (now - (self._t0 if self._t0 is not None else now)) / 60.0)
         return quality(self.summary(now)["rtt_p95_ms"], self.stale_lapses / minutes)
+
+
+def graded(summary: dict[str, Any] | None, duration_s: float | None) -> dict[str, Any] | None:
+    """A stored trial's network summary with its :func:`quality` (``quality``: over the trial's
+    ``duration_s`` [s]); None for a trial without one."""
+    if not summary:
+        return None
+    minutes = max(1.0 / 60.0, (duration_s or 0.0) / 60.0)
+    return {**summary, "quality": quality(summary.get("rtt_p95_ms"),
+                                          (summary.get("stale_lapses") or 0.0) / minutes)}

@@ -116,6 +116,8 @@ class Participant:
         await inp.send(json.dumps({"type": "auth", "key": b["input_key"]}))
         try:
             seq = 0
+            rtt: float | None = None  # the input→state round trip [ms], as the page reports it
+            last_echo = -1
             grasp_hold_until = -1.0
             went = False
             deadline = time.monotonic() + wall_limit_s
@@ -130,6 +132,9 @@ class Participant:
                         continue
                     s = m["study"]
                     run.states.append(m)
+                    if m.get("seq", -1) > last_echo and m.get("t", 0) > 0:
+                        last_echo = m["seq"]
+                        rtt = min(max(time.time() * 1e3 - m["t"], 0.0), 60_000.0)
                     for p in s["prompts"]:
                         if p["n"] > len(run.prompts):
                             run.prompts.append(p)
@@ -161,8 +166,11 @@ class Participant:
                             u = [u[0] / n, u[1] / n]
                         grasp = s["t"] <= grasp_hold_until
                     seq += 1
-                    await inp.send(json.dumps({"type": "input", "seq": seq, "t": time.time() * 1e3,
-                                               "v": u, "grasp": grasp, "device": device}))
+                    msg = {"type": "input", "seq": seq, "t": time.time() * 1e3, "v": u,
+                           "grasp": grasp, "device": device}
+                    if rtt is not None:
+                        msg["rtt"] = round(rtt, 1)
+                    await inp.send(json.dumps(msg))
                     run.inputs_sent += 1
             raise TimeoutError(f"trial {b['index']} did not end within {wall_limit_s} s "
                                f"(last state {run.states[-1]['study'] if run.states else None})")
