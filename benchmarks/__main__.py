@@ -45,6 +45,8 @@ PLAN: dict[str, tuple[list[str], list[str], float, float]] = {
               ["benchmarks.headless", "--policies", "--sweep", "--sweep-participants", "2"], 600, 180),
     "spectate": (["benchmarks.spectate", "--seconds", "15"],
                  ["benchmarks.spectate", "--seconds", "6"], 150, 90),
+    "network": (["benchmarks.network", "--seconds", "60"], ["benchmarks.network", "--seconds", "12"],
+                480, 150),
     "peer": (["benchmarks.peer_robosuite"], ["benchmarks.peer_robosuite", "--seconds", "5"], 600, 400),
 }
 
@@ -159,6 +161,15 @@ def table(res: dict) -> list[tuple]:
                      min(w["spectator_updates_per_s"]), "/s", "", None)
     elif "spectate" in res:
         _row(rows, "spectate", sp.get("error", "not run"), "", "", None)
+    nw = res.get("network", {})
+    for r in nw.get("profiles", []):  # lease lapses behind a delaying proxy (benchmarks.network)
+        target = 2 * r["one_way_ms"] <= 200 and r["jitter_ms"] < 30 and not r["stalls"]
+        _row(rows, f"network {r['profile']}: stale lease lapses", r["lapses_per_min"], "/min",
+             "0" if target else "", (r["stale_lapses"] == 0) if target else None)
+        _row(rows, f"network {r['profile']}: input→state RTT p50 / p95",
+             f"{r['rtt_p50_ms']:.0f} / {r['rtt_p95_ms']:.0f}", "ms", "", None)
+    if "error" in nw:
+        _row(rows, "network (lease behind a proxy)", nw["error"], "", "", None)
     m = res.get("memory", {})
     if "trial_process_rss_mb" in m:
         _row(rows, "RSS of one headless trial process", m["trial_process_rss_mb"], "MB", "≤ 300 MB",
