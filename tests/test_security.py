@@ -42,6 +42,9 @@ R = {"Authorization": f"Bearer {CRED}"}
 PUBLIC = {"/", "/session/{tab}", "/static/{name}", "/healthz", "/study/", "/study/researcher",
           "/study/assets/{name}", "/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc"}
 PARTICIPANT_PREFIX = "/study/api/me/"
+#: Pages whose address is the capability: an unguessable id that only a credentialed route
+#: issues (the replay page cannot send a Bearer header); an unknown id is a plain 404.
+CAPABILITY = {"/study/replay/{rid}", "/study/replay/{rid}/state"}
 
 
 def build_app(tmp_path: Path, *, token: str | None = CRED, **settings):
@@ -82,6 +85,11 @@ def test_every_non_public_route_refuses_without_the_right_credential(env) -> Non
         if isinstance(route, APIWebSocketRoute) or not isinstance(route, APIRoute):
             continue
         if route.path in PUBLIC:
+            continue
+        if route.path in CAPABILITY:
+            for headers in ({}, {"Authorization": "Bearer wrong-" + CRED}):
+                assert client.get(_concrete(route.path), headers=headers).status_code == 404
+            checked.append(route.path)
             continue
         for method in route.methods - {"HEAD"}:
             url = _concrete(route.path)
