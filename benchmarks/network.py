@@ -10,9 +10,13 @@ circling stick at 60 Hz like ``web_assets/iagf_input.js`` (with its measured rou
 ``rtt``), and the server's lease lapses are counted from ``/api/sessions/{tab}`` (``stale``
 events, deduplicated by the tick that observed them) while it sends.
 
-Figures per profile: stale lease lapses per minute (target 0 at RTT ≤ 200 ms and jitter
-< 30 ms), the input→state round trip p50/p95 the page measured [ms], inputs sent. Printed,
-never asserted on (``tests/test_network.py`` asserts the causal facts).
+Figures per profile: stale lease lapses per minute, and of them those the client itself caused
+(:meth:`TabRun.client_stalled`: on a shared 2-core machine the load generator is sometimes not
+scheduled for longer than the lease — a remote browser's machine is not this one), the rest
+being the network's or the server's (target 0 at RTT ≤ 200 ms and jitter < 30 ms without
+stalls); the input→state round trip p50/p95 the client measured [ms]; the client's longest gap
+between two sends [ms]. Printed, never asserted on (``tests/test_network.py`` asserts the
+causal facts).
 """
 
 from __future__ import annotations
@@ -54,10 +58,21 @@ class TabRun:
     lapses: dict[float, dict] = field(default_factory=dict)  # observed_at → event
     send_s: float = 0.0
     send_gap_max_ms: float = 0.0  # the client's own longest gap between two sends
+    send_times: list[float] = field(default_factory=list)  # perf_counter of each send [s]
     final: dict = field(default_factory=dict)  # the tab's status right after its last input
 
     def stale_lapses(self) -> list[dict]:
         return [e for e in self.lapses.values() if e["reason"] == "stale"]
+
+    def client_stalled(self, ev: dict, delay_s: float, jitter_s: float, lease_s: float = 0.150) -> bool:
+        """Whether a stale lapse is explained by this client not sending: a gap of at least
+        ``lease_s − 2·jitter_s`` between two of its sends that overlaps the sends the server
+        waited for (server times shifted back by the one-way delay). The server is a process
+        on the same host, so its ``perf_counter`` times and the client's share one clock."""
+        lo = ev["last_input_at"] - delay_s - jitter_s
+        hi = ev["expired_at"] - delay_s + jitter_s
+        t = self.send_times
+        return any(b - a >= lease_s - 2 * jitter_s for a, b in zip(t, t[1:]) if b >= lo and a <= hi)
 
 
 async def drive_tab(base: str, input_base: str, credential: str, *, inputs: int,
@@ -131,6 +146,7 @@ async def drive_tab(base: str, input_base: str, credential: str, *, inputs: int,
                         msg["rtt"] = round(min(max(rtt[0], 0.0), 60_000.0), 1)
                     await iws.send(json.dumps(msg))
                     now = time.perf_counter()
+                    run.send_times.append(now)
                     if seq > 1:
                         run.send_gap_max_ms = max(run.send_gap_max_ms, (now - last_send) * 1e3)
                     last_send = now
@@ -167,17 +183,20 @@ def measure(seconds: float, profiles=PROFILES) -> list[dict]:
                 stalls = proxy.stalls
             rtt = np.asarray(run.rtt_ms or [math.nan])
             minutes = run.send_s / 60.0
+            stale = run.stale_lapses()
+            by_client = sum(run.client_stalled(e, delay, jitter) for e in stale)
             out.append({"profile": name, "one_way_ms": delay * 1e3, "jitter_ms": jitter * 1e3,
                         "stalls": stalls, "sent": run.sent, "seconds": run.send_s,
-                        "stale_lapses": len(run.stale_lapses()),
-                        "lapses_per_min": len(run.stale_lapses()) / minutes if minutes else math.nan,
+                        "stale_lapses": len(stale), "client_stalled_lapses": by_client,
+                        "lapses_per_min": len(stale) / minutes if minutes else math.nan,
+                        "other_lapses_per_min": (len(stale) - by_client) / minutes if minutes else math.nan,
                         "rtt_p50_ms": float(np.percentile(rtt, 50)),
                         "rtt_p95_ms": float(np.percentile(rtt, 95)),
                         "client_send_gap_max_ms": run.send_gap_max_ms,
-                        "stale_events": run.stale_lapses()})
+                        "stale_events": stale})
             r = out[-1]
             print(f"{name:<32} sent {r['sent']:>5}  stalls {stalls:>2}  stale lapses {r['stale_lapses']:>3} "
-                  f"({r['lapses_per_min']:.2f}/min)  rtt p50 {r['rtt_p50_ms']:.0f} ms  "
+                  f"({r['lapses_per_min']:.2f}/min; {by_client} with the client itself stalled)  rtt p50 {r['rtt_p50_ms']:.0f} ms  "
                   f"p95 {r['rtt_p95_ms']:.0f} ms  client send gap max {run.send_gap_max_ms:.0f} ms", flush=True)
     return out
 

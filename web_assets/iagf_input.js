@@ -215,6 +215,7 @@
       lastSeqSeen = m.seq;
       st.latencies.push(now() - m.t);
       if (st.latencies.length > 120) st.latencies.shift();
+      st.rtt = st.latencies[st.latencies.length - 1];  // reported in the next inputs (the trial's record)
     }
     const pad = st.raw.gamepad && st.raw.gamepad.pad;
     const t = performance.now();
@@ -233,7 +234,10 @@
     const s = sample();
     st.u = s.u; st.grasp = s.grasp; st.device = s.dev;
     if (!st.paused && !document.hidden) {
-      send({ type: "input", seq: ++st.seq, t: now(), v: [s.u[0], s.u[1]], grasp: s.grasp, device: s.dev });
+      const msg = { type: "input", seq: ++st.seq, t: now(), v: [s.u[0], s.u[1]], grasp: s.grasp, device: s.dev };
+      // the latest input→state round trip [ms]: recorded per trial by the server, never used to steer
+      if (Number.isFinite(st.rtt) && st.rtt >= 0 && st.rtt <= 60000) msg.rtt = Math.round(st.rtt * 10) / 10;
+      send(msg);
     }
   }
   setInterval(tick, 1000 / SEND_HZ);

@@ -47,7 +47,10 @@
     els.btn.addEventListener("click", start);
     els.home = el("a", "sl-link", "Back to the study page");
     els.home.href = HOME; els.home.hidden = true;
-    card.append(els.meta, els.goal, els.sub, els.bar, els.btn, els.home);
+    els.net = el("div", "sl-net", "Connection: checking…");
+    els.net.id = "study-connection";
+    els.net.style.cssText = "font-size:0.85em;opacity:0.85;margin-top:0.4em";
+    card.append(els.meta, els.goal, els.sub, els.bar, els.btn, els.home, els.net);
     document.body.append(card);
     els.flash = el("div", "sl-flash"); els.flash.id = "study-flash";
     document.body.append(els.flash);
@@ -89,6 +92,35 @@
     }
   }
 
+  // ------------------------------------------------------------------ connection quality
+  // A plain grade from what this page measures: the input→state round trip (p95 of the last
+  // ~2 s of echoes, iagf_input.js) and the server's lease lapses it was told of (a state turning
+  // not-live as "stale") in the last minute. The thresholds are app/netstats.py's quality():
+  // good: RTT ≤ 200 ms and no lapse; fair: RTT < 400 ms and ≤ 2 lapses per minute; else poor.
+  // It reads nothing of the method: the same grade under every method (study mode is blind).
+  const GOOD_RTT_MS = 200, FAIR_RTT_MS = 400, FAIR_LAPSES = 2;
+  const net = { live: false, lapses: [], grade: "checking" };
+  st.net = net;  // for tests
+  function netGrade() {
+    const inp = window.iagfInput && window.iagfInput.state;
+    if (!inp || !inp.wsOpen) return net.grade === "checking" ? "checking" : "poor";  // the socket dropped
+    const lat = (inp.latencies || []).slice().sort((a, b) => a - b);
+    const rtt = lat.length ? lat[Math.min(lat.length - 1, Math.floor(0.95 * lat.length))] : 0;
+    const t = performance.now();
+    net.lapses = net.lapses.filter((x) => t - x <= 60000);
+    const n = net.lapses.length;
+    if (rtt <= GOOD_RTT_MS && n === 0) return lat.length ? "good" : "checking";
+    if (rtt < FAIR_RTT_MS && n <= FAIR_LAPSES) return "fair";
+    return "poor";
+  }
+  function renderNet() {
+    if (!els.net) return;
+    net.grade = netGrade();
+    els.net.dataset.quality = net.grade;
+    els.net.textContent = "Connection: " + net.grade;
+  }
+  setInterval(renderNet, 1000);
+
   // ------------------------------------------------------------------ the trial
   async function start() {
     if (st.phase !== "ready") return;
@@ -124,6 +156,10 @@
 
   window.addEventListener("iagf-message", (ev) => {
     const m = ev.detail;
+    if (m.type === "state") {
+      if (net.live && !m.live && m.reason === "stale") net.lapses.push(performance.now());
+      net.live = !!m.live;
+    }
     if (m.type === "state" && m.study) onState(m.study);
     else if (m.type === "ended" && !st.leaving) { st.wsEnded = true; if (st.phase !== "ended") { st.phase = "lost"; render(); } }
     else if (m.type === "error" && m.fatal && !st.leaving) { st.phase = "error"; st.error = m.error; render(); }
