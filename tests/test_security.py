@@ -42,9 +42,10 @@ R = {"Authorization": f"Bearer {CRED}"}
 PUBLIC = {"/", "/session/{tab}", "/static/{name}", "/healthz", "/study/", "/study/researcher",
           "/study/assets/{name}", "/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc"}
 PARTICIPANT_PREFIX = "/study/api/me/"
-#: Pages whose address is the capability: an unguessable id that only a credentialed route
-#: issues (the replay page cannot send a Bearer header); an unknown id is a plain 404.
-CAPABILITY = {"/study/replay/{rid}", "/study/replay/{rid}/state"}
+#: Pages whose address is the capability (replay, spectating): an unguessable id that only a
+#: credentialed route issues (these pages cannot send a Bearer header); an unknown id is a 404.
+CAPABILITY = {"/study/replay/{rid}", "/study/replay/{rid}/state", "/study/spectate/{sid}",
+              "/study/spectate/{sid}/state"}
 
 
 def build_app(tmp_path: Path, *, token: str | None = CRED, **settings):
