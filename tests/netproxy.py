@@ -16,7 +16,8 @@ Bounds: it listens on 127.0.0.1 only and connects only to 127.0.0.1; at most
 ``max_connections`` at a time (more are closed at once); each direction holds at most
 ``max_queued`` chunks (then stops reading: TCP back-pressure reaches the sender); a
 proxy lives as long as its ``with`` block (its thread and loop end with it).
-Counters: ``connections``, ``chunks`` (delivered), ``stalls``.
+Counters: ``connections``, ``chunks`` (delivered), ``stalls``. :class:`NetProxyProcess` runs
+the same proxy in a child process (for a test process that is itself busy: a browser, a server).
 """
 
 from __future__ import annotations
@@ -186,3 +187,70 @@ def wait_until(pred, timeout_s: float, every_s: float = 0.02) -> bool:
             return True
         time.sleep(every_s)
     return bool(pred())
+
+
+class NetProxyProcess:
+    """:class:`NetProxy` in a child process of its own (its own interpreter lock: a busy test
+    process — a server thread, a browser driver — cannot delay its deliveries). Same arguments
+    and ``with`` use; :meth:`stall` holds both directions for ``stall_s`` from now (SIGUSR1).
+    The child exits when this object's ``with`` block ends or this process dies (it watches its
+    stdin)."""
+
+    def __init__(self, target_port: int, *, delay_s: float = 0.075, jitter_s: float = 0.0,
+                 stall_s: float = 0.3, seed: int = 0) -> None:
+        NetProxy(target_port, delay_s=delay_s, jitter_s=jitter_s, stall_s=stall_s)  # validates
+        self._args = [str(int(target_port)), repr(float(delay_s)), repr(float(jitter_s)),
+                      repr(float(stall_s)), str(int(seed))]
+        self.port = 0
+        self._proc = None
+
+    def __enter__(self) -> NetProxyProcess:
+        import os
+        import subprocess
+        import sys
+
+        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        self._proc = subprocess.Popen([sys.executable, "-m", "tests.netproxy", *self._args],
+                                      cwd=root, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                      env=dict(os.environ, PYTHONPATH=root), text=True)
+        line = self._proc.stdout.readline()
+        if not line.startswith("port "):
+            self._proc.kill()
+            raise RuntimeError(f"the proxy process did not start: {line!r}")
+        self.port = int(line.split()[1])
+        return self
+
+    def stall(self) -> None:
+        import signal
+
+        self._proc.send_signal(signal.SIGUSR1)
+
+    def __exit__(self, *exc) -> None:
+        import subprocess
+
+        if self._proc is not None:
+            self._proc.stdin.close()  # the child's cue to stop
+            try:
+                self._proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
+
+
+def _child(argv: list[str]) -> None:
+    """``python -m tests.netproxy TARGET_PORT DELAY_S JITTER_S STALL_S SEED``: print the port,
+    stall on SIGUSR1, stop at EOF on stdin."""
+    import signal
+    import sys
+
+    port, delay, jitter, stall, seed = int(argv[0]), *map(float, argv[1:4]), int(argv[4])
+    with NetProxy(port, delay_s=delay, jitter_s=jitter, stall_s=stall, seed=seed) as proxy:
+        signal.signal(signal.SIGUSR1, lambda *_: proxy.stall(stall))
+        print(f"port {proxy.port}", flush=True)
+        sys.stdin.read()
+
+
+if __name__ == "__main__":
+    import sys
+
+    _child(sys.argv[1:])
