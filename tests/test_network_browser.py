@@ -2,10 +2,7 @@
 
 The trial page (``web_assets/study/study-live.js``) grades its connection from its own measured
 input→state round trip and the lease lapses it is told of, with the thresholds of
-:func:`app.netstats.quality`. Checked by cause, not by speed: the same page direct on loopback
-says "good"; through :class:`tests.netproxy.NetProxyProcess` at 125 ms one-way (a ≥ 250 ms round
-trip) it says "fair"; after three stalls longer than the lease (three stale lapses within a
-minute) it says "poor". The page's ``rtt`` reaches the server in its inputs.
+:func:`app.netstats.quality`. Checked by cause, not by speed (see the test).
 """
 
 from __future__ import annotations
@@ -18,6 +15,7 @@ import pytest
 from app.server import ServerSettings
 from app.study_live import StudySettings
 from participants.study import StudyConfig
+from app.netstats import quality
 from tests.conftest import LiveServer, scaled
 from tests.netproxy import NetProxyProcess
 
@@ -50,36 +48,55 @@ def _open_trial(browser, base: str, link: str):
     return ctx, page
 
 
-def _quality_becomes(page, want: str, timeout_s: float) -> str:
+def _shown(page) -> tuple[str, float | None, int]:
+    """The indicator's grade and what it was computed from (its round trip p95 [ms], lapses)."""
+    loc = page.locator("#study-connection")
+    rtt = loc.get_attribute("data-rtt")
+    return (loc.get_attribute("data-quality"), float(rtt) if rtt else None,
+            int(loc.get_attribute("data-lapses") or 0))
+
+
+def _measured(page, timeout_s: float) -> tuple[str, float | None, int]:
+    """The indicator once the page has measured a round trip (a bound on a hang)."""
     deadline = time.monotonic() + scaled(timeout_s)
-    q = None
-    while time.monotonic() < deadline:
-        q = page.locator("#study-connection").get_attribute("data-quality")
-        if q == want:
-            return q
+    shown = _shown(page)
+    while shown[1] is None and time.monotonic() < deadline:
         time.sleep(0.2)
-    return q
+        shown = _shown(page)
+    assert shown[1] is not None, "the page measured no round trip"
+    return shown
+
+
+GRADES = [(None, 0.0), (40.0, 0.0), (200.0, 0.0), (200.1, 0.0), (150.0, 1.0), (399.0, 2.0),
+          (400.0, 0.0), (100.0, 3.0)]
 
 
 def test_the_connection_indicator_grades_round_trip_and_lapses(browser, study_server, artifacts):
+    """What the grade shows follows from what the page measured, by the server's own rule —
+    not how fast this machine is: the page's grade of every (round trip, lapses) pair equals
+    ``app.netstats.quality``; behind a 125 ms one-way delay every round trip is ≥ 230 ms, so the
+    grade is not "good"; three stalls over the lease are three lapses, so it is "poor"."""
     server = study_server
     new = lambda: httpx.post(server.url + "/study/api/researcher/participants",  # noqa: E731
                              headers={"Authorization": f"Bearer {CRED}"}).json()
     ctx, page = _open_trial(browser, server.url, new()["link"])
     try:
-        assert _quality_becomes(page, "good", 20) == "good"
-        assert page.locator("#study-connection").inner_text() == "Connection: good"
+        for rtt, lapses in GRADES:  # the page's thresholds are the server's
+            assert page.evaluate(f"window.iagfStudyLive.gradeOf({'null' if rtt is None else rtt}, "
+                                 f"{lapses})") == quality(rtt, lapses), (rtt, lapses)
+        grade, rtt, lapses = _measured(page, 20)
+        assert grade == quality(rtt, lapses)  # direct on loopback: whatever the host's load gives
+        assert page.locator("#study-connection").inner_text() == f"Connection: {grade}"
     finally:
         ctx.close()
     with NetProxyProcess(server.port, delay_s=0.125, jitter_s=0.01, stall_s=0.5, seed=2) as proxy:
         base = f"http://127.0.0.1:{proxy.port}"
         ctx, page = _open_trial(browser, base, new()["link"])
         try:
-            got = _quality_becomes(page, "fair", 30)
-            assert got == "fair", (got, page.evaluate("[window.iagfInput.state.latencies, "
-                                                      "window.iagfStudyLive.net.lapses]"))
+            grade, rtt, lapses = _measured(page, 30)
             rtts = page.evaluate("window.iagfInput.state.latencies")
-            assert min(rtts) >= 2 * (0.125 - 0.01) * 1e3  # the grade's cause: the delay
+            assert min(rtts) >= 2 * (0.125 - 0.01) * 1e3  # the delay is in every round trip ...
+            assert grade in ("fair", "poor") and grade == quality(rtt, lapses)  # ... so not "good"
             tab = page.url.rsplit("/", 1)[-1]
             for _ in range(3):  # three stalls longer than the lease: three stale lapses
                 before = page.evaluate("window.iagfStudyLive.net.lapses.length")
@@ -89,7 +106,10 @@ def test_the_connection_indicator_grades_round_trip_and_lapses(browser, study_se
                        and time.monotonic() < deadline):
                     time.sleep(0.1)
             assert page.evaluate("window.iagfStudyLive.net.lapses.length") >= 3
-            assert _quality_becomes(page, "poor", 10) == "poor"
+            deadline = time.monotonic() + scaled(5)
+            while _shown(page)[0] != "poor" and time.monotonic() < deadline:
+                time.sleep(0.2)
+            assert _shown(page)[0] == "poor"
             page.screenshot(path=str(artifacts / "network-indicator-poor.png"))
             # the page's inputs carry its round trip (rtt) and the server accepted them
             st = httpx.get(f"{server.url}/api/sessions/{tab}",

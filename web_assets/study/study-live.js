@@ -99,24 +99,31 @@
   // good: RTT ≤ 200 ms and no lapse; fair: RTT < 400 ms and ≤ 2 lapses per minute; else poor.
   // It reads nothing of the method: the same grade under every method (study mode is blind).
   const GOOD_RTT_MS = 200, FAIR_RTT_MS = 400, FAIR_LAPSES = 2;
-  const net = { live: false, lapses: [], grade: "checking" };
+  const net = { live: false, lapses: [], grade: "checking", rtt: null };
   st.net = net;  // for tests
+  function gradeOf(rtt, lapsesPerMin) {  // = app.netstats.quality (rtt null: not measured yet)
+    const r = rtt === null || !Number.isFinite(rtt) ? 0 : rtt;
+    if (r <= GOOD_RTT_MS && lapsesPerMin <= 0) return "good";
+    if (r < FAIR_RTT_MS && lapsesPerMin <= FAIR_LAPSES) return "fair";
+    return "poor";
+  }
+  st.gradeOf = gradeOf;  // for tests
   function netGrade() {
     const inp = window.iagfInput && window.iagfInput.state;
     if (!inp || !inp.wsOpen) return net.grade === "checking" ? "checking" : "poor";  // the socket dropped
     const lat = (inp.latencies || []).slice().sort((a, b) => a - b);
-    const rtt = lat.length ? lat[Math.min(lat.length - 1, Math.floor(0.95 * lat.length))] : 0;
+    net.rtt = lat.length ? lat[Math.min(lat.length - 1, Math.floor(0.95 * lat.length))] : null;
     const t = performance.now();
     net.lapses = net.lapses.filter((x) => t - x <= 60000);
-    const n = net.lapses.length;
-    if (rtt <= GOOD_RTT_MS && n === 0) return lat.length ? "good" : "checking";
-    if (rtt < FAIR_RTT_MS && n <= FAIR_LAPSES) return "fair";
-    return "poor";
+    if (net.rtt === null && !net.lapses.length) return "checking";
+    return gradeOf(net.rtt, net.lapses.length);
   }
   function renderNet() {
     if (!els.net) return;
     net.grade = netGrade();
     els.net.dataset.quality = net.grade;
+    els.net.dataset.rtt = net.rtt === null ? "" : net.rtt.toFixed(1);
+    els.net.dataset.lapses = String(net.lapses.length);
     els.net.textContent = "Connection: " + net.grade;
   }
   setInterval(renderNet, 1000);
