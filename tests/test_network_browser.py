@@ -7,6 +7,7 @@ input→state round trip and the lease lapses it is told of, with the thresholds
 
 from __future__ import annotations
 
+import math
 import time
 
 import httpx
@@ -118,3 +119,47 @@ def test_the_connection_indicator_grades_round_trip_and_lapses(browser, study_se
             assert "rtt" not in (page.evaluate("window.iagfInput.state.lastError") or "")
         finally:
             ctx.close()
+
+
+def test_the_dashboard_shows_each_recorded_trials_network(browser, study_server):
+    """One live trial by the scripted participant; the dashboard's recorded-trials row shows the
+    network summary the server stored for it (the same numbers, its grade)."""
+    from participants.storage import StudyStore
+    from tests.study_live_driver import Participant
+
+    server = study_server
+    created = httpx.post(server.url + "/study/api/researcher/participants",
+                         headers={"Authorization": f"Bearer {CRED}"}).json()
+    p = Participant(server.url, created["token"])
+    step = p.next()
+    p.call("POST", "/consent", json={"version": step["version"]})
+    p.call("POST", "/phase/tutorial/done")
+    step = p.call("POST", "/phase/practice/done").json()
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(1) as pool:  # its own thread: Playwright's loop runs in this one
+        run = pool.submit(p.run_trial, step["index"]).result()
+    p.close()
+    assert run.last["study"]["state"] == "committed"
+    store = StudyStore(server.app.state.iagf.settings.study.db)
+    try:
+        net = store.trial(store.participants(store.study_ids()[0])[0].id, step["index"]).network
+    finally:
+        store.close()
+    assert net is not None
+    ctx = browser.new_context()
+    page = ctx.new_page()
+    try:
+        page.goto(server.url + "/study/researcher")
+        page.fill("#cred", CRED)
+        page.click("#login")
+        page.click("button.show-recordings")
+        label = page.locator("span.net").first
+        label.wait_for(timeout=scaled(10) * 1000)
+        text = label.inner_text()
+        js_round = lambda v: math.floor(v + 0.5)  # noqa: E731  (Math.round)
+        assert f"RTT {js_round(net['rtt_p50_ms'])}/{js_round(net['rtt_p95_ms'])} ms" in text, text
+        assert f"{int(net['stale_lapses'])} lapse" in text and f"held {net['held_s']:.2f} s" in text
+        assert label.get_attribute("data-quality") in ("good", "fair", "poor")
+    finally:
+        ctx.close()

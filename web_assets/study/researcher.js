@@ -92,10 +92,21 @@
             if (win) win.location = r.url; else location.assign(r.url);
           } catch (e) { if (win) win.close(); }
         };
-        td.append(b, " ");
+        td.append(b, " ", netLabel(t.network), " ");
       }
     };
     return tr;
+  }
+  // A trial's network quality as the server recorded it (app/netstats.py): the page's round
+  // trip p50/p95, the stale lease lapses and the time held after lapses, and the grade.
+  function netLabel(n) {
+    const s = document.createElement("span"); s.className = "net muted";
+    if (!n) { s.textContent = "[network: not recorded]"; return s; }
+    const ms = (v) => (v === null || v === undefined ? "—" : Math.round(v));
+    s.dataset.quality = n.quality;
+    s.textContent = `[network ${n.quality}: RTT ${ms(n.rtt_p50_ms)}/${ms(n.rtt_p95_ms)} ms, ` +
+      `${n.stale_lapses} lapse${n.stale_lapses === 1 ? "" : "s"}, held ${Number(n.held_s).toFixed(2)} s]`;
+    return s;
   }
   $("refresh").onclick = refresh;
   $("create").onclick = async () => {
