@@ -35,6 +35,9 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--realtime-sessions", type=int, default=None, metavar="N",
                    help="sessions whose loops run at full priority; later ones run best-effort "
                         "at a lower priority [default: 2 per CPU core]")
+    p.add_argument("--header-timeout", type=float, default=None, metavar="S",
+                   help="seconds a client has to send a request's headers before its connection "
+                        "is closed (slow or silent clients cannot hold sockets) [default: 10]")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
     g = p.add_argument_group("study mode", "run the paper's user study (pages under /study/)")
     g.add_argument("--db", default=None, metavar="PATH|URL",
@@ -151,12 +154,19 @@ def allowed_hosts(args: argparse.Namespace) -> tuple[str, ...]:
 def run_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
+    from app.http_timeout import HEADER_TIMEOUT_S, uvicorn_protocols
     from app.server import ServerSettings, create_app
     from app.sessions import SessionSettings
     from app.viewer import MAX_VISER_MESSAGE_BYTES
 
     if not 0 < args.port < 65536:
         print(f"iagf-sa serve: --port must be in 1..65535, got {args.port}", file=sys.stderr)
+        return 2
+    header_timeout = getattr(args, "header_timeout", None)
+    try:
+        protocols = uvicorn_protocols(HEADER_TIMEOUT_S if header_timeout is None else header_timeout)
+    except ValueError as exc:
+        print(f"iagf-sa serve: --header-timeout: {exc}", file=sys.stderr)
         return 2
     logging.basicConfig(level=args.log_level.upper(),
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -192,7 +202,8 @@ def run_serve(args: argparse.Namespace) -> int:
         ws_max_size=MAX_VISER_MESSAGE_BYTES, ws_ping_interval=5.0, ws_ping_timeout=5.0,
         # viser's frames are zstd-compressed already and input messages are ~100 bytes:
         # per-message deflate only cost the server CPU (~4 % with four tabs)
-        ws_per_message_deflate=False)
+        ws_per_message_deflate=False,
+        **protocols)  # header-read deadline; a close never waits on a peer that stopped reading
     config.load()  # uvicorn's protocol modules, imported before the heap is settled
     from app.heap import settle_heap
 

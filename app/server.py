@@ -50,7 +50,7 @@ from app.page import STATIC_FILES, WEB_ASSETS, render_page
 from app.security import (LOCAL_HOSTS, MAX_BODY_BYTES, AllowedHosts, BodySizeLimit, TabKeys,
                           add_cors, check_credential, install_log_redaction, researcher_dependency)
 from app.sessions import SessionRegistry, SessionSettings, TooManyWaiting, ViewFactory
-from app.viewer import ViserHost, short
+from app.viewer import MAX_VIEWER_BACKLOG_BYTES, ViserHost, short
 
 log = logging.getLogger("iagf.app.server")
 
@@ -81,6 +81,9 @@ class ServerSettings:
     max_body_bytes: int = MAX_BODY_BYTES  # largest HTTP request body [bytes]
     #: Host names (``Host`` header, port ignored) this server answers; "*" turns the check off.
     allowed_hosts: tuple[str, ...] = LOCAL_HOSTS
+    #: Most of viser's data waiting for one browser [bytes]; a browser that stops reading is
+    #: dropped past it (close code 1013), ending its session (app.viewer.ViserHost.proxy).
+    viewer_backlog_bytes: int = MAX_VIEWER_BACKLOG_BYTES
 
     @property
     def free_play_open(self) -> bool:
@@ -96,6 +99,8 @@ class ServerSettings:
 
     def __post_init__(self) -> None:
         check_credential(self.researcher_token)
+        if not isinstance(self.viewer_backlog_bytes, int) or self.viewer_backlog_bytes < 1:
+            raise ValueError(f"viewer_backlog_bytes must be a positive integer, got {self.viewer_backlog_bytes!r}")
         if not isinstance(self.max_body_bytes, int) or self.max_body_bytes < 1:
             raise ValueError(f"max_body_bytes must be a positive integer, got {self.max_body_bytes!r}")
         if self.default_method not in METHODS:
@@ -294,7 +299,7 @@ def create_app(
             await ws.close(code=1002, reason=f"viewer version mismatch: need {wanted}")
             return
         await ws.accept(subprotocol=wanted)
-        await st.host.proxy(ws, tab)
+        await st.host.proxy(ws, tab, max_backlog_bytes=st.settings.viewer_backlog_bytes)
 
     api.state.serve_viser = serve_viser
 

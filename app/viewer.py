@@ -14,6 +14,7 @@ A client that connects to the internal port directly (not through the proxy) get
 from __future__ import annotations
 
 import asyncio
+import collections
 import concurrent.futures
 import contextlib
 import logging
@@ -40,6 +41,12 @@ VISER_RATE_PER_S = 300.0
 VISER_RATE_BURST = 300.0
 #: How long the proxy waits for viser to report a proxied connection [s].
 CLAIM_TIMEOUT_S = 10.0
+#: Default bound [bytes] on viser's messages waiting for one browser: the initial scene (arm
+#: and desk meshes, ~2–4 MiB) several times over, so a slow link loads it; a browser that
+#: stops reading is dropped past it (:meth:`ViserHost.proxy`).
+MAX_VIEWER_BACKLOG_BYTES = 16 << 20
+#: Close code of a browser dropped for not reading (1013: "try again later").
+NOT_READING_CODE = 1013
 
 OnClient = Callable[[str, viser.ClientHandle], None]
 
@@ -100,12 +107,19 @@ class ViserHost:
         if tab is not None:
             self._on_released(tab, client)
 
-    async def proxy(self, browser: WebSocket, tab: str) -> None:  # noqa: C901
+    async def proxy(self, browser: WebSocket, tab: str, *,  # noqa: C901
+                    max_backlog_bytes: int = MAX_VIEWER_BACKLOG_BYTES) -> None:
         """Relay one accepted browser websocket to viser until either side closes.
 
         Relaying starts at once (viser only reports a client after its first messages); the
         connect lock is held until viser has reported this client, so the next tab's upstream
         connection cannot be mistaken for this one.
+
+        Viser's messages wait for the browser in a buffer of at most ``max_backlog_bytes``
+        [bytes] (the message being sent included); viser is read on regardless. A browser that
+        stops reading lets the buffer fill: past the bound its websocket is closed with
+        :data:`NOT_READING_CODE` ("viewer not reading") and the proxy ends, which ends its
+        session like any disconnect.
         """
         await self._connect_lock.acquire()
         locked = True
@@ -169,15 +183,40 @@ class ViserHost:
                     continue
                 await upstream.send(data)
 
-        async def viser_to_browser() -> None:
+        backlog: collections.deque[bytes | str] = collections.deque()
+        backlog_bytes = 0
+        queued = asyncio.Event()
+        overflow = asyncio.Event()
+
+        async def viser_to_backlog() -> None:
+            nonlocal backlog_bytes
             async for data in upstream:
-                if isinstance(data, bytes):
-                    await browser.send_bytes(data)
-                else:
-                    await browser.send_text(data)
+                backlog.append(data)
+                backlog_bytes += len(data)
+                queued.set()
+                if backlog_bytes > max_backlog_bytes:
+                    log.warning("tab %s: viewer not reading (%d bytes waiting, bound %d): closed",
+                                short(tab), backlog_bytes, max_backlog_bytes)
+                    overflow.set()
+                    return
+
+        async def backlog_to_browser() -> None:
+            nonlocal backlog_bytes
+            while True:
+                await queued.wait()
+                queued.clear()
+                while backlog:
+                    data = backlog[0]
+                    if isinstance(data, bytes):
+                        await browser.send_bytes(data)
+                    else:
+                        await browser.send_text(data)
+                    backlog.popleft()
+                    backlog_bytes -= len(data)
 
         claim = asyncio.create_task(claimed())
-        tasks = [asyncio.create_task(browser_to_viser()), asyncio.create_task(viser_to_browser())]
+        tasks = [asyncio.create_task(browser_to_viser()), asyncio.create_task(viser_to_backlog()),
+                 asyncio.create_task(backlog_to_browser())]
         try:
             await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
         finally:
@@ -200,8 +239,10 @@ class ViserHost:
             _background.add(closer)
             closer.add_done_callback(_background.discard)
             if browser.application_state != WebSocketState.DISCONNECTED:
+                code, reason = ((NOT_READING_CODE, "viewer not reading") if overflow.is_set()
+                                else (1000, None))
                 with contextlib.suppress(RuntimeError, WebSocketDisconnect):
-                    await browser.close()
+                    await browser.close(code=code, reason=reason)
 
     def stop(self) -> None:
         self.server.stop()

@@ -31,12 +31,14 @@ class LiveServer:
     def __init__(self, *, uvicorn_options: dict | None = None, **app_kwargs) -> None:
         import uvicorn
 
+        from app.http_timeout import uvicorn_protocols
         from app.server import create_app
         from app.viewer import MAX_VISER_MESSAGE_BYTES
 
         self.app = create_app(**app_kwargs)
         self.port = _free_port()
-        options = dict(log_level="warning", ws_max_size=MAX_VISER_MESSAGE_BYTES, lifespan="on")
+        options = dict(log_level="warning", ws_max_size=MAX_VISER_MESSAGE_BYTES, lifespan="on",
+                       **uvicorn_protocols())  # the protocols ``iagf-sa serve`` runs
         options.update(uvicorn_options or {})
         config = uvicorn.Config(self.app, host="127.0.0.1", port=self.port, **options)
         self.server = uvicorn.Server(config)
