@@ -25,7 +25,11 @@ from enum import Enum
 
 #: Largest accepted input message [bytes]; a gamepad message is ~150 bytes.
 MAX_MESSAGE_BYTES = 4096
-#: Input lease [s]: no fresh input for this long and the command decays to zero.
+#: Input lease [s]: no fresh input for this long and the command decays to zero. It is measured
+#: from the server's receipt times, so a steady one-way delay shifts every receipt alike and
+#: never lapses it; a one-way jitter of ±J widens a 60 Hz gap to at most 1/60 s + 2J, under the
+#: lease while J < 66 ms (lapses per minute behind a proxy: ``benchmarks/network.py``). Only a
+#: stall (no input for 150 ms at the server) lapses it — the hold it exists for.
 LEASE_S = 0.150
 #: Accepted input rate per connection [messages/s] (sustained) and burst [messages].
 RATE_PER_S = 250.0

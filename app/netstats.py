@@ -32,6 +32,7 @@ of the method).
 from __future__ import annotations
 
 import math
+from array import array
 from typing import Any
 
 import numpy as np
@@ -45,8 +46,9 @@ NETWORK_FIELDS = NETWORK_KEYS
 GOOD_RTT_MS, FAIR_RTT_MS = 200.0, 400.0
 #: Stale lapses per minute at or under which a connection is "good", and "fair".
 GOOD_LAPSES_PER_MIN, FAIR_LAPSES_PER_MIN = 0.0, 2.0
-#: Most samples kept per window (at 60 Hz, ~28 min); older ones are dropped from the percentiles.
-KEEP = 100_000
+#: Most samples kept per window for the percentiles (10 min at 60 Hz; 8 bytes each, ≤ 1.2 MB for
+#: the four series): later arrivals still count in ``inputs`` and the lapses, not in percentiles.
+KEEP = 36_000
 
 
 def quality(rtt_ms: float | None, lapses_per_min: float) -> str:
@@ -71,10 +73,10 @@ class NetStats:
         """Start a new window at server time ``now`` [s] (None: at the first arrival). A lapse
         in progress is counted in the new window from ``now`` on, not as a new lapse."""
         self._t0 = now
-        self._gaps: list[float] = []
-        self._send_gaps: list[float] = []
-        self._owd: list[float] = []
-        self._rtt: list[float] = []
+        self._gaps = array("d")
+        self._send_gaps = array("d")
+        self._owd = array("d")
+        self._rtt = array("d")
         self._last_rx: float | None = None
         self._last_tx: float | None = None
         self.inputs = 0
@@ -120,10 +122,10 @@ class NetStats:
 
     def summary(self, now: float) -> dict[str, Any]:
         """The window so far, keyed by :data:`NETWORK_FIELDS` (ms, counts, s; None: no data)."""
-        def pct(xs: list[float], q: float) -> float | None:
-            return None if not xs else round(float(np.percentile(xs, q)), 3)
+        def pct(xs: array, q: float) -> float | None:
+            return None if not xs else round(float(np.percentile(np.frombuffer(xs), q)), 3)
 
-        owd = np.asarray(self._owd)
+        owd = np.frombuffer(self._owd) if self._owd else np.zeros(0)
         var = None if len(owd) < 2 else round(float(np.percentile(owd - owd.min(), 95)), 3)
         return {"inputs": self.inputs,
                 "inter_arrival_p50_ms": pct(self._gaps, 50),
