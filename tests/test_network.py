@@ -188,3 +188,42 @@ def test_a_stall_longer_than_the_lease_holds_the_arm_then_input_resumes(server):
     assert st["input_accepted"] >= 300 and st["lease"]["live"] is True
     x_held = held[-1]["state"]["x"]
     assert st["applied_seq"] > 120 + 30 and st["state"]["x"] != x_held  # moved after the stall
+
+
+def test_the_loop_feeds_its_netstats_every_input_and_each_lapse():
+    """The real loop (trial engine, 1 kHz clock): 100 inputs every 16 ticks, then none for 400
+    ticks (a stall longer than the 150 ms lease), then 50 more: its NetStats counts 150 inputs,
+    one stale lapse, and time held after it; an engine with attach_network is handed it."""
+    from app.loop import ControlLoop
+    from app.trial_engine import make_trial_engine
+
+    attached = []
+
+    def make(method):
+        eng = make_trial_engine(method)
+        eng.attach_network = attached.append  # what a study trial's engine offers
+        return eng
+
+    loop = ControlLoop(make, "NA", physics_hz=1000.0, publish_hz=10.0, lease_s=0.15, max_speed=0.25)
+    assert attached == [loop.net]
+    calls, seq = [0], [0]
+
+    def inbox():
+        calls[0] += 1
+        c, now = calls[0], time.perf_counter()
+        if c == 1:
+            return [("connect", None, now)]
+        if c > 100 * 16 + 400 + 50 * 16:
+            return [("stop", None, now)]
+        if c % 16 or 100 * 16 < c <= 100 * 16 + 400:
+            return []
+        seq[0] += 1
+        return [("input", DeviceInput(seq=seq[0], t_client=1000.0 + 16.0 * c, u=(0.3, 0.0), grasp=False,
+                                      device="gamepad", rtt_ms=120.0), now)]
+
+    loop.run(inbox=inbox, publish=lambda r: None, stopped=lambda: False)
+    s = loop.net.summary(time.perf_counter())
+    assert s["inputs"] == seq[0] == 150
+    assert s["lapses"] == 1 and s["stale_lapses"] == 1 and s["held_s"] > 0.0
+    assert s["rtt_p50_ms"] == 120.0
+    assert s["send_gap_max_ms"] == pytest.approx(16.0 * 416)  # the page's own gap, in its clock
