@@ -53,6 +53,19 @@ def proc_figures(pid: int) -> dict[str, float]:
             "open_files": len(os.listdir(f"/proc/{pid}/fd")), "children": len(descendants(pid))}
 
 
+def fd_kinds(pid: int) -> dict[str, int]:
+    """Open files of process ``pid`` by kind (socket, pipe, anon_inode:…, file) [count]."""
+    kinds: dict[str, int] = {}
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        with contextlib.suppress(OSError):
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
+            kind = target.split(":")[0] if ":" in target and not target.startswith("/") else "file"
+            if kind == "anon_inode":
+                kind = target
+            kinds[kind] = kinds.get(kind, 0) + 1
+    return kinds
+
+
 def descendants(pid: int) -> list[int]:
     """Every process below ``pid`` (the loop processes are the fork server's children)."""
     out: list[int] = []
@@ -189,11 +202,13 @@ def main(argv: list[str] | None = None) -> int:
         asyncio.run(run(server.base, 8.0, 1, args.seed + 1))  # warm-up: one tab's first session
         settle(sessions)
         base = proc_figures(server.proc.pid)
+        kinds_base = fd_kinds(server.proc.pid)
         t0 = time.monotonic()
         counts = asyncio.run(run(server.base, args.seconds, args.clients, args.seed))
         took = time.monotonic() - t0
         settled_in = settle(sessions)
         after = proc_figures(server.proc.pid)
+        kinds_after = fd_kinds(server.proc.pid)
         live = sessions()
         health = http.get("/healthz").status_code
     print(f"soak: {took:.0f} s, {args.clients} tabs, {counts['cycles']} tab cycles "
@@ -210,6 +225,7 @@ def main(argv: list[str] | None = None) -> int:
         ok &= back
         print(f"  {name:<13} {after[name]:.1f} (baseline {base[name]:.1f}, slack {slack})"
               f"{'' if back else '  NOT BACK'}")
+    print(f"  open files by kind: {kinds_after} (baseline {kinds_base})")
     print("soak:", "everything back to baseline" if ok else "NOT back to baseline")
     return 0 if ok else 1
 
