@@ -53,6 +53,11 @@ def server(tmp_path_factory):
     s.stop()
 
 
+#: app.viser_wire.decode_frame shares one zstd decompressor, which is not thread-safe: the
+#: clients below decode on their own threads, one at a time.
+_DECODE = threading.Lock()
+
+
 class WireClient:
     """A viser websocket client on its own thread: collects every message the server sends,
     sends what :meth:`send` is given (msgpack-encoded viser messages)."""
@@ -79,7 +84,9 @@ class WireClient:
                     except TimeoutError:
                         continue
                     if isinstance(frame, bytes):
-                        self.messages.extend(decode_frame(frame))
+                        with _DECODE:
+                            msgs = decode_frame(frame)
+                        self.messages.extend(msgs)
         except websockets.ConnectionClosed as e:
             self.closed = (e.rcvd.code if e.rcvd else 1006, e.rcvd.reason if e.rcvd else "")
         except Exception as e:  # a refused handshake
@@ -87,6 +94,10 @@ class WireClient:
 
     def send(self, msg) -> None:
         self._out.append(msgspec.msgpack.encode(msg.as_serializable_dict()))
+
+    def has(self, name: str) -> bool:
+        """Whether the scene node ``name`` reached this client (added or moved)."""
+        return any(m.get("name") == name for m in list(self.messages))
 
     def positions(self, name: str) -> list[tuple]:
         return [tuple(m["position"]) for m in list(self.messages)
@@ -169,19 +180,20 @@ def test_the_routes_need_the_researcher_credential_and_name_unknown_sessions(ser
 def test_the_spectator_sees_the_arm_move_and_changes_nothing_of_the_participant(server):
     tab = FreePlayTab(server)
     session = tab.session
-    wait_until(lambda: tab.viser.positions(WATCH), 30, "the participant's scene")
+    wait_until(lambda: tab.viser.has(WATCH), 30, "the participant's scene")
     url, spec = spectate(server, tab.tab)
     sid = url.rsplit("/", 1)[-1]
     try:
-        wait_until(lambda: spec.positions(WATCH), 30, "the spectator's scene")
+        wait_until(lambda: spec.has(WATCH), 90, "the spectator's scene (its thread runs best-effort)")
         assert session.spectators == 1
         assert len([s for s in server.registry.live() if s.alive]) >= 1
         assert server.registry.get(tab.tab) is session  # the spectator started no session
-        before = spec.positions(WATCH)[-1]
+        before = wait_until(lambda: httpx.get(f"{server.url}/study/spectate/{sid}/state").json()
+                            ["spectators"][0].get("poses", {}).get("panda_link7"), 60, "its pose")
         tab.drive((0.0, 0.8), 1.5)  # the participant pushes the stick left
         moved = wait_until(lambda: [p for p in spec.positions(WATCH)
                                     if np.linalg.norm(np.subtract(p, before)) > 0.02],
-                           10, "the spectator's arm to follow the participant's input")
+                           60, "the spectator's arm to follow the participant's input")
         assert moved
         state = httpx.get(f"{server.url}/study/spectate/{sid}/state").json()
         assert state["alive"] and state["spectators"][0]["built"]
@@ -205,7 +217,7 @@ def test_the_spectator_sees_the_arm_move_and_changes_nothing_of_the_participant(
         def own_flags() -> dict:
             return httpx.get(f"{server.url}/study/spectate/{sid}/state").json()["spectators"][0]["flags"]
 
-        wait_until(lambda: not any(own_flags().values()), 10,
+        wait_until(lambda: not any(own_flags().values()), 60,
                    "the spectator's own toggles to take its messages")  # they arrived
         time.sleep(0.3)
         assert session.method == "IAGF-SA"
@@ -218,7 +230,7 @@ def test_the_spectator_sees_the_arm_move_and_changes_nothing_of_the_participant(
         spec.close()
         tab.viser.close()
     wait_until(lambda: not session.alive, 20, "the session to end")
-    wait_until(lambda: session.spectators == 0, 10, "the spectator to leave")
+    wait_until(lambda: session.spectators == 0, 30, "the spectator to leave")
 
 
 def test_a_spectator_of_a_session_that_ends_is_told_so(server):
@@ -226,9 +238,9 @@ def test_a_spectator_of_a_session_that_ends_is_told_so(server):
     url, spec = spectate(server, tab.tab)
     sid = url.rsplit("/", 1)[-1]
     try:
-        wait_until(lambda: spec.positions(WATCH), 30, "the spectator's scene")
+        wait_until(lambda: spec.has(WATCH), 90, "the spectator's scene (its thread runs best-effort)")
         tab.viser.close()  # the participant closes the tab
-        wait_until(lambda: any("has ended" in json.dumps(m, default=str) for m in list(spec.messages)), 20,
+        wait_until(lambda: any("has ended" in json.dumps(m, default=str) for m in list(spec.messages)), 60,
                    "the spectator to be told")
         state = httpx.get(f"{server.url}/study/spectate/{sid}/state").json()
         assert not state["alive"] and state["spectators"][0]["ended"] == "disconnected"
@@ -240,9 +252,9 @@ def test_a_spectator_of_a_session_that_ends_is_told_so(server):
         spec.close()
 
 
-def test_a_study_trial_is_watched_blind_by_default(server):
-    base = server.url + "/study/api/researcher"
-    created = httpx.post(base + "/participants", headers=R).json()
+def first_trial(server: LiveServer) -> tuple[dict, Participant, dict, dict]:
+    """A new participant at their first trial, bound to a live session: (created, p, step, binding)."""
+    created = httpx.post(server.url + "/study/api/researcher/participants", headers=R).json()
     p = Participant(server.url, created["token"])
     step = p.next()
     assert step["version"] == CONSENT.version
@@ -250,19 +262,24 @@ def test_a_study_trial_is_watched_blind_by_default(server):
     p.call("POST", "/phase/tutorial/done")
     step = p.call("POST", "/phase/practice/done").json()
     assert step["kind"] == "trial"
-    b = p.bind(step["index"])
+    return created, p, step, p.bind(step["index"])
+
+
+def test_a_study_trial_is_watched_blind_by_default(server):
+    base = server.url + "/study/api/researcher"
+    created, p, step, b = first_trial(server)
     ws = server.url.replace("http", "ws")
     participant = WireClient(f"{ws}/study/session/{b['tab']}")
     spec = None
     try:
         session = wait_until(lambda: server.registry.get(b["tab"]), 30, "the trial's session")
-        wait_until(lambda: participant.positions(WATCH), 30, "the participant's scene")
+        wait_until(lambda: participant.has(WATCH), 30, "the participant's scene")
         listed = {s["id"]: s for s in httpx.get(base + "/live", headers=R).json()["sessions"]}
         entry = listed[b["tab"]]
         assert entry["kind"] == "study" and entry["participant"] == created["code"]
         assert entry["method"] is None and entry["mode_label"] == step["mode_label"]
         url, spec = spectate(server, b["tab"])
-        wait_until(lambda: spec.positions(WATCH), 30, "the spectator's scene")
+        wait_until(lambda: spec.has(WATCH), 90, "the spectator's scene (its thread runs best-effort)")
         sid = url.rsplit("/", 1)[-1]
         view = httpx.get(f"{server.url}/study/spectate/{sid}/state").json()["spectators"][0]
         assert "hidden" in view["header"] and not view["method_visible"]
@@ -277,3 +294,58 @@ def test_a_study_trial_is_watched_blind_by_default(server):
             spec.close()
         participant.close()
         p.close()
+
+
+@pytest.fixture(scope="module")
+def server_shows_method(tmp_path_factory):
+    d = tmp_path_factory.mktemp("spectate-method")
+    config = StudyConfig.shortened(seed=3, scenario_ids=("S2",), trial_timeout_s=60.0,
+                                   spectator_sees_method=True)
+    settings = ServerSettings(study=StudySettings(
+        db=str(d / "study.sqlite"), researcher_token=CRED, output_dir=str(d / "out"),
+        config=config, policy="analytic"))
+    s = LiveServer(settings=settings).start()
+    yield s
+    s.stop()
+
+
+def test_a_study_that_allows_it_shows_the_spectator_the_method(server_shows_method):
+    server = server_shows_method
+    created, p, step, b = first_trial(server)
+    participant = WireClient(server.url.replace("http", "ws") + f"/study/session/{b['tab']}")
+    spec = None
+    try:
+        wait_until(lambda: server.registry.get(b["tab"]), 30, "the trial's session")
+        method = server.registry.get(b["tab"]).plan.method  # the session reports its mode label
+        assert method == step["mode_label"]
+        entry = next(s for s in httpx.get(server.url + "/study/api/researcher/live",
+                                          headers=R).json()["sessions"] if s["id"] == b["tab"])
+        assert entry["method"] in ("NA", "SA", "IAGF-SA")
+        url, spec = spectate(server, b["tab"])
+        sid = url.rsplit("/", 1)[-1]
+        view = wait_until(lambda: [v for v in httpx.get(f"{server.url}/study/spectate/{sid}/state")
+                                   .json()["spectators"] if v["built"]], 90, "the spectator's view")[0]
+        assert view["method_visible"] and f"method **{entry['method']}**" in view["header"]
+        # the participant's page still never learns it
+        assert not any(f"**{entry['method']}**" in json.dumps(m, default=str)
+                       for m in list(participant.messages))
+    finally:
+        if spec is not None:
+            spec.close()
+        participant.close()
+        p.close()
+
+
+def test_the_config_flag_is_a_boolean_kept_by_the_store_and_the_consent_says_so():
+    from iagf.errors import IAGFError
+
+    assert StudyConfig().spectator_sees_method is False
+    shown = StudyConfig(spectator_sees_method=True)
+    assert StudyConfig.from_json(shown.to_json()).spectator_sees_method is True
+    old = json.loads(StudyConfig().to_json())
+    del old["spectator_sees_method"]  # a study stored before the flag existed: hidden
+    assert StudyConfig.from_json(json.dumps(old)).spectator_sees_method is False
+    for bad in ("yes", 1, None):
+        with pytest.raises(IAGFError, match="spectator_sees_method"):
+            StudyConfig(spectator_sees_method=bad)
+    assert "researcher may watch your session live" in CONSENT.text

@@ -29,7 +29,7 @@ def test_watch_button_opens_the_live_view(server, browser, artifacts):  # noqa: 
     tab = FreePlayTab(server)
     ctx = browser.new_context(viewport={"width": 1400, "height": 900})
     try:
-        _wait(lambda: tab.viser.positions(WATCH), "the participant's scene")
+        _wait(lambda: tab.viser.has(WATCH), "the participant's scene")
         page = ctx.new_page()
         page.goto(server.url + "/study/researcher")
         page.fill("#cred", CRED)
