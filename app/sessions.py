@@ -254,6 +254,7 @@ class Session:
                 args=(child, self._make_engine, self._method, self._loop_options()),
                 kwargs={"nice": 0 if self.realtime else BEST_EFFORT_NICE})
             self._process.start()
+            self._pid = self._process.pid
             child.close()
         for t in self._loop_threads:
             t.start()
@@ -274,7 +275,7 @@ class Session:
     @property
     def pid(self) -> int | None:
         """The loop process's id (process isolation), else None."""
-        return None if self._process is None else self._process.pid
+        return getattr(self, "_pid", None)
 
     def close(self, reason: str) -> None:
         """Stop the loop (process or thread) and the publisher, and join them (idempotent)."""
@@ -296,6 +297,8 @@ class Session:
                 t.join(timeout=5.0)
         if self._conn is not None:
             self._conn.close()
+        if self._process is not None and self._process.pid is not None and not self._process.is_alive():
+            self._process.close()  # its sentinel pipe: otherwise one open file per ended session
         self.ended_at = time.time()
         self._send({"type": "ended", "reason": reason})
         log.info("session %s ended (%s) after %d ticks", short(self.tab), reason,
@@ -581,8 +584,11 @@ class Session:
         except (EOFError, OSError):
             pass
         if not self._stop.is_set():
-            self._process.join(timeout=1.0)
-            code = self._process.exitcode
+            try:
+                self._process.join(timeout=1.0)
+                code = self._process.exitcode
+            except ValueError:  # closed by a concurrent stop: the session ended anyway
+                return
             self._fail(f"the simulation process exited (code {code})")
 
     def _echo(self, msg: dict[str, Any]) -> None:

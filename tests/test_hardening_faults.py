@@ -160,3 +160,29 @@ def test_a_killed_loop_process_ends_only_its_session() -> None:
         finally:
             a.close()
             b.close()
+
+
+def _pipes() -> int:
+    n = 0
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            n += os.readlink(f"/proc/self/fd/{fd}").startswith("pipe:")
+        except OSError:
+            pass
+    return n
+
+
+def test_ended_sessions_leave_no_pipe_of_their_loop_process() -> None:
+    """Each process-isolated session's loop process is closed when it ends: a server that served
+    many tabs holds no open file per ended session (``make soak`` saw one pipe per session)."""
+    with TestClient(_app("process"), base_url="http://localhost") as client:
+        registry = client.app.state.iagf.registry
+        first = Tab(client, registry)  # warm-up: the fork server and the app's own pipes
+        first.close()
+        before = _pipes()
+        for _ in range(4):
+            tab = Tab(client, registry)
+            assert tab.session.pid
+            tab.close()
+            assert not tab.session.alive
+        assert _pipes() <= before + 1, (before, _pipes())
