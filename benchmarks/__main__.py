@@ -164,11 +164,12 @@ def table(res: dict) -> list[tuple]:
     nw = res.get("network", {})
     for r in nw.get("profiles", []):  # lease lapses behind a delaying proxy (benchmarks.network)
         target = 2 * r["one_way_ms"] <= 200 and r["jitter_ms"] < 30 and not r["stalls"]
-        other = r["stale_lapses"] - r.get("client_stalled_lapses", 0)
+        by = r.get("lapses_by_cause", {})
         _row(rows, f"network {r['profile']}: stale lease lapses, all", r["lapses_per_min"], "/min", "", None)
-        _row(rows, f"network {r['profile']}: ... not explained by the client stalling",
-             r.get("other_lapses_per_min", r["lapses_per_min"]), "/min", "0" if target else "",
-             (other == 0) if target else None)
+        _row(rows, f"network {r['profile']}: ... by the network", r["network_lapses_per_min"], "/min",
+             "0" if target else "", (by.get("network", 0) == 0) if target else None)
+        _row(rows, f"network {r['profile']}: ... by load generator / proxy late / server (counts)",
+             f"{by.get('client', 0)} / {by.get('proxy', 0)} / {by.get('server', 0)}", "", "", None)
         _row(rows, f"network {r['profile']}: input→state RTT p50 / p95",
              f"{r['rtt_p50_ms']:.0f} / {r['rtt_p95_ms']:.0f}", "ms", "", None)
     if "error" in nw:

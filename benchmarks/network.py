@@ -10,11 +10,12 @@ circling stick at 60 Hz like ``web_assets/iagf_input.js`` (with its measured rou
 ``rtt``), and the server's lease lapses are counted from ``/api/sessions/{tab}`` (``stale``
 events, deduplicated by the tick that observed them) while it sends.
 
-Figures per profile: stale lease lapses per minute, and of them those the client itself caused
-(:meth:`TabRun.client_stalled`: on a shared 2-core machine the load generator is sometimes not
-scheduled for longer than the lease — a remote browser's machine is not this one), the rest
-being the network's or the server's (target 0 at RTT ≤ 200 ms and jitter < 30 ms without
-stalls); the input→state round trip p50/p95 the client measured [ms]; the client's longest gap
+Figures per profile: stale lease lapses per minute, each attributed to its cause
+(:meth:`TabRun.cause`: the emulated network held the input; or the host did — the load
+generator did not send, or the proxy wrote late (on a shared 2-core machine either is sometimes
+not scheduled for longer than the lease, which a remote browser and a real network would not
+do) —; or the server did not read what it was handed);
+target 0 network lapses at RTT ≤ 200 ms and jitter < 30 ms without stalls; the input→state round trip p50/p95 the client measured [ms]; the client's longest gap
 between two sends [ms]. Printed, never asserted on (``tests/test_network.py`` asserts the
 causal facts).
 """
@@ -64,15 +65,28 @@ class TabRun:
     def stale_lapses(self) -> list[dict]:
         return [e for e in self.lapses.values() if e["reason"] == "stale"]
 
-    def client_stalled(self, ev: dict, delay_s: float, jitter_s: float, lease_s: float = 0.150) -> bool:
-        """Whether a stale lapse is explained by this client not sending: a gap of at least
-        ``lease_s − 2·jitter_s`` between two of its sends that overlaps the sends the server
-        waited for (server times shifted back by the one-way delay). The server is a process
-        on the same host, so its ``perf_counter`` times and the client's share one clock."""
-        lo = ev["last_input_at"] - delay_s - jitter_s
-        hi = ev["expired_at"] - delay_s + jitter_s
-        t = self.send_times
-        return any(b - a >= lease_s - 2 * jitter_s for a, b in zip(t, t[1:]) if b >= lo and a <= hi)
+    def cause(self, ev: dict, delay_s: float, jitter_s: float,
+              delivered: list[tuple[float, float]]) -> str:
+        """Why the server saw no input from ``last_input_at`` to ``expired_at`` (one clock: the
+        server is a process on this host, and ``perf_counter`` is CLOCK_MONOTONIC for all):
+
+        * ``"server"`` — the proxy handed the server a chunk inside that window (``delivered``:
+          its (delivery time, lateness) pairs): the server's receive path did not read it in time;
+        * ``"proxy"`` — a chunk was due inside the window but the proxy wrote it only after it:
+          the proxy's thread was not scheduled (the host's doing, not the emulated network's);
+        * ``"client"`` — else, if this client sent nothing that, delayed by ``delay_s ±
+          jitter_s``, would have arrived inside the window: the load generator was not
+          scheduled (a remote browser's machine is not this one);
+        * ``"network"`` — else: the emulated network (the proxy, a stall) held what was sent.
+        """
+        lo, hi = ev["last_input_at"], ev["expired_at"]
+        if any(lo + 0.002 < t < hi for t, _ in delivered):
+            return "server"
+        if any(lo + 0.002 < t - late < hi <= t for t, late in delivered):
+            return "proxy"
+        if not any(lo - delay_s + jitter_s < t < hi - delay_s - jitter_s for t in self.send_times):
+            return "client"
+        return "network"
 
 
 async def drive_tab(base: str, input_base: str, credential: str, *, inputs: int,
@@ -181,22 +195,24 @@ def measure(seconds: float, profiles=PROFILES) -> list[dict]:
                 run = asyncio.run(drive_tab(server.base, f"127.0.0.1:{proxy.port}",
                                             server.credential, inputs=int(seconds * SEND_HZ)))
                 stalls = proxy.stalls
+                delivered = list(proxy.delivered_up)
             rtt = np.asarray(run.rtt_ms or [math.nan])
             minutes = run.send_s / 60.0
             stale = run.stale_lapses()
-            by_client = sum(run.client_stalled(e, delay, jitter) for e in stale)
+            causes = [run.cause(e, delay, jitter, delivered) for e in stale]
+            by = {c: causes.count(c) for c in ("network", "client", "proxy", "server")}
             out.append({"profile": name, "one_way_ms": delay * 1e3, "jitter_ms": jitter * 1e3,
                         "stalls": stalls, "sent": run.sent, "seconds": run.send_s,
-                        "stale_lapses": len(stale), "client_stalled_lapses": by_client,
+                        "stale_lapses": len(stale), "lapses_by_cause": by,
                         "lapses_per_min": len(stale) / minutes if minutes else math.nan,
-                        "other_lapses_per_min": (len(stale) - by_client) / minutes if minutes else math.nan,
+                        "network_lapses_per_min": by["network"] / minutes if minutes else math.nan,
                         "rtt_p50_ms": float(np.percentile(rtt, 50)),
                         "rtt_p95_ms": float(np.percentile(rtt, 95)),
                         "client_send_gap_max_ms": run.send_gap_max_ms,
                         "stale_events": stale})
             r = out[-1]
             print(f"{name:<32} sent {r['sent']:>5}  stalls {stalls:>2}  stale lapses {r['stale_lapses']:>3} "
-                  f"({r['lapses_per_min']:.2f}/min; {by_client} with the client itself stalled)  rtt p50 {r['rtt_p50_ms']:.0f} ms  "
+                  f"({r['lapses_per_min']:.2f}/min; by cause {by})  rtt p50 {r['rtt_p50_ms']:.0f} ms  "
                   f"p95 {r['rtt_p95_ms']:.0f} ms  client send gap max {run.send_gap_max_ms:.0f} ms", flush=True)
     return out
 

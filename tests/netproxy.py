@@ -29,6 +29,8 @@ import threading
 import time
 
 LOOPBACK = "127.0.0.1"
+#: Most delivery times :attr:`NetProxy.delivered_up` keeps (an hour of 60 Hz input).
+KEEP_DELIVERIES = 216_000
 
 
 class NetProxy:
@@ -53,6 +55,10 @@ class NetProxy:
         self.connections = 0
         self.chunks = 0
         self.stalls = 0
+        #: (``time.perf_counter()`` when written, how late [s]) of each chunk written toward the
+        #: target (the server), at most :data:`KEEP_DELIVERIES`: what the server was handed and
+        #: when, and by how much this proxy missed the chunk's own time (its host's doing)
+        self.delivered_up: list[tuple[float, float]] = []
         self._open = 0
         self._loop: asyncio.AbstractEventLoop | None = None
         self._server: asyncio.base_events.Server | None = None
@@ -127,7 +133,7 @@ class NetProxy:
             self._open -= 1
             writer.close()
             return
-        pipes = [asyncio.create_task(self._pipe(reader, up_w)),
+        pipes = [asyncio.create_task(self._pipe(reader, up_w, self.delivered_up)),
                  asyncio.create_task(self._pipe(up_r, writer))]
         self._tasks.update(pipes)
         try:
@@ -141,7 +147,8 @@ class NetProxy:
                 w.close()
             self._open -= 1
 
-    async def _pipe(self, src: asyncio.StreamReader, dst: asyncio.StreamWriter) -> None:
+    async def _pipe(self, src: asyncio.StreamReader, dst: asyncio.StreamWriter,
+                    log: list[tuple[float, float]] | None = None) -> None:
         """One direction: read chunks, deliver each at its time, in order (see the module)."""
         assert self._loop is not None
         q: asyncio.Queue[tuple[float, bytes]] = asyncio.Queue(maxsize=self.max_queued)
@@ -162,7 +169,8 @@ class NetProxy:
             while True:
                 at, data = await q.get()
                 while True:  # a stall may begin while this chunk waits: it is held too
-                    wait = max(at, self._hold_until) - self._loop.time()
+                    due = max(at, self._hold_until)
+                    wait = due - self._loop.time()
                     if wait <= 0:
                         break
                     await asyncio.sleep(wait)
@@ -171,6 +179,8 @@ class NetProxy:
                         dst.write_eof()
                     return
                 dst.write(data)
+                if log is not None and len(log) < KEEP_DELIVERIES:
+                    log.append((time.perf_counter(), max(0.0, self._loop.time() - due)))
                 await dst.drain()
                 self.chunks += 1
         finally:
