@@ -29,6 +29,7 @@ from app.server import ServerSettings
 from app.sessions import SessionSettings
 from app.study_live import StudySettings
 from app.viser_wire import SUBPROTOCOL, auth_message, camera_message_bytes, decode_frame, free_play_tab
+from app.spectate import MAX_SPECTATORS
 from participants.study import CONSENT, StudyConfig
 from tests.conftest import LiveServer, scaled
 from tests.study_live_driver import Participant
@@ -195,6 +196,8 @@ def test_the_spectator_sees_the_arm_move_and_changes_nothing_of_the_participant(
                                     if np.linalg.norm(np.subtract(p, before)) > 0.02],
                            60, "the spectator's arm to follow the participant's input")
         assert moved
+        page = httpx.get(server.url + url)  # viser's bare client: no input script at all
+        assert page.status_code == 200 and "iagf_input.js" not in page.text
         state = httpx.get(f"{server.url}/study/spectate/{sid}/state").json()
         assert state["alive"] and state["spectators"][0]["built"]
         assert "method **IAGF-SA**" in state["spectators"][0]["header"]  # free play shows it
@@ -250,6 +253,26 @@ def test_a_spectator_of_a_session_that_ends_is_told_so(server):
         wait_until(lambda: late.closed, 10, "the late spectator's refusal")
     finally:
         spec.close()
+
+
+def test_at_most_max_spectators_watch_one_session(server):
+    tab = FreePlayTab(server)
+    specs: list[WireClient] = []
+    try:
+        for i in range(MAX_SPECTATORS):
+            _, spec = spectate(server, tab.tab)
+            specs.append(spec)
+            wait_until(lambda: tab.session.spectators == i + 1 and spec.has(WATCH), 90,
+                       f"spectator {i + 1}")
+        r = httpx.post(f"{server.url}/study/api/researcher/live/{tab.tab}/spectate", headers=R)
+        extra = WireClient(server.url.replace("http", "ws") + r.json()["url"])
+        closed = wait_until(lambda: extra.closed, 30, "the extra spectator's refusal")
+        assert closed[0] in (0, 1013), closed
+        assert tab.session.spectators == MAX_SPECTATORS
+    finally:
+        for spec in specs:
+            spec.close()
+        tab.viser.close()
 
 
 def first_trial(server: LiveServer) -> tuple[dict, Participant, dict, dict]:
