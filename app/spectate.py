@@ -50,6 +50,7 @@ class OpenSpectate:
     title: str
     opened_at: float = field(default_factory=time.monotonic)
     views: dict[int, Any] = field(default_factory=dict)  # viser client id -> SpectatorView
+    sockets: int = 0  # live-view websockets of this id being served now
 
 
 class SpectateHub:
@@ -105,6 +106,19 @@ class SpectateHub:
         """How many spectator tabs watch ``session`` now."""
         with self._lock:
             return sum(len(o.views) for o in self._open.values() if o.session is session)
+
+    def enter(self, o: OpenSpectate) -> bool:
+        """Take one of the session's :data:`MAX_SPECTATORS` websocket slots (False: all taken);
+        checked and taken under one lock, so concurrent connections cannot overshoot."""
+        with self._lock:
+            if sum(x.sockets for x in self._open.values() if x.session is o.session) >= MAX_SPECTATORS:
+                return False
+            o.sockets += 1
+            return True
+
+    def leave(self, o: OpenSpectate) -> None:
+        with self._lock:
+            o.sockets -= 1
 
     def _claimed(self, sid: str, client: Any) -> None:
         from app.spectator_view import SpectatorView
@@ -190,16 +204,19 @@ def add_spectate_routes(router: APIRouter, hub: SpectateHub, *,
         if not origin_allowed(websocket.headers, allowed_origins()):
             await websocket.close(code=1008, reason="origin not allowed")
             return
-        if hub.watching(o.session) >= MAX_SPECTATORS:
-            await websocket.close(code=1013, reason=f"{MAX_SPECTATORS} spectators already watch")
-            return
         host = hub.host
         offered = websocket.scope.get("subprotocols") or []
         if host.subprotocol not in offered:
             await websocket.close(code=1002, reason=f"viewer version mismatch: need {host.subprotocol}")
             return
-        await websocket.accept(subprotocol=host.subprotocol)
-        await host.proxy(websocket, sid)
+        if not hub.enter(o):
+            await websocket.close(code=1013, reason=f"{MAX_SPECTATORS} spectators already watch")
+            return
+        try:
+            await websocket.accept(subprotocol=host.subprotocol)
+            await host.proxy(websocket, sid)
+        finally:
+            hub.leave(o)
 
 
 __all__ = ["MAX_SPECTATORS", "SessionGone", "SpectateHub", "add_spectate_routes"]
