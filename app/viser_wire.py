@@ -11,6 +11,7 @@ frame's message list so a caller can count scene updates of one node.
 from __future__ import annotations
 
 import struct
+import threading
 from collections.abc import AsyncIterator
 from typing import Any
 
@@ -31,14 +32,23 @@ def camera_message_bytes() -> bytes:
     return msgspec.msgpack.encode(msg.as_serializable_dict())
 
 
-_dctx = zstandard.ZstdDecompressor()
+_local = threading.local()
+
+
+def _decompressor() -> zstandard.ZstdDecompressor:
+    """This thread's zstd decompressor: python-zstandard documents its (de)compressor objects as
+    not safe to use from several threads at once, and spectator tests read two clients."""
+    d = getattr(_local, "dctx", None)
+    if d is None:
+        d = _local.dctx = zstandard.ZstdDecompressor()
+    return d
 
 
 def decode_frame(frame: bytes) -> list[dict[str, Any]]:
     """The message dicts in one server frame (a list of ``{"messages": [...]}`` windows;
-    binary buffers left out)."""
+    binary buffers left out). Safe to call from several threads."""
     raw_size, comp_size = struct.unpack_from("<QQ", frame, 0)
-    payload = _dctx.decompress(frame[16:16 + comp_size], max_output_size=raw_size)
+    payload = _decompressor().decompress(frame[16:16 + comp_size], max_output_size=raw_size)
     out = msgspec.msgpack.decode(payload)
     windows = out if isinstance(out, list) else [out]
     msgs: list[dict[str, Any]] = []
