@@ -204,15 +204,18 @@ def test_lease_holds_the_arm_when_input_stops_or_the_tab_hides(browser, live_ser
             time.sleep(0.02)
         snap = s.snapshot()
         assert not snap.lease.live and np.hypot(*snap.v_h) == 0.0
-        # the arm comes to rest (it decelerates from the motion it had) and then holds
-        x_a = x_of(s)
-        while time.monotonic() < deadline + scaled(10):
-            time.sleep(0.1)
-            x_a, x_prev = x_of(s), x_a
-            if np.linalg.norm(x_a - x_prev) < 0.0005:
-                break
-        time.sleep(0.5)
-        assert np.linalg.norm(x_of(s) - x_a) < 0.005  # the arm holds
+        # the arm comes to rest (it decelerates from the motion it had) and then holds — judged
+        # in simulated time and the arm's own velocity, so a slow machine changes nothing
+        rest_deadline = time.monotonic() + scaled(20)
+        while np.hypot(*s.snapshot().x_dot) > 0.002 and time.monotonic() < rest_deadline:
+            time.sleep(0.02)
+        rest = s.snapshot()
+        assert np.hypot(*rest.x_dot) <= 0.002, "the arm did not come to rest without input"
+        while s.snapshot().t < rest.t + 0.5 and time.monotonic() < rest_deadline + scaled(10):
+            time.sleep(0.05)
+        held = s.snapshot()
+        assert held.t >= rest.t + 0.5
+        assert np.linalg.norm(held.x - rest.x) < 0.005  # the arm holds for 0.5 s of simulation
         # sending again moves; hiding the tab revokes the lease at once
         page.evaluate("window.iagfInput.pause(false)")
         wait_moved(s, x_of(s), (1.0, 0.0), dist=0.01)
