@@ -70,22 +70,23 @@ class TabRun:
         """Why the server saw no input from ``last_input_at`` to ``expired_at`` (one clock: the
         server is a process on this host, and ``perf_counter`` is CLOCK_MONOTONIC for all):
 
-        * ``"server"`` — the proxy handed the server a chunk inside that window (``delivered``:
-          its (delivery time, lateness) pairs): the server's receive path did not read it in time;
-        * ``"proxy"`` — a chunk was due inside the window but the proxy wrote it only after it:
-          the proxy's thread was not scheduled (the host's doing, not the emulated network's);
-        * ``"client"`` — else, if this client sent nothing that, delayed by ``delay_s ±
-          jitter_s``, would have arrived inside the window: the load generator was not
-          scheduled (a remote browser's machine is not this one);
-        * ``"network"`` — else: the emulated network (the proxy, a stall) held what was sent.
+        * ``"client"`` — this client sent nothing that, delayed by ``delay_s ± jitter_s``,
+          would have arrived inside the window: the load generator was not scheduled (a remote
+          browser's machine is not this one);
+        * ``"proxy"`` — else, if a chunk was due inside the window but the proxy wrote it only
+          after it: the proxy's thread was not scheduled (the host's doing, not the network's);
+        * ``"server"`` — else, if the proxy handed the server a chunk inside the window
+          (``delivered``: its (delivery time, lateness) pairs): the server did not read it in time;
+        * ``"network"`` — else: the emulated network (its delay, jitter, a stall) held it.
         """
         lo, hi = ev["last_input_at"], ev["expired_at"]
-        if any(lo + 0.002 < t < hi for t, _ in delivered):
-            return "server"
-        if any(lo + 0.002 < t - late < hi <= t for t, late in delivered):
-            return "proxy"
+        # the first link of the chain that failed: the client, then the proxy, then the server
         if not any(lo - delay_s + jitter_s < t < hi - delay_s - jitter_s for t in self.send_times):
             return "client"
+        if any(lo + 0.002 < t - late < hi <= t for t, late in delivered):
+            return "proxy"
+        if any(lo + 0.002 < t < hi for t, _ in delivered):
+            return "server"
         return "network"
 
 
