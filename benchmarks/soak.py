@@ -14,8 +14,11 @@ and runs, for ``--seconds``:
   reading its viser websocket.
 
 Then every client stops, and the server's sessions, threads, resident memory, open files and
-child processes are compared with their baseline (measured after the first session warmed the
-server up): the figures are printed, and the exit status is 1 when any is not back.
+child processes are compared with their baseline: the figures are printed, and the exit status is
+1 when any is not back. The churn runs in ``--rounds`` equal rounds (default 2); the baseline is
+taken after the first, so the allocator's high-water mark of a full-concurrency round is part of
+it and what the later rounds add is growth (a leak grows every round; a high-water mark does not).
+The resident memory after every round is printed.
 """
 
 from __future__ import annotations
@@ -189,9 +192,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=600.0, help="how long the churn runs [s]")
     ap.add_argument("--clients", type=int, default=8, help="browser-less tabs [default: 8]")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--rounds", type=int, default=2,
+                    help="equal churn rounds; the baseline is taken after the first [default: 2]")
     args = ap.parse_args(argv)
-    if not (args.seconds > 0 and args.clients > 0):
-        ap.error("--seconds and --clients must be positive")
+    if not (args.seconds > 0 and args.clients > 0 and args.rounds >= 2):
+        ap.error("--seconds and --clients must be positive and --rounds at least 2")
     with Server(max_sessions=args.clients + 4) as server:
         R = {"Authorization": f"Bearer {server.credential}"}
         http = httpx.Client(base_url=f"http://{server.base}", headers=R, timeout=30)
@@ -199,14 +204,21 @@ def main(argv: list[str] | None = None) -> int:
         def sessions() -> int:
             return len(http.get("/api/sessions").json()["live"])
 
-        asyncio.run(run(server.base, 8.0, 1, args.seed + 1))  # warm-up: one tab's first session
+        per_round = args.seconds / args.rounds
+        rss_rounds = []
+        t0 = time.monotonic()
+        counts = asyncio.run(run(server.base, per_round, args.clients, args.seed))  # round 1
         settle(sessions)
         base = proc_figures(server.proc.pid)
         kinds_base = fd_kinds(server.proc.pid)
-        t0 = time.monotonic()
-        counts = asyncio.run(run(server.base, args.seconds, args.clients, args.seed))
+        rss_rounds.append(base["rss_mib"])
+        for k in range(1, args.rounds):
+            more = asyncio.run(run(server.base, per_round, args.clients, args.seed + k))
+            for key, v in more.items():
+                counts[key] = v if key == "last_error" else counts[key] + v
+            settled_in = settle(sessions)
+            rss_rounds.append(proc_figures(server.proc.pid)["rss_mib"])
         took = time.monotonic() - t0
-        settled_in = settle(sessions)
         after = proc_figures(server.proc.pid)
         kinds_after = fd_kinds(server.proc.pid)
         live = sessions()
@@ -216,7 +228,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{counts['storm']} storm sockets, {counts['slow_headers']} stalled headers, "
           f"{counts['non_reading']} non-reading viewers, {counts['errors']} client errors"
           + (f" (last: {counts['last_error']})" if counts["errors"] else ""))
-    print(f"back to baseline in {settled_in:.1f} s after the churn stopped:")
+    print("resident memory after each round [MiB]: " + ", ".join(f"{v:.0f}" for v in rss_rounds))
+    print(f"back to the baseline of round 1 in {settled_in:.1f} s after the churn stopped:")
     ok = live == 0 and health == 200
     print(f"  sessions      {live} (baseline 0)")
     for name, slack in (("threads", SLACK_THREADS), ("open_files", SLACK_FILES),
