@@ -187,12 +187,14 @@ def test_lease_holds_the_arm_when_input_stops_or_the_tab_hides(browser, live_ser
         x0 = x_of(s)
         page.evaluate("window.__pad.axes[1] = -1")
         wait_moved(s, x0, (1.0, 0.0), dist=0.01)
-        before = s.lease_events()  # a bounded history: new events are those not in it
-        page.evaluate("window.iagfInput.pause(true)")  # the page stops sending
+        # the page stops sending; the last input it sent carries seq ≤ its counter now (a starved
+        # browser may still deliver inputs it sent before the pause, and the lease may lapse
+        # between them: the lapse that counts is the one after the last of them)
+        last = page.evaluate("(() => { window.iagfInput.pause(true); return window.iagfInput.state.seq; })()")
         # wait for the server's loop to observe the lapse (its state, not a fixed sleep)
         deadline = time.monotonic() + scaled(10)
         def new_stale() -> list:
-            return [e for e in s.lease_events() if e not in before and e.reason == "stale"]
+            return [e for e in s.lease_events() if e.reason == "stale" and e.seq == last]
 
         while not new_stale() and time.monotonic() < deadline:
             time.sleep(0.02)
