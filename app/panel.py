@@ -113,7 +113,13 @@ class ResearcherPanel:
                 if value in LAYOUTS and value != self.session.layout:
                     self.session.request_layout(value)
 
-        with gui.add_folder("Field overlay"):
+        self.build_overlay_toggles("Field overlay")
+        self.build_plots(snap)
+
+    def build_overlay_toggles(self, title: str) -> None:
+        """The overlay's checkboxes and legend in a folder ``title``; they set :attr:`flags`."""
+        gui = self.client.gui
+        with gui.add_folder(title):
             toggles = {
                 "fused": gui.add_checkbox("Fused field", initial_value=self.flags.fused),
                 "IntGF": gui.add_checkbox("IntGF (intent)", initial_value=self.flags.IntGF),
@@ -128,7 +134,6 @@ class ResearcherPanel:
                     setattr(self.flags, key, bool(box.value))
             bind()
         self.toggles = toggles
-        self.build_plots(snap)
 
     def build_plots(self, snap: Snapshot) -> None:
         """The read-only part: the summary line, the three live plots and the status line

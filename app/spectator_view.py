@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.engine import Snapshot
-from app.panel import LEGEND_MD, ResearcherPanel
+from app.panel import ResearcherPanel
 from app.priority import BEST_EFFORT_NICE, lower_thread_priority
 from app.scene import OverlayFlags, SceneView
 
@@ -97,21 +97,7 @@ class SpectatorPanel(ResearcherPanel):
         with gui.add_folder("Participant's stick"):
             self.stick = gui.add_image(stick_image(snap.lease.u, snap.lease.live),
                                        label="deflection (up = away from the base)", format="png")
-        with gui.add_folder("Field overlay (this view only)"):
-            toggles = {
-                "fused": gui.add_checkbox("Fused field", initial_value=self.flags.fused),
-                "IntGF": gui.add_checkbox("IntGF (intent)", initial_value=self.flags.IntGF),
-                "SinGF": gui.add_checkbox("SinGF (singularity)", initial_value=self.flags.SinGF),
-                "arrows": gui.add_checkbox("Direction arrows", initial_value=self.flags.arrows),
-            }
-            gui.add_markdown(LEGEND_MD)
-        for key, box in toggles.items():
-            def bind(key: str = key, box: Any = box) -> None:
-                @box.on_update
-                def _(_: Any) -> None:
-                    setattr(self.flags, key, bool(box.value))
-            bind()
-        self.toggles = toggles
+        self.build_overlay_toggles("Field overlay (this view only)")
         self.build_plots(snap)
 
     def _summary(self, snap: Snapshot) -> str:
