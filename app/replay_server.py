@@ -17,7 +17,6 @@ speed and player), built on a thread of its own when viser reports the tab's cli
 from __future__ import annotations
 
 import logging
-import re
 import secrets
 import threading
 import time
@@ -29,6 +28,7 @@ from fastapi import APIRouter, HTTPException, WebSocket
 from fastapi.responses import HTMLResponse
 
 from app.replay import TrialReplay
+from app.view_hub import ViewHub
 
 log = logging.getLogger("iagf.app.replay")
 
@@ -36,7 +36,6 @@ log = logging.getLogger("iagf.app.replay")
 REPLAY_TTL_S = 3600.0
 #: At most this many replays are open at once (the oldest is closed first).
 MAX_REPLAYS = 16
-_ID_RE = re.compile(r"^[A-Za-z0-9_-]{16,64}$")
 
 
 @dataclass
@@ -47,23 +46,8 @@ class OpenReplay:
     views: dict[int, Any] = field(default_factory=dict)  # viser client id -> ReplayView
 
 
-class ReplayHub:
+class ReplayHub(ViewHub[OpenReplay]):
     """The open replays of one server process (thread-safe)."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._open: dict[str, OpenReplay] = {}
-        self._host: Any = None
-
-    @property
-    def host(self):
-        """The internal viser server (:class:`app.viewer.ViserHost`), started on first use."""
-        with self._lock:
-            if self._host is None:
-                from app.viewer import ViserHost
-
-                self._host = ViserHost(on_claimed=self._claimed, on_released=self._released)
-            return self._host
 
     def open(self, path: str | Path) -> str:
         """Open the recording at ``path`` for replay; its id. RecordingError: not replayable."""
@@ -83,19 +67,6 @@ class ReplayHub:
         log.info("replay opened: %s (%d frames, %.2f s)", Path(path).name, len(replay.frames),
                  replay.duration)
         return rid
-
-    def get(self, rid: str) -> OpenReplay | None:
-        if not isinstance(rid, str) or not _ID_RE.match(rid):
-            return None
-        with self._lock:
-            return self._open.get(rid)
-
-    def views(self, rid: str) -> list[Any]:
-        o = self.get(rid)
-        if o is None:
-            return []
-        with self._lock:
-            return list(o.views.values())
 
     def _claimed(self, rid: str, client: Any) -> None:
         from app.replay_view import ReplayView

@@ -18,7 +18,6 @@ watches it.
 from __future__ import annotations
 
 import logging
-import re
 import secrets
 import threading
 import time
@@ -29,13 +28,14 @@ from typing import Any
 from fastapi import APIRouter, HTTPException, WebSocket
 from fastapi.responses import HTMLResponse
 
+from app.view_hub import ViewHub
+
 log = logging.getLogger("iagf.app.spectate")
 
 #: Most spectators of one session at once (each costs the server a scene encode per update).
 MAX_SPECTATORS = 4
 #: Most open spectate ids at once (the oldest is closed first).
 MAX_OPEN = 64
-_ID_RE = re.compile(r"^[A-Za-z0-9_-]{16,64}$")
 
 
 class SessionGone(Exception):
@@ -53,23 +53,8 @@ class OpenSpectate:
     sockets: int = 0  # live-view websockets of this id being served now
 
 
-class SpectateHub:
+class SpectateHub(ViewHub[OpenSpectate]):
     """The open spectate ids of one server process (thread-safe)."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._open: dict[str, OpenSpectate] = {}
-        self._host: Any = None
-
-    @property
-    def host(self):
-        """The spectators' own viser server (:class:`app.viewer.ViserHost`), started on first use."""
-        with self._lock:
-            if self._host is None:
-                from app.viewer import ViserHost
-
-                self._host = ViserHost(on_claimed=self._claimed, on_released=self._released)
-            return self._host
 
     def open(self, session: Any, *, method: str | None, title: str) -> str:
         """A new spectate id for the live ``session`` (``method``: the name its spectators see,
@@ -88,19 +73,6 @@ class SpectateHub:
                 del self._open[oldest.sid]
             self._open[sid] = OpenSpectate(sid, session, method, title)
         return sid
-
-    def get(self, sid: str) -> OpenSpectate | None:
-        if not isinstance(sid, str) or not _ID_RE.match(sid):
-            return None
-        with self._lock:
-            return self._open.get(sid)
-
-    def views(self, sid: str) -> list[Any]:
-        o = self.get(sid)
-        if o is None:
-            return []
-        with self._lock:
-            return list(o.views.values())
 
     def watching(self, session: Any) -> int:
         """How many spectator tabs watch ``session`` now."""
