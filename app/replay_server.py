@@ -96,16 +96,6 @@ class ReplayHub(ViewHub[OpenReplay]):
         if view is not None:
             view.close()
 
-    def stop(self) -> None:
-        with self._lock:
-            host, self._host = self._host, None
-            for o in self._open.values():
-                for v in o.views.values():
-                    v.close()
-            self._open.clear()
-        if host is not None:
-            host.stop()
-
 
 def replay_page(title: str) -> str:
     """viser's own client page (from the installed package) titled for a replay; its viser

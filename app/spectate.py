@@ -112,16 +112,6 @@ class SpectateHub(ViewHub[OpenSpectate]):
         if view is not None:
             view.close()
 
-    def stop(self) -> None:
-        with self._lock:
-            host, self._host = self._host, None
-            for o in self._open.values():
-                for v in o.views.values():
-                    v.close()
-            self._open.clear()
-        if host is not None:
-            host.stop()
-
 
 _NOT_OPEN = """<!doctype html><meta charset="utf-8"><title>Live view not available</title>
 <main style="font-family:sans-serif;max-width:40em;margin:3em auto"><h1>{title}</h1>

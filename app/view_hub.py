@@ -52,6 +52,17 @@ class ViewHub(Generic[E]):
         with self._lock:
             return list(o.views.values())
 
+    def stop(self) -> None:
+        """Close every view, forget every entry and stop the internal viser server."""
+        with self._lock:
+            host, self._host = self._host, None
+            for o in self._open.values():
+                for v in o.views.values():
+                    v.close()
+            self._open.clear()
+        if host is not None:
+            host.stop()
+
     def _claimed(self, key: str, client: Any) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 
