@@ -1,5 +1,8 @@
 // Participant page. The token arrives in the URL fragment (#t=…), which is never sent to the
 // server; it is kept in sessionStorage, removed from the address bar, and sent as a header.
+// This script is the page's core (token, API calls, progress steps, dispatch); each step kind is
+// drawn by a renderer that participant-consent.js, participant-phases.js and participant-forms.js
+// register on window.IAGFStudyRenderers (loaded before this one).
 (function () {
   const API = "api/me";
   let token = null;
@@ -51,141 +54,11 @@
     window.iagfStudyStep = step;  // for tests and the scene script
     renderSteps(step.kind);
     if (step.code) document.getElementById("who").textContent = "Participant " + step.code;
-    if (step.kind === "consent") {
-      main.append(el("div", { class: "kicker", text: "Step 1" }), el("h2", { text: "Informed consent" }),
-        el("div", { class: "consent-text" }, el("p", { text: step.text })),
-        el("p", { class: "muted", text: "Consent form version " + step.version + ". We never ask for your name or e-mail address." }),
-        el("div", { class: "actions" },
-          el("button", { id: "agree", on: { click: async () => render(await call("POST", "/consent", { version: step.version })) } }, "I agree")));
-    } else if (step.kind === "tutorial" || step.kind === "practice") {
-      const tut = step.kind === "tutorial";
-      main.append(el("div", { class: "kicker", text: tut ? "Step 2" : "Step 3" }),
-        el("h2", { text: tut ? "Tutorial" : "Practice" }), el("p", { class: "lead", text: step.text }),
-        el("p", { class: "muted", text: "About " + Math.max(1, Math.round(step.duration_s / 60)) + " min, guided by the researcher." }),
-        el("div", { class: "actions" },
-          el("button", { id: "phase-done", on: { click: async () => render(await call("POST", "/phase/" + step.kind + "/done")) } },
-            tut ? "Tutorial finished" : "Practice finished")));
-    } else if (step.kind === "trial") {
-      const pct = Math.round(100 * step.index / step.n_trials);
-      main.append(el("div", { class: "kicker", text: `Trial ${step.index + 1} of ${step.n_trials}` }),
-        el("div", { class: "bar" }, el("div", { style: `width:${pct}%` })),
-        el("h2", { text: `Next: go to item ${step.first_goal}` }),
-        el("p", { class: "lead", text: "Steer the gripper to the item and grasp it. If you hear a new item named, switch to that item." }),
-        el("dl", { class: "facts" },
-          el("dt", { text: "Device" }), el("dd", { text: DEVICE[step.device] || step.device }),
-          el("dt", { text: "Collaboration" }), el("dd", { text: step.mode_label }),
-          el("dt", { text: "Time limit" }), el("dd", { text: Math.round(step.timeout_s) + " s" })),
-        el("p", { class: "muted", text: step.status === "running" ? "This trial was interrupted; it starts again from the beginning." : "Take a short break whenever you need one before opening the trial." }),
-        el("div", { class: "actions" },
-          el("button", { id: "start", on: { click: async (ev) => { ev.target.disabled = true; const r = await call("POST", `/trials/${step.index}/live`).catch(() => { ev.target.disabled = false; }); if (r) { try { sessionStorage.setItem("iagf-input-key:" + r.tab, r.input_key); } catch (e) { /* private mode */ } location.assign(r.url); } } } }, "Open the trial")));
-    } else if (step.kind === "questionnaire") {
-      renderForm(step);
-    } else if (step.kind === "done") {
-      main.append(el("h2", { text: "Thank you!" }),
-        el("p", { class: "lead", text: "You have completed all trials and questionnaires." }),
-        el("p", { class: "muted", text: "The researcher will now ask you a few questions about the collaboration modes and the devices. You may close this page." }));
-    }
+    const fn = (window.IAGFStudyRenderers || {})[step.kind];
+    if (fn) fn(step, ctx);
+    else main.append(el("h2", { text: "This page is out of date" }), el("p", { text: "Please reload the page." }));
   }
-
-  // NASA-TLX (Hart & Staveland 1988): six 0-100 sliders with the standard anchors and no thumb
-  // until touched, then (weighted version) the 15 pairwise comparisons. Submit stays enabled; a
-  // press with items unanswered lists them by name instead of sending the form.
-  function renderTLX(step) {
-    const f = step.form, answers = {}, touched = {}, pairs = {}, boxes = {};
-    const dev = DEVICE[step.device] || step.device;
-    main.append(el("div", { class: "kicker", text: `Questionnaire · ${dev} · ${step.remaining} form${step.remaining > 1 ? "s" : ""} left` }),
-      el("h2", { text: `NASA Task Load Index — ${step.mode_label}` }),
-      el("p", { class: "muted", text: `Think of collaboration ${step.mode_label} with the ${dev.toLowerCase()}. ` +
-        "Rate each scale by clicking or dragging on its line; there is no preset position." +
-        (f.weighted ? " Then choose, for each pair, the scale that contributed more to your workload." : "") }));
-    const form = el("form", { id: "form", class: "tlx" });
-    f.items.forEach((it, i) => {
-      const box = el("div", { class: "item untouched", "data-key": it.key, "data-name": it.name },
-        el("p", {}, el("b", { text: `${i + 1}. ${it.name}` }), " — " + it.text));
-      const val = el("span", { class: "value", text: "not rated" });
-      const input = el("input", { type: "range", class: "tlx-range nothumb", min: String(f.min), max: String(f.max),
-                                  step: "1", value: String(Math.round((f.min + f.max) / 2)), name: it.key,
-                                  "aria-label": `${it.name}: ${it.anchors[0]} to ${it.anchors[1]}`, "aria-valuetext": "not rated" });
-      const row = el("div", { class: "slider untouched" }, el("span", { class: "anchor", text: it.anchors[0] }), input,
-        el("span", { class: "anchor hi", text: it.anchors[1] }), val);
-      const mark = () => { touched[it.key] = true; answers[it.key] = Number(input.value); val.textContent = input.value;
-        input.classList.remove("nothumb"); input.setAttribute("aria-valuetext", input.value); row.className = "slider"; box.className = "item done"; };
-      for (const ev of ["input", "change", "pointerup"]) input.addEventListener(ev, mark);
-      box.append(row); boxes[it.key] = box; form.append(box);
-    });
-    (f.pairs || []).forEach((pr, i) => {
-      const box = el("div", { class: "item untouched", "data-key": pr.key, "data-name": `pair ${i + 1} (${pr.options[0].name} or ${pr.options[1].name})` },
-        el("p", { text: `Pair ${i + 1}. Which contributed more to your workload?` }));
-      const row = el("div", { class: "pair" });
-      for (const o of pr.options) {
-        const r = el("input", { type: "radio", name: "pair-" + pr.key, value: o.key, id: `pair-${pr.key}-${o.key}` });
-        r.addEventListener("change", () => { pairs[pr.key] = o.key; box.className = "item done"; });
-        row.append(el("label", { for: `pair-${pr.key}-${o.key}` }, r, " " + o.name));
-      }
-      box.append(row); boxes[pr.key] = box; form.append(box);
-    });
-    const missing = el("p", { id: "tlx-missing", class: "tlx-missing", role: "alert" });
-    const submit = el("button", { id: "submit" }, "Submit");
-    submit.addEventListener("click", async (ev) => {
-      ev.preventDefault();
-      const todo = f.items.filter(it => !touched[it.key]).map(it => it.key)
-        .concat((f.pairs || []).filter(pr => pairs[pr.key] === undefined).map(pr => pr.key));
-      for (const [k, b] of Object.entries(boxes)) b.classList.toggle("missing", todo.includes(k));
-      if (todo.length) {
-        missing.textContent = "Please answer before submitting: " + todo.map(k => boxes[k].dataset.name).join(", ") + ".";
-        boxes[todo[0]].scrollIntoView({ block: "center" });
-        return;
-      }
-      missing.textContent = "";
-      const body = { device: step.device, mode_label: step.mode_label, instrument: "TLX", answers,
-                     touched: Object.fromEntries(f.items.map(it => [it.key, !!touched[it.key]])) };
-      if (f.weighted) body.pairs = pairs;
-      submit.disabled = true;
-      try { render(await call("POST", "/questionnaire", body)); } catch (e) { submit.disabled = false; }
-    });
-    form.append(missing, el("div", { class: "actions" }, submit));
-    main.append(form);
-  }
-
-  function renderForm(step) {
-    if (step.form.instrument === "TLX") return renderTLX(step);
-    const f = step.form, answers = {}, touched = {};
-    const submit = el("button", { id: "submit", disabled: "" }, "Submit");
-    const check = () => { const ok = f.items.every(it => answers[it.key] !== undefined && (f.instrument !== "CAS" || touched[it.key])); submit.disabled = !ok; };
-    main.append(el("div", { class: "kicker", text: `Questionnaire · ${DEVICE[step.device] || step.device} · ${step.remaining} form${step.remaining > 1 ? "s" : ""} left` }),
-      el("h2", { text: `${f.instrument === "CAS" ? "Communicative Assistance Scale" : "System Usability Scale"} — ${step.mode_label}` }),
-      el("p", { class: "muted", text: `Think of collaboration ${step.mode_label} with the ${(DEVICE[step.device] || step.device).toLowerCase()}. ` + (f.instrument === "CAS" ? "Rate each statement from 0 to 100 by moving its slider. Every slider must be moved." : "Choose one answer per statement: 1 = strongly disagree, 5 = strongly agree.") }));
-    const form = el("form", { id: "form" });
-    f.items.forEach((it, i) => {
-      const box = el("div", { class: "item untouched", "data-key": it.key }, el("p", { text: `${i + 1}. ${it.text}` }));
-      if (f.instrument === "CAS") {
-        const val = el("span", { class: "value", text: "not rated" });
-        const input = el("input", { type: "range", min: String(f.min), max: String(f.max), step: "1", value: "50", name: it.key, "aria-label": it.key });
-        const row = el("div", { class: "slider untouched" }, el("span", { text: "0" }), input, el("span", { text: "100" }), val);
-        const mark = () => { touched[it.key] = true; answers[it.key] = Number(input.value); val.textContent = input.value; row.className = "slider"; box.className = "item done"; check(); };
-        input.addEventListener("input", mark); input.addEventListener("change", mark);
-        box.append(row);
-      } else {
-        const row = el("div", { class: "likert" }, el("span", { class: "muted", text: f.anchors[0] }));
-        for (let v = f.min; v <= f.max; v++) {
-          const r = el("input", { type: "radio", name: it.key, value: String(v), id: `${it.key}-${v}` });
-          r.addEventListener("change", () => { answers[it.key] = v; box.className = "item done"; check(); });
-          row.append(el("label", { for: `${it.key}-${v}` }, r, " " + v));
-        }
-        row.append(el("span", { class: "muted", text: f.anchors[1] }));
-        box.append(row);
-      }
-      form.append(box);
-    });
-    submit.addEventListener("click", async (ev) => {
-      ev.preventDefault();
-      const body = { device: step.device, mode_label: step.mode_label, instrument: f.instrument, answers };
-      if (f.instrument === "CAS") body.touched = Object.fromEntries(f.items.map(it => [it.key, !!touched[it.key]]));
-      render(await call("POST", "/questionnaire", body));
-    });
-    form.append(el("div", { class: "actions" }, submit));
-    main.append(form);
-  }
+  const ctx = { el, call, main, render, DEVICE };
 
   if (!token) { renderSteps("consent"); main.replaceChildren(el("h2", { text: "Personal link needed" }), el("p", { text: "This page needs your personal study link. Please open the link the researcher gave you." })); }
   else refresh().catch(() => {});

@@ -1,0 +1,38 @@
+// Participant page, the protocol's phases: tutorial, practice, the next trial's card and the
+// end. Registered on window.IAGFStudyRenderers before participant.js runs.
+(function () {
+  "use strict";
+  function renderPhase(step, ctx) {
+    const { el, call, main, render, DEVICE } = ctx;
+    const tut = step.kind === "tutorial";
+    main.append(el("div", { class: "kicker", text: tut ? "Step 2" : "Step 3" }),
+      el("h2", { text: tut ? "Tutorial" : "Practice" }), el("p", { class: "lead", text: step.text }),
+      el("p", { class: "muted", text: "About " + Math.max(1, Math.round(step.duration_s / 60)) + " min, guided by the researcher." }),
+      el("div", { class: "actions" },
+        el("button", { id: "phase-done", on: { click: async () => render(await call("POST", "/phase/" + step.kind + "/done")) } },
+          tut ? "Tutorial finished" : "Practice finished")));
+  }
+  function renderTrial(step, ctx) {
+    const { el, call, main, render, DEVICE } = ctx;
+    const pct = Math.round(100 * step.index / step.n_trials);
+    main.append(el("div", { class: "kicker", text: `Trial ${step.index + 1} of ${step.n_trials}` }),
+      el("div", { class: "bar" }, el("div", { style: `width:${pct}%` })),
+      el("h2", { text: `Next: go to item ${step.first_goal}` }),
+      el("p", { class: "lead", text: "Steer the gripper to the item and grasp it. If you hear a new item named, switch to that item." }),
+      el("dl", { class: "facts" },
+        el("dt", { text: "Device" }), el("dd", { text: DEVICE[step.device] || step.device }),
+        el("dt", { text: "Collaboration" }), el("dd", { text: step.mode_label }),
+        el("dt", { text: "Time limit" }), el("dd", { text: Math.round(step.timeout_s) + " s" })),
+      el("p", { class: "muted", text: step.status === "running" ? "This trial was interrupted; it starts again from the beginning." : "Take a short break whenever you need one before opening the trial." }),
+      el("div", { class: "actions" },
+        el("button", { id: "start", on: { click: async (ev) => { ev.target.disabled = true; const r = await call("POST", `/trials/${step.index}/live`).catch(() => { ev.target.disabled = false; }); if (r) { try { sessionStorage.setItem("iagf-input-key:" + r.tab, r.input_key); } catch (e) { /* private mode */ } location.assign(r.url); } } } }, "Open the trial")));
+  }
+  function renderDone(step, ctx) {
+    const { el, call, main, render, DEVICE } = ctx;
+    main.append(el("h2", { text: "Thank you!" }),
+      el("p", { class: "lead", text: "You have completed all trials and questionnaires." }),
+      el("p", { class: "muted", text: "The researcher will now ask you a few questions about the collaboration modes and the devices. You may close this page." }));
+  }
+  const R = (window.IAGFStudyRenderers = window.IAGFStudyRenderers || {});
+  R.tutorial = renderPhase; R.practice = renderPhase; R.trial = renderTrial; R.done = renderDone;
+})();
