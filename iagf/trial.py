@@ -310,6 +310,11 @@ class Trial:
     def prompts(self) -> tuple[float, ...]:
         return tuple(self._prompts)
 
+    @property
+    def decision_output(self) -> DecisionOutput | None:
+        """The latest decision step's output (read-only; None before the first)."""
+        return self._out
+
     def step(self, cmd: HumanCommand, duration_s: float) -> TrialState:
         """Set ``cmd`` and advance ``duration_s`` [s] (or until the trial ends)."""
         self.set_command(cmd)
