@@ -280,6 +280,10 @@ class ControlLoop:
         """
         fresh = True
         echoed = -1
+        # A study trial pauses while the lease is not live (hidden tab, lost input socket): it
+        # is told the lease at every tick that is not live and at the first live one after
+        # (``lease_changed(cmd, now)``, before its tick), and itself decides the pause.
+        lease_hook = getattr(self.engine, "lease_changed", None)
         while not stopped():
             if not fresh:
                 self.clock.wait()
@@ -291,6 +295,10 @@ class ControlLoop:
                 self.handle(kind, arg, t)
                 renewed = renewed or kind in ("method", "reset", "layout")
             cmd = self.lease.command(now)
+            if renewed:
+                lease_hook = getattr(self.engine, "lease_changed", None)
+            if lease_hook is not None and not (cmd.live and self._was_live):
+                lease_hook(cmd, now)
             self.engine.command(np.asarray(cmd.u, dtype=float) * self.max_speed, cmd.grasp)
             self.engine.tick()
             if fresh or renewed:

@@ -76,6 +76,11 @@ STATUS_OF_OUTCOME = {"success": TrialStatus.COMPLETED, "timeout": TrialStatus.TI
                      "wrong_item": TrialStatus.WRONG_ITEM}
 #: A binding whose page never connected is forgotten after this [s].
 BINDING_TTL_S = 600.0
+#: Lease reasons that pause a running trial at once (StudyTrialEngine.lease_changed).
+PAUSE_REASONS = ("hidden", "disconnected")
+#: A lease that has been stale this long pauses it too [s]: inputs stopped arriving on a socket
+#: that stayed open; 1 s is ~7 lease periods, past the lapses a busy browser or network makes.
+PAUSE_STALE_S = 1.0
 
 
 class BindingState:
@@ -99,6 +104,8 @@ class LiveBinding:
     created_at: float = field(default_factory=time.monotonic)
     state: str = BindingState.WAITING
     go: threading.Event = field(default_factory=threading.Event)
+    #: the participant asked to continue a paused trial (``POST …/live/{tab}/continue``)
+    resume: threading.Event = field(default_factory=threading.Event)
     error: str | None = None
     result: dict[str, Any] | None = None
     mcap_path: str | None = None
@@ -178,6 +185,13 @@ class TrialWriter:
                 elif kind == "network":
                     t_net, self.network = item
                     rec.network(t_net, self.network)
+                elif kind == "pause":  # (t, reason, duration_s): the trial clock stood still
+                    t_p, reason, dur = item  # on /trial/event and in the store's events
+                    rec.event(t_p, "pause", detail=reason, duration_s=round(dur, 3))
+                    self.service.store.add_event(
+                        "trial_pause", participant_id=self.binding.participant.id,
+                        trial_idx=self.binding.trial.index,
+                        data={"t": round(t_p, 3), "reason": reason, "duration_s": round(dur, 3)})
                 elif kind == "event":
                     events.append(item)
                     rec.event(item.t, item.kind, **{k: v for k, v in (("goal", item.goal),
@@ -302,11 +316,56 @@ class StudyTrialEngine:
         self._frame_every = max(1, round(FRAME_PERIOD_S / self.trial.dt))
         self._ticks = 0
         self._net: Any = None  # the loop's app.netstats.NetStats (attach_network)
+        self._paused: tuple[str, float] | None = None  # (reason, wall time [s]) while paused
+        self._lease_live = True  # the lease at the latest lease_changed
+        self.pauses: list[tuple[float, str, float]] = []  # (trial t, reason, duration [s])
 
     def attach_network(self, net: Any) -> None:
         """The loop's :class:`app.netstats.NetStats`: its window restarts when the trial clock
         starts, and its summary is recorded with the trial when it ends (loop thread only)."""
         self._net = net
+
+    # -- pauses --------------------------------------------------------------------------------
+    def lease_changed(self, cmd: LeasedCommand, now: float) -> None:
+        """The loop's lease at a tick where it is not live, and at the first live one after
+        (``now``: the tick's time [perf_counter s]; loop thread). Decides the pause.
+
+        A running trial pauses — the trial clock and the arm stand still: the loop still ticks
+        but the trial is not stepped, so trial time, the timeout and the metrics exclude the
+        pause — when the lease is revoked because the page is hidden or its input socket is
+        gone (reasons in :data:`PAUSE_REASONS`), or when inputs have stopped arriving for
+        :data:`PAUSE_STALE_S` (a lost connection that did not close). It resumes only when the
+        participant continues (:meth:`StudyLive.resume`) and the lease is live again: the
+        participant's hands are back on the device and they see the scene. The same rule under
+        every method (it reads only the lease).
+        """
+        self._lease_live = cmd.live
+        if self._paused is not None or not self._started or self._finished or cmd.live:
+            return
+        stale = (cmd.reason == "stale" and cmd.expired_at is not None
+                 and now - cmd.expired_at >= PAUSE_STALE_S)
+        if cmd.reason in PAUSE_REASONS or stale:
+            self._paused = (cmd.reason, now)
+            self.binding.resume.clear()
+            log.info("participant %s trial %d paused at t=%.3f s (%s)", self.binding.participant.code,
+                     self.binding.trial.index, self.trial.t, cmd.reason)
+
+    @property
+    def paused(self) -> str | None:
+        """The reason the trial is paused now (None: not paused)."""
+        p = self._paused
+        return None if p is None else p[0]
+
+    def _still_paused(self) -> bool:
+        """Whether the trial stays paused at this tick (ends the pause on continue + live)."""
+        if not (self.binding.resume.is_set() and self._lease_live):
+            return True
+        reason, since = self._paused  # type: ignore[misc]
+        duration = time.perf_counter() - since
+        self._paused = None
+        self.pauses.append((self.trial.t, reason, duration))
+        self.writer.put("pause", (self.trial.t, reason, duration))
+        return False
 
     # -- Engine --------------------------------------------------------------------------------
     def command(self, v_h: NDArray[np.float64], grasp: bool) -> None:
@@ -331,6 +390,8 @@ class StudyTrialEngine:
             if self._net is not None:
                 self._net.reset(time.perf_counter())
             self.writer.start()
+        if self._paused is not None and self._still_paused():
+            return  # paused: no physics step, so the trial's time and the arm stand still
         trial = self.trial
         trial.tick()
         if self._finished:
@@ -372,7 +433,9 @@ class StudyTrialEngine:
                 "t": round(t, 3), "timeout_s": b.trial.timeout_s, "first_goal": b.trial.task.goals[0],
                 "target": trial.target, "prompts": prompts, "goals": self._goals_public,
                 "grasp_phase": self.arm.grasp_status.phase.value, "done": self._finished,
-                "outcome": trial.outcome, "result": b.result, "error": b.error}
+                "outcome": trial.outcome, "result": b.result, "error": b.error,
+                "paused": None if self._paused is None else self._paused[0],
+                "pauses": len(self.pauses)}
 
     def observe(self, *, method: str, lease: LeasedCommand) -> Snapshot:
         st = self.trial.state
@@ -481,6 +544,20 @@ class StudyLive:
         if b.state != BindingState.READY or b.go.is_set():
             raise Conflict(f"the trial cannot start: it is {b.state}")
         b.go.set()
+        return b
+
+    def resume(self, p: ParticipantRow, tab: str) -> LiveBinding:
+        """Continue the participant's paused trial (its clock runs again once the input lease is
+        live; :meth:`StudyTrialEngine.lease_changed`). Conflict when it is not paused."""
+        from participants.storage import Conflict, NotFound
+
+        b = self.binding_of(p, tab)
+        if b is None:
+            raise NotFound("no live trial for this tab")
+        eng = self.engine(tab)
+        if eng is None or b.state != BindingState.RUNNING or eng.paused is None:
+            raise Conflict(f"the trial is not paused (it is {b.state})")
+        b.resume.set()
         return b
 
     # -- the session registry's hook ---------------------------------------------------------
