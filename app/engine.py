@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from app.input import LeasedCommand
 from iagf.field import FieldMode, FieldSample
+from iagf.outcome import Outcome
 
 #: The three fields the overlay can show, in drawing order.
 FIELD_KEYS = ("IntGF", "SinGF", "fused")
@@ -42,6 +43,11 @@ class Snapshot:
         fields: IntGF, SinGF (None while inactive) and the fused field the controller used.
         f_c: the guidance force [N] (zero in NA and SA).
         grasp: whether the grasp command is on; events: recent trial events (strings).
+        standing: the fields' shapes where ``fields`` has none because the human gives no
+            direction (:mod:`iagf.field_shape`); None: nothing beyond ``fields``. The overlay
+            draws :attr:`overlay_fields`.
+        outcome: what the free-play round came to (:mod:`iagf.outcome`), None while it runs;
+            reset_in: simulated seconds until the scene resets by itself (None: it does not).
     """
 
     t: float
@@ -65,6 +71,17 @@ class Snapshot:
     grasp: bool
     lease: LeasedCommand
     events: tuple[str, ...] = field(default=())
+    standing: dict[str, FieldSample | None] | None = None
+    outcome: Outcome | None = None
+    reset_in: float | None = None
+
+    @property
+    def overlay_fields(self) -> dict[str, FieldSample | None]:
+        """Per key of :data:`FIELD_KEYS`, the field to draw: the one acting along v_h, else its
+        standing shape (no human direction), else None."""
+        if self.standing is None:
+            return self.fields
+        return {k: self.fields.get(k) or self.standing.get(k) for k in FIELD_KEYS}
 
     @property
     def resistance(self) -> float:
@@ -101,6 +118,7 @@ class Snapshot:
             "grasp": self.grasp,
             "fields": {k: (None if v is None else v.as_dict()) for k, v in self.fields.items()},
             "events": list(self.events),
+            "outcome": None if self.outcome is None else self.outcome.as_dict(),
         }
 
     def input_feedback(self, *, t_echo: float) -> dict[str, Any]:

@@ -1,8 +1,13 @@
 """The researcher panel of one tab (viser GUI): method, overlay toggles, live inference plots.
 
+* Header: names the method now driving the arm, and under it the round's outcome banner
+  (:mod:`iagf.outcome`: "Grasped B ✓", "Missed — nothing between the fingers", "Item C knocked
+  over — Restart"), also raised as a viser notification; *Restart* puts the arm and the items
+  back to the layout.
 * Method: NA / SA / IAGF-SA (paper, Sec. "User Study": NA executes the raw input, SA the
   blended action, IAGF-SA the blended action plus the guidance force f_c). Switching restarts
-  the free-play trial with the new method; so does *Restart*.
+  the free-play trial with the new method; the header renames it at once and the plots start
+  empty from the new trial's t = 0 (so does a restart).
 * Field overlay: IntGF, SinGF, the fused field and the direction arrows, each toggleable.
 * Live plots (10 s window, 10 Hz): the posterior P(g) per goal; the confidence C against C_th
   and the arbitration β; the manipulability m(q) against m_th and m_crit.
@@ -81,12 +86,16 @@ class ResearcherPanel:
 
     def build(self, snap: Snapshot) -> None:
         gui = self.client.gui
-        gui.add_markdown("**IAGF-SA** · free play — steer the end-effector to an item and grasp it.")
+        self.header = gui.add_markdown(self._header(self.session.method))
+        self.banner = gui.add_markdown("")
+        restart = gui.add_button("Restart", hint="Arm back to the start pose, items back to "
+                                                 "the layout.")
+        self._outcome_key: tuple | None = None
+        self._round: tuple[str, float] | None = (snap.method, snap.t)
         with gui.add_folder("Method"):
             self.method = gui.add_dropdown("Method", METHODS, initial_value=self.session.method,
                                            hint="Switching restarts the free-play trial.")
             self.method_help = gui.add_markdown(METHOD_HELP[self.session.method])
-            restart = gui.add_button("Restart trial", hint="Back to the start pose.")
             layout = getattr(self.session, "layout", None)
             self.layout = None
             if layout is not None:
@@ -100,6 +109,7 @@ class ResearcherPanel:
             value = self.method.value
             if value in METHODS and value != self.session.method:
                 self.session.request_method(value)
+                self.header.content = self._header(value)  # at once, before the new trial's snapshot
             self.method_help.content = METHOD_HELP.get(value, "")
 
         @restart.on_click
@@ -175,6 +185,54 @@ class ResearcherPanel:
         applied = "applied" if snap.method == "IAGF-SA" else "not applied (f_c = 0)"
         return (f"g* = **{g}** · C = {snap.C:.2f} · β = {snap.beta:.2f} · m = {snap.m:.3f}<br>"
                 f"field: {mode}, {applied} · |f_c| = {float(np.hypot(*snap.f_c)):.2f} N")
+
+    @staticmethod
+    def _header(method: str) -> str:
+        return (f"**IAGF-SA demo** · free play · method **{method}**<br>"
+                "Steer the end-effector to an item and grasp it.")
+
+    def new_round(self, snap: Snapshot) -> bool:
+        """Whether ``snap`` starts a new trial (another method, or time ran back: a restart,
+        a layout switch, the reset after a grasp); if so the header names its method and the
+        plots are emptied, so no line runs back in time."""
+        prev = self._round
+        self._round = (snap.method, snap.t)
+        if prev is None or (prev[0] == snap.method and snap.t >= prev[1]):
+            return False
+        self.header.content = self._header(snap.method)
+        for d in (self._t, self._C, self._beta, self._m, *self._p):
+            d.clear()
+        empty = np.zeros(0)
+        for plot in (self.plot_p, self.plot_cb, self.plot_m):
+            plot.data = tuple(empty for _ in plot.data)
+        self.summary.content = self._summary(snap)
+        return True
+
+    def update_outcome(self, snap: Snapshot) -> None:
+        """The outcome banner (and a notification when it changes); empty while none."""
+        o = snap.outcome
+        key = None if o is None else (o.kind, o.item, o.t)
+        if key == self._outcome_key:
+            return
+        self._outcome_key = key
+        old, self._notification = getattr(self, "_notification", None), None
+        if old is not None:
+            old.remove()
+        if o is None:
+            self.banner.content = ""
+            return
+        color = {"grasped": "#16a34a", "missed": "#b45309", "knocked_over": "#dc2626"}[o.kind.value]
+        body = "Press **Restart** to set the desk up again."
+        if snap.reset_in is not None:
+            body = f"The desk resets in {snap.reset_in:.0f} s — or press **Restart**."
+        elif o.kind.value == "missed":
+            body = "Line the gripper up over the item (the footprint turns green), then grasp."
+        self.banner.content = (f"<div style='font-size:1.15em;font-weight:700;color:{color}'>"
+                               f"{o.title}</div>{body}")
+        self._notification = self.client.add_notification(
+            o.title, body.replace("**", ""), with_close_button=True,
+            auto_close_seconds=None if o.sticky else 4.0,
+            color={"grasped": "green", "missed": "yellow", "knocked_over": "red"}[o.kind.value])
 
     def update(self, snap: Snapshot, *, plots: bool) -> None:
         if not plots:

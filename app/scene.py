@@ -6,12 +6,21 @@ each publish sets the frames from ``data.xpos`` / ``data.xquat`` (body frame = U
 Desk and items: drawn from the MuJoCo model's own geoms, so the picture is the simulated scene.
 
 Field overlay (paper, Fig. "Representations of the IAGF"): the closed curve d(φ)·u(φ) of
-Eq. 2 drawn around the end-effector in the desk plane, scaled by :data:`FIELD_SCALE_M` metres
-per unit of radial length. Style encodes the mode: a *damping* (passive) field is blue, a
-*stiffness* (active) field is orange; the fused field the controller uses is drawn solid and
-thick, IntGF dashed, SinGF dotted. The human direction is the red arrow of length d_h along v_h,
-the robot's intended direction the dark-green arrow along v_r — as in the paper's figure.
-Each of IntGF, SinGF, fused and the arrows can be toggled in the researcher panel.
+Eq. 2 drawn flat on the desk around the gripper's footprint (under the drop line of
+:mod:`app.aids`, where neither the hand nor the labels cover it), scaled by
+:data:`FIELD_SCALE_M` metres of drawing per unit of d: the isotropic d1 = 2 is a circle of
+12 cm radius, the strongest anisotropy (d2 = d1) runs from 0 to 24 cm. Style encodes the
+mode: a *damping* (passive) field is blue, a *stiffness* (active) field is orange; the fused
+field the controller uses is drawn solid and thick, IntGF dashed, SinGF dotted. The human
+direction is the red arrow of length d_h along v_h, the robot's intended direction the
+dark-green arrow along v_r — as in the paper's figure. Each of IntGF, SinGF, fused and the
+arrows can be toggled in the researcher panel.
+
+With the stick released the field's curve is still drawn (its standing shape,
+:mod:`iagf.field_shape`: Eq. 2 is defined for every direction; only d_h needs v_h), without the
+red arrow. In SA and NA no force acts (f_c = 0): the curve is what *would* act in IAGF-SA,
+drawn greyed and thinner and labelled "would act — not applied in SA". A view that must not
+name the method (a study spectator with the method hidden) draws every method alike.
 """
 
 from __future__ import annotations
@@ -35,12 +44,14 @@ from iagf.robot.model import panda_urdf_path, visual_mesh_path
 
 log = logging.getLogger("iagf.app.scene")
 
-#: Display scale of the field: metres per unit of radial length (d1 = 2 -> 7 cm).
-FIELD_SCALE_M = 0.035
+#: Display scale of the field: metres of drawing per unit of radial length d (d1 = 2 -> 12 cm).
+FIELD_SCALE_M = 0.06
+#: Height [m] of the field overlay's plane above the desk (above the footprint's marks).
+OVERLAY_Z = 0.004
 #: Height [m] of the item labels above the desk.
 LABEL_Z = 0.14
-#: Points on each field outline.
-OUTLINE_POINTS = 96
+#: Points on each field outline (a dash or dot is a few of its segments: ~0.5 cm at d = d1).
+OUTLINE_POINTS = 144
 #: Colours (RGB 0-255). Damping = blue, stiffness = orange; arrows as in the paper's figure.
 COLOR_PASSIVE = (37, 99, 235)
 COLOR_ACTIVE = (234, 88, 12)
@@ -48,8 +59,13 @@ COLOR_HUMAN = (220, 38, 38)
 COLOR_ROBOT = (21, 128, 61)
 COLOR_GOAL_LOW = (190, 190, 190)
 COLOR_GOAL_HIGH = (22, 163, 74)
-#: Line style per field: (thickness [m], keep every n-th segment: 1 solid, 2 dashed, 3 dotted).
-FIELD_STYLE = {"fused": (0.006, 1), "IntGF": (0.003, 2), "SinGF": (0.003, 3)}
+#: Line style per field: (thickness [m], segments on, segments off): solid, dashed, dotted.
+FIELD_STYLE = {"fused": (0.007, 1, 0), "IntGF": (0.0045, 4, 3), "SinGF": (0.0065, 1, 2)}
+#: A field that is not applied (SA, NA) is drawn at this share of the thickness, its colour
+#: mixed this much toward :data:`COLOR_NOT_APPLIED`.
+NOT_APPLIED_THICKNESS = 0.6
+NOT_APPLIED_GREY = 0.6
+COLOR_NOT_APPLIED = (150, 150, 150)
 
 
 @dataclass(frozen=True)
@@ -97,16 +113,21 @@ def panda_visuals() -> tuple[LinkVisual, ...]:
     return tuple(out)
 
 
-def _segments(loop: NDArray[np.float64], keep_every: int) -> NDArray[np.float64]:
-    """Closed polyline (n, 3) -> line segments (m, 2, 3), keeping every n-th for dashes."""
+def _segments(loop: NDArray[np.float64], on: int, off: int = 0) -> NDArray[np.float64]:
+    """Closed polyline (n, 3) -> line segments (m, 2, 3): ``on`` segments kept, ``off`` left out
+    (off = 0: solid)."""
     nxt = np.roll(loop, -1, axis=0)
     seg = np.stack([loop, nxt], axis=1)
-    return seg[::keep_every].copy()
+    if off <= 0:
+        return seg.copy()
+    keep = (np.arange(len(seg)) % (on + off)) < on
+    return seg[keep].copy()
 
 
 def outline_points(sample: FieldSample, *, n: int = OUTLINE_POINTS,
                    scale: float = FIELD_SCALE_M) -> NDArray[np.float64]:
-    """The field's closed curve d(φ)·u(φ) in the plane, scaled to metres, as (n, 3) at z = 0."""
+    """The field's closed curve d(φ)·u(φ) in the plane, scaled to metres, as (n, 3) at z = 0
+    (the overlay frame's plane, :data:`OVERLAY_Z` above the desk)."""
     pts = sample.outline(n) * scale
     return np.column_stack([pts[:, :2], np.zeros(len(pts))])
 
@@ -157,8 +178,18 @@ def first_snapshot(session) -> Snapshot | None:
     return snap
 
 
-def mode_color(mode: FieldMode) -> tuple[int, int, int]:
-    return COLOR_PASSIVE if mode is FieldMode.PASSIVE else COLOR_ACTIVE
+def mode_color(mode: FieldMode, *, applied: bool = True) -> tuple[int, int, int]:
+    """Blue (passive) or orange (active); mixed toward grey where the field is not applied."""
+    c = COLOR_PASSIVE if mode is FieldMode.PASSIVE else COLOR_ACTIVE
+    if applied:
+        return c
+    w = NOT_APPLIED_GREY
+    return tuple(round((1 - w) * a + w * g) for a, g in zip(c, COLOR_NOT_APPLIED))  # type: ignore
+
+
+def not_applied_note(method: str) -> str:
+    """The overlay's label where no guidance force acts ("" where it does)."""
+    return "" if method == "IAGF-SA" else f"would act — not applied in {method} (f_c = 0)"
 
 
 def goal_color(p: float) -> tuple[int, int, int]:
@@ -182,10 +213,16 @@ class OverlayFlags:
 class SceneView:
     """The 3-D scene of one tab (built once, then updated from snapshots)."""
 
-    def __init__(self, client: Any, *, model: Any, flags: OverlayFlags) -> None:
+    def __init__(self, client: Any, *, model: Any, flags: OverlayFlags,
+                 method_visible: bool = True) -> None:
+        """``method_visible`` False: draw the overlay alike in every method (no greying, no
+        "not applied" note) — for a view that must not tell the method."""
         self.client = client
         self.model = model
         self.flags = flags
+        self.method_visible = method_visible
+        self._applied: bool | None = None  # the style last drawn
+        self._note_text = ""
         self._frames: dict[str, Any] = {}
         self._lines: dict[str, Any] = {}
         self._arrows: dict[str, Any] = {}
@@ -195,7 +232,7 @@ class SceneView:
         self._shapes: dict[str, tuple] = {}  # field key -> shape last drawn
         self._arrow_key: tuple | None = None
         self._lines_shown: dict[str, bool] = {}
-        self._arrows_shown = False
+        self._arrows_shown: dict[str, bool] = {}
         self.aids: Any = None  # app.aids.GripperAids, built with the scene
         self._goal_body: list[int] = []
 
@@ -229,23 +266,26 @@ class SceneView:
             self._goal_body.append(snap.body_names.index(body) if body in snap.body_names else -1)
         self.aids = GripperAids(self.client, model=self.model, body_names=snap.body_names)
         self.aids.build(snap)
-        z = snap.z
         self._frames["__overlay"] = sc.add_frame("/overlay", show_axes=False,
-                                                 position=(snap.x[0], snap.x[1], z))
+                                                 position=(snap.x[0], snap.x[1], OVERLAY_Z))
         ring = np.column_stack([np.cos(np.linspace(-np.pi, np.pi, OUTLINE_POINTS, endpoint=False)),
                                 np.sin(np.linspace(-np.pi, np.pi, OUTLINE_POINTS, endpoint=False)),
                                 np.zeros(OUTLINE_POINTS)]) * 2.0 * FIELD_SCALE_M
         for key in FIELD_KEYS:
-            thick, every = FIELD_STYLE[key]
+            thick, on, off = FIELD_STYLE[key]
             self._lines[key] = sc.add_line_segments(
-                f"/overlay/{key}", _segments(ring, every), COLOR_PASSIVE, thickness=thick,
+                f"/overlay/{key}", _segments(ring, on, off), COLOR_PASSIVE, thickness=thick,
                 visible=False)
         zero = np.zeros((1, 2, 3))
         zero[0, 1, 0] = 1e-3
         for key, color in (("v_h", COLOR_HUMAN), ("v_r", COLOR_ROBOT)):
             self._arrows[key] = sc.add_arrows(
-                f"/overlay/{key}", zero, color, shaft_radius=0.0035, head_radius=0.009,
-                head_length=0.018, visible=False)
+                f"/overlay/{key}", zero, color, shaft_radius=0.004, head_radius=0.011,
+                head_length=0.022, visible=False)
+        # below the curve on the operator's screen (−x is toward the viewer); its text is set only
+        # where the method may be shown, so a study page's copy of the node says nothing
+        self._note = sc.add_label("/overlay/note", "", position=(-4.3 * FIELD_SCALE_M, 0.0, 0.0),
+                                  anchor="top-center", font_screen_scale=0.9, visible=False)
         self.update(snap)
 
     def _add_static_geoms(self) -> None:
@@ -300,8 +340,14 @@ class SceneView:
         """Which nodes this client's scene holds (for the API and the tests)."""
         return {
             "bodies": sorted(k for k in self._frames if not k.startswith("__")),
-            "overlay": {k: {"visible": bool(h.visible), "segments": int(len(h.points))}
+            "overlay": {k: {"visible": bool(h.visible), "segments": int(len(h.points)),
+                            "color": [int(c) for c in np.asarray(h.colors).reshape(-1, 3)[0]],
+                            "thickness": float(h.thickness)}
                         for k, h in self._lines.items()},
+            "overlay_xyz": [float(v) for v in self._frames["__overlay"].position]
+            if "__overlay" in self._frames else None,
+            "note": {"text": self._note_text, "visible": bool(self._note.visible)}
+            if hasattr(self, "_note") else None,
             "arrows": {k: bool(h.visible) for k, h in self._arrows.items()},
             "goals": len(self._markers),
             "goal_xy": [[float(v) for v in m.position[:2]] for m in self._markers],
@@ -333,24 +379,32 @@ class SceneView:
             if f is not None:
                 set_pose(f, pos, quat)
         self.update_aids(snap)
-        set_pose(frames["__overlay"], [float(snap.x[0]), float(snap.x[1]), float(snap.z)], None)
-        shapes = {k: field_shape_key(f) for k, f in snap.fields.items() if f is not None}
+        set_pose(frames["__overlay"], [float(snap.x[0]), float(snap.x[1]), OVERLAY_Z], None)
+        fields = snap.overlay_fields
+        applied = snap.method == "IAGF-SA" or not self.method_visible
+        restyle = applied != self._applied
+        self._applied = applied
+        shapes = {k: field_shape_key(f) for k, f in fields.items() if f is not None}
         for key in FIELD_KEYS:
-            sample = snap.fields.get(key)
+            sample = fields.get(key)
             line = self._lines[key]
             show = sample is not None and getattr(self.flags, key)
             if show:
                 assert sample is not None
                 shape = shapes[key]
-                if self._shapes.get(key) != shape:  # the outline changes at the decision rate
+                if self._shapes.get(key) != shape or restyle:  # changes at the decision rate
                     self._shapes[key] = shape
-                    thick, every = FIELD_STYLE[key]
-                    line.points = _segments(outline_points(sample), every)
-                    line.colors = np.array(mode_color(sample.mode), dtype=np.uint8)  # viser casts arrays only
+                    thick, on, off = FIELD_STYLE[key]
+                    line.points = _segments(outline_points(sample), on, off)
+                    line.colors = np.array(mode_color(sample.mode, applied=applied),
+                                           dtype=np.uint8)  # viser casts arrays only
+                    if restyle:
+                        line.thickness = thick if applied else thick * NOT_APPLIED_THICKNESS
             if self._lines_shown.get(key) != show:
                 self._lines_shown[key] = show
                 line.visible = show
-        self._update_arrows(snap, shapes.get("fused"))
+        self._update_note(snap, any(self._lines_shown.values()))
+        self._update_arrows(snap, fields, shapes.get("fused"))
         for i, marker in enumerate(self._markers):
             color = goal_color(snap.posterior[i])
             if self._marker_colors[i] != color:
@@ -361,25 +415,42 @@ class SceneView:
                 star = " ★" if snap.g_star == i else ""
                 label.text = f"{snap.goals[i]}  {snap.posterior[i]:.2f}{star}"
 
-    def _update_arrows(self, snap: Snapshot, fused_shape: tuple | None) -> None:
-        fused = snap.fields.get("fused")
+    def _update_note(self, snap: Snapshot, shown: bool) -> None:
+        """The "not applied" label under the curve (only where the method may be shown)."""
+        text = not_applied_note(snap.method) if self.method_visible else ""
+        show = shown and bool(text)
+        if text != self._note_text:
+            self._note_text = text
+            self._note.text = text
+        if bool(self._note.visible) != show:
+            self._note.visible = show
+
+    def _update_arrows(self, snap: Snapshot, fields: dict[str, FieldSample | None],
+                       fused_shape: tuple | None) -> None:
+        """v_r (green) wherever the fused curve is drawn; v_h (red, length d_h) only while the
+        human gives a direction (the acting field, ``snap.fields``)."""
+        fused = fields.get("fused")
+        acting = snap.fields.get("fused")
         speed = math.hypot(float(snap.v_h[0]), float(snap.v_h[1]))
-        show = self.flags.arrows and fused is not None and speed > 1e-9
-        key = None if fused is None else (fused_shape, fused.d_h,
-                                          tuple(fused.v_h.tolist()))
-        if show and key != self._arrow_key:  # the arrows change with the field (decision rate)
+        show_r = self.flags.arrows and fused is not None
+        show_h = show_r and acting is not None and speed > 1e-9
+        key = None if fused is None else (fused_shape, show_h,
+                                          None if acting is None else (acting.d_h, tuple(acting.v_h.tolist())))
+        if show_r and key != self._arrow_key:  # the arrows change with the field (decision rate)
             assert fused is not None
             self._arrow_key = key
-            v_h = np.asarray(fused.v_h, dtype=float)[:2]
             v_r = np.asarray(fused.v_r, dtype=float)[:2]
-            d_r = fused.radius(v_r) if v_r.any() else 0.0
-            for key, v, d in (("v_h", v_h, fused.d_h), ("v_r", v_r, d_r)):
-                tip = np.array([v[0], v[1], 0.0]) * d * FIELD_SCALE_M
-                self._arrows[key].points = np.array([[[0.0, 0.0, 0.0], tip]])
-        if show != self._arrows_shown:
-            self._arrows_shown = show
-            for a in self._arrows.values():
-                a.visible = show
+            tip = np.array([v_r[0], v_r[1], 0.0]) * fused.d1 * FIELD_SCALE_M  # a direction
+            self._arrows["v_r"].points = np.array([[[0.0, 0.0, 0.0], tip]])
+            if show_h:
+                assert acting is not None
+                v_h = np.asarray(acting.v_h, dtype=float)[:2]
+                tip = np.array([v_h[0], v_h[1], 0.0]) * acting.d_h * FIELD_SCALE_M
+                self._arrows["v_h"].points = np.array([[[0.0, 0.0, 0.0], tip]])
+        for k, show in (("v_r", show_r), ("v_h", show_h)):
+            if self._arrows_shown.get(k) != show:
+                self._arrows_shown[k] = show
+                self._arrows[k].visible = show
 
 
 class SessionView:
@@ -410,7 +481,9 @@ class SessionView:
         if self._scene is None:
             return
         with self.client.atomic():
-            self._scene.update(snap, labels=plots)
+            fresh = self._panel.new_round(snap)  # header renamed, plots emptied
+            self._scene.update(snap, labels=plots or fresh)
+            self._panel.update_outcome(snap)
             self._panel.update(snap, plots=plots)
         self.client.flush()
 
@@ -419,6 +492,9 @@ class SessionView:
         out: dict[str, Any] = {"built": scene is not None, "flags": dict(self.flags.__dict__)}
         if scene is not None:
             out.update(scene.describe())
+            p = self._panel
+            out["panel"] = {"header": p.header.content, "banner": p.banner.content,
+                            "plot_t": [float(v) for v in p.plot_p.data[0]]}
         return out
 
     def close(self) -> None:

@@ -172,7 +172,8 @@ class SpectatorView:
             self.client.gui.configure_theme(control_width="medium", show_logo=False,
                                             show_share_button=False, brand_color=(33, 78, 140))
             self.panel.build(snap)
-            self.scene = SceneView(self.client, model=model, flags=self.flags)
+            self.scene = SceneView(self.client, model=model, flags=self.flags,
+                                   method_visible=self.panel.method_visible)
             self.scene.build(snap)
         self.client.flush()
 

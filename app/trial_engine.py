@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from app.engine import Engine, Snapshot
 from app.input import LeasedCommand
 from iagf.config import IAGFConfig
+from iagf.outcome import free_play_outcome
 from iagf.sim.scene import ITEM_NAMES
 
 log = logging.getLogger("iagf.app.engine")
@@ -40,8 +41,10 @@ def _body_id(model, name: str) -> int:
     return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
 
 
-#: Free play: an S1 task (the trial needs one); a finished trial restarts after this [s].
-FREE_PLAY_RESTART_S = 2.0
+#: Free play: an S1 task (the trial needs one); a grasped round resets (arm and items back to
+#: the layout) after this much simulated time [s] — long enough to read the banner "Grasped B ✓"
+#: that says so — or at once on Restart.
+FREE_PLAY_RESTART_S = 5.0
 FREE_PLAY_TIMEOUT_S = 3600.0
 
 
@@ -73,6 +76,9 @@ class TrialEngine:
         self._names, self._ids = rendered_bodies(self.model)
         self._done_at: float | None = None
         self._last_key: tuple[float, float, bool] | None = None  # new trial: resend the command
+        self._items = [i for i, n in enumerate(self._names) if n.startswith("item_")]
+        self._standing_key: int | None = None
+        self._standing: dict | None = None
 
     def command(self, v_h: NDArray[np.float64], grasp: bool) -> None:
         """The leased command, validated into a :class:`~iagf.command.HumanCommand` only when it
@@ -107,9 +113,15 @@ class TrialEngine:
                        for e in st.events[-4:])
         if st.done:
             events += (f"trial ended: {st.outcome}",)
+        body_quat = d.xquat[self._ids].copy()
+        outcome = free_play_outcome(
+            st.events, {self._names[i][5:]: body_quat[i] for i in self._items}, t=float(st.t))
+        reset_in = None
+        if self._done_at is not None:
+            reset_in = max(0.0, FREE_PLAY_RESTART_S - (float(st.t) - self._done_at))
         return Snapshot(
             t=float(st.t), method=method, body_names=self._names,
-            body_pos=d.xpos[self._ids].copy(), body_quat=d.xquat[self._ids].copy(),
+            body_pos=d.xpos[self._ids].copy(), body_quat=body_quat,
             x=st.x, x_dot=st.x_dot, z=float(st.z), v_h=np.asarray(st.v_h, dtype=float),
             goals=goals,
             goal_pos=np.array([self.trial.goal_positions[g] for g in goals]),
@@ -118,7 +130,32 @@ class TrialEngine:
             C=float(st.C), beta=float(st.beta), m=float(st.m),
             fields={"IntGF": st.intent, "SinGF": st.singular, "fused": st.field},
             f_c=np.asarray(st.f_c, dtype=float), grasp=self._grasp, lease=lease, events=events,
+            standing=self._standing_fields(st), outcome=outcome, reset_in=reset_in,
         )
+
+    def _standing_fields(self, st) -> dict | None:
+        """The fields' shapes while the human gives no direction (:mod:`iagf.field_shape`),
+        once per decision step; None while the acting fields exist or before the first step.
+        v_r,S with no motion: the plane direction of ∇_x m, as the trial takes it."""
+        out = self.trial.decision_output
+        if out is None or st.intent is not None or st.done:
+            return None
+        key = len(self.trial.samples)
+        if key != self._standing_key:
+            from iagf.field_shape import standing_fields
+
+            cfg = self.config
+            spec = self.trial.spec
+            v_r_S = None
+            if spec.use_singularity_field and st.m <= cfg.m_th:
+                g = self.arm.manipulability_gradient()[:2]
+                n = float(np.hypot(g[0], g[1]))
+                v_r_S = g / n if n > 1e-12 else None
+            self._standing = standing_fields(
+                v_r_I=out.v_r_I if spec.use_intent_field else None, C=float(out.C),
+                m=float(st.m), v_r_S=v_r_S, config=cfg)
+            self._standing_key = key
+        return self._standing
 
 
 def make_trial_engine(method: str, layout: str = "default") -> Engine:
