@@ -233,6 +233,12 @@ def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | 
         guard(service.phase_done, p, phase)
         return service.next_step(p)
 
+    @router.post("/api/me/break/{block}/done")
+    def break_done(block: int, p: ParticipantRow = Depends(participant)):
+        """End the break before device block ``block`` (409 when no such break is due)."""
+        guard(service.break_done, p, block)
+        return service.next_step(p)
+
     @router.post("/api/me/trials/{index}/start")
     def start_trial(index: int, p: ParticipantRow = Depends(participant)):
         t = guard(service.begin_trial, p, index)
@@ -351,10 +357,20 @@ def _add_live_routes(router: APIRouter, live, *, prefix: str, participant, guard
     def live_go(tab: str, p: ParticipantRow = Depends(participant)):
         return guard(live.go, p, tab).public()
 
+    @router.post("/api/me/live/{tab}/continue")
+    def live_continue(tab: str, p: ParticipantRow = Depends(participant)):
+        """Continue a paused trial (409 when it is not paused)."""
+        return guard(live.resume, p, tab).public()
+
     @router.get("/session/{tab}", response_class=HTMLResponse, include_in_schema=False)
     def live_page(tab: str):
         if not tab_re.match(tab) or live.binding(tab) is None:
             return HTMLResponse(_GONE_PAGE.format(home=prefix + "/"), status_code=404)
+        if live.binding(tab).state not in ("waiting", "abandoned"):
+            # a second tab (or window) on a trial whose page is open: the server runs one
+            # session per trial page, so this one must not connect and end the other
+            return HTMLResponse(_OTHER_TAB_PAGE.format(home=prefix + "/"), status_code=409,
+                                headers={"Cache-Control": "no-store"})
         html = render_page(title="Robot teleoperation study · trial", page="study-live",
                            script_attrs={"tab": tab, "base": f"{prefix}/session/"}, extra_head=head)
         return HTMLResponse(html, headers={"Cache-Control": "no-store"})
@@ -370,5 +386,11 @@ def _add_live_routes(router: APIRouter, live, *, prefix: str, participant, guard
 _GONE_PAGE = """<!doctype html><meta charset="utf-8"><title>Trial not available</title>
 <link rel="stylesheet" href="{home}assets/study.css"><main class="card"><h1>This trial page has expired</h1>
 <p>Go back to <a href="{home}">your study page</a> to continue.</p></main>"""
+
+_OTHER_TAB_PAGE = """<!doctype html><meta charset="utf-8"><title>Open in another tab</title>
+<link rel="stylesheet" href="{home}assets/study.css"><main class="card" id="other-tab">
+<h1>This trial is open in another tab</h1>
+<p>Use the tab where the trial is already open. If you closed it, go back to
+<a href="{home}">your study page</a> and open the trial again there.</p></main>"""
 
 __all__ = ["study_router", "ASSETS"]

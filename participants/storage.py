@@ -417,6 +417,14 @@ class StudyStore:
             c.execute(events.insert().values(participant_id=participant_id, trial_idx=trial_idx,
                                              at=_now(), kind=kind, data=data))
 
+    def events_of(self, participant_id: int, kind: str) -> list[dict]:
+        """The participant's events of ``kind``, oldest first: ``{"at", "trial_idx", "data"}``."""
+        with self.engine.connect() as c:
+            rows = c.execute(sa.select(events.c.at, events.c.trial_idx, events.c.data)
+                             .where(events.c.participant_id == participant_id, events.c.kind == kind)
+                             .order_by(events.c.id)).all()
+        return [{"at": r.at, "trial_idx": r.trial_idx, "data": r.data} for r in rows]
+
     def frames(self, study_id: str) -> dict:
         """Every table of one study as pandas DataFrames (token hashes excluded)."""
         import pandas as pd

@@ -203,6 +203,9 @@ class StudyConfig:
             (:class:`TLXMode`; default ``off``, so the paper's protocol is unchanged).
         spectator_sees_method: a researcher watching a trial live (``app.spectate``) sees the
             trial's method name; default False: the live view shows the blind mode label only.
+        breaks: a break screen ("take a rest; continue when ready") after the questionnaires
+            of each device block but the last, before the next block's first trial; the
+            participant ends it (default True; :meth:`shortened` turns it off).
     """
 
     seed: int = 0
@@ -216,6 +219,7 @@ class StudyConfig:
     consent: Consent = CONSENT
     tlx: TLXMode = TLXMode.OFF
     spectator_sees_method: bool = False
+    breaks: bool = True
 
     def __post_init__(self) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -248,6 +252,8 @@ class StudyConfig:
                 raise IAGFError(f"StudyConfig.{name} must be a finite number >= 0, got {v!r}")
         if self.trial_timeout_s <= 0:
             raise IAGFError(f"StudyConfig.trial_timeout_s must be > 0, got {self.trial_timeout_s!r}")
+        if not isinstance(self.breaks, bool):
+            raise IAGFError(f"StudyConfig.breaks must be true or false, got {self.breaks!r}")
         if not isinstance(self.spectator_sees_method, bool):
             raise IAGFError("StudyConfig.spectator_sees_method must be true or false, "
                             f"got {self.spectator_sees_method!r}")
@@ -282,13 +288,14 @@ class StudyConfig:
 
     @classmethod
     def shortened(cls, *, seed: int = 0, trial_timeout_s: float = 5.0, **overrides) -> StudyConfig:
-        """A short protocol for tests: 1 task per scenario, no phase durations, 5 s timeout.
+        """A short protocol for tests: 1 task per scenario, no phase durations, no break
+        screens, 5 s timeout.
 
         Still 3 methods × 2 devices × 3 scenarios (18 trials) unless overridden, so every
         analysis cell exists.
         """
         opts = dict(seed=seed, tasks_per_scenario=1, tutorial_s=0.0, practice_s=0.0,
-                    trial_timeout_s=trial_timeout_s)
+                    trial_timeout_s=trial_timeout_s, breaks=False)
         opts.update(overrides)
         return cls(**opts)
 

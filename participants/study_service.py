@@ -99,7 +99,28 @@ class StudyService:
                 f = forms[0]
                 form = definition(f["instrument"], tlx_weighted=self.config.tlx is TLXMode.WEIGHTED)
                 return {"kind": "questionnaire", **f, "form": form, "remaining": len(forms)}
+            if b + 1 < n_blocks and self._break_due(p, b + 1, trials):
+                nxt = make_schedule(self.config, p.ordinal).device_order[b + 1]
+                return {"kind": "break", "device_block": b + 1, "device": nxt.value}
         return {"kind": "done", "n_trials": len(trials)}
+
+    def _break_due(self, p: ParticipantRow, block: int, trials: list[TrialRow]) -> bool:
+        """A break before device block ``block``: the study has breaks, the participant has not
+        ended this one, and no trial of the block has begun."""
+        if not self.config.breaks:
+            return False
+        if any(t.device_block == block and t.status != TrialStatus.PENDING for t in trials):
+            return False
+        return not any((e["data"] or {}).get("device_block") == block
+                       for e in self.store.events_of(p.id, "break_done"))
+
+    def break_done(self, p: ParticipantRow, block: int) -> None:
+        """The participant ends the break before device block ``block`` (it must be the next
+        step; recorded as the event ``break_done`` with the block)."""
+        step = self.next_step(p)
+        if step["kind"] != "break" or step["device_block"] != block:
+            raise Conflict(f"no break before block {block} is due now (next: {step['kind']})")
+        self.store.add_event("break_done", participant_id=p.id, data={"device_block": block})
 
     @staticmethod
     def participant_view(t: TrialRow, n_trials: int) -> dict:

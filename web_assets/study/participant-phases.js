@@ -33,6 +33,19 @@
       el("p", { class: "lead", text: "You have completed all trials and questionnaires." }),
       el("p", { class: "muted", text: "The researcher will now ask you a few questions about the collaboration modes and the devices. You may close this page." }));
   }
+  // Between device blocks (StudyConfig.breaks): after the block's questionnaires, before the
+  // next block's first trial; the participant ends it (the server records "break_done").
+  function renderBreak(step, ctx) {
+    const { el, call, main, render, DEVICE } = ctx;
+    main.append(el("div", { class: "kicker", text: "Break" }),
+      el("h2", { id: "break-title", text: "Break — take a rest; continue when ready" }),
+      el("p", { class: "lead", text: "You have finished this device. Stand up, stretch, have a drink of water: take as long as you like." }),
+      el("p", { class: "muted", text: "Next: the trials with the " + (DEVICE[step.device] || step.device) + "." }),
+      el("div", { class: "actions" },
+        el("button", { id: "break-done", on: { click: async (ev) => { ev.target.disabled = true; const r = await call("POST", "/break/" + step.device_block + "/done").catch(() => { ev.target.disabled = false; }); if (r) render(r); } } },
+          "Continue")));
+  }
   const R = (window.IAGFStudyRenderers = window.IAGFStudyRenderers || {});
   R.tutorial = renderPhase; R.practice = renderPhase; R.trial = renderTrial; R.done = renderDone;
+  R.break = renderBreak;
 })();

@@ -41,7 +41,7 @@
   const STEPS = [["consent", "Consent"], ["tutorial", "Tutorial"], ["practice", "Practice"],
                  ["trial", "Trials & questionnaires"], ["done", "Finished"]];
   function renderSteps(kind) {
-    const k = kind === "questionnaire" ? "trial" : kind;
+    const k = kind === "questionnaire" || kind === "break" ? "trial" : kind;
     const at = STEPS.findIndex(([s]) => s === k);
     document.getElementById("steps").replaceChildren(...STEPS.map(([s, label], i) =>
       el("li", { class: i < at ? "done" : i === at ? "now" : "", text: label })));

@@ -14,7 +14,7 @@
   const token = sessionStorage.getItem("iagf-token") || "";
   const COUNTDOWN_S = 3;
   const st = { phase: "loading", info: null, study: null, announced: 0, wsEnded: false, goSent: false,
-               leaving: false, prompts: [] };
+               leaving: false, prompts: [], sceneReady: false, resuming: false };
   window.iagfStudyLive = st;  // for tests
 
   async function call(method, path) {
@@ -52,6 +52,13 @@
     els.net.style.cssText = "font-size:0.85em;opacity:0.85;margin-top:0.4em";
     card.append(els.meta, els.goal, els.sub, els.bar, els.btn, els.home, els.net);
     document.body.append(card);
+    // the pause: the server stopped the trial clock (hidden tab, lost input); a click continues
+    els.pause = el("div", "sl-pause"); els.pause.id = "study-pause"; els.pause.hidden = true;
+    els.pauseTitle = el("div", "sl-pause-title", "Paused — click to continue");
+    els.pauseSub = el("div", "sl-pause-sub", "");
+    els.pause.append(els.pauseTitle, els.pauseSub);
+    els.pause.addEventListener("click", resume);
+    document.body.append(els.pause);
     els.flash = el("div", "sl-flash"); els.flash.id = "study-flash";
     document.body.append(els.flash);
   }
@@ -67,7 +74,18 @@
     const i = st.info, s = st.study;
     if (i) els.meta.textContent = `Trial ${i.index + 1} of ${i.n_trials}  ·  ${i.mode_label}  ·  ${deviceName(i.device)}`;
     els.btn.hidden = st.phase !== "ready";
-    els.home.hidden = !(st.phase === "error" || st.phase === "lost");
+    // "Start trial" only once the scene has drawn (sceneWatch); until then it says so
+    els.btn.disabled = !st.sceneReady;
+    els.btn.textContent = st.sceneReady ? "Start trial" : "Loading the scene…";
+    els.home.hidden = !(st.phase === "error" || st.phase === "lost" || st.phase === "elsewhere");
+    const paused = st.phase === "running" && s && s.paused;
+    els.pause.hidden = !paused;
+    if (paused) {
+      els.pauseTitle.textContent = st.resuming ? "Continuing…" : "Paused — click to continue";
+      if (!st.resuming) els.pauseSub.textContent = (s.paused === "hidden" ? "The trial stopped while this tab was hidden."
+        : "The trial stopped because your device's input did not reach the server.")
+        + " The clock is stopped; it runs again when you continue.";
+    }
     els.bar.hidden = !(st.phase === "running");
     card.dataset.phase = st.phase;
     if (st.phase === "loading") {
@@ -85,6 +103,9 @@
     } else if (st.phase === "ended" && s) {
       els.goal.textContent = s.outcome === "success" ? "Item grasped — well done" : s.outcome === "timeout" ? "Time is up" : "That was another item";
       els.sub.textContent = s.state === "committed" ? "Saved. The next step opens in a moment…" : "Saving…";
+    } else if (st.phase === "elsewhere") {
+      els.goal.textContent = "This trial was opened in another tab";
+      els.sub.textContent = "Use that tab, or go back to the study page to open the trial here.";
     } else if (st.phase === "error") {
       els.goal.textContent = "Something went wrong"; els.sub.textContent = st.error || "";
     } else if (st.phase === "lost") {
@@ -129,8 +150,30 @@
   setInterval(renderNet, 1000);
 
   // ------------------------------------------------------------------ the trial
+  // The scene is ready when viser has drawn what the server built for this trial: the page has
+  // the trial's first state, viser's panel shows the participant's "How to steer" text (sent in
+  // the same message batch as the robot and the items, app/study_view.py) and two frames have
+  // been painted since.
+  function sceneWatch() {
+    if (st.sceneReady) return;
+    const drawn = st.study && document.querySelector("canvas") &&
+      (document.body.innerText || "").includes("How to steer");
+    if (!drawn) { setTimeout(sceneWatch, 200); return; }
+    requestAnimationFrame(() => requestAnimationFrame(() => { st.sceneReady = true; render(); }));
+  }
+  st.isSceneReady = () => st.sceneReady;  // for tests
+
+  async function resume() {
+    if (st.resuming || !(st.study && st.study.paused)) return;
+    st.resuming = true; render();
+    for (let k = COUNTDOWN_S; k > 0; k--) { els.pauseSub.textContent = `Continuing in ${k}…`; await new Promise((r) => setTimeout(r, 1000)); }
+    try { await call("POST", `/live/${tab}/continue`); }
+    catch (e) { els.pauseSub.textContent = e.message; }
+    st.resuming = false;
+  }
+
   async function start() {
-    if (st.phase !== "ready") return;
+    if (st.phase !== "ready" || !st.sceneReady) return;
     st.phase = "countdown"; render();
     // The click is the user gesture that lets the page speak: name the first goal aloud.
     window.iagfStudyAudio.announceGoal(st.info.first_goal, { first: true });
@@ -153,7 +196,7 @@
     else if (s.done || s.state === "ended" || s.state === "committed") st.phase = "ended";
     else if (s.started) st.phase = "running";
     else if (st.phase === "loading" && s.state === "ready") st.phase = "ready";
-    else if (s.state === "abandoned") { st.phase = "error"; st.error = "This trial was restarted elsewhere."; }
+    else if (s.state === "abandoned") st.phase = "elsewhere";  // a newer attempt (another tab) took it
     if (s.state === "committed" && !st.leaving) {
       st.leaving = true;
       setTimeout(() => location.assign(HOME), 1800);
@@ -183,6 +226,7 @@
     } catch (e) { location.replace(HOME); return; }
     if (!["waiting", "ready"].includes(st.info.state)) { location.replace(HOME); return; }
     render();
+    sceneWatch();
   }
   if (document.readyState === "loading") document.addEventListener("DOMContentLoaded", init);
   else init();
