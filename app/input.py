@@ -49,11 +49,43 @@ class InputRejected(ValueError):
 
 
 class Device(Enum):
-    """The input device a message came from."""
+    """The input device a message came from (what the page reads: ``iagf_input.js``).
+
+    Not to be confused with the study's conditions, ``participants.study.Device`` (the paper's
+    ``joystick`` and ``haptic``): :data:`INPUT_DEVICE_OF_STUDY_DEVICE` below is the one place
+    that maps a study device to the input device that may drive its trials.
+    """
 
     GAMEPAD = "gamepad"
     SPACEMOUSE = "spacemouse"
     KEYBOARD = "keyboard"
+
+
+#: The one mapping of the study's devices (``participants.study.Device`` values: the paper's
+#: Xbox 360 controller → ``joystick``, its 3D Systems Touch → ``haptic``, here a SpaceMouse /
+#: 3D mouse) to the input device that drives a trial of that device block. The keyboard drives
+#: free play only: it is no condition of the paper's study.
+INPUT_DEVICE_OF_STUDY_DEVICE: dict[str, Device] = {
+    "joystick": Device.GAMEPAD,
+    "haptic": Device.SPACEMOUSE,
+}
+#: Plain words for each input device, for what the participant's page says.
+DEVICE_WORDS: dict[Device, str] = {
+    Device.GAMEPAD: "gamepad",
+    Device.SPACEMOUSE: "3D mouse",
+    Device.KEYBOARD: "keyboard",
+}
+
+
+def input_device_for(study_device: object) -> Device:
+    """The input device that drives trials of ``study_device`` (a ``participants.study.Device``
+    or its value); raises ``ValueError`` naming the valid study devices."""
+    key = getattr(study_device, "value", study_device)
+    try:
+        return INPUT_DEVICE_OF_STUDY_DEVICE[key]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown study device {study_device!r}; valid: "
+                         f"{sorted(INPUT_DEVICE_OF_STUDY_DEVICE)}") from None
 
 
 @dataclass(frozen=True)
@@ -67,6 +99,8 @@ class DeviceInput:
     device: Device
     #: the page's latest measured input→state round trip [ms] (``rtt``), None if not sent
     rtt_ms: float | None = None
+    #: the dead-man state the page sent (``enable``), None if it sent none
+    enabled: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -175,14 +209,18 @@ def parse_input_message(raw: str | bytes) -> InputMessage:
         raise InputRejected(
             f"device must be one of {[d.value for d in Device]}, got {obj.get('device')!r}"
         ) from None
-    if "enable" in obj and not _bool("enable", obj["enable"]):
-        ux, uy, grasp = 0.0, 0.0, False
+    enabled = None
+    if "enable" in obj:
+        enabled = _bool("enable", obj["enable"])
+        if not enabled:
+            ux, uy, grasp = 0.0, 0.0, False
     rtt = None
     if "rtt" in obj:
         rtt = _finite("rtt", obj["rtt"])
         if not 0.0 <= rtt <= MAX_RTT_MS:
             raise InputRejected(f"rtt must be in [0, {MAX_RTT_MS:.0f}] ms, got {rtt!r}")
-    return DeviceInput(seq=seq, t_client=t, u=(ux, uy), grasp=grasp, device=device, rtt_ms=rtt)
+    return DeviceInput(seq=seq, t_client=t, u=(ux, uy), grasp=grasp, device=device, rtt_ms=rtt,
+                       enabled=enabled)
 
 
 def _nesting(raw: str | bytes) -> int:
@@ -220,6 +258,8 @@ class LeasedCommand:
     seq: int  # sequence number of the last accepted input (-1: none)
     t_client: float  # its client timestamp [ms] (for the latency echo)
     expired_at: float | None  # server time [s] at which the lease lapsed, if it did
+    #: the device of the last accepted input (None: none yet); it drives while ``live``
+    device: Device | None = None
 
 
 class InputLease:
@@ -228,6 +268,14 @@ class InputLease:
     ``grant`` records a fresh device reading at server time ``now`` [s]; ``command(now)``
     returns it while ``now − t_last ≤ lease_s`` and the page is visible, else zero deflection
     and no grasp. Out-of-order messages (``seq`` not above the last accepted) are ignored.
+
+    :meth:`restrict` (a study trial) lets only one input device drive: a reading of any other
+    device is refused (no grant, so without the right device the lease lapses and the arm
+    holds) and counted in :attr:`wrong_device`, and :attr:`last_wrong` names the device and
+    when it was last refused. With ``require_enable`` a reading of the allowed device that does
+    not say ``enable: true`` (the dead-man held) is granted as zero deflection, no grasp.
+    :attr:`accepted` counts the accepted readings per device; :attr:`current` is the command
+    :meth:`command` handed out last (the loop's, read by its engine on the same thread).
     """
 
     def __init__(self, *, lease_s: float = LEASE_S) -> None:
@@ -242,13 +290,39 @@ class InputLease:
         self._hidden = False
         self._connected = True
         self._revoked_at: float | None = None
+        self._device: Device | None = None
+        self.only: Device | None = None  # restrict(): the one device that may drive
+        self.require_enable = False
+        self.wrong_device = 0  # readings refused: another device than ``only``
+        self.last_wrong: tuple[Device, float] | None = None  # (device, server time [s])
+        self.accepted: dict[Device, int] = {d: 0 for d in Device}
+        self.current: LeasedCommand | None = None
+
+    def restrict(self, device: Device | None, *, require_enable: bool = False) -> None:
+        """Let only ``device`` drive from now on (None: any device, as in free play);
+        ``require_enable``: its readings move the arm only with the dead-man held."""
+        if device is not None and not isinstance(device, Device):
+            raise ValueError(f"restrict() takes an app.input.Device or None, got {device!r}")
+        self.only = device
+        self.require_enable = bool(require_enable) and device is not None
 
     def grant(self, msg: DeviceInput, now: float) -> bool:
-        """Accept a fresh reading; False (and no change) when it is older than the last one."""
+        """Accept a fresh reading; False (and no change) when it is older than the last one,
+        or from another device than the one :meth:`restrict` allows (counted)."""
         if msg.seq <= self._seq:
             return False
-        self._u, self._grasp, self._t_last = msg.u, msg.grasp, now
+        device = Device(msg.device)  # a Device, or its value
+        if self.only is not None and device is not self.only:
+            self.wrong_device += 1
+            self.last_wrong = (device, now)
+            return False
+        u, grasp = msg.u, msg.grasp
+        if self.require_enable and msg.enabled is not True:
+            u, grasp = (0.0, 0.0), False
+        self._u, self._grasp, self._t_last = u, grasp, now
         self._seq, self._t_client = msg.seq, msg.t_client
+        self._device = device
+        self.accepted[device] += 1
         self._revoked_at = None
         return True
 
@@ -272,21 +346,27 @@ class InputLease:
         self._t_client = 0.0
 
     def command(self, now: float) -> LeasedCommand:
-        """The command valid at server time ``now`` [s]."""
+        """The command valid at server time ``now`` [s] (also kept as :attr:`current`)."""
+        self.current = cmd = self._command(now)
+        return cmd
+
+    def _command(self, now: float) -> LeasedCommand:
         zero = (0.0, 0.0)
+        dev = self._device
         if not self._connected:
             return LeasedCommand(zero, False, False, "disconnected", self._seq, self._t_client,
-                                 self._revoked_at)
+                                 self._revoked_at, dev)
         if self._hidden:
             return LeasedCommand(zero, False, False, "hidden", self._seq, self._t_client,
-                                 self._revoked_at)
+                                 self._revoked_at, dev)
         if self._t_last is None:
             return LeasedCommand(zero, False, False, "no input yet", self._seq, self._t_client,
-                                 None)
+                                 None, dev)
         if now - self._t_last > self.lease_s:
             return LeasedCommand(zero, False, False, "stale", self._seq, self._t_client,
-                                 self._t_last + self.lease_s)
-        return LeasedCommand(self._u, self._grasp, True, "live", self._seq, self._t_client, None)
+                                 self._t_last + self.lease_s, dev)
+        return LeasedCommand(self._u, self._grasp, True, "live", self._seq, self._t_client, None,
+                             dev)
 
 
 class RateCap:

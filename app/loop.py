@@ -210,7 +210,9 @@ class ControlLoop:
 
     :attr:`net` (:class:`app.netstats.NetStats`) sees every accepted input's receipt time and
     every live → not-live transition of the lease (and back) at the tick that executes it; an
-    engine with an ``attach_network(net)`` method (a study trial) is handed it when built.
+    engine with an ``attach_network(net)`` method (a study trial) is handed it when built, and
+    one with ``attach_input(lease)`` the :class:`app.input.InputLease` (it restricts the lease
+    to its device and reads which device drove each tick).
     """
 
     def __init__(self, make_engine: EngineFactory, method: str, *, physics_hz: float,
@@ -218,9 +220,9 @@ class ControlLoop:
         self._make_engine = make_engine
         self.method = method
         self.net = NetStats()
+        self.lease = InputLease(lease_s=lease_s)
         self.engine: Engine = self._attached(make_engine(method))
         self.max_speed = max_speed
-        self.lease = InputLease(lease_s=lease_s)
         self.clock = FixedRateClock(1.0 / physics_hz)
         self.period_ticks = max(1, round(physics_hz / publish_hz))
         #: echo applied inputs at once (``("echo", True, t)``; the session's registry decides)
@@ -234,6 +236,13 @@ class ControlLoop:
         hook = getattr(engine, "attach_network", None)
         if hook is not None:
             hook(self.net)
+        # A study trial restricts the lease to its block's device (attach_input); any other
+        # engine lets every device drive.
+        hook = getattr(engine, "attach_input", None)
+        if hook is not None:
+            hook(self.lease)
+        else:
+            self.lease.restrict(None)
         return engine
 
     def handle(self, kind: str, arg: Any, t: float) -> None:

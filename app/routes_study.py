@@ -62,11 +62,43 @@ def _422(field: str, msg: str) -> HTTPException:
     return HTTPException(422, detail=[{"loc": ["body", *field.split(".")], "msg": msg, "type": "value_error"}])
 
 
+def study_input_attr(config: StudyConfig, device: Any) -> str:
+    """The trial page's ``data-study-input`` (JSON): ``{"device": "gamepad" | "spacemouse",
+    "deadzone": float, "sensitivity": float, "deadman": bool}`` — the trial's one input device
+    (:func:`app.input.input_device_for`) and the study's input settings, shown read-only."""
+    import json
+
+    from app.input import input_device_for
+
+    return json.dumps({"device": input_device_for(device).value, "deadzone": config.deadzone,
+                       "sensitivity": config.sensitivity, "deadman": config.deadman})
+
+
+def participant_link(base: str, prefix: str, token: str) -> str:
+    """The participant's link ``<base><prefix>/#t=<token>`` (``base``: scheme and host, no
+    trailing slash)."""
+    return f"{base.rstrip('/')}{prefix}/#t={token}"
+
+
+def is_loopback_url(url: str) -> bool:
+    """True when ``url``'s host is a loopback address (a link nobody else can open)."""
+    import ipaddress
+    from urllib.parse import urlsplit
+
+    host = (urlsplit(url).hostname or "").strip("[]")
+    if host == "localhost" or host.endswith(".localhost"):
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | Path,
                  config: StudyConfig | None = None, prefix: str = "/study",
                  accept_client_trial_reports: bool = False,
                  live_policy: str | None = None, tab_keys: Any = None,
-                 live_rumble: bool = False) -> APIRouter:
+                 live_rumble: bool = False, public_url: str | None = None) -> APIRouter:
     """Build the study router over ``store`` (its latest study, or a new one from ``config``).
 
     ``accept_client_trial_reports``: allow ``POST …/trials/{i}/complete`` with a summary from
@@ -78,6 +110,10 @@ def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | 
     /api/me/live/{tab}[/go]``, the trial page ``GET {prefix}/session/{tab}`` and its viser
     websocket; ``router.live`` is the :class:`app.study_live.StudyLive` (its ``plan_for`` goes
     to the session registry).
+
+    ``public_url``: the scheme and host participants' links start with (``serve --public-url``,
+    e.g. ``https://study.example.org``); None: the address the dashboard was opened at (the
+    dashboard warns when that is a loopback address).
     """
     if not isinstance(researcher_token, str) or len(researcher_token) < 16:
         raise ValueError("researcher_token must be a string of at least 16 characters")
@@ -136,15 +172,35 @@ def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | 
         return FileResponse(path, media_type=_ASSET_TYPES[path.suffix])
 
     # --- researcher API --------------------------------------------------------------------
+    def link_base(request: Request) -> str:
+        return public_url or str(request.base_url).rstrip("/")
+
+    def link_info(request: Request) -> dict[str, Any]:
+        base = link_base(request)
+        warn = None
+        if is_loopback_url(base):
+            warn = (f"Participant links start with {base}, a loopback address only this computer "
+                    "can open. Start the server with --public-url https://<your host> (or open "
+                    "the dashboard at the address participants use) before sending links.")
+        return {"link_base": base + prefix + "/", "link_warning": warn}
+
     @router.post("/api/researcher/participants", dependencies=[Depends(researcher)])
-    def create_participant():
+    def create_participant(request: Request):
         p, token = service.create_participant()
-        return {"code": p.code, "ordinal": p.ordinal, "token": token, "link": f"{prefix}/#t={token}"}
+        return {"code": p.code, "ordinal": p.ordinal, "token": token, "link": f"{prefix}/#t={token}",
+                "url": participant_link(link_base(request), prefix, token), **link_info(request)}
+
+    @router.post("/api/researcher/participants/{code}/link", dependencies=[Depends(researcher)])
+    def new_link(code: str, request: Request):
+        """A new link for participant ``code`` (their token rotated: the old link stops working)."""
+        token = guard(service.new_link_token, code)
+        return {"code": code, "token": token, "link": f"{prefix}/#t={token}",
+                "url": participant_link(link_base(request), prefix, token), **link_info(request)}
 
     @router.get("/api/researcher/progress", dependencies=[Depends(researcher)])
-    def progress():
+    def progress(request: Request):
         return {"study_id": service.study_id, "n_trials": service.config.n_trials,
-                "participants": service.progress()}
+                "participants": service.progress(), **link_info(request)}
 
     @router.get("/api/researcher/export", dependencies=[Depends(researcher)])
     def export(anonymised: bool = False):
@@ -228,6 +284,11 @@ def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | 
         guard(service.consent, p, body.version)
         return service.next_step(p)
 
+    @router.post("/api/me/consent/decline")
+    def decline(body: ConsentIn, p: ParticipantRow = Depends(participant)):
+        guard(service.decline, p, body.version)
+        return service.next_step(p)
+
     @router.post("/api/me/phase/{phase}/done")
     def phase_done(phase: str, p: ParticipantRow = Depends(participant)):
         guard(service.phase_done, p, phase)
@@ -266,7 +327,8 @@ def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | 
             return service.next_step(p)
 
     if live is not None:
-        _add_live_routes(router, live, prefix=prefix, participant=participant, guard=guard)
+        _add_live_routes(router, live, prefix=prefix, participant=participant, guard=guard,
+                         config=service.config)
 
     @router.post("/api/me/questionnaire")
     def questionnaire(body: QuestionnaireIn, p: ParticipantRow = Depends(participant)):
@@ -330,7 +392,8 @@ def _add_spectate_routes(router: APIRouter, service: StudyService, live, *, pref
     add_spectate_routes(router, hub)
 
 
-def _add_live_routes(router: APIRouter, live, *, prefix: str, participant, guard) -> None:
+def _add_live_routes(router: APIRouter, live, *, prefix: str, participant, guard,
+                     config: StudyConfig) -> None:
     """The live-trial routes (see :mod:`app.study_live` for the flow)."""
 
     from app.page import render_page
@@ -364,7 +427,8 @@ def _add_live_routes(router: APIRouter, live, *, prefix: str, participant, guard
 
     @router.get("/session/{tab}", response_class=HTMLResponse, include_in_schema=False)
     def live_page(tab: str):
-        if not tab_re.match(tab) or live.binding(tab) is None:
+        b = live.binding(tab) if tab_re.match(tab) else None
+        if b is None:
             return HTMLResponse(_GONE_PAGE.format(home=prefix + "/"), status_code=404)
         if live.binding(tab).state not in ("waiting", "abandoned"):
             # a second tab (or window) on a trial whose page is open: the server runs one
@@ -372,7 +436,9 @@ def _add_live_routes(router: APIRouter, live, *, prefix: str, participant, guard
             return HTMLResponse(_OTHER_TAB_PAGE.format(home=prefix + "/"), status_code=409,
                                 headers={"Cache-Control": "no-store"})
         html = render_page(title="Robot teleoperation study · trial", page="study-live",
-                           script_attrs={"tab": tab, "base": f"{prefix}/session/"}, extra_head=head)
+                           script_attrs={"tab": tab, "base": f"{prefix}/session/",
+                                         "study-input": study_input_attr(config, b.trial.device)},
+                           extra_head=head)
         return HTMLResponse(html, headers={"Cache-Control": "no-store"})
 
     @router.websocket("/session/{tab}")

@@ -55,6 +55,10 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--free-play", action="store_true",
                    help="also serve free play (its method selector and researcher panel) in "
                         "study mode [default: closed; participants reach only /study/]")
+    g.add_argument("--public-url", default=None, metavar="URL",
+                   help="scheme and host participants' links start with, e.g. "
+                        "https://study.example.org (its host is also allowed like --allow-host) "
+                        "[default: the address the dashboard is opened at]")
     g.add_argument("--study-rumble", action="store_true",
                    help="gamepad rumble in study trials, the same motion-based rule under every "
                         "method [default: no rumble]")
@@ -120,8 +124,11 @@ def study_settings(args: argparse.Namespace):
         settings = StudySettings(db=args.db, researcher_token=token, output_dir=args.study_out,
                                  config=config, policy=args.policy,
                                  free_play=getattr(args, "free_play", False),
-                                 rumble=getattr(args, "study_rumble", False))
+                                 rumble=getattr(args, "study_rumble", False),
+                                 public_url=getattr(args, "public_url", None))
     except ValueError as exc:
+        if "public_url" in str(exc):
+            raise ValueError(f"--public-url: {exc}") from None
         raise ValueError(f"researcher credential from {source}: {exc}") from None
     print(f"IAGF-SA study mode: database {_safe_db(args.db)}, output {args.study_out}, "
           f"researcher credential from {source}", flush=True)
@@ -143,11 +150,15 @@ def _safe_db(db: str) -> str:
 
 def allowed_hosts(args: argparse.Namespace) -> tuple[str, ...]:
     """The host names the server answers: the localhost names, the bound address (unless it
-    is a wildcard) and every --allow-host."""
+    is a wildcard), every --allow-host and the host of --public-url."""
+    from urllib.parse import urlsplit
+
     from app.security import LOCAL_HOSTS
 
     bound = () if args.host in ("0.0.0.0", "::", "") else (args.host,)
-    names = [*LOCAL_HOSTS, *bound, *getattr(args, "allow_host", [])]
+    public = getattr(args, "public_url", None)
+    public_host = (urlsplit(public).hostname or "",) if public else ()
+    names = [*LOCAL_HOSTS, *bound, *getattr(args, "allow_host", []), *public_host]
     return tuple(dict.fromkeys(n.strip() for n in names if n.strip()))
 
 

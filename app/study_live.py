@@ -57,14 +57,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.engine import Snapshot
-from app.input import LeasedCommand
+from app.input import DEVICE_WORDS, InputLease, LeasedCommand, input_device_for
 from app.sessions import SessionPlan, SessionRefused
 from app.trial_engine import rendered_bodies
 from iagf.config import IAGFConfig
 from iagf.errors import IAGFError
 from iagf.metrics import TrialMetrics
 from iagf.sim.scene import ITEM_NAMES
-from participants.recording import FRAME_PERIOD_S, TrialFrame, TrialRecorder
+from participants.recording import FRAME_PERIOD_S, TrialFrame, TrialRecorder, input_summary
 from participants.recording import TrialSample as RecordedSample
 from participants.storage import ParticipantRow, TrialRow, TrialStatus
 from participants.study_service import StudyService
@@ -81,6 +81,10 @@ PAUSE_REASONS = ("hidden", "disconnected")
 #: A lease that has been stale this long pauses it too [s]: inputs stopped arriving on a socket
 #: that stayed open; 1 s is ~7 lease periods, past the lapses a busy browser or network makes.
 PAUSE_STALE_S = 1.0
+#: The trial state names a refused device (``input.wrong_device``) for this long after its last
+#: refused reading [s]: long enough for the page to show it, short enough to clear once the
+#: participant stops using the wrong device.
+WRONG_DEVICE_NOTICE_S = 1.0
 
 
 class BindingState:
@@ -121,25 +125,28 @@ class LiveBinding:
                 "result": self.result, "error": self.error}
 
 
-def _recorded(s: Any, events: tuple[str, ...]) -> RecordedSample:
-    """An ``iagf.trial.TrialSample`` as the recorder's sample (no field → mode "none", d_h 0)."""
+def _recorded(s: Any, events: tuple[str, ...], device: str = "none") -> RecordedSample:
+    """An ``iagf.trial.TrialSample`` as the recorder's sample (no field → mode "none", d_h 0);
+    ``device``: the input device that drove its step ("none": no live input)."""
     return RecordedSample(
         t=s.t, a_h=s.a_h, a_r=s.a_r, a_SA=s.a_SA, x=s.x, x_dot=s.x_dot,
         posterior=tuple(float(p) for p in s.posterior), C=s.C, beta=s.beta,
         field_mode=s.field_mode or "none", d_h=0.0 if s.d_h is None else s.d_h, f_c=s.f_c,
-        m=s.m, events=events)
+        m=s.m, events=events, device=device)
 
 
 class TrialWriter:
     """The recorder thread of one binding: MCAP writes and the commit, off the loop thread.
 
-    The engine (loop thread) puts ``("sample", s)``, ``("event", e)``, ``("frame", f)`` (a
+    The engine (loop thread) puts ``("sample", (s, device))`` (``device``: the input device that
+    drove the sample's step, or "none"), ``("event", e)``, ``("frame", f)`` (a
     :class:`participants.recording.TrialFrame`, for the replay), ``("network", summary)`` (the
-    trial's :class:`app.netstats.NetStats` summary, just before the finish), ``("finish", …)``
+    trial's :class:`app.netstats.NetStats` summary, just before the finish), ``("wrong_device",
+    n)`` (readings refused as from another device, just before the finish), ``("finish", …)``
     and ``("abort", reason)``; the thread writes each decision step's sample with the events of
-    its step [t_k, t_{k+1}), every event on ``/trial/event``, the network summary on
-    ``/trial/network``, and at the end closes the file and commits the trial (with its network
-    summary) in one transaction.
+    its step [t_k, t_{k+1}) and its device, every event on ``/trial/event``, the network summary
+    on ``/trial/network``, the input summary on ``/trial/input``, and at the end closes the file
+    and commits the trial (with its network and input summaries) in one transaction.
     """
 
     def __init__(self, binding: LiveBinding, service: StudyService, trial: Any, *,
@@ -154,6 +161,9 @@ class TrialWriter:
                                         name=f"rec-{binding.participant.code}-{binding.trial.index}")
         self.samples = 0
         self.network: dict[str, Any] | None = None
+        self.devices: list[str] = []  # per written sample: the device that drove it
+        self.wrong_device = 0
+        self.input: dict[str, Any] | None = None
         self.done = threading.Event()
 
     def start(self) -> None:
@@ -175,11 +185,14 @@ class TrialWriter:
                 kind, item = self._q.get()
                 if kind == "sample":
                     if pending is not None:
-                        step = tuple(e.kind for e in events if e.t < item.t)
-                        events = [e for e in events if e.t >= item.t]
-                        rec.write(_recorded(pending, step))
+                        step = tuple(e.kind for e in events if e.t < item[0].t)
+                        events = [e for e in events if e.t >= item[0].t]
+                        rec.write(_recorded(pending[0], step, pending[1]))
+                        self.devices.append(pending[1])
                         self.samples += 1
                     pending = item
+                elif kind == "wrong_device":
+                    self.wrong_device = int(item)
                 elif kind == "frame":
                     rec.frame(item)
                 elif kind == "network":
@@ -204,8 +217,12 @@ class TrialWriter:
                     return
                 elif kind == "finish":
                     if pending is not None:
-                        rec.write(_recorded(pending, tuple(e.kind for e in events)))
+                        rec.write(_recorded(pending[0], tuple(e.kind for e in events), pending[1]))
+                        self.devices.append(pending[1])
                         self.samples += 1
+                    allowed = self._spec.get("input_device")
+                    self.input = input_summary(allowed, self.devices, self.wrong_device)
+                    rec.input(item[1], self.input)
                     self._commit(rec, *item)
                     return
         except Exception as exc:  # never let a recorder error pass silently
@@ -225,7 +242,8 @@ class TrialWriter:
         t_grasp = self.trial.t_grasp
         path = rec.close(status=status, t_grasp=t_grasp, duration_s=t_end)
         self.service.end_trial(b.participant, b.trial.index, status=status, metrics=metrics,
-                               duration_s=t_end, mcap_path=path, network=self.network)
+                               duration_s=t_end, mcap_path=path, network=self.network,
+                               input=self.input)
         b.mcap_path = str(path)
         b.result = {"status": status, "duration_s": round(t_end, 3)}
         b.state = BindingState.COMMITTED
@@ -295,9 +313,18 @@ class StudyTrialEngine:
         self.arm = self.trial.arm
         self.model = self.arm.model
         self._names, self._ids = rendered_bodies(self.model)
+        #: the one input device that drives this trial (app.input.input_device_for)
+        self.input_device = input_device_for(t.device)
+        study = service.config
+        self.deadman = bool(getattr(study, "deadman", False))
         meta = {"study_id": service.study_id, "participant": binding.participant.code,
                 "index": t.index, "attempt": t.attempts, "method": t.method.value,
-                "mode_label": t.mode_label, "device": t.device.value, "scenario": t.scenario,
+                "mode_label": t.mode_label, "device": t.device.value,
+                "input_device": self.input_device.value,
+                "input_settings": {"deadzone": getattr(study, "deadzone", None),
+                                   "sensitivity": getattr(study, "sensitivity", None),
+                                   "deadman": self.deadman},
+                "scenario": t.scenario,
                 "task": t.task.id, "seed": int(t.seed), "timeout_s": float(t.timeout_s),
                 "policy": policy, "layout": spec.layout,
                 "goal_xy": {g: [float(v) for v in xy] for g, xy in self.trial.goal_positions.items()}}
@@ -319,6 +346,21 @@ class StudyTrialEngine:
         self._paused: tuple[str, float] | None = None  # (reason, wall time [s]) while paused
         self._lease_live = True  # the lease at the latest lease_changed
         self.pauses: list[tuple[float, str, float]] = []  # (trial t, reason, duration [s])
+        self._lease: InputLease | None = None  # the loop's input lease (attach_input)
+        self._wrong_at_start = 0
+
+    def attach_input(self, lease: InputLease) -> None:
+        """The loop's :class:`app.input.InputLease`: restricted to this trial's device (any other
+        device's readings are refused and counted; with the study's dead-man on, a gamepad
+        reading moves the arm only while LB is held), and read at each decision step for the
+        device that drove it (loop thread only)."""
+        self._lease = lease
+        lease.restrict(self.input_device,
+                       require_enable=self.deadman and self.input_device.value == "gamepad")
+
+    def _driving_device(self) -> str:
+        cur = None if self._lease is None else self._lease.current
+        return cur.device.value if cur is not None and cur.live and cur.device is not None else "none"
 
     def attach_network(self, net: Any) -> None:
         """The loop's :class:`app.netstats.NetStats`: its window restarts when the trial clock
@@ -386,6 +428,7 @@ class StudyTrialEngine:
             if not self.binding.go.is_set() or self.binding.state != BindingState.READY:
                 return
             self._started = True
+            self._wrong_at_start = 0 if self._lease is None else self._lease.wrong_device
             self.binding.state = BindingState.RUNNING
             if self._net is not None:
                 self._net.reset(time.perf_counter())
@@ -400,8 +443,9 @@ class StudyTrialEngine:
             self.writer.put("frame", TrialFrame.of_trial(trial, grasp=self._grasp))
         self._ticks += 1
         if len(trial.samples) > self._n_samples:
+            device = self._driving_device()
             for s in trial.samples[self._n_samples:]:
-                self.writer.put("sample", s)
+                self.writer.put("sample", (s, device))
             self._n_samples = len(trial.samples)
         if len(trial.events) > self._n_events:
             for e in trial.events[self._n_events:]:
@@ -413,6 +457,7 @@ class StudyTrialEngine:
             self.binding.state = BindingState.ENDED
             if self._net is not None:
                 self.writer.put("network", (trial.t, self._net.summary(time.perf_counter())))
+            self.writer.put("wrong_device", self._wrong_inputs())
             self.writer.put("finish", (trial.outcome, trial.t))
 
     def abandon(self, reason: str) -> None:
@@ -421,6 +466,25 @@ class StudyTrialEngine:
             self.writer.put("abort", reason)
         elif not self._started and self.binding.state in (BindingState.WAITING, BindingState.READY):
             self.binding.state = BindingState.ABANDONED
+
+    def _wrong_inputs(self) -> int:
+        return 0 if self._lease is None else self._lease.wrong_device - self._wrong_at_start
+
+    def input_state(self) -> dict[str, Any]:
+        """The trial's input device as the page is told (the same under every method):
+        ``device`` the one that drives, ``wrong_device`` a device whose readings were refused in
+        the last :data:`WRONG_DEVICE_NOTICE_S` (None otherwise) with ``notice`` the sentence to
+        show, ``wrong_device_inputs`` the readings refused since the trial clock started."""
+        want = self.input_device
+        wrong, notice = None, None
+        last = None if self._lease is None else self._lease.last_wrong
+        if last is not None and time.perf_counter() - last[1] <= WRONG_DEVICE_NOTICE_S:
+            wrong = last[0].value
+            words = DEVICE_WORDS[want]
+            notice = (f"This block uses the {words} — connect your {words}. "
+                      f"Input from the {DEVICE_WORDS[last[0]]} is ignored.")
+        return {"device": want.value, "wrong_device": wrong, "notice": notice,
+                "wrong_device_inputs": self._wrong_inputs() if self._started else 0}
 
     def public_state(self) -> dict[str, Any]:
         trial = self.trial
@@ -435,7 +499,8 @@ class StudyTrialEngine:
                 "grasp_phase": self.arm.grasp_status.phase.value, "done": self._finished,
                 "outcome": trial.outcome, "result": b.result, "error": b.error,
                 "paused": None if self._paused is None else self._paused[0],
-                "pauses": len(self.pauses)}
+                "pauses": len(self.pauses),
+                "input": self.input_state()}
 
     def observe(self, *, method: str, lease: LeasedCommand) -> Snapshot:
         st = self.trial.state
@@ -616,6 +681,9 @@ class StudySettings:
     #: Gamepad rumble in trials, the same rule for every method (:func:`motion_rumble`); off:
     #: no rumble at all (the paper's protocol has no haptic channel).
     rumble: bool = False
+    #: Scheme and host participants' links start with (``serve --public-url``), e.g.
+    #: ``https://study.example.org``; None: the address the dashboard is opened at.
+    public_url: str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.researcher_token, str) or len(self.researcher_token) < 16:
@@ -624,6 +692,25 @@ class StudySettings:
             raise ValueError("the study database (db) must be a path or SQLAlchemy URL")
         if not self.output_dir:
             raise ValueError("the study output_dir must be a folder path")
+        if self.public_url is not None:
+            object.__setattr__(self, "public_url", check_public_url(self.public_url))
+
+
+def check_public_url(url: str) -> str:
+    """``url`` as a link base (no trailing slash): http(s), a host, no query or fragment;
+    raises ValueError naming ``public_url`` and what is wrong."""
+    from urllib.parse import urlsplit
+
+    u = urlsplit(url.strip()) if isinstance(url, str) else None
+    if u is None or u.scheme not in ("http", "https") or not u.hostname:
+        raise ValueError(f"public_url must be an http:// or https:// address with a host, got {url!r}")
+    if u.query or u.fragment or u.username or u.password:
+        raise ValueError(f"public_url must be scheme://host[:port][/path] only, got {url!r}")
+    try:
+        u.port  # noqa: B018  (raises on a bad port)
+    except ValueError as exc:
+        raise ValueError(f"public_url has a bad port: {exc}") from None
+    return url.strip().rstrip("/")
 
 
 def mount_study(api: Any, settings: StudySettings, *, tab_keys: Any = None) -> StudyLive:
@@ -637,7 +724,7 @@ def mount_study(api: Any, settings: StudySettings, *, tab_keys: Any = None) -> S
     router = study_router(store, researcher_token=settings.researcher_token,
                           output_dir=settings.output_dir, config=settings.config,
                           live_policy=settings.policy, tab_keys=tab_keys,
-                          live_rumble=settings.rumble)
+                          live_rumble=settings.rumble, public_url=settings.public_url)
     api.include_router(router)
     api.state.study_store = store
     return router.live  # type: ignore[attr-defined]

@@ -4,7 +4,13 @@ Channels (JSON messages with JSON-Schema schemas, log time = trial time t in ns)
 
 * ``/trial/sample`` — one :class:`TrialSample` per decision step: a_h, a_r, a_SA, x, ẋ [m, m/s],
   posterior P(g) over the goals, confidence C, arbitration β, field mode, hybrid radial length
-  d_h, guidance force f_c [N], manipulability m(q), and the events of that step.
+  d_h, guidance force f_c [N], manipulability m(q), the events of that step, and ``device``:
+  the input device whose live input drove that step (``gamepad`` | ``spacemouse`` |
+  ``keyboard``; ``none`` while the input lease was not live; files recorded before this field
+  read back ``unrecorded``).
+* ``/trial/input`` — one message at the end (before the outcome): the trial's input devices
+  (:data:`INPUT_KEYS`: the device its block allows, samples driven by each device and by none,
+  input readings refused as from another device). Older files read back ``{}``.
 * ``/trial/event`` — discrete events (``switch_prompt``, ``grasp``, ``timeout``, …) with data.
 * ``/trial/outcome`` — one message at the end: status, t_grasp, duration.
 * ``/trial/network`` — one message at the end (before the outcome): the trial's network
@@ -62,6 +68,8 @@ SAMPLE_SCHEMA = {
         "f_c": {**_VEC2, "description": "guidance force [N]"},
         "m": {"type": "number", "description": "manipulability m(q)"},
         "events": {"type": "array", "items": {"type": "string"}},
+        "device": {"type": "string", "enum": ["gamepad", "spacemouse", "keyboard", "none"],
+                   "description": "input device whose live input drove this step; none: no live input"},
     },
     "required": ["t", "a_h", "a_r", "a_SA", "x", "x_dot", "posterior", "C", "beta",
                  "field_mode", "d_h", "f_c", "m", "events"],
@@ -87,6 +95,40 @@ NETWORK_SCHEMA = {
     "properties": {k: {"type": ["number", "null"]} for k in NETWORK_KEYS},
     "required": list(NETWORK_KEYS),
 }
+
+#: The input devices a sample can name (``app.input.Device`` values) and "none" (no live input).
+SAMPLE_DEVICES = ("gamepad", "spacemouse", "keyboard", "none")
+#: The ``/trial/input`` message's keys: the block's allowed input device, decision-step samples
+#: driven by each device (and by none), and readings refused as from another device.
+INPUT_KEYS = ("allowed", "samples_gamepad", "samples_spacemouse", "samples_keyboard",
+              "samples_none", "wrong_device")
+INPUT_SCHEMA = {
+    "title": "iagf_sa.TrialInput", "type": "object",
+    "properties": {"allowed": {"type": ["string", "null"]},
+                   **{k: {"type": "integer", "minimum": 0} for k in INPUT_KEYS[1:]}},
+    "required": list(INPUT_KEYS),
+}
+
+
+def input_summary(allowed: str | None, devices, wrong_device: int) -> dict:
+    """The ``/trial/input`` message of a trial whose samples were driven by ``devices`` (one
+    :data:`SAMPLE_DEVICES` name per decision step)."""
+    devices = list(devices)
+    bad = sorted({d for d in devices if d not in SAMPLE_DEVICES})
+    if bad:
+        raise IAGFError(f"sample devices must be among {SAMPLE_DEVICES}, got {bad}")
+    if isinstance(wrong_device, bool) or not isinstance(wrong_device, int) or wrong_device < 0:
+        raise IAGFError(f"wrong_device must be a count >= 0, got {wrong_device!r}")
+    return {"allowed": allowed, **{f"samples_{d}": devices.count(d) for d in SAMPLE_DEVICES},
+            "wrong_device": wrong_device}
+
+
+def driving_device(summary: Mapping) -> str | None:
+    """The device that drove most decision steps of a trial (None: no live input at all)."""
+    counts = {d: int(summary.get(f"samples_{d}") or 0) for d in SAMPLE_DEVICES if d != "none"}
+    best = max(counts, key=counts.get)
+    return best if counts[best] > 0 else None
+
 
 _FIELD_JSON = {
     "type": ["object", "null"],
@@ -125,7 +167,8 @@ REPLAY_CHANNELS = {
     "/trial/frame": "the scene frames (joint positions q, gripper opening, item poses, "
                     "field samples with mode/d_h/v_r)",
 }
-TRIAL_TOPICS = ("/trial/sample", "/trial/event", "/trial/outcome", "/trial/frame", "/trial/network")
+TRIAL_TOPICS = ("/trial/sample", "/trial/event", "/trial/outcome", "/trial/frame", "/trial/network",
+                "/trial/input")
 
 FIELD_MODES = ("none", "passive", "active")
 _VEC_FIELDS = ("a_h", "a_r", "a_SA", "x", "x_dot", "f_c")
@@ -157,8 +200,11 @@ class TrialSample:
     f_c: tuple[float, float]
     m: float
     events: tuple[str, ...] = ()
+    device: str = "none"  # SAMPLE_DEVICES: the input device that drove this step
 
     def __post_init__(self) -> None:
+        if self.device not in SAMPLE_DEVICES:
+            raise IAGFError(f"TrialSample.device must be one of {SAMPLE_DEVICES}, got {self.device!r}")
         for n in _VEC_FIELDS:
             object.__setattr__(self, n, _vec2(n, getattr(self, n)))
         for n in ("t", *_SCALAR_FIELDS):
@@ -177,7 +223,7 @@ class TrialSample:
     def to_json(self) -> dict:
         return {"t": self.t, **{n: list(getattr(self, n)) for n in _VEC_FIELDS},
                 "posterior": list(self.posterior), **{n: getattr(self, n) for n in _SCALAR_FIELDS},
-                "field_mode": self.field_mode, "events": list(self.events)}
+                "field_mode": self.field_mode, "events": list(self.events), "device": self.device}
 
 
 def field_to_json(f: FieldSample | None) -> dict | None:
@@ -334,6 +380,22 @@ class TrialRecorder:
             self._ch["/trial/network"] = self._w.register_channel("/trial/network", "json", sid)
         self._add("/trial/network", t, {k: summary[k] for k in NETWORK_KEYS})
 
+    def input(self, t: float, summary: Mapping) -> None:
+        """The trial's input devices on ``/trial/input`` (:func:`input_summary`; exactly the
+        keys :data:`INPUT_KEYS`, counts ≥ 0)."""
+        if set(summary) != set(INPUT_KEYS):
+            raise IAGFError(f"input summary must have exactly the keys {list(INPUT_KEYS)}, "
+                            f"got {sorted(summary)}")
+        for k in INPUT_KEYS[1:]:
+            v = summary[k]
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise IAGFError(f"input summary {k} must be a count >= 0, got {v!r}")
+        if "/trial/input" not in self._ch:
+            sid = self._w.register_schema(INPUT_SCHEMA["title"], "jsonschema",
+                                          json.dumps(INPUT_SCHEMA).encode())
+            self._ch["/trial/input"] = self._w.register_channel("/trial/input", "json", sid)
+        self._add("/trial/input", t, {k: summary[k] for k in INPUT_KEYS})
+
     def close(self, *, status: str, t_grasp: float | None, duration_s: float) -> Path:
         """Write the outcome, finish the file and move it to its final path."""
         self._add("/trial/outcome", duration_s, {"status": status, "t_grasp": t_grasp,
@@ -386,6 +448,8 @@ class TrialRecording:
     frames: tuple[TrialFrame, ...] = ()
     topics: tuple[str, ...] = ()
     network: dict = field(default_factory=dict)  # /trial/network ({} in older files)
+    devices: tuple[str, ...] = ()  # per sample: SAMPLE_DEVICES, or "unrecorded" (older files)
+    input: dict = field(default_factory=dict)  # /trial/input ({} in older files)
 
     def metrics(self, goal_xy, *, radius: float = ALIGNMENT_RADIUS) -> TrialMetrics:
         s = self.series
@@ -410,7 +474,7 @@ def read_trial(path: str | Path, *, frames: bool = False) -> TrialRecording:
         head = f.read(len(MCAP_MAGIC))
     if head != MCAP_MAGIC:
         raise RecordingError(f"{path} is not an MCAP file (it does not start with the MCAP magic bytes)")
-    samples, evs, outcome, spec, frame_list, network = [], [], {}, {}, [], {}
+    samples, evs, outcome, spec, frame_list, network, inputs = [], [], {}, {}, [], {}, {}
     topics: set[str] = set()
     try:
         with open(path, "rb") as f:
@@ -442,6 +506,8 @@ def read_trial(path: str | Path, *, frames: bool = False) -> TrialRecording:
                     frame_list.append(TrialFrame.from_json(payload))
                 elif channel.topic == "/trial/network":
                     network = payload
+                elif channel.topic == "/trial/input":
+                    inputs = payload
     except RecordingError:
         raise
     except (McapError, EOFError, struct.error, ValueError, OSError) as exc:
@@ -459,8 +525,10 @@ def read_trial(path: str | Path, *, frames: bool = False) -> TrialRecording:
         series["posterior"] = np.array([s["posterior"] for s in samples], dtype=float)
         modes = tuple(s["field_mode"] for s in samples)
         step_events = tuple(tuple(s["events"]) for s in samples)
+        devices = tuple(str(s.get("device", "unrecorded")) for s in samples)
     except (KeyError, TypeError, ValueError) as exc:
         raise RecordingError(f"{path}: a /trial/sample message does not match the IAGF-SA "
                              f"trial schema ({type(exc).__name__}: {exc})") from exc
     return TrialRecording(spec, series, modes, step_events, tuple(evs), outcome,
-                          frames=tuple(frame_list), topics=tuple(sorted(topics)), network=network)
+                          frames=tuple(frame_list), topics=tuple(sorted(topics)), network=network,
+                          devices=devices, input=inputs)

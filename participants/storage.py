@@ -30,7 +30,7 @@ from sqlalchemy.engine import Engine
 from iagf.errors import IAGFError
 from iagf.metrics import METRIC_NAMES, TrialMetrics
 from participants.questionnaires import Response
-from participants.recording import NETWORK_KEYS
+from participants.recording import INPUT_KEYS, NETWORK_KEYS, SAMPLE_DEVICES, driving_device
 from participants.schedule import make_schedule
 from participants.study import Device, Method, PhaseKind, StudyConfig, Task
 
@@ -47,6 +47,15 @@ class Conflict(IAGFError):
 #: ``net_<key>`` columns of ``trials`` (Float; None where not measured or for trials ended before
 #: these columns existed). A database made before them gets them on open (:func:`_add_columns`).
 NETWORK_COLUMNS = tuple(f"net_{k}" for k in NETWORK_KEYS)
+#: A trial's input devices (``participants.recording.INPUT_KEYS``): ``input_device`` the device
+#: that drove most of its decision steps (None: no live input), ``input_samples_<device>`` the
+#: steps each device drove (``_none``: no live input), ``input_wrong_device`` the readings
+#: refused as from another device than its block's. Nullable (None for trials ended before
+#: these columns existed); an older database gets them on open (:func:`_add_columns`).
+INPUT_COUNT_COLUMNS = tuple(f"input_samples_{d}" for d in SAMPLE_DEVICES) + ("input_wrong_device",)
+INPUT_COLUMNS = ("input_device",) + INPUT_COUNT_COLUMNS
+#: Participant columns added after the first schema (added on open to an older database).
+PARTICIPANT_ADDED_COLUMNS = ("declined_at",)
 
 
 class TrialStatus:
@@ -83,6 +92,7 @@ participants = sa.Table(
     sa.Column("consented_at", sa.DateTime(timezone=True)),
     sa.Column("tutorial_done_at", sa.DateTime(timezone=True)),
     sa.Column("practice_done_at", sa.DateTime(timezone=True)),
+    sa.Column("declined_at", sa.DateTime(timezone=True)),  # consent declined: participation over
     sa.UniqueConstraint("study_id", "ordinal"),
 )
 
@@ -107,6 +117,8 @@ trials = sa.Table(
     *(sa.Column(name, sa.Float) for name in METRIC_NAMES),
     sa.Column("mcap_path", sa.String(1000)),
     *(sa.Column(name, sa.Float) for name in NETWORK_COLUMNS),
+    sa.Column("input_device", sa.String(16)),
+    *(sa.Column(name, sa.Integer) for name in INPUT_COUNT_COLUMNS),
     sa.UniqueConstraint("participant_id", "idx"),
     sa.CheckConstraint(f"status IN {TrialStatus.ALL!r}", name="trial_status"),
 )
@@ -158,6 +170,7 @@ class ParticipantRow:
     consent_version: str | None
     tutorial_done: bool
     practice_done: bool
+    declined: bool = False  # the participant declined consent: no further steps
 
 
 @dataclass(frozen=True)
@@ -178,11 +191,15 @@ class TrialRow:
     metrics: TrialMetrics | None
     mcap_path: str | None
     network: dict | None = None  # NETWORK_KEYS → number or None; None: nothing recorded
+    #: input devices: {"device": the one that drove most steps or None, "samples_<device>": n,
+    #: "wrong_device": n}; None: nothing recorded
+    input: dict | None = None
 
 
 def _participant(r) -> ParticipantRow:
     return ParticipantRow(r.id, r.study_id, r.ordinal, r.code, r.consent_version,
-                          r.tutorial_done_at is not None, r.practice_done_at is not None)
+                          r.tutorial_done_at is not None, r.practice_done_at is not None,
+                          r.declined_at is not None)
 
 
 def _nan_if_none(v):
@@ -194,10 +211,14 @@ def _trial(r) -> TrialRow:
     if r.status in TrialStatus.ENDED:
         metrics = TrialMetrics(**{n: _nan_if_none(getattr(r, n)) for n in METRIC_NAMES})
     net = {k: getattr(r, c) for k, c in zip(NETWORK_KEYS, NETWORK_COLUMNS)}
+    inp = None
+    if r.input_wrong_device is not None:
+        inp = {"device": r.input_device, "wrong_device": r.input_wrong_device,
+               **{f"samples_{d}": getattr(r, f"input_samples_{d}") for d in SAMPLE_DEVICES}}
     return TrialRow(r.participant_id, r.idx, Device(r.device), Method(r.method), r.scenario,
                     Task.parse(r.task), r.device_block, r.mode_label, r.seed, r.timeout_s,
                     r.status, r.attempts, r.duration_s, metrics, r.mcap_path,
-                    net if any(v is not None for v in net.values()) else None)
+                    net if any(v is not None for v in net.values()) else None, inp)
 
 
 class StudyStore:
@@ -209,7 +230,8 @@ class StudyStore:
         if self.engine.dialect.name == "sqlite":
             sa.event.listen(self.engine, "connect", _sqlite_pragmas)
         metadata.create_all(self.engine)
-        _add_columns(self.engine, trials, NETWORK_COLUMNS)
+        _add_columns(self.engine, trials, NETWORK_COLUMNS + INPUT_COLUMNS)
+        _add_columns(self.engine, participants, PARTICIPANT_ADDED_COLUMNS)
 
     def close(self) -> None:
         self.engine.dispose()
@@ -290,12 +312,40 @@ class StudyStore:
     def record_consent(self, participant_id: int, version: str) -> None:
         with self.engine.begin() as c:
             n = c.execute(participants.update()
-                          .where(participants.c.id == participant_id, participants.c.consented_at.is_(None))
+                          .where(participants.c.id == participant_id, participants.c.consented_at.is_(None),
+                                 participants.c.declined_at.is_(None))
                           .values(consent_version=version, consented_at=_now())).rowcount
             if n != 1:
-                raise Conflict("consent was already given")
+                raise Conflict("consent was already given or declined")
             c.execute(events.insert().values(participant_id=participant_id, at=_now(), kind="consent",
                                              data={"version": version}))
+
+    def record_decline(self, participant_id: int, version: str) -> None:
+        """The participant declined consent (version ``version``): their participation ends
+        here; the decline and its time are stored, nothing else about them is asked or kept."""
+        with self.engine.begin() as c:
+            n = c.execute(participants.update()
+                          .where(participants.c.id == participant_id,
+                                 participants.c.consented_at.is_(None),
+                                 participants.c.declined_at.is_(None))
+                          .values(declined_at=_now())).rowcount
+            if n != 1:
+                raise Conflict("consent was already given or declined")
+            c.execute(events.insert().values(participant_id=participant_id, at=_now(),
+                                             kind="consent_declined", data={"version": version}))
+
+    def rotate_token(self, participant_id: int) -> str:
+        """A new access token for the participant (returned once; only its hash is stored):
+        the old token stops working at once. Recorded as a ``token_rotated`` event."""
+        token = secrets.token_urlsafe(32)
+        with self.engine.begin() as c:
+            n = c.execute(participants.update().where(participants.c.id == participant_id)
+                          .values(token_sha256=hash_token(token))).rowcount
+            if n != 1:
+                raise NotFound(f"no participant with id {participant_id!r}")
+            c.execute(events.insert().values(participant_id=participant_id, at=_now(),
+                                             kind="token_rotated"))
+        return token
 
     def mark_phase_done(self, participant_id: int, phase: PhaseKind) -> None:
         col = {PhaseKind.TUTORIAL: "tutorial_done_at", PhaseKind.PRACTICE: "practice_done_at"}[PhaseKind(phase)]
@@ -346,9 +396,10 @@ class StudyStore:
 
     def finish_trial(self, participant_id: int, index: int, *, status: str, metrics: TrialMetrics,
                      duration_s: float, mcap_path: str | None = None,
-                     network: dict | None = None) -> TrialRow:
+                     network: dict | None = None, input: dict | None = None) -> TrialRow:
         """Commit a trial's end (status, summary metrics, MCAP path and, when given, its network
-        summary: :data:`NETWORK_KEYS` → finite number or None) in one transaction."""
+        summary: :data:`NETWORK_KEYS` → finite number or None, and its input summary:
+        ``participants.recording.INPUT_KEYS`` → counts) in one transaction."""
         if status not in TrialStatus.ENDED:
             raise IAGFError(f"status must be one of {TrialStatus.ENDED}, got {status!r}")
         if not isinstance(metrics, TrialMetrics):
@@ -366,6 +417,15 @@ class StudyStore:
                                       or not math.isfinite(v)):
                     raise IAGFError(f"network {k} must be a finite number or None, got {v!r}")
             values.update({f"net_{k}": (None if v is None else float(v)) for k, v in network.items()})
+        if input is not None:
+            if set(input) != set(INPUT_KEYS):
+                raise IAGFError(f"input must have exactly the keys {list(INPUT_KEYS)}, got {sorted(input)}")
+            for k in INPUT_KEYS[1:]:
+                v = input[k]
+                if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                    raise IAGFError(f"input {k} must be a count >= 0, got {v!r}")
+            values.update({f"input_{k}": input[k] for k in INPUT_KEYS[1:]})
+            values["input_device"] = driving_device(input)
         with self.engine.begin() as c:
             n = c.execute(trials.update()
                           .where(trials.c.participant_id == participant_id, trials.c.idx == index,

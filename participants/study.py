@@ -160,12 +160,16 @@ class Consent:
     text: str
 
 
-#: Consent text. It asks for no name or e-mail; the participant is known only by a code.
+#: Consent text. It asks for no name or e-mail; the participant is known only by a code. It
+#: names every input device the page reads (gamepad, 3D mouse, keyboard); the researcher's
+#: contact for questions is shown beside it (StudyConfig.contact_name / contact_email).
 CONSENT = Consent(
-    version="2026-06-v2",
+    version="2026-12-v3",
     text=(
         "You are invited to take part in a study of shared-autonomy teleoperation of a simulated "
-        "robot arm. You will steer the arm with a gamepad or a 3D mouse to grasp items on a desk, "
+        "robot arm. You will steer the arm with a gamepad and with a 3D mouse (SpaceMouse) to "
+        "grasp items on a desk; the keyboard may be used to try the controls outside the "
+        "recorded trials. You will work "
         "under three collaboration modes, and answer two short questionnaires after each device. "
         "The session takes about 60 minutes. We record your control inputs, the simulated "
         "robot's states and your questionnaire answers under a pseudonymous code; we do not ask "
@@ -174,7 +178,8 @@ CONSENT = Consent(
         "no camera, no microphone). Participation is "
         "voluntary and you may stop at any time without giving a reason; data recorded until "
         "then may be kept in pseudonymised form unless you ask the researcher to delete it. "
-        "By pressing 'I agree' you confirm that you have read this text and consent to take part."
+        "By pressing 'I agree' you confirm that you have read this text and consent to take part; "
+        "by pressing 'I do not agree' you decline, and nothing further is asked of you."
     ),
 )
 
@@ -185,6 +190,17 @@ PRACTICE_S = 10 * 60.0
 #: Trial timeout [s]: the paper gives none; 120 s is several times a typical grasp (~10–30 s).
 TRIAL_TIMEOUT_S = 120.0
 TASKS_PER_SCENARIO = 2
+#: Study input settings (set by the researcher, the same for every participant and method;
+#: the trial page shows them read-only). Defaults and ranges are the device tester's in
+#: ``web_assets/iagf_input.js``: radial deadzone 0.12 of full deflection, in [0, 0.5] (past half
+#: the stick's travel nothing small moves the arm); sensitivity (gain on the deflection after
+#: the deadzone) 1.0, in [0.2, 1.5]; the dead-man (gamepad LB held to move) off.
+DEADZONE = 0.12
+DEADZONE_RANGE = (0.0, 0.5)
+SENSITIVITY = 1.0
+SENSITIVITY_RANGE = (0.2, 1.5)
+#: Longest contact name / e-mail address shown on the consent page [characters].
+MAX_CONTACT_CHARS = 200
 
 
 @dataclass(frozen=True)
@@ -206,6 +222,12 @@ class StudyConfig:
         breaks: a break screen ("take a rest; continue when ready") after the questionnaires
             of each device block but the last, before the next block's first trial; the
             participant ends it (default True; :meth:`shortened` turns it off).
+        deadzone: radial deadzone of the trial's device, fraction of full deflection, in
+            :data:`DEADZONE_RANGE`; sensitivity: gain after the deadzone, in
+            :data:`SENSITIVITY_RANGE`; deadman: the gamepad moves the arm only while LB is held
+            (enforced by the server). The trial page gets them and shows them read-only.
+        contact_name, contact_email: the researcher to ask about the study, shown with the
+            consent ("" = not given; at most :data:`MAX_CONTACT_CHARS` characters each).
     """
 
     seed: int = 0
@@ -220,8 +242,14 @@ class StudyConfig:
     tlx: TLXMode = TLXMode.OFF
     spectator_sees_method: bool = False
     breaks: bool = True
+    deadzone: float = DEADZONE
+    sensitivity: float = SENSITIVITY
+    deadman: bool = False
+    contact_name: str = ""
+    contact_email: str = ""
 
     def __post_init__(self) -> None:
+        self._check_input_and_contact()
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise IAGFError(f"StudyConfig.seed must be a non-negative integer, got {self.seed!r}")
         for name, enum in (("methods", Method), ("devices", Device)):
@@ -262,6 +290,23 @@ class StudyConfig:
         except ValueError:
             raise IAGFError(f"StudyConfig.tlx: {self.tlx!r} is not one of "
                             f"{[m.value for m in TLXMode]}") from None
+
+    def _check_input_and_contact(self) -> None:
+        for name, (lo, hi) in (("deadzone", DEADZONE_RANGE), ("sensitivity", SENSITIVITY_RANGE)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi:
+                raise IAGFError(f"StudyConfig.{name} must be a number in [{lo}, {hi}], got {v!r}")
+            object.__setattr__(self, name, float(v))
+        if not isinstance(self.deadman, bool):
+            raise IAGFError(f"StudyConfig.deadman must be true or false, got {self.deadman!r}")
+        for name in ("contact_name", "contact_email"):
+            v = getattr(self, name)
+            if not isinstance(v, str) or len(v) > MAX_CONTACT_CHARS or any(c in v for c in "\r\n<>"):
+                raise IAGFError(f"StudyConfig.{name} must be one line of at most {MAX_CONTACT_CHARS} "
+                                f"characters without < or >, got {str(v)[:60]!r}")
+        e = self.contact_email
+        if e and (e.count("@") != 1 or " " in e or not all(e.split("@"))):
+            raise IAGFError(f"StudyConfig.contact_email must be an e-mail address (name@host), got {e!r}")
 
     @property
     def instruments(self) -> tuple[str, ...]:

@@ -55,6 +55,22 @@ class StudyService:
                            f"({self.config.consent.version!r}); reload the page")
         self.store.record_consent(p.id, version)
 
+    def decline(self, p: ParticipantRow, version: str) -> None:
+        """The participant declines consent: recorded; :meth:`next_step` is ``declined`` from
+        now on and every later step is refused."""
+        if version != self.config.consent.version:
+            raise Conflict(f"consent version {version!r} is not the current one "
+                           f"({self.config.consent.version!r}); reload the page")
+        self.store.record_decline(p.id, version)
+
+    def new_link_token(self, code: str) -> str:
+        """Rotate the access token of participant ``code`` (the researcher's "New link"): the
+        old link stops working; the new token is returned once."""
+        for p in self.store.participants(self.study_id):
+            if p.code == code:
+                return self.store.rotate_token(p.id)
+        raise NotFound(f"no participant {code!r} in this study")
+
     def phase_done(self, p: ParticipantRow, phase: str) -> None:
         try:
             kind = PhaseKind(phase)
@@ -81,8 +97,11 @@ class StudyService:
     def next_step(self, p: ParticipantRow) -> dict:
         """What the participant does next, as JSON-able data (never names the method)."""
         p = self.store.participant(p.id)
+        if p.declined:
+            return {"kind": "declined", **self.contact()}
         if p.consent_version is None:
-            return {"kind": "consent", "version": self.config.consent.version, "text": self.config.consent.text}
+            return {"kind": "consent", "version": self.config.consent.version,
+                    "text": self.config.consent.text, **self.contact()}
         for phase in self.config.phases:
             done = p.tutorial_done if phase.kind is PhaseKind.TUTORIAL else p.practice_done
             if not done:
@@ -122,6 +141,10 @@ class StudyService:
             raise Conflict(f"no break before block {block} is due now (next: {step['kind']})")
         self.store.add_event("break_done", participant_id=p.id, data={"device_block": block})
 
+    def contact(self) -> dict:
+        """Whom to ask about the study (``StudyConfig.contact_name`` / ``contact_email``)."""
+        return {"contact_name": self.config.contact_name, "contact_email": self.config.contact_email}
+
     @staticmethod
     def participant_view(t: TrialRow, n_trials: int) -> dict:
         return {"index": t.index, "n_trials": n_trials, "device": t.device.value,
@@ -145,11 +168,12 @@ class StudyService:
 
     def end_trial(self, p: ParticipantRow, index: int, *, status: str, metrics: TrialMetrics,
                   duration_s: float, mcap_path: str | Path | None = None,
-                  network: dict | None = None) -> TrialRow:
-        """Commit the end of a running trial (one transaction; ``network``: its network summary)."""
+                  network: dict | None = None, input: dict | None = None) -> TrialRow:
+        """Commit the end of a running trial (one transaction; ``network``: its network summary;
+        ``input``: its input devices, ``participants.recording.input_summary``)."""
         return self.store.finish_trial(p.id, index, status=status, metrics=metrics, duration_s=duration_s,
                                        mcap_path=None if mcap_path is None else str(mcap_path),
-                                       network=network)
+                                       network=network, input=input)
 
     def end_trial_from_recording(self, p: ParticipantRow, index: int, mcap_path: str | Path, *,
                                  goal_xy) -> TrialRow:
@@ -160,7 +184,7 @@ class StudyService:
             raise IAGFError(f"recording {mcap_path} has no final outcome (status {status!r})")
         return self.end_trial(p, index, status=status, metrics=rec.metrics(goal_xy),
                               duration_s=float(rec.outcome["duration_s"]), mcap_path=mcap_path,
-                              network=rec.network or None)
+                              network=rec.network or None, input=rec.input or None)
 
     # --- questionnaires --------------------------------------------------------------------
     def submit_questionnaire(self, p: ParticipantRow, *, device: str, mode_label: str, instrument: str,
@@ -195,7 +219,10 @@ class StudyService:
         for p in self.store.participants(self.study_id):
             trials = self.store.trials(p.id)
             ended = [t for t in trials if t.status in TrialStatus.ENDED]
+            wrong = sum((t.input or {}).get("wrong_device") or 0 for t in trials)
+            drove = sorted({t.input["device"] for t in trials if t.input and t.input.get("device")})
             out.append(dict(code=p.code, ordinal=p.ordinal, consented=p.consent_version is not None,
+                            declined=p.declined, devices_used=drove, wrong_device_inputs=wrong,
                             trials_done=len(ended), trials_total=len(trials),
                             timeouts=sum(t.status == TrialStatus.TIMEOUT for t in trials),
                             forms_done=len(self.store.answered(p.id)),
