@@ -18,26 +18,26 @@ When ‖v_h‖ < ``min_speed`` the command carries no direction: the posterior i
 6-step windows do not advance (they hold the most recent *informative* commands, human and robot
 aligned step for step). Until ``window`` commands exist, the windows repeat their oldest entry.
 
-Pure: no clocks; the caller calls :meth:`DecisionLoop.step` once per decision period.
+Pure: no clocks; the caller calls :meth:`DecisionLoop.step` once per decision period. After the
+policies, the step runs in one compiled call (:mod:`iagf.decision_kernel`), equal to the
+functions cited above on the loop's (valid by construction) state.
 """
 
 from __future__ import annotations
 
-import math
 import enum
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from iagf.blending import beta_from_confidence, blend, robot_action
+from iagf import decision_kernel
 from iagf.config import IAGFConfig
 from iagf.control import as_vector
+from iagf.decision_kernel import O_SIM_ENC
 from iagf.errors import IAGFError
-from iagf.inference import confidence, update_posterior
-from iagf.policies.encoder import CommandEncoder, sim_dir
+from iagf.policies.encoder import CommandEncoder
 from iagf.policies.observation import GoalPolicies, PolicyObservation
 
 
@@ -98,68 +98,53 @@ class DecisionLoop:
         self.encoder = encoder
         self.config = config
         self.goals = tuple(policies.goals)
+        c = np.ascontiguousarray
+        self._enc = tuple(c(a, dtype=np.float64) for pair in zip(encoder.W, encoder.b) for a in pair)
+        self._P = decision_kernel.pack_params(
+            horizon=config.horizon, min_speed=config.min_speed, gamma=config.gamma,
+            switch_prob=config.switch_prob, eta=config.eta, beta_max=config.beta_max,
+            beta_C0=config.beta_C0, encoder_max_speed=encoder.max_speed)
+        self._infer = decision_kernel.infer_and_blend
         self.reset()
 
     def reset(self) -> None:
         """Uniform prior, empty windows, policies reset (start of a trial)."""
         G = len(self.goals)
         self.posterior = np.full(G, 1.0 / G)
-        self._human: deque[NDArray] = deque(maxlen=int(self.config.window))
-        self._robot: deque[NDArray] = deque(maxlen=int(self.config.window))
+        # the human's window, then each goal's: the last ``window`` informative commands [m/s],
+        # oldest first (decision_kernel); _count of them are real, the oldest fills the front
+        self._win = np.zeros((1 + G, int(self.config.window), 2))
+        self._count = 0
         self.policies.reset()
 
-    def _windows(self) -> tuple[NDArray, NDArray]:
-        n = int(self.config.window)
-        h = list(self._human)
-        r = list(self._robot)
-        h = [h[0]] * (n - len(h)) + h
-        r = [r[0]] * (n - len(r)) + r
-        return np.stack(h), np.stack(r, axis=1)  # (n, 2), (G, n, 2)
-
     def step(self, obs: PolicyObservation, v_h: ArrayLike) -> DecisionOutput:
-        """One decision step at the current observation and human command velocity v_h (2,) [m/s]."""
-        cfg = self.config
+        """One decision step at the current observation and human command velocity v_h (2,) [m/s].
+
+        The policies give a_g; the rest of the module docstring's step runs in one compiled
+        call, :func:`iagf.decision_kernel.infer_and_blend`.
+        """
         v = as_vector("v_h", v_h, 2)
-        if obs.items.shape[0] != len(self.goals):
-            raise IAGFError(f"observation has {obs.items.shape[0]} items, the loop has goals {self.goals}")
-        tau = cfg.horizon
-        x = obs.x
-        a_g = self.policies.act(obs)
-        u_g = (a_g - x) / tau  # robot command velocities [m/s]
-        a_h = x + tau * v
         G = len(self.goals)
-        s_enc = np.zeros(G)
-        s_dir = np.zeros(G)
-        updated = bool(math.sqrt(float(v @ v)) >= cfg.min_speed)  # ‖v‖, as np.linalg.norm
-        if updated:
-            self._human.append(v)
-            self._robot.append(u_g)
-            w_h, w_r = self._windows()
-            s_enc = np.clip(self.encoder.sim_enc(w_h, w_r), -1.0, 1.0)
-            s_dir = np.clip(sim_dir(v, u_g), -1.0, 1.0)
-            self.posterior = update_posterior(
-                self.posterior, s_enc, s_dir, gamma=cfg.gamma, switch_prob=cfg.switch_prob, eta=cfg.eta
-            )
-        g_star, C = confidence(self.posterior)
-        a_r = robot_action(self.posterior, a_g)
-        beta = beta_from_confidence(C, beta_max=cfg.beta_max, C0=cfg.beta_C0)
-        a_SA = blend(a_h, a_r, beta=beta)
-        d = a_g[g_star] - x
-        n = math.sqrt(float(d @ d))
-        v_r_I = d / n if n > 1e-9 else np.zeros(2)
+        if obs.items.shape[0] != G:
+            raise IAGFError(f"observation has {obs.items.shape[0]} items, the loop has goals {self.goals}")
+        a_g = np.ascontiguousarray(self.policies.act(obs), dtype=np.float64)
+        x = np.ascontiguousarray(obs.x, dtype=np.float64)
+        out = np.empty(O_SIM_ENC + 2 * G)
+        self._count = self._infer(self._win, self._count, *self._enc, self._P, v, a_g, x, self.posterior, out)
+        g_star, C, beta, h0, h1, r0, r1, s0, s1, i0, i1, updated = out[:O_SIM_ENC].tolist()
         return DecisionOutput(
             posterior=self.posterior.copy(),
-            g_star=g_star,
+            g_star=int(g_star),
             C=C,
             beta=beta,
-            a_h=a_h,
-            a_r=a_r,
-            a_SA=a_SA,
+            a_h=np.array((h0, h1)),
+            a_r=np.array((r0, r1)),
+            a_SA=np.array((s0, s1)),
             a_g=a_g,
-            v_r_I=v_r_I,
-            sim_enc=s_enc,
-            sim_dir=s_dir,
-            updated=updated,
+            v_r_I=np.array((i0, i1)),
+            sim_enc=out[O_SIM_ENC:O_SIM_ENC + G].copy(),
+            sim_dir=out[O_SIM_ENC + G:].copy(),
+            updated=updated == 1.0,
         )
 
     def xd_dot(self, out: DecisionOutput, x: ArrayLike) -> NDArray[np.float64]:

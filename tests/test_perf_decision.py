@@ -1,0 +1,128 @@
+"""The compiled decision step gives what the paper's functions give on the same inputs.
+
+:meth:`DecisionLoop.step` runs inference and blending in one compiled call
+(:func:`iagf.decision_kernel.infer_and_blend`). ``ReferenceLoop`` below is the step written with
+the validated public functions (encoder, update_posterior, confidence, robot_action, β, blend)
+on 6-step deques, as it was before the kernel; both loops run side by side on the same policies'
+actions, through slow commands (no update), the windows' filling, a change of heading and a
+reset, and must agree to 1e-12.
+"""
+
+import math
+from collections import deque
+
+import numpy as np
+import pytest
+
+from iagf.blending import beta_from_confidence, blend, robot_action
+from iagf.config import IAGFConfig
+from iagf.decision import DecisionLoop, DecisionOutput, make_decision
+from iagf.errors import IAGFError
+from iagf.inference import confidence, update_posterior
+from iagf.policies.encoder import sim_dir
+from iagf.policies.observation import PolicyObservation
+
+ITEMS = np.array([[0.60, 0.25], [0.70, -0.05], [0.34, -0.22]])
+
+
+class ReferenceLoop:
+    """The decision step on the public, validated functions (module docstring)."""
+
+    def __init__(self, encoder, config):
+        self.encoder, self.config = encoder, config
+        self.posterior = np.full(3, 1.0 / 3)
+        self._human = deque(maxlen=config.window)
+        self._robot = deque(maxlen=config.window)
+
+    def _windows(self):
+        n = self.config.window
+        h, r = list(self._human), list(self._robot)
+        h = [h[0]] * (n - len(h)) + h
+        r = [r[0]] * (n - len(r)) + r
+        return np.stack(h), np.stack(r, axis=1)
+
+    def step(self, x, v, a_g):
+        cfg = self.config
+        tau = cfg.horizon
+        u_g = (a_g - x) / tau
+        a_h = x + tau * v
+        s_enc, s_dir = np.zeros(3), np.zeros(3)
+        updated = bool(math.sqrt(float(v @ v)) >= cfg.min_speed)
+        if updated:
+            self._human.append(v)
+            self._robot.append(u_g)
+            w_h, w_r = self._windows()
+            s_enc = np.clip(self.encoder.sim_enc(w_h, w_r), -1.0, 1.0)
+            s_dir = np.clip(sim_dir(v, u_g), -1.0, 1.0)
+            self.posterior = update_posterior(self.posterior, s_enc, s_dir, gamma=cfg.gamma,
+                                              switch_prob=cfg.switch_prob, eta=cfg.eta)
+        g_star, C = confidence(self.posterior)
+        a_r = robot_action(self.posterior, a_g)
+        beta = beta_from_confidence(C, beta_max=cfg.beta_max, C0=cfg.beta_C0)
+        a_SA = blend(a_h, a_r, beta=beta)
+        d = a_g[g_star] - x
+        n = math.sqrt(float(d @ d))
+        v_r_I = d / n if n > 1e-9 else np.zeros(2)
+        return DecisionOutput(self.posterior.copy(), g_star, C, beta, a_h, a_r, a_SA, a_g, v_r_I,
+                              s_enc, s_dir, updated)
+
+
+def _commands(n):
+    """Slow starts (no update), a heading toward item A, a turn toward C, a pause."""
+    for k in range(n):
+        if k < 3 or 40 <= k < 44:
+            yield np.array([0.004, -0.003])  # below min_speed
+        elif k < 25:
+            yield np.array([0.05, 0.14]) * (1 + 0.1 * math.sin(k))
+        else:
+            yield np.array([-0.12, -0.10])
+
+
+@pytest.mark.parametrize("kind,config", [("act", IAGFConfig()), ("analytic", IAGFConfig()),
+                                         ("act", IAGFConfig(switch_prob=0.0, eta=1.0, beta_C0=0.2))])
+def test_compiled_step_equals_reference(kind, config):
+    loop = make_decision(kind, config=config)
+    ref = ReferenceLoop(loop.encoder, config)
+    x = np.array([0.52, 0.0])
+    seen_update = seen_hold = False
+    for k, v in enumerate(_commands(60)):
+        if k == 50:  # a new trial: both start again from the uniform prior and empty windows
+            loop.reset()
+            ref = ReferenceLoop(loop.encoder, config)
+        obs = PolicyObservation.make(x, 0.2, 0.0, ITEMS)
+        out = loop.step(obs, v)
+        exp = ref.step(obs.x, v, out.a_g)  # the same policies' actions (they keep state)
+        assert out.updated == exp.updated and out.g_star == exp.g_star
+        seen_update |= out.updated
+        seen_hold |= not out.updated
+        for name in ("posterior", "a_h", "a_r", "a_SA", "v_r_I", "sim_enc", "sim_dir"):
+            np.testing.assert_allclose(getattr(out, name), getattr(exp, name), rtol=0, atol=1e-12, err_msg=name)
+        assert abs(out.C - exp.C) <= 1e-12 and abs(out.beta - exp.beta) <= 1e-12
+        x = x + 0.05 * out.a_SA - 0.05 * x  # drift toward the blended action
+    assert seen_update and seen_hold
+    assert abs(loop.posterior.sum() - 1.0) < 1e-12
+
+
+def test_outputs_are_the_callers_own():
+    """Each output's arrays are fresh: a later step does not change an earlier output."""
+    loop = make_decision("analytic")
+    obs = PolicyObservation.make(np.array([0.52, 0.0]), 0.2, 0.0, ITEMS)
+    first = loop.step(obs, np.array([0.05, 0.14]))
+    kept = {k: np.array(getattr(first, k)) for k in ("posterior", "a_SA", "sim_enc", "sim_dir")}
+    loop.step(obs, np.array([-0.12, -0.10]))
+    for k, v in kept.items():
+        np.testing.assert_array_equal(getattr(first, k), v)
+
+
+def test_bad_command_changes_nothing():
+    loop = make_decision("analytic")
+    obs = PolicyObservation.make(np.array([0.52, 0.0]), 0.2, 0.0, ITEMS)
+    loop.step(obs, np.array([0.05, 0.14]))
+    post, win, count = loop.posterior.copy(), loop._win.copy(), loop._count
+    for bad in ([np.nan, 0.1], [0.1], "fast"):
+        with pytest.raises(IAGFError):
+            loop.step(obs, bad)
+    np.testing.assert_array_equal(loop.posterior, post)
+    np.testing.assert_array_equal(loop._win, win)
+    assert loop._count == count
+    assert isinstance(loop, DecisionLoop)
