@@ -1,8 +1,10 @@
 """The 1 kHz fast paths of the trial loop give the same numbers as the array-based reference.
 
-``Trial.tick`` keeps x_d, ẋ_d and f_c as Python floats and calls ``SimArm.tick_xy``; the
-reference below is the previous tick written on (2,) arrays through the validated
-``SimArm.tick``. Both must produce bit-identical trajectories; ``check_command_xy`` must refuse
+``Trial.tick`` keeps x_d, ẋ_d and f_c as Python floats, clamps the held x_d once per decision
+step and calls ``SimArm.tick_xy``; ``ArrayTrial`` below is the tick written directly on (2,)
+arrays — every reference mode of :class:`iagf.config.Reference`, the workspace clamp on every
+tick, :func:`iagf.field.guidance_force` and the validated ``SimArm.tick``. Both must produce
+bit-identical trajectories, including where the clamp acts; ``check_command_xy`` must refuse
 exactly what ``validate_command`` refuses, with the same message.
 """
 
@@ -14,16 +16,20 @@ import pytest
 from iagf.errors import CommandRefused
 from dataclasses import replace
 
+from iagf.config import IAGFConfig, Reference
 from iagf.field import FieldMode, active_damping, guidance_force
 from iagf.sim.controller import CommandLimits, check_command_xy, validate_command
 from iagf.simulate import OPERATOR_RATE, run_trial
-from iagf.trial import HumanCommand, Trial, TrialEvent, TrialSpec
+from iagf.trial import HumanCommand, Trial, TrialEvent, TrialSpec, _clamp_to_workspace
 
 
 class ArrayTrial(Trial):
-    """The tick of the trial pipeline on numpy (2,) arrays, :func:`iagf.field.guidance_force` and
-    the validated SimArm.tick: x_d = the decision step's held a_SA (the default reference), kept
-    inside the workspace box and the reach at the decision step."""
+    """The tick of the trial pipeline on numpy (2,) arrays (module docstring): x_d per
+    ``IAGFConfig.reference``, moved into the workspace box and the reach on every tick (ẋ_d then
+    (x_d − x)/τ), f_c by :func:`iagf.field.guidance_force`, stepped by the validated SimArm.tick.
+    ``clamped`` counts the ticks where the clamp moved x_d."""
+
+    clamped = 0
 
     def tick(self) -> None:
         if self.done:
@@ -33,13 +39,24 @@ class ArrayTrial(Trial):
         if self._tick % self.ticks_per_decision == 0:
             self._decide()
         self._handle_grasp_button()
+        cfg = self.config
         x, x_dot = self.arm.measured_plane_state()
         xd_dot = self._xd_dot
         if not self._idle:
-            self._x_d = np.array(self._held)  # else: held where idling began
-        x_d = self._x_d
+            if cfg.reference is Reference.PATH:
+                x_d = np.array(self._anchor) + ((self._tick - self._tick_decided) * self.dt) * xd_dot
+            elif cfg.reference is Reference.HELD:
+                x_d = np.array(self._held)
+            else:
+                x_d = x + cfg.horizon * xd_dot
+            c = np.array(_clamp_to_workspace(float(x_d[0]), float(x_d[1]), self._workspace, self._reach))
+            if not np.array_equal(c, x_d):
+                self.clamped += 1
+                x_d = c
+                xd_dot = (x_d - x) / cfg.horizon
+            self._x_d = x_d
+        x_d = self._x_d  # idle: held where idling began
         if self._f_mode is not None:
-            cfg = self.config
             D_a = active_damping(cfg.K_p * self._f_dh, K=cfg.K, M=cfg.M, zeta=cfg.field_damping_ratio)
             sample = replace(self._field, d_h=self._f_dh)
             f_c = guidance_force(sample, K_p=cfg.K_p, K_d=cfg.K_d, x_d=x_d, x=x, x_dot=x_dot,
@@ -59,19 +76,22 @@ class ArrayTrial(Trial):
             self.events.append(TrialEvent(self.t, "timeout"))
 
 
-@pytest.mark.parametrize("method", ["IAGF-SA", "NA"])
-def test_float_tick_equals_array_tick(method):
-    spec = TrialSpec(method=method, task="A->C", seed=4, timeout_s=1.5, policy="analytic")
+def _run_pair(spec, ticks, heading):
+    """Both trials under the same commands: a circle, then a push along ``heading`` (0.24 m/s)."""
     fast, ref = Trial(spec), ArrayTrial(spec)
-    for k in range(1500):
+    for k in range(ticks):
         if k % 17 == 0:
             ph = k * 1e-3 * 2.0
-            cmd = HumanCommand(v=np.array([0.15 * math.cos(ph), 0.15 * math.sin(ph)]), grasp=False)
+            v = (0.15 * math.cos(ph), 0.15 * math.sin(ph)) if k < 1000 else (0.24 * heading[0], 0.24 * heading[1])
+            cmd = HumanCommand(v=np.array(v), grasp=False)
             fast.set_command(cmd)
             ref.set_command(cmd)
         fast.tick()
         ref.tick()
-    assert any(s.applied for s in fast.samples) == (method == "IAGF-SA")
+    return fast, ref
+
+
+def _assert_same(fast, ref):
     np.testing.assert_array_equal(fast.arm.data.qpos, ref.arm.data.qpos)
     np.testing.assert_array_equal(fast.f_c, ref._f_c)
     assert len(fast.samples) == len(ref.samples)
@@ -79,6 +99,26 @@ def test_float_tick_equals_array_tick(method):
         np.testing.assert_array_equal(a.x, b.x)
         np.testing.assert_array_equal(a.f_c, b.f_c)
         assert a.d_h == b.d_h and a.field_mode == b.field_mode
+    assert [e.kind for e in fast.events] == [e.kind for e in ref.events]
+
+
+@pytest.mark.parametrize("method", ["IAGF-SA", "NA"])
+def test_float_tick_equals_array_tick(method):
+    spec = TrialSpec(method=method, task="A->C", seed=4, timeout_s=1.5, policy="analytic")
+    fast, ref = _run_pair(spec, 1500, (0.0, 0.0))
+    assert any(s.applied for s in fast.samples) == (method == "IAGF-SA")
+    _assert_same(fast, ref)
+
+
+@pytest.mark.parametrize("reference", list(Reference))
+@pytest.mark.parametrize("method", ["IAGF-SA", "SA"])
+def test_float_tick_equals_array_tick_at_the_workspace_edge(method, reference):
+    """A push out of the reach (every reference mode): the clamp acts, and both ticks agree."""
+    cfg = IAGFConfig(reference=reference)
+    spec = TrialSpec(method=method, task="A->C", seed=4, timeout_s=3.0, policy="analytic", config=cfg)
+    fast, ref = _run_pair(spec, 3000, (1.0, 0.2))
+    assert ref.clamped > 0  # the edge was reached: the clamp moved x_d
+    _assert_same(fast, ref)
 
 
 def test_run_trial_is_deterministic_at_the_browser_input_rate():
