@@ -53,8 +53,9 @@ class CameraPreset:
 
 #: Camera presets by label; the first is the default view.
 CAMERA_PRESETS: dict[str, CameraPreset] = {
-    # Behind the base and 0.45 m to its left: the arm no longer hides the gripper's footprint.
-    "Operator (behind the base)": CameraPreset((-0.40, 0.45, 1.20), (0.5, -0.05, 0.0)),
+    # Behind the base and to its left: the arm does not hide the gripper's footprint, and the
+    # desk around it (the field overlay, :mod:`app.scene`) fills the middle of the view.
+    "Operator (behind the base)": CameraPreset((-0.30, 0.42, 1.08), (0.52, -0.02, 0.0)),
     # 1 cm behind the vertical keeps viser's +z-up orbit camera defined; +x points up on screen.
     "Top-down": CameraPreset((0.49, 0.0, 1.45), (0.5, 0.0, 0.0)),
     "Side": CameraPreset((0.5, -1.25, 0.35), (0.5, 0.0, 0.08)),

@@ -9,7 +9,9 @@ Field overlay (paper, Fig. "Representations of the IAGF"): the closed curve d(φ
 Eq. 2 drawn flat on the desk around the gripper's footprint (under the drop line of
 :mod:`app.aids`, where neither the hand nor the labels cover it), scaled by
 :data:`FIELD_SCALE_M` metres of drawing per unit of d: the isotropic d1 = 2 is a circle of
-12 cm radius, the strongest anisotropy (d2 = d1) runs from 0 to 24 cm. Style encodes the
+14 cm radius, the strongest anisotropy (d2 = d1) runs from 0 to 28 cm; a thin grey circle of
+radius d1 (the isotropic field) is drawn with it, so where the curve lies inside it (the field
+yields less) or outside (more) reads at a glance. Style encodes the
 mode: a *damping* (passive) field is blue, a *stiffness* (active) field is orange; the fused
 field the controller uses is drawn solid and thick, IntGF dashed, SinGF dotted. The human
 direction is the red arrow of length d_h along v_h, the robot's intended direction the
@@ -35,8 +37,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from viser import _messages as _viser_messages
 
+from app import viser_wire  # the pose messages set_pose sends
 from app.aids import CAMERA_PRESETS, GripperAids, apply_camera
 from app.engine import FIELD_KEYS, Snapshot
 from iagf.field import FieldMode, FieldSample
@@ -44,8 +46,8 @@ from iagf.robot.model import panda_urdf_path, visual_mesh_path
 
 log = logging.getLogger("iagf.app.scene")
 
-#: Display scale of the field: metres of drawing per unit of radial length d (d1 = 2 -> 12 cm).
-FIELD_SCALE_M = 0.06
+#: Display scale of the field: metres of drawing per unit of radial length d (d1 = 2 -> 14 cm).
+FIELD_SCALE_M = 0.07
 #: Height [m] of the field overlay's plane above the desk (above the footprint's marks).
 OVERLAY_Z = 0.004
 #: Height [m] of the item labels above the desk.
@@ -66,6 +68,8 @@ FIELD_STYLE = {"fused": (0.007, 1, 0), "IntGF": (0.0045, 4, 3), "SinGF": (0.0065
 NOT_APPLIED_THICKNESS = 0.6
 NOT_APPLIED_GREY = 0.6
 COLOR_NOT_APPLIED = (150, 150, 150)
+#: The isotropic reference circle d = d1.
+COLOR_REFERENCE = (110, 110, 110)
 
 
 @dataclass(frozen=True)
@@ -153,8 +157,8 @@ def set_pose(frame: Any, position: list[float], wxyz: list[float] | None) -> int
     """
     impl = frame._impl
     sent = 0
-    for cur, new, make in ((impl.position, position, _viser_messages.SetPositionMessage),
-                           (impl.wxyz, wxyz, _viser_messages.SetOrientationMessage)):
+    for cur, new, make in ((impl.position, position, viser_wire.SetPositionMessage),
+                           (impl.wxyz, wxyz, viser_wire.SetOrientationMessage)):
         if new is None:
             continue
         old = cur.tolist()
@@ -282,6 +286,9 @@ class SceneView:
             self._arrows[key] = sc.add_arrows(
                 f"/overlay/{key}", zero, color, shaft_radius=0.004, head_radius=0.011,
                 head_length=0.022, visible=False)
+        self._ref_d1: float | None = None
+        self._ref = sc.add_line_segments("/overlay/d1", _segments(ring, 2, 2), COLOR_REFERENCE,
+                                         thickness=0.002, visible=False)
         # below the curve on the operator's screen (−x is toward the viewer); its text is set only
         # where the method may be shown, so a study page's copy of the node says nothing
         self._note = sc.add_label("/overlay/note", "", position=(-4.3 * FIELD_SCALE_M, 0.0, 0.0),
@@ -403,7 +410,9 @@ class SceneView:
             if self._lines_shown.get(key) != show:
                 self._lines_shown[key] = show
                 line.visible = show
-        self._update_note(snap, any(self._lines_shown.values()))
+        shown = [fields[k] for k in FIELD_KEYS if self._lines_shown.get(k)]
+        self._update_reference(shown[0].d1 if shown else None)
+        self._update_note(snap, bool(shown))
         self._update_arrows(snap, fields, shapes.get("fused"))
         for i, marker in enumerate(self._markers):
             color = goal_color(snap.posterior[i])
@@ -414,6 +423,16 @@ class SceneView:
             for i, label in enumerate(self._labels):
                 star = " ★" if snap.g_star == i else ""
                 label.text = f"{snap.goals[i]}  {snap.posterior[i]:.2f}{star}"
+
+    def _update_reference(self, d1: float | None) -> None:
+        """The isotropic circle d = d1 (thin grey) under the curves; hidden with them."""
+        if d1 is not None and d1 != self._ref_d1:
+            self._ref_d1 = d1
+            a = np.linspace(-np.pi, np.pi, OUTLINE_POINTS, endpoint=False)
+            ring = np.column_stack([np.cos(a), np.sin(a), np.zeros(len(a))]) * d1 * FIELD_SCALE_M
+            self._ref.points = _segments(ring, 2, 2)
+        if bool(self._ref.visible) != (d1 is not None):
+            self._ref.visible = d1 is not None
 
     def _update_note(self, snap: Snapshot, shown: bool) -> None:
         """The "not applied" label under the curve (only where the method may be shown)."""
