@@ -63,3 +63,30 @@ def one_blas_thread() -> None:
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)
+
+
+#: Longest thread name Linux keeps (``/proc/<pid>/task/<tid>/comm``: 15 bytes and a NUL).
+OS_THREAD_NAME_MAX = 15
+
+
+def name_os_thread(name: str | None = None) -> bool:
+    """Give the calling thread its name in the operating system too (default: its
+    ``threading`` name, cut to :data:`OS_THREAD_NAME_MAX` bytes), so ``top -H``, ``py-spy`` and
+    ``/proc/<pid>/task/*/comm`` tell a session's publisher (``pub-…``), receiver (``recv-…``)
+    and forwarder (``fwd-…``) apart (``benchmarks/serve.py`` sums the server's CPU by them).
+    Python 3.11 names only its own ``threading`` objects. True when it took effect; elsewhere
+    than Linux nothing changes."""
+    if name is None:
+        name = threading.current_thread().name
+    if not os.path.isdir("/proc/self/task"):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        pr_set_name = 15  # prctl(PR_SET_NAME, …): the calling thread's name
+        raw = name.encode("utf-8", "replace")[:OS_THREAD_NAME_MAX]
+        return libc.prctl(pr_set_name, ctypes.c_char_p(raw), 0, 0, 0) == 0
+    except (OSError, AttributeError) as exc:
+        log.debug("could not name thread %s: %s", name, exc)
+        return False

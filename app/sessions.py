@@ -52,7 +52,7 @@ from typing import Any, Protocol
 from app.engine import Engine, EngineFactory, Snapshot
 from app.input import LEASE_S, DeviceInput, InputMessage, LeasedCommand, Ping, Visibility
 from app.loop import ControlLoop, LeaseEvent, LoopReport, TickStats, run_loop_process
-from app.priority import BEST_EFFORT_NICE, lower_thread_priority
+from app.priority import BEST_EFFORT_NICE, lower_thread_priority, name_os_thread
 from app.security import short
 from iagf.config import IAGFConfig
 
@@ -536,6 +536,7 @@ class Session:
                 return msgs
 
     def _run_loop_thread(self) -> None:
+        name_os_thread()
         if not self.realtime:
             lower_thread_priority(BEST_EFFORT_NICE)
         try:
@@ -553,6 +554,7 @@ class Session:
     # ------------------------------------------------------------------ process isolation
     def _run_forwarder(self) -> None:
         """Hand queued messages to the loop process (never blocks an event loop)."""
+        name_os_thread()
         while True:
             msg = self._inbox.get()
             try:
@@ -564,6 +566,7 @@ class Session:
 
     def _run_receiver(self) -> None:
         """Read the loop process's reports until it ends; a death without ``stop`` is a crash."""
+        name_os_thread()
         conn = self._conn
         try:
             while True:
@@ -607,6 +610,7 @@ class Session:
 
     def _run_publisher(self) -> None:
         view: View | None = None
+        name_os_thread()
         if not self.realtime:
             lower_thread_priority(BEST_EFFORT_NICE)
         try:

@@ -27,6 +27,7 @@ import websockets
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
 from app.input import RateCap
+from app.priority import name_os_thread
 
 log = logging.getLogger("iagf.app.viewer")
 
@@ -47,6 +48,9 @@ CLAIM_TIMEOUT_S = 10.0
 MAX_VIEWER_BACKLOG_BYTES = 16 << 20
 #: Close code of a browser dropped for not reading (1013: "try again later").
 NOT_READING_CODE = 1013
+
+#: The operating-system name of viser's event-loop thread (``/proc``, ``top -H``, ``py-spy``).
+VISER_THREAD_NAME = "viser"
 
 OnClient = Callable[[str, viser.ClientHandle], None]
 
@@ -77,6 +81,11 @@ class ViserHost:
         self._pending: tuple[str, concurrent.futures.Future[int]] | None = None
         self._tab_of_client: dict[int, str] = {}
         self._connect_lock = asyncio.Lock()
+        # viser's event-loop thread (its websocket writes, its encoding) by name in the OS
+        loop = getattr(getattr(self.server, "_websock_server", None), "_background_event_loop",
+                       None)
+        if loop is not None:
+            loop.call_soon_threadsafe(name_os_thread, VISER_THREAD_NAME)
         self.server.on_client_connect(self._client_connected)
         self.server.on_client_disconnect(self._client_disconnected)
 

@@ -23,6 +23,27 @@ from viser import _messages
 SUBPROTOCOL = f"viser-v{viser.__version__}"
 
 
+def _fast_pose_message(base: type, field: str) -> type:
+    """``base`` (viser's ``SetPositionMessage`` or ``SetOrientationMessage``) with a direct
+    ``as_serializable_dict``: the same dict (``name``, ``field``, ``owner``, ``type``; floats)
+    as viser's generic one, which walks the dataclass's type hints for every message (~12 µs
+    each, ~20 per scene update: a third of viser's encoding thread). Same class name, fields,
+    entity markers and redundancy key, so the message buffer coalesces it with viser's own."""
+
+    def as_serializable_dict(self: Any, binary_buffers: list | None = None) -> dict[str, Any]:
+        return {"name": self.name, field: tuple([float(v) for v in getattr(self, field)]),
+                "owner": self.owner, "type": base.__name__}
+
+    cls = type(base.__name__, (base,), {"as_serializable_dict": as_serializable_dict,
+                                        "__module__": __name__, "__doc__": base.__doc__})
+    return cls
+
+
+#: Drop-in for viser's pose messages (identical on the wire; see :func:`_fast_pose_message`).
+SetPositionMessage = _fast_pose_message(_messages.SetPositionMessage, "position")
+SetOrientationMessage = _fast_pose_message(_messages.SetOrientationMessage, "wxyz")
+
+
 def camera_message_bytes() -> bytes:
     """A valid first ViewerCameraMessage, msgpack-encoded as the browser client sends it."""
     msg = _messages.ViewerCameraMessage(

@@ -56,6 +56,8 @@ def free_port() -> int:
 class ClientStats:
     tab: str
     updates: list[float] = field(default_factory=list)  # perf_counter of frames moving WATCH
+    frames: int = 0  # viser frames received (all of them)
+    frame_bytes: int = 0  # their bytes on the wire
     states: int = 0
     #: (perf_counter when sent, input-to-state latency [ms]) of every input whose state came
     latency: list[tuple[float, float]] = field(default_factory=list)
@@ -113,8 +115,11 @@ async def _client(base: str, stop: asyncio.Event, st: ClientStats, delay: float)
 
         async def read_viser() -> None:
             async for f in vws:
-                if isinstance(f, bytes) and WATCH in frame_names(f):
-                    st.updates.append(time.perf_counter())
+                if isinstance(f, bytes):
+                    st.frames += 1
+                    st.frame_bytes += len(f)
+                    if WATCH in frame_names(f):
+                        st.updates.append(time.perf_counter())
 
         reader = asyncio.create_task(read_viser())
         try:

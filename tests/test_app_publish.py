@@ -1,0 +1,176 @@
+"""The publish path of a served session: what one scene update puts on the wire, and the
+threads that do it (issue 21: where the server's time goes with four sessions).
+
+* ``app.viser_wire``'s pose messages serialise to exactly the dicts viser's own do (one
+  direct dict instead of viser's walk over the dataclass's type hints), and coalesce with them.
+* A scene update in which nothing moved sends no pose message (delta publishing); one in which
+  the arm moved sends at most one position and one orientation per body.
+* A session's threads and viser's event loop carry their names in the OS (``/proc``), which
+  ``benchmarks/serve.py`` sums the server's CPU by.
+
+Real viser server and websocket client on loopback, the real free-play engine and scene.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from viser import _messages
+
+from app import viser_wire
+from app.priority import OS_THREAD_NAME_MAX, name_os_thread
+from app.server import ServerSettings, create_app
+from app.sessions import SessionSettings
+from app.viewer import VISER_THREAD_NAME, ViserHost
+from benchmarks.publish import WireClient, _Session, snapshots
+
+
+def _comm(native_id: int) -> str:
+    with open(f"/proc/self/task/{native_id}/comm") as f:
+        return f.read().strip()
+
+
+@pytest.mark.parametrize("fast, slow, field", [
+    (viser_wire.SetPositionMessage, _messages.SetPositionMessage, "position"),
+    (viser_wire.SetOrientationMessage, _messages.SetOrientationMessage, "wxyz"),
+])
+def test_fast_pose_messages_serialise_and_coalesce_as_viser_s_own(fast, slow, field):
+    n = 3 if field == "position" else 4
+    for value in ((0.1, -0.2, 0.3, 0.9)[:n], tuple(np.float32([0.5, 0.25, -1.0, 0.0])[:n])):
+        a, b = fast("/world/panda_link3", value), slow("/world/panda_link3", value)
+        a.owner = b.owner = "owner-7"
+        assert a.as_serializable_dict([]) == b.as_serializable_dict([])
+        assert all(type(v) is float for v in a.as_serializable_dict()[field])  # msgpack-able
+        assert a.redundancy_key() == b.redundancy_key()
+        assert a.entity_state_key() == b.entity_state_key()
+        assert isinstance(a, slow) and type(a).__name__ == slow.__name__
+
+
+def test_a_fast_pose_message_supersedes_viser_s_own_in_the_message_buffer():
+    import asyncio
+
+    from viser.infra._async_message_buffer import AsyncMessageBuffer
+
+    loop = asyncio.new_event_loop()
+    try:
+        buf = AsyncMessageBuffer(loop, persistent_messages=False)
+        old = _messages.SetPositionMessage("/n", (0.0, 0.0, 0.0))
+        new = viser_wire.SetPositionMessage("/n", (1.0, 0.0, 0.0))
+        buf.push(old)
+        buf.push(new)
+        assert list(buf.message_from_id.values()) == [new]  # latest wins, one slot per node
+    finally:
+        loop.close()
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """A real SessionView of the free-play engine in a real viser server, one wire client."""
+    import viser
+
+    from app.scene import SessionView
+    from app.trial_engine import make_trial_engine
+
+    snaps = snapshots(6)
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    got: list = []
+    ready = threading.Event()
+    server.on_client_connect(lambda c: (got.append(c), ready.set()))
+    client = WireClient(server.get_port())
+    assert ready.wait(30), "viser never reported the client"
+    view = SessionView(got[0], _Session(snaps[0], make_trial_engine("IAGF-SA").model))
+    view.build()
+    yield view, client, snaps
+    client.stop()
+    server.stop()
+
+
+def _settle(client: WireClient, quiet_s: float = 0.3, timeout: float = 10.0) -> None:
+    """Wait until no frame has come for ``quiet_s`` (what was flushed has arrived)."""
+    deadline = time.monotonic() + timeout
+    last = (client.frames, time.monotonic())
+    while time.monotonic() < deadline:
+        time.sleep(0.05)
+        if client.frames != last[0]:
+            last = (client.frames, time.monotonic())
+        elif time.monotonic() - last[1] >= quiet_s:
+            return
+
+
+def test_a_scene_update_sends_nothing_for_bodies_that_did_not_move(scene):
+    view, client, snaps = scene
+    moved, still = snaps[-1], snaps[-1]
+    view.update(moved, plots=False)
+    _settle(client)
+    client.kinds.clear()
+    client.counting = True
+    view.update(still, plots=False)  # the same state again: nothing moved
+    _settle(client)
+    client.counting = False
+    assert client.kinds["SetPositionMessage"] == 0
+    assert client.kinds["SetOrientationMessage"] == 0
+
+
+def test_a_scene_update_of_a_moving_arm_sends_at_most_one_pose_per_body(scene):
+    view, client, snaps = scene
+    view.update(snaps[0], plots=False)
+    _settle(client)
+    client.kinds.clear()
+    client.counting = True
+    view.update(snaps[-1], plots=False)  # 125 ms of a circling stick later: the arm moved
+    _settle(client)
+    client.counting = False
+    bodies = len(snaps[-1].body_names)
+    assert 1 <= client.kinds["SetOrientationMessage"] <= bodies
+    # one position per body, plus the frames that follow the TCP (footprint, overlay)
+    assert 1 <= client.kinds["SetPositionMessage"] <= bodies + 4
+
+
+def test_name_os_thread_names_the_calling_thread_and_cuts_long_names():
+    names: dict[str, str] = {}
+
+    def run(name: str) -> None:
+        assert name_os_thread(name)
+        names[name] = _comm(threading.get_native_id())
+
+    for name in ("pub-abcdef", "a-thread-name-longer-than-linux-keeps"):
+        t = threading.Thread(target=run, args=(name,))
+        t.start()
+        t.join()
+    assert names["pub-abcdef"] == "pub-abcdef"
+    long = "a-thread-name-longer-than-linux-keeps"
+    assert names[long] == long[:OS_THREAD_NAME_MAX]
+    assert _comm(threading.get_native_id()) != "pub-abcdef"  # only the calling thread
+
+
+def test_a_session_s_threads_and_viser_s_event_loop_carry_their_names_in_the_os():
+    from tests.test_hardening_faults import Tab, _wait
+
+    app = create_app(ServerSettings(session_wait_s=5.0, session=SessionSettings(
+        isolation="process")))
+    with TestClient(app, base_url="http://localhost") as client:
+        tab = Tab(client, client.app.state.iagf.registry)
+        try:
+            s = tab.session
+            short = s.tab[:6]
+            for t, prefix in ((s._pub_thread, "pub"), *zip(s._loop_threads, ("recv", "fwd"))):
+                _wait(lambda t=t, prefix=prefix: _comm(t.native_id) == f"{prefix}-{short}",
+                      what=f"the {prefix} thread named in the OS")
+        finally:
+            tab.close()
+    host = ViserHost(on_claimed=lambda *a: None, on_released=lambda *a: None)
+    try:
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            comms = {_comm(int(t)) for t in os.listdir("/proc/self/task")}
+            if VISER_THREAD_NAME in comms:
+                break
+            time.sleep(0.05)
+        assert VISER_THREAD_NAME in comms
+    finally:
+        host.stop()
