@@ -242,15 +242,17 @@ def study_router(store: StudyStore, *, researcher_token: str, output_dir: str | 
 
     @router.get("/api/researcher/participants/{code}/recordings", dependencies=[Depends(researcher)])
     def recordings(code: str):
-        """The participant's trials that have a recording (index, status, method, task, and
-        ``network``: the trial's network summary with its ``quality`` grade, or None)."""
+        """The participant's trials that have a recording (index, status, method, task,
+        ``network``: the trial's network summary with its ``quality`` grade, or None, and
+        ``input``: the device that drove it and the readings refused, or None)."""
         from app.netstats import graded
 
         p = _participant_by_code(code)
         return {"code": code, "trials": [
             {"index": t.index, "status": t.status, "method": t.method.value,
              "mode_label": t.mode_label, "device": t.device.value, "task": t.task.id,
-             "duration_s": t.duration_s, "network": graded(t.network, t.duration_s)}
+             "duration_s": t.duration_s, "network": graded(t.network, t.duration_s),
+             "input": t.input}
             for t in service.store.trials(p.id) if t.mcap_path]}
 
     @router.post("/api/researcher/participants/{code}/trials/{index}/replay",

@@ -52,6 +52,16 @@ CAS_ITEMS: tuple[str, ...] = (
 )
 CAS_KEYS: tuple[str, ...] = tuple(f"Q{i + 1}" for i in range(len(CAS_ITEMS)))
 CAS_MIN, CAS_MAX = 0, 100
+#: Verbal anchors at the slider's ends (0, 100). The paper gives the CAS only as "a 0–100
+#: scale" (Sec. "Effects of Improving Use Experience", items Q1–Q8) with no anchor wording, so
+#: the anchors are ours, chosen by the criterion that each reads as the far end of its item:
+#: Q1–Q7 are statements, anchored like the SUS (Brooke 1996: "Strongly disagree" … "Strongly
+#: agree"); Q8 asks for a rating ("Please rate your overall collaboration"), anchored
+#: "Very poor" … "Excellent". Without verbal anchors a bare 0/100 leaves the direction and
+#: meaning of the scale to each participant.
+CAS_AGREE_ANCHORS = ("Strongly disagree", "Strongly agree")
+CAS_RATING_ANCHORS = ("Very poor", "Excellent")
+CAS_ANCHORS: tuple[tuple[str, str], ...] = (CAS_AGREE_ANCHORS,) * 7 + (CAS_RATING_ANCHORS,)
 
 #: The standard SUS items (Brooke 1996), in order.
 SUS_ITEMS: tuple[str, ...] = (
@@ -285,6 +295,7 @@ def definition(instrument: Instrument | str, *, tlx_weighted: bool = False) -> d
         return d
     if inst is Instrument.CAS:
         return {"instrument": "CAS", "min": CAS_MIN, "max": CAS_MAX, "must_touch": True,
-                "items": [{"key": k, "text": t} for k, t in zip(CAS_KEYS, CAS_ITEMS)]}
+                "items": [{"key": k, "text": t, "anchors": list(a)}
+                          for k, t, a in zip(CAS_KEYS, CAS_ITEMS, CAS_ANCHORS)]}
     return {"instrument": "SUS", "min": SUS_MIN, "max": SUS_MAX, "anchors": list(SUS_ANCHORS),
             "items": [{"key": k, "text": t} for k, t in zip(SUS_KEYS, SUS_ITEMS)]}
