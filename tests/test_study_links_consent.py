@@ -103,3 +103,17 @@ def test_declining_consent_is_recorded_and_ends_participation(tmp_path):
         assert list(ev.loc[ev.kind == "consent_declined", "data"])[0] == {"version": CONSENT.version}
         assert frames["participants"]["declined_at"].notna().all()
     store.close()
+
+
+def test_serve_public_url_flag(tmp_path):
+    from app.cli import build_parser
+    from app.serve import allowed_hosts, study_settings
+
+    base = ["serve", "--db", str(tmp_path / "s.sqlite"), "--study-out", str(tmp_path / "out")]
+    args = build_parser().parse_args([*base, "--public-url", "https://study.example.org/"])
+    settings = study_settings(args)
+    assert settings.public_url == "https://study.example.org"
+    assert "study.example.org" in allowed_hosts(args)  # its Host header is answered
+    args = build_parser().parse_args([*base, "--public-url", "study.example.org"])
+    with pytest.raises(ValueError, match="--public-url: public_url must be an http"):
+        study_settings(args)
