@@ -173,6 +173,7 @@ class _Shared:
     applied_t_client: float = 0.0
     lease: LeasedCommand | None = None
     lease_events: deque[LeaseEvent] = field(default_factory=lambda: deque(maxlen=64))
+    last_event_at: float = -math.inf  # observed_at of the newest lease event taken [s]
     error: str | None = None
     ticks: int = 0
     missed: int = 0
@@ -505,8 +506,11 @@ class Session:
             sh.applied_t_client = report.lease.t_client
             sh.ticks, sh.missed, sh.dropped = report.ticks, report.missed, report.dropped
             sh.input_accepted = report.input_accepted
+            # the report repeats the loop's last few lapses (newest last, observed_at rising):
+            # take only those newer than the newest taken, not a search of the deque per event
             for ev in report.lease_events:
-                if ev not in sh.lease_events:
+                if ev.observed_at > sh.last_event_at:
+                    sh.last_event_at = ev.observed_at
                     sh.lease_events.append(ev)
                     log.info("session %s: input lease lapsed (%s)", short(self.tab), ev.reason)
             self._new_snapshot.notify_all()

@@ -174,3 +174,23 @@ def test_a_session_s_threads_and_viser_s_event_loop_carry_their_names_in_the_os(
         assert VISER_THREAD_NAME in comms
     finally:
         host.stop()
+
+
+def test_the_receiver_takes_each_lease_lapse_of_the_repeated_reports_once_in_order():
+    from app.input import LeasedCommand
+    from app.loop import LeaseEvent, LoopReport
+    from app.sessions import Session
+
+    s = Session(tab="t" * 22, client=None, make_engine=lambda m: None, make_view=None,
+                settings=SessionSettings(isolation="thread"), method="IAGF-SA")
+    lease = LeasedCommand((0.0, 0.0), False, False, "stale", 3, 0.0, 1.0)
+    ev = [LeaseEvent("stale", 0.8, 0.95, 1.0 + k, k) for k in range(20)]
+
+    def report(events):
+        return LoopReport(None, lease, 100, 0, 0, 3, tuple(events))
+
+    s._take_report(report(ev[:2]))
+    s._take_report(report(ev[:3]))  # the loop repeats its last lapses in every report
+    s._take_report(report(ev[1:3]))
+    s._take_report(report(ev[4:20]))  # 16 newest of a burst of lapses
+    assert s.lease_events() == ev[:3] + ev[4:20]
