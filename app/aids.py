@@ -191,12 +191,25 @@ class GripperAids:
 
     # ------------------------------------------------------------------ inset
     def _draw_inset(self, snap: Any) -> NDArray[np.uint8]:
-        """The top-down inset (INSET_PX², RGB): desk, items, fingers' landing, capture ring."""
+        """The top-down inset (INSET_PX², RGB): desk, items, fingers' landing, capture ring.
+
+        Each item and finger pad is evaluated only on the rows and columns its bounding circle
+        covers (none when it is out of the inset), and the ring and cross — fixed in the TCP's
+        frame — from a mask made once: the same pixels as testing every pixel for every shape,
+        at a fraction of the server's CPU (the inset is redrawn up to 10 times a second per tab).
+        """
         n = INSET_PX
+        px = INSET_SPAN_M / n
         if self._grid is None:
             s = (np.arange(n) + 0.5) / n * INSET_SPAN_M - INSET_SPAN_M / 2
             # offsets [m] of each pixel from the TCP: rows +x up (row 0 = far side), columns +y left
             self._grid = (np.broadcast_to(-s[:, None], (n, n)), np.broadcast_to(-s[None, :], (n, n)))
+            self._axis = -s  # the offset of each row (along x) and each column (along y) [m]
+            gx, gy = self._grid
+            d = np.sqrt(gx * gx + gy * gy)
+            self._marks = ((np.abs(d - CAPTURE_RADIUS) <= px * 0.7)
+                           | ((np.abs(gx) <= px * 0.6) & (np.abs(gy) <= FINGER_HALF_SPAN))
+                           | ((np.abs(gy) <= px * 0.6) & (np.abs(gx) <= CAPTURE_RADIUS)))
         dx, dy = self._grid
         x, y = float(snap.x[0]), float(snap.x[1])
         img = np.empty((n, n, 3), dtype=np.uint8)
@@ -208,28 +221,45 @@ class GripperAids:
 
         for name, p in items.items():
             g = self._geom[f"item_{name}"]
-            ex, ey = dx - (float(p[0]) - x), dy - (float(p[1]) - y)
+            ox, oy = float(p[0]) - x, float(p[1]) - y
             size = m.geom_size[g]
-            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+            is_box = m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
+            reach = math.hypot(size[0], size[1]) if is_box else float(size[0])
+            if name == near:
+                reach = max(reach, _item_radius(m, g) + 0.006 + 0.0012)
+            win = self._window(ox, oy, reach, reach)
+            if win is None:
+                continue
+            ex, ey = dx[win] - ox, dy[win] - oy
+            part = img[win]  # a view: what is set in it is set in the image
+            if is_box:
                 bq = snap.body_quat[self._item_index[self.items.index(f"item_{name}")]]
                 yaw = math.atan2(2 * (bq[0] * bq[3] + bq[1] * bq[2]), 1 - 2 * (bq[2] ** 2 + bq[3] ** 2))
                 c, s_ = math.cos(yaw), math.sin(yaw)
                 inside = (np.abs(c * ex + s_ * ey) <= size[0]) & (np.abs(-s_ * ex + c * ey) <= size[1])
             else:
                 inside = ex * ex + ey * ey <= size[0] ** 2
-            img[inside] = (np.asarray(m.geom_rgba[g][:3]) * 255).astype(np.uint8)
+            part[inside] = (np.asarray(m.geom_rgba[g][:3]) * 255).astype(np.uint8)
             if name == near:
                 r = _item_radius(m, g) + 0.006
                 d = np.sqrt(ex * ex + ey * ey)
-                img[np.abs(d - r) <= 0.0012] = COLOR_GRASPABLE
-        px = INSET_SPAN_M / n
-        d = np.sqrt(dx * dx + dy * dy)
-        color = COLOR_GRASPABLE if near else COLOR_FOOTPRINT
-        img[np.abs(d - CAPTURE_RADIUS) <= px * 0.7] = color
-        img[(np.abs(dx) <= px * 0.6) & (np.abs(dy) <= FINGER_HALF_SPAN)] = color
-        img[(np.abs(dy) <= px * 0.6) & (np.abs(dx) <= CAPTURE_RADIUS)] = color
+                part[np.abs(d - r) <= 0.0012] = COLOR_GRASPABLE
+        img[self._marks] = COLOR_GRASPABLE if near else COLOR_FOOTPRINT
         for i in self._finger_index:  # the fingers' pads where they are now (17.5 × 15.2 mm)
             f = snap.body_pos[i]
-            fx, fy = dx - (float(f[0]) - x), dy - (float(f[1]) - y)
-            img[(np.abs(fx) <= 0.00875) & (np.abs(fy) <= 0.0076)] = (60, 60, 60)
+            ox, oy = float(f[0]) - x, float(f[1]) - y
+            win = self._window(ox, oy, 0.00875, 0.0076)
+            if win is None:
+                continue
+            fx, fy = dx[win] - ox, dy[win] - oy
+            img[win][(np.abs(fx) <= 0.00875) & (np.abs(fy) <= 0.0076)] = (60, 60, 60)
         return img
+
+    def _window(self, ox: float, oy: float, half_x: float, half_y: float) -> tuple | None:
+        """The inset's rows and columns within ``half_x`` / ``half_y`` [m] (and a µm more) of
+        the offset (ox, oy) [m] from the TCP, as an index for the grid; None when none are."""
+        rows = np.flatnonzero(np.abs(self._axis - ox) <= half_x + 1e-6)
+        cols = np.flatnonzero(np.abs(self._axis - oy) <= half_y + 1e-6)
+        if not len(rows) or not len(cols):
+            return None
+        return (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))

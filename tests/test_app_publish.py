@@ -194,3 +194,72 @@ def test_the_receiver_takes_each_lease_lapse_of_the_repeated_reports_once_in_ord
     s._take_report(report(ev[1:3]))
     s._take_report(report(ev[4:20]))  # 16 newest of a burst of lapses
     assert s.lease_events() == ev[:3] + ev[4:20]
+
+
+def _inset_every_pixel(aids, snap):
+    """The inset as app.aids drew it before its windows: every shape tested on every pixel."""
+    import math
+
+    import mujoco
+
+    from app.aids import (CAPTURE_RADIUS, COLOR_FOOTPRINT, COLOR_GRASPABLE, FINGER_HALF_SPAN,
+                          INSET_PX, INSET_SPAN_M, _item_radius, item_under_gripper)
+
+    n = INSET_PX
+    s = (np.arange(n) + 0.5) / n * INSET_SPAN_M - INSET_SPAN_M / 2
+    dx, dy = np.broadcast_to(-s[:, None], (n, n)), np.broadcast_to(-s[None, :], (n, n))
+    x, y = float(snap.x[0]), float(snap.x[1])
+    img = np.empty((n, n, 3), dtype=np.uint8)
+    img[:] = (184, 148, 107)
+    items = aids.item_xyz(snap)
+    near = item_under_gripper((x, y), items)
+    m = aids.model
+    for name, p in items.items():
+        g = aids._geom[f"item_{name}"]
+        ex, ey = dx - (float(p[0]) - x), dy - (float(p[1]) - y)
+        size = m.geom_size[g]
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+            bq = snap.body_quat[aids._item_index[aids.items.index(f"item_{name}")]]
+            yaw = math.atan2(2 * (bq[0] * bq[3] + bq[1] * bq[2]), 1 - 2 * (bq[2] ** 2 + bq[3] ** 2))
+            c, s_ = math.cos(yaw), math.sin(yaw)
+            inside = (np.abs(c * ex + s_ * ey) <= size[0]) & (np.abs(-s_ * ex + c * ey) <= size[1])
+        else:
+            inside = ex * ex + ey * ey <= size[0] ** 2
+        img[inside] = (np.asarray(m.geom_rgba[g][:3]) * 255).astype(np.uint8)
+        if name == near:
+            d = np.sqrt(ex * ex + ey * ey)
+            img[np.abs(d - (_item_radius(m, g) + 0.006)) <= 0.0012] = COLOR_GRASPABLE
+    px = INSET_SPAN_M / n
+    d = np.sqrt(dx * dx + dy * dy)
+    color = COLOR_GRASPABLE if near else COLOR_FOOTPRINT
+    img[np.abs(d - CAPTURE_RADIUS) <= px * 0.7] = color
+    img[(np.abs(dx) <= px * 0.6) & (np.abs(dy) <= FINGER_HALF_SPAN)] = color
+    img[(np.abs(dy) <= px * 0.6) & (np.abs(dx) <= CAPTURE_RADIUS)] = color
+    for i in aids._finger_index:
+        f = snap.body_pos[i]
+        fx, fy = dx - (float(f[0]) - x), dy - (float(f[1]) - y)
+        img[(np.abs(fx) <= 0.00875) & (np.abs(fy) <= 0.0076)] = (60, 60, 60)
+    return img
+
+
+def test_the_inset_drawn_on_windows_is_the_inset_drawn_on_every_pixel(scene):
+    import dataclasses
+
+    from app.aids import GripperAids
+    from iagf.sim.grasp import item_under_gripper
+
+    view, _, snaps = scene
+    aids = GripperAids(None, model=view._scene.model, body_names=snaps[0].body_names)
+    s0 = snaps[-1]
+    cases = list(snaps)
+    for i in range(len(aids.items)):  # the TCP over and around each item: items in the inset
+        p = s0.body_pos[aids._item_index[i]]
+        for d in (0.0, 0.02, 0.05, 0.09):
+            for a in np.linspace(0, 2 * np.pi, 5, endpoint=False):
+                cases.append(dataclasses.replace(
+                    s0, x=np.array([p[0] + d * np.cos(a), p[1] + d * np.sin(a)])))
+    near = 0
+    for c in cases:
+        near += item_under_gripper((float(c.x[0]), float(c.x[1])), aids.item_xyz(c)) is not None
+        np.testing.assert_array_equal(aids._draw_inset(c), _inset_every_pixel(aids, c))
+    assert near >= 3  # the ringed item was drawn too
