@@ -427,6 +427,49 @@ def _add_live_routes(router: APIRouter, live, *, prefix: str, participant, guard
         """Continue a paused trial (409 when it is not paused)."""
         return guard(live.resume, p, tab).public()
 
+    # the live tutorial and practice trials (app.study_phases): the same page, in phase mode
+    phases = live.phases
+    phase_head = head.replace('data-home=', 'data-kind="phase-live" data-home=')
+
+    @router.post("/api/me/phase/{phase}/live")
+    def phase_live(phase: str, p: ParticipantRow = Depends(participant)):
+        """Open the next tutorial or practice attempt (409 when it is not the next step)."""
+        b = guard(phases.bind, p)
+        if b.phase != phase:
+            raise HTTPException(409, detail=f"{phase} is not the next step (next: {b.phase})")
+        return {**b.public(), "url": f"{prefix}/phase/{b.tab}"}
+
+    @router.get("/api/me/phase-live/{tab}")
+    def phase_live_status(tab: str, p: ParticipantRow = Depends(participant)):
+        b = phases.binding_of(p, tab)
+        if b is None:
+            raise HTTPException(404, detail="no tutorial or practice trial of yours has this tab")
+        return b.public()
+
+    @router.post("/api/me/phase-live/{tab}/go")
+    def phase_live_go(tab: str, p: ParticipantRow = Depends(participant)):
+        return guard(phases.go, p, tab).public()
+
+    @router.get("/phase/{tab}", response_class=HTMLResponse, include_in_schema=False)
+    def phase_page(tab: str):
+        b = phases.binding(tab) if tab_re.match(tab) else None
+        if b is None:
+            return HTMLResponse(_GONE_PAGE.format(home=prefix + "/"), status_code=404)
+        if b.state not in ("waiting", "abandoned"):
+            return HTMLResponse(_OTHER_TAB_PAGE.format(home=prefix + "/"), status_code=409,
+                                headers={"Cache-Control": "no-store"})
+        title = "Robot teleoperation study · " + b.phase
+        html = render_page(title=title, page="study-live", extra_head=phase_head,
+                           script_attrs={"tab": tab, "base": f"{prefix}/phase/"})
+        return HTMLResponse(html, headers={"Cache-Control": "no-store"})
+
+    @router.websocket("/phase/{tab}")
+    async def phase_viser(ws: WebSocket, tab: str):
+        if not tab_re.match(tab) or phases.binding(tab) is None:
+            await ws.close(code=1008, reason="no tutorial or practice for this tab")
+            return
+        await ws.app.state.serve_viser(ws, tab)
+
     @router.get("/session/{tab}", response_class=HTMLResponse, include_in_schema=False)
     def live_page(tab: str):
         b = live.binding(tab) if tab_re.match(tab) else None

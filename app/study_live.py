@@ -539,6 +539,10 @@ class StudyLive:
         self._by_tab: dict[str, LiveBinding] = {}
         self._by_participant: dict[int, LiveBinding] = {}
         self._engines: dict[str, StudyTrialEngine] = {}
+        from app.study_phases import StudyPhases
+
+        #: the live tutorial and practice attempts (app.study_phases), on the same sessions
+        self.phases = StudyPhases(service, policy=policy, config=config, tab_keys=self.tab_keys)
 
     # -- the participant's API -------------------------------------------------------------------
     def bind(self, p: ParticipantRow, index: int) -> LiveBinding:
@@ -627,10 +631,11 @@ class StudyLive:
 
     # -- the session registry's hook ---------------------------------------------------------
     def plan_for(self, tab: str) -> SessionPlan | None:
-        """The study session of a bound tab; None (free play) for any other tab."""
+        """The study session of a bound tab (a trial, or a tutorial / practice attempt of
+        :attr:`phases`); None (free play) for any other tab."""
         b = self.binding(tab)
         if b is None:
-            return None
+            return self.phases.plan_for(tab)
         if b.state != BindingState.WAITING:
             raise SessionRefused(f"trial attempt is {b.state}; start the trial again from the study page")
         from app.study_view import ParticipantView

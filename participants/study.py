@@ -212,7 +212,9 @@ class StudyConfig:
         methods, devices: conditions, in canonical order.
         scenario_ids: which scenarios of :data:`SCENARIOS` are run.
         tasks_per_scenario: tasks each participant does per scenario (paper: 2).
-        tutorial_s, practice_s: durations of the phases [s] (paper: 300 s, 600 s).
+        tutorial_s, practice_s: durations of the phases [s] (paper: 300 s, 600 s). Guidance,
+            not minimums: the page gives them as the expected length, and a guided phase ends
+            when its content is done (see ``guided_phases``; criterion in :mod:`app.study_phases`).
         trial_timeout_s: a trial without a successful grasp ends after this [s].
         consent: text and version.
         tlx: NASA-TLX after each device block, one form per method next to CAS and SUS
@@ -222,6 +224,10 @@ class StudyConfig:
         breaks: a break screen ("take a rest; continue when ready") after the questionnaires
             of each device block but the last, before the next block's first trial; the
             participant ends it (default True; :meth:`shortened` turns it off).
+        guided_phases: the tutorial and the practice run live in the 3-D scene
+            (:mod:`app.study_phases`: the tutorial's steps judged by the server, one practice
+            trial per mode and device with outcome feedback) and end only when done; off: each
+            is a page with a "finished" button (default True; :meth:`shortened` turns it off).
         deadzone: radial deadzone of the trial's device, fraction of full deflection, in
             :data:`DEADZONE_RANGE`; sensitivity: gain after the deadzone, in
             :data:`SENSITIVITY_RANGE`; deadman: the gamepad moves the arm only while LB is held
@@ -242,6 +248,7 @@ class StudyConfig:
     tlx: TLXMode = TLXMode.OFF
     spectator_sees_method: bool = False
     breaks: bool = True
+    guided_phases: bool = True
     deadzone: float = DEADZONE
     sensitivity: float = SENSITIVITY
     deadman: bool = False
@@ -280,6 +287,8 @@ class StudyConfig:
                 raise IAGFError(f"StudyConfig.{name} must be a finite number >= 0, got {v!r}")
         if self.trial_timeout_s <= 0:
             raise IAGFError(f"StudyConfig.trial_timeout_s must be > 0, got {self.trial_timeout_s!r}")
+        if not isinstance(self.guided_phases, bool):
+            raise IAGFError(f"StudyConfig.guided_phases must be true or false, got {self.guided_phases!r}")
         if not isinstance(self.breaks, bool):
             raise IAGFError(f"StudyConfig.breaks must be true or false, got {self.breaks!r}")
         if not isinstance(self.spectator_sees_method, bool):
@@ -340,7 +349,7 @@ class StudyConfig:
         analysis cell exists.
         """
         opts = dict(seed=seed, tasks_per_scenario=1, tutorial_s=0.0, practice_s=0.0,
-                    trial_timeout_s=trial_timeout_s, breaks=False)
+                    trial_timeout_s=trial_timeout_s, breaks=False, guided_phases=False)
         opts.update(overrides)
         return cls(**opts)
 

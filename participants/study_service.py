@@ -25,6 +25,25 @@ from participants.storage import Conflict, NotFound, ParticipantRow, StudyStore,
 from participants.study import Device, Method, PhaseKind, StudyConfig, TLXMode
 
 
+#: The S2 tasks the practice trials cycle through (the pipeline's goal-switching tasks).
+PRACTICE_TASKS = ("A->C", "B->A", "C->A", "B->C")
+#: Seeds of practice trials are trial_seed(study seed, participant, PRACTICE_SEED_BASE + n).
+PRACTICE_SEED_BASE = 10_000
+
+
+def practice_plan(config: StudyConfig, ordinal: int) -> list[dict]:
+    """The participant's practice trials: for each device in their device order, each mode
+    label in order (``{"n", "device", "mode_label", "task"}``; never the method)."""
+    sched = make_schedule(config, ordinal)
+    out = []
+    for device in sched.device_order:
+        for i in range(len(sched.method_order)):
+            n = len(out)
+            out.append({"n": n, "device": device.value, "mode_label": f"Mode {i + 1}",
+                        "task": PRACTICE_TASKS[n % len(PRACTICE_TASKS)]})
+    return out
+
+
 class StudyService:
     def __init__(self, store: StudyStore, study_id: str, *, recordings_dir: str | Path) -> None:
         self.store = store
@@ -79,7 +98,25 @@ class StudyService:
         step = self.next_step(p)
         if step["kind"] != kind.value:
             raise Conflict(f"{kind.value} is not the next step (next: {step['kind']})")
+        if step["guided"] and not step["complete"]:
+            raise Conflict(f"the {kind.value} is not complete yet: "
+                           + ("do every step first" if kind is PhaseKind.TUTORIAL
+                              else "do every practice trial first"))
         self.store.mark_phase_done(p.id, kind)
+
+    def _guided(self, p: ParticipantRow, kind: PhaseKind) -> dict:
+        """A phase's live part (``StudyConfig.guided_phases``; :mod:`app.study_phases`):
+        ``guided``, ``complete`` and, for practice, its ``items`` (each with ``done`` and
+        ``outcome``) and ``next`` (the first not done, or None). From the store's events."""
+        if not self.config.guided_phases:
+            return {"guided": False, "complete": True}
+        if kind is PhaseKind.TUTORIAL:
+            return {"guided": True, "complete": bool(self.store.events_of(p.id, "tutorial_complete"))}
+        done = {e["data"]["n"]: e["data"] for e in self.store.events_of(p.id, "practice_trial")}
+        items = [dict(it, done=it["n"] in done, outcome=done.get(it["n"], {}).get("outcome"))
+                 for it in practice_plan(self.config, p.ordinal)]
+        nxt = next((it["n"] for it in items if not it["done"]), None)
+        return {"guided": True, "complete": nxt is None, "items": items, "next": nxt}
 
     # --- flow ------------------------------------------------------------------------------
     def pending_forms(self, p: ParticipantRow, device_block: int) -> list[dict]:
@@ -105,7 +142,8 @@ class StudyService:
         for phase in self.config.phases:
             done = p.tutorial_done if phase.kind is PhaseKind.TUTORIAL else p.practice_done
             if not done:
-                return {"kind": phase.kind.value, "duration_s": phase.duration_s, "text": phase.text}
+                return {"kind": phase.kind.value, "duration_s": phase.duration_s, "text": phase.text,
+                        **self._guided(p, phase.kind)}
         trials = self.store.trials(p.id)
         n_blocks = len(self.config.devices)
         for b in range(n_blocks):

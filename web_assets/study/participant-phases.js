@@ -2,15 +2,47 @@
 // end. Registered on window.IAGFStudyRenderers before participant.js runs.
 (function () {
   "use strict";
+  // A guided phase (StudyConfig.guided_phases) runs live on the trial page (app/study_phases.py):
+  // the tutorial's steps are judged by the server, practice trials give their outcome; the
+  // "finished" button is offered only once the server says the phase is complete.
+  function openLive(kind) {
+    return async (ev) => {
+      ev.target.disabled = true;
+      const r = await ctx0.call("POST", "/phase/" + kind + "/live").catch(() => { ev.target.disabled = false; });
+      if (r) { try { sessionStorage.setItem("iagf-input-key:" + r.tab, r.input_key); } catch (e) { /* private mode */ } location.assign(r.url); }
+    };
+  }
+  let ctx0 = null;
+  const OUTCOME = { success: "grasped ✓", timeout: "time was up", wrong_item: "another item" };
   function renderPhase(step, ctx) {
     const { el, call, main, render, DEVICE } = ctx;
+    ctx0 = ctx;
     const tut = step.kind === "tutorial";
+    const mins = Math.max(1, Math.round(step.duration_s / 60));
     main.append(el("div", { class: "kicker", text: tut ? "Step 2" : "Step 3" }),
-      el("h2", { text: tut ? "Tutorial" : "Practice" }), el("p", { class: "lead", text: step.text }),
-      el("p", { class: "muted", text: "About " + Math.max(1, Math.round(step.duration_s / 60)) + " min, guided by the researcher." }),
-      el("div", { class: "actions" },
-        el("button", { id: "phase-done", on: { click: async () => render(await call("POST", "/phase/" + step.kind + "/done")) } },
-          tut ? "Tutorial finished" : "Practice finished")));
+      el("h2", { text: tut ? "Tutorial" : "Practice" }), el("p", { class: "lead", text: step.text }));
+    const done = el("button", { id: "phase-done", on: { click: async () => render(await call("POST", "/phase/" + step.kind + "/done")) } },
+      tut ? "Tutorial finished" : "Practice finished");
+    if (!step.guided) {
+      main.append(el("p", { class: "muted", text: "About " + mins + " min, guided by the researcher." }),
+        el("div", { class: "actions" }, done));
+      return;
+    }
+    if (tut) {
+      main.append(el("p", { class: "muted", text: step.complete ? "Tutorial complete ✓"
+        : "About " + mins + " min. In the 3-D scene you will steer, stop, grasp an item and follow a spoken switch prompt; each step is checked off when you have done it." }));
+    } else {
+      main.append(el("p", { class: "muted", text: "About " + mins + " min. One practice trial per collaboration mode and device; they are not part of the study's results." }),
+        el("ol", { class: "practice-list", id: "practice-list" }, ...step.items.map((it) =>
+          el("li", { class: it.done ? "done" : it.n === step.next ? "now" : "", "data-done": String(it.done),
+                     text: `${DEVICE[it.device] || it.device} · ${it.mode_label}` + (it.done ? " — " + (OUTCOME[it.outcome] || it.outcome) : "") }))));
+    }
+    const open = el("button", { id: "phase-open", on: { click: openLive(step.kind) } },
+      tut ? "Open the tutorial" : `Open practice trial ${step.next === null ? "" : step.next + 1}`);
+    const actions = el("div", { class: "actions" });
+    if (!step.complete) actions.append(open);
+    else actions.append(done);
+    main.append(actions);
   }
   function renderTrial(step, ctx) {
     const { el, call, main, render, DEVICE } = ctx;

@@ -9,6 +9,8 @@
   "use strict";
   const me = document.currentScript;
   const API = me.dataset.api, HOME = me.dataset.home;
+  // "live": a scheduled trial; "phase-live": the tutorial or a practice trial (app/study_phases.py)
+  const KIND = me.dataset.kind || "live";
   const input = document.querySelector("script[data-tab]");
   const tab = input && input.dataset.tab;
   const token = sessionStorage.getItem("iagf-token") || "";
@@ -50,7 +52,12 @@
     els.net = el("div", "sl-net", "Connection: checking…");
     els.net.id = "study-connection";
     els.net.style.cssText = "font-size:0.85em;opacity:0.85;margin-top:0.4em";
-    card.append(els.meta, els.goal, els.sub, els.bar, els.btn, els.home, els.net);
+    // the tutorial's steps, each checked off when the server has judged it done
+    els.steps = el("ol", "sl-steps"); els.steps.id = "study-steps"; els.steps.hidden = true;
+    els.cont = el("button", "sl-btn", "Continue"); els.cont.id = "study-continue"; els.cont.type = "button";
+    els.cont.hidden = true; els.cont.disabled = true;
+    els.cont.addEventListener("click", finishTutorial);
+    card.append(els.meta, els.goal, els.sub, els.bar, els.steps, els.btn, els.cont, els.home, els.net);
     document.body.append(card);
     // the pause: the server stopped the trial clock (hidden tab, lost input); a click continues
     els.pause = el("div", "sl-pause"); els.pause.id = "study-pause"; els.pause.hidden = true;
@@ -72,7 +79,18 @@
   function render() {
     if (!card) return;
     const i = st.info, s = st.study;
-    if (i) els.meta.textContent = `Trial ${i.index + 1} of ${i.n_trials}  ·  ${i.mode_label}  ·  ${deviceName(i.device)}`;
+    const tutorial = i && i.phase === "tutorial";
+    if (i) els.meta.textContent = tutorial ? `Tutorial  ·  ${deviceName(i.device)}`
+      : `${i.phase === "practice" ? "Practice" : "Trial"} ${i.index + 1} of ${i.n_trials}  ·  ${i.mode_label}  ·  ${deviceName(i.device)}`;
+    els.steps.hidden = !(tutorial && s && s.steps && st.phase !== "loading");
+    if (!els.steps.hidden) {
+      els.steps.replaceChildren(...s.steps.map((x) => {
+        const li = el("li", x.done ? "done" : x.now ? "now" : "", (x.done ? "✓ " : "") + x.text);
+        li.dataset.step = x.id; li.dataset.done = String(x.done); return li;
+      }));
+    }
+    els.cont.hidden = !tutorial || st.phase === "loading" || st.phase === "ready";
+    els.cont.disabled = !(s && s.complete && s.state === "committed");  // the server's judgement
     els.btn.hidden = st.phase !== "ready";
     // "Start trial" only once the scene has drawn (sceneWatch); until then it says so
     els.btn.disabled = !st.sceneReady;
@@ -86,20 +104,36 @@
         : "The trial stopped because your device's input did not reach the server.")
         + " The clock is stopped; it runs again when you continue.";
     }
-    els.bar.hidden = !(st.phase === "running");
+    els.bar.hidden = !(st.phase === "running") || tutorial;
     card.dataset.phase = st.phase;
     if (st.phase === "loading") {
       els.goal.textContent = "Preparing the robot…"; els.sub.textContent = "The scene is loading.";
+    } else if (st.phase === "ready" && tutorial) {
+      els.goal.textContent = "Tutorial";
+      els.sub.textContent = "Press Start, then do the steps below one by one.";
     } else if (st.phase === "ready") {
       els.goal.textContent = `Go to item ${i.first_goal}`;
       els.sub.textContent = i.scenario === "S1" ? "Steer the gripper over the item and grasp it."
         : "Steer the gripper toward the item and grasp it. If a new item is announced, switch to it.";
     } else if (st.phase === "countdown") {
       els.goal.textContent = `Go to item ${i.first_goal}`;
+    } else if (st.phase === "running" && s && tutorial) {
+      const now = (s.steps || []).find((x) => x.now);
+      els.goal.textContent = now && now.id === "switch" ? (s.prompts.length ? "Switch to item " : "Go to item ") + s.target
+        : now && now.id === "grasp" ? "Grasp any item" : now && now.id === "stop" ? "Hold still" : "Steer around";
+      els.sub.textContent = "Do each step below; it is checked off when done.";
+    } else if (st.phase === "ended" && s && tutorial) {
+      els.goal.textContent = "Tutorial complete ✓";
+      els.sub.textContent = s.state === "committed" ? "Press Continue for the practice." : "Saving…";
     } else if (st.phase === "running" && s) {
       els.goal.textContent = (s.prompts.length ? "Switch to item " : "Go to item ") + s.target;
       els.sub.textContent = `Time ${fmt(s.t)}`;
       els.fill.style.width = Math.min(100, 100 * s.t / s.timeout_s).toFixed(1) + "%";
+    } else if (st.phase === "ended" && s && i.phase === "practice") {
+      const r = s.result || {};
+      els.goal.textContent = s.outcome === "success" ? `Grasped ${r.grasped} ✓` : s.outcome === "timeout" ? "Time is up"
+        : `That was item ${r.grasped} — the task was ${r.goal}`;
+      els.sub.textContent = s.state === "committed" ? "Practice only: not counted. Back to the study page in a moment…" : "Saving…";
     } else if (st.phase === "ended" && s) {
       els.goal.textContent = s.outcome === "success" ? "Item grasped — well done" : s.outcome === "timeout" ? "Time is up" : "That was another item";
       els.sub.textContent = s.state === "committed" ? "Saved. The next step opens in a moment…" : "Saving…";
@@ -163,6 +197,13 @@
   }
   st.isSceneReady = () => st.sceneReady;  // for tests
 
+  async function finishTutorial() {
+    if (els.cont.disabled) return;
+    els.cont.disabled = true;
+    try { await call("POST", "/phase/tutorial/done"); st.leaving = true; location.assign(HOME); }
+    catch (e) { els.sub.textContent = e.message; els.cont.disabled = false; }
+  }
+
   async function resume() {
     if (st.resuming || !(st.study && st.study.paused)) return;
     st.resuming = true; render();
@@ -178,7 +219,7 @@
     // The click is the user gesture that lets the page speak: name the first goal aloud.
     window.iagfStudyAudio.announceGoal(st.info.first_goal, { first: true });
     for (let k = COUNTDOWN_S; k > 0; k--) { els.sub.textContent = `Starting in ${k}…`; await new Promise((r) => setTimeout(r, 1000)); }
-    try { await call("POST", `/live/${tab}/go`); st.goSent = true; }
+    try { await call("POST", `/${KIND}/${tab}/go`); st.goSent = true; }
     catch (e) { st.phase = "error"; st.error = e.message; render(); }
   }
 
@@ -197,7 +238,7 @@
     else if (s.started) st.phase = "running";
     else if (st.phase === "loading" && s.state === "ready") st.phase = "ready";
     else if (s.state === "abandoned") st.phase = "elsewhere";  // a newer attempt (another tab) took it
-    if (s.state === "committed" && !st.leaving) {
+    if (s.state === "committed" && !st.leaving && s.phase !== "tutorial") {
       st.leaving = true;
       setTimeout(() => location.assign(HOME), 1800);
     }
@@ -219,7 +260,7 @@
     build();
     if (!token || !tab) { st.phase = "error"; st.error = "Open this page from your personal study link."; render(); return; }
     try {
-      st.info = await call("GET", `/live/${tab}`);
+      st.info = await call("GET", `/${KIND}/${tab}`);
       // the input socket's key (iagf_input.js reads it at each connect), also when this page
       // was opened without the participant page
       try { sessionStorage.setItem("iagf-input-key:" + tab, st.info.input_key || ""); } catch (e) { /* private mode */ }
