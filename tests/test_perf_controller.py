@@ -227,3 +227,27 @@ def test_checked_and_unchecked_ticks_give_identical_torques():
             taus.append(arm.controller.tau)
         runs.append(np.array(taus))
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_manipulability_from_mujoco_equals_pinocchio():
+    """SimArm.manipulability (MuJoCo's TCP site Jacobian, after the tick's kinematics) is the
+    6-D m(q) of PandaKinematics (pinocchio) to 1e-12, at the start, while moving and at postures
+    far from the start (toward the base column and the edge of reach, where m is small)."""
+    arm = SimArm(seed=3)
+    qs, got = [], []
+    x0 = arm.x
+    for i in range(300):
+        arm.tick_xy(float(x0[0]) + 1e-3 * i * 0.1, float(x0[1]), 0.1, 0.0, 0.0, 0.0)
+        if i % 50 == 0:
+            qs.append(arm.q)
+            got.append(arm.manipulability())
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        arm.data.qpos[:7] = arm.q_start + rng.normal(0.0, 0.6, 7)
+        arm.data.qvel[:] = 0.0
+        arm._synced = False  # the posture was set by hand: kinematics not yet computed
+        qs.append(arm.q)
+        got.append(arm.manipulability())
+    expected = [arm.kinematics.manipulability(q) for q in qs]
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+    assert min(expected) < 0.03 < max(expected)  # small and large m both covered

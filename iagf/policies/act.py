@@ -417,7 +417,11 @@ class TemporalEnsembler:
         self._weights = []
         for n in range(chunk + 1):
             w = np.exp(-self.m * np.arange(n))
-            self._weights.append(w / w.sum() if n else w)
+            self._weights.append((w / w.sum() if n else w).reshape(1, n))
+        # for each ring head and count n: the ring slots of the n predictions for this step
+        # (oldest first) and their positions in their chunks
+        self._index = [[((h - self._ages[n]) % chunk, self._ages[n]) for n in range(chunk + 1)]
+                       for h in range(chunk)]
 
     def reset(self) -> None:
         self._head, self._n = -1, 0
@@ -433,10 +437,11 @@ class TemporalEnsembler:
         self._ring[self._head] = chunk
         n = self._n = min(self._n + 1, k)
         # The newest chunk predicts this step at position 0; the chunk pushed a steps earlier
-        # (ring slot head − a) predicts it at position a: (n, G, D), oldest first.
-        ages = self._ages[n]
-        preds = self._ring[(self._head - ages) % k, :, ages]
-        return np.tensordot(self._weights[n], preds, axes=1)
+        # (ring slot head − a) predicts it at position a: (n, G, D), oldest first; then
+        # Σ_i w_i·preds_i as one (1, n)·(n, G·D) product (what np.tensordot(w, preds, 1) computes).
+        slots, ages = self._index[self._head][n]
+        preds = self._ring[slots, :, ages]
+        return np.dot(self._weights[n], preds.reshape(n, -1)).reshape(chunk.shape[0], chunk.shape[2])
 
 
 def _act_expected_shapes(meta: dict[str, Any]) -> dict[str, tuple[int, ...]]:

@@ -84,6 +84,7 @@ class SimArm:
         self._hold_xy: NDArray[np.float64] | None = None
         self._x = self.data.site_xpos[self.controller.site][:2].copy()
         self._site_pos = self.data.site_xpos[self.controller.site]
+        self._jac_m = np.zeros((6, self.model.nv))  # the TCP Jacobian of manipulability()
         self._synced = True
 
     # ------------------------------------------------------------------ stepping
@@ -250,8 +251,19 @@ class SimArm:
         return {n: self.data.xpos[b].copy() for n, b in self._item_body.items()}
 
     def manipulability(self) -> float:
-        """m(q) of the current configuration (6-D Yoshikawa, pinocchio)."""
-        return self.kinematics.manipulability(self.q)
+        """m(q) = sqrt(det(J Jᵀ)) of the 6×7 TCP Jacobian J at the current configuration (6-D
+        Yoshikawa, as :meth:`PandaKinematics.manipulability`).
+
+        J is MuJoCo's site Jacobian (translation at the TCP, rotation, world axes — pinocchio's
+        LOCAL_WORLD_ALIGNED frame Jacobian of the same URDF chain) on the kinematics already
+        computed for :attr:`x`, instead of a second forward pass in pinocchio; the two agree to
+        rounding (tests/test_perf_controller.py holds them to 1e-12).
+        """
+        self._sync()
+        jac = self._jac_m
+        self._mj.mj_jacSite(self.model, self.data, jac[:3], jac[3:], self.controller.site)
+        J = jac[:, :7]
+        return float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
 
     def manipulability_gradient(self) -> NDArray[np.float64]:
         """∇_x m (3,) [1/m] at the current configuration."""
