@@ -23,9 +23,39 @@ import time
 log = logging.getLogger("iagf.app.heap")
 
 
+#: Optional modules that viser's image encoder and imageio's Pillow plugin try to import on
+#: *every* encoded image (``import cv2``, then ``pillow_heif`` twice): absent, each try walks
+#: ``sys.path`` again (~0.1 ms per inset image of every tab). See :func:`remember_missing`.
+PROBED_OPTIONAL_MODULES = ("cv2", "pillow_heif")
+
+
+def remember_missing(names: tuple[str, ...] = PROBED_OPTIONAL_MODULES) -> list[str]:
+    """Mark the modules of ``names`` that are not installed as missing in ``sys.modules``
+    (``None``: Python then raises ImportError at once, without searching ``sys.path``), so
+    code that probes for them on every call pays no search; installed ones are untouched.
+    Returns the names marked."""
+    import importlib.util
+    import sys
+
+    marked = []
+    for name in names:
+        if name in sys.modules:
+            continue
+        try:
+            missing = importlib.util.find_spec(name) is None
+        except (ImportError, ValueError):
+            missing = True
+        if missing:
+            sys.modules[name] = None  # type: ignore[assignment]
+            marked.append(name)
+    return marked
+
+
 def warm_session_modules() -> None:
     """Import and load, once per process, what the first session's scene would load lazily."""
     import mujoco  # noqa: F401  (the loop's model arrives pickled; drawing reads it)
+
+    remember_missing()  # the inset's PNG encoder probes for them on every image
 
     import app.trial_engine  # noqa: F401  (the default engine factory and the desk's scene)
     from app.scene import panda_visuals

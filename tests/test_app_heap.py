@@ -46,3 +46,24 @@ def test_serve_exits_with_an_error_when_its_port_is_taken():
                            timeout=180, env=dict(os.environ, PYTHONPATH=ROOT))
     assert r.returncode != 0
     assert "address already in use" in (r.stdout + r.stderr).lower()
+
+
+def test_missing_optional_modules_are_remembered_so_a_probe_fails_at_once():
+    code = """
+import sys, importlib.util
+from app.heap import remember_missing
+assert importlib.util.find_spec("json") is not None
+marked = remember_missing(("iagf_no_such_module_x", "json"))
+assert marked == ["iagf_no_such_module_x"], marked
+assert sys.modules["iagf_no_such_module_x"] is None and "json" not in marked
+try:
+    import iagf_no_such_module_x  # noqa: F401
+except ImportError:
+    pass
+else:
+    raise AssertionError("a remembered missing module imported")
+import json  # an installed one is untouched
+print("ok")
+"""
+    out = _python(code, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
