@@ -102,6 +102,9 @@ def table(res: dict) -> list[tuple]:
         if w:
             _row(rows, "tick: IAGF-SA Trial.tick, decision amortised", w["tick_us"], "µs", "≤ 1.6× floor",
                  w["ratio"] <= 1.6, w["ratio"])
+            if "ratio_cpu" in w:
+                _row(rows, "  the same on thread CPU time (shared machine)", w["ratio_cpu"], "×", "", None,
+                     w["ratio_cpu"])
         d = t["per_call"]["decision"]
         _row(rows, "decision step (ACT) median", d["median_us"] / 1e3, "ms", "≤ 2 ms", d["median_us"] <= 2000,
              d["median_us"] / floor)

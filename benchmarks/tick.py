@@ -137,7 +137,9 @@ def whole_tick(ticks: int = 20000, block: int = 50) -> dict:
     The trial runs in blocks of ``block`` ticks (one decision period); after each, a copy of its
     MuJoCo data is stepped ``block`` times bare (``mj_step1 + mj_step2``), so both clocks see the
     same scene, contacts and machine state. Medians over blocks; ``ratio`` is the median of the
-    per-block ratios.
+    per-block ratios. ``ratio_cpu`` is the same on this thread's CPU time (``time.thread_time``):
+    on a shared machine a wall-clock block that lost the core to another job counts its wait,
+    the CPU-time block does not.
     """
     from threadpoolctl import threadpool_limits
 
@@ -149,10 +151,11 @@ def whole_tick(ticks: int = 20000, block: int = 50) -> dict:
     trial = Trial(spec)
     m = trial.arm.model
     bare = mujoco.MjData(m)
-    clock = time.perf_counter
-    tick_us, floor_us = [], []
+    clock, cpu = time.perf_counter, time.thread_time
+    tick_us, floor_us, cpu_ratio = [], [], []
     k = 0
     while k < ticks:
+        c0 = cpu()
         t0 = clock()
         for _ in range(block):
             if k % 17 == 0:  # the operator's ~60 Hz: a slow circle at 0.12 m/s
@@ -161,17 +164,24 @@ def whole_tick(ticks: int = 20000, block: int = 50) -> dict:
             trial.tick()
             k += 1
         t1 = clock()
+        c1 = cpu()
         mujoco.mj_copyData(bare, m, trial.arm.data)
+        c2 = cpu()
         t2 = clock()
         for _ in range(block):
             mujoco.mj_step1(m, bare)
             mujoco.mj_step2(m, bare)
         t3 = clock()
+        c3 = cpu()
         tick_us.append((t1 - t0) / block * 1e6)
         floor_us.append((t3 - t2) / block * 1e6)
+        if c3 > c2:
+            cpu_ratio.append((c1 - c0) / (c3 - c2))
     tick_us, floor_us = np.array(tick_us), np.array(floor_us)
     return {"tick_us": float(np.median(tick_us)), "floor_us": float(np.median(floor_us)),
-            "ratio": float(np.median(tick_us / floor_us)), "blocks": len(tick_us), "block": block}
+            "ratio": float(np.median(tick_us / floor_us)),
+            "ratio_cpu": float(np.median(cpu_ratio)) if cpu_ratio else float("nan"),
+            "blocks": len(tick_us), "block": block}
 
 
 def measure(ticks: int = 5000, decisions: int = 300) -> dict:
@@ -220,6 +230,8 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"{'IAGF-SA Trial.tick':<24s} {'':>16s} {'':>10s} {w['tick_us']:7.1f} µs {w['ratio']:7.2f}×  "
           f"(decision amortised; floor {w['floor_us']:.1f} µs on the trial's own scene, {w['blocks']} interleaved blocks; "
           f"target ≤ 1.6×)")
+    print(f"{'  on thread CPU time':<24s} {'':>16s} {'':>10s} {'':>10s} {w['ratio_cpu']:7.2f}×  "
+          f"(the same blocks; a block that waited for the core counts only its own work)")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(r, f, indent=2)
