@@ -63,6 +63,9 @@ TARGETS = {
     "rss_per_session": ("≤ 300 MB", lambda v: v <= 300.0),
 }
 
+#: How long the server may take to listen [s] (it settles its heap first; longer on a busy host).
+START_TIMEOUT_S = 180.0
+
 TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 
@@ -329,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         base = f"127.0.0.1:{port}"
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + START_TIMEOUT_S
         while True:
             try:
                 if httpx.get(f"http://{base}/healthz").status_code == 200:
