@@ -10,9 +10,18 @@
  *      - WebHID SpaceMouse (3Dconnexion, vendor 0x256f; older ones 0x046d): cap translation
  *        (push away = +x, push right = -y), left button grasps.
  *      - Keyboard: W/A/S/D or arrows (up = +x, left = +y), Space grasps. While keyboard driving
- *        is on these keys are taken in the capture phase, so viser's camera keys do not move
- *        the view; they pass through whenever a text field has focus.
+ *        is on these keys are taken in the capture phase, before viser or any control sees them:
+ *        viser's camera keys do not move the view, a focused dropdown, checkbox, slider or
+ *        button neither types "NAsd" nor toggles on Space. They pass through only while a TEXT
+ *        field has focus (an editable text-like input, a textarea, contenteditable; viser's
+ *        dropdown is a combobox input and is not one). After any control is used (a change, a
+ *        click, a chosen dropdown option) focus goes back to the scene, so the keys keep driving.
  *    The server treats the command as a 150 ms lease (it never trusts this script for that).
+ *    A study trial page gives the study's device and settings in the attribute
+ *    data-study-input = {"device": "gamepad"|"spacemouse", "deadzone", "sensitivity", "deadman"}:
+ *    the panel shows them read-only and uses them, stores nothing in localStorage and reads
+ *    none of free play's stored settings, drives with that device only (no keyboard, nothing
+ *    sent while it is absent, with a notice to connect it). The server enforces the device too.
  * 3. An on-page device tester: raw and processed deflection, deadzone and sensitivity, the
  *    server's lease status and the input-to-state latency; rumble on a toggle, of the strength
  *    the server sends (free play: the field's resistance; a study: the same rule for every
@@ -26,6 +35,9 @@
   const SEND_HZ = 60;
   const SPACEMOUSE_FULL = 350; // counts at full deflection
   const SPACEMOUSE_VENDORS = [0x256f, 0x046d];
+  const STUDY_DEVICES = ["gamepad", "spacemouse"];
+  /** Input types that take typed text: the drive keys pass through to these (see isTextField). */
+  const TEXT_TYPES = new Set(["text", "search", "email", "url", "tel", "password", "number"]);
   const DRIVE_KEYS = {
     KeyW: [1, 0], ArrowUp: [1, 0], KeyS: [-1, 0], ArrowDown: [-1, 0],
     KeyA: [0, 1], ArrowLeft: [0, 1], KeyD: [0, -1], ArrowRight: [0, -1],
@@ -47,7 +59,36 @@
     try { return sessionStorage.getItem("iagf-input-key:" + tab) || ""; } catch (e) { return ""; }
   }
 
-  const settings = loadSettings();
+  const study = parseStudyInput(script ? script.dataset.studyInput : undefined);
+  const settings = study ? studySettings(study) : loadSettings();
+  /** data-study-input → {device, deadzone, sensitivity, deadman} or {error} (a bad attribute
+   *  drives nothing and says what was wrong); undefined when the page is not a study trial.
+   *  Keys other than these four are ignored. */
+  function parseStudyInput(raw) {
+    if (raw === undefined || raw === null) return null;
+    let o;
+    try { o = JSON.parse(raw); } catch (e) { return { error: "data-study-input is not JSON: " + e.message }; }
+    if (!o || typeof o !== "object" || Array.isArray(o)) return { error: "data-study-input must be a JSON object" };
+    if (!STUDY_DEVICES.includes(o.device)) {
+      return { error: `data-study-input.device must be one of ${STUDY_DEVICES.join(", ")}, got ${JSON.stringify(o.device)}` };
+    }
+    if (typeof o.deadzone !== "number" || !(o.deadzone >= 0 && o.deadzone < 1)) {
+      return { error: `data-study-input.deadzone must be a number in [0, 1), got ${JSON.stringify(o.deadzone)}` };
+    }
+    if (typeof o.sensitivity !== "number" || !(o.sensitivity > 0 && o.sensitivity <= 5)) {
+      return { error: `data-study-input.sensitivity must be a number in (0, 5], got ${JSON.stringify(o.sensitivity)}` };
+    }
+    if (typeof o.deadman !== "boolean") {
+      return { error: `data-study-input.deadman must be true or false, got ${JSON.stringify(o.deadman)}` };
+    }
+    return { device: o.device, deadzone: o.deadzone, sensitivity: o.sensitivity, deadman: o.deadman };
+  }
+  function studySettings(s) {
+    // device "none" (a bad attribute): no candidate device, nothing is sent
+    return Object.freeze({ deadzone: s.error ? 0 : s.deadzone, sensitivity: s.error ? 0 : s.sensitivity,
+      deadman: !!s.deadman, rumble: true, keyboard: false, device: s.error ? "none" : s.device });
+  }
+  const ui = { collapsed: !study && !!settings.collapsed };
   function loadSettings() {
     const d = { deadzone: 0.12, sensitivity: 1.0, deadman: false, rumble: true, keyboard: true,
                 device: "auto", collapsed: false };
@@ -55,33 +96,122 @@
     catch (e) { return d; }
   }
   function saveSettings() {
+    if (study) return;  // a study's settings are the server's: never stored
+    settings.collapsed = ui.collapsed;
     try { localStorage.setItem("iagf.input", JSON.stringify(settings)); } catch (e) { /* private mode */ }
+  }
+
+  // ------------------------------------------------------------------ software rendering
+  // A browser without a GPU draws WebGL in software (SwiftShader, llvmpipe). There, 2-D canvases
+  // (viser's uPlot plots, the stick tester) are by default rasterised on the same software "GPU"
+  // thread as the 3-D scene, and each redraw waits behind a scene frame: the page stalled for
+  // seconds. Such a page gets CPU-backed 2-D canvases (willReadFrequently, the per-canvas form
+  // of --disable-accelerated-2d-canvas); this script runs before viser's, so every canvas does.
+  const renderInfo = detectRenderer();
+  function detectRenderer() {
+    try {
+      const c = document.createElement("canvas");
+      const gl = c.getContext("webgl2") || c.getContext("webgl");
+      if (!gl) return { renderer: null, webgl: false, software: true };
+      const ext = gl.getExtension("WEBGL_debug_renderer_info");
+      const renderer = String(gl.getParameter(ext ? ext.UNMASKED_RENDERER_WEBGL : gl.RENDERER));
+      const lose = gl.getExtension("WEBGL_lose_context");
+      if (lose) lose.loseContext();
+      return { renderer, webgl: true, software: /swiftshader|llvmpipe|softpipe|software/i.test(renderer) };
+    } catch (e) {
+      return { renderer: null, webgl: false, software: false, error: String(e) };
+    }
+  }
+  if (renderInfo.software) {
+    const getContext = HTMLCanvasElement.prototype.getContext;
+    HTMLCanvasElement.prototype.getContext = function (type, options) {
+      if (type === "2d") options = Object.assign({ willReadFrequently: true }, options || {});
+      return getContext.call(this, type, options);
+    };
+  }
+  function softwareNotice() {
+    return "This browser draws the 3-D scene without a GPU" +
+      (renderInfo.webgl ? "" : " (no WebGL)") +
+      ((script && script.dataset.page) === "free-play" ? "; the scene and the plots update less often."
+                                                     : "; the scene may update less often.");
   }
 
   const st = {
     tab, seq: 0, sent: 0, paused: false, ws: null, wsOpen: false, server: null, hello: null,
     lastError: null, latencies: [], raw: { gamepad: null, spacemouse: null, keyboard: null },
-    u: [0, 0], grasp: false, device: "keyboard", ended: false,
+    u: [0, 0], grasp: false, device: "keyboard", ended: false, absent: false,
   };
+  if (study && study.error) st.lastError = study.error;
 
   // ------------------------------------------------------------------ devices
   const keysDown = new Set();
-  function typingTarget(e) {
-    const t = e.target;
+  /** Whether t takes typed text (then the drive keys are the user's typing, not driving): an
+   *  editable text-like <input>, a <textarea>, a contenteditable element. Not a text field:
+   *  checkboxes, sliders, buttons, <select>, and combobox inputs (viser's dropdown is a
+   *  Mantine Select, an <input role="combobox">: typing there only filters its options). */
+  function isTextField(t) {
     if (!t || !t.tagName) return false;
+    if (t.isContentEditable) return true;
     const tag = t.tagName.toLowerCase();
-    return tag === "input" || tag === "textarea" || tag === "select" || t.isContentEditable;
+    if (tag === "textarea") return !t.readOnly && !t.disabled;
+    if (tag !== "input" || t.readOnly || t.disabled) return false;
+    if ((t.getAttribute("role") || "").toLowerCase() === "combobox") return false;
+    return TEXT_TYPES.has((t.getAttribute("type") || "text").toLowerCase());
   }
+  function isDriveKey(code) { return code in DRIVE_KEYS || code === "Space"; }
   function onKey(e, down) {
-    if (!settings.keyboard || typingTarget(e)) return;
-    if (!(e.code in DRIVE_KEYS) && e.code !== "Space") return;
+    if (!isDriveKey(e.code) || isTextField(document.activeElement) || isTextField(e.target)) return;
+    // a study drives with its device only; its page still keeps these keys from the controls
+    if (!settings.keyboard && !study) return;
     e.preventDefault();
     e.stopImmediatePropagation();
+    if (down && !e.repeat) returnFocusToScene(true);
+    if (!settings.keyboard) return;
     if (down) keysDown.add(e.code); else keysDown.delete(e.code);
   }
   window.addEventListener("keydown", (e) => onKey(e, true), true);
   window.addEventListener("keyup", (e) => onKey(e, false), true);
+  window.addEventListener("keypress", (e) => {
+    if (isDriveKey(e.code) && !isTextField(document.activeElement) && (settings.keyboard || study)) {
+      e.preventDefault(); e.stopImmediatePropagation();
+    }
+  }, true);
   window.addEventListener("blur", () => keysDown.clear());
+
+  /** viser's 3-D canvas (three.js marks its canvas data-engine), else the largest canvas. */
+  function sceneCanvas() {
+    const c = document.querySelector("canvas[data-engine]");
+    if (c) return c;
+    let best = null, area = 0;
+    for (const x of document.querySelectorAll("canvas")) {
+      if (root && root.contains(x)) continue;
+      const a = x.clientWidth * x.clientHeight;
+      if (a > area) { best = x; area = a; }
+    }
+    return best;
+  }
+  /** Give focus back to the scene unless a text field has it. An open dropdown (aria-expanded)
+   *  keeps it until its option is chosen, except when a drive key is pressed (force). */
+  function returnFocusToScene(force) {
+    const a = document.activeElement;
+    if (!a || a === document.body || a === document.documentElement || isTextField(a)) return;
+    if (a.tagName === "CANVAS" && a === sceneCanvas()) return;
+    if (!force && a.getAttribute("aria-expanded") === "true") return;
+    a.blur();
+    const c = sceneCanvas();
+    if (c) {
+      if (!c.hasAttribute("tabindex")) c.tabIndex = -1;  // focusable by script, not in the tab order
+      c.focus({ preventScroll: true });
+    }
+  }
+  // after a control is used: a value change, a click (buttons, checkboxes, a dropdown's option,
+  // viser's sliders) or a pointer release; after the control's own handlers ran (next task)
+  for (const type of ["change", "click", "pointerup"]) {
+    document.addEventListener(type, (e) => {
+      if (isTextField(e.target)) return;
+      setTimeout(() => returnFocusToScene(false), 0);
+    }, true);
+  }
 
   function readKeyboard() {
     let x = 0, y = 0;
@@ -165,6 +295,7 @@
     if (settings.keyboard && (settings.device === "auto" || settings.device === "keyboard")) {
       cands.push({ dev: "keyboard", u: shape(kb.u, 0, settings.sensitivity), grasp: kb.grasp });
     }
+    if (study && !cands.length) return null;  // the study's device is absent: nothing to send
     let best = { dev: cands.length ? cands[0].dev : "keyboard", u: [0, 0], grasp: false };
     for (const c of cands) if (Math.hypot(c.u[0], c.u[1]) > Math.hypot(best.u[0], best.u[1])) best = c;
     best.grasp = cands.some((c) => c.grasp);
@@ -232,6 +363,8 @@
 
   function tick() {
     const s = sample();
+    st.absent = !s;
+    if (!s) { st.u = [0, 0]; st.grasp = false; st.device = settings.device; return; }
     st.u = s.u; st.grasp = s.grasp; st.device = s.dev;
     if (!st.paused && !document.hidden) {
       const msg = { type: "input", seq: ++st.seq, t: now(), v: [s.u[0], s.u[1]], grasp: s.grasp, device: s.dev };
@@ -268,32 +401,60 @@
   }
   function build() {
     if (root) return;  // one panel per page, whoever asks first (render's timer or page load)
-    const sel = el("select", { "data-setting": "device", onchange: (e) => { settings.device = e.target.value; saveSettings(); } },
-      ["auto", "gamepad", "spacemouse", "keyboard"].map((d) => el("option", { value: d, text: d })));
-    sel.value = settings.device;
     els.dot = el("span", { class: "iagf-dot" });
     els.lease = el("span", { class: "iagf-lease", text: "…" });
     els.canvas = el("canvas", { width: 88, height: 88, class: "iagf-pad" });
     els.nums = el("pre", { class: "iagf-nums" });
     els.devs = el("div", { class: "iagf-devs" });
     els.err = el("div", { class: "iagf-err" });
-    els.body = el("div", { class: "iagf-body" }, [
-      el("div", { class: "iagf-row" }, [el("span", { text: "Device" }), sel]),
-      els.devs,
-      el("div", { class: "iagf-tester" }, [els.canvas, els.nums]),
-      slider("Deadzone", "deadzone", 0, 0.5, 0.01),
-      slider("Sensitivity", "sensitivity", 0.2, 1.5, 0.05),
-      el("div", { class: "iagf-checks" }, [check("Dead-man (hold LB)", "deadman"), check("Rumble", "rumble"),
-                                            check("Keyboard driving", "keyboard")]),
-      el("button", { class: "iagf-btn", type: "button", id: "iagf-connect-spacemouse",
-                     onclick: connectSpaceMouse, text: "Connect SpaceMouse…" }),
-      el("div", { class: "iagf-hint", text: "Stick / cap / W A S D: up = away from the base. A / button / Space: grasp." }),
-      els.err,
-    ]);
-    const head = el("div", { class: "iagf-head", onclick: () => { settings.collapsed = !settings.collapsed; saveSettings(); render(); } },
-      [els.dot, el("b", { text: "Operator input" }), els.lease]);
+    els.notice = el("div", { class: "iagf-notice", id: "iagf-device-notice", role: "status" });
+    els.soft = el("div", { class: "iagf-soft", id: "iagf-software-notice", role: "note" });
+    const connect = el("button", { class: "iagf-btn", type: "button", id: "iagf-connect-spacemouse",
+                                   onclick: connectSpaceMouse, text: "Connect SpaceMouse…" });
+    const tester = el("div", { class: "iagf-tester" }, [els.canvas, els.nums]);
+    let rows;
+    if (study) {
+      // the study's settings, read-only: text, no control a participant could change
+      const fixed = (label, value, key) => el("div", { class: "iagf-row iagf-fixed" },
+        [el("span", { text: label }), el("span", { class: "iagf-fixed-val", "data-study-setting": key, text: value })]);
+      rows = [
+        fixed("Device", settings.device === "none" ? "—" : settings.device, "device"),
+        els.devs, tester,
+        fixed("Deadzone", settings.deadzone.toFixed(2), "deadzone"),
+        fixed("Sensitivity", settings.sensitivity.toFixed(2), "sensitivity"),
+        fixed("Dead-man", settings.deadman ? "on (hold LB)" : "off", "deadman"),
+        el("div", { class: "iagf-hint", text: "Set by the study for this block." }),
+      ];
+      if (settings.device === "spacemouse") rows.push(connect);
+      rows.push(el("div", { class: "iagf-hint", text: settings.device === "spacemouse"
+        ? "Cap: push away = away from the base. Left button: grasp."
+        : "Left stick: up = away from the base. A: grasp." }));
+    } else {
+      const sel = el("select", { "data-setting": "device", onchange: (e) => { settings.device = e.target.value; saveSettings(); } },
+        ["auto", "gamepad", "spacemouse", "keyboard"].map((d) => el("option", { value: d, text: d })));
+      sel.value = settings.device;
+      rows = [
+        el("div", { class: "iagf-row" }, [el("span", { text: "Device" }), sel]),
+        els.devs, tester,
+        slider("Deadzone", "deadzone", 0, 0.5, 0.01),
+        slider("Sensitivity", "sensitivity", 0.2, 1.5, 0.05),
+        el("div", { class: "iagf-checks" }, [check("Dead-man (hold LB)", "deadman"), check("Rumble", "rumble"),
+                                              check("Keyboard driving", "keyboard")]),
+        connect,
+        el("div", { class: "iagf-hint", text: "Stick / cap / W A S D: up = away from the base. A / button / Space: grasp." }),
+      ];
+    }
+    els.body = el("div", { class: "iagf-body" }, [els.notice].concat(rows, [els.soft, els.err]));
+    const head = el("div", { class: "iagf-head", onclick: () => { ui.collapsed = !ui.collapsed; saveSettings(); render(); } },
+      [els.dot, el("b", { text: study ? "Input device" : "Operator input" }), els.lease]);
     root = el("div", { id: "iagf-input-panel" }, [head, els.body]);
+    if (study) root.dataset.study = "";
     document.body.appendChild(root);
+  }
+  /** The notice while a study's device is not there yet (empty otherwise). */
+  function deviceNotice() {
+    if (!study || study.error || !st.absent) return "";
+    return settings.device === "spacemouse" ? "Connect your SpaceMouse" : "Connect your gamepad — press any button";
   }
   function pct(a, q) {
     if (!a.length) return NaN;
@@ -302,7 +463,10 @@
   }
   function render() {
     if (!root) { if (document.body) build(); else return; }
-    root.classList.toggle("collapsed", !!settings.collapsed);
+    const notice = deviceNotice();
+    root.classList.toggle("collapsed", ui.collapsed && !notice);
+    els.notice.textContent = notice;
+    els.soft.textContent = renderInfo.software ? softwareNotice() : "";
     const srv = st.server;
     els.dot.className = "iagf-dot " + (st.wsOpen ? (srv && srv.live ? "live" : "idle") : "down");
     els.lease.textContent = !st.wsOpen ? "offline" : srv ? (srv.live ? "live" : srv.reason) : "connecting";
@@ -310,8 +474,9 @@
     els.devs.textContent = [
       "gamepad: " + (gp ? gp.name.slice(0, 38) : "none (press a button)"),
       "SpaceMouse: " + (sm ? sm.name : navigator.hid ? "not connected" : "WebHID unavailable"),
-      "keyboard: " + (settings.keyboard ? "on" : "off"),
-    ].join("\n");
+      "keyboard: " + (study ? "not used in this study" : settings.keyboard ? "on" : "off"),
+    ].filter((line) => !study || line.startsWith(settings.device === "spacemouse" ? "SpaceMouse" : "gamepad"))
+     .join("\n");
     const lat = pct(st.latencies, 0.5);
     els.nums.textContent =
       `active  ${st.device}\n` +
@@ -345,7 +510,7 @@
   }
 
   window.iagfInput = {
-    state: st, settings,
+    state: st, settings, study, render: renderInfo,
     pause(on) { st.paused = !!on; },
     latencyP50() { return pct(st.latencies, 0.5); },
     connectSpaceMouse,
