@@ -434,9 +434,7 @@ def _add_live_routes(router: APIRouter, live, *, prefix: str, participant, guard
     @router.post("/api/me/phase/{phase}/live")
     def phase_live(phase: str, p: ParticipantRow = Depends(participant)):
         """Open the next tutorial or practice attempt (409 when it is not the next step)."""
-        b = guard(phases.bind, p)
-        if b.phase != phase:
-            raise HTTPException(409, detail=f"{phase} is not the next step (next: {b.phase})")
+        b = guard(phases.bind, p, phase)
         return {**b.public(), "url": f"{prefix}/phase/{b.tab}"}
 
     @router.get("/api/me/phase-live/{tab}")

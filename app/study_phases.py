@@ -60,6 +60,8 @@ log = logging.getLogger("iagf.app.study")
 #: The tutorial's parts: a free-play trial (steer, stop, grasp), then a goal-switching task.
 TUTORIAL_FREE_TASK = "B"
 TUTORIAL_SWITCH_TASK = "A->C"
+#: An attempt that ended (or whose page never connected) is forgotten after this [s].
+PHASE_BINDING_TTL_S = 600.0
 #: A tutorial part never times out by itself (the participant takes the time they need) [s].
 TUTORIAL_PART_S = 3600.0
 @dataclass
@@ -297,12 +299,16 @@ class StudyPhases:
         self._by_tab: dict[str, PhaseBinding] = {}
         self._by_participant: dict[int, PhaseBinding] = {}
 
-    def bind(self, p: ParticipantRow) -> PhaseBinding:
-        """The participant's next phase attempt (tutorial, or the next practice trial); 409 when
-        the tutorial or practice is not their next step or is already complete."""
+    def bind(self, p: ParticipantRow, phase: str) -> PhaseBinding:
+        """The participant's next attempt at ``phase`` ("tutorial", or "practice": the next
+        practice trial); NotFound for another name, Conflict when it is not their next step or
+        is already complete (nothing changes then). A previous attempt that has not ended is
+        abandoned (a newer tab takes over)."""
+        if phase not in ("tutorial", "practice"):
+            raise NotFound(f"unknown phase {phase!r}; valid: ['tutorial', 'practice']")
         step = self.service.next_step(p)
-        if step["kind"] not in ("tutorial", "practice") or not step.get("guided"):
-            raise Conflict(f"no live tutorial or practice is due now (next: {step['kind']})")
+        if step["kind"] != phase or not step.get("guided"):
+            raise Conflict(f"no live {phase} is due now (next: {step['kind']})")
         if step.get("complete"):
             raise Conflict(f"the {step['kind']} is complete; continue to the next step")
         if step["kind"] == "tutorial":
@@ -321,6 +327,11 @@ class StudyPhases:
                 old.state = "abandoned"  # a newer attempt (another tab) takes over
             self._by_participant[p.id] = b
             self._by_tab[tab] = b
+            now = time.monotonic()
+            for t, old_b in list(self._by_tab.items()):  # forget ended attempts after a while
+                if old_b.state in ("committed", "abandoned", "failed", "waiting") and \
+                        now - old_b.created_at > PHASE_BINDING_TTL_S:
+                    del self._by_tab[t]
         return b
 
     def binding(self, tab: str) -> PhaseBinding | None:

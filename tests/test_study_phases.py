@@ -40,7 +40,7 @@ def wait_for(cond, timeout=30.0):
 
 
 def engine_for(live, p):
-    b = live.phases.bind(p)
+    b = live.phases.bind(p, live.service.next_step(p)["kind"])
     plan = live.plan_for(b.tab)  # the session registry's call
     engine = plan.make_engine(plan.method)
     live.phases.go(p, b.tab)
@@ -140,3 +140,21 @@ def test_practice_trials_use_blind_labels_give_outcomes_and_gate_the_phase(env):
     assert store.trials(p.id) and all(t.status == "pending" for t in store.trials(p.id))  # not study trials
     service.phase_done(p, "practice")
     assert service.next_step(p)["kind"] == "trial"
+
+
+def test_bad_phase_requests_change_nothing(env):
+    from participants.storage import NotFound
+
+    service, live, p, store = env
+    with pytest.raises(NotFound, match="unknown phase 'lunch'"):
+        live.phases.bind(p, "lunch")
+    with pytest.raises(Conflict, match="no live practice is due now"):
+        live.phases.bind(p, "practice")  # the tutorial is next
+    assert live.phases._by_tab == {} and store.events_of(p.id, "tutorial_start") == []
+    b = live.phases.bind(p, "tutorial")
+    with pytest.raises(Conflict, match="cannot start"):
+        live.phases.go(p, b.tab)  # its scene is not connected yet
+    other, _ = service.create_participant()
+    assert live.phases.binding_of(other, b.tab) is None  # another participant's tab is not theirs
+    newer = live.phases.bind(p, "tutorial")  # a second tab: the newer attempt takes over
+    assert b.state == "abandoned" and newer.state == "waiting"
