@@ -1,0 +1,121 @@
+"""A study trial page's controls and the drive keys (issue 20), in real Chromium.
+
+The participant opens a real trial page (the real study server, consent → tutorial → practice →
+Start). Every control there is used — the input panel's header (collapse, expand), viser's
+panel toggle, the SpaceMouse button where the block uses one, and the "Start trial" button is
+given focus — then the drive keys are pressed: none of them reaches a control ("Start trial"
+is not pressed by Space, the panel keeps its state), and none drives (a study drives with its
+block's device only); the block's device then drives: the server's lease carries its motion.
+"""
+
+from __future__ import annotations
+
+import time
+
+import httpx
+import pytest
+from tests.conftest import LiveServer, scaled
+
+from app.server import ServerSettings
+from app.study_live import StudySettings
+from participants.study import StudyConfig
+
+pytestmark = pytest.mark.browser
+CRED = "browser-researcher-credential-02"
+
+#: A gamepad and a SpaceMouse, both present; their deflection is 0 until window.__drive.
+DEVICES = """
+window.__drive = false;
+const btns = Array.from({length: 17}, () => ({pressed: false, touched: false, value: 0}));
+Object.defineProperty(Navigator.prototype, 'getGamepads', {configurable: true, value: () =>
+  [{id: 'Study pad (STANDARD GAMEPAD)', index: 0, connected: true, mapping: 'standard',
+    timestamp: performance.now(), axes: [0, window.__drive ? -0.9 : 0, 0, 0], buttons: btns}, null, null, null]});
+const listeners = [];
+const dev = {vendorId: 0x256f, productId: 0xc635, productName: 'SpaceMouse (fake)', opened: false,
+  open: async () => { dev.opened = true; }, addEventListener: (t, cb) => { if (t === 'inputreport') listeners.push(cb); }};
+setInterval(() => { const b = new DataView(new ArrayBuffer(6)); b.setInt16(2, window.__drive ? -300 : 0, true);
+  for (const cb of listeners) cb({reportId: 1, data: b, device: dev}); }, 16);
+Object.defineProperty(Navigator.prototype, 'hid', {configurable: true, get: () => ({
+  getDevices: async () => [dev], requestDevice: async () => [dev], addEventListener: () => {}})});
+"""
+
+KEYS = ["KeyW", "KeyA", "KeyS", "KeyD", "ArrowUp", "ArrowDown", "ArrowLeft", "ArrowRight", "Space"]
+
+
+@pytest.fixture
+def study_server(tmp_path):
+    config = StudyConfig.shortened(seed=4, scenario_ids=("S2",), trial_timeout_s=30.0)
+    settings = ServerSettings(study=StudySettings(
+        db=str(tmp_path / "study.sqlite"), researcher_token=CRED, output_dir=str(tmp_path / "out"),
+        config=config))
+    server = LiveServer(settings=settings).start()
+    yield server
+    server.stop()
+
+
+def lease_of(server, tab: str) -> dict | None:
+    r = httpx.get(f"{server.url}/api/sessions/{tab}", headers={"Authorization": f"Bearer {CRED}"})
+    return r.json().get("lease") if r.status_code == 200 else None
+
+
+def test_drive_keys_reach_no_control_of_a_study_trial_page(browser, study_server, artifacts):
+    server = study_server
+    created = httpx.post(server.url + "/study/api/researcher/participants",
+                         headers={"Authorization": f"Bearer {CRED}"}).json()
+    ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+    ctx.add_init_script(DEVICES)
+    page = ctx.new_page()
+    page.set_default_timeout(scaled(60) * 1000)
+    try:
+        page.goto(server.url + created["link"])
+        page.click("#agree")
+        page.click("#phase-done")  # tutorial
+        page.locator("h2", has_text="Practice").wait_for()
+        page.click("#phase-done")  # practice
+        page.locator("#start").click()
+        page.wait_for_url("**/study/session/**", timeout=scaled(20) * 1000)
+        tab = page.url.rsplit("/", 1)[-1]
+        go = page.locator("#study-go")
+        go.wait_for(state="visible")
+        page.wait_for_function("!document.getElementById('study-go').disabled", timeout=scaled(120) * 1000)
+        study = page.evaluate("window.iagfInput.study")
+        panel = page.locator("#iagf-input-panel")
+        # every control of the page, used
+        head = panel.locator(".iagf-head")
+        for _ in range(2):
+            was = page.evaluate("document.getElementById('iagf-input-panel').classList.contains('collapsed')")
+            head.click(force=True)
+            page.wait_for_function(f"document.getElementById('iagf-input-panel').classList.contains('collapsed') !== {str(was).lower()}")
+        if panel.locator("#iagf-connect-spacemouse").count():
+            panel.locator("#iagf-connect-spacemouse").click(force=True)
+        for button in page.locator("button:visible").all():
+            if button.get_attribute("id") != "study-go":  # viser's own (panel toggle, …)
+                button.click(force=True)
+                button.click(force=True)
+        collapsed = page.evaluate("document.getElementById('iagf-input-panel').classList.contains('collapsed')")
+        page.evaluate("document.getElementById('study-go').focus()")
+        for k in KEYS:
+            page.keyboard.press(k)
+        time.sleep(0.5)
+        phase = page.evaluate("window.iagfStudyLive.phase")
+        assert phase == "ready", f"a drive key pressed the focused 'Start trial' (phase {phase})"
+        assert page.evaluate("document.getElementById('iagf-input-panel').classList.contains('collapsed')") == collapsed
+        if study:  # the page knows the block's device: the keys drive nothing
+            page.keyboard.down("KeyW")
+            time.sleep(0.5)
+            assert page.evaluate("window.iagfInput.state.u") == [0, 0]
+            page.keyboard.up("KeyW")
+        # the block's device drives: the server's lease carries +x
+        page.evaluate("window.__drive = true")
+        deadline = time.monotonic() + scaled(30)
+        lease = None
+        while time.monotonic() < deadline:
+            lease = lease_of(server, tab)
+            if lease and lease["live"] and lease["u"][0] > 0.5:
+                break
+            time.sleep(0.05)
+        else:
+            raise AssertionError(f"the server never saw the device's command: {lease}")
+        page.screenshot(path=str(artifacts / "browser_study_keys.png"))
+    finally:
+        ctx.close()
