@@ -376,13 +376,20 @@ class StudyTrialEngine:
         but the trial is not stepped, so trial time, the timeout and the metrics exclude the
         pause — when the lease is revoked because the page is hidden or its input socket is
         gone (reasons in :data:`PAUSE_REASONS`), or when inputs have stopped arriving for
-        :data:`PAUSE_STALE_S` (a lost connection that did not close). It resumes only when the
-        participant continues (:meth:`StudyLive.resume`) and the lease is live again: the
-        participant's hands are back on the device and they see the scene. The same rule under
-        every method (it reads only the lease).
+        :data:`PAUSE_STALE_S` (a lost connection that did not close). After a hidden tab or a
+        lost socket it resumes only when the participant continues (:meth:`StudyLive.resume`)
+        and the lease is live again: their hands are back on the device and they see the scene.
+        A stale pause (the page stayed, its inputs stopped: a stalled browser or network)
+        resumes by itself at the first live lease — the participant did not leave — unless the
+        page was hidden or lost meanwhile. The same rule under every method (it reads only the
+        lease).
         """
         self._lease_live = cmd.live
-        if self._paused is not None or not self._started or self._finished or cmd.live:
+        if self._paused is not None:
+            if self._paused[0] == "stale" and cmd.reason in PAUSE_REASONS:
+                self._paused = (cmd.reason, self._paused[1])  # now hidden / gone: needs a click
+            return
+        if not self._started or self._finished or cmd.live:
             return
         stale = (cmd.reason == "stale" and cmd.expired_at is not None
                  and now - cmd.expired_at >= PAUSE_STALE_S)
@@ -399,8 +406,10 @@ class StudyTrialEngine:
         return None if p is None else p[0]
 
     def _still_paused(self) -> bool:
-        """Whether the trial stays paused at this tick (ends the pause on continue + live)."""
-        if not (self.binding.resume.is_set() and self._lease_live):
+        """Whether the trial stays paused at this tick: until the lease is live again and, after
+        a hidden tab or a lost socket, the participant has continued (a stale pause — the
+        inputs stopped, the page stayed — ends by itself when they arrive again)."""
+        if not self._lease_live or not (self._paused[0] == "stale" or self.binding.resume.is_set()):  # type: ignore[index]
             return True
         reason, since = self._paused  # type: ignore[misc]
         duration = time.perf_counter() - since

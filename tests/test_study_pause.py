@@ -158,3 +158,33 @@ def test_which_lapses_pause(bound, reason, stale_for, pauses):
     assert (engine.trial.t == t0) is pauses
     assert engine.public_state()["paused"] == (reason if pauses else None)
     engine.abandon("test over")
+
+
+def test_a_stale_pause_resumes_by_itself_unless_the_page_was_hidden_meanwhile(bound):
+    live, p, b, plan, store = bound
+    engine = plan.make_engine(plan.method)
+    b.state = BindingState.READY
+    live.go(p, b.tab)
+    engine.tick()
+    now = 100.0
+    stale = LeasedCommand((0.0, 0.0), False, False, "stale", 3, 1.0, now - PAUSE_STALE_S - 0.01)
+    live_cmd = LeasedCommand((0.0, 0.0), False, True, "live", 4, 2.0, None)
+    engine.lease_changed(stale, now)
+    assert engine.paused == "stale"
+    engine.tick()
+    t0 = engine.trial.t
+    engine.lease_changed(live_cmd, now + 1.0)  # inputs arrive again: no click needed
+    engine.tick()
+    assert engine.paused is None and engine.trial.t > t0 and engine.pauses[-1][1] == "stale"
+    # stale, then hidden while paused: it now waits for the participant to continue
+    engine.lease_changed(stale, now + 5.0)
+    engine.lease_changed(LeasedCommand((0.0, 0.0), False, False, "hidden", 4, 2.0, now), now + 5.1)
+    assert engine.paused == "hidden"
+    engine.lease_changed(live_cmd, now + 6.0)
+    t1 = engine.trial.t
+    engine.tick()
+    assert engine.paused == "hidden" and engine.trial.t == t1
+    live.resume(p, b.tab)
+    engine.tick()
+    assert engine.paused is None and engine.trial.t > t1
+    engine.abandon("test over")

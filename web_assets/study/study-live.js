@@ -99,10 +99,14 @@
     const paused = st.phase === "running" && s && s.paused;
     els.pause.hidden = !paused;
     if (paused) {
-      els.pauseTitle.textContent = st.resuming ? "Continuing…" : "Paused — click to continue";
-      if (!st.resuming) els.pauseSub.textContent = (s.paused === "hidden" ? "The trial stopped while this tab was hidden."
+      // "stale": inputs stopped with the page open (a stalled browser or network): the server
+      // resumes by itself when they arrive again; hidden / lost: the participant continues
+      const waits = s.paused === "stale";
+      els.pauseTitle.textContent = waits ? "Paused — waiting for your input" : st.resuming ? "Continuing…" : "Paused — click to continue";
+      if (!st.resuming || waits) els.pauseSub.textContent = (s.paused === "hidden" ? "The trial stopped while this tab was hidden."
         : "The trial stopped because your device's input did not reach the server.")
-        + " The clock is stopped; it runs again when you continue.";
+        + (waits ? " The clock is stopped; it runs again as soon as your input arrives."
+                 : " The clock is stopped; it runs again when you continue.");
     }
     els.bar.hidden = !(st.phase === "running") || tutorial;
     card.dataset.phase = st.phase;
@@ -205,7 +209,7 @@
   }
 
   async function resume() {
-    if (st.resuming || !(st.study && st.study.paused)) return;
+    if (st.resuming || !(st.study && st.study.paused) || st.study.paused === "stale") return;
     st.resuming = true; render();
     for (let k = COUNTDOWN_S; k > 0; k--) { els.pauseSub.textContent = `Continuing in ${k}…`; await new Promise((r) => setTimeout(r, 1000)); }
     try { await call("POST", `/live/${tab}/continue`); }
