@@ -91,6 +91,8 @@ class ResearcherPanel:
         restart = gui.add_button("Restart", hint="Arm back to the start pose, items back to "
                                                  "the layout.")
         self._outcome_key: tuple | None = None
+        self._scene_banner: Any = None  # the outcome's label in the 3-D view
+        self._notification: Any = None
         self._round: tuple[str, float] | None = (snap.method, snap.t)
         with gui.add_folder("Method"):
             self.method = gui.add_dropdown("Method", METHODS, initial_value=self.session.method,
@@ -215,22 +217,29 @@ class ResearcherPanel:
         if key == self._outcome_key:
             return
         self._outcome_key = key
-        old, self._notification = getattr(self, "_notification", None), None
+        old, self._notification = self._notification, None
         if old is not None:
             old.remove()
+        label, self._scene_banner = self._scene_banner, None
+        if label is not None:
+            label.remove()
         if o is None:
             self.banner.content = ""
             return
         color = {"grasped": "#16a34a", "missed": "#b45309", "knocked_over": "#dc2626"}[o.kind.value]
-        body = "Press **Restart** to set the desk up again."
+        body = "Press <b>Restart</b> to set the desk up again."
         if snap.reset_in is not None:
-            body = f"The desk resets in {snap.reset_in:.0f} s — or press **Restart**."
+            body = f"The desk resets in {snap.reset_in:.0f} s — or press <b>Restart</b>."
         elif o.kind.value == "missed":
             body = "Line the gripper up over the item (the footprint turns green), then grasp."
         self.banner.content = (f"<div style='font-size:1.15em;font-weight:700;color:{color}'>"
                                f"{o.title}</div>{body}")
+        x, y, z = (float(v) for v in (snap.x[0], snap.x[1], snap.z))
+        self._scene_banner = self.client.scene.add_label(  # in the 3-D view, over the gripper
+            "/outcome", o.title, position=(x, y, z + 0.16), anchor="bottom-center",
+            font_screen_scale=1.6)
         self._notification = self.client.add_notification(
-            o.title, body.replace("**", ""), with_close_button=True,
+            o.title, body.replace("<b>", "").replace("</b>", ""), with_close_button=True,
             auto_close_seconds=None if o.sticky else 4.0,
             color={"grasped": "green", "missed": "yellow", "knocked_over": "red"}[o.kind.value])
 

@@ -198,11 +198,44 @@ def test_a_method_switch_renames_the_header_and_empties_the_plots(viser_client):
         t_before = panel()["plot_t"][-1]
         session.request_method("SA")
         p = _wait(lambda: (p := panel()) and "method **SA**" in p["header"] and p, what="header")
-        _wait(lambda: session.snapshot().method == "SA" and len(panel()["plot_t"]) >= 3,
+        _wait(lambda: session.snapshot().method == "SA" and panel()["plot_points"] >= 3,
               what="the new trial's plots")
         t = panel()["plot_t"]
         assert all(b > a for a, b in zip(t, t[1:])), t  # no line runs back in time
         assert t[0] < t_before and t[-1] <= session.snapshot().t + 1e-9
         assert t[0] < 1.0  # from the new trial's start
+    finally:
+        session.close("test over")
+
+
+def test_the_outcome_banner_shows_what_the_simulation_decided(viser_client):  # noqa: F811
+    from app.panel import ResearcherPanel
+    from tests.test_outcome import grasp
+
+    client, _ = viser_client
+    session = Session(tab="banner-test-tab", client=client,
+                      make_engine=functools.partial(TrialEngine, policy="analytic"),
+                      make_view=None, settings=SessionSettings(isolation="thread"), method="NA")
+    session.start()
+    try:
+        engine = TrialEngine("NA", policy="analytic", seed=0)
+        panel = ResearcherPanel(client, session, OverlayFlags())
+        panel.build(snap(engine))
+        panel.update_outcome(snap(engine))
+        assert panel.banner.content == "" and panel._scene_banner is None
+        grasp(engine)  # on the empty desk at the start pose
+        s = snap(engine)
+        panel.update_outcome(s)
+        assert "Missed — nothing between the fingers" in panel.banner.content
+        assert panel._scene_banner.text == "Missed — nothing between the fingers"
+        m, d = engine.arm.model, engine.arm.data
+        d.qvel[m.jnt_dofadr[m.joint("item_C_free").id] + 3] = 12.0  # the marker falls over
+        run(engine, (0.0, 0.0), 1.5)
+        panel.update_outcome(snap(engine))
+        assert "Item C knocked over — Restart" in panel.banner.content
+        assert panel._scene_banner.text == "Item C knocked over — Restart"
+        fresh = TrialEngine("NA", policy="analytic", seed=0)  # what Restart builds
+        panel.update_outcome(snap(fresh))
+        assert panel.banner.content == "" and panel._scene_banner is None
     finally:
         session.close("test over")
