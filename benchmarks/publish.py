@@ -136,6 +136,9 @@ def measure(n: int, *, profile: int = 0) -> dict[str, Any]:
 
     from app.scene import SessionView
 
+    from app.heap import warm_session_modules
+
+    warm_session_modules()  # what the server loads (and marks missing) before it listens
     snaps = snapshots(n + 10)
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     got: list[Any] = []

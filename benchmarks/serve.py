@@ -158,9 +158,12 @@ async def one_client(base: str, seconds: float, out: dict, delay: float = 0.0,
     await asyncio.sleep(seconds)
     elapsed = time.perf_counter() - t0
     stop.set()
-    await task
+    try:
+        await task
+    except Exception as exc:  # noqa: BLE001 - e.g. its session ended on an overloaded host
+        st.errors.append(f"client failed: {exc!r}")
     out[st.tab] = {"ups": sum(u >= t0 for u in st.updates) / elapsed,
-                   "lat": st.latency_ms(t0, t0 + elapsed)}
+                   "lat": st.latency_ms(t0, t0 + elapsed), "errors": list(st.errors)}
 
 
 async def run(base: str, n: int, seconds: float, rss=None, pid: int | None = None) -> dict:
