@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from iagf import decision_kernel
 from iagf.config import IAGFConfig
-from iagf.control import as_vector
+from iagf.control import all_finite, as_vector
 from iagf.decision_kernel import O_SIM_ENC
 from iagf.errors import IAGFError
 from iagf.policies.encoder import CommandEncoder
@@ -128,6 +128,8 @@ class DecisionLoop:
         if obs.items.shape[0] != G:
             raise IAGFError(f"observation has {obs.items.shape[0]} items, the loop has goals {self.goals}")
         a_g = np.ascontiguousarray(self.policies.act(obs), dtype=np.float64)
+        if a_g.shape != (G, 2) or not all_finite(a_g):  # what robot_action would refuse
+            raise IAGFError(f"the policies' actions must be finite, shape ({G}, 2), got {a_g.tolist()}")
         x = np.ascontiguousarray(obs.x, dtype=np.float64)
         out = np.empty(O_SIM_ENC + 2 * G)
         self._count = self._infer(self._win, self._count, *self._enc, self._P, v, a_g, x, self.posterior, out)

@@ -251,3 +251,17 @@ def test_manipulability_from_mujoco_equals_pinocchio():
     expected = [arm.kinematics.manipulability(q) for q in qs]
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
     assert min(expected) < 0.03 < max(expected)  # small and large m both covered
+
+
+def test_yoshikawa_is_sqrt_det_j_jt_and_zero_when_rank_deficient():
+    from iagf.sim.arm import yoshikawa
+
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        jac = np.ascontiguousarray(rng.normal(0.0, 0.5, (6, 9)))  # columns 7, 8: the fingers, ignored
+        J = jac[:, :7]
+        assert abs(yoshikawa(jac) - math.sqrt(np.linalg.det(J @ J.T))) <= 1e-12 * max(1.0, yoshikawa(jac))
+    jac[5, :] = jac[4, :]  # two equal rows: rank 5, det(J Jᵀ) = 0
+    assert yoshikawa(jac) <= 1e-6
+    jac[:, :] = 0.0
+    assert yoshikawa(jac) == 0.0

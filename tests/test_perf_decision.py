@@ -126,3 +126,17 @@ def test_bad_command_changes_nothing():
     np.testing.assert_array_equal(loop._win, win)
     assert loop._count == count
     assert isinstance(loop, DecisionLoop)
+
+
+def test_non_finite_policy_actions_are_refused_and_change_nothing():
+    loop = make_decision("analytic")
+    obs = PolicyObservation.make(np.array([0.52, 0.0]), 0.2, 0.0, ITEMS)
+    loop.step(obs, np.array([0.05, 0.14]))
+    post, win = loop.posterior.copy(), loop._win.copy()
+    act = loop.policies.act
+    loop.policies.act = lambda o: np.array([[np.nan, 0.0], [0.5, 0.1], [0.4, -0.1]])
+    with pytest.raises(IAGFError, match="finite"):
+        loop.step(obs, np.array([0.05, 0.14]))
+    loop.policies.act = act
+    np.testing.assert_array_equal(loop.posterior, post)
+    np.testing.assert_array_equal(loop._win, win)

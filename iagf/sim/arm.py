@@ -9,11 +9,15 @@ clock or starts a thread; for one layout, config and seed every run is identical
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from iagf.config import IAGFConfig
 from iagf.errors import CommandRefused
+from iagf.jit import compiled
 from iagf.robot.kinematics import Q_READY, R_TOOL_DOWN, PandaKinematics
 from iagf.sim.controller import (
     CommandLimits,
@@ -27,6 +31,39 @@ from iagf.sim.grasp import GraspParams, GraspPhase, GraspPrimitive, GraspStatus
 from iagf.sim.scene import DEFAULT_LAYOUT, ITEM_NAMES, Layout, build_model
 
 _ZERO2 = np.zeros(2)
+
+
+@compiled(numba.float64(numba.float64[:, ::1]))
+def yoshikawa(jac):
+    """m = sqrt(det(J Jᵀ)) [−] of J = the arm's 7 columns of the (6, nv) TCP Jacobian ``jac``.
+
+    det(J Jᵀ) = Π L_jj² with L the Cholesky factor of the 6×6 J Jᵀ (symmetric positive
+    semi-definite), in one compiled call — numpy's det wrapper alone costs more than the product
+    on the decision step's cold cache. 0 where J Jᵀ is singular to rounding (a pivot ≤ 0).
+    """
+    A = np.empty((6, 6))
+    for i in range(6):
+        for k in range(i + 1):
+            s = 0.0
+            for j in range(7):
+                s += jac[i, j] * jac[k, j]
+            A[i, k] = s
+    d = 1.0
+    for j in range(6):
+        s = A[j, j]
+        for k in range(j):
+            s -= A[j, k] * A[j, k]
+        if s <= 0.0:
+            return 0.0
+        d *= s
+        r = math.sqrt(s)
+        A[j, j] = r
+        for i in range(j + 1, 6):
+            t = A[i, j]
+            for k in range(j):
+                t -= A[i, k] * A[j, k]
+            A[i, j] = t / r
+    return math.sqrt(d)
 
 
 class SimArm:
@@ -256,14 +293,14 @@ class SimArm:
 
         J is MuJoCo's site Jacobian (translation at the TCP, rotation, world axes — pinocchio's
         LOCAL_WORLD_ALIGNED frame Jacobian of the same URDF chain) on the kinematics already
-        computed for :attr:`x`, instead of a second forward pass in pinocchio; the two agree to
-        rounding (tests/test_perf_controller.py holds them to 1e-12).
+        computed for :attr:`x`, instead of a second forward pass in pinocchio, and the
+        determinant is :func:`yoshikawa`'s; the two agree to rounding
+        (tests/test_perf_controller.py holds them to 1e-12).
         """
         self._sync()
         jac = self._jac_m
         self._mj.mj_jacSite(self.model, self.data, jac[:3], jac[3:], self.controller.site)
-        J = jac[:, :7]
-        return float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
+        return yoshikawa(jac)
 
     def manipulability_gradient(self) -> NDArray[np.float64]:
         """∇_x m (3,) [1/m] at the current configuration."""
