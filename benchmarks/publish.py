@@ -98,6 +98,7 @@ class WireClient:
         self.bytes = 0
         self.kinds: Counter[str] = Counter()
         self.counting = False
+        self.seen: set[str] = set()  # names of the scene nodes any message touched
         self._stop = threading.Event()
         self._thread = threading.Thread(target=lambda: asyncio.run(self._run()), daemon=True)
         self._thread.start()
@@ -116,10 +117,14 @@ class WireClient:
                     frame = await asyncio.wait_for(ws.recv(), 0.1)
                 except TimeoutError:
                     continue
-                if self.counting and isinstance(frame, bytes):
+                if not isinstance(frame, bytes):
+                    continue
+                msgs = decode_frame(frame)
+                if self.counting:
                     self.frames += 1
                     self.bytes += len(frame)
-                    self.kinds.update(m.get("type", "?") for m in decode_frame(frame))
+                    self.kinds.update(m.get("type", "?") for m in msgs)
+                self.seen.update(m["name"] for m in msgs if isinstance(m.get("name"), str))
 
     def stop(self) -> None:
         self._stop.set()

@@ -90,27 +90,28 @@ def scene():
     server.stop()
 
 
-def _settle(client: WireClient, quiet_s: float = 0.3, timeout: float = 10.0) -> None:
-    """Wait until no frame has come for ``quiet_s`` (what was flushed has arrived)."""
+def _settle(client: WireClient, view, timeout: float = 60.0) -> None:
+    """Wait until everything flushed to the client so far has arrived: a new marker node is
+    sent after it, and viser delivers a client's messages in order."""
+    _settle.k = getattr(_settle, "k", 0) + 1
+    name = f"/marker{_settle.k}"
+    view.client.scene.add_frame(name, show_axes=False)
+    view.client.flush()
     deadline = time.monotonic() + timeout
-    last = (client.frames, time.monotonic())
-    while time.monotonic() < deadline:
-        time.sleep(0.05)
-        if client.frames != last[0]:
-            last = (client.frames, time.monotonic())
-        elif time.monotonic() - last[1] >= quiet_s:
-            return
+    while name not in client.seen:
+        assert time.monotonic() < deadline, "the client never received the marker"
+        time.sleep(0.02)
 
 
 def test_a_scene_update_sends_nothing_for_bodies_that_did_not_move(scene):
     view, client, snaps = scene
     moved, still = snaps[-1], snaps[-1]
     view.update(moved, plots=False)
-    _settle(client)
+    _settle(client, view)
     client.kinds.clear()
     client.counting = True
     view.update(still, plots=False)  # the same state again: nothing moved
-    _settle(client)
+    _settle(client, view)
     client.counting = False
     assert client.kinds["SetPositionMessage"] == 0
     assert client.kinds["SetOrientationMessage"] == 0
@@ -119,11 +120,11 @@ def test_a_scene_update_sends_nothing_for_bodies_that_did_not_move(scene):
 def test_a_scene_update_of_a_moving_arm_sends_at_most_one_pose_per_body(scene):
     view, client, snaps = scene
     view.update(snaps[0], plots=False)
-    _settle(client)
+    _settle(client, view)
     client.kinds.clear()
     client.counting = True
     view.update(snaps[-1], plots=False)  # 125 ms of a circling stick later: the arm moved
-    _settle(client)
+    _settle(client, view)
     client.counting = False
     bodies = len(snaps[-1].body_names)
     assert 1 <= client.kinds["SetOrientationMessage"] <= bodies
