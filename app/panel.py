@@ -202,6 +202,10 @@ class ResearcherPanel:
         if prev is None or (prev[0] == snap.method and snap.t >= prev[1]):
             return False
         self.header.content = self._header(snap.method)
+        # switched elsewhere (the API): the menu follows, unless a newer choice is on its way
+        if self.method.value != snap.method and self.session.method == snap.method:
+            self.method.value = snap.method
+            self.method_help.content = METHOD_HELP.get(snap.method, "")
         for d in (self._t, self._C, self._beta, self._m, *self._p):
             d.clear()
         empty = np.zeros(0)

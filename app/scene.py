@@ -435,9 +435,15 @@ class SceneView:
             self._ref.visible = d1 is not None
 
     def _update_note(self, snap: Snapshot, shown: bool) -> None:
-        """The "not applied" label under the curve (only where the method may be shown)."""
+        """The "not applied" label just below the curve on the operator's screen (its −x
+        side), only where the method may be shown."""
         text = not_applied_note(snap.method) if self.method_visible else ""
         show = shown and bool(text)
+        if show:
+            pts = [self._lines[k].points for k in FIELD_KEYS if self._lines_shown.get(k)]
+            x_min = min(float(p[:, :, 0].min()) for p in pts) - 0.015
+            if abs(x_min - float(self._note.position[0])) > 0.005:
+                self._note.position = (x_min, 0.0, 0.0)
         if text != self._note_text:
             self._note_text = text
             self._note.text = text

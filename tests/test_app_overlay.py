@@ -204,6 +204,7 @@ def test_a_method_switch_renames_the_header_and_empties_the_plots(viser_client):
         assert all(b > a for a, b in zip(t, t[1:])), t  # no line runs back in time
         assert t[0] < t_before and t[-1] <= session.snapshot().t + 1e-9
         assert t[0] < 1.0  # from the new trial's start
+        assert session.view._panel.method.value == "SA"  # the menu follows a switch by the API
     finally:
         session.close("test over")
 
