@@ -6,7 +6,8 @@ Prints median and p99 [µs], per call and amortized per 1 ms tick, of:
 * physics: ``mj_step1 + mj_step2`` (every tick);
 * controller: the command's checks + operational-space torques in one compiled call, including
   MuJoCo's Jacobian and inertia solve, as ``SimArm.tick_xy`` runs them (every tick);
-* kinematics: pinocchio m(q) (once per decision step, 1/policy_rate s);
+* kinematics: m(q) as the decision step gets it, ``SimArm.manipulability`` (MuJoCo's TCP
+  Jacobian and one compiled determinant, once per decision step, 1/policy_rate s);
 * field: IntGF + SinGF + fusion + f_c of one decision step, as :class:`iagf.trial.Trial` runs
   them (once per decision step);
 * decision: the decision step (3 ACT policies + encoder + posterior + blending, one thread);
@@ -71,8 +72,10 @@ def _arm_parts(n: int) -> dict:
         ctl.compute_xy(d, xd0, xd1, vd0, vd1, 0.0, 0.0, True)  # checked, as SimArm.tick_xy does
         t2 = clock()
         mujoco.mj_step2(m, d)
+        arm._synced = False
+        arm._sync()  # the kinematics the decision step has computed for x before it asks m(q)
         t3 = clock()
-        arm.kinematics.manipulability(d.qpos[:7])
+        arm.manipulability()
         t4 = clock()
         phys.append((t1 - t0) + (t3 - t2))
         ctrl.append(t2 - t1)
