@@ -87,6 +87,8 @@ def test_participant_page_hides_the_method_and_speaks_the_switch_prompt(browser,
         assert scene["built"] and scene["participant"] and scene["panel"] is False
         assert not any(v["visible"] for v in scene["overlay"].values())
         assert not any(scene["arrows"].values())
+        # "Start trial" is enabled once the page has drawn the scene (study-live.js sceneWatch)
+        page.wait_for_function("!document.getElementById('study-go').disabled", timeout=scaled(120) * 1000)
         go.click()
         page.evaluate("window.__autopilot = true")
         deadline = time.monotonic() + scaled(40)
