@@ -430,7 +430,7 @@ def analyze(frames: dict[str, pd.DataFrame], out_dir: str | Path, *,
 
 # --- export ---------------------------------------------------------------------------------
 _TIMESTAMP_COLUMNS = {"created_at", "consented_at", "tutorial_done_at", "practice_done_at",
-                      "started_at", "ended_at", "submitted_at", "at"}
+                      "declined_at", "started_at", "ended_at", "submitted_at", "at"}
 
 
 def anonymise(frames: dict[str, pd.DataFrame]) -> dict[str, pd.DataFrame]:
@@ -448,6 +448,8 @@ def anonymise(frames: dict[str, pd.DataFrame]) -> dict[str, pd.DataFrame]:
         df = df.copy()
         if name == "participants":
             df.insert(0, "participant", df["id"].map(ids))
+            if "declined_at" in df.columns:  # the decline is kept, its time is not
+                df["declined"] = df["declined_at"].notna()
             df = df.drop(columns=["id", "code", "ordinal"], errors="ignore")
         elif "participant_id" in df.columns:
             df.insert(0, "participant", df["participant_id"].map(ids))

@@ -117,3 +117,17 @@ def test_serve_public_url_flag(tmp_path):
     args = build_parser().parse_args([*base, "--public-url", "study.example.org"])
     with pytest.raises(ValueError, match="--public-url: public_url must be an http"):
         study_settings(args)
+
+
+def test_the_anonymised_export_keeps_the_decline_but_not_its_time(tmp_path):
+    from participants.analysis import anonymise
+
+    store = StudyStore(tmp_path / "s.sqlite")
+    sid = store.create_study(StudyConfig.shortened(seed=1))
+    a, _ = store.create_participant(sid)
+    store.create_participant(sid)
+    store.record_decline(a.id, CONSENT.version)
+    parts = anonymise(store.frames(sid))["participants"]
+    store.close()
+    assert "declined_at" not in parts.columns
+    assert sorted(parts["declined"]) == [False, True]
