@@ -273,7 +273,8 @@ class InputLease:
     device is refused (no grant, so without the right device the lease lapses and the arm
     holds) and counted in :attr:`wrong_device`, and :attr:`last_wrong` names the device and
     when it was last refused. With ``require_enable`` a reading of the allowed device that does
-    not say ``enable: true`` (the dead-man held) is granted as zero deflection, no grasp.
+    not say ``enable: true`` (the dead-man held) is granted as zero deflection, no grasp
+    (:attr:`deadman_released` says the last one was).
     :attr:`accepted` counts the accepted readings per device; :attr:`current` is the command
     :meth:`command` handed out last (the loop's, read by its engine on the same thread).
     """
@@ -293,6 +294,7 @@ class InputLease:
         self._device: Device | None = None
         self.only: Device | None = None  # restrict(): the one device that may drive
         self.require_enable = False
+        self.deadman_released = False  # the last granted reading was held by the dead-man rule
         self.wrong_device = 0  # readings refused: another device than ``only``
         self.last_wrong: tuple[Device, float] | None = None  # (device, server time [s])
         self.accepted: dict[Device, int] = {d: 0 for d in Device}
@@ -317,7 +319,8 @@ class InputLease:
             self.last_wrong = (device, now)
             return False
         u, grasp = msg.u, msg.grasp
-        if self.require_enable and msg.enabled is not True:
+        self.deadman_released = self.require_enable and msg.enabled is not True
+        if self.deadman_released:
             u, grasp = (0.0, 0.0), False
         self._u, self._grasp, self._t_last = u, grasp, now
         self._seq, self._t_client = msg.seq, msg.t_client

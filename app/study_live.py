@@ -483,7 +483,9 @@ class StudyTrialEngine:
         """The trial's input device as the page is told (the same under every method):
         ``device`` the one that drives, ``wrong_device`` a device whose readings were refused in
         the last :data:`WRONG_DEVICE_NOTICE_S` (None otherwise) with ``notice`` the sentence to
-        show, ``wrong_device_inputs`` the readings refused since the trial clock started."""
+        show (or, with the study's dead-man on, a reminder while the last gamepad reading did not
+        say ``enable: true``), ``wrong_device_inputs`` the readings refused since the trial clock
+        started."""
         want = self.input_device
         wrong, notice = None, None
         last = None if self._lease is None else self._lease.last_wrong
@@ -492,6 +494,8 @@ class StudyTrialEngine:
             words = DEVICE_WORDS[want]
             notice = (f"This block uses the {words} — connect your {words}. "
                       f"Input from the {DEVICE_WORDS[last[0]]} is ignored.")
+        elif self._lease is not None and self._lease.deadman_released:
+            notice = "Hold LB (the dead-man button) to move the arm."
         return {"device": want.value, "wrong_device": wrong, "notice": notice,
                 "wrong_device_inputs": self._wrong_inputs() if self._started else 0}
 

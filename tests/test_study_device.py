@@ -67,8 +67,11 @@ def test_the_dead_man_is_enforced_by_the_server():
     lease.restrict(Device.GAMEPAD, require_enable=True)
     assert lease.grant(_reading(1, Device.GAMEPAD), 0.0)  # no "enable" sent: no motion
     assert lease.command(0.01).u == (0.0, 0.0) and not lease.command(0.01).grasp
-    assert lease.grant(_reading(2, Device.GAMEPAD, enabled=True), 0.02)
-    assert lease.command(0.03).u == (0.5, 0.0)
+    assert lease.deadman_released
+    assert lease.grant(_reading(2, Device.GAMEPAD, enabled=False), 0.015)
+    assert lease.command(0.016).u == (0.0, 0.0)
+    assert lease.grant(_reading(3, Device.GAMEPAD, enabled=True), 0.02)
+    assert lease.command(0.03).u == (0.5, 0.0) and not lease.deadman_released
 
 
 def test_study_devices_map_to_input_devices_in_one_place():
