@@ -54,6 +54,14 @@ def _scales(lo: float, hi: float) -> dict:
     return {"x": {"time": False}, "y": {"auto": False, "range": [lo, hi]}}
 
 
+#: The live plots' x: seconds before the latest sample, on a fixed range (see build_plots).
+LIVE_X_SERIES = {"label": "t − now [s]"}
+
+
+def _live_scales(lo: float, hi: float) -> dict:
+    return {"x": {"time": False, "range": [-WINDOW_S, 0.0]}, "y": {"auto": False, "range": [lo, hi]}}
+
+
 def _hex(rgb: tuple[int, int, int]) -> str:
     return "#{:02x}{:02x}{:02x}".format(*rgb)
 
@@ -149,7 +157,13 @@ class ResearcherPanel:
 
     def build_plots(self, snap: Snapshot) -> None:
         """The read-only part: the summary line, the three live plots and the status line
-        (what :meth:`update` fills; the spectator's panel, :mod:`app.spectator_view`, too)."""
+        (what :meth:`update` fills; the spectator's panel, :mod:`app.spectator_view`, too).
+
+        The plots' x axis is time relative to the latest sample, fixed at [−WINDOW_S, 0] s
+        (``_live_scales``). Criterion: the browser's cost per update. viser's client re-scales
+        an auto-scaled x axis after every data update, a second full redraw of the plot; a
+        fixed range is not re-scaled, so each update redraws each plot once, and the tick
+        labels stay put (measured: ``benchmarks/frame_gaps.py``)."""
         gui = self.client.gui
         cfg = self.config
         goals = snap.goals
@@ -159,23 +173,23 @@ class ResearcherPanel:
             self.summary = gui.add_markdown(self._summary(snap))
             self.plot_p = gui.add_uplot(
                 (empty,) * (1 + len(goals)),
-                (X_SERIES,) + tuple(_series(f"P({g})", GOAL_COLORS[i % 3])
-                                    for i, g in enumerate(goals)),
-                title="posterior P(g)", aspect=2.2, scales=_scales(0.0, 1.0),
+                (LIVE_X_SERIES,) + tuple(_series(f"P({g})", GOAL_COLORS[i % 3])
+                                         for i, g in enumerate(goals)),
+                title="posterior P(g)", aspect=2.2, scales=_live_scales(0.0, 1.0),
             )
             self.plot_cb = gui.add_uplot(
                 (empty,) * 4,
-                (X_SERIES, _series("C", "#7c3aed"), _series("C_th", "#7c3aed", 1, [4, 4]),
+                (LIVE_X_SERIES, _series("C", "#7c3aed"), _series("C_th", "#7c3aed", 1, [4, 4]),
                  _series("β", "#0f766e")),
-                title="confidence C and arbitration β", aspect=2.2, scales=_scales(0.0, 1.0),
+                title="confidence C and arbitration β", aspect=2.2, scales=_live_scales(0.0, 1.0),
             )
         with gui.add_folder("Manipulability"):
             self.plot_m = gui.add_uplot(
                 (empty,) * 4,
-                (X_SERIES, _series("m(q)", "#1f2937"),
+                (LIVE_X_SERIES, _series("m(q)", "#1f2937"),
                  _series(f"m_th={cfg.m_th:g}", "#d97706", 1, [4, 4]),
                  _series(f"m_crit={cfg.m_crit:g}", "#dc2626", 1, [2, 3])),
-                title="m(q) vs m_th, m_crit", aspect=2.2, scales=_scales(0.0, 0.12),
+                title="m(q) vs m_th, m_crit", aspect=2.2, scales=_live_scales(0.0, 0.12),
             )
         with gui.add_folder("Status", expand_by_default=False):
             self.status = gui.add_markdown("")
@@ -183,8 +197,11 @@ class ResearcherPanel:
     def _summary(self, snap: Snapshot) -> str:
         g = "—" if snap.g_star is None else snap.goals[snap.g_star]
         fused = snap.fields.get("fused")
-        mode = "—" if fused is None else ("damping" if fused.mode.value == "passive" else "stiffness")
+        shape = snap.overlay_fields.get("fused")  # the standing shape while no push is given
+        mode = "—" if shape is None else ("damping" if shape.mode.value == "passive" else "stiffness")
         applied = "applied" if snap.method == "IAGF-SA" else "not applied (f_c = 0)"
+        if fused is None and shape is not None:
+            applied = "no push: no force" if snap.method == "IAGF-SA" else applied
         return (f"g* = **{g}** · C = {snap.C:.2f} · β = {snap.beta:.2f} · m = {snap.m:.3f}<br>"
                 f"field: {mode}, {applied} · |f_c| = {float(np.hypot(*snap.f_c)):.2f} N")
 
@@ -258,6 +275,7 @@ class ResearcherPanel:
         self._beta.append(snap.beta)
         self._m.append(snap.m)
         t = np.fromiter(self._t, float)
+        t -= t[-1]  # [s] before the latest sample: the fixed x range of build_plots
         n = len(t)
         self.plot_p.data = (t,) + tuple(np.fromiter(d, float) for d in self._p)
         self.plot_cb.data = (t, np.fromiter(self._C, float), np.full(n, cfg.C_th),

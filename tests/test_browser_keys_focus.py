@@ -135,6 +135,16 @@ def test_keys_drive_after_every_control_of_the_free_play_page(browser, live_serv
         panel.locator("#iagf-connect-spacemouse").click(force=True)
         drive_and_check(page, "Connect SpaceMouse")
         server_drives(page, s, x_of(s))
+        # the live plots scroll on a fixed x range [−10, 0] s (one redraw per update, see
+        # app.panel.build_plots): every chart built once, its x scale never re-fit to the data
+        page.wait_for_function("""() => { const u = Object.values((window.__viserTestpoints || {}).uplots || {});
+          return u.length >= 3 && u.every(p => p.chart.data[0].length > 5); }""")
+        plots = page.evaluate("""() => Object.values(window.__viserTestpoints.uplots).map(p => ({
+          created: p.createCount, min: p.chart.scales.x.min, max: p.chart.scales.x.max,
+          last: p.chart.data[0][p.chart.data[0].length - 1], first: p.chart.data[0][0]}))""")
+        for p in plots:
+            assert p["created"] == 1 and (p["min"], p["max"]) == (-10, 0), plots
+            assert p["last"] == 0 and -10 <= p["first"] < 0, plots
         page.screenshot(path=str(artifacts / "browser_keys_focus.png"))
     finally:
         ctx.close()

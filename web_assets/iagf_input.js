@@ -26,6 +26,8 @@
  *    server's lease status and the input-to-state latency; rumble on a toggle, of the strength
  *    the server sends (free play: the field's resistance; a study: the same rule for every
  *    method, or none) — this script computes no feedback of its own.
+ * 4. A page whose WebGL renders in software (no GPU: SwiftShader, llvmpipe) says so in the panel
+ *    and gets CPU-backed 2-D canvases (see "software rendering" below).
  * The input socket's first message is {"type": "auth", key}: the tab's key, which the server
  * put in the free-play page (data-key) or gave the study page (sessionStorage, set by the
  * participant page when it bound the trial). A tab id alone drives nothing.
