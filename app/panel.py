@@ -241,11 +241,11 @@ class ResearcherPanel:
         old, self._notification = self._notification, None
         if old is not None:
             old.remove()
-        label, self._scene_banner = self._scene_banner, None
-        if label is not None:
-            label.remove()
+        label = self._scene_banner
         if o is None:
             self.banner.content = ""
+            if label is not None:
+                label.visible = False
             return
         color = {"grasped": "#16a34a", "missed": "#b45309", "knocked_over": "#dc2626"}[o.kind.value]
         body = "Press <b>Restart</b> to set the desk up again."
@@ -256,9 +256,14 @@ class ResearcherPanel:
         self.banner.content = (f"<div style='font-size:1.15em;font-weight:700;color:{color}'>"
                                f"{o.title}</div>{body}")
         x, y, z = (float(v) for v in (snap.x[0], snap.x[1], snap.z))
-        self._scene_banner = self.client.scene.add_label(  # in the 3-D view, over the gripper
-            "/outcome", o.title, position=(x, y, z + 0.16), anchor="bottom-center",
-            font_screen_scale=1.6)
+        if label is None:  # one label, in the 3-D view over the gripper, reused
+            self._scene_banner = self.client.scene.add_label(
+                "/outcome", o.title, position=(x, y, z + 0.16), anchor="bottom-center",
+                font_screen_scale=1.6)
+        else:
+            label.text = o.title
+            label.position = (x, y, z + 0.16)
+            label.visible = True
         self._notification = self.client.add_notification(
             o.title, body.replace("<b>", "").replace("</b>", ""), with_close_button=True,
             auto_close_seconds=None if o.sticky else 4.0,

@@ -519,8 +519,8 @@ class SessionView:
             out.update(scene.describe())
             p = self._panel
             out["panel"] = {"header": p.header.content, "banner": p.banner.content,
-                            "outcome_label": None if getattr(p, "_scene_banner", None) is None
-                            else p._scene_banner.text,
+                            "outcome_label": None if p._scene_banner is None
+                            or not p._scene_banner.visible else p._scene_banner.text,
                             "plot_t": [float(v) for v in p._t],  # simulated times [s] plotted
                             "plot_points": int(len(p.plot_p.data[0]))}
         return out

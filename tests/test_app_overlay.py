@@ -235,8 +235,9 @@ def test_the_outcome_banner_shows_what_the_simulation_decided(viser_client):  # 
         panel.update_outcome(snap(engine))
         assert "Item C knocked over — Restart" in panel.banner.content
         assert panel._scene_banner.text == "Item C knocked over — Restart"
+        assert panel._scene_banner.visible
         fresh = TrialEngine("NA", policy="analytic", seed=0)  # what Restart builds
         panel.update_outcome(snap(fresh))
-        assert panel.banner.content == "" and panel._scene_banner is None
+        assert panel.banner.content == "" and not panel._scene_banner.visible
     finally:
         session.close("test over")
