@@ -34,7 +34,8 @@ window.__padOn = false; window.__axes = [0, 0, 0, 0];
 const btns = Array.from({length: 17}, () => ({pressed: false, touched: false, value: 0}));
 Object.defineProperty(Navigator.prototype, 'getGamepads', {configurable: true, value: () =>
   window.__padOn ? [{id: 'Study pad (STANDARD GAMEPAD)', index: 0, connected: true, mapping: 'standard',
-                     timestamp: performance.now(), axes: window.__axes.slice(), buttons: btns}, null, null, null]
+                     timestamp: performance.now(), axes: window.__axes.slice(),
+                     buttons: btns.map((b, i) => i === 4 && window.__padLB ? {pressed: true, touched: true, value: 1} : b)}, null, null, null]
                  : [null, null, null, null]});
 """
 
@@ -197,5 +198,38 @@ def test_a_bad_study_input_drives_nothing_and_says_what_is_wrong(browser, server
         time.sleep(0.5)
         assert page.evaluate("window.iagfInput.state.u") == [0, 0]
         assert page.evaluate("localStorage.getItem('iagf.input')") == STORED
+    finally:
+        ctx.close()
+
+
+#: Records the input messages the page sends on its websockets.
+SENT = """
+window.__sent = [];
+const _send = WebSocket.prototype.send;
+WebSocket.prototype.send = function (d) {
+  try { const m = JSON.parse(d); if (m.type === 'input') window.__sent.push(m); } catch (e) {}
+  return _send.call(this, d);
+};
+"""
+
+
+def test_a_dead_man_study_sends_the_lb_state_and_moves_only_while_it_is_held(browser, server, artifacts):
+    """With the study's dead-man on, the page sends ``enable`` (LB held or not) with each gamepad
+    reading, so the server's dead-man rule (InputLease.restrict(require_enable=True)) can move the
+    arm while LB is held; without it, a dead-man study would hold the arm for good."""
+    study = {"device": "gamepad", "deadzone": 0.0, "sensitivity": 1.0, "deadman": True}
+    ctx, page = open_study_page(browser, server, study, LATE_PAD, SENT)
+    try:
+        s = session_for(server, page)
+        page.evaluate("window.__axes[1] = -0.5; window.__padOn = true")
+        page.wait_for_function("window.__sent.some(m => m.device === 'gamepad')")
+        time.sleep(0.5)
+        released = page.evaluate("window.__sent.filter(m => m.device === 'gamepad').slice(-5)")
+        assert all(m["enable"] is False and m["v"] == [0, 0] for m in released), released
+        assert not s.status()["lease"]["live"] or s.status()["lease"]["u"] == [0.0, 0.0]
+        page.evaluate("window.__padLB = true")  # LB (button 4) held
+        page.wait_for_function("window.__sent.length && window.__sent[window.__sent.length - 1].enable === true")
+        lease = wait_lease(s, lambda l: l["live"] and l["u"][0] > 0.1)
+        assert lease["u"][0] == pytest.approx(0.5, abs=1e-6)
     finally:
         ctx.close()

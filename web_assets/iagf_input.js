@@ -288,7 +288,7 @@
     if (gp && (settings.device === "auto" || settings.device === "gamepad")) {
       const ok = !settings.deadman || gp.enable;
       cands.push({ dev: "gamepad", u: ok ? shape(gp.u, settings.deadzone, settings.sensitivity) : [0, 0],
-                   grasp: ok && gp.grasp });
+                   grasp: ok && gp.grasp, enable: settings.deadman ? !!gp.enable : undefined });
     }
     if (sm && (settings.device === "auto" || settings.device === "spacemouse")) {
       cands.push({ dev: "spacemouse", u: shape(sm.u, settings.deadzone, settings.sensitivity),
@@ -301,6 +301,10 @@
     let best = { dev: cands.length ? cands[0].dev : "keyboard", u: [0, 0], grasp: false };
     for (const c of cands) if (Math.hypot(c.u[0], c.u[1]) > Math.hypot(best.u[0], best.u[1])) best = c;
     best.grasp = cands.some((c) => c.grasp);
+    // With the dead-man on, the gamepad's LB state goes to the server, which moves the arm only
+    // while it is held (app.input.InputLease.restrict(require_enable=True) in a study).
+    const pad = cands.find((c) => c.dev === "gamepad");
+    if (pad && pad.enable !== undefined) best.enable = pad.enable;
     return best;
   }
 
@@ -370,6 +374,7 @@
     st.u = s.u; st.grasp = s.grasp; st.device = s.dev;
     if (!st.paused && !document.hidden) {
       const msg = { type: "input", seq: ++st.seq, t: now(), v: [s.u[0], s.u[1]], grasp: s.grasp, device: s.dev };
+      if (s.enable !== undefined) msg.enable = s.enable;
       // the latest input→state round trip [ms]: recorded per trial by the server, never used to steer
       if (Number.isFinite(st.rtt) && st.rtt >= 0 && st.rtt <= 60000) msg.rtt = Math.round(st.rtt * 10) / 10;
       send(msg);
