@@ -499,7 +499,8 @@ _GONE_PAGE = """<!doctype html><meta charset="utf-8"><title>Trial not available<
 _OTHER_TAB_PAGE = """<!doctype html><meta charset="utf-8"><title>Open in another tab</title>
 <link rel="stylesheet" href="{home}assets/study.css"><main class="card" id="other-tab">
 <h1>This trial is open in another tab</h1>
-<p>Use the tab where the trial is already open. If you closed it, go back to
-<a href="{home}">your study page</a> and open the trial again there.</p></main>"""
+<p>Use the tab where the trial is already open. If you closed it or reloaded this page, go back
+to <a href="{home}">your study page</a> and open the trial again there: it starts again from the
+beginning.</p></main>"""
 
 __all__ = ["study_router", "ASSETS"]

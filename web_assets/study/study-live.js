@@ -57,7 +57,11 @@
     els.cont = el("button", "sl-btn", "Continue"); els.cont.id = "study-continue"; els.cont.type = "button";
     els.cont.hidden = true; els.cont.disabled = true;
     els.cont.addEventListener("click", finishTutorial);
-    card.append(els.meta, els.goal, els.sub, els.bar, els.steps, els.btn, els.cont, els.home, els.net);
+    // the server's word on the input (the block's device, the dead-man): app.study_live input_state
+    els.notice = el("div", "sl-notice", ""); els.notice.id = "study-input-notice"; els.notice.hidden = true;
+    els.notice.setAttribute("role", "alert");
+    els.notice.style.cssText = "margin-top:0.5em;padding:0.35em 0.6em;border-radius:6px;background:#fff3cd;color:#5c4400;font-weight:600";
+    card.append(els.meta, els.goal, els.sub, els.bar, els.steps, els.notice, els.btn, els.cont, els.home, els.net);
     document.body.append(card);
     // the pause: the server stopped the trial clock (hidden tab, lost input); a click continues
     els.pause = el("div", "sl-pause"); els.pause.id = "study-pause"; els.pause.hidden = true;
@@ -229,6 +233,9 @@
 
   function onState(s) {
     st.study = s;
+    const notice = (s.input && s.input.notice) || "";
+    if (els.notice.textContent !== notice) els.notice.textContent = notice;
+    els.notice.hidden = !notice;
     for (const p of s.prompts) {
       if (p.n > st.announced) {
         st.announced = p.n;
