@@ -457,8 +457,11 @@ def _add_live_routes(router: APIRouter, live, *, prefix: str, participant, guard
             return HTMLResponse(_OTHER_TAB_PAGE.format(home=prefix + "/"), status_code=409,
                                 headers={"Cache-Control": "no-store"})
         title = "Robot teleoperation study · " + b.phase
+        # the tutorial and each practice trial drive with their one device, under the study's
+        # input settings, as the scheduled trials do (PhaseEngine.attach_input enforces it)
         html = render_page(title=title, page="study-live", extra_head=phase_head,
-                           script_attrs={"tab": tab, "base": f"{prefix}/phase/"})
+                           script_attrs={"tab": tab, "base": f"{prefix}/phase/",
+                                         "study-input": study_input_attr(config, b.item["device"])})
         return HTMLResponse(html, headers={"Cache-Control": "no-store"})
 
     @router.websocket("/phase/{tab}")

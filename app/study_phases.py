@@ -149,6 +149,17 @@ class PhaseEngine:
     def tutorial(self) -> bool:
         return self.binding.phase == "tutorial"
 
+    def attach_input(self, lease: Any) -> None:
+        """The loop's :class:`app.input.InputLease`, restricted to this phase's one device (the
+        tutorial: the participant's first block's; a practice trial: its block's) under the
+        study's dead-man rule, as :meth:`app.study_live.StudyTrialEngine.attach_input` does for
+        a scheduled trial — practice with a device is practice with that device only."""
+        from app.input import input_device_for
+
+        device = input_device_for(self.binding.item["device"])
+        lease.restrict(device, require_enable=bool(self.service.config.deadman)
+                       and device.value == "gamepad")
+
     def _new_trial(self, old: Any) -> Any:
         from iagf.trial import Trial, TrialSpec
 

@@ -158,3 +158,28 @@ def test_bad_phase_requests_change_nothing(env):
     assert live.phases.binding_of(other, b.tab) is None  # another participant's tab is not theirs
     newer = live.phases.bind(p, "tutorial")  # a second tab: the newer attempt takes over
     assert b.state == "abandoned" and newer.state == "waiting"
+
+
+def test_practice_and_tutorial_drive_with_their_one_device_only(env):
+    """A practice trial restricts the loop's real InputLease to its block's device, as a
+    scheduled trial does; the tutorial to the participant's first block's device. The phase
+    page hands the same device and the study's settings to the page (data-study-input)."""
+    from app.input import Device, DeviceInput, InputLease, input_device_for
+    from app.routes_study import study_input_attr
+
+    service, live, p, store = env
+    for phase in ("tutorial", "practice"):
+        if phase == "practice":
+            service.store.add_event("tutorial_complete", participant_id=p.id, data={})
+            service.phase_done(p, "tutorial")
+        b, plan, engine = engine_for(live, p)
+        lease = InputLease()
+        engine.attach_input(lease)
+        device = input_device_for(b.item["device"])
+        assert device is Device.GAMEPAD  # the study's one device here is the joystick
+        other = DeviceInput(seq=1, t_client=0.0, u=(0.5, 0.0), grasp=False, device=Device.KEYBOARD)
+        assert not lease.grant(other, 0.0) and lease.wrong_device == 1
+        own = DeviceInput(seq=2, t_client=0.0, u=(0.5, 0.0), grasp=False, device=device)
+        assert lease.grant(own, 0.0)
+        assert '"device": "gamepad"' in study_input_attr(service.config, b.item["device"])
+        engine.close()
