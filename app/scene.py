@@ -238,7 +238,25 @@ class SceneView:
         self._lines_shown: dict[str, bool] = {}
         self._arrows_shown: dict[str, bool] = {}
         self.aids: Any = None  # app.aids.GripperAids, built with the scene
+        self._key_light: Any = None
+        self.software_lighting = False  # use_software_lighting() was applied
         self._goal_body: list[int] = []
+
+    def use_software_lighting(self) -> bool:
+        """Light the scene for a browser that draws WebGL in software (no GPU): no shadow maps
+        (the default lights' and the key light's) and no environment map; False (nothing
+        changed) until the scene is built. Criterion: shadow passes redraw every mesh once
+        more per light, and in software they, with the environment map's lighting, took the
+        frame rate below one frame per second on a 2-core machine (``benchmarks.frame_gaps``);
+        the drop line and footprint (app.aids) still show where the gripper is."""
+        if self._key_light is None:
+            return False
+        sc = self.client.scene
+        sc.configure_default_lights(enabled=True, cast_shadow=False)
+        sc.configure_environment_map(hdri=None)
+        self._key_light.cast_shadow = False
+        self.software_lighting = True
+        return True
 
     def build(self, snap: Snapshot) -> None:
         sc = self.client.scene
@@ -246,8 +264,8 @@ class SceneView:
         apply_camera(self.client, next(iter(CAMERA_PRESETS)))  # the operator's view
         sc.add_light_hemisphere("/light/sky", sky_color=(255, 255, 255), ground_color=(90, 80, 70),
                                 intensity=1.2)
-        sc.add_light_directional("/light/key", color=(255, 255, 255), intensity=1.4,
-                                 position=(0.5, -0.6, 1.6), cast_shadow=True)
+        self._key_light = sc.add_light_directional("/light/key", color=(255, 255, 255), intensity=1.4,
+                                                   position=(0.5, -0.6, 1.6), cast_shadow=True)
         self._add_static_geoms()
         for name, pos, quat in zip(snap.body_names, snap.body_pos, snap.body_quat):
             self._frames[name] = sc.add_frame(f"/world/{name}", show_axes=False,
@@ -512,9 +530,14 @@ class SessionView:
             self._panel.update(snap, plots=plots)
         self.client.flush()
 
+    def use_software_lighting(self) -> bool:
+        """:meth:`SceneView.use_software_lighting` of this session's scene (publisher thread)."""
+        return self._scene is not None and self._scene.use_software_lighting()
+
     def describe(self) -> dict[str, Any]:
         scene = self._scene
-        out: dict[str, Any] = {"built": scene is not None, "flags": dict(self.flags.__dict__)}
+        out: dict[str, Any] = {"built": scene is not None, "flags": dict(self.flags.__dict__),
+                               "software_lighting": scene is not None and scene.software_lighting}
         if scene is not None:
             out.update(scene.describe())
             p = self._panel

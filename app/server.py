@@ -319,6 +319,8 @@ def create_app(
         session = await _await_session(ws, st.registry, tab, settings.session_wait_s)
         if session is None:
             return
+        if authed.get("software_gl", False):
+            session.software_gl = True  # the publisher lights this tab's scene for it
         await _serve_input(ws, session)
 
     return api
@@ -336,9 +338,11 @@ async def _close(ws: WebSocket, code: int, reason: str, *, fatal: bool = True) -
         await ws.close(code=code, reason=reason)
 
 
-async def _authenticate(ws: WebSocket, tab: str, keys: TabKeys) -> bool:
-    """Read the first message: it must be ``{"type": "auth", "key": <tab's key>}``; anything
-    else closes the socket (4401, the reason says what was wrong) and returns False."""
+async def _authenticate(ws: WebSocket, tab: str, keys: TabKeys) -> dict | None:
+    """Read the first message: it must be ``{"type": "auth", "key": <tab's key>}``, optionally
+    with ``"software_gl": true | false`` (the page's browser draws WebGL in software); anything
+    else closes the socket (4401, the reason says what was wrong) and returns None. Returns the
+    accepted message."""
     m = await ws.receive()
     if m["type"] == "websocket.disconnect":
         return False
@@ -354,12 +358,15 @@ async def _authenticate(ws: WebSocket, tab: str, keys: TabKeys) -> bool:
         obj = None
     if not isinstance(obj, dict) or obj.get("type") != "auth" or "key" not in obj:
         await _close(ws, 4401, 'the first message must be {"type": "auth", "key": …}')
-        return False
+        return None
+    if not isinstance(obj.get("software_gl", False), bool):
+        await _close(ws, 4401, f"software_gl must be true or false, got {obj['software_gl']!r:.40}")
+        return None
     if not keys.check(tab, obj["key"]):
         log.warning("input websocket for tab %s refused: wrong key", short(tab))
         await _close(ws, 4401, "wrong input key for this tab")
-        return False
-    return True
+        return None
+    return obj
 
 
 async def _await_session(ws: WebSocket, registry: SessionRegistry, tab: str,

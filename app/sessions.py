@@ -76,6 +76,9 @@ class SessionSettings:
     physics_hz: float = 1000.0  # MuJoCo step and Eq. 1 impedance [Hz]
     publish_hz: float = 40.0  # scene updates to the browser [Hz] (GUIDE: 30–60 Hz)
     plot_every: int = 4  # update the panel's plots every n-th publish (10 Hz at 40 Hz)
+    #: ... and every n-th publish for a page that draws WebGL in software (2 Hz at 40 Hz): each
+    #: redraw of the three plots is a long task there (benchmarks.frame_gaps)
+    plot_every_software: int = 20
     lease_s: float = LEASE_S  # input lease [s]
     max_speed: float = IAGFConfig().max_speed  # deflection 1 -> this speed [m/s]
     #: Where the control loop runs: "process" (its own process and interpreter lock, so no
@@ -232,6 +235,9 @@ class Session:
         self.publishes = 0
         self.publish_times: deque[float] = deque(maxlen=400)
         self.view: View | None = None
+        #: the page said its browser draws WebGL in software (input socket's auth message); the
+        #: publisher then lights the view for it (View.use_software_lighting, where it has one)
+        self.software_gl = False
         self.ended_at: float | None = None
         self.end_reason: str | None = None
         name = tab[:6]
@@ -623,6 +629,7 @@ class Session:
                 view.build()
                 self.view = view
             serial = 0
+            lit = False  # software lighting applied to the view
             while not self._stop.is_set():
                 with self._lock:
                     while self._shared.snapshot_serial == serial and not self._stop.is_set():
@@ -640,8 +647,12 @@ class Session:
                 # before the scene update, which it does not depend on
                 if time.perf_counter() - self._echoed_at > self._echo_fresh_s:
                     self._send(snap.input_feedback(t_echo=t_echo))
+                if view is not None and self.software_gl and not lit:
+                    hook = getattr(view, "use_software_lighting", None)
+                    lit = hook is None or bool(hook())
                 if view is not None:
-                    view.update(snap, plots=self.publishes % self.settings.plot_every == 0)
+                    every = self.settings.plot_every_software if lit else self.settings.plot_every
+                    view.update(snap, plots=self.publishes % every == 0)
                 self.publishes += 1
                 self.publish_times.append(time.perf_counter())
         except Exception:

@@ -76,6 +76,11 @@ class ParticipantView:
             self._scene.update(snap)
         self.client.flush()
 
+    def use_software_lighting(self) -> bool:
+        """:meth:`app.scene.SceneView.use_software_lighting` of the participant's scene: it
+        depends on the participant's browser only, never on the method."""
+        return self._scene is not None and self._scene.use_software_lighting()
+
     def describe(self) -> dict[str, Any]:
         scene = self._scene
         out: dict[str, Any] = {"built": scene is not None, "panel": False}

@@ -233,3 +233,20 @@ def test_a_dead_man_study_sends_the_lb_state_and_moves_only_while_it_is_held(bro
         assert lease["u"][0] == pytest.approx(0.5, abs=1e-6)
     finally:
         ctx.close()
+
+
+def test_a_software_rendering_browser_gets_the_lighter_scene(browser, server, artifacts):
+    """Headless Chromium draws WebGL in software; its page says so in the input socket's auth
+    message and the server lights that tab's scene without shadow maps or environment map
+    (SceneView.use_software_lighting), which the session's view reports."""
+    study = {"device": "gamepad", "deadzone": 0.1, "sensitivity": 1.0, "deadman": False}
+    ctx, page = open_study_page(browser, server, study, LATE_PAD)
+    try:
+        s = session_for(server, page)
+        assert s.software_gl is True
+        deadline = time.monotonic() + scaled(30)
+        while not (s.view is not None and s.view.describe().get("software_lighting")):
+            assert time.monotonic() < deadline, "the scene was never lit for software rendering"
+            time.sleep(0.1)
+    finally:
+        ctx.close()

@@ -408,3 +408,27 @@ def test_uvicorns_access_formatter_prints_redacted_lines_without_tab_ids(capfd) 
     assert '"GET /api/sessions/<tab> HTTP/1.1" 401' in text
     assert "/study/api/me/live/<tab>/go" in text
     assert tab not in text and tab[:12] not in text
+
+
+def test_the_auth_messages_software_gl_must_be_a_boolean(client) -> None:
+    """``software_gl`` (the page draws WebGL in software) is optional in the auth message; a
+    value that is not true/false closes the socket naming the field, and the session is
+    unchanged; true marks the session for the lighter scene (app.scene.use_software_lighting)."""
+    tab, cm, vws, session = open_tab(client)
+    try:
+        key = client.app.state.tab_keys.key_for(tab)
+        for bad in ("yes", 1, None, {"x": 1}):
+            with pytest.raises(WebSocketDisconnect) as e:
+                with client.websocket_connect(f"ws://localhost/ws/input?tab={tab}") as ws:
+                    ws.send_text(json.dumps({"type": "auth", "key": key, "software_gl": bad}))
+                    m = ws.receive_json()
+                    assert m["type"] == "error" and "software_gl" in m["error"], m
+                    ws.receive_json()
+            assert e.value.code == 4401, bad
+        assert session.software_gl is False
+        with client.websocket_connect(f"ws://localhost/ws/input?tab={tab}") as ws:
+            ws.send_text(json.dumps({"type": "auth", "key": key, "software_gl": True}))
+            assert ws.receive_json()["type"] == "hello"
+            assert session.software_gl is True
+    finally:
+        close_tab(cm, vws, session)

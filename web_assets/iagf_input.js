@@ -28,7 +28,7 @@
  *    method, or none) — this script computes no feedback of its own.
  * 4. A page whose WebGL renders in software (no GPU: SwiftShader, llvmpipe) says so in the panel
  *    and gets CPU-backed 2-D canvases (see "software rendering" below).
- * The input socket's first message is {"type": "auth", key}: the tab's key, which the server
+ * The input socket's first message is {"type": "auth", key, software_gl}: the tab's key, which the server
  * put in the free-play page (data-key) or gave the study page (sessionStorage, set by the
  * participant page when it bound the trial). A tab id alone drives nothing.
  */
@@ -315,7 +315,7 @@
     const proto = location.protocol === "https:" ? "wss:" : "ws:";
     const ws = new WebSocket(`${proto}//${location.host}/ws/input?tab=${encodeURIComponent(tab)}`);
     st.ws = ws;
-    ws.onopen = () => { st.wsOpen = true; backoff = 250; ws.send(JSON.stringify({ type: "auth", key: inputKey() })); render(); };
+    ws.onopen = () => { st.wsOpen = true; backoff = 250; ws.send(JSON.stringify({ type: "auth", key: inputKey(), software_gl: !!renderInfo.software })); render(); };
     ws.onclose = () => {
       st.wsOpen = false; st.hello = null; render();
       if (!st.ended) setTimeout(connect, backoff);
