@@ -171,7 +171,7 @@ class GripperAids:
         if near != self.graspable:
             if near is not None:
                 r = _item_radius(self.model, self._geom[f"item_{near}"]) + 0.008
-                self.highlight.scale = (r, r, 1.0)
+                self.highlight.points = _ring(r)  # viser's line segments have no scale
             self.highlight.visible = near is not None
             self.footprint_lines.colors = np.array(COLOR_GRASPABLE if near else COLOR_FOOTPRINT, dtype=np.uint8)
             self.graspable = near

@@ -381,6 +381,9 @@ class SceneView:
                 "drop_z": float(self.aids.drop_line.points[0, 1, 2]),
                 "graspable": self.aids.graspable,
                 "highlight": bool(self.aids.highlight.visible),
+                # the drawn ring's radius [m] about its node (what the browser draws)
+                "highlight_radius": float(np.max(np.linalg.norm(
+                    np.asarray(self.aids.highlight.points)[..., :2], axis=-1))),
             },
         }
 

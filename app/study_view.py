@@ -23,7 +23,8 @@ HOW_TO_STEER = """**How to steer**
 - Push the stick (or the 3D mouse cap) **away from you** to move the gripper away from the
   robot's base; left and right move it sideways.
 - Stop over the item and press **A** (gamepad) or the **left button** (3D mouse) to grasp.
-- Keyboard: **W A S D** or the arrow keys, **Space** to grasp.
+- Use the device this block names; the other device and the keyboard do not move the arm
+  here.
 """
 
 

@@ -60,6 +60,8 @@ def test_footprint_and_highlight_follow_the_tcp(viser_client, view):  # noqa: F8
     np.testing.assert_allclose(aids["footprint_xy"], s.x, atol=1e-9)
     assert item_under_gripper(s.x, {"A": a}) == "A"
     assert aids["graspable"] == "A" and aids["highlight"]
+    # the ring drawn around A is the item's size + 8 mm (a few cm), not the unit ring it is built from
+    assert 0.01 < aids["highlight_radius"] < 0.05, aids["highlight_radius"]
 
     drive(engine, a + [0.0, -(CAPTURE_RADIUS + 0.01)])  # just outside it
     s = snap(engine)
