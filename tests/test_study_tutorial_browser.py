@@ -65,6 +65,9 @@ def test_tutorial_steps_complete_only_when_done_and_continue_gates(browser, tmp_
         page.wait_for_url("**/study/phase/**", timeout=scaled(20) * 1000)
         page.wait_for_function("!document.getElementById('study-go').disabled", timeout=scaled(90) * 1000)
         steps = page.locator("#study-steps li")
+        # the list comes with the phase's first state message, which may follow the scene
+        page.wait_for_function("document.querySelectorAll('#study-steps li').length === 4",
+                               timeout=scaled(30) * 1000)
         assert steps.count() == 4
         assert page.locator("#study-steps li[data-done='true']").count() == 0
         page.click("#study-go")
