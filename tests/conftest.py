@@ -133,3 +133,20 @@ def scaled(seconds: float) -> float:
     """A deadline [s] for this host: ``seconds`` (what a quiet host needs, with margin) times
     :func:`host_factor`."""
     return seconds * host_factor()
+
+
+#: A gamepad and a SpaceMouse, both present; their deflection is 0 until window.__drive.
+STUDY_DEVICES = """
+window.__drive = false;
+const btns = Array.from({length: 17}, () => ({pressed: false, touched: false, value: 0}));
+Object.defineProperty(Navigator.prototype, 'getGamepads', {configurable: true, value: () =>
+  [{id: 'Study pad (STANDARD GAMEPAD)', index: 0, connected: true, mapping: 'standard',
+    timestamp: performance.now(), axes: [0, window.__drive ? -0.9 : 0, 0, 0], buttons: btns}, null, null, null]});
+const listeners = [];
+const dev = {vendorId: 0x256f, productId: 0xc635, productName: 'SpaceMouse (fake)', opened: false,
+  open: async () => { dev.opened = true; }, addEventListener: (t, cb) => { if (t === 'inputreport') listeners.push(cb); }};
+setInterval(() => { const b = new DataView(new ArrayBuffer(6)); b.setInt16(2, window.__drive ? -300 : 0, true);
+  for (const cb of listeners) cb({reportId: 1, data: b, device: dev}); }, 16);
+Object.defineProperty(Navigator.prototype, 'hid', {configurable: true, get: () => ({
+  getDevices: async () => [dev], requestDevice: async () => [dev], addEventListener: () => {}})});
+"""

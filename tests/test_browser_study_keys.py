@@ -14,7 +14,7 @@ import time
 
 import httpx
 import pytest
-from tests.conftest import LiveServer, scaled
+from tests.conftest import STUDY_DEVICES as DEVICES, LiveServer, scaled
 
 from app.server import ServerSettings
 from app.study_live import StudySettings
@@ -22,22 +22,6 @@ from participants.study import StudyConfig
 
 pytestmark = pytest.mark.browser
 CRED = "browser-researcher-credential-02"
-
-#: A gamepad and a SpaceMouse, both present; their deflection is 0 until window.__drive.
-DEVICES = """
-window.__drive = false;
-const btns = Array.from({length: 17}, () => ({pressed: false, touched: false, value: 0}));
-Object.defineProperty(Navigator.prototype, 'getGamepads', {configurable: true, value: () =>
-  [{id: 'Study pad (STANDARD GAMEPAD)', index: 0, connected: true, mapping: 'standard',
-    timestamp: performance.now(), axes: [0, window.__drive ? -0.9 : 0, 0, 0], buttons: btns}, null, null, null]});
-const listeners = [];
-const dev = {vendorId: 0x256f, productId: 0xc635, productName: 'SpaceMouse (fake)', opened: false,
-  open: async () => { dev.opened = true; }, addEventListener: (t, cb) => { if (t === 'inputreport') listeners.push(cb); }};
-setInterval(() => { const b = new DataView(new ArrayBuffer(6)); b.setInt16(2, window.__drive ? -300 : 0, true);
-  for (const cb of listeners) cb({reportId: 1, data: b, device: dev}); }, 16);
-Object.defineProperty(Navigator.prototype, 'hid', {configurable: true, get: () => ({
-  getDevices: async () => [dev], requestDevice: async () => [dev], addEventListener: () => {}})});
-"""
 
 KEYS = ["KeyW", "KeyA", "KeyS", "KeyD", "ArrowUp", "ArrowDown", "ArrowLeft", "ArrowRight", "Space"]
 

@@ -17,7 +17,7 @@ from app.server import ServerSettings
 from app.study_live import StudySettings
 from participants.study import StudyConfig
 from app.netstats import quality
-from tests.conftest import LiveServer, scaled
+from tests.conftest import STUDY_DEVICES, LiveServer, scaled
 from tests.netproxy import NetProxyProcess
 
 pytestmark = pytest.mark.browser
@@ -35,26 +35,9 @@ def study_server(tmp_path):
     server.stop()
 
 
-#: A gamepad and a SpaceMouse at rest, both present: a study page sends input (and so measures
-#: its round trip) only from its block's device once that device is there.
-DEVICES = """
-const btns = Array.from({length: 17}, () => ({pressed: false, touched: false, value: 0}));
-Object.defineProperty(Navigator.prototype, 'getGamepads', {configurable: true, value: () =>
-  [{id: 'Study pad (STANDARD GAMEPAD)', index: 0, connected: true, mapping: 'standard',
-    timestamp: performance.now(), axes: [0, 0, 0, 0], buttons: btns}, null, null, null]});
-const listeners = [];
-const dev = {vendorId: 0x256f, productId: 0xc635, productName: 'SpaceMouse (fake)', opened: false,
-  open: async () => { dev.opened = true; }, addEventListener: (t, cb) => { if (t === 'inputreport') listeners.push(cb); }};
-setInterval(() => { const b = new DataView(new ArrayBuffer(6));
-  for (const cb of listeners) cb({reportId: 1, data: b, device: dev}); }, 16);
-Object.defineProperty(Navigator.prototype, 'hid', {configurable: true, get: () => ({
-  getDevices: async () => [dev], requestDevice: async () => [dev], addEventListener: () => {}})});
-"""
-
-
 def _open_trial(browser, base: str, link: str):
     ctx = browser.new_context(viewport={"width": 1200, "height": 800})
-    ctx.add_init_script(DEVICES)
+    ctx.add_init_script(STUDY_DEVICES)  # at rest: window.__drive unset
     page = ctx.new_page()
     page.goto(base + link)
     page.click("#agree")
