@@ -48,6 +48,9 @@ class Snapshot:
             draws :attr:`overlay_fields`.
         outcome: what the free-play round came to (:mod:`iagf.outcome`), None while it runs;
             reset_in: simulated seconds until the scene resets by itself (None: it does not).
+        dims: the session's mode — 2 (the paper's planar protocol) or 3 (the 3-D field mode,
+            issue #19): the engine's ``dims`` attribute, 2 for an engine that has none. The
+            input websocket's state message carries it, so the page sends u_z in 3-D only.
     """
 
     t: float
@@ -74,6 +77,11 @@ class Snapshot:
     standing: dict[str, FieldSample | None] | None = None
     outcome: Outcome | None = None
     reset_in: float | None = None
+    dims: int = 2
+
+    def __post_init__(self) -> None:
+        if self.dims not in (2, 3) or isinstance(self.dims, bool):
+            raise ValueError(f"Snapshot.dims must be 2 or 3, got {self.dims!r}")
 
     @property
     def overlay_fields(self) -> dict[str, FieldSample | None]:
@@ -95,7 +103,9 @@ class Snapshot:
         fused = self.fields.get("fused")
         if self.method != "IAGF-SA" or fused is None or not self.lease.live:
             return 0.0
-        if float(np.hypot(*self.v_h)) < 1e-9 or fused.mode is not FieldMode.PASSIVE:
+        v = self.v_h
+        speed = float(np.hypot(v[0], v[1])) if len(v) == 2 else float(np.linalg.norm(v))
+        if speed < 1e-9 or fused.mode is not FieldMode.PASSIVE:
             return 0.0
         return float(np.clip(fused.d_h / (2.0 * fused.d1), 0.0, 1.0))
 
@@ -122,7 +132,8 @@ class Snapshot:
         }
 
     def input_feedback(self, *, t_echo: float) -> dict[str, Any]:
-        """The message for the tab's input websocket: applied seq, echoed timestamp, lease."""
+        """The message for the tab's input websocket: applied seq, echoed timestamp, lease,
+        and ``dims`` (the page sends [u_x, u_y, u_z] when it is 3, [u_x, u_y] otherwise)."""
         return {
             "type": "state",
             "seq": self.lease.seq,
@@ -133,6 +144,7 @@ class Snapshot:
             "v_h": [round(float(v), 4) for v in self.v_h],
             "method": self.method,
             "resistance": round(self.resistance, 3),
+            "dims": self.dims,
         }
 
 
@@ -146,7 +158,8 @@ class Engine(Protocol):
     model: Any
 
     def command(self, v_h: NDArray[np.float64], grasp: bool) -> None:
-        """The human command for the next ticks: v_h [m/s] in the plane, grasp button."""
+        """The human command for the next ticks: v_h [m/s] (2 or 3 components as the page
+        sent them: an engine takes ``v_h[:dims]``, a missing z as 0), grasp button."""
 
     def tick(self) -> None:
         """Advance one physics step (1 ms); decisions run inside at their own rate."""

@@ -11,8 +11,10 @@ keyboard and sends JSON messages over ``/ws/input``. Nothing it sends is trusted
   An expired or revoked lease commands zero deflection, so the arm holds.
 * :class:`RateCap` is a token bucket per connection; messages over the cap are dropped.
 
-Deflection ``u`` is dimensionless in the unit disc; the session scales it by ``max_speed`` [m/s]
-to the paper's human command velocity ``v_h``. Times here are seconds of a monotonic server
+Deflection ``u`` is dimensionless in the unit disc (planar sessions: ``[u_x, u_y]``) or the unit
+ball (3-D sessions, issue #19: ``[u_x, u_y, u_z]``, ``u_z > 0`` up); the session scales it by
+``max_speed`` [m/s] to the paper's human command velocity ``v_h``. A reading keeps the number of
+components it came with; the engine takes ``v_h[:dims]`` and pads a missing ``u_z`` with 0. Times here are seconds of a monotonic server
 clock passed in by the caller (this module reads no clock itself).
 """
 
@@ -42,6 +44,9 @@ MAX_SEQ = 2**31 - 1
 MAX_RTT_MS = 60_000.0
 #: Deepest JSON nesting accepted in an input message (a valid one has depth 2).
 MAX_DEPTH = 8
+#: Most components of a deflection ``v``: (u_x, u_y) in the desk plane, u_z (up) in a 3-D
+#: session (issue #19). A free-play lease takes either; a study's lease takes 2 (planar).
+MAX_INPUT_DIMS = 3
 
 
 class InputRejected(ValueError):
@@ -90,11 +95,13 @@ def input_device_for(study_device: object) -> Device:
 
 @dataclass(frozen=True)
 class DeviceInput:
-    """One device reading: deflection ``u`` in the plane (|u| ≤ 1), grasp button, enable."""
+    """One device reading: deflection ``u`` (|u| ≤ 1 over all its components), grasp button,
+    enable. ``u`` = (u_x, u_y) in the desk plane, or (u_x, u_y, u_z) from a page in a 3-D
+    session (u_z > 0: up), as the page sent it."""
 
     seq: int
     t_client: float  # client timestamp [ms], echoed back for latency
-    u: tuple[float, float]
+    u: tuple[float, float] | tuple[float, float, float]
     grasp: bool
     device: Device
     #: the page's latest measured input→state round trip [ms] (``rtt``), None if not sent
@@ -153,7 +160,8 @@ def parse_input_message(raw: str | bytes) -> InputMessage:
     """Validate one websocket message and return it typed; raise :class:`InputRejected`.
 
     Format (JSON object): ``{"type": "input", "seq": int ≥ 0, "t": client time [ms],
-    "v": [u_x, u_y] with u_x² + u_y² ≤ 1, "grasp": bool, "device": "gamepad" | "spacemouse" |
+    "v": [u_x, u_y] with u_x² + u_y² ≤ 1 (a 3-D session's page: [u_x, u_y, u_z] with
+    u_x² + u_y² + u_z² ≤ 1, u_z > 0 up), "grasp": bool, "device": "gamepad" | "spacemouse" |
     "keyboard", "enable"?: bool, "rtt"?: 0 ≤ ms ≤ 60000}`` (``rtt``: the page's latest measured
     input→state round trip, recorded in the trial's network statistics, never used to steer); ``{"type": "visibility", "seq", "t", "hidden": bool}``;
     ``{"type": "ping", "seq", "t"}``. An input with ``enable: false`` (dead-man released)
@@ -194,14 +202,16 @@ def parse_input_message(raw: str | bytes) -> InputMessage:
             raise InputRejected("hidden is missing in a 'visibility' message")
         return Visibility(seq=seq, t_client=t, hidden=_bool("hidden", obj["hidden"]))
     v = obj.get("v")
-    if not isinstance(v, list) or len(v) != 2:
-        raise InputRejected(f"v must be a list of two numbers, got {v!r}")
-    ux, uy = _finite("v[0]", v[0]), _finite("v[1]", v[1])
-    norm = math.hypot(ux, uy)
+    if not isinstance(v, list) or len(v) not in (2, 3):
+        shown = repr(v) if len(repr(v)) <= 80 else repr(v)[:77] + "..."
+        raise InputRejected("v must be a list of two numbers [u_x, u_y] (or three, "
+                            f"[u_x, u_y, u_z], in a 3-D session), got {shown}")
+    u = tuple(_finite(f"v[{i}]", c) for i, c in enumerate(v))
+    norm = math.hypot(*u)
     if norm > 1.0 + 1e-6:
         raise InputRejected(f"|v| must be <= 1 (a device deflection), got {norm:.4g}")
     if norm > 1.0:
-        ux, uy = ux / norm, uy / norm
+        u = tuple(c / norm for c in u)
     grasp = _bool("grasp", obj.get("grasp", False))
     try:
         device = Device(obj.get("device"))
@@ -213,13 +223,13 @@ def parse_input_message(raw: str | bytes) -> InputMessage:
     if "enable" in obj:
         enabled = _bool("enable", obj["enable"])
         if not enabled:
-            ux, uy, grasp = 0.0, 0.0, False
+            u, grasp = (0.0,) * len(u), False
     rtt = None
     if "rtt" in obj:
         rtt = _finite("rtt", obj["rtt"])
         if not 0.0 <= rtt <= MAX_RTT_MS:
             raise InputRejected(f"rtt must be in [0, {MAX_RTT_MS:.0f}] ms, got {rtt!r}")
-    return DeviceInput(seq=seq, t_client=t, u=(ux, uy), grasp=grasp, device=device, rtt_ms=rtt,
+    return DeviceInput(seq=seq, t_client=t, u=u, grasp=grasp, device=device, rtt_ms=rtt,
                        enabled=enabled)
 
 
@@ -249,9 +259,13 @@ def _nesting(raw: str | bytes) -> int:
 
 @dataclass(frozen=True)
 class LeasedCommand:
-    """What the control loop executes now: deflection ``u`` and grasp, and why."""
+    """What the control loop executes now: deflection ``u`` and grasp, and why.
 
-    u: tuple[float, float]
+    ``u`` has the components of the reading granted (2, or 3 from a 3-D session's page); the
+    zero command of a lapsed, hidden or disconnected lease is ``(0.0, 0.0)`` (an engine pads
+    a missing u_z with 0)."""
+
+    u: tuple[float, float] | tuple[float, float, float]
     grasp: bool
     live: bool  # False: expired, hidden or disconnected -> u = 0
     reason: str  # "live", "no input yet", "stale", "hidden", "disconnected"
@@ -275,6 +289,11 @@ class InputLease:
     when it was last refused. With ``require_enable`` a reading of the allowed device that does
     not say ``enable: true`` (the dead-man held) is granted as zero deflection, no grasp
     (:attr:`deadman_released` says the last one was).
+    :attr:`dims` (set by :meth:`restrict`) is the most components a reading may have: a
+    study trial is planar (the paper's protocol), so its restricted lease refuses a
+    3-component reading (counted in :attr:`wrong_dims`; nothing else changes) rather than hand
+    its planar engine a command it cannot take; free play (``restrict(None)``) takes 2 or 3
+    and its engine takes ``v_h[:dims]``.
     :attr:`accepted` counts the accepted readings per device; :attr:`current` is the command
     :meth:`command` handed out last (the loop's, read by its engine on the same thread).
     """
@@ -283,7 +302,7 @@ class InputLease:
         if not (math.isfinite(lease_s) and lease_s > 0):
             raise ValueError(f"lease_s must be a positive number of seconds, got {lease_s!r}")
         self.lease_s = lease_s
-        self._u: tuple[float, float] = (0.0, 0.0)
+        self._u: tuple[float, ...] = (0.0, 0.0)
         self._grasp = False
         self._t_last: float | None = None
         self._seq = -1
@@ -294,23 +313,35 @@ class InputLease:
         self._device: Device | None = None
         self.only: Device | None = None  # restrict(): the one device that may drive
         self.require_enable = False
+        self.dims = MAX_INPUT_DIMS  # restrict(): the most components a reading may have
+        self.wrong_dims = 0  # readings refused: more components than ``dims``
         self.deadman_released = False  # the last granted reading was held by the dead-man rule
         self.wrong_device = 0  # readings refused: another device than ``only``
         self.last_wrong: tuple[Device, float] | None = None  # (device, server time [s])
         self.accepted: dict[Device, int] = {d: 0 for d in Device}
         self.current: LeasedCommand | None = None
 
-    def restrict(self, device: Device | None, *, require_enable: bool = False) -> None:
+    def restrict(self, device: Device | None, *, require_enable: bool = False,
+                 dims: int | None = None) -> None:
         """Let only ``device`` drive from now on (None: any device, as in free play);
-        ``require_enable``: its readings move the arm only with the dead-man held."""
+        ``require_enable``: its readings move the arm only with the dead-man held; ``dims``:
+        the most components a reading may have (None: 2 for a restricted lease — a study
+        trial is planar — and :data:`MAX_INPUT_DIMS` for free play)."""
         if device is not None and not isinstance(device, Device):
             raise ValueError(f"restrict() takes an app.input.Device or None, got {device!r}")
+        if dims is None:
+            dims = MAX_INPUT_DIMS if device is None else 2
+        if isinstance(dims, bool) or dims not in (2, 3):
+            raise ValueError(f"restrict(dims=...) takes 2 or 3 (components of a reading), "
+                             f"got {dims!r}")
         self.only = device
         self.require_enable = bool(require_enable) and device is not None
+        self.dims = int(dims)
 
     def grant(self, msg: DeviceInput, now: float) -> bool:
         """Accept a fresh reading; False (and no change) when it is older than the last one,
-        or from another device than the one :meth:`restrict` allows (counted)."""
+        or from another device than the one :meth:`restrict` allows (counted), or with more
+        components than :attr:`dims` (counted)."""
         if msg.seq <= self._seq:
             return False
         device = Device(msg.device)  # a Device, or its value
@@ -319,9 +350,12 @@ class InputLease:
             self.last_wrong = (device, now)
             return False
         u, grasp = msg.u, msg.grasp
+        if len(u) > self.dims:
+            self.wrong_dims += 1
+            return False
         self.deadman_released = self.require_enable and msg.enabled is not True
         if self.deadman_released:
-            u, grasp = (0.0, 0.0), False
+            u, grasp = (0.0,) * len(u), False
         self._u, self._grasp, self._t_last = u, grasp, now
         self._seq, self._t_client = msg.seq, msg.t_client
         self._device = device

@@ -4,12 +4,19 @@
  *    opens its websocket at that path, so the server knows which tab a viewer belongs to.
  *    A reload makes a new id, hence a new session.
  * 2. Reads the operator's device and sends a deflection u (|u| <= 1) in the desk plane over
- *    /ws/input at 60 Hz: {"type": "input", seq, t, v: [u_x, u_y], grasp, device}.
+ *    /ws/input at 60 Hz: {"type": "input", seq, t, v: [u_x, u_y], grasp, device}. In a 3-D
+ *    session (the server's state messages say dims: 3; issue #19) v is [u_x, u_y, u_z] with
+ *    u_z > 0 up and |v| <= 1 over all three; in a planar session (dims 2 or none) exactly as above.
  *      - Gamepad API, standard mapping: left stick (up = +x away from the base, right = -y),
- *        button A (0) grasps, optional dead-man: LB (4) must be held.
+ *        button A (0) grasps, optional dead-man: LB (4) must be held. 3-D: z from the right
+ *        stick's vertical axis (up = +z) plus the triggers (RT (7) up, LT (6) down), summed and
+ *        clipped to [-1, 1]; the deadzone applies to each stick alone (two thumbs).
  *      - WebHID SpaceMouse (3Dconnexion, vendor 0x256f; older ones 0x046d): cap translation
- *        (push away = +x, push right = -y), left button grasps.
- *      - Keyboard: W/A/S/D or arrows (up = +x, left = +y), Space grasps. While keyboard driving
+ *        (push away = +x, push right = -y), left button grasps. 3-D: the report's third
+ *        translation axis, which is positive with the cap pressed down: lifting the cap = +z.
+ *        The deadzone is radial over the cap's translation (one puck).
+ *      - Keyboard: W/A/S/D or arrows (up = +x, left = +y), Space grasps; 3-D: E up, Q down
+ *        (in a planar session E and Q are no drive keys and pass on). While keyboard driving
  *        is on these keys are taken in the capture phase, before viser or any control sees them:
  *        viser's camera keys do not move the view, a focused dropdown, checkbox, slider or
  *        button neither types "NAsd" nor toggles on Space. They pass through only while a TEXT
@@ -44,6 +51,8 @@
     KeyW: [1, 0], ArrowUp: [1, 0], KeyS: [-1, 0], ArrowDown: [-1, 0],
     KeyA: [0, 1], ArrowLeft: [0, 1], KeyD: [0, -1], ArrowRight: [0, -1],
   };
+  /** The vertical drive keys of a 3-D session: u_z (+1 up). No drive keys in a planar one. */
+  const VERTICAL_KEYS = { KeyE: 1, KeyQ: -1 };
 
   function newTabId() {
     const b = new Uint8Array(16);
@@ -142,6 +151,7 @@
     tab, seq: 0, sent: 0, paused: false, ws: null, wsOpen: false, server: null, hello: null,
     lastError: null, latencies: [], raw: { gamepad: null, spacemouse: null, keyboard: null },
     u: [0, 0], grasp: false, device: "keyboard", ended: false, absent: false,
+    dims: 2,  // the session's mode, from the server's state messages (3: send u_z too)
   };
   if (study && study.error) st.lastError = study.error;
 
@@ -160,7 +170,9 @@
     if ((t.getAttribute("role") || "").toLowerCase() === "combobox") return false;
     return TEXT_TYPES.has((t.getAttribute("type") || "text").toLowerCase());
   }
-  function isDriveKey(code) { return code in DRIVE_KEYS || code === "Space"; }
+  function isDriveKey(code) {
+    return code in DRIVE_KEYS || code === "Space" || (st.dims === 3 && code in VERTICAL_KEYS);
+  }
   function onKey(e, down) {
     if (!isDriveKey(e.code) || isTextField(document.activeElement) || isTextField(e.target)) return;
     // a study drives with its device only; its page still keeps these keys from the controls
@@ -216,8 +228,14 @@
   }
 
   function readKeyboard() {
-    let x = 0, y = 0;
+    let x = 0, y = 0, z = 0;
     for (const k of keysDown) { if (DRIVE_KEYS[k]) { x += DRIVE_KEYS[k][0]; y += DRIVE_KEYS[k][1]; } }
+    if (st.dims === 3) {
+      for (const k of keysDown) if (k in VERTICAL_KEYS) z += VERTICAL_KEYS[k];
+      const n = Math.hypot(x, y, z);
+      if (n > 1) { x /= n; y /= n; z /= n; }
+      return { u: [x, y, z], grasp: keysDown.has("Space"), enable: true, name: "keyboard" };
+    }
     const n = Math.hypot(x, y);
     if (n > 1) { x /= n; y /= n; }
     return { u: [x, y], grasp: keysDown.has("Space"), enable: true, name: "keyboard" };
@@ -229,7 +247,10 @@
       if (!p || !p.connected) continue;
       const ax = p.axes || [], bt = p.buttons || [];
       const pressed = (i) => !!(bt[i] && (bt[i].pressed || bt[i].value > 0.5));
-      return { u: [-(ax[1] || 0), -(ax[0] || 0)], grasp: pressed(0), enable: pressed(4),
+      const value = (i) => (bt[i] && Number.isFinite(bt[i].value) ? bt[i].value : 0);
+      // 3-D: right stick vertical (up = +z; the API's axes are + down) + RT − LT, clipped
+      const z = Math.max(-1, Math.min(1, -(ax[3] || 0) + value(7) - value(6)));
+      return { u: [-(ax[1] || 0), -(ax[0] || 0)], z, grasp: pressed(0), enable: pressed(4),
                name: p.id || "gamepad", pad: p, raw: [ax[0] || 0, ax[1] || 0] };
     }
     return null;
@@ -268,38 +289,51 @@
   }
   function readSpaceMouse() {
     if (!mouse.device) return null;
-    const [tx, ty] = mouse.t;
-    return { u: [-ty / SPACEMOUSE_FULL, -tx / SPACEMOUSE_FULL], grasp: (mouse.buttons & 1) !== 0,
-             enable: true, name: mouse.name, raw: [tx, ty] };
+    const [tx, ty, tz] = mouse.t;
+    // HID axes: x right, y toward the user, z pressed down (right-handed): lifting = +z up
+    return { u: [-ty / SPACEMOUSE_FULL, -tx / SPACEMOUSE_FULL], z: -tz / SPACEMOUSE_FULL,
+             grasp: (mouse.buttons & 1) !== 0, enable: true, name: mouse.name, raw: [tx, ty] };
   }
 
+  /** Radial deadzone and sensitivity over all of u's components (2 in the plane, 1 for a
+   *  lone vertical axis, 3 for the SpaceMouse's cap); the result has |u| <= 1. */
   function shape(u, deadzone, gain) {
-    const r = Math.hypot(u[0], u[1]);
-    if (r <= deadzone || r === 0) return [0, 0];
+    const r = u.length === 2 ? Math.hypot(u[0], u[1]) : Math.hypot(...u);
+    if (r <= deadzone || r === 0) return u.map(() => 0);
     let s = Math.min(1, (r - deadzone) / (1 - deadzone)) * gain;
     s = Math.min(1, s);
-    return [u[0] / r * s, u[1] / r * s];
+    return u.map((c) => c / r * s);
   }
+  /** The stick's shaped plane part and a shaped vertical part as one deflection, |u| <= 1. */
+  function joinVertical(uxy, uz) {
+    const u = [uxy[0], uxy[1], uz];
+    const n = Math.hypot(u[0], u[1], u[2]);
+    return n > 1 ? u.map((c) => c / n) : u;
+  }
+  function norm(u) { return u.length === 2 ? Math.hypot(u[0], u[1]) : Math.hypot(...u); }
 
   function sample() {
     const gp = readGamepad(), sm = readSpaceMouse(), kb = readKeyboard();
     st.raw = { gamepad: gp, spacemouse: sm, keyboard: kb };
     const cands = [];
+    const three = st.dims === 3, zero = three ? [0, 0, 0] : [0, 0];
+    const dz = settings.deadzone, gain = settings.sensitivity;
     if (gp && (settings.device === "auto" || settings.device === "gamepad")) {
       const ok = !settings.deadman || gp.enable;
-      cands.push({ dev: "gamepad", u: ok ? shape(gp.u, settings.deadzone, settings.sensitivity) : [0, 0],
-                   grasp: ok && gp.grasp, enable: settings.deadman ? !!gp.enable : undefined });
+      const u = !ok ? zero : three ? joinVertical(shape(gp.u, dz, gain), shape([gp.z], dz, gain)[0])
+                                   : shape(gp.u, dz, gain);
+      cands.push({ dev: "gamepad", u, grasp: ok && gp.grasp, enable: settings.deadman ? !!gp.enable : undefined });
     }
     if (sm && (settings.device === "auto" || settings.device === "spacemouse")) {
-      cands.push({ dev: "spacemouse", u: shape(sm.u, settings.deadzone, settings.sensitivity),
+      cands.push({ dev: "spacemouse", u: shape(three ? [sm.u[0], sm.u[1], sm.z] : sm.u, dz, gain),
                    grasp: sm.grasp });
     }
     if (settings.keyboard && (settings.device === "auto" || settings.device === "keyboard")) {
-      cands.push({ dev: "keyboard", u: shape(kb.u, 0, settings.sensitivity), grasp: kb.grasp });
+      cands.push({ dev: "keyboard", u: shape(kb.u, 0, gain), grasp: kb.grasp });
     }
     if (study && !cands.length) return null;  // the study's device is absent: nothing to send
-    let best = { dev: cands.length ? cands[0].dev : "keyboard", u: [0, 0], grasp: false };
-    for (const c of cands) if (Math.hypot(c.u[0], c.u[1]) > Math.hypot(best.u[0], best.u[1])) best = c;
+    let best = { dev: cands.length ? cands[0].dev : "keyboard", u: zero, grasp: false };
+    for (const c of cands) if (norm(c.u) > norm(best.u)) best = c;
     best.grasp = cands.some((c) => c.grasp);
     // With the dead-man on, the gamepad's LB state goes to the server, which moves the arm only
     // while it is held (app.input.InputLease.restrict(require_enable=True) in a study).
@@ -348,6 +382,12 @@
   let lastRumble = 0;
   function onState(m) {
     st.server = m;
+    const dims = m.dims === 3 ? 3 : 2;
+    if (dims !== st.dims) {
+      st.dims = dims;
+      for (const k in VERTICAL_KEYS) keysDown.delete(k);  // held in the other mode: not driving
+      render();
+    }
     if (m.seq > lastSeqSeen && m.t > 0) {
       lastSeqSeen = m.seq;
       st.latencies.push(now() - m.t);
@@ -373,7 +413,8 @@
     if (!s) { st.u = [0, 0]; st.grasp = false; st.device = settings.device; return; }
     st.u = s.u; st.grasp = s.grasp; st.device = s.dev;
     if (!st.paused && !document.hidden) {
-      const msg = { type: "input", seq: ++st.seq, t: now(), v: [s.u[0], s.u[1]], grasp: s.grasp, device: s.dev };
+      const v = st.dims === 3 ? [s.u[0], s.u[1], s.u[2] || 0] : [s.u[0], s.u[1]];
+      const msg = { type: "input", seq: ++st.seq, t: now(), v, grasp: s.grasp, device: s.dev };
       if (s.enable !== undefined) msg.enable = s.enable;
       // the latest input→state round trip [ms]: recorded per trial by the server, never used to steer
       if (Number.isFinite(st.rtt) && st.rtt >= 0 && st.rtt <= 60000) msg.rtt = Math.round(st.rtt * 10) / 10;
@@ -416,6 +457,8 @@
     els.err = el("div", { class: "iagf-err" });
     els.notice = el("div", { class: "iagf-notice", id: "iagf-device-notice", role: "status" });
     els.soft = el("div", { class: "iagf-soft", id: "iagf-software-notice", role: "note" });
+    // the vertical controls: shown in a 3-D session only (render)
+    els.hint3 = el("div", { class: "iagf-hint", id: "iagf-hint-3d", hidden: "" });
     const connect = el("button", { class: "iagf-btn", type: "button", id: "iagf-connect-spacemouse",
                                    onclick: connectSpaceMouse, text: "Connect SpaceMouse…" });
     const tester = el("div", { class: "iagf-tester" }, [els.canvas, els.nums]);
@@ -436,6 +479,7 @@
       rows.push(el("div", { class: "iagf-hint", text: settings.device === "spacemouse"
         ? "Cap: push away = away from the base. Left button: grasp."
         : "Left stick: up = away from the base. A: grasp." }));
+      rows.push(els.hint3);
     } else {
       const sel = el("select", { "data-setting": "device", onchange: (e) => { settings.device = e.target.value; saveSettings(); } },
         ["auto", "gamepad", "spacemouse", "keyboard"].map((d) => el("option", { value: d, text: d })));
@@ -449,6 +493,7 @@
                                               check("Keyboard driving", "keyboard")]),
         connect,
         el("div", { class: "iagf-hint", text: "Stick / cap / W A S D: up = away from the base. A / button / Space: grasp." }),
+        els.hint3,
       ];
     }
     els.body = el("div", { class: "iagf-body" }, [els.notice].concat(rows, [els.soft, els.err]));
@@ -463,6 +508,15 @@
     if (!study || study.error || !st.absent) return "";
     return settings.device === "spacemouse" ? "Connect your SpaceMouse" : "Connect your gamepad — press any button";
   }
+  /** The vertical controls' hint (3-D sessions): the devices this page drives with. */
+  function verticalHint() {
+    if (study) {
+      return settings.device === "spacemouse" ? "3-D: lift the cap = up, press it down = down."
+        : "3-D: right stick up / RT = up, right stick down / LT = down.";
+    }
+    return "3-D: E / Q, right stick up / down or RT / LT, lift / press the cap: up / down.";
+  }
+  function fmt(v, digits) { return "[" + Array.from(v, (c) => c.toFixed(digits)).join(", ") + "]"; }
   function pct(a, q) {
     if (!a.length) return NaN;
     const s = a.slice().sort((x, y) => x - y);
@@ -474,6 +528,8 @@
     root.classList.toggle("collapsed", ui.collapsed && !notice);
     els.notice.textContent = notice;
     els.soft.textContent = renderInfo.software ? softwareNotice() : "";
+    els.hint3.hidden = st.dims !== 3;
+    els.hint3.textContent = st.dims === 3 ? verticalHint() : "";
     const srv = st.server;
     els.dot.className = "iagf-dot " + (st.wsOpen ? (srv && srv.live ? "live" : "idle") : "down");
     els.lease.textContent = !st.wsOpen ? "offline" : srv ? (srv.live ? "live" : srv.reason) : "connecting";
@@ -487,10 +543,10 @@
     const lat = pct(st.latencies, 0.5);
     els.nums.textContent =
       `active  ${st.device}\n` +
-      `u       [${st.u[0].toFixed(2)}, ${st.u[1].toFixed(2)}]\n` +
+      `u       ${fmt(st.u, 2)}\n` +
       `grasp   ${st.grasp ? "yes" : "no"}\n` +
       `seq     ${st.seq}\n` +
-      `x [m]   ${srv ? "[" + srv.x[0].toFixed(3) + ", " + srv.x[1].toFixed(3) + "]" : "—"}\n` +
+      `x [m]   ${srv && srv.x ? fmt(srv.x, 3) : "—"}\n` +
       `method  ${srv ? srv.method : "—"}\n` +
       `latency ${isNaN(lat) ? "—" : lat.toFixed(0) + " ms"}` +
       (srv && typeof srv.resistance === "number" ? `\nresist  ${srv.resistance.toFixed(2)}` : "");
@@ -514,6 +570,12 @@
     const [a, b] = px(st.u);
     g.strokeStyle = "#dc2626"; g.lineWidth = 2; g.beginPath(); g.moveTo(o, o); g.lineTo(a, b); g.stroke();
     g.fillStyle = st.grasp ? "#16a34a" : "#dc2626"; g.beginPath(); g.arc(a, b, 4, 0, 2 * Math.PI); g.fill();
+    if (st.dims === 3 && st.u.length === 3) {
+      // u_z as a bar at the right edge: up from the centre line = up
+      const h = st.u[2] * r;
+      g.fillStyle = "#2563eb";
+      g.fillRect(c.width - 6, Math.min(o, o - h), 4, Math.max(1, Math.abs(h)));
+    }
   }
 
   window.iagfInput = {
