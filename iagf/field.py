@@ -131,21 +131,89 @@ def _directions(dim: int, n: int) -> NDArray[np.float64]:
     return u
 
 
+def sphere_grid(n_lat: int = 9, n_lon: int = 48) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """A latitude–longitude grid of unit directions on the sphere and its triangles.
+
+    Returns (u, faces): u (2 + n_lat·n_lon, 3) — the north pole (0, 0, 1) first, then ``n_lat``
+    rings at polar angles θ_i = π(i + 1)/(n_lat + 1) from north to south, each with ``n_lon``
+    directions at the 2-D outline's azimuths φ_j = −π + 2π(j + 1)/n_lon, then the south pole;
+    faces (F, 3) int indices into u, counter-clockwise seen from outside. For odd ``n_lat`` the
+    middle ring is the equator, so a 3-D outline over this grid (``field_outline(...,
+    directions=u)``) holds the 2-D outline of an in-plane v_r on it exactly. Cached; read-only.
+    """
+    for name, v, lo in (("n_lat", n_lat, 1), ("n_lon", n_lon, 3)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+            raise IAGFError(f"{name} must be an integer >= {lo}, got {v!r}")
+    return _sphere_grid(int(n_lat), int(n_lon))
+
+
+@functools.lru_cache(maxsize=8)
+def _sphere_grid(n_lat: int, n_lon: int) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    theta = math.pi * (np.arange(n_lat) + 1) / (n_lat + 1)
+    phi = -math.pi + 2.0 * math.pi * (np.arange(n_lon) + 1) / n_lon
+    st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
+    ring = np.stack([st * np.cos(phi), st * np.sin(phi), np.broadcast_to(ct, (n_lat, n_lon))], axis=2)
+    u = np.concatenate([[[0.0, 0.0, 1.0]], ring.reshape(-1, 3), [[0.0, 0.0, -1.0]]])
+    south = 1 + n_lat * n_lon
+    faces = []
+    for j in range(n_lon):
+        k = (j + 1) % n_lon
+        faces.append((0, 1 + j, 1 + k))
+        for i in range(n_lat - 1):
+            a, b = 1 + i * n_lon + j, 1 + i * n_lon + k
+            c, d = a + n_lon, b + n_lon
+            faces.append((a, c, d))
+            faces.append((a, d, b))
+        base = 1 + (n_lat - 1) * n_lon
+        faces.append((base + j, south, base + k))
+    f = np.array(faces, dtype=np.int64)
+    u.flags.writeable = False
+    f.flags.writeable = False
+    return u, f
+
+
+def unit_directions(directions: ArrayLike, dim: int) -> NDArray[np.float64]:
+    """``directions`` validated as a (k, dim) array of unit vectors (k ≥ 1), else
+    :class:`IAGFError` naming what is wrong. Returned as given (not renormalised)."""
+    try:
+        u = np.asarray(directions, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise IAGFError(f"directions must be a (k, {dim}) array of unit vectors, got {directions!r}") from exc
+    if u.ndim != 2 or u.shape[0] < 1 or u.shape[1] != dim:
+        raise IAGFError(f"directions must have shape (k, {dim}) (the field's dimension), got {u.shape}")
+    if not np.all(np.isfinite(u)):
+        raise IAGFError("directions must be finite")
+    norms = np.sqrt(np.einsum("ij,ij->i", u, u))
+    if np.any(np.abs(norms - 1.0) > UNIT_TOL):
+        k = int(np.argmax(np.abs(norms - 1.0)))
+        raise IAGFError(f"directions must be unit vectors, row {k} has norm {norms[k]:.6g}")
+    return u
+
+
+def _outline_directions(dim: int, n: int, directions: ArrayLike | None) -> NDArray[np.float64]:
+    if directions is not None:
+        return unit_directions(directions, dim)
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 3:
+        raise IAGFError(f"n must be an integer >= 3, got {n!r}")
+    return _directions(dim, int(n))
+
+
 def field_outline(
-    v_r: ArrayLike, *, d1: float, d2: float, mode: FieldMode, n: int = 64
+    v_r: ArrayLike, *, d1: float, d2: float, mode: FieldMode, n: int = 64,
+    directions: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """Points d(φ)·u(φ) of the field, shape (n, dim), for drawing the overlay.
 
     2-D: the closed curve sampled at φ_k = −π + 2π(k+1)/n, k = 0…n−1 (the last point is φ = π;
     join it to the first to close the curve). 3-D: n samples of the surface on a Fibonacci
-    lattice of directions. Lengths are in the field's dimensionless units; scale for display.
+    lattice of directions. ``directions`` (k, dim) unit vectors, if given, replace the default
+    set (e.g. a latitude–longitude grid a renderer triangulates; ``n`` is then ignored): the
+    result is (k, dim). Lengths are in the field's dimensionless units; scale for display.
     """
     mode = _mode(mode)
     d1, d2 = _lengths(d1, d2)
     v = _unit("v_r", v_r)
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 3:
-        raise IAGFError(f"n must be an integer >= 3, got {n!r}")
-    u = _directions(v.shape[0], int(n))
+    u = _outline_directions(v.shape[0], n, directions)
     d = d1 + mode.sign * d2 * (u @ v)
     return d[:, None] * u
 
@@ -186,13 +254,15 @@ class FieldSample:
             return sum(c.radius(u) ** a for c in self.components) ** (1.0 / a)
         return radial_length(u, self.v_r, d1=self.d1, d2=self.d2, mode=self.mode)
 
-    def outline(self, n: int = 64) -> NDArray[np.float64]:
-        """The field's outline (see :func:`field_outline`); hybrids are fused pointwise."""
+    def outline(self, n: int = 64, *, directions: ArrayLike | None = None) -> NDArray[np.float64]:
+        """The field's outline (see :func:`field_outline`, ``directions`` as there); hybrids are
+        fused pointwise."""
         if not self.components:
-            return field_outline(self.v_r, d1=self.d1, d2=self.d2, mode=self.mode, n=n)
-        u = _directions(self.v_r.shape[0], n)
+            return field_outline(self.v_r, d1=self.d1, d2=self.d2, mode=self.mode, n=n,
+                                 directions=directions)
+        u = _outline_directions(self.v_r.shape[0], n, directions)
         a = float(self.alpha)  # type: ignore[arg-type]
-        d = np.zeros(n)
+        d = np.zeros(u.shape[0])
         for c in self.components:
             d += (c.d1 + c.mode.sign * c.d2 * (u @ c.v_r)) ** a
         return (d ** (1.0 / a))[:, None] * u

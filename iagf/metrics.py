@@ -20,6 +20,12 @@ manipulability ``m`` (N,) of each step.
   ``nan`` without a grasp. Sample i holds from ``t[i]`` to ``t[i+1]`` (zero-order hold).
 * Minimum manipulability [−]: ``min m`` over the samples up to the grasp (the whole trial
   without one); lower values mean closer to a singular configuration.
+
+3-D mode (issue #19, beyond the paper): the same functions on (N, 3) series — positions and
+actions in world axes (x, y, z), the goal its 3-D goal point (the item's pre-grasp point, see
+:mod:`iagf.trial_3d`), m(q) the same 6-D Yoshikawa measure of the full TCP Jacobian. The
+disagreement's cosines are then between 3-D command vectors and "near the target" is the ball
+of :data:`ALIGNMENT_RADIUS` around the goal point (the planar metric's disc, one dimension up).
 """
 
 from __future__ import annotations
@@ -32,7 +38,10 @@ import numpy as np
 from iagf.control import all_finite
 from iagf.errors import IAGFError
 
-#: Default radius [m] of "near the target" for the alignment time.
+#: Default radius [m] of "near the target" for the alignment time: the Euclidean distance of x
+#: from the goal in the trial's dimension — a disc in the plane, a ball around the 3-D goal point.
+#: Criterion in 3-D: the planar radius unchanged, so that the planar and 3-D alignment times
+#: measure the same final approach (the last 5 cm) and compare.
 ALIGNMENT_RADIUS = 0.05
 #: Command vectors shorter than this [m] carry no direction for the disagreement.
 DIRECTION_EPS = 1e-6
