@@ -6,6 +6,10 @@ participant aligns the gripper over the item before grasping).
   y-arm ends where the open fingers (±40 mm) come down.
 * The item a grasp would take (:func:`iagf.sim.grasp.item_under_gripper`, the criterion the
   grasp primitive itself uses) is ringed in green and the footprint turns green.
+* 3-D field mode (a snapshot whose x has three components): the footprint lies on what is under
+  the TCP (the desk or a shelf's top), the drop line ends there, and an item counts as taken by
+  a grasp only from its capture band of heights (:func:`iagf.sim.grasp.item_under_gripper` with
+  the TCP height); over an item but out of its band, the status says which way to go.
 * Camera presets: the operator's view from behind the base (the default), top-down, side.
 * A top-down inset in the GUI: a server-drawn image of the desk around the TCP, 16 cm across,
   +x (away from the base) up and +y to the left, as the operator sees the desk from behind
@@ -41,6 +45,14 @@ INSET_PX = 176
 VIEW_ORDER = 0.5
 #: Redraw the inset at most every n-th update (10 Hz at the 40 Hz publish rate).
 INSET_EVERY = 4
+
+
+@dataclass(frozen=True)
+class ItemSize:
+    """What :func:`iagf.sim.grasp.capture_band` reads of an item: its height [m] (from the
+    model's geom, so the aids need no layout)."""
+
+    height: float
 
 
 @dataclass(frozen=True)
@@ -88,6 +100,20 @@ def _footprint_segments() -> NDArray[np.float64]:
     return np.concatenate([_ring(r), cross])
 
 
+def _item_height(model: Any, geom: int) -> float:
+    """Height [m] of an item geom (box, cylinder, capsule, sphere)."""
+    import mujoco
+
+    s, t = model.geom_size[geom], model.geom_type[geom]
+    if t == mujoco.mjtGeom.mjGEOM_BOX:
+        return float(2 * s[2])
+    if t == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        return float(2 * s[1])
+    if t == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        return float(2 * (s[1] + s[0]))
+    return float(2 * s[0])
+
+
 def _item_radius(model: Any, geom: int) -> float:
     """Planar radius [m] of an item geom (a box's half diagonal)."""
     import mujoco
@@ -102,9 +128,20 @@ class GripperAids:
     """The scene nodes and GUI of the view aids of one client (built once, then updated)."""
 
     def __init__(self, client: Any, *, model: Any, body_names: tuple[str, ...]) -> None:
+        self.client = client
+        self.set_model(model, body_names=body_names)
+        self.graspable: str | None = None
+        self._over: str | None = None  # 3-D: the item under the TCP, at any height
+        self._floor_z = DESK_Z
+        self._updates = 0
+        self._drop_z: float | None = None
+        self._grid = None
+
+    def set_model(self, model: Any, *, body_names: tuple[str, ...]) -> None:
+        """The items' shapes from ``model`` (at build, and when a layout switch brought
+        another model); ``body_names`` the snapshots' bodies."""
         import mujoco
 
-        self.client = client
         self.items = [n for n in body_names if n.startswith("item_")]
         self._item_index = [body_names.index(n) for n in self.items]
         self._finger_index = [body_names.index(n) for n in ("panda_leftfinger", "panda_rightfinger")
@@ -114,11 +151,14 @@ class GripperAids:
             b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n)
             self._geom[n] = next(g for g in range(model.ngeom) if model.geom_bodyid[g] == b)
         self.model = model
-        self.graspable: str | None = None
-        self._updates = 0
-        self._inset_key: tuple | None = None
-        self._drop_z: float | None = None
-        self._grid = None
+        self._sizes = {n[5:]: ItemSize(_item_height(model, self._geom[n])) for n in self.items}
+        # the world's boxes (shelves) as (x_lo, x_hi, y_lo, y_hi, top) [m], axis-aligned
+        self._tops = []
+        for g in range(model.ngeom):
+            if model.geom_bodyid[g] == 0 and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+                (cx, cy, cz), (sx, sy, sz) = model.geom_pos[g], model.geom_size[g][:3]
+                self._tops.append((cx - sx, cx + sx, cy - sy, cy + sy, float(cz + sz)))
+        self._inset_key: tuple | None = None  # redraw the inset
 
     # ------------------------------------------------------------------ build
     def build(self, snap: Any) -> None:
@@ -159,15 +199,28 @@ class GripperAids:
         from app.scene import set_pose
 
         x, y, z = float(snap.x[0]), float(snap.x[1]), float(snap.z)
-        set_pose(self.footprint, [x, y, DESK_Z], None)
-        if self._drop_z is None or abs(z - self._drop_z) > 0.002:  # z changes only while grasping
+        dims3 = len(snap.x) == 3
+        floor = self._floor(x, y) if dims3 else DESK_Z
+        set_pose(self.footprint, [x, y, floor], None)
+        if (self._drop_z is None or abs(z - self._drop_z) > 0.002  # z changes only while grasping
+                or floor != self._floor_z):  # (and in 3-D)
             self._drop_z = z
-            self.drop_line.points = np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, max(z - DESK_Z, 1e-3)]]])
+            self._floor_z = floor
+            self.drop_line.points = np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, max(z - floor, 1e-3)]]])
         items = self.item_xyz(snap)
-        near = item_under_gripper((x, y), items)
+        if dims3:
+            near = item_under_gripper((x, y), items, tcp_z=z, items=self._sizes)
+            over = near or item_under_gripper((x, y), items)
+            if over != self._over:
+                self._over = over
+                if near == self.graspable:
+                    self.status.content = self._status_text(z, items)
+        else:
+            near = item_under_gripper((x, y), items)
         if near is not None:
             p = items[near]
-            set_pose(self.highlight, [float(p[0]), float(p[1]), DESK_Z], None)
+            hz = (float(p[2]) - 0.5 * self._sizes[near].height + DESK_Z) if dims3 else DESK_Z
+            set_pose(self.highlight, [float(p[0]), float(p[1]), hz], None)
         if near != self.graspable:
             if near is not None:
                 r = _item_radius(self.model, self._geom[f"item_{near}"]) + 0.008
@@ -175,7 +228,7 @@ class GripperAids:
             self.highlight.visible = near is not None
             self.footprint_lines.colors = np.array(COLOR_GRASPABLE if near else COLOR_FOOTPRINT, dtype=np.uint8)
             self.graspable = near
-            self.status.content = self._status_text()
+            self.status.content = self._status_text(z, items) if dims3 else self._status_text()
         self._updates += 1
         if self._updates % INSET_EVERY == 0:
             key = (round(x, 3), round(y, 3), near,
@@ -184,10 +237,27 @@ class GripperAids:
                 self._inset_key = key
                 self.inset.image = self._draw_inset(snap)
 
-    def _status_text(self) -> str:
+    def _status_text(self, z: float | None = None, items: dict | None = None) -> str:
         if self.graspable:
             return f"<span style='color:#16a34a'>■</span> a grasp now takes **{self.graspable}**"
+        over = self._over if z is not None else None
+        if over is not None and items is not None:
+            from iagf.sim.grasp import capture_band
+
+            lo, hi = capture_band(self._sizes[over], float(items[over][2]))
+            way = "lower" if z > hi else "raise"
+            return (f"<span style='color:#b45309'>■</span> over **{over}**: {way} the gripper "
+                    f"to grasp it ({lo:.2f}–{hi:.2f} m)")
         return "<span style='color:#888'>■</span> no item within reach of a grasp"
+
+    def _floor(self, x: float, y: float) -> float:
+        """Height [m] at which the footprint is drawn under (x, y): the top of the highest
+        world box (a shelf) whose footprint holds it, else the desk (+ :data:`DESK_Z`)."""
+        top = 0.0
+        for x0, x1, y0, y1, t in self._tops:
+            if x0 <= x <= x1 and y0 <= y <= y1 and t > top:
+                top = t
+        return top + DESK_Z
 
     # ------------------------------------------------------------------ inset
     def _draw_inset(self, snap: Any) -> NDArray[np.uint8]:

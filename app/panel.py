@@ -8,6 +8,10 @@
   blended action, IAGF-SA the blended action plus the guidance force f_c). Switching restarts
   the free-play trial with the new method; the header renames it at once and the plots start
   empty from the new trial's t = 0 (so does a restart).
+* 3-D field (free play only): the 3-D field mode (issue #19: the command, the field and Eq. 1
+  in x, y and z; the overlay a surface about the gripper) or the paper's planar protocol; a
+  switch starts a new trial with the method kept, on the layout where it supports the mode
+  (else "shelf" in 3-D; back in 2-D the layout the session had).
 * Field overlay: IntGF, SinGF, the fused field and the direction arrows, each toggleable.
 * Live plots (10 s window, 10 Hz): the posterior P(g) per goal; the confidence C against C_th
   and the arbitration β; the manipulability m(q) against m_th and m_crit.
@@ -70,6 +74,7 @@ LEGEND_MD = f"""
 <span style="color:{_hex(COLOR_PASSIVE)}">■</span> damping field (passive) &nbsp;
 <span style="color:{_hex(COLOR_ACTIVE)}">■</span> stiffness field (active)<br>
 thick solid = fused &nbsp;·&nbsp; dashed = IntGF &nbsp;·&nbsp; dotted = SinGF<br>
+3-D: translucent surface = fused &nbsp;·&nbsp; wireframes = IntGF, SinGF<br>
 <span style="color:{_hex(COLOR_HUMAN)}">➜</span> human v_h (length d_h) &nbsp;
 <span style="color:{_hex(COLOR_ROBOT)}">➜</span> robot v_r
 """
@@ -94,7 +99,7 @@ class ResearcherPanel:
 
     def build(self, snap: Snapshot) -> None:
         gui = self.client.gui
-        self.header = gui.add_markdown(self._header(self.session.method))
+        self.header = gui.add_markdown(self._header(self.session.method, self._dims()))
         self.banner = gui.add_markdown("")
         restart = gui.add_button("Restart", hint="Arm back to the start pose, items back to "
                                                  "the layout.")
@@ -111,15 +116,24 @@ class ResearcherPanel:
             if layout is not None:
                 self.layout = gui.add_dropdown(
                     "Layout", tuple(LAYOUTS), initial_value=layout,
-                    hint="Desk layout; 'singular' puts C by the base column, where SinGF acts. "
-                         "Switching restarts the trial.")
+                    hint="Desk layout; 'singular' puts C by the base column, where SinGF acts; "
+                         "'shelf' (3-D only) raises B on a shelf above A. Switching restarts "
+                         "the trial.")
+            self.dims_box = None
+            if getattr(self.session, "dims", None) is not None and hasattr(self.session,
+                                                                          "request_dims"):
+                self.dims_box = gui.add_checkbox(
+                    "3-D field", initial_value=self.session.dims == 3,
+                    hint="Steer in x, y and z (the field a surface about the gripper); off: the "
+                         "paper's planar protocol. Switching restarts the trial.")
 
         @self.method.on_update
         def _(_: Any) -> None:
             value = self.method.value
             if value in METHODS and value != self.session.method:
                 self.session.request_method(value)
-                self.header.content = self._header(value)  # at once, before the new trial's snapshot
+                # at once, before the new trial's snapshot
+                self.header.content = self._header(value, self._dims())
             self.method_help.content = METHOD_HELP.get(value, "")
 
         @restart.on_click
@@ -129,9 +143,27 @@ class ResearcherPanel:
         if self.layout is not None:
             @self.layout.on_update
             def _(_: Any) -> None:
+                from iagf.errors import IAGFError
+
                 value = self.layout.value
                 if value in LAYOUTS and value != self.session.layout:
-                    self.session.request_layout(value)
+                    try:
+                        self.session.request_layout(value)
+                    except IAGFError as exc:  # a 3-D-only layout in 2-D, or the reverse
+                        self.layout.value = self.session.layout
+                        self.client.add_notification("Layout not switched", str(exc),
+                                                     with_close_button=True,
+                                                     auto_close_seconds=8.0, color="yellow")
+
+        if self.dims_box is not None:
+            @self.dims_box.on_update
+            def _(_: Any) -> None:
+                dims = 3 if self.dims_box.value else 2
+                if dims != self.session.dims:
+                    self.session.request_dims(dims)
+                    self.header.content = self._header(self.session.method, dims)
+                    if self.layout is not None and self.layout.value != self.session.layout:
+                        self.layout.value = self.session.layout  # "shelf", or back
 
         self.build_overlay_toggles("Field overlay")
         self.build_plots(snap)
@@ -203,12 +235,18 @@ class ResearcherPanel:
         if fused is None and shape is not None:
             applied = "no push: no force" if snap.method == "IAGF-SA" else applied
         return (f"g* = **{g}** · C = {snap.C:.2f} · β = {snap.beta:.2f} · m = {snap.m:.3f}<br>"
-                f"field: {mode}, {applied} · |f_c| = {float(np.hypot(*snap.f_c)):.2f} N")
+                f"field: {mode}, {applied} · |f_c| = {float(np.linalg.norm(snap.f_c)):.2f} N")
+
+    def _dims(self) -> int:
+        """The session's free-play mode (2 where it has none: a study)."""
+        return getattr(self.session, "dims", None) or 2
 
     @staticmethod
-    def _header(method: str) -> str:
-        return (f"**IAGF-SA demo** · free play · method **{method}**<br>"
-                "Steer the end-effector to an item and grasp it.")
+    def _header(method: str, dims: int = 2) -> str:
+        mode = " · **3-D field**" if dims == 3 else ""
+        return (f"**IAGF-SA demo** · free play · method **{method}**{mode}<br>"
+                "Steer the end-effector to an item and grasp it"
+                + (" (up/down: right stick or triggers, E/Q)." if dims == 3 else "."))
 
     def new_round(self, snap: Snapshot) -> bool:
         """Whether ``snap`` starts a new trial (another method, or time ran back: a restart,
@@ -218,7 +256,7 @@ class ResearcherPanel:
         self._round = (snap.method, snap.t)
         if prev is None or (prev[0] == snap.method and snap.t >= prev[1]):
             return False
-        self.header.content = self._header(snap.method)
+        self.header.content = self._header(snap.method, len(snap.x))
         # switched elsewhere (the API): the menu follows, unless a newer choice is on its way
         if self.method.value != snap.method and self.session.method == snap.method:
             self.method.value = snap.method
@@ -292,7 +330,7 @@ class ResearcherPanel:
         lease = snap.lease
         self.status.content = (
             f"input lease: **{lease.reason}** (seq {lease.seq}) · "
-            f"v_h = [{snap.v_h[0]:+.3f}, {snap.v_h[1]:+.3f}] m/s<br>"
+            f"v_h = [{', '.join(f'{float(v):+.3f}' for v in snap.v_h)}] m/s<br>"
             f"loop: {st['ticks']} ticks, {st['missed']} missed, jitter p99 "
             f"{st['jitter_p99'] * 1e3:.2f} ms · scene {st['publish_hz']:.0f} Hz"
         )

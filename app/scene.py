@@ -23,6 +23,17 @@ With the stick released the field's curve is still drawn (its standing shape,
 red arrow. In SA and NA no force acts (f_c = 0): the curve is what *would* act in IAGF-SA,
 drawn greyed and thinner and labelled "would act — not applied in SA". A view that must not
 name the method (a study spectator with the method hidden) draws every method alike.
+
+3-D field mode (issue #19, a snapshot whose x has three components): the field is the radial
+surface d(u)·u over the sphere of directions u (Eq. 2 with 3-D unit vectors), drawn around the
+end-effector itself (the TCP, not its footprint) at the same :data:`FIELD_SCALE_M`: its
+vertices are :func:`iagf.field.field_outline`'s points on the Fibonacci lattice of directions
+(triangulated once, :func:`sphere_faces`), scaled, in the overlay frame at the TCP; each
+publish only moves the vertices (when the field's shape changed) and sets the mode's colour.
+The fused field is a translucent filled surface, IntGF and SinGF translucent wireframes on
+coarser lattices; the same blue / orange by mode, greyed where the field is not applied; the
+v_h and v_r arrows are the 3-D directions (v_h's tip lies on the surface: length d_h). The
+flat curves are hidden meanwhile (and come back in 2-D).
 """
 
 from __future__ import annotations
@@ -70,6 +81,16 @@ NOT_APPLIED_GREY = 0.6
 COLOR_NOT_APPLIED = (150, 150, 150)
 #: The isotropic reference circle d = d1.
 COLOR_REFERENCE = (110, 110, 110)
+#: 3-D overlay: directions of each field's surface (points of the Fibonacci lattice of
+#: :func:`iagf.field.field_outline`). Criterion: the fused surface's facets stay under ~10°
+#: (≈ sqrt(4π/n) rad; ~2.5 cm at d = d1) so its silhouette reads as a smooth body, at
+#: 12 bytes per vertex per shape change; the wireframes of IntGF and SinGF are coarser so that
+#: their cages stay readable over the filled surface.
+SURFACE_POINTS = {"fused": 400, "IntGF": 160, "SinGF": 160}
+#: 3-D overlay: opacity of each field's surface, and its share where the field is not applied.
+#: Criterion: the arm, the items and the arrows inside the surface stay visible through it.
+SURFACE_OPACITY = {"fused": 0.35, "IntGF": 0.55, "SinGF": 0.55}
+NOT_APPLIED_OPACITY = 0.6
 
 
 @dataclass(frozen=True)
@@ -134,6 +155,39 @@ def outline_points(sample: FieldSample, *, n: int = OUTLINE_POINTS,
     (the overlay frame's plane, :data:`OVERLAY_Z` above the desk)."""
     pts = sample.outline(n) * scale
     return np.column_stack([pts[:, :2], np.zeros(len(pts))])
+
+
+@functools.cache
+def sphere_faces(n: int) -> NDArray[np.uint32]:
+    """Triangles (F, 3) over the n directions of :func:`iagf.field.field_outline`'s 3-D lattice
+    (their convex hull: the lattice is on the unit sphere, so every point is a hull vertex),
+    wound counter-clockwise seen from outside. A radial surface d(u)·u with d ≥ 0 is star-shaped
+    about its centre, so the same triangles mesh every field's surface. Computed once per n."""
+    from scipy.spatial import ConvexHull
+
+    u = sphere_directions(n)
+    faces = ConvexHull(u).simplices.astype(np.int64)
+    a, b, c = u[faces[:, 0]], u[faces[:, 1]], u[faces[:, 2]]
+    inward = np.einsum("ij,ij->i", np.cross(b - a, c - a), a + b + c) < 0
+    faces[inward] = faces[inward][:, [0, 2, 1]]
+    out = faces.astype(np.uint32)
+    out.flags.writeable = False
+    return out
+
+
+def sphere_directions(n: int) -> NDArray[np.float64]:
+    """The n unit directions (n, 3) of :func:`iagf.field.field_outline` in 3-D (its isotropic
+    field d = 1), in its order."""
+    from iagf.field import field_outline
+
+    return field_outline((0.0, 0.0, 1.0), d1=1.0, d2=0.0, mode=FieldMode.PASSIVE, n=n)
+
+
+def surface_points(sample: FieldSample, *, n: int = SURFACE_POINTS["fused"],
+                   scale: float = FIELD_SCALE_M) -> NDArray[np.float64]:
+    """The 3-D field's surface d(u)·u scaled to metres, (n, 3) about its centre (the TCP):
+    ``sample.outline(n)`` (:func:`iagf.field.field_outline`; hybrids fused pointwise)."""
+    return sample.outline(n) * scale
 
 
 def field_shape_key(sample: FieldSample) -> tuple:
@@ -241,6 +295,15 @@ class SceneView:
         self._key_light: Any = None
         self.software_lighting = False  # use_software_lighting() was applied
         self._goal_body: list[int] = []
+        self._goal_half_h: list[float] = []  # item half heights [m] (3-D: markers at the item's base)
+        #: 3-D overlay (built at the first 3-D snapshot): the fields' surfaces, as the 2-D lines
+        self._dims = 2  # the mode drawn now
+        self._surfaces: dict[str, Any] = {}
+        self._surface_shapes: dict[str, tuple] = {}
+        self._surface_shown: dict[str, bool] = {}
+        self._static: list[Any] = []  # the world geoms' nodes (desk, shelves)
+        self._last_snap: Snapshot | None = None
+        self._item_nodes: list[Any] = []
 
     def use_software_lighting(self) -> bool:
         """Light the scene for a browser that draws WebGL in software (no GPU): no shadow maps
@@ -276,7 +339,7 @@ class SceneView:
                            wxyz=v.wxyz)
         self._add_item_geoms(snap)
         for i, g in enumerate(snap.goals):
-            gx, gy = snap.goal_pos[i]
+            gx, gy = snap.goal_pos[i][:2]
             self._markers.append(sc.add_cylinder(
                 f"/goals/{g}/marker", radius=0.05, height=0.003, color=COLOR_GOAL_LOW,
                 position=(gx, gy, 0.0015), cast_shadow=False, receive_shadow=False))
@@ -286,6 +349,7 @@ class SceneView:
                 font_screen_scale=1.1))
             body = f"item_{g}"
             self._goal_body.append(snap.body_names.index(body) if body in snap.body_names else -1)
+            self._goal_half_h.append(self._half_height(body))
         self.aids = GripperAids(self.client, model=self.model, body_names=snap.body_names)
         self.aids.build(snap)
         self._frames["__overlay"] = sc.add_frame("/overlay", show_axes=False,
@@ -314,7 +378,8 @@ class SceneView:
         self.update(snap)
 
     def _add_static_geoms(self) -> None:
-        """World geoms of the model (the desk plane) as boxes."""
+        """World geoms of the model as boxes: the desk plane (2 cm thick under its top) and
+        the layout's box geoms (a shelf, ``iagf.sim.scene.Shelf``)."""
         import mujoco
 
         m = self.model
@@ -328,10 +393,47 @@ class SceneView:
                 sx, sy = m.geom_size[g][:2]
                 pos = m.geom_pos[g].copy()
                 pos[2] -= 0.01
-                self.client.scene.add_box(f"/static/{name}", color=color,
-                                          dimensions=(2 * sx, 2 * sy, 0.02), position=pos,
-                                          wxyz=m.geom_quat[g], cast_shadow=False,
-                                          receive_shadow=True)
+                self._static.append(self.client.scene.add_box(
+                    f"/static/{name}", color=color, dimensions=(2 * sx, 2 * sy, 0.02),
+                    position=pos, wxyz=m.geom_quat[g], cast_shadow=False, receive_shadow=True))
+            elif m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+                self._static.append(self.client.scene.add_box(
+                    f"/static/{name}", color=color, dimensions=tuple(2 * m.geom_size[g][:3]),
+                    position=m.geom_pos[g], wxyz=m.geom_quat[g], cast_shadow=True,
+                    receive_shadow=True))
+
+    def set_model(self, model: Any) -> None:
+        """Draw another layout's desk: its world geoms (shelves) and its items' geoms, and the
+        aids' item shapes (a layout switch: the session's loop built a new model)."""
+        if model is self.model:
+            return
+        for h in (*self._static, *self._item_nodes):
+            h.remove()
+        self._static, self._item_nodes = [], []
+        self.model = model
+        self._add_static_geoms()
+        if self._last_snap is not None:
+            self._add_item_geoms(self._last_snap)
+            names = self._last_snap.body_names
+            self._goal_half_h = [self._half_height(f"item_{g}") for g in self._last_snap.goals]
+            if self.aids is not None:
+                self.aids.set_model(model, body_names=names)
+
+    def _half_height(self, body: str) -> float:
+        """Half the height [m] of ``body``'s first geom (0 where there is none)."""
+        import mujoco
+
+        m = self.model
+        b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
+        for g in range(m.ngeom):
+            if b >= 0 and m.geom_bodyid[g] == b:
+                t, size = m.geom_type[g], m.geom_size[g]
+                if t == mujoco.mjtGeom.mjGEOM_BOX:
+                    return float(size[2])
+                if t in (mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE):
+                    return float(size[1] + (size[0] if t == mujoco.mjtGeom.mjGEOM_CAPSULE else 0))
+                return float(size[0])
+        return 0.0
 
     def _add_item_geoms(self, snap: Snapshot) -> None:
         import mujoco
@@ -350,16 +452,19 @@ class SceneView:
                 path = f"/world/{name}/geom{g}"
                 kw = dict(position=m.geom_pos[g], wxyz=m.geom_quat[g])
                 t = m.geom_type[g]
+                h = None
                 if t == mujoco.mjtGeom.mjGEOM_BOX:
-                    sc.add_box(path, color=color, dimensions=tuple(2 * size[:3]), **kw)
+                    h = sc.add_box(path, color=color, dimensions=tuple(2 * size[:3]), **kw)
                 elif t == mujoco.mjtGeom.mjGEOM_CYLINDER:
-                    sc.add_cylinder(path, radius=float(size[0]), height=float(2 * size[1]),
-                                    color=color, **kw)
+                    h = sc.add_cylinder(path, radius=float(size[0]), height=float(2 * size[1]),
+                                        color=color, **kw)
                 elif t in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_ELLIPSOID):
-                    sc.add_icosphere(path, radius=float(size[0]), color=color, **kw)
+                    h = sc.add_icosphere(path, radius=float(size[0]), color=color, **kw)
                 elif t == mujoco.mjtGeom.mjGEOM_CAPSULE:
-                    sc.add_cylinder(path, radius=float(size[0]),
-                                    height=float(2 * size[1] + 2 * size[0]), color=color, **kw)
+                    h = sc.add_cylinder(path, radius=float(size[0]),
+                                        height=float(2 * size[1] + 2 * size[0]), color=color, **kw)
+                if h is not None:
+                    self._item_nodes.append(h)
 
     def describe(self) -> dict[str, Any]:
         """Which nodes this client's scene holds (for the API and the tests)."""
@@ -374,6 +479,15 @@ class SceneView:
             "note": {"text": self._note_text, "visible": bool(self._note.visible)}
             if hasattr(self, "_note") else None,
             "arrows": {k: bool(h.visible) for k, h in self._arrows.items()},
+            "arrow_tips": {k: [float(v) for v in np.asarray(h.points)[0, 1]]
+                           for k, h in self._arrows.items()},
+            "dims": self._dims,
+            # the 3-D overlay's surfaces (None until a 3-D snapshot came)
+            "surface": {k: {"visible": bool(h.visible), "vertices": int(len(h.vertices)),
+                            "faces": int(len(h.faces)), "color": [int(c) for c in h.color],
+                            "opacity": float(h.opacity), "wireframe": bool(h.wireframe)}
+                        for k, h in self._surfaces.items()} or None,
+            "static": sorted(h.name for h in self._static),
             "goals": len(self._markers),
             "goal_xy": [[float(v) for v in m.position[:2]] for m in self._markers],
             "aids": None if self.aids is None else {
@@ -389,13 +503,16 @@ class SceneView:
 
     def update_aids(self, snap: Snapshot) -> None:
         """What every tab shows alike (free play and study, every method): the goal markers and
-        labels at the items' current poses, and the gripper aids (:mod:`app.aids`)."""
+        labels at the items' current poses, and the gripper aids (:mod:`app.aids`). In 3-D the
+        marker lies under the item where it stands (on a shelf too), its label above it."""
+        dims3 = self._dims == 3
         for i, b in enumerate(self._goal_body):
             if b < 0:
                 continue
             p = snap.body_pos[b]
-            set_pose(self._markers[i], [float(p[0]), float(p[1]), 0.0015], None)
-            set_pose(self._labels[i], [float(p[0]), float(p[1]), LABEL_Z], None)
+            base = float(p[2]) - self._goal_half_h[i] if dims3 else 0.0
+            set_pose(self._markers[i], [float(p[0]), float(p[1]), base + 0.0015], None)
+            set_pose(self._labels[i], [float(p[0]), float(p[1]), base + LABEL_Z], None)
         if self.aids is not None:
             self.aids.update(snap)
 
@@ -406,8 +523,16 @@ class SceneView:
             f = frames.get(name)
             if f is not None:
                 set_pose(f, pos, quat)
+        self._last_snap = snap
+        dims = len(snap.x)
+        if dims != self._dims:
+            self._set_dims(dims)
         self.update_aids(snap)
-        set_pose(frames["__overlay"], [float(snap.x[0]), float(snap.x[1]), OVERLAY_Z], None)
+        if dims == 3:  # the surface about the TCP itself
+            set_pose(frames["__overlay"], [float(snap.x[0]), float(snap.x[1]), float(snap.x[2])],
+                     None)
+        else:
+            set_pose(frames["__overlay"], [float(snap.x[0]), float(snap.x[1]), OVERLAY_Z], None)
         fields = snap.overlay_fields
         applied = snap.method == "IAGF-SA" or not self.method_visible
         restyle = applied != self._applied
@@ -415,8 +540,11 @@ class SceneView:
         shapes = {k: field_shape_key(f) for k, f in fields.items() if f is not None}
         for key in FIELD_KEYS:
             sample = fields.get(key)
-            line = self._lines[key]
             show = sample is not None and getattr(self.flags, key)
+            if dims == 3:
+                self._update_surface(key, sample, show, shapes.get(key), applied, restyle)
+                continue
+            line = self._lines[key]
             if show:
                 assert sample is not None
                 shape = shapes[key]
@@ -431,7 +559,8 @@ class SceneView:
             if self._lines_shown.get(key) != show:
                 self._lines_shown[key] = show
                 line.visible = show
-        shown = [fields[k] for k in FIELD_KEYS if self._lines_shown.get(k)]
+        drawn = self._surface_shown if dims == 3 else self._lines_shown
+        shown = [fields[k] for k in FIELD_KEYS if drawn.get(k)]
         self._update_reference(shown[0].d1 if shown else None)
         self._update_note(snap, bool(shown))
         self._update_arrows(snap, fields, shapes.get("fused"))
@@ -444,6 +573,68 @@ class SceneView:
             for i, label in enumerate(self._labels):
                 star = " ★" if snap.g_star == i else ""
                 label.text = f"{snap.goals[i]}  {snap.posterior[i]:.2f}{star}"
+
+    # ------------------------------------------------------------------ 3-D overlay
+    def _set_dims(self, dims: int) -> None:
+        """Switch the overlay between the flat curves (2) and the surfaces about the TCP (3):
+        the other mode's nodes hidden, the new mode's drawn afresh at the next update."""
+        self._dims = dims
+        self._arrow_key = None
+        if dims == 3:
+            if not self._surfaces:
+                self._build_surfaces()
+            for key, line in self._lines.items():
+                if self._lines_shown.get(key):
+                    line.visible = False
+                self._lines_shown[key] = False
+            self._shapes.clear()
+        else:
+            for key, mesh in self._surfaces.items():
+                if self._surface_shown.get(key):
+                    mesh.visible = False
+                self._surface_shown[key] = False
+            self._surface_shapes.clear()
+        self._applied = None  # restyle the mode's nodes at the next update
+
+    def _build_surfaces(self) -> None:
+        """One mesh per field over its lattice's fixed triangles (:func:`sphere_faces`); an
+        isotropic sphere of radius d1 = 2 until the first field is drawn."""
+        sc = self.client.scene
+        for key in FIELD_KEYS:
+            n = SURFACE_POINTS[key]
+            wire = key != "fused"
+            self._surfaces[key] = sc.add_mesh_simple(
+                f"/overlay/surface_{key}", (sphere_directions(n) * 2.0 * FIELD_SCALE_M)
+                .astype(np.float32), sphere_faces(n), color=COLOR_PASSIVE, wireframe=wire,
+                opacity=SURFACE_OPACITY[key], side="double", flat_shading=False,
+                cast_shadow=False, receive_shadow=False, visible=False)
+
+    def _update_surface(self, key: str, sample: FieldSample | None, show: bool,
+                        shape: tuple | None, applied: bool, restyle: bool) -> None:
+        """Field ``key``'s surface: its vertices (only when the field's shape changed: the
+        decision rate) and its mode's colour; shown while the field exists and its toggle is on."""
+        mesh = self._surfaces[key]
+        if show:
+            assert sample is not None
+            if self._surface_shapes.get(key) != shape or restyle:
+                self._surface_shapes[key] = shape  # type: ignore[assignment]
+                mesh.vertices = surface_points(sample, n=SURFACE_POINTS[key]).astype(np.float32)
+                mesh.color = mode_color(sample.mode, applied=applied)
+                if restyle:
+                    op = SURFACE_OPACITY[key]
+                    mesh.opacity = op if applied else op * NOT_APPLIED_OPACITY
+        if self._surface_shown.get(key) != show:
+            self._surface_shown[key] = show
+            mesh.visible = show
+
+    def surface_vertices(self, key: str) -> NDArray[np.float64] | None:
+        """World positions (n, 3) [m] of field ``key``'s drawn surface: the overlay frame's
+        position (the TCP) + its vertices; None before the first 3-D snapshot."""
+        mesh = self._surfaces.get(key)
+        if mesh is None:
+            return None
+        centre = np.asarray(self._frames["__overlay"].position, dtype=float)
+        return centre + np.asarray(mesh.vertices, dtype=float)
 
     def _update_reference(self, d1: float | None) -> None:
         """The isotropic circle d = d1 (thin grey) under the curves; hidden with them."""
@@ -460,7 +651,12 @@ class SceneView:
         side), only where the method may be shown."""
         text = not_applied_note(snap.method) if self.method_visible else ""
         show = shown and bool(text)
-        if show:
+        if show and self._dims == 3:
+            x_min = min(float(np.asarray(self._surfaces[k].vertices)[:, 0].min())
+                        for k in FIELD_KEYS if self._surface_shown.get(k)) - 0.015
+            if abs(x_min - float(self._note.position[0])) > 0.005:
+                self._note.position = (x_min, 0.0, 0.0)
+        elif show:
             pts = [self._lines[k].points for k in FIELD_KEYS if self._lines_shown.get(k)]
             x_min = min(float(p[:, :, 0].min()) for p in pts) - 0.015
             if abs(x_min - float(self._note.position[0])) > 0.005:
@@ -477,7 +673,10 @@ class SceneView:
         human gives a direction (the acting field, ``snap.fields``)."""
         fused = fields.get("fused")
         acting = snap.fields.get("fused")
-        speed = math.hypot(float(snap.v_h[0]), float(snap.v_h[1]))
+        if self._dims == 3:
+            speed = float(np.linalg.norm(snap.v_h))
+        else:
+            speed = math.hypot(float(snap.v_h[0]), float(snap.v_h[1]))
         show_r = self.flags.arrows and fused is not None
         show_h = show_r and acting is not None and speed > 1e-9
         key = None if fused is None else (fused_shape, show_h,
@@ -485,18 +684,22 @@ class SceneView:
         if show_r and key != self._arrow_key:  # the arrows change with the field (decision rate)
             assert fused is not None
             self._arrow_key = key
-            v_r = np.asarray(fused.v_r, dtype=float)[:2]
-            tip = np.array([v_r[0], v_r[1], 0.0]) * fused.d1 * FIELD_SCALE_M  # a direction
+            tip = _in_space(fused.v_r) * fused.d1 * FIELD_SCALE_M  # a direction
             self._arrows["v_r"].points = np.array([[[0.0, 0.0, 0.0], tip]])
             if show_h:
                 assert acting is not None
-                v_h = np.asarray(acting.v_h, dtype=float)[:2]
-                tip = np.array([v_h[0], v_h[1], 0.0]) * acting.d_h * FIELD_SCALE_M
+                tip = _in_space(acting.v_h) * acting.d_h * FIELD_SCALE_M  # on the curve/surface
                 self._arrows["v_h"].points = np.array([[[0.0, 0.0, 0.0], tip]])
         for k, show in (("v_r", show_r), ("v_h", show_h)):
             if self._arrows_shown.get(k) != show:
                 self._arrows_shown[k] = show
                 self._arrows[k].visible = show
+
+
+def _in_space(v: Any) -> NDArray[np.float64]:
+    """A planar direction (2,) in the overlay frame's plane (z = 0), a 3-D one (3,) as it is."""
+    v = np.asarray(v, dtype=float)
+    return v[:3].copy() if len(v) >= 3 else np.array([v[0], v[1], 0.0])
 
 
 class SessionView:
@@ -511,12 +714,14 @@ class SessionView:
         self._scene: SceneView | None = None
         self._panel = ResearcherPanel(client, session, self.flags)
         self._lock = threading.Lock()
+        self._layout: str | None = None
 
     def build(self) -> None:
         snap = first_snapshot(self.session)
         if snap is None:
             return
         model = self.session.engine_model()
+        self._layout = getattr(self.session, "layout", None)  # the desk the model has
         with self.client.atomic():
             self._panel.build(snap)
             self._scene = SceneView(self.client, model=model, flags=self.flags)
@@ -528,10 +733,24 @@ class SessionView:
             return
         with self.client.atomic():
             fresh = self._panel.new_round(snap)  # header renamed, plots emptied
+            if fresh:
+                self._follow_layout()
             self._scene.update(snap, labels=plots or fresh)
             self._panel.update_outcome(snap)
             self._panel.update(snap, plots=plots)
         self.client.flush()
+
+    def _follow_layout(self) -> None:
+        """A new round on another desk layout (the panel's menu, the 3-D toggle): draw its
+        static geoms (a shelf) and items from its model, compiled here once per layout
+        (``iagf.sim.scene.build_model`` caches it): the loop sends its first model only."""
+        layout = getattr(self.session, "layout", None)
+        if layout is None or layout == self._layout or self._scene is None:
+            return
+        from iagf.sim.scene import build_model, get_layout
+
+        self._layout = layout
+        self._scene.set_model(build_model(get_layout(layout)))
 
     def use_software_lighting(self) -> bool:
         """:meth:`SceneView.use_software_lighting` of this session's scene (publisher thread)."""

@@ -16,9 +16,15 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port", type=int, default=8080, help="port to listen on [default: 8080]")
     p.add_argument("--method", default="IAGF-SA", choices=("NA", "SA", "IAGF-SA"),
                    help="method a new session starts with [default: IAGF-SA]")
-    p.add_argument("--layout", default="default", metavar="NAME",
+    p.add_argument("--layout", default=None, metavar="NAME",
                    help="desk layout of free play, e.g. 'singular' (an item by the base column "
-                        "and one near the edge of reach, to feel SinGF) [default: default]")
+                        "and one near the edge of reach, to feel SinGF) or 'shelf' (3-D only: "
+                        "an item on a raised shelf above one on the desk) "
+                        "[default: default; with --dims 3: shelf]")
+    p.add_argument("--dims", type=int, default=2, choices=(2, 3),
+                   help="free play in the paper's planar protocol (2) or in the 3-D field mode "
+                        "(3: the command, the field and Eq. 1 in x, y and z); the researcher "
+                        "panel's '3-D field' toggle switches a session [default: 2]")
     p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
                    help="extra page origin allowed to open the websockets (repeatable)")
     p.add_argument("--allow-host", action="append", default=[], metavar="NAME",
@@ -190,7 +196,7 @@ def run_serve(args: argparse.Namespace) -> int:
                                       isolation=args.isolation,
                                       realtime_sessions=args.realtime_sessions),
                                   default_method=args.method, max_sessions=args.max_sessions,
-                                  study=study_settings(args))
+                                  dims=getattr(args, "dims", 2), study=study_settings(args))
     except ValueError as exc:
         print(f"iagf-sa serve: {exc}", file=sys.stderr)
         return 2
@@ -199,7 +205,7 @@ def run_serve(args: argparse.Namespace) -> int:
     from iagf.errors import IAGFError
 
     try:
-        engines = free_play_engines(args.layout)
+        engines = free_play_engines(args.layout, settings.dims)
     except IAGFError as exc:
         print(f"iagf-sa serve: --layout: {exc}", file=sys.stderr)
         return 2

@@ -84,6 +84,9 @@ class ServerSettings:
     #: Most of viser's data waiting for one browser [bytes]; a browser that stops reading is
     #: dropped past it (close code 1013), ending its session (app.viewer.ViserHost.proxy).
     viewer_backlog_bytes: int = MAX_VIEWER_BACKLOG_BYTES
+    #: Free play's mode: 2 = the paper's planar protocol, 3 = the 3-D field mode (issue #19);
+    #: the engines (``create_app``'s make_engine) must be of this mode. Studies stay planar.
+    dims: int = 2
 
     @property
     def free_play_open(self) -> bool:
@@ -103,6 +106,8 @@ class ServerSettings:
             raise ValueError(f"viewer_backlog_bytes must be a positive integer, got {self.viewer_backlog_bytes!r}")
         if not isinstance(self.max_body_bytes, int) or self.max_body_bytes < 1:
             raise ValueError(f"max_body_bytes must be a positive integer, got {self.max_body_bytes!r}")
+        if isinstance(self.dims, bool) or self.dims not in (2, 3):
+            raise ValueError(f"dims must be 2 (planar) or 3, got {self.dims!r}")
         if self.default_method not in METHODS:
             raise ValueError(f"default_method must be one of {METHODS}, got {self.default_method!r}")
         if not self.allowed_hosts or not all(isinstance(h, str) and h.strip()
@@ -158,10 +163,10 @@ class App:
         self.host.stop()
 
 
-def _default_engine() -> EngineFactory:
-    from app.trial_engine import make_trial_engine
+def _default_engine(dims: int = 2) -> EngineFactory:
+    from app.trial_engine import free_play_engines, make_trial_engine
 
-    return make_trial_engine
+    return make_trial_engine if dims == 2 else free_play_engines(None, dims)
 
 
 def _default_view() -> ViewFactory:
@@ -181,7 +186,11 @@ def create_app(
     trial pipeline); ``make_view(client, session)`` its scene (default: the Panda scene with
     the field overlay and the researcher panel; ``with_view=False``: none, for API tests)."""
     settings = settings or ServerSettings()
-    engine = make_engine or _default_engine()
+    engine = make_engine or _default_engine(settings.dims)
+    engine_dims = getattr(engine, "dims", 2)
+    if engine_dims != settings.dims:
+        raise ValueError(f"ServerSettings.dims is {settings.dims} but make_engine builds "
+                         f"{engine_dims}-D engines")
     view = make_view or (_default_view() if with_view else None)
 
     live = None  # the study's live trials (study mode only)

@@ -383,13 +383,45 @@ class Session:
         get_layout(layout)
         if not hasattr(self._make_engine, "with_layout"):
             raise IAGFError("this session's desk layout is fixed (study mode)")
+        engines = self._engines().with_layout(layout)  # IAGFError: not a layout of this mode
+        self._free_play = engines
         self._layout = layout
         self._inbox.put(("layout", layout, time.perf_counter()))
+
+    def _engines(self) -> Any:
+        """The free-play engine factory as the session's requests have left it (the loop's
+        follows the same requests)."""
+        return getattr(self, "_free_play", None) or self._make_engine
 
     @property
     def layout(self) -> str | None:
         """The free-play layout asked for last (None: the engine factory's own)."""
         return getattr(self, "_layout", None) or getattr(self._make_engine, "layout", None)
+
+    def request_dims(self, dims: int) -> None:
+        """Switch free play between the planar protocol (2) and the 3-D field mode (3): a new
+        trial, the method kept, the layout kept where it supports the mode (to 3-D a planar-only
+        layout becomes ``app.trial_engine.LAYOUT_3D``; back to 2-D the layout the session had).
+        Refuses (:class:`iagf.errors.IAGFError`) a bad ``dims`` or engines without modes
+        (study sessions: they stay planar)."""
+        from app.trial_engine import check_dims
+        from iagf.errors import IAGFError
+
+        dims = check_dims(dims)
+        if not hasattr(self._make_engine, "with_dims"):
+            raise IAGFError("this session's mode is fixed (study mode is planar)")
+        if dims == self.dims:
+            return
+        engines = self._engines().with_dims(dims)
+        self._free_play = engines
+        self._layout = engines.layout
+        self._dims = dims
+        self._inbox.put(("layout", engines, time.perf_counter()))
+
+    @property
+    def dims(self) -> int | None:
+        """The free-play mode asked for last: 2 (planar) or 3; None: engines without modes."""
+        return getattr(self, "_dims", None) or getattr(self._make_engine, "dims", None)
 
     def request_reset(self) -> None:
         self._inbox.put(("reset", None, time.perf_counter()))
@@ -451,6 +483,8 @@ class Session:
             "method": self._method,
             "isolation": self.isolation,
             "priority": "realtime" if self.realtime else "best-effort",
+            "layout": self.layout,
+            "dims": self.dims,
             "created_at": self.created_at,
             "ended_at": self.ended_at,
             "end_reason": self.end_reason,
