@@ -21,11 +21,18 @@ aligned step for step). Until ``window`` commands exist, the windows repeat thei
 Pure: no clocks; the caller calls :meth:`DecisionLoop.step` once per decision period. After the
 policies, the step runs in one compiled call (:mod:`iagf.decision_kernel`), equal to the
 functions cited above on the loop's (valid by construction) state.
+
+3-D mode (issue #19, beyond the paper): with policies and encoder of ``dims`` = 3 every vector
+above (x, v_h, a_h, a_g, a_r, a_SA, v_r,I and the command windows) is a 3-vector in world axes;
+the posterior, C and β are unchanged in kind. That step runs the same equations in numpy
+(:func:`infer_and_blend_numpy`, built from the functions cited above); the compiled kernel stays
+the planar path (tests hold the two to 1e-12 on the same planar inputs).
 """
 
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,8 +44,8 @@ from iagf.config import IAGFConfig
 from iagf.control import all_finite, as_vector
 from iagf.decision_kernel import O_SIM_ENC
 from iagf.errors import IAGFError
-from iagf.policies.encoder import CommandEncoder
-from iagf.policies.observation import GoalPolicies, PolicyObservation
+from iagf.policies.encoder import CommandEncoder, sim_dir as _sim_dir
+from iagf.policies.observation import GoalPolicies, PolicyObservation, check_dims
 
 
 class PolicyKind(enum.Enum):
@@ -62,8 +69,8 @@ class DecisionOutput:
     """Everything one decision step decided (positions [m], velocities [m/s]).
 
     posterior: P_t(g) (G,); g_star: index of the most probable goal; C: confidence;
-    beta: arbitration β(C); a_h, a_r, a_SA: human, robot and blended next positions (2,);
-    a_g: every goal's policy action (G, 2); v_r_I: unit intended direction of π_{g*} (2,),
+    beta: arbitration β(C); a_h, a_r, a_SA: human, robot and blended next positions (D,);
+    a_g: every goal's policy action (G, D); v_r_I: unit intended direction of π_{g*} (D,),
     zero when π_{g*} commands no motion; sim_enc, sim_dir: the similarities (G,), zero when the
     update was skipped; updated: whether the posterior was updated (‖v_h‖ ≥ min_speed).
     """
@@ -82,8 +89,59 @@ class DecisionOutput:
     updated: bool
 
 
+def infer_and_blend_numpy(win: NDArray[np.float64], count: int, encoder: CommandEncoder,
+                          config: IAGFConfig, v: NDArray[np.float64], a_g: NDArray[np.float64],
+                          x: NDArray[np.float64], post: NDArray[np.float64]) -> tuple[int, dict]:
+    """One step's inference and blending in numpy, for any dimension D (the 3-D path).
+
+    The equations of :func:`iagf.decision_kernel.infer_and_blend` through the public functions:
+    :meth:`CommandEncoder.sim_enc`, :func:`iagf.policies.encoder.sim_dir`,
+    :func:`iagf.inference.update_posterior`, :func:`iagf.inference.confidence`,
+    :func:`iagf.blending.robot_action`, :func:`iagf.blending.beta_from_confidence` and
+    :func:`iagf.blending.blend`. win (1+G, n, D) the command windows [m/s] (human, then each
+    goal's; updated in place), count the informative steps so far, v (D,) [m/s], a_g (G, D) [m],
+    x (D,) [m], post (G,) P_{t−1}(g), overwritten with P_t(g). Returns the new count and the
+    step's values (keys of :class:`DecisionOutput` but ``posterior`` and ``a_g``).
+    """
+    from iagf.blending import beta_from_confidence, blend, robot_action
+    from iagf.inference import confidence, update_posterior
+
+    G = a_g.shape[0]
+    tau = config.horizon
+    a_h = x + tau * v
+    s_enc = np.zeros(G)
+    s_dir = np.zeros(G)
+    updated = math.sqrt(float(v @ v)) >= config.min_speed
+    if updated:
+        cmds = np.concatenate([v[None, :], (a_g - x[None, :]) / tau])  # (1+G, D)
+        if count == 0:
+            win[:] = cmds[:, None, :]
+        else:
+            win[:, :-1] = win[:, 1:].copy()
+            win[:, -1] = cmds
+        count += 1
+        s_enc = np.clip(encoder.sim_enc(win[0], win[1:]), -1.0, 1.0)
+        s_dir = np.clip(_sim_dir(v, win[1:, -1]), -1.0, 1.0)
+        post[:] = update_posterior(post, s_enc, s_dir, gamma=config.gamma,
+                                   switch_prob=config.switch_prob, eta=config.eta)
+    g_star, C = confidence(post)
+    a_r = robot_action(post, a_g)
+    beta = beta_from_confidence(C, beta_max=config.beta_max, C0=config.beta_C0)
+    a_SA = blend(a_h, a_r, beta=beta)
+    d = a_g[g_star] - x
+    n = math.sqrt(float(d @ d))
+    v_r_I = d / n if n > 1e-9 else np.zeros(x.shape[0])
+    return count, dict(g_star=g_star, C=C, beta=beta, a_h=a_h, a_r=a_r, a_SA=a_SA, v_r_I=v_r_I,
+                       sim_enc=s_enc, sim_dir=s_dir, updated=bool(updated))
+
+
 class DecisionLoop:
-    """Goal inference and blending over a policy library (see module docstring)."""
+    """Goal inference and blending over a policy library (see module docstring).
+
+    ``dims`` (2 or 3) comes from the policies (a library without ``dims`` is planar) and must be
+    the encoder's. ``numpy_path`` (default: only for dims 3) runs the step through
+    :func:`infer_and_blend_numpy` instead of the compiled planar kernel; planar callers leave it.
+    """
 
     def __init__(
         self,
@@ -91,13 +149,23 @@ class DecisionLoop:
         encoder: CommandEncoder,
         *,
         config: IAGFConfig = IAGFConfig(),
+        numpy_path: bool | None = None,
     ) -> None:
         if encoder.window != config.window:
             raise IAGFError(f"encoder window {encoder.window} != config.window {config.window}")
+        self.dims = check_dims(getattr(policies, "dims", 2))
+        enc_dims = getattr(encoder, "dims", 2)
+        if enc_dims != self.dims:
+            raise IAGFError(f"the encoder embeds {enc_dims}-D commands, the policies are {self.dims}-D")
+        self.numpy_path = self.dims != 2 if numpy_path is None else bool(numpy_path)
+        if self.dims != 2 and not self.numpy_path:
+            raise IAGFError("the compiled decision kernel is planar: a 3-D loop runs the numpy path")
         self.policies = policies
         self.encoder = encoder
         self.config = config
         self.goals = tuple(policies.goals)
+        if self.numpy_path:  # the instance's step is the numpy one; the planar class method is untouched
+            self.step = self._step_numpy
         c = np.ascontiguousarray
         self._enc = tuple(c(a, dtype=np.float64) for pair in zip(encoder.W, encoder.b) for a in pair)
         self._P = decision_kernel.pack_params(
@@ -113,7 +181,7 @@ class DecisionLoop:
         self.posterior = np.full(G, 1.0 / G)
         # the human's window, then each goal's: the last ``window`` informative commands [m/s],
         # oldest first (decision_kernel); _count of them are real, the oldest fills the front
-        self._win = np.zeros((1 + G, int(self.config.window), 2))
+        self._win = np.zeros((1 + G, int(self.config.window), self.dims))
         self._count = 0
         self.policies.reset()
 
@@ -149,26 +217,48 @@ class DecisionLoop:
             updated=updated == 1.0,
         )
 
+    def _step_numpy(self, obs: PolicyObservation, v_h: ArrayLike) -> DecisionOutput:
+        """:meth:`step` through :func:`infer_and_blend_numpy` (the 3-D path), v_h (D,) [m/s]."""
+        D = self.dims
+        v = as_vector("v_h", v_h, D)
+        G = len(self.goals)
+        if obs.items.shape[0] != G:
+            raise IAGFError(f"observation has {obs.items.shape[0]} items, the loop has goals {self.goals}")
+        if obs.x.shape[0] != D:
+            raise IAGFError(f"observation has dimension {obs.x.shape[0]}, the loop dims={D}")
+        a_g = np.ascontiguousarray(self.policies.act(obs), dtype=np.float64)
+        if a_g.shape != (G, D) or not all_finite(a_g):
+            raise IAGFError(f"the policies' actions must be finite, shape ({G}, {D}), got {a_g.tolist()}")
+        x = np.array(obs.x, dtype=np.float64)
+        win, post = self._win.copy(), self.posterior.copy()  # committed only if the step succeeds
+        count, r = infer_and_blend_numpy(win, self._count, self.encoder, self.config, v, a_g, x, post)
+        self._win, self._count = win, count
+        self.posterior[:] = post
+        return DecisionOutput(posterior=post.copy(), a_g=a_g, **r)
+
     def xd_dot(self, out: DecisionOutput, x: ArrayLike) -> NDArray[np.float64]:
-        """ẋ_d = (a_SA − x)/τ [m/s] for the step's end-effector position x."""
-        return (out.a_SA - as_vector("x", x, 2)) / self.config.horizon
+        """ẋ_d = (a_SA − x)/τ [m/s] for the step's end-effector position x (D,)."""
+        return (out.a_SA - as_vector("x", x, self.dims)) / self.config.horizon
 
 
 def make_policies(kind: PolicyKind | str = PolicyKind.ACT, *, config: IAGFConfig = IAGFConfig(),
-                  weights_dir: Path | None = None) -> GoalPolicies:
-    """The policy library of ``kind`` (ACT loads the packaged weights unless ``weights_dir``)."""
+                  weights_dir: Path | None = None, dims: int = 2) -> GoalPolicies:
+    """The policy library of ``kind`` for ``dims`` (ACT loads the packaged weights, ``act`` or
+    ``act3``, unless ``weights_dir``)."""
     k = PolicyKind.parse(kind)
+    d = check_dims(dims)
     if k is PolicyKind.ACT:
         from iagf.policies.act import ACTPolicies
 
-        return ACTPolicies.load(weights_dir)
+        return ACTPolicies.load(weights_dir, dims=d)
     from iagf.policies.analytic import AnalyticPolicies
 
-    return AnalyticPolicies(horizon=config.horizon, v_peak=0.8 * config.max_speed)
+    return AnalyticPolicies(horizon=config.horizon, v_peak=0.8 * config.max_speed, dims=d)
 
 
 def make_decision(kind: PolicyKind | str = PolicyKind.ACT, *, config: IAGFConfig = IAGFConfig(),
-                  weights_dir: Path | None = None) -> DecisionLoop:
-    """A :class:`DecisionLoop` with the ``kind`` policies and the trained command encoder."""
-    policies = make_policies(kind, config=config, weights_dir=weights_dir)
-    return DecisionLoop(policies, CommandEncoder.load(weights_dir), config=config)
+                  weights_dir: Path | None = None, dims: int = 2) -> DecisionLoop:
+    """A :class:`DecisionLoop` with the ``kind`` policies and the trained command encoder of
+    ``dims`` (2: ``encoder``, 3: ``encoder3``)."""
+    policies = make_policies(kind, config=config, weights_dir=weights_dir, dims=dims)
+    return DecisionLoop(policies, CommandEncoder.load(weights_dir, dims=check_dims(dims)), config=config)

@@ -33,6 +33,11 @@ policies run as one batched forward — mathematically they are independent netw
 
 Inference runs in numpy (:class:`ACTPolicies`), mirroring :class:`ACTNet`'s forward exactly
 (tests check both agree), because torch's per-call overhead exceeds the decision step's budget.
+
+3-D mode (issue #19, ``ACTHyper.dims = 3``, weights ``act3``): x is the TCP position (x, y, z)
+and p_g the item's 3-D goal (pre-grasp) point, so the features are ``[x(3), gripper, p_g(3),
+p_g − x(3)]`` (10 values; the proprio token ``[x, gripper]``, the goal token ``[p_g, p_g − x]``)
+and the actions u are 3-D, (k, 3) per chunk. Same architecture and ensembling otherwise.
 """
 
 from __future__ import annotations
@@ -48,13 +53,23 @@ from numpy.typing import NDArray
 
 from iagf.errors import IAGFError, ModelFormatError
 from iagf.policies.observation import PolicyObservation
-from iagf.policies.store import RETRAIN_HINT, default_weights_dir, load_weights
+from iagf.policies.store import RETRAIN_HINT, default_weights_dir, load_weights, weights_name
 
-OBS_DIM = 8  # [x(2), z, gripper, p_g(2), p_g - x(2)]
-PROPRIO = slice(0, 4)
-GOAL = slice(4, 8)
-ACTION_DIM = 2
+OBS_DIM = 8  # planar: [x(2), z, gripper, p_g(2), p_g - x(2)]
+PROPRIO = slice(0, 4)  # planar [x(2), z, gripper]; 3-D [x(3), gripper]
+GOAL = slice(4, 8)  # planar
+ACTION_DIM = 2  # planar
 WEIGHTS_NAME = "act"
+
+
+def obs_dim(dims: int) -> int:
+    """Length of the feature vector: 8 (planar) or 10 (3-D) = 4 + 2·dims."""
+    return 4 + 2 * dims
+
+
+def goal_slice(dims: int) -> slice:
+    """The goal token's features ``[p_g, p_g − x]`` in the feature vector."""
+    return slice(4, 4 + 2 * dims)
 
 
 @dataclass(frozen=True)
@@ -68,24 +83,35 @@ class ACTHyper:
     dec_layers: int = 1
     chunk: int = 8
     latent: int = 4
+    dims: int = 2  # D of positions and actions: 2 planar, 3 in the 3-D mode (absent in planar metadata: 2)
 
     def __post_init__(self) -> None:
         for name, v in asdict(self).items():
             if not isinstance(v, int) or v < 1:
                 raise IAGFError(f"ACTHyper.{name} must be a positive integer, got {v!r}")
+        if self.dims not in (2, 3):
+            raise IAGFError(f"ACTHyper.dims must be 2 or 3, got {self.dims!r}")
         if self.d % self.heads:
             raise IAGFError(f"ACTHyper.d={self.d} must be divisible by heads={self.heads}")
 
 
 def observation_features(obs: PolicyObservation) -> NDArray[np.float64]:
-    """Per-goal feature matrix (G, 8): ``[x, z, gripper, p_g, p_g − x]`` (see module doc)."""
-    G = obs.items.shape[0]
-    f = np.empty((G, OBS_DIM))
-    f[:, 0:2] = obs.x
-    f[:, 2] = obs.z
+    """Per-goal feature matrix: planar (G, 8) ``[x, z, gripper, p_g, p_g − x]``, 3-D (G, 10)
+    ``[x, gripper, p_g, p_g − x]`` (see module doc)."""
+    G, D = obs.items.shape
+    if D == 2:
+        f = np.empty((G, OBS_DIM))
+        f[:, 0:2] = obs.x
+        f[:, 2] = obs.z
+        f[:, 3] = obs.gripper
+        f[:, 4:6] = obs.items
+        f[:, 6:8] = obs.items - obs.x
+        return f
+    f = np.empty((G, obs_dim(D)))
+    f[:, 0:3] = obs.x
     f[:, 3] = obs.gripper
-    f[:, 4:6] = obs.items
-    f[:, 6:8] = obs.items - obs.x
+    f[:, 4:7] = obs.items
+    f[:, 7:10] = obs.items - obs.x
     return f
 
 
@@ -135,22 +161,22 @@ def inference_shapes(G: int, h: ACTHyper) -> dict[str, tuple[int, ...]]:
     s: dict[str, tuple[int, ...]] = {}
     s |= _linear_shapes("latent_in", G, h.latent, h.d)
     s |= _linear_shapes("proprio_in", G, 4, h.d)
-    s |= _linear_shapes("goal_in", G, 4, h.d)
+    s |= _linear_shapes("goal_in", G, 2 * h.dims, h.d)
     s["enc_pos"] = (G, 3, h.d)
     for i in range(h.enc_layers):
         s |= _enc_layer_shapes(f"enc.{i}", G, h)
     s["queries"] = (G, h.chunk, h.d)
     for i in range(h.dec_layers):
         s |= _dec_layer_shapes(f"dec.{i}", G, h)
-    s |= _linear_shapes("head", G, h.d, ACTION_DIM)
+    s |= _linear_shapes("head", G, h.d, h.dims)
     return s
 
 
 def cvae_shapes(G: int, h: ACTHyper) -> dict[str, tuple[int, ...]]:
     """Shapes of the training-only CVAE posterior encoder."""
     s: dict[str, tuple[int, ...]] = {"cvae.cls": (G, 1, h.d), "cvae.pos": (G, 2 + h.chunk, h.d)}
-    s |= _linear_shapes("cvae.obs_in", G, OBS_DIM, h.d)
-    s |= _linear_shapes("cvae.act_in", G, ACTION_DIM, h.d)
+    s |= _linear_shapes("cvae.obs_in", G, obs_dim(h.dims), h.d)
+    s |= _linear_shapes("cvae.act_in", G, h.dims, h.d)
     s |= _enc_layer_shapes("cvae.layer", G, h)
     s |= _linear_shapes("cvae.out", G, h.d, 2 * h.latent)
     return s
@@ -228,7 +254,7 @@ def _torch_modules():  # torch imported lazily: inference does not need it
             return self.norm(f"{name}.norm3", q + ff)
 
         def posterior(self, f, u):
-            """q(z | o, u): f (G, B, 8) normalised features, u (G, B, k, 2) → (μ, log σ²)."""
+            """q(z | o, u): f (G, B, F) normalised features, u (G, B, k, D) → (μ, log σ²)."""
             G, B = f.shape[:2]
             tokens = torch.cat(
                 [
@@ -242,13 +268,14 @@ def _torch_modules():  # torch imported lazily: inference does not need it
             return out[..., : self.h.latent], out[..., self.h.latent :]
 
         def forward(self, f, z):
-            """f (G, B, 8) normalised features, z (G, B, latent) → û (G, B, k, 2) normalised."""
+            """f (G, B, F) normalised features, z (G, B, latent) → û (G, B, k, D) normalised
+            (F = 8, D = 2 planar; F = 10, D = 3 in 3-D)."""
             G, B = f.shape[:2]
             tokens = torch.cat(
                 [
                     self.lin("latent_in", z[:, :, None, :]),
                     self.lin("proprio_in", f[:, :, None, PROPRIO]),
-                    self.lin("goal_in", f[:, :, None, GOAL]),
+                    self.lin("goal_in", f[:, :, None, goal_slice(self.h.dims)]),
                 ],
                 dim=2,
             ) + self.p("enc_pos")[:, None]
@@ -283,7 +310,8 @@ def _softmax(x: NDArray) -> NDArray:
 
 
 class _NumpyACT:
-    """Batched forward of G ACT networks at z = 0 for one observation each: f (G, 8) → (G, k, 2).
+    """Batched forward of G ACT networks at z = 0 for one observation each: f (G, F) → (G, k, D)
+    (F = 8, D = 2 planar; F = 10, D = 3 in 3-D).
 
     The forward runs in one compiled call (:func:`iagf.policies.act_kernel.act_forward`) on
     weights staged at load time (mathematically the same network):
@@ -307,9 +335,10 @@ class _NumpyACT:
         self.scale = 1.0 / math.sqrt(self.dh)
         # Constant latent token (z = 0 → bias only) plus its position.
         self.latent_tok = w["latent_in.bias"] + w["enc_pos"][:, 0:1]
-        W_in = np.zeros((G, OBS_DIM, 2 * d))
+        self.F = obs_dim(hyper.dims)
+        W_in = np.zeros((G, self.F, 2 * d))
         W_in[:, PROPRIO, :d] = w["proprio_in.weight"]
-        W_in[:, GOAL, d:] = w["goal_in.weight"]
+        W_in[:, goal_slice(hyper.dims), d:] = w["goal_in.weight"]
         self.W_in = W_in
         self.b_in = np.concatenate([w["proprio_in.bias"] + w["enc_pos"][:, 1:2],
                                     w["goal_in.bias"] + w["enc_pos"][:, 2:3]], axis=2)
@@ -330,7 +359,7 @@ class _NumpyACT:
         from iagf.policies.act_kernel import act_forward
 
         self._forward = act_forward
-        self(np.zeros((G, OBS_DIM)))  # compiled (or loaded from the cache) now, not in a decision
+        self(np.zeros((G, self.F)))  # compiled (or loaded from the cache) now, not in a decision
 
     def _stage(self) -> tuple[NDArray, ...]:
         """The arguments of :func:`iagf.policies.act_kernel.act_forward` before ``heads``:
@@ -385,10 +414,10 @@ class _NumpyACT:
                          qkv[:, :, 2].transpose(0, 2, 1, 3))
 
     def __call__(self, f: NDArray) -> NDArray:
-        """û (G, k, 2) normalised actions for the normalised features f (G, 8)."""
-        if f.shape != (self.G, OBS_DIM):
-            raise IAGFError(f"features must have shape ({self.G}, {OBS_DIM}), got {f.shape}")
-        out = np.empty((self.G, self.h.chunk, 2))
+        """û (G, k, D) normalised actions for the normalised features f (G, F)."""
+        if f.shape != (self.G, self.F):
+            raise IAGFError(f"features must have shape ({self.G}, {self.F}), got {f.shape}")
+        out = np.empty((self.G, self.h.chunk, self.h.dims))
         self._forward(np.ascontiguousarray(f, dtype=np.float64), *self._args, self.h.heads, out)
         return out
 
@@ -445,6 +474,7 @@ class TemporalEnsembler:
 
 
 def _act_expected_shapes(meta: dict[str, Any]) -> dict[str, tuple[int, ...]]:
+    """The run-time tensors' shapes for the metadata's goals and hyper-parameters."""
     hyper = ACTHyper(**meta["hyper"])
     return inference_shapes(len(meta["goals"]), hyper)
 
@@ -452,7 +482,8 @@ def _act_expected_shapes(meta: dict[str, Any]) -> dict[str, tuple[int, ...]]:
 class ACTPolicies:
     """The learned policy library (numpy runtime of the shipped ACT weights).
 
-    ``act(obs)`` → a_g (G, 2) [m] for every goal: one batched forward, then temporal ensembling.
+    ``act(obs)`` → a_g (G, D) [m] for every goal: one batched forward, then temporal ensembling.
+    ``dims`` = D (2 planar weights ``act``, 3 the 3-D weights ``act3``).
     """
 
     def __init__(
@@ -465,12 +496,14 @@ class ACTPolicies:
     ) -> None:
         self.meta = meta
         self.hyper = ACTHyper(**meta["hyper"])
+        self.dims = self.hyper.dims
         self.goals = tuple(meta["goals"])
         norm = meta["normalisation"]
         self.obs_mean = np.asarray(norm["obs_mean"], dtype=np.float64)
         self.obs_std = np.asarray(norm["obs_std"], dtype=np.float64)
         self.action_scale = float(norm["action_scale"])
-        if self.obs_mean.shape != (OBS_DIM,) or self.obs_std.shape != (OBS_DIM,) or not self.action_scale > 0:
+        F = obs_dim(self.dims)
+        if self.obs_mean.shape != (F,) or self.obs_std.shape != (F,) or not self.action_scale > 0:
             raise ModelFormatError(f"ACT normalisation has wrong shapes or scale; {RETRAIN_HINT}")
         if net is None and weights is None:
             raise IAGFError("ACTPolicies needs weights or a built network")
@@ -479,31 +512,42 @@ class ACTPolicies:
         self.ensembler = TemporalEnsembler(self.hyper.chunk, m=m)
 
     @classmethod
-    def load(cls, directory: Path | None = None, **kwargs: Any) -> "ACTPolicies":
-        """Load ``act.npz``/``act.json`` from ``directory`` (default: the packaged weights).
+    def load(cls, directory: Path | None = None, *, dims: int = 2, **kwargs: Any) -> "ACTPolicies":
+        """Load ``act.npz``/``act.json`` (dims 2) or ``act3.*`` (dims 3) from ``directory``
+        (default: the packaged weights).
 
         The checked, read-only network and its metadata are built once per process and file
         content (:func:`_cached_net`) and shared by the instances (treat ``meta`` as read-only);
         each instance has its own ensembling state.
         """
+        if dims not in (2, 3):
+            raise IAGFError(f"dims must be 2 (planar) or 3 (3-D mode), got {dims!r}")
+        name = weights_name(WEIGHTS_NAME, dims)
         directory = default_weights_dir() if directory is None else Path(directory)
         try:
-            digest = _files_digest(directory / f"{WEIGHTS_NAME}.json", directory / f"{WEIGHTS_NAME}.npz")
+            digest = _files_digest(directory / f"{name}.json", directory / f"{name}.npz")
         except OSError:  # missing or unreadable: load_weights says what is wrong
-            w, meta = load_weights(directory, WEIGHTS_NAME, kind="act", expected_shapes=_act_expected_shapes)
-            return cls(w, meta, **kwargs)
-        net, meta = _cached_net(str(directory.resolve()), digest)
-        return cls(None, meta, net=net, **kwargs)
+            w, meta = load_weights(directory, name, kind="act", expected_shapes=_act_expected_shapes)
+            net = None
+        else:
+            net, meta = _cached_net(str(directory.resolve()), digest, name)
+            w = None
+        got = ACTHyper(**meta["hyper"]).dims
+        if got != dims:
+            raise ModelFormatError(f"{name}.json holds ACT policies of dims {got}, expected {dims}; {RETRAIN_HINT}")
+        return cls(w, meta, net=net, **kwargs)
 
     def reset(self) -> None:
         self.ensembler.reset()
 
     def chunk(self, obs: PolicyObservation) -> NDArray[np.float64]:
-        """The raw predicted chunk u_{t+j} (G, k, 2) [m] (no ensembling, no state change)."""
+        """The raw predicted chunk u_{t+j} (G, k, D) [m] (no ensembling, no state change)."""
         if obs.items.shape[0] != len(self.goals):
             raise IAGFError(
                 f"observation has {obs.items.shape[0]} items, policies have {len(self.goals)} goals {self.goals}"
             )
+        if obs.x.shape[0] != self.dims:
+            raise IAGFError(f"observation has dimension {obs.x.shape[0]}, the ACT policies dims={self.dims}")
         f = (observation_features(obs) - self.obs_mean) / self.obs_std
         return self.net(f) * self.action_scale
 
@@ -525,11 +569,11 @@ def _files_digest(*paths: Path) -> str:
 
 
 @lru_cache(maxsize=4)
-def _cached_net(directory: str, digest: str) -> tuple[_NumpyACT, dict[str, Any]]:
-    """The checked network and metadata of ``directory``'s ACT weights with content ``digest``.
+def _cached_net(directory: str, digest: str, name: str = WEIGHTS_NAME) -> tuple[_NumpyACT, dict[str, Any]]:
+    """The checked network and metadata of ``directory``'s ACT weights ``name`` with content ``digest``.
 
     Loading and checking the 52 tensors costs ~6 ms, a sixth of a second per minute of trials in
     the evaluation; the network is read-only, so one per process serves every trial.
     """
-    w, meta = load_weights(Path(directory), WEIGHTS_NAME, kind="act", expected_shapes=_act_expected_shapes)
+    w, meta = load_weights(Path(directory), name, kind="act", expected_shapes=_act_expected_shapes)
     return _NumpyACT(w, ACTHyper(**meta["hyper"])), meta

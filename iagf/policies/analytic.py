@@ -15,6 +15,9 @@ so the peak speed v_peak is reached half way (ṡ(½) = 1.875). ṡ(0) = 0, so a
 follows the profile exactly would never start: ``v_min`` is the smallest speed it commands.
 ``min(·, d)`` makes the target stop at the goal rather than overshoot. τ is the action horizon
 (``IAGFConfig.horizon``), the same look-ahead that turns a human velocity into a_h = x + τ·v_h.
+
+The law is the same in the 3-D mode (``dims=3``): x and p_g are then 3-D positions [m] (p_g the
+item's pre-grasp goal point) and the line runs through space.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iagf.errors import IAGFError
-from iagf.policies.observation import PolicyObservation
+from iagf.policies.observation import PolicyObservation, check_dims
 
 _PHI = np.linspace(0.0, 1.0, 257)
 _S = 10 * _PHI**3 - 15 * _PHI**4 + 6 * _PHI**5
@@ -46,6 +49,7 @@ class AnalyticPolicies:
         horizon: float = 0.1,
         v_peak: float = 0.2,
         v_min: float = 0.04,
+        dims: int = 2,
     ) -> None:
         if not goals:
             raise IAGFError("AnalyticPolicies needs at least one goal")
@@ -56,6 +60,7 @@ class AnalyticPolicies:
         if not 0 < v_min <= v_peak:
             raise IAGFError(f"v_min must lie in (0, v_peak={v_peak}] [m/s], got {v_min!r}")
         self.goals = tuple(goals)
+        self.dims = check_dims(dims)
         self.horizon = float(horizon)
         self.v_peak = float(v_peak)
         self.v_min = float(v_min)
@@ -65,11 +70,13 @@ class AnalyticPolicies:
         self._d0 = None
 
     def act(self, obs: PolicyObservation) -> NDArray[np.float64]:
-        """a_g for every goal, shape (G, 2) [m]."""
+        """a_g for every goal, shape (G, D) [m]."""
         if obs.items.shape[0] != len(self.goals):
             raise IAGFError(
                 f"observation has {obs.items.shape[0]} items, policies have {len(self.goals)} goals"
             )
+        if obs.x.shape[0] != self.dims:
+            raise IAGFError(f"observation has dimension {obs.x.shape[0]}, the policies dims={self.dims}")
         delta = obs.items - obs.x[None, :]
         d = np.linalg.norm(delta, axis=1)
         self._d0 = d.copy() if self._d0 is None else np.maximum(self._d0, d)

@@ -1,8 +1,9 @@
-"""The model card ``iagf/policies/weights/MODEL_CARD.md``, written after training.
+"""The model cards ``iagf/policies/weights/MODEL_CARD.md`` (planar) and ``MODEL_CARD_3D.md``
+(the 3-D mode), written after training.
 
-Its validation figures come from :func:`iagf.policies.validation.validate` on held-out seeds
-(never used by ``iagf-sa collect``'s default seeds); ``tests/test_decision.py`` re-checks the
-thresholds on fresh seeds.
+Their validation figures come from :func:`iagf.policies.validation.validate` on held-out seeds
+(never used by ``iagf-sa collect``'s default seeds); ``tests/test_decision.py`` and
+``tests/test_policies_3d.py`` re-check the thresholds on fresh seeds.
 """
 
 from __future__ import annotations
@@ -34,6 +35,10 @@ def card_validation(weights_dir: Path | None, *, config: IAGFConfig = IAGFConfig
 
 
 def write_model_card(summary: dict[str, Any], weights_dir: Path | None = None, *, config: IAGFConfig = IAGFConfig()) -> Path:
+    """Validate the weights ``summary`` describes and write their model card (3-D weights:
+    :func:`write_model_card_3d`)."""
+    if summary.get("dims", 2) == 3:
+        return write_model_card_3d(summary, weights_dir, config=config)
     d = default_weights_dir() if weights_dir is None else Path(weights_dir)
     figs = card_validation(weights_dir, config=config)
     act, enc = summary["act"], summary["encoder"]
@@ -113,5 +118,161 @@ def write_model_card(summary: dict[str, Any], weights_dir: Path | None = None, *
         "",
     ]
     path = d / "MODEL_CARD.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+VALIDATION_SEED_3D = 9_100_000
+"""First seed of the 3-D card's held-out runs (the planar card uses 9_000_000 onward)."""
+LAYOUTS_3D = ("shelf", "default", "mirrored")
+SHELF_PAIR_REPS = 4
+"""Runs per style and goal of the shelf layout's A-vs-B check (goals on nearly one horizontal
+heading, told apart by height only)."""
+
+
+def heading_angle_deg(layout_name: str, a: str = "A", b: str = "B") -> float:
+    """Angle [deg] between the horizontal headings from the layout's start to the goal points
+    of items ``a`` and ``b`` (the nominal layout)."""
+    from iagf.sim.scene import get_layout
+
+    lay = get_layout(layout_name)
+    s = lay.start
+    u, v = (lay.goal_point(n)[:2] - s[:2] for n in (a, b))
+    c = float(u @ v / (np.linalg.norm(u) * np.linalg.norm(v)))
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def pair_accuracy(traces, pair: tuple[int, int] = (0, 1)) -> tuple[float, float, int]:
+    """Over single-goal runs toward one goal of ``pair``: (fraction with g* = the true goal at
+    half the path, fraction with P(true) > P(the pair's other goal) there, number of runs)."""
+    ok_star, ok_pair, n = [], [], 0
+    for tr in traces:
+        if tr.goal not in pair:
+            continue
+        n += 1
+        i = tr.at_half()
+        other = pair[1] if tr.goal == pair[0] else pair[0]
+        ok_star.append(i is not None and tr.g_star[i] == tr.goal)
+        ok_pair.append(i is not None and tr.posterior[i, tr.goal] > tr.posterior[i, other])
+    if not n:
+        return float("nan"), float("nan"), 0
+    return float(np.mean(ok_star)), float(np.mean(ok_pair)), n
+
+
+def card_validation_3d(weights_dir: Path | None, *, config: IAGFConfig = IAGFConfig(), progress: bool = True):
+    """3-D figures for the ACT and the analytic library: every goal × style × layout of
+    :data:`LAYOUTS_3D` plus the S2 switches, and the shelf layout's A-vs-B runs."""
+    from iagf.decision import make_decision
+    from iagf.policies.validation import validate
+
+    figs, pairs = {}, {}
+    for kind in ("act", "analytic"):
+        mk = lambda kind=kind: make_decision(kind, config=config, weights_dir=weights_dir, dims=3)  # noqa: E731
+        figs[kind] = validate(mk, styles=STYLES, layouts=LAYOUTS_3D, seed=VALIDATION_SEED_3D, config=config,
+                              progress=progress, dims=3)
+        shelf = validate(mk, styles=STYLES, layouts=("shelf",), seed=VALIDATION_SEED_3D + 50_000, config=config,
+                         progress=progress, dims=3, goals=(0, 1), reps=SHELF_PAIR_REPS, switches=())
+        pairs[kind] = pair_accuracy(shelf.single)
+    return figs, pairs
+
+
+def write_model_card_3d(summary: dict[str, Any], weights_dir: Path | None = None, *,
+                        config: IAGFConfig = IAGFConfig()) -> Path:
+    """Validate the 3-D weights and write ``MODEL_CARD_3D.md`` next to them."""
+    d = default_weights_dir() if weights_dir is None else Path(weights_dir)
+    figs, pairs = card_validation_3d(weights_dir, config=config)
+    act, enc = summary["act"], summary["encoder"]
+    m = summary["manifest"]
+    counts = m["counts"]
+    sizes = {p.name: p.stat().st_size for p in sorted(d.glob("*3.npz"))}
+    h = act["hyper"]
+    angle = heading_angle_deg("shelf")
+    lines = [
+        "# Model card: IAGF-SA robot decision in 3-D (ACT policies π_g + command encoder, `act3`, `encoder3`)",
+        "",
+        "Generated by `iagf-sa train --dims 3` (`iagf/policies/card.py`); do not edit by hand. The planar",
+        "weights and their card (`MODEL_CARD.md`) are separate and unchanged.",
+        "",
+        "## What the models are",
+        "",
+        "- **π_A, π_B, π_C** — as the planar policies (ACT, Zhao et al. 2023): width"
+        f" {h['d']}, {h['heads']} heads, feed-forward {h['ff']}, {h['enc_layers']} encoder /"
+        f" {h['dec_layers']} decoder layer(s), chunk k = {h['chunk']}, CVAE latent {h['latent']} (z = 0 at"
+        f" inference), temporal ensembling w_i = exp(−{act['ensemble_m']}·i); {summary['n_params']['act']}"
+        " run-time parameters.",
+        "- **Observation:** the TCP position x = (x, y, z), the gripper state and the goal item's 3-D goal"
+        " point p_g (its pre-grasp point: the item's centre x, y and its top + 4 cm), features"
+        " `[x(3), gripper, p_g(3), p_g − x(3)]`. Position features are normalised with a standard"
+        " deviation of at least 1 cm (`FEATURE_STD_FLOOR_3D`).",
+        f"- **Action:** the next 3-D TCP position a = x + τ·v (τ = {config.horizon} s), per chunk step"
+        " relative to that step's own position.",
+        f"- **Command encoder E** — the 3-layer MLP over the last {enc['hyper']['window']} 3-D command"
+        f" velocities ({3 * enc['hyper']['window']} inputs), {enc['hyper']['hidden']} hidden,"
+        f" {enc['hyper']['embed']}-D embedding, {summary['n_params']['encoder']} parameters, InfoNCE.",
+        f"- Weights: {', '.join(f'`{k}` {v / 1024:.0f} KiB' for k, v in sizes.items())}.",
+        "",
+        "## Data",
+        "",
+        f"{counts['total']} 3-D demonstrations in the MuJoCo simulator (`iagf-sa collect --dims 3`, seed"
+        f" {m['seed']}, {m['reps']} per goal × style × layout; layouts {', '.join(m['layouts'])}), five"
+        f" demonstrator styles ({', '.join(m['styles'])}). The demonstrator steers the TCP in space on a"
+        " 3-D Bézier path ending with a descent onto the goal point, then presses grasp;"
+        f" {counts['success']} of them ended with the goal item grasped. Samples per goal:"
+        f" {act['training']['samples_per_goal']}. 15% of the episodes are held out for the validation losses.",
+        "",
+        "## Training (2 CPU threads, fixed seed; the planar hyper-parameters)",
+        "",
+        f"- ACT: {act['training']['steps']} AdamW steps, batch 256 per goal, L1 + 0.1·KL. Final train L1"
+        f" {act['training']['final_l1']:.3f}, KL {act['training']['final_kl']:.3f}; held-out L1 per goal"
+        f" (normalised actions) {', '.join(f'{v:.3f}' for v in act['training']['val_l1_per_goal'])}.",
+        f"- Encoder: {enc['training']['steps']} steps, InfoNCE (temperature 0.1) over"
+        f" {enc['training']['windows']} windows; final loss {enc['training']['final_infonce']:.3f};"
+        f" held-out goal accuracy of sim_enc alone {enc['training']['val_goal_accuracy_sim_enc_only']:.3f}.",
+        f"- Wall time of `iagf-sa train --dims 3` (without this validation): {summary['seconds']:.0f} s.",
+        "",
+        "## Validation on held-out simulated 3-D runs",
+        "",
+        f"Fresh seeds from {VALIDATION_SEED_3D} (never collected): every goal × style × layout"
+        f" ({', '.join(LAYOUTS_3D)}) single-goal run plus the S2 switches (A→C, C→A, B→A, B→C at 40% of"
+        " the way) per style and layout; the demonstrator drives in 3-D, the decision loop (dims 3)"
+        f" observes (γ = {config.gamma}, switch_prob = {config.switch_prob}).",
+        "",
+        "| policy library | goal accuracy at 50% of the path | median switch latency [s] | p90 switch latency [s] | median cos(π_g, direction to g) |",
+        "|---|---|---|---|---|",
+    ]
+    for kind, f in figs.items():
+        lat = np.asarray(f.switch_latencies)
+        lines.append(
+            f"| {kind} | {f.accuracy_at_half:.3f} ({f.n_single} runs) | {f.switch_latency_median:.2f}"
+            f" ({len(lat)} runs) | {np.percentile(lat, 90):.2f} | {f.direction_cosine_median:.3f} |"
+        )
+    lines += [
+        "",
+        "### Is height used? The shelf layout's A-vs-B runs",
+        "",
+        f"On the shelf layout the horizontal headings from the start to A (on the desk) and to B (on the"
+        f" raised tray) differ by {angle:.1f}°; the goal points differ mainly in height. Over"
+        f" {SHELF_PAIR_REPS} held-out runs per style toward A and toward B (seeds from"
+        f" {VALIDATION_SEED_3D + 50_000}), at half the path:",
+        "",
+        "| policy library | g* = the true goal | P(true) > P(the other of A, B) | runs |",
+        "|---|---|---|---|",
+    ]
+    for kind, (acc, pair, n) in pairs.items():
+        lines.append(f"| {kind} | {acc:.3f} | {pair:.3f} | {n} |")
+    lines += [
+        "",
+        "A library blind to height would be near 0.5 on the last-but-one column.",
+        "",
+        "Switch latency: time from the goal change until g* equals the new goal and stays so for 0.5 s.",
+        "",
+        "## Limits",
+        "",
+        "- Trained on scripted demonstrators, not people; item poses come from the simulator, not a camera.",
+        f"- Only the layouts {', '.join(m['layouts'])} (± jitter); other layouts are out of distribution.",
+        "- The goal is the item's pre-grasp point; the grasp itself is the simulator's primitive.",
+        "",
+    ]
+    path = d / "MODEL_CARD_3D.md"
     path.write_text("\n".join(lines))
     return path

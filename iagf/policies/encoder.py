@@ -12,6 +12,9 @@ command velocities [m/s], oldest first — for the human ``v_h = (a_h − x)/τ`
 ``(a_g − x)/τ`` — divided by ``max_speed`` and flattened to ``2·window`` inputs. The same
 encoder embeds both (a Siamese encoder), so human and robot commands share one space.
 
+In the 3-D mode (``EncoderHyper.dims = 3``, weights ``encoder3``) the commands are 3-D velocities
+and the input has ``3·window`` values (each step's x, y, z, oldest step first).
+
 Training (:mod:`iagf.policies.train`) is contrastive (InfoNCE, van den Oord et al. 2018): for a
 human window recorded while heading to goal g, the positive is π_g's action window over the same
 states; the negatives are the other goals' windows at the same states (the decision the filter
@@ -30,28 +33,32 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iagf.errors import IAGFError, ModelFormatError
-from iagf.policies.store import RETRAIN_HINT, load_weights
+from iagf.policies.store import RETRAIN_HINT, load_weights, weights_name
 
 WEIGHTS_NAME = "encoder"
 
 
 @dataclass(frozen=True)
 class EncoderHyper:
-    """Sizes of the 3-layer MLP: ``2·window → hidden → hidden → embed``."""
+    """Sizes of the 3-layer MLP: ``dims·window → hidden → hidden → embed`` (dims: 2 planar, 3 in
+    the 3-D mode; planar metadata written before the 3-D mode has no ``dims``: 2)."""
 
     window: int = 6
     hidden: int = 64
     embed: int = 16
+    dims: int = 2
 
     def __post_init__(self) -> None:
         for name, v in asdict(self).items():
             if not isinstance(v, int) or v < 1:
                 raise IAGFError(f"EncoderHyper.{name} must be a positive integer, got {v!r}")
+        if self.dims not in (2, 3):
+            raise IAGFError(f"EncoderHyper.dims must be 2 or 3, got {self.dims!r}")
 
 
 def encoder_shapes(h: EncoderHyper) -> dict[str, tuple[int, ...]]:
     """Tensor shapes (torch ``nn.Linear`` layout: weight (out, in))."""
-    dims = [2 * h.window, h.hidden, h.hidden, h.embed]
+    dims = [h.dims * h.window, h.hidden, h.hidden, h.embed]
     s: dict[str, tuple[int, ...]] = {}
     for i in range(3):
         s[f"layers.{2 * i}.weight"] = (dims[i + 1], dims[i])
@@ -69,7 +76,7 @@ def make_encoder_net(h: EncoderHyper, seed: int = 0):
     class EncoderNet(nn.Module):
         def __init__(self) -> None:
             super().__init__()
-            d = [2 * h.window, h.hidden, h.hidden, h.embed]
+            d = [h.dims * h.window, h.hidden, h.hidden, h.embed]
             self.layers = nn.Sequential(
                 nn.Linear(d[0], d[1]), nn.ReLU(), nn.Linear(d[1], d[2]), nn.ReLU(), nn.Linear(d[2], d[3])
             )
@@ -105,31 +112,43 @@ class CommandEncoder:
         self.b = [weights[f"layers.{2 * i}.bias"].astype(np.float64) for i in range(3)]
 
     @classmethod
-    def load(cls, directory: Path | None = None) -> "CommandEncoder":
-        """Load ``encoder.npz``/``encoder.json`` (default: the packaged weights)."""
-        w, meta = load_weights(directory, WEIGHTS_NAME, kind="encoder", expected_shapes=_expected)
+    def load(cls, directory: Path | None = None, *, dims: int = 2) -> "CommandEncoder":
+        """Load ``encoder.npz``/``encoder.json`` (dims 2) or ``encoder3.*`` (dims 3) from
+        ``directory`` (default: the packaged weights)."""
+        if dims not in (2, 3):
+            raise IAGFError(f"dims must be 2 (planar) or 3 (3-D mode), got {dims!r}")
+        name = weights_name(WEIGHTS_NAME, dims)
+        w, meta = load_weights(directory, name, kind="encoder", expected_shapes=_expected)
+        got = EncoderHyper(**meta["hyper"]).dims
+        if got != dims:
+            raise ModelFormatError(f"{name}.json holds an encoder of dims {got}, expected {dims}; {RETRAIN_HINT}")
         return cls(w, meta)
 
     @property
     def window(self) -> int:
         return self.hyper.window
 
+    @property
+    def dims(self) -> int:
+        """D of the command velocities the encoder embeds (2 or 3)."""
+        return self.hyper.dims
+
     def embed(self, windows: NDArray) -> NDArray[np.float64]:
-        """Embeddings (N, embed) of N command windows (N, window, 2) [m/s], oldest first."""
+        """Embeddings (N, embed) of N command windows (N, window, D) [m/s], oldest first."""
         w = np.asarray(windows, dtype=np.float64)
-        if w.ndim != 3 or w.shape[1:] != (self.window, 2):
-            raise IAGFError(f"windows must have shape (N, {self.window}, 2), got {w.shape}")
+        if w.ndim != 3 or w.shape[1:] != (self.window, self.dims):
+            raise IAGFError(f"windows must have shape (N, {self.window}, {self.dims}), got {w.shape}")
         h = w.reshape(w.shape[0], -1) / self.max_speed
         h = np.maximum(h @ self.W[0] + self.b[0], 0.0)
         h = np.maximum(h @ self.W[1] + self.b[1], 0.0)
         return h @ self.W[2] + self.b[2]
 
     def sim_enc(self, human: NDArray, robot: NDArray) -> NDArray[np.float64]:
-        """sim_enc(g) for every goal: human window (window, 2), robot windows (G, window, 2)."""
+        """sim_enc(g) for every goal: human window (window, D), robot windows (G, window, D)."""
         e = self.embed(np.concatenate([np.asarray(human)[None], np.asarray(robot)], axis=0))
         return cosine(e[:1], e[1:])
 
 
 def sim_dir(v_h: NDArray, u_g: NDArray) -> NDArray[np.float64]:
-    """sim_dir(g) = cos(v_h, a_g − x) for every goal: v_h (2,), u_g = a_g − x (G, 2)."""
+    """sim_dir(g) = cos(v_h, a_g − x) for every goal: v_h (D,), u_g = a_g − x (G, D)."""
     return cosine(np.asarray(v_h)[None, :], np.asarray(u_g))

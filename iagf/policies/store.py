@@ -10,6 +10,9 @@ The JSON metadata holds::
 present with the shape the metadata and the architecture require, and raises
 :class:`iagf.errors.ModelFormatError` otherwise, telling the user to run ``iagf-sa train``.
 These are the only functions of :mod:`iagf.policies` that touch files.
+
+The 3-D mode (issue #19) has its own weights, ``act3`` and ``encoder3`` (:func:`weights_name`),
+next to the planar ``act`` and ``encoder``; their metadata's ``hyper`` carries ``"dims": 3``.
 """
 
 from __future__ import annotations
@@ -27,6 +30,40 @@ from iagf.errors import ModelFormatError
 FORMAT_VERSION = 2  # 1: torch .pt containers; 2: numpy .npz
 ShapeFn = Callable[[dict[str, Any]], dict[str, tuple[int, ...]]]
 RETRAIN_HINT = "run `iagf-sa train` (python -m app.cli train) to regenerate the weights"
+
+
+def weights_name(kind: str, dims: int = 2) -> str:
+    """The file stem of the ``kind`` ("act" | "encoder") weights for ``dims``: "act" / "act3"."""
+    if kind not in ("act", "encoder"):
+        raise ValueError(f"kind must be 'act' or 'encoder', got {kind!r}")
+    if dims not in (2, 3):
+        raise ValueError(f"dims must be 2 or 3, got {dims!r}")
+    return kind if dims == 2 else f"{kind}{dims}"
+
+
+def weights_available(dims: int = 2, weights_dir: Path | None = None) -> bool:
+    """Whether ``weights_dir`` (default: the packaged folder) holds the ACT and encoder weights
+    for ``dims`` in this code's format (files present, metadata of this format version, kind and
+    dims); the tensors themselves are checked when loaded."""
+    if dims not in (2, 3):
+        from iagf.errors import IAGFError
+
+        raise IAGFError(f"dims must be 2 (planar) or 3 (3-D mode), got {dims!r}")
+    d = default_weights_dir() if weights_dir is None else Path(weights_dir)
+    for kind in ("act", "encoder"):
+        name = weights_name(kind, dims)
+        if not (d / f"{name}.npz").is_file():
+            return False
+        try:
+            meta = json.loads((d / f"{name}.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            return False
+        if not isinstance(meta, dict) or meta.get("format_version") != FORMAT_VERSION or meta.get("kind") != kind:
+            return False
+        hyper = meta.get("hyper")
+        if not isinstance(hyper, dict) or hyper.get("dims", 2) != dims:
+            return False
+    return True
 
 
 def default_weights_dir() -> Path:

@@ -15,6 +15,11 @@
 
 Weights land in ``iagf/policies/weights/`` (``act.npz/json``, ``encoder.npz/json``) with
 ``MODEL_CARD.md``. Reads and writes files: call it from the CLI, never from run-time code.
+
+3-D mode (``iagf-sa train --dims 3``, on demonstrations collected with ``--dims 3``): the same
+procedure and hyper-parameters on 3-D features and actions (:mod:`iagf.policies.act`) and 3-D
+command windows; the weights are ``act3.*`` and ``encoder3.*`` (``MODEL_CARD_3D.md``). One
+difference, :data:`FEATURE_STD_FLOOR_3D`.
 """
 
 from __future__ import annotations
@@ -27,12 +32,20 @@ from typing import Any
 import numpy as np
 
 from iagf.config import IAGFConfig
-from iagf.demos import GOALS, iter_episodes, read_manifest
+from iagf.demos import GOALS, iter_episodes, manifest_dims, read_manifest
 from iagf.errors import IAGFError
-from iagf.policies.act import ACTHyper, ACTPolicies, OBS_DIM, make_act_net
+from iagf.policies.act import ACTHyper, ACTPolicies, OBS_DIM, make_act_net, obs_dim
 from iagf.policies.encoder import CommandEncoder, EncoderHyper, make_encoder_net
 from iagf.policies.observation import PolicyObservation
-from iagf.policies.store import default_weights_dir, save_weights
+from iagf.policies.store import default_weights_dir, save_weights, weights_name
+
+FEATURE_STD_FLOOR_3D = 0.01
+"""[m] 3-D training: the normalisation's standard deviation of every position feature is at
+least this. Criterion: a feature nearly constant in the data (the goal points' heights of the
+items standing on the desk vary by millimetres) would otherwise be divided by ~1e-3 and a
+centimetre's difference at run time would become an input of ~10 standard deviations; 1 cm is
+the smallest height difference a 3-D goal is meant to be told apart by. Planar training has no
+floor (its features vary by decimetres)."""
 
 
 @dataclass(frozen=True)
@@ -52,20 +65,29 @@ class TrainOptions:
 
 
 def _features(x, z, grip, items_g):
-    f = np.empty((x.shape[0], OBS_DIM))
-    f[:, 0:2], f[:, 2], f[:, 3], f[:, 4:6], f[:, 6:8] = x, z, grip, items_g, items_g - x
+    D = x.shape[1]
+    if D == 2:
+        f = np.empty((x.shape[0], OBS_DIM))
+        f[:, 0:2], f[:, 2], f[:, 3], f[:, 4:6], f[:, 6:8] = x, z, grip, items_g, items_g - x
+        return f
+    f = np.empty((x.shape[0], obs_dim(D)))  # [x(3), gripper, p_g(3), p_g - x(3)]
+    f[:, 0:3], f[:, 3], f[:, 4:7], f[:, 7:10] = x, grip, items_g, items_g - x
     return f
 
 
 def act_dataset(episodes, hyper: ACTHyper, config: IAGFConfig):
-    """Per goal: features F (N, 8), targets U (N, k, 2) [m], episode index (N,)."""
+    """Per goal: features F (N, F), targets U (N, k, D) [m], episode index (N,) (F = 8, D = 2
+    planar; F = 10, D = 3 in 3-D)."""
     k = hyper.chunk
+    D = hyper.dims
     out = {g: ([], [], []) for g in range(len(GOALS))}
     for i, (_, ep) in enumerate(episodes):
         g = int(ep["goal"])
         T = ep["x"].shape[0]
         F = _features(ep["x"], ep["z"], ep["gripper"], ep["items"][:, g])
-        u = np.zeros((T + k, 2))
+        if ep["x"].shape[1] != D:
+            raise IAGFError(f"episode {i} has {ep['x'].shape[1]}-D positions, the ACT policies are {D}-D")
+        u = np.zeros((T + k, D))
         u[:T] = ep["a"] - ep["x"]
         U = np.stack([u[t : t + k] for t in range(T)])
         out[g][0].append(F)
@@ -83,6 +105,9 @@ def train_act(data, hyper: ACTHyper, opts: TrainOptions, config: IAGFConfig, val
     allF = np.concatenate([data[g][0] for g in range(G)])
     mean, std = allF.mean(0), allF.std(0) + 1e-6
     std[3] = max(std[3], 0.5)  # gripper: keep 0/1 on a unit scale
+    if hyper.dims == 3:  # positions: every feature but the gripper (index 3)
+        pos = np.arange(std.shape[0]) != 3
+        std[pos] = np.maximum(std[pos], FEATURE_STD_FLOOR_3D)
     tr, va = {}, {}
     for g in range(G):
         F, U, e = data[g]
@@ -118,8 +143,11 @@ def train_act(data, hyper: ACTHyper, opts: TrainOptions, config: IAGFConfig, val
         val = []
         for g in range(G):
             f, u = va[g]
+            if f.shape[0] == 0:  # no held-out episode of this goal (tiny data sets)
+                val.append(float("nan"))
+                continue
             # One goal at a time through the stacked net: the other slots get zeros.
-            fs = torch.zeros(G, f.shape[0], OBS_DIM)
+            fs = torch.zeros(G, f.shape[0], obs_dim(hyper.dims))
             fs[g] = f
             pred = net(fs, torch.zeros(G, f.shape[0], hyper.latent))[g]
             val.append(float((pred - u).abs().mean()))
@@ -127,10 +155,10 @@ def train_act(data, hyper: ACTHyper, opts: TrainOptions, config: IAGFConfig, val
 
 
 def robot_windows(policies: ACTPolicies, ep, config: IAGFConfig) -> np.ndarray:
-    """π_g's command velocities (T, G, 2) [m/s] rolled out along a demonstration."""
+    """π_g's command velocities (T, G, D) [m/s] rolled out along a demonstration."""
     policies.reset()
-    T = ep["x"].shape[0]
-    out = np.empty((T, len(GOALS), 2))
+    T, D = ep["x"].shape
+    out = np.empty((T, len(GOALS), D))
     for t in range(T):
         obs = PolicyObservation(x=ep["x"][t], z=float(ep["z"][t]), gripper=float(ep["gripper"][t]), items=ep["items"][t])
         out[t] = (policies.act(obs) - ep["x"][t]) / config.horizon
@@ -138,7 +166,7 @@ def robot_windows(policies: ACTPolicies, ep, config: IAGFConfig) -> np.ndarray:
 
 
 def encoder_dataset(episodes, policies: ACTPolicies, config: IAGFConfig, window: int):
-    """Human windows (N, w, 2), robot windows (N, G, w, 2), goal labels (N,), episode index (N,)."""
+    """Human windows (N, w, D), robot windows (N, G, w, D), goal labels (N,), episode index (N,)."""
     H, R, Y, E = [], [], [], []
     for i, (_, ep) in enumerate(episodes):
         u = robot_windows(policies, ep, config)
@@ -192,6 +220,8 @@ def train_encoder(ds, hyper: EncoderHyper, opts: TrainOptions, config: IAGFConfi
             bar.set_postfix(infonce=f"{float(loss):.3f}")
     with torch.no_grad():
         vb = torch.tensor(np.nonzero(m)[0])
+        if len(vb) == 0:  # no held-out window (tiny data sets)
+            return net, hist, float("nan")
         eh = Fn.normalize(net(Ht[vb]), dim=-1)
         er = Fn.normalize(net(Rt[vb].reshape(-1, Rt.shape[-1])), dim=-1).reshape(len(vb), G, -1)
         sims = (eh[:, None] * er).sum(-1)
@@ -200,18 +230,33 @@ def train_encoder(ds, hyper: EncoderHyper, opts: TrainOptions, config: IAGFConfi
 
 
 def train_all(demo_dir: Path, out_dir: Path | None = None, *, options: TrainOptions = TrainOptions(),
-              config: IAGFConfig = IAGFConfig(), act_hyper: ACTHyper = ACTHyper(),
-              enc_hyper: EncoderHyper = EncoderHyper(), progress: bool = True) -> dict[str, Any]:
-    """Train ACT and the encoder on the demonstrations in ``demo_dir``; write the weights."""
+              config: IAGFConfig = IAGFConfig(), act_hyper: ACTHyper | None = None,
+              enc_hyper: EncoderHyper | None = None, progress: bool = True,
+              dims: int | None = None) -> dict[str, Any]:
+    """Train ACT and the encoder on the demonstrations in ``demo_dir``; write the weights.
+
+    ``dims``: that of the demonstrations (their manifest's; given, it must match). The default
+    hyper-parameters are ``ACTHyper(dims=dims)``, ``EncoderHyper(dims=dims)``; weights land as
+    ``act``/``encoder`` (2) or ``act3``/``encoder3`` (3).
+    """
     import torch
 
+    manifest = read_manifest(demo_dir)
+    got = manifest_dims(manifest)
+    if dims is not None and dims != got:
+        raise IAGFError(f"the demonstrations in {demo_dir} are {got}-D, training asked for dims={dims}; "
+                        f"collect with `iagf-sa collect --dims {dims}`")
+    dims = got
+    act_hyper = ACTHyper(dims=dims) if act_hyper is None else act_hyper
+    enc_hyper = EncoderHyper(dims=dims) if enc_hyper is None else enc_hyper
+    if act_hyper.dims != dims or enc_hyper.dims != dims:
+        raise IAGFError(f"hyper-parameters of dims {act_hyper.dims}/{enc_hyper.dims} for {dims}-D demonstrations")
     if enc_hyper.window != config.window:
         raise IAGFError(f"encoder window {enc_hyper.window} != config.window {config.window}")
     torch.set_num_threads(options.threads)
     torch.manual_seed(options.seed)
     t0 = time.perf_counter()
     out_dir = default_weights_dir() if out_dir is None else Path(out_dir)
-    manifest = read_manifest(demo_dir)
     episodes = list(iter_episodes(demo_dir))
     rng = np.random.default_rng(options.seed)
     n = len(episodes)
@@ -224,13 +269,14 @@ def train_all(demo_dir: Path, out_dir: Path | None = None, *, options: TrainOpti
         "hyper": asdict(act_hyper),
         "normalisation": norm,
         "ensemble_m": options.ensemble_m,
-        "observation": "[x(2), z, gripper, p_g(2), p_g - x(2)] per goal, normalised (obs - mean)/std",
+        "observation": ("[x(2), z, gripper, p_g(2), p_g - x(2)]" if dims == 2 else
+                        "[x(3), gripper, p_g(3) (goal point), p_g - x(3)]") + " per goal, normalised (obs - mean)/std",
         "action": "chunk of u_{t+j} = a_{t+j} - x_{t+j} [m], j=0..k-1, divided by action_scale",
         "training": {"steps": options.act_steps, "final_l1": act_hist[-1][1], "final_kl": act_hist[-1][2],
                      "val_l1_per_goal": act_val, "samples_per_goal": [int(data[g][0].shape[0]) for g in data]},
     }
-    save_weights(out_dir, "act", net.inference_state(), act_meta)
-    policies = ACTPolicies.load(out_dir)
+    save_weights(out_dir, weights_name("act", dims), net.inference_state(), act_meta)
+    policies = ACTPolicies.load(out_dir, dims=dims)
     ds = encoder_dataset(episodes, policies, config, enc_hyper.window)
     enc, enc_hist, enc_acc = train_encoder(ds, enc_hyper, options, config, val_eps, progress)
     enc_meta = {
@@ -241,9 +287,11 @@ def train_all(demo_dir: Path, out_dir: Path | None = None, *, options: TrainOpti
         "training": {"steps": options.enc_steps, "final_infonce": enc_hist[-1][1],
                      "val_goal_accuracy_sim_enc_only": enc_acc, "windows": int(len(ds[0]))},
     }
-    save_weights(out_dir, "encoder", enc.state_dict(), enc_meta)
+    save_weights(out_dir, weights_name("encoder", dims), enc.state_dict(), enc_meta)
     return {
-        "manifest": {k: manifest[k] for k in ("counts", "seed", "reps", "styles")},
+        "dims": dims,
+        "manifest": {k: manifest[k] for k in ("counts", "seed", "reps", "styles")} | {
+            "layouts": manifest.get("layouts", ["default", "mirrored"])},
         "options": asdict(options),
         "act": act_meta,
         "encoder": enc_meta,

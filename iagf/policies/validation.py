@@ -10,6 +10,9 @@ is in full control, so inference is judged on its own). Figures:
   from the switch until g* equals the new goal and stays so for 0.5 s (∞ if never);
 - ``direction_cosine``: over every step of every run and every goal g with the goal more than
   2 cm away, cos(a_g − x, p_g − x), the agreement of π_g with the true direction to its goal.
+
+``dims=3`` runs the same in the 3-D mode: 3-D demonstrations (:mod:`iagf.demos`), x and p_g the
+TCP position and the goal points; progress and cosines are 3-D.
 """
 
 from __future__ import annotations
@@ -31,6 +34,9 @@ S2_SWITCHES: tuple[tuple[int, int], ...] = ((0, 2), (2, 0), (1, 0), (1, 2))
 
 @dataclass(frozen=True)
 class RunTrace:
+    """One observed run: per decision step the time t [s], g*, progress 1 − d/d0 toward the
+    (first) goal, the per-goal cosines and the posterior P_t (T, G); layout: its name."""
+
     goal: int
     final_goal: int
     t: NDArray[np.float64]
@@ -38,6 +44,13 @@ class RunTrace:
     progress: NDArray[np.float64]
     cosines: NDArray[np.float64]
     t_switch: float | None
+    layout: str = ""
+    posterior: NDArray[np.float64] | None = field(default=None, repr=False)
+
+    def at_half(self) -> int | None:
+        """Index of the first step with progress ≥ 0.5 (None if the run never got there)."""
+        i = int(np.argmax(self.progress >= 0.5))
+        return i if self.progress[i] >= 0.5 else None
 
 
 @dataclass(frozen=True)
@@ -65,7 +78,8 @@ def observed_run(spec: EpisodeSpec, make_loop: Callable, *, config: IAGFConfig =
         d = items - x
         far = np.linalg.norm(d, axis=1) > 0.02
         c = cosine(out.a_g - x, d)
-        rows.append((out.g_star, x.copy(), items.copy(), np.where(far & (grip == 0), c, np.nan)))
+        rows.append((out.g_star, x.copy(), items.copy(), np.where(far & (grip == 0), c, np.nan),
+                     out.posterior))
 
     ep = run_episode(spec, config=config, switch_to=switch_to, observer=observer, arm=arm)
     final = int(ep["goal"])
@@ -76,7 +90,8 @@ def observed_run(spec: EpisodeSpec, make_loop: Callable, *, config: IAGFConfig =
     progress = 1.0 - d / d[0]
     cos = np.array([r[3] for r in rows])
     return RunTrace(goal=spec.goal, final_goal=final, t=ep["t"], g_star=g_star, progress=progress,
-                    cosines=cos, t_switch=ep.get("t_switch"))
+                    cosines=cos, t_switch=ep.get("t_switch"), layout=spec.layout,
+                    posterior=np.array([r[4] for r in rows]))
 
 
 HOLD_S = 0.5  # [s] g* must stay on the new goal this long to count as following it
@@ -99,19 +114,22 @@ def switch_latency(trace: RunTrace) -> float:
 
 def validate(make_loop: Callable, *, styles: tuple[str, ...], layouts: tuple[str, ...] = ("default",),
              seed: int = 9_000_000, config: IAGFConfig = IAGFConfig(), switches=S2_SWITCHES,
-             progress: bool = False) -> ValidationFigures:
-    """Held-out figures over single-goal runs (every goal × style × layout) and switch runs."""
+             progress: bool = False, dims: int = 2, goals: tuple[int, ...] = (0, 1, 2),
+             reps: int = 1) -> ValidationFigures:
+    """Held-out figures over single-goal runs (every goal of ``goals`` × style × layout,
+    ``reps`` each) and switch runs (once per switch × style × layout); ``dims`` 3: in 3-D."""
     from tqdm import tqdm
 
     jobs = []
     k = seed
     for layout in layouts:
         for style in styles:
-            for g in range(3):
-                jobs.append((EpisodeSpec(goal=g, style=style, layout=layout, seed=k), None))
-                k += 1
+            for _ in range(reps):
+                for g in goals:
+                    jobs.append((EpisodeSpec(goal=g, style=style, layout=layout, seed=k, dims=dims), None))
+                    k += 1
             for g0, g1 in switches:
-                jobs.append((EpisodeSpec(goal=g0, style=style, layout=layout, seed=k), g1))
+                jobs.append((EpisodeSpec(goal=g0, style=style, layout=layout, seed=k, dims=dims), g1))
                 k += 1
     single, lat, cos = [], [], []
     for spec, sw in tqdm(jobs, desc="validate", unit="run", disable=not progress):
@@ -123,8 +141,8 @@ def validate(make_loop: Callable, *, styles: tuple[str, ...], layouts: tuple[str
             lat.append(switch_latency(tr))
     correct = []
     for tr in single:
-        i = int(np.argmax(tr.progress >= 0.5))
-        correct.append(bool(tr.progress[i] >= 0.5 and tr.g_star[i] == tr.goal))
+        i = tr.at_half()
+        correct.append(bool(i is not None and tr.g_star[i] == tr.goal))
     allcos = np.concatenate(cos) if cos else np.array([np.nan])
     return ValidationFigures(
         accuracy_at_half=float(np.mean(correct)) if correct else float("nan"),
