@@ -30,6 +30,17 @@ Devices
       arm endpoint stiffness of a relaxed grip ≈ 200–500 N/m, Mussa-Ivaldi et al. 1985; haptic
       shared control models of this form, Abbink et al. 2012), and the guidance force f_c acts
       on the handle scaled by ``force_scale`` so that it fits the device's ≈ 3.3 N peak force.
+
+3-D mode (issue #19, beyond the paper)
+    The observation's vectors are (x, y, z) [m, m/s, N] and the goal of an item is its pre-grasp
+    point (:mod:`iagf.trial_3d`); the human model is the same law on 3-vectors (proportional
+    approach to the goal point, the same motor noise per axis, the grasp once within
+    ``grasp_radius`` of the goal point in 3-D). The joystick is two sticks: the left one gives
+    x, y (its deadzone and saturation on the 2-D deflection, as in the plane), the right one's
+    vertical axis gives z (:data:`VERTICAL_DEADZONE`); the device's norm over all three is
+    capped at 1 (:meth:`iagf.command.HumanCommand.from_deflection`). The haptic handle moves on
+    its three translation axes under the same arm impedance per axis (the Touch renders force
+    on all three).
 """
 
 from __future__ import annotations
@@ -51,12 +62,13 @@ class OperatorObservation:
 
     Attributes:
         t: trial time [s].
-        x: end-effector plane position [m] (true; the operator delays it itself).
-        x_dot: end-effector plane velocity [m/s].
-        goals: plane position [m] of every item, by name.
+        x: end-effector plane position [m] (true; the operator delays it itself); (3,) in 3-D.
+        x_dot: end-effector plane velocity [m/s]; (3,) in 3-D.
+        goals: plane position [m] of every item, by name; in 3-D its goal point (3,).
         goal_sequence: the task's goals (the operator's instructions).
         prompts: times [s] of the switch prompts heard so far.
-        f_c: the guidance force [N] currently applied at the end-effector (zero in NA / SA).
+        f_c: the guidance force [N] currently applied at the end-effector (zero in NA / SA), of
+            the trial's dimension.
         grasp_busy: the grasp primitive is running.
     """
 
@@ -143,6 +155,11 @@ class HapticDevice:
 
 Device = JoystickDevice | HapticDevice
 
+#: Deadzone of the joystick's vertical (z) axis, the right stick's, as a fraction of its range.
+#: Criterion: the same as the left stick's default ``JoystickDevice.deadzone`` (one pad, one
+#: deadzone rule), applied on |deflection_z| alone since that stick's other axis is unused.
+VERTICAL_DEADZONE = JoystickDevice().deadzone
+
 
 def device_named(name: str) -> Device:
     """``"joystick"`` or ``"haptic"`` → the device model with default parameters."""
@@ -154,8 +171,22 @@ def device_named(name: str) -> Device:
 
 
 def _norm2(v: NDArray[np.float64]) -> float:
-    """‖v‖ of a plane vector: sqrt(v·v), what np.linalg.norm computes, in fewer calls."""
+    """‖v‖ of a plane (or 3-D) vector: sqrt(v·v), what np.linalg.norm computes, in fewer calls."""
     return math.sqrt(float(v @ v))
+
+
+def _two_sticks(deflection: NDArray[np.float64], deadzone: float) -> NDArray[np.float64]:
+    """A 3-D deflection as a gamepad gives it: left stick (x, y) with ``deadzone`` and saturated
+    onto the unit circle, right stick's vertical axis z with :data:`VERTICAL_DEADZONE`, in [−1, 1]."""
+    xy = deflection[:2]
+    n = _norm2(xy)
+    if n < deadzone:
+        xy = np.zeros(2)
+    elif n > 1.0:
+        xy = xy / n
+    z = float(deflection[2])
+    z = 0.0 if abs(z) < VERTICAL_DEADZONE else max(-1.0, min(1.0, z))
+    return np.array([xy[0], xy[1], z])
 
 
 class GoalDirectedOperator:
@@ -218,6 +249,8 @@ class GoalDirectedOperator:
         goal = self.current_goal(obs)
         final = goal == obs.goal_sequence[-1] and len(obs.prompts) >= len(obs.goal_sequence) - 1
         err = obs.goals[goal] - x_seen
+        if self._noise.shape != err.shape:  # the first observation fixes the dimension (2 or 3)
+            self._noise = np.zeros(err.shape[0])
         pace = p.pace * self.max_speed * (p.hesitation_speed if self._hesitating(obs) else 1.0)
         v = p.approach_gain * err
         speed = _norm2(v)
@@ -228,7 +261,7 @@ class GoalDirectedOperator:
         if dt > 0:
             a = math.exp(-dt / p.noise_tau)
             sd = p.noise_sd * speed + p.noise_floor
-            self._noise = a * self._noise + math.sqrt(1 - a * a) * self.rng.normal(0, sd, 2)
+            self._noise = a * self._noise + math.sqrt(1 - a * a) * self.rng.normal(0, sd, self._noise.shape[0])
         v = v + self._noise
         grasp = False
         if final and not self._grasped and not obs.grasp_busy:
@@ -242,7 +275,7 @@ class GoalDirectedOperator:
             else:
                 self._near_since = None
         if obs.grasp_busy or self._grasped:
-            v = np.zeros(2)
+            v = np.zeros(v.shape[0])
         return v, grasp
 
     def retry_grasp(self) -> None:
@@ -253,24 +286,31 @@ class GoalDirectedOperator:
     def act(self, obs: OperatorObservation) -> HumanCommand:
         v, grasp = self.intended_velocity(obs)
         deflection = v / self.max_speed
+        dims = deflection.shape[0]
         if isinstance(self.device, JoystickDevice):
-            n = _norm2(deflection)
-            if n < self.device.deadzone:
-                deflection = np.zeros(2)
-            elif n > 1.0:
-                deflection = deflection / n
+            if dims == 2:
+                n = _norm2(deflection)
+                if n < self.device.deadzone:
+                    deflection = np.zeros(2)
+                elif n > 1.0:
+                    deflection = deflection / n
+            else:
+                deflection = _two_sticks(deflection, self.device.deadzone)
         else:
             deflection = self._haptic(deflection, obs)
         n = _norm2(deflection)
         if n > 1.0:
             deflection = deflection / n
         deflection = np.clip(deflection, -1.0, 1.0)
-        return HumanCommand.from_deflection(deflection, grasp=grasp, max_speed=self.max_speed)
+        return HumanCommand.from_deflection(deflection, grasp=grasp, max_speed=self.max_speed, dims=dims)
 
     def _haptic(self, deflection: NDArray[np.float64], obs: OperatorObservation) -> NDArray[np.float64]:
         """Integrate the handle held by the arm impedance under the guidance force."""
         d = self.device
         assert isinstance(d, HapticDevice)
+        if self._p.shape != deflection.shape:  # the handle's axes: the trial's dimension
+            self._p = np.zeros(deflection.shape[0])
+            self._p_dot = np.zeros(deflection.shape[0])
         p_int = deflection * d.reach
         span = 0.0 if self._haptic_t is None else obs.t - self._haptic_t
         self._haptic_t = obs.t

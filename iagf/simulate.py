@@ -41,11 +41,15 @@ class OperatorRun:
 
 
 def observe(trial: Trial) -> OperatorObservation:
-    """What the operator perceives of ``trial`` now."""
+    """What the operator perceives of ``trial`` now (plane vectors, or (3,) in a 3-D trial)."""
+    if trial.dims == 3:
+        x, x_dot = trial.arm.position, trial.arm.velocity
+    else:
+        x, x_dot = trial.arm.x, trial.arm.x_dot
     return OperatorObservation(
         t=trial.t,
-        x=trial.arm.x,
-        x_dot=trial.arm.x_dot,
+        x=x,
+        x_dot=x_dot,
         goals=trial.goal_positions,
         goal_sequence=trial.spec.task.goals,
         prompts=trial.prompts,

@@ -92,6 +92,9 @@ class TrialSpec:
     use_intent_field / use_singularity_field: ablations of IntGF / SinGF in IAGF-SA.
     free_play: the browser's free play — grasping any item ends the trial successfully (the
         task's goals still seed the switch prompts, which free play does not use).
+    dims: 2 — the paper's planar protocol (default) — or 3, the 3-D mode beyond the paper
+        (:mod:`iagf.trial_3d`): the layout must support it (``Layout.dims``) and ACT in 3-D
+        needs the 3-D weights (``iagf-sa collect --dims 3`` then ``iagf-sa train --dims 3``).
     """
 
     method: Method
@@ -105,6 +108,7 @@ class TrialSpec:
     use_singularity_field: bool = True
     free_play: bool = False
     config: IAGFConfig = field(default_factory=IAGFConfig)
+    dims: int = 2
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", Method.parse(self.method))
@@ -121,6 +125,20 @@ class TrialSpec:
             raise IAGFError(f"seed must be an integer, got {self.seed!r}")
         if not (math.isfinite(self.timeout_s) and self.timeout_s > 0):
             raise IAGFError(f"timeout_s must be > 0 [s], got {self.timeout_s!r}")
+        if isinstance(self.dims, bool) or not isinstance(self.dims, int) or self.dims not in (2, 3):
+            raise IAGFError(f"dims must be 2 (planar, the paper) or 3 (the 3-D mode), got {self.dims!r}")
+        supported = tuple(getattr(LAYOUTS[self.layout], "dims", (2,)))
+        if self.dims not in supported:
+            fit = sorted(n for n, lay in LAYOUTS.items() if self.dims in getattr(lay, "dims", (2,)))
+            raise IAGFError(f"layout {self.layout!r} supports dims {supported}, not {self.dims}; "
+                            f"layouts with dims {self.dims}: {fit}")
+        if self.dims == 3 and PolicyKind.parse(self.policy) is PolicyKind.ACT:
+            from iagf.policies.store import weights_available
+
+            if not weights_available(self.dims):
+                raise IAGFError(f"policy 'act' in {self.dims}-D needs the {self.dims}-D weights (act3, encoder3), "
+                                "which are not installed: run `iagf-sa collect --dims 3` and "
+                                "`iagf-sa train --dims 3`, or use policy='analytic'")
 
     @property
     def scenario(self) -> Scenario:
@@ -196,6 +214,7 @@ class TrialState:
     grasp_phase: str
     done: bool
     outcome: str | None  # "success", "wrong_item", "timeout" or None while running
+    dims: int = 2  # 2: plane vectors (2,); 3: world vectors (3,) (z = x[2] then)
 
 
 def _clamp_to_workspace(r0: float, r1: float, box: tuple[float, float, float, float],
@@ -219,8 +238,17 @@ def _encoder():
     return CommandEncoder.load()
 
 
-def load_decision(policy: str, config: IAGFConfig) -> DecisionLoop:
-    """A fresh decision loop over the packaged policies (``"act"`` or ``"analytic"``).
+@lru_cache(maxsize=1)
+def _encoder3():
+    """The packaged 3-D command encoder (``encoder3``), shared like :func:`_encoder`."""
+    from iagf.policies.encoder import CommandEncoder
+
+    return CommandEncoder.load(dims=3)
+
+
+def load_decision(policy: str, config: IAGFConfig, dims: int = 2) -> DecisionLoop:
+    """A fresh decision loop over the packaged policies (``"act"`` or ``"analytic"``) for
+    ``dims`` 2 (planar) or 3 (the 3-D weights ``act3`` / ``encoder3``).
 
     Policies keep per-trial state (temporal ensembling, path progress), so every trial gets
     its own instances; the stateless encoder is shared.
@@ -229,8 +257,14 @@ def load_decision(policy: str, config: IAGFConfig) -> DecisionLoop:
     from iagf.policies.analytic import AnalyticPolicies
 
     kind = PolicyKind.parse(policy)
-    policies = ACTPolicies.load() if kind is PolicyKind.ACT else AnalyticPolicies(horizon=config.horizon)
-    return DecisionLoop(policies, _encoder(), config=config)
+    if dims == 2:
+        policies = ACTPolicies.load() if kind is PolicyKind.ACT else AnalyticPolicies(horizon=config.horizon)
+        return DecisionLoop(policies, _encoder(), config=config)
+    if dims != 3:
+        raise IAGFError(f"dims must be 2 or 3, got {dims!r}")
+    policies = (ACTPolicies.load(dims=3) if kind is PolicyKind.ACT
+                else AnalyticPolicies(horizon=config.horizon, dims=3))
+    return DecisionLoop(policies, _encoder3(), config=config)
 
 
 class Trial:
@@ -238,7 +272,20 @@ class Trial:
 
     Not thread-safe: one owner (a session's loop thread, or a headless driver) calls
     :meth:`set_command`, :meth:`tick` and reads :attr:`state`.
+
+    ``Trial(spec)`` with ``spec.dims == 3`` builds the 3-D trial, :class:`iagf.trial_3d.Trial3D`
+    (a subclass): the planar tick below stays as it is, with no per-tick test of the mode.
     """
+
+    #: 2: the paper's planar trial; :class:`iagf.trial_3d.Trial3D` has 3.
+    dims = 2
+
+    def __new__(cls, spec: TrialSpec, *args, **kwargs):
+        if cls is Trial and isinstance(spec, TrialSpec) and spec.dims == 3:
+            from iagf.trial_3d import Trial3D
+
+            cls = Trial3D
+        return super().__new__(cls)
 
     def __init__(self, spec: TrialSpec, *, decision: DecisionLoop | None = None) -> None:
         if not isinstance(spec, TrialSpec):
@@ -290,6 +337,8 @@ class Trial:
         """The latest human command; held until replaced. Refuses speeds above the cap."""
         if not isinstance(cmd, HumanCommand):
             raise CommandRefused(f"cmd must be a HumanCommand, got {type(cmd).__name__}")
+        if cmd.v.shape != (2,):
+            raise CommandRefused(f"a planar trial takes a 2-component command, got {cmd.v.shape[0]} components")
         speed = float(np.hypot(cmd.v[0], cmd.v[1]))
         if not math.isfinite(speed) or speed > self.config.max_speed * (1 + 1e-9):
             raise CommandRefused(f"|v| = {speed} m/s is not finite or exceeds {self.config.max_speed} m/s")

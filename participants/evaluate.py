@@ -10,6 +10,12 @@ statistics and figures are those of the study (:func:`participants.analysis.anal
 
 Simulated participants answer no questionnaires, so H3 (subjective experience) is not
 evaluated here.
+
+3-D mode (issue #19, beyond the paper): ``EvaluationConfig(dims=3)`` runs the same protocol
+through the 3-D trial (:mod:`iagf.trial_3d`) on a layout that supports it — "shelf" by default
+(:data:`DEFAULT_LAYOUT_3D`), where one goal stands on a raised shelf — with the operators in 3-D
+(:mod:`iagf.operators`) and the same four metrics (alignment in a ball around the goal point, m(q)
+of the full 6-D Jacobian). Its rows carry ``dims`` and ``layout`` columns; planar rows are as before.
 """
 
 from __future__ import annotations
@@ -32,6 +38,13 @@ from participants.study import StudyConfig
 
 PARTICIPANT_CODE = "SIM-{:02d}"
 
+#: The layout of a planar evaluation: the paper's desk.
+DEFAULT_LAYOUT_2D = "default"
+#: The layout of a 3-D evaluation unless one is named. Criterion: the layout built for 3-D, where a
+#: goal on the raised shelf and one on the desk share a horizontal heading from the start, so that
+#: only the vertical component of the human's command tells them apart (issue #19).
+DEFAULT_LAYOUT_3D = "shelf"
+
 
 @dataclass(frozen=True)
 class EvaluationConfig:
@@ -40,7 +53,8 @@ class EvaluationConfig:
     participants: simulated participants (paper: 12). seed: study seed (schedules, layouts,
     operators). trial_timeout_s: simulated seconds before a trial times out. policy: "act" or
     "analytic". tasks_per_scenario: paper 2; 1 for quick runs. scenarios: which of S1–S3 run
-    (all three in the paper).
+    (all three in the paper). dims: 2 (the paper) or 3 (the 3-D mode). layout: the desk layout,
+    None for the default of ``dims`` (:data:`DEFAULT_LAYOUT_2D`, :data:`DEFAULT_LAYOUT_3D`).
     """
 
     participants: int = 12
@@ -49,6 +63,8 @@ class EvaluationConfig:
     policy: str = "act"
     tasks_per_scenario: int = 2
     scenarios: tuple[str, ...] = ("S1", "S2", "S3")
+    dims: int = 2
+    layout: str | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.participants, bool) or not isinstance(self.participants, int) or self.participants < 1:
@@ -57,6 +73,20 @@ class EvaluationConfig:
             raise IAGFError(f"trial_timeout_s must be > 0 [s], got {self.trial_timeout_s!r}")
         if self.policy not in ("act", "analytic"):
             raise IAGFError(f"policy must be 'act' or 'analytic', got {self.policy!r}")
+        if isinstance(self.dims, bool) or self.dims not in (2, 3):
+            raise IAGFError(f"dims must be 2 (planar, the paper) or 3 (the 3-D mode), got {self.dims!r}")
+        if self.layout is not None or self.dims == 3:
+            from iagf.trial import TrialSpec
+
+            # the layout and (in 3-D) the weights checked once, as every trial would
+            TrialSpec(method="NA", task="A", layout=self.layout_name, policy=self.policy, dims=self.dims)
+
+    @property
+    def layout_name(self) -> str:
+        """The layout the trials run on (``layout``, else the default of ``dims``)."""
+        if self.layout is not None:
+            return self.layout
+        return DEFAULT_LAYOUT_3D if self.dims == 3 else DEFAULT_LAYOUT_2D
 
     @property
     def study(self) -> StudyConfig:
@@ -78,6 +108,8 @@ class Job:
     params: OperatorParams
     timeout_s: float
     policy: str
+    dims: int = 2
+    layout: str = DEFAULT_LAYOUT_2D
 
 
 def jobs(cfg: EvaluationConfig) -> list[Job]:
@@ -86,7 +118,7 @@ def jobs(cfg: EvaluationConfig) -> list[Job]:
     for p in range(cfg.participants):
         params = participant_params(cfg.seed, p)
         for plan in make_schedule(cfg.study, p).trials:
-            out.append(Job(p, plan, params, cfg.trial_timeout_s, cfg.policy))
+            out.append(Job(p, plan, params, cfg.trial_timeout_s, cfg.policy, cfg.dims, cfg.layout_name))
     return out
 
 
@@ -101,9 +133,10 @@ def run_job(job: Job) -> dict:
     task = plan.task.pipeline_task()
     params = job.params if task.scenario is Scenario.S3 else replace(job.params, hesitation=0.0)
     spec = TrialSpec(method=plan.method, task=task, device=plan.device.value, seed=plan.seed,
-                     timeout_s=job.timeout_s, policy=job.policy)
+                     timeout_s=job.timeout_s, policy=job.policy, layout=job.layout, dims=job.dims)
     trial = run_trial(spec, params=params, operator_seed=plan.seed).trial
     metrics = trial.metrics()
+    extra = {} if job.dims == 2 and job.layout == DEFAULT_LAYOUT_2D else {"dims": job.dims, "layout": job.layout}
     return {
         "participant_id": job.ordinal + 1,
         "idx": plan.index,
@@ -115,6 +148,7 @@ def run_job(job: Job) -> dict:
         "outcome": trial.outcome,
         "sim_time_s": trial.t,
         **{k: float(metrics[k]) for k in METRIC_NAMES},
+        **extra,
     }
 
 
@@ -234,7 +268,8 @@ def confidence_course(cfg: EvaluationConfig, path: Path) -> Path:
         task = plan.task.pipeline_task()
         prm = params if task.scenario is Scenario.S3 else replace(params, hesitation=0.0)
         spec = TrialSpec(method="IAGF-SA", task=task, device="joystick", seed=plan.seed,
-                         timeout_s=cfg.trial_timeout_s, policy=cfg.policy)
+                         timeout_s=cfg.trial_timeout_s, policy=cfg.policy, layout=cfg.layout_name,
+                         dims=cfg.dims)
         trial = run_trial(spec, params=prm, operator_seed=plan.seed).trial
         panels.append((f"{scenario} {task.name}", trial, prm.switch_reaction))
     return plot_confidence_course(panels, path)
