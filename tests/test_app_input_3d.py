@@ -176,3 +176,75 @@ def test_the_resistance_reads_a_three_component_command() -> None:
     flat = intent_field([0.0, 1.0], [0.6, -0.8], C=0.3, C_th=0.6, d1=0.05)
     planar = _snapshot(v_h=np.array([0.0, 0.1]), fields={"IntGF": flat, "SinGF": None, "fused": flat})
     assert planar.resistance == pytest.approx(flat.d_h / (2 * flat.d1))
+
+
+# ------------------------------------------------------------------ through the real socket
+
+
+def test_a_planar_session_takes_a_three_component_reading_as_its_plane_part() -> None:
+    """What a 3-D page (or any client) sends to a planar free-play session over /ws/input: the
+    lease grants it as sent, the planar engine uses (u_x, u_y) — the arm moves along x and its
+    height holds — and a bad vertical component is refused with a message naming it, changing
+    nothing (the session keeps the last good reading and stays alive)."""
+    import secrets
+    import time
+
+    from fastapi.testclient import TestClient
+
+    from app.server import ServerSettings, create_app
+    from app.viser_wire import SUBPROTOCOL, camera_message_bytes
+    from tests.conftest import input_auth
+
+    app = create_app(ServerSettings(session_wait_s=5.0, researcher_token="r" * 24,
+                                    default_method="NA"), with_view=False)
+    with TestClient(app, base_url="http://localhost") as client:
+        reg = client.app.state.iagf.registry
+        tab = secrets.token_urlsafe(16)
+        with client.websocket_connect(f"ws://localhost/session/{tab}",
+                                      subprotocols=[SUBPROTOCOL]) as vws:
+            vws.send_bytes(camera_message_bytes())
+            deadline = time.monotonic() + 60
+            while (s := reg.get(tab)) is None or s.snapshot() is None:
+                assert time.monotonic() < deadline
+                time.sleep(0.05)
+            with client.websocket_connect(f"ws://localhost/ws/input?tab={tab}") as ws:
+                ws.send_text(input_auth(client.app, tab))
+                assert ws.receive_json()["type"] == "hello"
+                snap0 = s.snapshot()
+                assert snap0.dims == 2 and len(snap0.x) == 2
+                x0, z0 = np.array(snap0.x), float(snap0.z)
+                seq = 0
+                for _ in range(40):  # 2/3 s of input at 60 Hz: along +x, and "up"
+                    seq += 1
+                    ws.send_text(msg(seq=seq, t=time.time() * 1e3, v=[0.6, 0.0, 0.8]))
+                    time.sleep(1 / 60)
+                # the lease as granted (read while the input is fresh: it lapses 150 ms after)
+                deadline = time.monotonic() + 20
+                while True:
+                    st_ = s.status()
+                    if st_["applied_seq"] == seq and st_["lease"]["live"]:
+                        break
+                    assert time.monotonic() < deadline, st_["lease"]
+                    seq += 1
+                    ws.send_text(msg(seq=seq, t=time.time() * 1e3, v=[0.6, 0.0, 0.8]))
+                    time.sleep(1 / 60)
+                assert st_["alive"] and st_["error"] is None
+                assert st_["lease"]["u"] == [0.6, 0.0, 0.8]
+                snap = s.snapshot()
+                assert np.array(snap.x)[0] > x0[0] + 0.01  # moved along +x ...
+                assert abs(float(snap.z) - z0) < 2e-3  # ... and its height held (planar)
+                # bad vertical components: refused by name, nothing granted
+                for v, needle in (([0.6, 0.0, float("nan")], "v[2] must be finite"),
+                                  ([0.6, 0.6, 0.6], "|v| must be <= 1"),
+                                  ([0.1, 0.0, 0.0, 0.0], "or three")):
+                    ws.send_text(msg(seq=seq + 1, t=time.time() * 1e3, v=v))
+                    while (reply := ws.receive_json())["type"] != "error":
+                        pass
+                    assert needle in reply["error"], reply
+                st_ = s.status()
+                assert st_["applied_seq"] == seq and st_["alive"] and st_["error"] is None
+            vws.close(1000)
+            deadline = time.monotonic() + 10
+            while s.alive and time.monotonic() < deadline:
+                time.sleep(0.05)
+            time.sleep(0.2)
