@@ -227,12 +227,14 @@ class TrialEngine:
         return self._standing
 
 
-def make_trial_engine(method: str, layout: str = "default", dims: int = 2) -> Engine:
+def make_trial_engine(method: str, layout: str = "default", dims: int = 2, *,
+                      policy: str = "act") -> Engine:
     """The engine of one free-play session for ``method`` ("NA", "SA" or "IAGF-SA") on the desk
     ``layout`` (a name of :data:`iagf.sim.scene.LAYOUTS`) in ``dims`` (2: planar, 3): the trial
-    pipeline with the learned (ACT) policies. Missing or malformed weights raise
-    :class:`iagf.errors.ModelFormatError` (the session ends and its page says what to run)."""
-    return TrialEngine(method, policy="act", layout=layout, dims=dims)
+    pipeline with the learned (ACT) policies (``policy="analytic"``: the analytic ones).
+    Missing or malformed weights raise :class:`iagf.errors.ModelFormatError` (the session ends
+    and its page says what to run)."""
+    return TrialEngine(method, policy=policy, layout=layout, dims=dims)
 
 
 @dataclass(frozen=True)
@@ -242,22 +244,26 @@ class FreePlayEngines:
     :meth:`with_layout` is how a session switches layout (the researcher panel's "Layout" menu)
     or mode (its "3-D field" toggle). ``planar_layout``: the layout to return to when a session
     goes back to 2-D (the one it had before it went to 3-D); None: :attr:`layout` if it is
-    planar, else :data:`LAYOUT_2D`."""
+    planar, else :data:`LAYOUT_2D`. ``policy``: the robot policies ("act", the learned ones, or
+    "analytic"), kept across switches."""
 
     layout: str = "default"
     dims: int = 2
     planar_layout: str | None = None
+    policy: str = "act"
 
     def __post_init__(self) -> None:
+        from iagf.errors import IAGFError
+
         object.__setattr__(self, "dims", check_dims(self.dims))
+        if self.policy not in ("act", "analytic"):
+            raise IAGFError(f"policy must be 'act' or 'analytic', got {self.policy!r}")
         check_layout_dims(self.layout, self.dims)  # IAGFError: unknown layout, or not this mode
         if self.planar_layout is not None:
             check_layout_dims(self.planar_layout, 2)
 
     def __call__(self, method: str) -> Engine:
-        if self.dims == 2:
-            return make_trial_engine(method, layout=self.layout)
-        return make_trial_engine(method, layout=self.layout, dims=self.dims)
+        return make_trial_engine(method, layout=self.layout, dims=self.dims, policy=self.policy)
 
     def with_layout(self, layout: "str | FreePlayEngines") -> "FreePlayEngines":
         """Another layout in the same mode (a name; :class:`iagf.errors.IAGFError` if it does
@@ -265,7 +271,7 @@ class FreePlayEngines:
         which the loop's "layout" message carries as it is)."""
         if isinstance(layout, FreePlayEngines):
             return layout
-        return FreePlayEngines(layout, self.dims, self.planar_layout)
+        return FreePlayEngines(layout, self.dims, self.planar_layout, self.policy)
 
     def with_dims(self, dims: int) -> "FreePlayEngines":
         """The same free play in ``dims``: to 3-D the layout is kept where it supports 3-D, else
@@ -276,9 +282,9 @@ class FreePlayEngines:
             return self
         if dims == 3:
             name = self.layout if 3 in layout_dims(self.layout) else LAYOUT_3D
-            return FreePlayEngines(name, 3, self.layout)
+            return FreePlayEngines(name, 3, self.layout, self.policy)
         name = self.planar_layout or self.layout
-        return FreePlayEngines(name if 2 in layout_dims(name) else LAYOUT_2D, 2)
+        return FreePlayEngines(name if 2 in layout_dims(name) else LAYOUT_2D, 2, None, self.policy)
 
     def target(self, dims: int) -> tuple[str, int]:
         """(layout, dims) that :meth:`with_dims` would switch to."""

@@ -47,6 +47,8 @@ PLAN: dict[str, tuple[list[str], list[str], float, float]] = {
                  ["benchmarks.spectate", "--seconds", "6"], 150, 90),
     "network": (["benchmarks.network", "--seconds", "60"], ["benchmarks.network", "--seconds", "12"],
                 480, 150),
+    "overlay3d": (["benchmarks.overlay3d", "--updates", "300"],
+                  ["benchmarks.overlay3d", "--updates", "120"], 240, 120),
     "peer": (["benchmarks.peer_robosuite"], ["benchmarks.peer_robosuite", "--seconds", "5"], 600, 400),
 }
 
@@ -188,6 +190,17 @@ def table(res: dict) -> list[tuple]:
         _row(rows, "  its trials / simulated s", f"{sw['trials']} / {sw['sim_s']:.0f}", "", "", None)
     elif "sweep" in res:
         _row(rows, "12-participant evaluation", res["sweep"].get("error", "not run"), "", "", None)
+    o = res.get("overlay3d", {})
+    if "dims3" in o:  # the 3-D field mode's overlay (issue #19), same run as the planar one
+        o2, o3 = o["dims2"], o["dims3"]
+        _row(rows, "scene update CPU median, 2-D overlay", o2["update_median_us"], "µs", "", None)
+        _row(rows, "scene update CPU median, 3-D overlay (surface)", o3["update_median_us"], "µs", "",
+             None)
+        _row(rows, "  3-D / 2-D", o3["update_median_us"] / o2["update_median_us"], "×", "", None)
+        _row(rows, "  bytes per update 2-D / 3-D", f"{o2['bytes_per_update']:.0f} / "
+             f"{o3['bytes_per_update']:.0f}", "", "", None)
+    elif "overlay3d" in res:
+        _row(rows, "3-D overlay per scene update", o.get("error", "not run"), "", "", None)
     p = res.get("peer", {})
     if "ratio_wall" in p:
         _row(rows, "peer: robosuite Lift OSC_POSE wall / ours (per sim s)", p["ratio_wall"], "×", "", None)
