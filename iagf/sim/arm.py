@@ -5,6 +5,10 @@ One object owns the MuJoCo model and data, the operational-space controller
 kinematics for m(q). Each :meth:`SimArm.tick` validates the planar command, computes torques
 between ``mj_step1`` and ``mj_step2`` and advances the physics by one step. Nothing here reads a
 clock or starts a thread; for one layout, config and seed every run is identical.
+
+``SimArm(dims=3)`` is the 3-D mode (issue 19): :meth:`SimArm.tick_xyz` / :meth:`SimArm.tick3`
+take 3-D commands and Eq. 1 acts on the TCP height too; the planar ``tick`` / ``tick_xy``
+belong to ``dims=2`` (the default, the paper's protocol) and refuse on a 3-D arm.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from iagf.config import IAGFConfig
-from iagf.errors import CommandRefused
+from iagf.errors import CommandRefused, IAGFError
 from iagf.jit import compiled
 from iagf.robot.kinematics import Q_READY, R_TOOL_DOWN, PandaKinematics
 from iagf.sim.controller import (
@@ -24,11 +28,14 @@ from iagf.sim.controller import (
     HoldGains,
     OperationalSpaceController,
     check_command_xy,
+    check_command_xyz,
     check_offset_xy,
+    check_offset_xyz,
     validate_command,
+    validate_command3,
 )
 from iagf.sim.grasp import GraspParams, GraspPhase, GraspPrimitive, GraspStatus
-from iagf.sim.scene import DEFAULT_LAYOUT, ITEM_NAMES, Layout, build_model
+from iagf.sim.scene import DEFAULT_LAYOUT, ITEM_NAMES, Layout, build_model, goal_point
 
 _ZERO2 = np.zeros(2)
 
@@ -69,7 +76,10 @@ def yoshikawa(jac):
 class SimArm:
     """The Panda on the desk of ``layout`` (jittered by ``seed``; ``seed=None``: as given).
 
-    Plane quantities are (2,) arrays in the world x–y plane [m], [m/s], [N].
+    Plane quantities are (2,) arrays in the world x–y plane [m], [m/s], [N]. ``dims`` 2 (the
+    paper's planar mode: the TCP height held at ``layout.plane_z``) or 3 (the 3-D mode: Eq. 1
+    on x, y and z; commands through :meth:`tick_xyz` / :meth:`tick3`, 3-vectors in world
+    axes); the layout must support it (``Layout.dims``). Both start at ``layout.start``.
     """
 
     def __init__(
@@ -81,9 +91,18 @@ class SimArm:
         limits: CommandLimits = CommandLimits(),
         gains: HoldGains = HoldGains(),
         grasp: GraspParams = GraspParams(),
+        dims: int = 2,
     ) -> None:
         import mujoco
 
+        if dims not in (2, 3) or isinstance(dims, bool):
+            raise IAGFError(f"SimArm: dims must be 2 (planar) or 3, got {dims!r}")
+        if dims not in layout.dims:
+            raise IAGFError(f"SimArm: layout {layout.name!r} supports dims {tuple(layout.dims)}, not {dims}")
+        self.dims = dims
+        if dims == 3:  # the planar entry points refuse on a 3-D arm (no check on the planar path)
+            self.tick = self._planar_refused
+            self.tick_xy = self._planar_refused
         self._mj = mujoco
         self.nominal_layout = layout
         self.config = config
@@ -111,7 +130,8 @@ class SimArm:
             self.model, config=self.config, z_d=self.layout.plane_z, R_d=R_TOOL_DOWN, q_posture=q0, gains=self._gains,
             limits=self.limits,
         )
-        self.grasp_primitive = GraspPrimitive(self.layout.items, params=self._grasp_params)
+        self.grasp_primitive = GraspPrimitive(self.layout.items, params=self._grasp_params, dims=self.dims,
+                                              shelves=self.layout.shelves)
         self._item_body = {n: self.model.body(f"item_{n}").id for n in ITEM_NAMES}
         self._item_geom = {n: self.model.geom(f"item_{n}_geom").id for n in ITEM_NAMES}
         left = self.model.body("panda_leftfinger").id
@@ -119,6 +139,7 @@ class SimArm:
         self._left_geoms = {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] == left}
         self._right_geoms = {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] == right}
         self._hold_xy: NDArray[np.float64] | None = None
+        self._hold_xyz: NDArray[np.float64] | None = None
         self._x = self.data.site_xpos[self.controller.site][:2].copy()
         self._site_pos = self.data.site_xpos[self.controller.site]
         self._jac_m = np.zeros((6, self.model.nv))  # the TCP Jacobian of manipulability()
@@ -155,8 +176,52 @@ class SimArm:
             raise
         self._hold_xy = None
 
+    def tick_xyz(self, xd0: float, xd1: float, xd2: float, vd0: float, vd1: float, vd2: float,
+                 f0: float, f1: float, f2: float) -> None:
+        """One 1 ms step of the 3-D mode: x_d [m], ẋ_d [m/s], f_c [N] as nine floats (x, y, z
+        each), Eq. 1 on all three axes (:meth:`OperationalSpaceController.compute_xyz`).
+
+        The checks of :func:`iagf.sim.controller.check_command_xyz` (finite, reach, x_d's z
+        within ``limits.z_range``, |ẋ_d|, |f_c|) and |x_d − x| (3-D norms); a refused command
+        raises :class:`CommandRefused` without stepping and the arm then holds where it is
+        (keep calling :meth:`hold` or send a valid command). 3-D arms only.
+        """
+        if self.dims != 3:
+            raise IAGFError("tick_xyz needs a 3-D arm (SimArm(dims=3)); this one is planar: use tick_xy")
+        try:
+            self._step3(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, check=True)
+        except CommandRefused:
+            if self._hold_xyz is None:
+                self._hold_xyz = self.position
+            raise
+        self._hold_xyz = None
+
+    def tick3(self, x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike = (0.0, 0.0, 0.0)) -> None:
+        """:meth:`tick_xyz` with the command as (3,) arrays x_d [m], ẋ_d [m/s], f_c [N], validated
+        (shape, finiteness and the limits; :class:`CommandRefused` otherwise)."""
+        if self.dims != 3:
+            raise IAGFError("tick3 needs a 3-D arm (SimArm(dims=3)); this one is planar: use tick")
+        try:
+            xd, vd, fc = validate_command3(x_d, xd_dot, f_c, self.limits)
+        except CommandRefused:
+            if self._hold_xyz is None:
+                self._hold_xyz = self.position
+            raise
+        self.tick_xyz(*xd.tolist(), *vd.tolist(), *fc.tolist())
+
+    def _planar_refused(self, *args, **kwargs) -> None:
+        raise IAGFError("this SimArm is 3-D (dims=3): command it with tick_xyz or tick3, not tick/tick_xy")
+
     def hold(self, steps: int = 1) -> None:
-        """Hold the TCP where it was when holding began, for ``steps`` ticks (ẋ_d = 0, f_c = 0)."""
+        """Hold the TCP where it was when holding began, for ``steps`` ticks (ẋ_d = 0, f_c = 0);
+        in 3-D x, y and z (Eq. 1 toward the held point)."""
+        if self.dims == 3:
+            if self._hold_xyz is None:
+                self._hold_xyz = self.position
+            h0, h1, h2 = self._hold_xyz.tolist()
+            for _ in range(steps):
+                self._step3(h0, h1, h2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            return
         if self._hold_xy is None:
             self._hold_xy = self.x.copy()
         h0, h1 = self._hold_xy.tolist()
@@ -195,6 +260,48 @@ class SimArm:
         mj.mj_step2(m, d)
         self._synced = False
 
+    def _step3(self, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, check: bool = False) -> None:
+        """:meth:`_step` of the 3-D mode. While the grasp primitive runs, it owns the target (its
+        planar centring and its height, held stiffly); once it has finished, the command's
+        Eq. 1 acts on all three axes again (the fingers stay as the grasp left them)."""
+        mj = self._mj
+        m, d = self.model, self.data
+        mj.mj_step1(m, d)
+        self._synced = True
+        gp = self.grasp_primitive
+        ctl = self.controller
+        if gp.status.phase is GraspPhase.IDLE:
+            ctl.compute_xyz(d, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, check)
+        else:
+            if check:
+                p = self._site_pos
+                check_command_xyz(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, self.limits)
+                check_offset_xyz(xd0, xd1, xd2, float(p[0]), float(p[1]), float(p[2]), self.limits)
+            active = gp.active
+            g0, g1, z_d, finger = gp.step(d.time, m.opt.timestep, gp.lift_z, self._site_pos,
+                                          self._items_now(), self._touching)
+            d.ctrl[7] = finger
+            d.ctrl[8] = finger
+            if active:
+                ctl.z_d = z_d
+                ctl.compute_xyz(d, g0, g1, z_d, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, True)
+            else:
+                ctl.compute_xyz(d, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2)
+        mj.mj_step2(m, d)
+        self._synced = False
+
+    def measured_xyz(self) -> tuple[float, float, float, float, float, float]:
+        """The 3-D TCP state (x0, x1, x2, ẋ0, ẋ1, ẋ2) [m], [m/s] as six floats, measured at the
+        start of the last step (one step older than :attr:`position`); before the first step
+        the exact current state. 3-D arms only."""
+        if self.dims != 3:
+            raise IAGFError("measured_xyz needs a 3-D arm (SimArm(dims=3)); use measured_plane_xy")
+        meas = self.controller.measured_xyz()
+        if meas is None:
+            x, v = self.position, self.velocity
+            return float(x[0]), float(x[1]), float(x[2]), float(v[0]), float(v[1]), float(v[2])
+        return meas
+
     def measured_plane_xy(self) -> tuple[float, float, float, float]:
         """:meth:`measured_plane_state` as four floats (x0, x1, ẋ0, ẋ1) [m], [m/s]."""
         meas = self.controller.measured_xy()
@@ -217,6 +324,7 @@ class SimArm:
         """
         if self.grasp_primitive.active:
             return
+        self._hold_xyz = None  # 3-D: after the grasp, hold where it ends (the lift height)
         self.grasp_primitive.start(self.time, self.x, self.z, self.item_positions())
 
     @property
@@ -246,6 +354,20 @@ class SimArm:
         """TCP position in the plane (2,) [m]."""
         self._sync()
         return self.data.site_xpos[self.controller.site][:2].copy()
+
+    @property
+    def position(self) -> NDArray[np.float64]:
+        """TCP position (3,) [m] (world frame; z above the desk top)."""
+        self._sync()
+        return self.data.site_xpos[self.controller.site].copy()
+
+    @property
+    def velocity(self) -> NDArray[np.float64]:
+        """TCP velocity (3,) [m/s] (world frame)."""
+        self._sync()
+        jacp = np.zeros((3, self.model.nv))
+        self._mj.mj_jacSite(self.model, self.data, jacp, None, self.controller.site)
+        return jacp[:, :7] @ self.data.qvel[:7]
 
     @property
     def z(self) -> float:
@@ -286,6 +408,12 @@ class SimArm:
         """Item name → centre (3,) [m], world frame."""
         self._sync()
         return {n: self.data.xpos[b].copy() for n, b in self._item_body.items()}
+
+    def goal_points(self) -> dict[str, NDArray[np.float64]]:
+        """Item name → its 3-D goal (pre-grasp point, (3,) [m]) where the item stands now
+        (:func:`iagf.sim.scene.goal_point` of its current centre)."""
+        items = {it.name: it for it in self.layout.items}
+        return {n: goal_point(items[n], c) for n, c in self.item_positions().items()}
 
     def manipulability(self) -> float:
         """m(q) = sqrt(det(J Jᵀ)) of the 6×7 TCP Jacobian J at the current configuration (6-D

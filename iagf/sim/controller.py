@@ -10,6 +10,11 @@ Task (6-D, world frame, TCP site ``tcp``):
   ``a_z = K_z(z_d − z) − D_z ż``, ``α = K_R e_R − D_R ω`` with e_R the rotation vector from the
   current to the desired orientation.
 
+In the 3-D mode (issue 19, :meth:`OperationalSpaceController.compute_xyz`) Eq. 1 acts on x, y
+and z alike — ``a = M⁻¹(K(x_d − x) + D(ẋ_d − ẋ) + f_c)`` with M, K, D of IAGFConfig per axis,
+the speed and acceleration caps on the 3-vector — and only the orientation stays held; while
+the grasp primitive runs it holds the height it commands stiffly, as in the plane.
+
 Torque (Khatib's operational-space formulation; M(q) joint inertia, h = Coriolis + gravity)::
 
     Λ = (J M⁻¹ Jᵀ + λI)⁻¹,   τ = Jᵀ Λ (a − J̇ q̇) + h + Nᵀ τ_0,   Nᵀ = I − Jᵀ Λ J M⁻¹
@@ -89,11 +94,15 @@ class HoldGains:
 
 @dataclass(frozen=True)
 class CommandLimits:
-    """What a planar command may be before it is refused (:class:`CommandRefused`).
+    """What a command may be before it is refused (:class:`CommandRefused`).
 
     max_offset: |x_d − x| [m]; max_speed: |ẋ_d| [m/s] (the Panda's limit — commanded *motion*
     is capped at IAGFConfig.max_speed); max_force: |f_c| [N]; reach: x_d must lie at a planar
-    distance in [r_min, r_max] from the base [m].
+    distance in [r_min, r_max] from the base [m] (in 3-D: its horizontal distance from the
+    base's z axis); z_range: (z_min, z_max), the absolute TCP heights above the desk top [m] a
+    3-D x_d may have — from just above the desk (2 cm: the fingertip pads reach 9.5 mm below
+    the TCP) to 0.6 m, above every shelf and the 3-D workspace volume, below the stretched arm.
+    The norms are 2-D for a planar command and 3-D for a 3-D one.
     """
 
     max_offset: float = 0.3
@@ -101,6 +110,15 @@ class CommandLimits:
     max_force: float = 100.0
     r_min: float = 0.15
     r_max: float = 0.85
+    z_range: tuple[float, float] = (0.02, 0.60)
+
+    def __post_init__(self) -> None:
+        try:
+            lo, hi = (float(v) for v in self.z_range)
+        except (TypeError, ValueError) as exc:
+            raise IAGFError(f"CommandLimits.z_range must be (z_min, z_max) [m], got {self.z_range!r}") from exc
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise IAGFError(f"CommandLimits.z_range must be finite with z_min < z_max [m], got {self.z_range!r}")
 
 
 def validate_command(
@@ -149,6 +167,68 @@ def check_command_xy(
         raise CommandRefused(f"|f_c|={math.hypot(f0, f1):.1f} N exceeds {limits.max_force} N; the arm holds")
 
 
+def validate_command3(
+    x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike, limits: CommandLimits
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`validate_command` for a 3-D command: three (3,) float arrays (x, y, z), or
+    :class:`CommandRefused` saying what is wrong (:func:`check_command_xyz`)."""
+    out = []
+    for name, v in (("x_d", x_d), ("xd_dot", xd_dot), ("f_c", f_c)):
+        try:
+            a = np.asarray(v, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise CommandRefused(f"{name} must be a numeric (3,) vector, got {v!r}; the arm holds") from exc
+        if a.shape != (3,):
+            raise CommandRefused(f"{name} must have shape (3,) (x, y, z) in 3-D, got {a.shape}; the arm holds")
+        out.append(a)
+    xd, vd, fc = out
+    check_command_xyz(*xd.tolist(), *vd.tolist(), *fc.tolist(), limits)
+    return xd, vd, fc
+
+
+def check_command_xyz(
+    x0: float, x1: float, x2: float, v0: float, v1: float, v2: float, f0: float, f1: float, f2: float,
+    limits: CommandLimits,
+) -> None:
+    """The checks of a 3-D command given as nine Python floats, in this order: each finite;
+    x_d = (x0, x1, x2) [m] within the reach annulus (horizontal distance from the base's axis)
+    and x2 within ``limits.z_range``; |ẋ_d| [m/s] and |f_c| [N] (3-D norms) within ``limits``;
+    else :class:`CommandRefused`. The compiled kernel (:func:`iagf.sim.osc_kernel.osc_torques3`)
+    does the same arithmetic (norms as √(Σ c²)), so both refuse the same commands.
+    """
+    if not math.isfinite(x0 + x1 + x2 + v0 + v1 + v2 + f0 + f1 + f2):
+        for name, c in (("x_d", (x0, x1, x2)), ("xd_dot", (v0, v1, v2)), ("f_c", (f0, f1, f2))):
+            if not all(math.isfinite(a) for a in c):
+                raise CommandRefused(f"{name} must be finite, got {list(c)}; the arm holds")
+    r = math.hypot(x0, x1)
+    if not limits.r_min <= r <= limits.r_max:
+        raise CommandRefused(
+            f"x_d={[x0, x1, x2]} lies {r:.3f} m from the base's axis, outside the reach "
+            f"[{limits.r_min}, {limits.r_max}] m; the arm holds"
+        )
+    z_lo, z_hi = limits.z_range
+    if not z_lo <= x2 <= z_hi:
+        raise CommandRefused(f"x_d's z={x2:.3f} m lies outside z_range [{z_lo}, {z_hi}] m; the arm holds")
+    speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    if speed > limits.max_speed:
+        raise CommandRefused(f"|xd_dot|={speed:.3f} m/s exceeds {limits.max_speed} m/s; the arm holds")
+    force = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+    if force > limits.max_force:
+        raise CommandRefused(f"|f_c|={force:.1f} N exceeds {limits.max_force} N; the arm holds")
+
+
+def check_offset_xyz(xd0: float, xd1: float, xd2: float, x0: float, x1: float, x2: float,
+                     limits: CommandLimits) -> None:
+    """:class:`CommandRefused` if the 3-D x_d = (xd0, xd1, xd2) lies more than
+    ``limits.max_offset`` [m] from the TCP x = (x0, x1, x2)."""
+    e0, e1, e2 = xd0 - x0, xd1 - x1, xd2 - x2
+    dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    if dist > limits.max_offset:
+        raise CommandRefused(
+            f"x_d={[xd0, xd1, xd2]} is {dist:.3f} m from the TCP, more than {limits.max_offset} m; the arm holds"
+        )
+
+
 def check_offset(x_d: NDArray[np.float64], x: NDArray[np.float64], limits: CommandLimits) -> None:
     """:class:`CommandRefused` if x_d lies more than ``limits.max_offset`` [m] from the TCP x."""
     check_offset_xy(float(x_d[0]), float(x_d[1]), float(x[0]), float(x[1]), limits)
@@ -190,11 +270,13 @@ class OperationalSpaceController:
 
         self._mj = mujoco
         self._kernel = osc_kernel.osc_torques
+        self._kernel3 = osc_kernel.osc_torques3
         self.model = model
         self.config = config
         self.gains = gains
         self.limits = limits
         self.law = ImpedanceLaw(config.M, config.K, config.D)
+        self.law3 = ImpedanceLaw(config.M, config.K, config.D, dim=3)
         self.max_speed = config.max_speed
         self.z_d = float(z_d)
         self.R_d = np.array(R_d, dtype=np.float64)
@@ -222,8 +304,9 @@ class OperationalSpaceController:
             dt=self.dt, max_speed=self.max_speed, max_accel=PANDA_MAX_ACCEL, MinvK=self.law.MinvK,
             MinvD=self.law.MinvD, Minv=self.law.Minv, gains=gains, R_d=self.R_d, q_posture=self.q_posture,
             q_lo=self.q_lo, q_hi=self.q_hi, v_soft=self._v_soft, tau_max=JOINT_TORQUE_LIMIT, limits=limits,
+            MinvK3=self.law3.MinvK, MinvD3=self.law3.MinvD, Minv3=self.law3.Minv,
         )
-        self._out = np.zeros(osc_kernel.OUT_SIZE)
+        self._out = np.zeros(osc_kernel.OUT3_SIZE)  # the planar kernel writes the first OUT_SIZE
         self._data = None
 
     @property
@@ -233,9 +316,16 @@ class OperationalSpaceController:
         return a0, a1
 
     @property
+    def a_xyz(self) -> tuple[float, float, float]:
+        """The last commanded 3-D acceleration after the caps [m/s²] (of a :meth:`compute_xyz`
+        step; zeros before one)."""
+        a0, a1, a2 = self._out[0], self._out[1], self._out[13]
+        return float(a0), float(a1), float(a2)
+
+    @property
     def tau(self) -> NDArray[np.float64]:
         """The arm torques (7,) [N·m] of the last step, clipped (a copy; zeros before one)."""
-        return self._out[6:].copy()
+        return self._out[6:13].copy()
 
     def reset(self) -> None:
         """Forget the previous Jacobian and measurement (after a state reset)."""
@@ -248,6 +338,14 @@ class OperationalSpaceController:
             return None
         p0, p1, v0, v1 = self._out[2:6].tolist()
         return p0, p1, v0, v1
+
+    def measured_xyz(self) -> tuple[float, float, float, float, float, float] | None:
+        """The 3-D TCP state (x0, x1, x2, ẋ0, ẋ1, ẋ2) [m], [m/s] measured at the start of the
+        last :meth:`compute_xyz` step, as six floats (None before one)."""
+        if not self._has_prev:
+            return None
+        o = self._out
+        return float(o[2]), float(o[3]), float(o[14]), float(o[4]), float(o[5]), float(o[15])
 
     # the planar TCP state measured at the start of the last step [m], [m/s] (None before one)
     @property
@@ -270,6 +368,7 @@ class OperationalSpaceController:
         self._jacobian = partial(mj.mj_jacSite, self.model, data, self._jp, self._jr, site)  # J
         self._solve_inertia = partial(mj.mj_solveM, self.model, data, self._X, self._jac6)  # X = J M⁻¹
         self._law = partial(self._kernel, *self._args)
+        self._law3 = partial(self._kernel3, *self._args)
 
     def compute(self, data, x_d, xd_dot, f_c) -> NDArray[np.float64]:
         """Arm torques τ (7,) [N·m] for the validated planar command; also written to ctrl.
@@ -309,3 +408,26 @@ class OperationalSpaceController:
         # only a bound met to the last bit can get here (C's hypot and Python's may round apart)
         raise CommandRefused(f"x_d={[xd0, xd1]}, xd_dot={[vd0, vd1]}, f_c={[f0, f1]} is at a limit "
                              f"of {self.limits}; the arm holds")
+
+    def compute_xyz(self, data, xd0: float, xd1: float, xd2: float, vd0: float, vd1: float, vd2: float,
+                    f0: float, f1: float, f2: float, check: bool = False, hold_z: bool = False) -> None:
+        """The torques of one 3-D tick (module docstring) to ``data.ctrl``: x_d (xd0, xd1, xd2)
+        [m], ẋ_d [m/s], f_c [N] in world x, y, z; Eq. 1 on all three axes
+        (:func:`iagf.sim.osc_kernel.osc_torques3`).
+
+        ``hold_z``: the planar law with the height held stiffly at :attr:`z_d` (what the grasp
+        primitive needs); xd2, vd2, f2 are then not used. ``check``: the checks of
+        :func:`check_command_xyz` and :func:`check_offset_xyz` first, in the kernel; a refused
+        command raises their :class:`CommandRefused` and changes nothing.
+        """
+        if data is not self._data:
+            self._bind(data)
+        self._jacobian()
+        self._solve_inertia()
+        if self._law3(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, self.z_d, hold_z, self._has_prev, check):
+            p = data.site_xpos[self.site]
+            check_command_xyz(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, self.limits)
+            check_offset_xyz(xd0, xd1, xd2, float(p[0]), float(p[1]), float(p[2]), self.limits)
+            raise CommandRefused(f"x_d={[xd0, xd1, xd2]}, xd_dot={[vd0, vd1, vd2]}, f_c={[f0, f1, f2]} is at a "
+                                 f"limit of {self.limits}; the arm holds")
+        self._has_prev = True

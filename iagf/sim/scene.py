@@ -15,6 +15,12 @@ and their contacts cost nothing, until a finger touches them (measured: a step 2
 Measured manipulability (6-D, :mod:`iagf.robot.kinematics`) on the default layout under the
 controller's posture task — see ``tests/test_sim_scene.py`` and the report of issue 3 — is
 documented next to :data:`DEFAULT_LAYOUT`.
+
+3-D mode (issue 19): items may stand on shelves (:class:`Shelf`, static boxes; ``Item.base_z``),
+a layout says which modes it supports (``Layout.dims``) and the height range of its 3-D
+workspace volume (``Layout.z_range``); an item's 3-D goal is its pre-grasp point
+(:func:`goal_point`). :data:`SHELF_LAYOUT` puts B on a raised tray in line with A on the desk.
+A layout without shelves builds the MJCF it built before shelves existed.
 """
 
 from __future__ import annotations
@@ -35,10 +41,12 @@ ITEM_NAMES: tuple[str, ...] = ("A", "B", "C")
 
 @dataclass(frozen=True)
 class Item:
-    """One graspable stationery item standing on the desk.
+    """One graspable stationery item standing on the desk or on a shelf.
 
     shape: ``"cylinder"`` (size = (radius, half-height)) or ``"box"`` (size = half-extents
-    (hx, hy, hz)) [m]; mass [kg]; xy: centre on the desk [m]; rgba colour.
+    (hx, hy, hz)) [m]; mass [kg]; xy: centre in the desk plane [m]; rgba colour; base_z: height
+    [m] above the desk top of the surface the item stands on (0: the desk; else a
+    :class:`Shelf`'s ``top_z``).
     """
 
     name: str
@@ -48,6 +56,7 @@ class Item:
     mass: float
     xy: tuple[float, float]
     rgba: tuple[float, float, float, float]
+    base_z: float = 0.0
 
     def __post_init__(self) -> None:
         if self.shape not in ("cylinder", "box"):
@@ -57,11 +66,18 @@ class Item:
             raise IAGFError(f"Item {self.name}: a {self.shape} needs {want} positive sizes, got {self.size}")
         if not self.mass > 0:
             raise IAGFError(f"Item {self.name}: mass must be > 0 [kg], got {self.mass}")
+        if not (math.isfinite(self.base_z) and 0.0 <= self.base_z <= 0.5):
+            raise IAGFError(f"Item {self.name}: base_z must lie in [0, 0.5] m above the desk, got {self.base_z}")
 
     @property
     def height(self) -> float:
-        """Height of the item standing on the desk [m]."""
+        """Height of the item standing upright [m]."""
         return 2.0 * self.size[-1]
+
+    @property
+    def top_z(self) -> float:
+        """Height of the item's top above the desk top [m], standing where it was placed."""
+        return self.base_z + self.height
 
     @property
     def grip_width(self) -> float:
@@ -70,23 +86,88 @@ class Item:
 
     @property
     def grasp_z(self) -> float:
-        """TCP height for grasping [m]: 2 cm below the top, never lower than 12.5 mm (finger tips)."""
-        return max(self.height - 0.02, 0.0125)
+        """TCP height for grasping [m above the desk]: 2 cm below the item's top, never lower
+        than 12.5 mm (finger tips) above the surface it stands on."""
+        return self.base_z + max(self.height - 0.02, 0.0125)
+
+
+#: Height [m] of an item's 3-D goal point (its pre-grasp point) above the item's top. The
+#: criterion: a grasp begun there lifts every item by at least the grasp's success lift
+#: (``GraspParams.min_lift`` = 5 cm) plus 1 cm of margin for the item slipping in the fingers —
+#: the lift returns to the goal point's height, and the shortest item (B, 25 mm, grasped
+#: 12.5 mm above its bottom) rises 1.25 cm + GRASP_APPROACH_Z; the fingertip pads (9.5 mm
+#: below the TCP) are then 4 cm above the item's top.
+GRASP_APPROACH_Z = 0.05
+
+
+def goal_point(item: Item, centre_xyz: ArrayLike | None = None) -> NDArray[np.float64]:
+    """The 3-D goal of ``item`` (3,) [m]: its pre-grasp point, the point from which the grasp
+    primitive takes it — the item's centre x, y and z = its top + :data:`GRASP_APPROACH_Z`.
+
+    ``centre_xyz`` (3,) is the item's current centre [m] (e.g. ``SimArm.item_positions()``);
+    None: where the layout places it. What policies, operators, metrics and the switching
+    planes use as the goal position in 3-D.
+    """
+    if centre_xyz is None:
+        return np.array([float(item.xy[0]), float(item.xy[1]), item.top_z + GRASP_APPROACH_Z])
+    c = np.asarray(centre_xyz, dtype=np.float64)
+    if c.shape != (3,) or not np.all(np.isfinite(c)):
+        raise IAGFError(f"goal_point: centre_xyz must be a finite (3,) position [m], got {centre_xyz!r}")
+    return np.array([c[0], c[1], c[2] + 0.5 * item.height + GRASP_APPROACH_Z])
+
+
+@dataclass(frozen=True)
+class Shelf:
+    """A static box on the desk (a raised tray or shelf block) items can stand on.
+
+    centre_xy: centre of its footprint [m]; size: half extents (x, y, z) [m]; top_z: height of
+    its top face above the desk top [m] (the box spans top_z − 2·size[2] … top_z; top_z =
+    2·size[2] stands it on the desk). Rendered as the world geom ``shelf_<name>``; the hand
+    and the items collide with it as with the desk.
+    """
+
+    name: str
+    centre_xy: tuple[float, float]
+    size: tuple[float, float, float]
+    top_z: float
+    rgba: tuple[float, float, float, float] = (0.55, 0.42, 0.30, 1.0)
+
+    def __post_init__(self) -> None:
+        if not self.name.isidentifier():
+            raise IAGFError(f"Shelf.name must be an identifier, got {self.name!r}")
+        vals = (*self.centre_xy, *self.size, self.top_z)
+        if len(self.centre_xy) != 2 or len(self.size) != 3 or not all(math.isfinite(v) for v in vals):
+            raise IAGFError(f"Shelf {self.name}: centre_xy (2,) and size (3,) must be finite, "
+                            f"got {self.centre_xy}, {self.size}")
+        if min(self.size) <= 0:
+            raise IAGFError(f"Shelf {self.name}: half extents must be > 0 [m], got {self.size}")
+        if not 2.0 * self.size[2] - 1e-12 <= self.top_z <= 0.5:
+            raise IAGFError(f"Shelf {self.name}: top_z must lie in [2·size_z, 0.5] m (on or above the desk), "
+                            f"got {self.top_z}")
+
+    def holds(self, xy: ArrayLike) -> bool:
+        """Whether the point ``xy`` [m] lies on the shelf's top face (its footprint)."""
+        return (abs(float(xy[0]) - self.centre_xy[0]) <= self.size[0]
+                and abs(float(xy[1]) - self.centre_xy[1]) <= self.size[1])
 
 
 @dataclass(frozen=True)
 class SwitchLine:
-    """The virtual switching line of scenarios S2/S3: points x with n·(x − p) = 0 in the plane.
+    """The virtual switching line of scenarios S2/S3: points x with n·(x − p) = 0 in the plane
+    (2-D), or the switching plane with the same equation in 3-D.
 
-    ``normal`` n (unit) points from the start side toward the items.
+    ``normal`` n (unit) points from the start side toward the items; point and normal have the
+    dimension (2 or 3) of the positions the line was drawn between.
     """
 
-    point: tuple[float, float]
-    normal: tuple[float, float]
+    point: tuple[float, ...]
+    normal: tuple[float, ...]
 
     def signed_distance(self, x: ArrayLike) -> float:
-        """n·(x − p) [m]; negative on the start side."""
+        """n·(x − p) [m]; negative on the start side. ``x`` has the line's dimension."""
         x = np.asarray(x, dtype=np.float64)
+        if x.shape != (len(self.normal),):
+            raise IAGFError(f"SwitchLine.signed_distance: x must have shape ({len(self.normal)},), got {x.shape}")
         return float(np.dot(np.asarray(self.normal), x - np.asarray(self.point)))
 
     def crossed(self, x_prev: ArrayLike, x_now: ArrayLike) -> bool:
@@ -106,6 +187,12 @@ class Layout:
     ≈ 0.037 at 0.80 m and 0 at 0.81 m, along every heading); 0.78 m keeps the stretched singular
     pose out of reach of every method while the box's corners lie farther out; jitter: half-width [m] of the uniform perturbation ``jittered`` applies to
     every item and to the start position ("varied initial conditions").
+
+    3-D mode (issue 19): shelves: static boxes items may stand on (an item with base_z > 0
+    stands on the shelf whose top is at that height and whose footprint holds its centre);
+    dims: the modes the layout supports (2: the paper's planar protocol, 3: the 3-D field
+    mode); z_range: (z_min, z_max) [m] of the 3-D workspace volume the TCP is kept in (it
+    holds the start height and every item's goal point).
     """
 
     name: str
@@ -116,6 +203,9 @@ class Layout:
     jitter: float = 0.015
     workspace: tuple[float, float, float, float] = (0.22, 0.82, -0.45, 0.45)
     reach: float = 0.78
+    shelves: tuple[Shelf, ...] = ()
+    dims: tuple[int, ...] = (2, 3)
+    z_range: tuple[float, float] = (0.05, 0.45)
 
     def __post_init__(self) -> None:
         names = tuple(i.name for i in self.items)
@@ -136,6 +226,30 @@ class Layout:
         for it in self.items:
             if not (x_lo <= it.xy[0] <= x_hi and y_lo <= it.xy[1] <= y_hi):
                 raise IAGFError(f"Layout {self.name!r}: item {it.name} at {it.xy} lies outside the workspace")
+        dims = tuple(self.dims)
+        if not dims or len(set(dims)) != len(dims) or not set(dims) <= {2, 3}:
+            raise IAGFError(f"Layout {self.name!r}: dims must be distinct values of (2, 3), got {self.dims}")
+        z_lo, z_hi = (float(v) for v in self.z_range)
+        if not (0.0 < z_lo < z_hi <= 0.6):
+            raise IAGFError(f"Layout {self.name!r}: z_range (z_min, z_max) must satisfy 0 < z_min < z_max <= 0.6 m, "
+                            f"got {self.z_range}")
+        names = [sh.name for sh in self.shelves]
+        if len(set(names)) != len(names):
+            raise IAGFError(f"Layout {self.name!r}: shelf names must be distinct, got {names}")
+        for it in self.items:
+            if it.base_z > 0.0 and not any(abs(sh.top_z - it.base_z) <= 1e-9 and sh.holds(it.xy)
+                                           for sh in self.shelves):
+                raise IAGFError(f"Layout {self.name!r}: item {it.name} at {it.xy} with base_z={it.base_z} m "
+                                f"stands on no shelf (none has its top there under the item)")
+        if 3 in dims:
+            if not z_lo <= self.plane_z <= z_hi:
+                raise IAGFError(f"Layout {self.name!r}: plane_z={self.plane_z} m (the 3-D start height) lies "
+                                f"outside z_range {self.z_range}")
+            for it in self.items:
+                gz = it.top_z + GRASP_APPROACH_Z
+                if not z_lo <= gz <= z_hi:
+                    raise IAGFError(f"Layout {self.name!r}: item {it.name}'s goal point z={gz:.3f} m lies "
+                                    f"outside z_range {self.z_range}")
 
     def item(self, name: str) -> Item:
         for it in self.items:
@@ -148,22 +262,51 @@ class Layout:
         """TCP start position (3,) [m]."""
         return np.array([self.start_xy[0], self.start_xy[1], self.plane_z])
 
-    def switch_line(self, toward: ArrayLike, *, origin: ArrayLike | None = None) -> SwitchLine:
+    @property
+    def workspace_volume(self) -> tuple[float, float, float, float, float, float]:
+        """(x_min, x_max, y_min, y_max, z_min, z_max) [m]: the workspace box × z_range (3-D)."""
+        return (*(float(v) for v in self.workspace), float(self.z_range[0]), float(self.z_range[1]))
+
+    def goal_point(self, name: str, centre_xyz: ArrayLike | None = None) -> NDArray[np.float64]:
+        """The 3-D goal (pre-grasp point, (3,) [m]) of the item ``name``: where the layout places
+        it, or with its centre at ``centre_xyz`` (3,) [m] (module function :func:`goal_point`)."""
+        return goal_point(self.item(name), centre_xyz)
+
+    def switch_line(self, toward: ArrayLike, *, origin: ArrayLike | None = None,
+                    dims: int | None = None) -> SwitchLine:
         """The virtual switching line on the way from ``origin`` (default: the start) to ``toward``.
 
         Perpendicular to origin → toward, at ``switch_fraction`` of the way; its normal points
         toward the goal. The paper's line lies across the path to the first goal (S2, S3); for
         S3's second prompt the trial draws the same line on the way from where the first prompt
-        was heard to the second goal. Positions are plane points [m]; items may be named.
+        was heard to the second goal. Positions are plane points (2,) [m]; items may be named.
+
+        In 3-D (``dims=3``, or 3-D positions given) the same construction in space gives the
+        switching *plane*: origin and toward are (3,) points (default origin: :attr:`start`; a
+        named item: its :meth:`goal_point`). ``dims`` None: the dimension of the positions
+        given (2 when there are none).
         """
-        s = np.asarray(self.start_xy if origin is None else origin, dtype=np.float64)
-        g = np.asarray(self.item(toward).xy if isinstance(toward, str) else toward, dtype=np.float64)
+        given = [np.asarray(v, dtype=np.float64) for v in (toward, origin)
+                 if v is not None and not isinstance(v, str)]
+        if dims is None:
+            dims = given[0].size if given else 2
+        if dims not in (2, 3):
+            raise IAGFError(f"switch_line: dims must be 2 or 3, got {dims!r}")
+        for v in given:
+            if v.shape != (dims,):
+                raise IAGFError(f"switch_line: positions must have shape ({dims},), got {v.shape}")
+        if dims == 2:
+            s = np.asarray(self.start_xy if origin is None else origin, dtype=np.float64)
+            g = np.asarray(self.item(toward).xy if isinstance(toward, str) else toward, dtype=np.float64)
+        else:
+            s = self.start if origin is None else np.asarray(origin, dtype=np.float64)
+            g = self.goal_point(toward) if isinstance(toward, str) else np.asarray(toward, dtype=np.float64)
         d = g - s
         n = float(np.linalg.norm(d))
         if n < 1e-6:
             raise IAGFError(f"switch_line: origin {s.tolist()} and goal {g.tolist()} coincide")
         p = s + self.switch_fraction * d
-        return SwitchLine(point=(float(p[0]), float(p[1])), normal=(float(d[0] / n), float(d[1] / n)))
+        return SwitchLine(point=tuple(float(v) for v in p), normal=tuple(float(v / n) for v in d))
 
     def jittered(self, seed: int) -> "Layout":
         """This layout with items and start moved by U(−jitter, jitter) per axis (seeded)."""
@@ -213,6 +356,38 @@ SINGULAR_LAYOUT = Layout(
     plane_z=0.20,
 )
 
+def _on_shelf(items: tuple[Item, ...], name: str, shelf: Shelf) -> tuple[Item, ...]:
+    """``items`` with the item ``name`` standing on ``shelf`` (base_z = its top)."""
+    return tuple(replace(it, base_z=shelf.top_z) if it.name == name else it for it in items)
+
+
+#: The tray of :data:`SHELF_LAYOUT`: a block standing on the desk, its top 0.27 m above it.
+#: Footprint ±45 mm × ±50 mm around B, so B (50 × 30 mm) stays on it under the ±15 mm jitter;
+#: its near edge (x = 0.675 m) lies 28 mm beyond the Panda hand (±32 mm along x around the TCP)
+#: grasping A at its most jittered, so the tray never blocks the approach to A from above.
+SHELF_TRAY = Shelf("tray", centre_xy=(0.72, 0.0), size=(0.045, 0.05, 0.135), top_z=0.27)
+
+#: The 3-D layout of issue 19 (dims (3,)): A (glue stick) on the desk at (0.60, 0.02), B
+#: (sharpener box) on :data:`SHELF_TRAY` at (0.72, 0.0), 27 cm above the desk, and C (marker)
+#: near the base column at (0.34, −0.22) as in the default layout. From the start (0.47, 0.0),
+#: 0.27 m above the desk, the horizontal headings to A and B differ by 8.7° (A 8.7°, B 0°):
+#: only the vertical component separates them — A's goal point lies 43° below the horizontal,
+#: B's 17° above. The straight line start → B passes the tray's near edge with the fingertips
+#: ~5 cm above its top. Goal points (pre-grasp, :func:`goal_point`): A (0.60, 0.02, 0.145),
+#: B (0.72, 0.0, 0.345), C (0.34, −0.22, 0.17) m. Measured m(q) with the controller's posture
+#: task, TCP driven there by ``SimArm.tick_xyz`` (seeds None, 1, 2; tests/test_sim_3d.py grasps
+#: each item from its goal point): start 0.061–0.065, A 0.076–0.079, B 0.080–0.089 (the
+#: straight routes to A and B stay ≥ 0.061), C 0.030 (m_crit < m < m_th: SinGF-D, as the
+#: default layout's C).
+SHELF_LAYOUT = Layout(
+    name="shelf",
+    items=_on_shelf(_items((0.60, 0.02), (0.72, 0.0), (0.34, -0.22)), "B", SHELF_TRAY),
+    start_xy=(0.47, 0.0),
+    plane_z=0.27,
+    shelves=(SHELF_TRAY,),
+    dims=(3,),
+)
+
 #: All layouts by name.
 LAYOUTS: dict[str, Layout] = {
     "default": DEFAULT_LAYOUT,
@@ -224,6 +399,7 @@ LAYOUTS: dict[str, Layout] = {
         plane_z=0.20,
     ),
     "singular": SINGULAR_LAYOUT,
+    "shelf": SHELF_LAYOUT,
 }
 
 
@@ -329,7 +505,7 @@ def _robot_mjcf(urdf: ET.Element) -> tuple[str, str]:
 
 def _item_mjcf(item: Item) -> str:
     x, y = item.xy
-    z = item.height / 2
+    z = item.base_z + item.height / 2
     size = _fmt(item.size)
     return (
         f'<body name="item_{item.name}" pos="{x:.10g} {y:.10g} {z:.10g}">'
@@ -339,8 +515,19 @@ def _item_mjcf(item: Item) -> str:
     )
 
 
+def _shelf_mjcf(shelf: Shelf) -> str:
+    x, y = shelf.centre_xy
+    z = shelf.top_z - shelf.size[2]
+    return (f'<geom name="shelf_{shelf.name}" type="box" size="{_fmt(shelf.size)}" pos="{x:.10g} {y:.10g} {z:.10g}" '
+            f'contype="1" conaffinity="3" rgba="{_fmt(shelf.rgba)}"/>')
+
+
 def build_mjcf(layout: Layout) -> str:
-    """The MJCF text of the whole scene for ``layout`` (see the module docstring)."""
+    """The MJCF text of the whole scene for ``layout`` (see the module docstring).
+
+    Shelves are world geoms after the desk; a layout without shelves gives the text it gave
+    before shelves existed, byte for byte (tests/test_sim_3d.py).
+    """
     urdf = ET.parse(panda_urdf_path()).getroot()
     assets, robot = _robot_mjcf(urdf)
     motors = []
@@ -353,6 +540,7 @@ def build_mjcf(layout: Layout) -> str:
         for n in ("panda_finger_joint1", "panda_finger_joint2")
     )
     items = "\n".join(_item_mjcf(it) for it in layout.items)
+    shelves = "".join(f"\n    {_shelf_mjcf(sh)}" for sh in layout.shelves)
     return f"""<mujoco model="iagf_desk_{layout.name.split('~')[0]}">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.001" integrator="implicitfast"><flag sleep="enable"/></option>
@@ -371,7 +559,7 @@ def build_mjcf(layout: Layout) -> str:
   </asset>
   <worldbody>
     <light pos="0.4 0 1.5" dir="0 0 -1"/>
-    <geom name="desk" type="plane" size="0.55 0.7 0.01" pos="0.45 0 0" contype="1" conaffinity="3" rgba="0.72 0.58 0.42 1"/>
+    <geom name="desk" type="plane" size="0.55 0.7 0.01" pos="0.45 0 0" contype="1" conaffinity="3" rgba="0.72 0.58 0.42 1"/>{shelves}
 {robot}
 {items}
   </worldbody>
