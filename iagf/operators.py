@@ -40,7 +40,9 @@ Devices
     vertical axis gives z (:data:`VERTICAL_DEADZONE`); the device's norm over all three is
     capped at 1 (:meth:`iagf.command.HumanCommand.from_deflection`). The haptic handle moves on
     its three translation axes under the same arm impedance per axis (the Touch renders force
-    on all three).
+    on all three). The operator sees the layout's shelves and keeps the hand clear above one it
+    passes over when its goal lies lower (:func:`_over_shelves`), as a person lifts the hand
+    over a box rather than pushing into it.
 """
 
 from __future__ import annotations
@@ -70,6 +72,8 @@ class OperatorObservation:
         f_c: the guidance force [N] currently applied at the end-effector (zero in NA / SA), of
             the trial's dimension.
         grasp_busy: the grasp primitive is running.
+        shelves: 3-D only — the raised boxes on the desk the operator sees, each as (x_min,
+            x_max, y_min, y_max, top_z) [m] (:func:`_over_shelves`); empty in the plane.
     """
 
     t: float
@@ -80,6 +84,7 @@ class OperatorObservation:
     prompts: tuple[float, ...] = ()
     f_c: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
     grasp_busy: bool = False
+    shelves: tuple[tuple[float, float, float, float, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -175,6 +180,42 @@ def _norm2(v: NDArray[np.float64]) -> float:
     return math.sqrt(float(v @ v))
 
 
+#: Height [m] above a shelf's top at which the operator keeps the TCP while the hand is over
+#: the shelf and its goal lies lower (stated assumption: a person lifts the hand clear of a box
+#: it sees rather than pushing it into the box's top; 3 cm is a little more than the fingertips'
+#: depth below the TCP plus the motor noise's few millimetres).
+SHELF_CLEARANCE = 0.03
+#: Margin [m] around a shelf's footprint within which the hand counts as over it: the Panda
+#: hand's half-length along the fingers' axis (≈ 32 mm) plus 8 mm.
+HAND_MARGIN = 0.04
+#: How far ahead [m] along its horizontal heading the operator looks for a shelf under the hand.
+SHELF_LOOKAHEAD = 0.05
+
+
+def _over_shelves(err: NDArray[np.float64], x_seen: NDArray[np.float64],
+                  shelves: tuple[tuple[float, float, float, float, float], ...]) -> NDArray[np.float64]:
+    """The 3-D error the operator steers by, given the shelves it sees (3-D mode only).
+
+    Where the seen hand is over a shelf (its footprint grown by :data:`HAND_MARGIN`), now or
+    :data:`SHELF_LOOKAHEAD` ahead along the horizontal heading, and the goal lies below the
+    shelf's top plus :data:`SHELF_CLEARANCE`, the operator aims no lower than that height: it
+    moves off the shelf first and descends beside it. Elsewhere the error is unchanged.
+    """
+    if err.shape[0] != 3:
+        return err
+    z_goal = float(x_seen[2] + err[2])
+    d = math.hypot(float(err[0]), float(err[1]))
+    ahead = (x_seen[:2] + err[:2] * (min(d, SHELF_LOOKAHEAD) / d)) if d > 1e-9 else x_seen[:2]
+    floor = -math.inf
+    for x_lo, x_hi, y_lo, y_hi, top in shelves:
+        for px, py in ((float(x_seen[0]), float(x_seen[1])), (float(ahead[0]), float(ahead[1]))):
+            if x_lo - HAND_MARGIN <= px <= x_hi + HAND_MARGIN and y_lo - HAND_MARGIN <= py <= y_hi + HAND_MARGIN:
+                floor = max(floor, top + SHELF_CLEARANCE)
+    if z_goal >= floor:
+        return err
+    return np.array([err[0], err[1], floor - float(x_seen[2])])
+
+
 def _two_sticks(deflection: NDArray[np.float64], deadzone: float) -> NDArray[np.float64]:
     """A 3-D deflection as a gamepad gives it: left stick (x, y) with ``deadzone`` and saturated
     onto the unit circle, right stick's vertical axis z with :data:`VERTICAL_DEADZONE`, in [−1, 1]."""
@@ -252,7 +293,8 @@ class GoalDirectedOperator:
         if self._noise.shape != err.shape:  # the first observation fixes the dimension (2 or 3)
             self._noise = np.zeros(err.shape[0])
         pace = p.pace * self.max_speed * (p.hesitation_speed if self._hesitating(obs) else 1.0)
-        v = p.approach_gain * err
+        aim = _over_shelves(err, x_seen, obs.shelves) if obs.shelves else err
+        v = p.approach_gain * aim
         speed = _norm2(v)
         if speed > pace:
             v *= pace / speed

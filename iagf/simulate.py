@@ -42,8 +42,10 @@ class OperatorRun:
 
 def observe(trial: Trial) -> OperatorObservation:
     """What the operator perceives of ``trial`` now (plane vectors, or (3,) in a 3-D trial)."""
+    shelves: tuple = ()
     if trial.dims == 3:
         x, x_dot = trial.arm.position, trial.arm.velocity
+        shelves = _shelf_boxes(trial)
     else:
         x, x_dot = trial.arm.x, trial.arm.x_dot
     return OperatorObservation(
@@ -55,7 +57,15 @@ def observe(trial: Trial) -> OperatorObservation:
         prompts=trial.prompts,
         f_c=trial.f_c,
         grasp_busy=trial.arm.grasp_primitive.active,
+        shelves=shelves,
     )
+
+
+def _shelf_boxes(trial: Trial) -> tuple[tuple[float, float, float, float, float], ...]:
+    """The layout's shelves as (x_min, x_max, y_min, y_max, top_z) [m], what the operator sees."""
+    return tuple((s.centre_xy[0] - s.size[0], s.centre_xy[0] + s.size[0],
+                  s.centre_xy[1] - s.size[1], s.centre_xy[1] + s.size[1], float(s.top_z))
+                 for s in getattr(trial.arm.layout, "shelves", ()))
 
 
 def run_trial(
