@@ -351,10 +351,38 @@ def test_shelf_layout_every_item_is_grasped_from_its_goal_point(name):
         assert cfg.m_crit < m < cfg.m_th
     else:
         assert m > 0.07
+    z0 = arm.position[2]
     st = grasp3(arm)
     assert st.phase is GraspPhase.GRASPED and st.item == name
     assert arm.item_positions()[name][2] - before[2] >= arm.grasp_primitive.p.min_lift
+    assert abs(arm.position[2] - z0) < 0.01  # back at the height where the grasp began
     assert arm.warnings == 0
+
+
+def test_the_cached_shelf_model_equals_a_fresh_compile():
+    from iagf.sim.scene import compile_model
+
+    lay = SHELF_LAYOUT.jittered(4)
+    a, b = build_model(lay), compile_model(lay)
+    arrays = [f for f in dir(b) if not f.startswith("_") and isinstance(getattr(b, f), np.ndarray)]
+    assert [f for f in arrays if not np.array_equal(getattr(a, f), getattr(b, f))] == []
+
+
+def test_while_the_grasp_runs_a_bad_3d_command_is_still_refused_and_steps_nothing():
+    arm = SimArm(DEFAULT_LAYOUT, seed=None, dims=3)
+    drive3(arm, arm.goal_points()["B"])
+    arm.start_grasp()
+    arm.hold(50)
+    assert arm.grasp_primitive.active
+    p, t = arm.position, arm.time
+    with pytest.raises(CommandRefused, match="z_range"):
+        arm.tick_xyz(p[0], p[1], 0.7, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert arm.time == t
+    for _ in range(6000):  # a valid command is overridden by the primitive until it finishes
+        arm.tick_xyz(*p.tolist(), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        if arm.grasp_status.phase.finished:
+            break
+    assert arm.grasp_status.succeeded("B")
 
 
 def test_a_miss_over_the_tray_stays_above_it():

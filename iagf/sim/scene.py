@@ -180,7 +180,7 @@ class Layout:
     """A named desk layout: items, start pose of the TCP, task-plane height, switching line.
 
     start_xy: TCP start position in the plane [m]; plane_z: TCP height while the operator
-    steers [m]; workspace: (x_min, x_max, y_min, y_max) [m], the box over the desk the TCP is
+    steers [m] (in 3-D: the start height); workspace: (x_min, x_max, y_min, y_max) [m], the box over the desk the TCP is
     kept in (commands that would leave it slide along its edge); reach: the largest horizontal
     distance [m] of the TCP from the base's z axis it is kept within as well — the arm straightens
     beyond it (at the task plane under the posture task m(q) falls from ≈ 0.077 at 0.77 m to
