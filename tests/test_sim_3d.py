@@ -514,4 +514,9 @@ def test_workspace_volume_and_layout_validation():
         replace(SHELF_LAYOUT, items=(SHELF_LAYOUT.items[0], b_floating, SHELF_LAYOUT.items[2]))
     with pytest.raises(IAGFError, match="top_z"):
         Shelf("t", (0.5, 0.0), (0.05, 0.05, 0.2), top_z=0.2)  # would reach below the desk
-    assert isinstance(SHELF_LAYOUT, Layout)
+    lay = replace(DEFAULT_LAYOUT, dims=[3], z_range=[0.05, 0.4])  # sequences stored as tuples
+    assert lay.dims == (3,) and lay.z_range == (0.05, 0.4) and isinstance(lay, Layout)
+    with pytest.raises(IAGFError, match="z_range"):
+        replace(DEFAULT_LAYOUT, z_range=(0.05, 0.2, 0.4))
+    with pytest.raises(IAGFError, match="Shelf"):
+        replace(DEFAULT_LAYOUT, shelves=((0.5, 0.0),))

@@ -226,7 +226,18 @@ class Layout:
         for it in self.items:
             if not (x_lo <= it.xy[0] <= x_hi and y_lo <= it.xy[1] <= y_hi):
                 raise IAGFError(f"Layout {self.name!r}: item {it.name} at {it.xy} lies outside the workspace")
-        dims = tuple(self.dims)
+        try:  # stored as tuples (the compiled-model cache hashes the layout's fields)
+            object.__setattr__(self, "dims", tuple(self.dims))
+            object.__setattr__(self, "z_range", tuple(float(v) for v in self.z_range))
+            object.__setattr__(self, "shelves", tuple(self.shelves))
+        except (TypeError, ValueError) as exc:
+            raise IAGFError(f"Layout {self.name!r}: dims, z_range and shelves must be sequences, got "
+                            f"{self.dims!r}, {self.z_range!r}, {self.shelves!r}") from exc
+        if len(self.z_range) != 2:
+            raise IAGFError(f"Layout {self.name!r}: z_range must be (z_min, z_max) [m], got {self.z_range}")
+        if not all(isinstance(sh, Shelf) for sh in self.shelves):
+            raise IAGFError(f"Layout {self.name!r}: shelves must be Shelf objects, got {self.shelves!r}")
+        dims = self.dims
         if not dims or len(set(dims)) != len(dims) or not set(dims) <= {2, 3}:
             raise IAGFError(f"Layout {self.name!r}: dims must be distinct values of (2, 3), got {self.dims}")
         z_lo, z_hi = (float(v) for v in self.z_range)
