@@ -22,6 +22,18 @@ from tests.test_browser_app import FAKE_HID, FAKE_PAD, open_page, session_of
 
 pytestmark = pytest.mark.browser
 
+
+def _weights3() -> bool:
+    from iagf.policies.store import weights_available
+
+    return weights_available(3)
+
+
+# even the analytic policies' 3-D decision loop reads the 3-D command encoder (encoder3), which
+# ships with the 3-D weights (iagf-sa collect --dims 3 && iagf-sa train --dims 3)
+needs_weights3 = pytest.mark.skipif(not _weights3(), reason="the 3-D weights (encoder3, act3) "
+                                    "are not installed: iagf-sa collect/train --dims 3")
+
 #: How far the TCP must move up (E) and down (Q) [m]: well past the height tracking's noise
 #: (sub-millimetre), well inside the 3-D workspace's height range.
 RISE_M = 0.02
@@ -65,6 +77,7 @@ def hold(page, key: str, until) -> None:
         page.keyboard.up(key)
 
 
+@needs_weights3
 def test_e_and_q_lift_and_lower_the_tcp_in_3d_only(browser, server, artifacts):
     ctx, page = open_page(browser, server, FAKE_PAD, FAKE_HID)
     try:
