@@ -402,6 +402,29 @@ def test_a_miss_over_the_tray_stays_above_it():
     assert arm.item_positions()["B"][2] == pytest.approx(tray.top_z + 0.0125, abs=2e-3)
 
 
+def test_a_miss_beside_the_tray_descends_to_the_desk_and_one_overlapping_it_stays_above():
+    from iagf.sim.grasp import HAND_HALF_EXTENTS
+
+    tray = SHELF_LAYOUT.shelves[0]
+    assert HAND_HALF_EXTENTS[0] >= HAND_HALF_X and HAND_HALF_EXTENTS[1] >= HAND_HALF_Y
+    edge = tray.centre_xy[0] - tray.size[0]
+    lows = {}
+    for gap in (HAND_HALF_EXTENTS[0] + 0.01, HAND_HALF_EXTENTS[0] - 0.01):  # hand clear of / over the edge
+        arm = SimArm(SHELF_LAYOUT, seed=None, dims=3)
+        drive3(arm, (edge - gap, -0.12, 0.33))  # beside the tray, above its top, away from the items
+        arm.start_grasp()
+        lowest = arm.position[2]
+        for _ in range(5000):
+            arm.hold()
+            lowest = min(lowest, float(arm.position[2]))
+            if arm.grasp_status.phase.finished:
+                break
+        assert arm.grasp_status.phase is GraspPhase.MISSED
+        lows[gap > HAND_HALF_EXTENTS[0]] = lowest
+    assert lows[True] < 0.05  # clear of the tray: down toward the desk (empty_z)
+    assert lows[False] - arm.grasp_primitive.p.fingertip_depth > tray.top_z  # the hand overlaps it: stays above
+
+
 def test_capture_band_and_the_3d_criterion_of_item_under_gripper():
     it = DEFAULT_LAYOUT.item("A")
     c = np.array([*it.xy, it.height / 2])

@@ -85,6 +85,11 @@ CAPTURE_RADIUS = 0.02
 #: radius: the same tolerance in every direction, the paper's 5 cm alignment radius still 2.5×
 #: larger, so the fine approach in height remains the person's work as it is in the plane.
 CAPTURE_HEIGHT = 0.02
+#: Half extents (x, y) [m] of the hand's footprint around the TCP with the tool down: the
+#: panda_hand collision mesh spans ±32 mm along world x and ±106 mm along y (the finger axis);
+#: rounded up to (35, 110) mm. A 3-D miss keeps the fingertips above a shelf this footprint
+#: overlaps.
+HAND_HALF_EXTENTS = (0.035, 0.11)
 
 
 @dataclass(frozen=True)
@@ -235,9 +240,10 @@ class GraspPrimitive:
             if math.hypot(float(pos[0]) - xy[0], float(pos[1]) - xy[1]) <= p.hand_reach:
                 top = float(pos[2]) + self.items[name].height / 2
                 z = max(z, top + p.clearance + p.fingertip_depth)
+        hx, hy = HAND_HALF_EXTENTS
         for sh in self.shelves:  # the hand's footprint over a shelf: never onto its top
-            if (abs(float(xy[0]) - sh.centre_xy[0]) <= sh.size[0] + p.hand_reach
-                    and abs(float(xy[1]) - sh.centre_xy[1]) <= sh.size[1] + p.hand_reach):
+            if (abs(float(xy[0]) - sh.centre_xy[0]) <= sh.size[0] + hx
+                    and abs(float(xy[1]) - sh.centre_xy[1]) <= sh.size[1] + hy):
                 z = max(z, sh.top_z + p.clearance + p.fingertip_depth)
         self._z_grasp = min(z, float(z_now))  # a miss never rises above where it began
         self.lift_z = float(z_now)
