@@ -120,6 +120,66 @@ def test_3d_kernel_holding_z_gives_the_planar_kernels_torques_bit_for_bit():
 # ------------------------------------------------------------------------ the 3-D arm
 
 
+def _reference_torques3(c, data, J_prev, x_d, xd_dot, f_c):
+    """The 3-D law the direct way (numpy, two solves): Eq. 1 on x, y, z, the caps on the
+    3-vector, orientation hold, τ = Jᵀ Λ (a − J̇q̇) + h + Nᵀ τ_0, the joint limits."""
+    from iagf.sim.controller import JOINT_TORQUE_LIMIT
+
+    g, m = c.gains, c.model
+    jac = np.zeros((6, m.nv))
+    mujoco.mj_jacSite(m, data, jac[:3], jac[3:], c.site)
+    J = jac[:, :7]
+    q, qd = data.qpos[:7].copy(), data.qvel[:7].copy()
+    v6 = J @ qd
+    pos = data.site_xpos[c.site]
+    a3 = c.law3.MinvK @ (x_d - pos) + c.law3.MinvD @ (xd_dot - v6[:3]) + c.law3.Minv @ f_c
+    n = v6[:3] + a3 * c.dt
+    if np.linalg.norm(n) > c.max_speed:
+        a3 = (n * (c.max_speed / np.linalg.norm(n)) - v6[:3]) / c.dt
+    if np.linalg.norm(a3) > PANDA_MAX_ACCEL:
+        a3 = a3 * (PANDA_MAX_ACCEL / np.linalg.norm(a3))
+    Re = c.R_d @ data.site_xmat[c.site].reshape(3, 3).T
+    e_R = 0.5 * np.array([Re[2, 1] - Re[1, 2], Re[0, 2] - Re[2, 0], Re[1, 0] - Re[0, 1]])
+    a = np.concatenate([a3, g.K_R * e_R - g.D_R * v6[3:]])
+    if J_prev is not None:
+        a -= (v6 - J_prev @ qd) / c.dt
+    Minv = np.zeros((m.nv, m.nv))
+    mujoco.mj_solveM(m, data, Minv, np.eye(m.nv))
+    Minv = Minv[:7, :7]
+    Lam = np.linalg.inv(J @ Minv @ J.T + g.reg * np.eye(6))
+    tau0 = g.K_n * (c.q_posture - q) - g.D_n * qd
+    tau = J.T @ Lam @ a + data.qfrc_bias[:7] + (np.eye(7) - J.T @ Lam @ J @ Minv) @ tau0
+    lo, hi, mg = c.q_lo, c.q_hi, g.limit_margin
+    tau += g.limit_k * (np.maximum(mg - (q - lo), 0.0) - np.maximum(mg - (hi - q), 0.0))
+    tau -= 20.0 * np.sign(qd) * np.maximum(np.abs(qd) - c._v_soft, 0.0)
+    return np.clip(tau, -JOINT_TORQUE_LIMIT, JOINT_TORQUE_LIMIT), J.copy()
+
+
+def test_the_compiled_3d_law_equals_the_numpy_reference():
+    """Along a helix with a guidance force, then a far diagonal step (speed and accel caps)."""
+    arm = SimArm(seed=3, dims=3)
+    c, d, m = arm.controller, arm.data, arm.model
+    p0 = arm.position
+    cmds = []
+    for i in range(600):
+        ph = 2 * math.pi * i / 600
+        cmds.append((p0 + [0.04 * (math.cos(ph) - 1), 0.04 * math.sin(ph), 0.05 * i / 600],
+                     np.array([-0.4 * math.sin(ph), 0.4 * math.cos(ph), 0.05]),
+                     np.array([3.0 * math.cos(3 * ph), -2.0, 1.5 * math.sin(ph)])))
+    cmds += [(p0 + [0.15, -0.1, 0.2], np.zeros(3), np.zeros(3))] * 300
+    J_prev = None
+    capped = 0
+    for x_d, v_d, f_c in cmds:
+        mujoco.mj_step1(m, d)
+        expected, J_prev_next = _reference_torques3(c, d, J_prev, x_d, v_d, f_c)
+        c.compute_xyz(d, *x_d.tolist(), *v_d.tolist(), *f_c.tolist())
+        np.testing.assert_allclose(c.tau, expected, rtol=0, atol=1e-9)
+        capped += np.linalg.norm(c.a_xyz) >= PANDA_MAX_ACCEL - 1e-9
+        J_prev = J_prev_next
+        mujoco.mj_step2(m, d)
+    assert capped > 10  # the acceleration cap was exercised
+
+
 def _msd_step(M, K, D, A, t):
     wn, z = np.sqrt(K / M), D / (2 * np.sqrt(K * M))
     wd = wn * np.sqrt(1 - z**2)
