@@ -36,6 +36,9 @@ Choices the paper leaves open, documented here:
 * Items are where MuJoCo has them now: the policies' observations, the switching lines' goals,
   :attr:`Trial.goal_positions` (the simulated operator's view) and the metrics' final goal (its
   position when the grasp began) follow an item that was nudged — as the paper's camera does.
+
+The 3-D mode beyond the paper (``TrialSpec(dims=3)``, issue #19) is :mod:`iagf.trial_3d`:
+``Trial(spec)`` builds its :class:`~iagf.trial_3d.Trial3D`, the same pipeline on 3-vectors.
 """
 
 from __future__ import annotations
@@ -162,7 +165,8 @@ class TrialEvent:
 
 @dataclass(frozen=True, eq=False)
 class TrialSample:
-    """One decision step's record: the paper's time series (SI units; plane vectors (2,)).
+    """One decision step's record: the paper's time series (SI units; plane vectors (2,), or
+    world vectors (3,) in a 3-D trial).
 
     ``target`` is the goal the participant is currently asked to pursue (the schedule).
     ``field_mode`` is None where no field is defined; ``applied`` says whether f_c acted.

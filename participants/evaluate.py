@@ -210,7 +210,8 @@ def _cell_verdict(cell: pd.DataFrame, pairs: pd.DataFrame, metric: str) -> dict:
     sign = BETTER[metric]
     beats = {}
     for other in ("NA", "SA"):
-        pr = pairs[((pairs["A"] == other) & (pairs["B"] == "IAGF-SA")) | ((pairs["A"] == "IAGF-SA") & (pairs["B"] == other))]
+        pr = pairs[((pairs["A"] == other) & (pairs["B"] == "IAGF-SA")) | ((pairs["A"] == "IAGF-SA") & (pairs["B"] == other))] \
+            if len(pairs) else pairs  # no pairwise tests (e.g. one participant): p is nan
         p = float(pr["p_corr"].iloc[0]) if len(pr) else np.nan
         direction = sign * (row["mean_IAGF-SA"] - row[f"mean_{other}"]) > 0
         beats[other] = bool(direction and np.isfinite(p) and p < 0.05)
