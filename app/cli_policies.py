@@ -38,6 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--dims", type=int, choices=(2, 3), default=None,
                    help="2 or 3: must match the demonstrations (default: theirs; 3 writes act3/encoder3)")
+    t.add_argument("--threads", type=int, default=2,
+                   help="torch CPU threads (default 2; 1 on a machine whose cores are busy)")
     t.add_argument("--no-validate", action="store_true", help="skip the held-out validation and model card")
     t.set_defaults(func=_train)
 
@@ -59,7 +61,8 @@ def _train(args: argparse.Namespace) -> int:
     from iagf.policies.train import TrainOptions, train_all
 
     demos = _demos_dir(args.demos, args.dims or 2)
-    summary = train_all(demos, args.out, options=TrainOptions(seed=args.seed), dims=args.dims)
+    summary = train_all(demos, args.out, options=TrainOptions(seed=args.seed, threads=args.threads),
+                        dims=args.dims)
     kind = "" if summary["dims"] == 2 else " 3-D policies"
     print(f"trained{kind} in {summary['seconds']:.0f} s: ACT val L1 per goal "
           f"{summary['act']['training']['val_l1_per_goal']}, "

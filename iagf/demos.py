@@ -63,7 +63,7 @@ from iagf.errors import IAGFError
 
 FORMAT_VERSION = 1
 GOALS: tuple[str, ...] = ("A", "B", "C")
-GRASP_RADIUS = 0.008  # [m] the demonstrator presses grasp this close to the item centre
+GRASP_RADIUS = 0.008  # [m] the demonstrator presses grasp this close to the item centre (3-D: to its goal point)
 GRASP_SPEED = 0.03  # [m/s] ... and this slow
 START_RADIUS = 0.12  # [m] radius of the start-offset disc
 NOISE_TAU = 0.3  # [s] OU noise time constant
@@ -229,10 +229,12 @@ def goal_positions(arm) -> NDArray[np.float64]:
     return item_plane_positions(arm) if _arm_dims(arm) == 2 else item_goal_points(arm)
 
 
-def drive(arm, v: NDArray, ticks: int, tau: float) -> None:
+def drive(arm, v: NDArray, ticks: int, tau: float, *, hold_z: float | None = None) -> None:
     """Hold the command a = x + τ·v, ẋ_d = v for ``ticks`` 1 ms ticks (one decision period).
 
-    A 3-D arm gets the command on all three axes (:meth:`iagf.sim.arm.SimArm.tick_xyz`)."""
+    A 3-D arm gets the command on all three axes (:meth:`iagf.sim.arm.SimArm.tick_xyz`);
+    ``hold_z`` [m] replaces the commanded height (while the grasp primitive moves the TCP in z,
+    the command keeps the height where the grasp began)."""
     if _arm_dims(arm) == 2:
         x_d = arm.x + tau * v
         for _ in range(ticks):
@@ -240,6 +242,8 @@ def drive(arm, v: NDArray, ticks: int, tau: float) -> None:
         return
     p = arm.position
     x0, x1, x2 = (float(p[i] + tau * v[i]) for i in range(3))
+    if hold_z is not None:
+        x2 = float(hold_z)
     v0, v1, v2 = (float(c) for c in v)
     for _ in range(ticks):
         arm.tick_xyz(x0, x1, x2, v0, v1, v2, 0.0, 0.0, 0.0)
@@ -369,6 +373,7 @@ def run_episode(spec: EpisodeSpec, *, config: IAGFConfig = IAGFConfig(), arm=Non
             if near and demo.clock >= demo.T:
                 arm.start_grasp()
                 grasp_started_at = arm.time
+                grasp_z = float(x[-1]) if dims == 3 else None
                 v = np.zeros(dims)
                 grip = 1.0
         else:
@@ -383,7 +388,10 @@ def run_episode(spec: EpisodeSpec, *, config: IAGFConfig = IAGFConfig(), arm=Non
             break
         if grasp_started_at is None and arm.time - t0 > demo.T + APPROACH_TIMEOUT + (t_switch or 0.0):
             break
-        drive(arm, v, ticks, config.horizon)
+        if grasp_started_at is None or dims == 2:
+            drive(arm, v, ticks, config.horizon)
+        else:
+            drive(arm, v, ticks, config.horizon, hold_z=grasp_z)
     out = {k: np.asarray(val, dtype=np.float64) for k, val in rec.items()}
     out["a"] = out["x"] + config.horizon * out["v"]
     out["goal"] = np.asarray(goal)

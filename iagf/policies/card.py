@@ -179,6 +179,8 @@ def card_validation_3d(weights_dir: Path | None, *, config: IAGFConfig = IAGFCon
 def write_model_card_3d(summary: dict[str, Any], weights_dir: Path | None = None, *,
                         config: IAGFConfig = IAGFConfig()) -> Path:
     """Validate the 3-D weights and write ``MODEL_CARD_3D.md`` next to them."""
+    from iagf.sim.scene import GRASP_APPROACH_Z
+
     d = default_weights_dir() if weights_dir is None else Path(weights_dir)
     figs, pairs = card_validation_3d(weights_dir, config=config)
     act, enc = summary["act"], summary["encoder"]
@@ -201,7 +203,8 @@ def write_model_card_3d(summary: dict[str, Any], weights_dir: Path | None = None
         f" inference), temporal ensembling w_i = exp(−{act['ensemble_m']}·i); {summary['n_params']['act']}"
         " run-time parameters.",
         "- **Observation:** the TCP position x = (x, y, z), the gripper state and the goal item's 3-D goal"
-        " point p_g (its pre-grasp point: the item's centre x, y and its top + 4 cm), features"
+        " point p_g (its pre-grasp point: the item's centre x, y and its top +"
+        f" {100 * GRASP_APPROACH_Z:g} cm), features"
         " `[x(3), gripper, p_g(3), p_g − x(3)]`. Position features are normalised with a standard"
         " deviation of at least 1 cm (`FEATURE_STD_FLOOR_3D`).",
         f"- **Action:** the next 3-D TCP position a = x + τ·v (τ = {config.horizon} s), per chunk step"
@@ -214,13 +217,13 @@ def write_model_card_3d(summary: dict[str, Any], weights_dir: Path | None = None
         "## Data",
         "",
         f"{counts['total']} 3-D demonstrations in the MuJoCo simulator (`iagf-sa collect --dims 3`, seed"
-        f" {m['seed']}, {m['reps']} per goal × style × layout; layouts {', '.join(m['layouts'])}), five"
-        f" demonstrator styles ({', '.join(m['styles'])}). The demonstrator steers the TCP in space on a"
+        f" {m['seed']}, {m['reps']} per goal × style × layout; layouts {', '.join(m['layouts'])}),"
+        f" {len(m['styles'])} demonstrator styles ({', '.join(m['styles'])}). The demonstrator steers the TCP in space on a"
         " 3-D Bézier path ending with a descent onto the goal point, then presses grasp;"
         f" {counts['success']} of them ended with the goal item grasped. Samples per goal:"
         f" {act['training']['samples_per_goal']}. 15% of the episodes are held out for the validation losses.",
         "",
-        "## Training (2 CPU threads, fixed seed; the planar hyper-parameters)",
+        f"## Training ({summary['options']['threads']} CPU thread(s), fixed seed; the planar hyper-parameters)",
         "",
         f"- ACT: {act['training']['steps']} AdamW steps, batch 256 per goal, L1 + 0.1·KL. Final train L1"
         f" {act['training']['final_l1']:.3f}, KL {act['training']['final_kl']:.3f}; held-out L1 per goal"
@@ -244,9 +247,12 @@ def write_model_card_3d(summary: dict[str, Any], weights_dir: Path | None = None
         lat = np.asarray(f.switch_latencies)
         lines.append(
             f"| {kind} | {f.accuracy_at_half:.3f} ({f.n_single} runs) | {f.switch_latency_median:.2f}"
-            f" ({len(lat)} runs) | {np.percentile(lat, 90):.2f} | {f.direction_cosine_median:.3f} |"
+            f" ({len(lat)} runs) | {np.percentile(lat, 90, method='higher'):.2f} | {f.direction_cosine_median:.3f} |"
         )
     lines += [
+        "",
+        "Switch latency: time from the goal change until g* equals the new goal and stays so for 0.5 s"
+        " (inf: not within the run).",
         "",
         "### Is height used? The shelf layout's A-vs-B runs",
         "",
@@ -263,8 +269,6 @@ def write_model_card_3d(summary: dict[str, Any], weights_dir: Path | None = None
     lines += [
         "",
         "A library blind to height would be near 0.5 on the last-but-one column.",
-        "",
-        "Switch latency: time from the goal change until g* equals the new goal and stays so for 0.5 s.",
         "",
         "## Limits",
         "",
