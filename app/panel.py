@@ -106,7 +106,7 @@ class ResearcherPanel:
         self._outcome_key: tuple | None = None
         self._scene_banner: Any = None  # the outcome's label in the 3-D view
         self._notification: Any = None
-        self._round: tuple[str, float] | None = (snap.method, snap.t)
+        self._round: tuple[str, float, int] | None = (snap.method, snap.t, len(snap.x))
         with gui.add_folder("Method"):
             self.method = gui.add_dropdown("Method", METHODS, initial_value=self.session.method,
                                            hint="Switching restarts the free-play trial.")
@@ -253,8 +253,9 @@ class ResearcherPanel:
         a layout switch, the reset after a grasp); if so the header names its method and the
         plots are emptied, so no line runs back in time."""
         prev = self._round
-        self._round = (snap.method, snap.t)
-        if prev is None or (prev[0] == snap.method and snap.t >= prev[1]):
+        self._round = (snap.method, snap.t, len(snap.x))
+        if prev is None or (prev[0] == snap.method and snap.t >= prev[1]
+                            and prev[2] == len(snap.x)):  # (another mode: a new trial)
             return False
         self.header.content = self._header(snap.method, len(snap.x))
         # switched elsewhere (the API): the menu follows, unless a newer choice is on its way

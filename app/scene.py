@@ -88,9 +88,15 @@ COLOR_REFERENCE = (110, 110, 110)
 #: their cages stay readable over the filled surface.
 SURFACE_POINTS = {"fused": 400, "IntGF": 160, "SinGF": 160}
 #: 3-D overlay: opacity of each field's surface, and its share where the field is not applied.
-#: Criterion: the arm, the items and the arrows inside the surface stay visible through it.
-SURFACE_OPACITY = {"fused": 0.35, "IntGF": 0.55, "SinGF": 0.55}
+#: Criterion: the arm, the items and the arrows inside the surface stay visible through it, and
+#: the fused surface (what the controller uses) reads first: the wireframes of its parts are
+#: fainter (IntGF is the fused field itself wherever SinGF is off, its cage then lies on it).
+#: Only the faces toward the camera are drawn (one translucent layer over the arrows).
+SURFACE_OPACITY = {"fused": 0.4, "IntGF": 0.22, "SinGF": 0.3}
 NOT_APPLIED_OPACITY = 0.6
+#: Arrows' (shaft radius, head radius, head length) [m] on the desk (2-D) and in space (3-D).
+#: Criterion: in 3-D they are seen through the translucent surface, so they are drawn thicker.
+ARROW_SIZE = {2: (0.004, 0.011, 0.022), 3: (0.006, 0.016, 0.03)}
 
 
 @dataclass(frozen=True)
@@ -365,9 +371,10 @@ class SceneView:
         zero = np.zeros((1, 2, 3))
         zero[0, 1, 0] = 1e-3
         for key, color in (("v_h", COLOR_HUMAN), ("v_r", COLOR_ROBOT)):
+            shaft, head, head_len = ARROW_SIZE[2]
             self._arrows[key] = sc.add_arrows(
-                f"/overlay/{key}", zero, color, shaft_radius=0.004, head_radius=0.011,
-                head_length=0.022, visible=False)
+                f"/overlay/{key}", zero, color, shaft_radius=shaft, head_radius=head,
+                head_length=head_len, visible=False)
         self._ref_d1: float | None = None
         self._ref = sc.add_line_segments("/overlay/d1", _segments(ring, 2, 2), COLOR_REFERENCE,
                                          thickness=0.002, visible=False)
@@ -580,6 +587,9 @@ class SceneView:
         the other mode's nodes hidden, the new mode's drawn afresh at the next update."""
         self._dims = dims
         self._arrow_key = None
+        shaft, head, head_len = ARROW_SIZE[dims]
+        for arrow in self._arrows.values():
+            arrow.shaft_radius, arrow.head_radius, arrow.head_length = shaft, head, head_len
         if dims == 3:
             if not self._surfaces:
                 self._build_surfaces()
@@ -606,7 +616,7 @@ class SceneView:
             self._surfaces[key] = sc.add_mesh_simple(
                 f"/overlay/surface_{key}", (sphere_directions(n) * 2.0 * FIELD_SCALE_M)
                 .astype(np.float32), sphere_faces(n), color=COLOR_PASSIVE, wireframe=wire,
-                opacity=SURFACE_OPACITY[key], side="double", flat_shading=False,
+                opacity=SURFACE_OPACITY[key], side="front", flat_shading=False,
                 cast_shadow=False, receive_shadow=False, visible=False)
 
     def _update_surface(self, key: str, sample: FieldSample | None, show: bool,
@@ -733,16 +743,15 @@ class SessionView:
             return
         with self.client.atomic():
             fresh = self._panel.new_round(snap)  # header renamed, plots emptied
-            if fresh:
-                self._follow_layout()
+            self._follow_layout()  # (a new round on the same time base is not seen as fresh)
             self._scene.update(snap, labels=plots or fresh)
             self._panel.update_outcome(snap)
             self._panel.update(snap, plots=plots)
         self.client.flush()
 
     def _follow_layout(self) -> None:
-        """A new round on another desk layout (the panel's menu, the 3-D toggle): draw its
-        static geoms (a shelf) and items from its model, compiled here once per layout
+        """Another desk layout asked for (the panel's menu, the 3-D toggle): draw its static
+        geoms (a shelf) and items from its model, compiled here once per layout
         (``iagf.sim.scene.build_model`` caches it): the loop sends its first model only."""
         layout = getattr(self.session, "layout", None)
         if layout is None or layout == self._layout or self._scene is None:
