@@ -164,3 +164,11 @@ def test_3d_bad_input_is_refused_and_changes_nothing():
         make_decision("analytic", dims=4)
     with pytest.raises(IAGFError, match="items must have shape"):
         PolicyObservation.make(START, 0.25, 0.0, ITEMS_2D)
+
+
+def test_shipped_3d_encoder_with_analytic_policies_follows_height():
+    """make_decision("analytic", dims=3): the trained 3-D encoder, default γ; the stacked goals."""
+    for goal in (0, 1):
+        loop = make_decision("analytic", dims=3)
+        out, _ = _follow(loop, ITEMS_STACKED, START, goal, steps=15)
+        assert loop.dims == 3 and out.g_star == goal and out.posterior[goal] > 0.8
