@@ -156,3 +156,27 @@ def _lease():
 
     return LeasedCommand(u=(0.0, 0.0), grasp=False, live=True, reason="live", seq=0, t_client=0.0,
                          expired_at=None)
+
+
+def test_the_panel_refuses_a_layout_without_the_session_s_mode(viser_client):  # noqa: F811
+    from app.panel import ResearcherPanel
+    from app.scene import OverlayFlags
+
+    client, _ = viser_client
+    session = _session(FreePlayEngines("default", 2, policy="analytic"))
+    panel = ResearcherPanel(client, session, OverlayFlags())
+    panel.build(TrialEngine("SA", policy="analytic").observe(method="SA", lease=_lease()))
+    assert panel.dims_box is not None and panel.dims_box.value is False
+    panel.layout.value = LAYOUT_3D  # the shelf in a planar session
+    assert panel.layout.value == "default" and session.layout == "default"
+    assert session._inbox.empty()  # nothing asked of the loop
+    panel.dims_box.value = True  # then the 3-D toggle: the layout kept (default supports 3-D)
+    kind, arg, _ = session._inbox.get_nowait()
+    assert kind == "layout" and arg.dims == 3 and arg.layout == "default"
+    assert "3-D field" in panel.header.content
+    panel.layout.value = LAYOUT_3D  # now it is a layout of the mode
+    assert session._inbox.get_nowait()[1] == LAYOUT_3D
+    study = _session(lambda method: None)  # engines without modes: no toggle
+    p2 = ResearcherPanel(client, study, OverlayFlags())
+    p2.build(TrialEngine("SA", policy="analytic").observe(method="SA", lease=_lease()))
+    assert p2.dims_box is None
