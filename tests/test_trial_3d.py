@@ -191,3 +191,32 @@ def test_the_operator_lifts_the_hand_clear_of_a_shelf_it_passes_over():
     assert _over_shelves(up, x, tray).tolist() == up.tolist()
     planar = np.array([0.1, 0.0])
     assert _over_shelves(planar, np.zeros(2), tray) is planar
+
+
+def test_a_missed_3d_grasp_returns_to_where_it_began_and_the_trial_goes_on():
+    trial = Trial(spec3(method="SA", task="A"))
+    trial.step(HumanCommand.zero(3), 0.2)
+    x0 = trial.arm.position  # at the start, high above the desk and far from every item
+    trial.step(HumanCommand(v=np.zeros(3), grasp=True), 0.05)
+    trial.step(HumanCommand.zero(3), 4.5)
+    kinds = [e.kind for e in trial.events]
+    assert kinds == ["grasp_start", "grasp_missed"] and not trial.done
+    assert np.linalg.norm(trial.arm.position - x0) < 0.005  # lifted back, held there by x_d
+    trial.step(HumanCommand.from_velocity([0.0, 0.0, -0.1], max_speed=V), 0.5)
+    assert trial.arm.position[2] < x0[2] - 0.02  # and it takes commands again
+
+
+def test_the_metrics_on_3d_series_use_the_ball_around_the_goal_point():
+    from iagf.metrics import ALIGNMENT_RADIUS, alignment_time, trial_metrics
+
+    t = np.arange(5) * 0.5
+    goal = np.array([0.6, 0.0, 0.15])
+    # horizontally on the goal throughout; only the last two samples are within the radius in height
+    x = np.array([[0.6, 0.0, 0.15 + h] for h in (0.20, 0.12, 0.08, 0.03, 0.0)])
+    assert alignment_time(t, x, goal, t_grasp=2.0) == pytest.approx(0.5)  # from t = 1.5 s
+    assert alignment_time(t, x[:, :2], goal[:2], t_grasp=2.0) == pytest.approx(2.0)  # the planar disc: all
+    assert ALIGNMENT_RADIUS == 0.05
+    a_h = x + np.array([0.0, 0.0, -0.01])  # the human goes straight down
+    a_r = x + np.array([0.01, 0.0, 0.0])  # the robot sideways: orthogonal in 3-D
+    m = trial_metrics(t, x, a_h, a_r, np.full(5, 0.06), goal, t_grasp=2.0)
+    assert m.disagreement == pytest.approx(1.0) and m.completion_time == 2.0
