@@ -1,8 +1,8 @@
 """What a session drives, and what it shows: the engine protocol and the published snapshot.
 
 A session's loop thread only needs three things of its simulation (``Engine``): take the human
-command (``command(v_h, grasp)``, v_h [m/s] in the desk plane), advance one physics step
-(``tick()``) and describe itself (``observe()`` -> :class:`Snapshot`). The one implementation is
+command (``command(v_h, grasp)``, v_h [m/s] in the desk plane, or in space in the 3-D mode),
+advance one physics step (``tick()``) and describe itself (``observe()`` -> :class:`Snapshot`). The one implementation is
 :class:`app.trial_engine.TrialEngine`, a thin adapter over ``iagf.trial.Trial``, the pipeline the
 demos, the evaluation and the study drive too — the app contains no physics or decision code.
 
@@ -35,7 +35,8 @@ class Snapshot:
         t: simulated time [s].
         body_names: MuJoCo bodies to render (URDF link names, items); body_pos (n, 3) [m] and
             body_quat (n, 4) (w, x, y, z) their world poses.
-        x, x_dot: end-effector position [m] and velocity [m/s] in the desk plane; z its height [m].
+        x, x_dot: end-effector position [m] and velocity [m/s] in the desk plane (3-D mode: in
+            world axes, (3,)); z its height [m].
         v_h: the human command velocity [m/s] the loop executed (0 when the lease lapsed).
         goals: goal names ("A", "B", "C"); goal_pos (G, 2) their positions [m].
         posterior: P(g) per goal; g_star: index of the most probable goal (None: no inference
