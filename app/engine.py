@@ -3,8 +3,9 @@
 A session's loop thread only needs three things of its simulation (``Engine``): take the human
 command (``command(v_h, grasp)``, v_h [m/s] in the desk plane, or in space in the 3-D mode),
 advance one physics step (``tick()``) and describe itself (``observe()`` -> :class:`Snapshot`).
-The one implementation is :class:`app.trial_engine.TrialEngine`, a thin adapter over ``iagf.trial.Trial``, the pipeline the
-demos, the evaluation and the study drive too — the app contains no physics or decision code.
+The one implementation is :class:`app.trial_engine.TrialEngine`, a thin adapter over
+``iagf.trial.Trial``, the pipeline the demos, the evaluation and the study drive too — the app
+contains no physics or decision code.
 
 A :class:`Snapshot` is immutable: the loop thread makes one at the publish rate and the
 publisher thread renders it, so neither thread ever sees the other's half-written state.
