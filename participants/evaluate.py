@@ -299,8 +299,9 @@ def evaluate(
     rows = run_jobs(jobs(cfg), workers=workers, progress=progress, ray_address=ray_address)
     fr = frames(rows)
     course = confidence_course(cfg, out / "confidence_course.png")
+    mode = "" if cfg.dims == 2 and cfg.layout is None else f", {cfg.dims}-D, layout {cfg.layout_name}"
     files = analyze(fr, out, extra_figures=(("Confidence, field mode and d_h in one S1, S2 and S3 trial "
-                                             "(participant 1, IAGF-SA, joystick)", course),))
+                                             f"(participant 1, IAGF-SA, joystick{mode})", course),))
     files["confidence_course"] = course
     trials = trial_table(fr)
     anova, pairwise = objective_stats(trials)

@@ -40,7 +40,7 @@ def test_evaluate_dims_3_on_a_tiny_grid_writes_its_outputs(tmp_path):
     assert "in 3-D on layout shelf" in run.stdout and "H1: supported in" in run.stdout
     for name in ("simulated_trials.csv", "hypotheses.csv", "confidence_course.png"):
         assert (out / name).stat().st_size > 0, name
-    assert any(p.suffix == ".html" for p in out.iterdir())
+    assert "(participant 1, IAGF-SA, joystick, 3-D, layout shelf)" in (out / "report.html").read_text()
     df = pd.read_csv(out / "simulated_trials.csv", keep_default_na=False, na_values=[""])  # "NA" is a method
     assert len(df) == 6  # 1 participant × 1 task × 3 methods × 2 devices
     assert set(df["dims"]) == {3} and set(df["layout"]) == {"shelf"}

@@ -186,3 +186,22 @@ def test_sphere_grid_is_a_closed_outward_mesh_of_unit_directions():
 def test_mixed_dimensions_and_bad_directions_are_refused_by_name(call, message):
     with pytest.raises(IAGFError, match=message):
         call()
+
+
+def test_the_standing_field_of_a_released_stick_in_3d():
+    from iagf.config import IAGFConfig
+    from iagf.field_shape import standing_fields
+
+    cfg = IAGFConfig()
+    up = np.array([0.0, 0.0, 1.0])
+    f = standing_fields(v_r_I=up, C=0.9, m=0.04, v_r_S=np.array([0.0, 1.0, 0.0]), config=cfg)
+    assert f["IntGF"].mode is A and f["SinGF"].mode is P
+    assert f["fused"].mode is A and f["fused"].source == "intent-standing"  # stiffness kept
+    pts = f["fused"].outline(200)
+    assert pts.shape == (200, 3)
+    r = np.linalg.norm(pts, axis=1)
+    np.testing.assert_allclose(r, cfg.d1 + f["IntGF"].d2 * (pts / r[:, None]) @ up, atol=1e-12)
+    planar = standing_fields(v_r_I=[1.0, 0.0], C=0.9, m=0.04, v_r_S=[0.0, 1.0], config=cfg)
+    lifted = standing_fields(v_r_I=[1.0, 0.0, 0.0], C=0.9, m=0.04, v_r_S=[0.0, 1.0, 0.0], config=cfg)
+    for k in ("IntGF", "SinGF", "fused"):
+        assert lifted[k].mode is planar[k].mode and lifted[k].d_h == pytest.approx(planar[k].d_h, abs=1e-12)

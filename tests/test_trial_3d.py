@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from iagf.command import HumanCommand
+from iagf.config import IAGFConfig
 from iagf.errors import CommandRefused, IAGFError
 from iagf.methods import Method
 from iagf.operators import (
@@ -220,3 +221,14 @@ def test_the_metrics_on_3d_series_use_the_ball_around_the_goal_point():
     a_r = x + np.array([0.01, 0.0, 0.0])  # the robot sideways: orthogonal in 3-D
     m = trial_metrics(t, x, a_h, a_r, np.full(5, 0.06), goal, t_grasp=2.0)
     assert m.disagreement == pytest.approx(1.0) and m.completion_time == 2.0
+
+
+def test_a_3d_trial_refuses_a_planar_decision_loop():
+    from iagf.trial import load_decision
+
+    planar = load_decision("analytic", IAGFConfig())
+    with pytest.raises(IAGFError, match="3-D decision loop"):
+        Trial(spec3(), decision=planar)
+    assert load_decision("analytic", IAGFConfig(), dims=3).dims == 3
+    with pytest.raises(IAGFError, match="dims"):
+        load_decision("analytic", IAGFConfig(), dims=4)
