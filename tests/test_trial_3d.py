@@ -232,3 +232,13 @@ def test_a_3d_trial_refuses_a_planar_decision_loop():
     assert load_decision("analytic", IAGFConfig(), dims=3).dims == 3
     with pytest.raises(IAGFError, match="dims"):
         load_decision("analytic", IAGFConfig(), dims=4)
+
+
+@pytest.mark.parametrize("reference", ["path", "reanchored"])
+def test_the_other_reference_modes_run_in_3d(reference):
+    from dataclasses import replace
+
+    cfg = replace(IAGFConfig(), reference=reference)
+    run = run_trial(spec3(method="IAGF-SA", task="A", config=cfg), operator_seed=6)
+    assert run.trial.outcome == "success" and run.trial.arm.warnings == 0
+    assert not any(e.kind == "command_refused" for e in run.trial.events)
