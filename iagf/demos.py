@@ -74,7 +74,7 @@ APPROACH_LIFT = 0.05
 """[m] 3-D demonstrations: the Bézier control point's height is at least the goal point's plus
 this, so the path's last part descends onto the pre-grasp point from above (the hand clears the
 item's top and a shelf's edge, as an operator reaching for a raised item lifts over its edge);
-where the start is higher still, the control point stays at the midpoint's height."""
+where the midpoint of start and goal is higher still, the control point keeps the midpoint's height."""
 
 START_DZ = 0.05
 """[m] 3-D demonstrations: half-range of the uniform height offset of the start (with the

@@ -172,3 +172,21 @@ def test_shipped_3d_encoder_with_analytic_policies_follows_height():
         loop = make_decision("analytic", dims=3)
         out, _ = _follow(loop, ITEMS_STACKED, START, goal, steps=15)
         assert loop.dims == 3 and out.g_star == goal and out.posterior[goal] > 0.8
+
+
+def test_height_blind_reference_cannot_tell_stacked_goals_apart():
+    """The model card's reference (a planar loop on the plane projection) sees A and B as one."""
+    from iagf.policies.validation import PlaneProjectedLoop
+
+    blind = PlaneProjectedLoop(make_decision("analytic"))
+    x = START.copy()
+    for _ in range(10):  # heading for B (raised) in 3-D
+        d = ITEMS_STACKED[1] - x
+        v = 0.12 * d / np.linalg.norm(d)
+        out = blind.step(PolicyObservation.make(x, x[2], 0.0, ITEMS_STACKED), v)
+        x = x + blind.loop.config.horizon * v
+    assert out.updated and out.posterior[0] == pytest.approx(out.posterior[1], abs=1e-12)
+    assert out.posterior[2] < out.posterior[0]
+    assert out.a_g.shape == (3, 3) and out.a_h.shape == (2,)
+    with pytest.raises(ValueError, match="planar"):
+        PlaneProjectedLoop(_loop3(ITEMS_STACKED))

@@ -9,6 +9,10 @@ robot-state format). Two interchangeable implementations share :class:`GoalPolic
   quick tests).
 
 :mod:`iagf.policies.encoder` holds the 3-layer MLP command encoder behind ``sim_enc``.
+
+Both libraries and the encoder exist for the planar protocol (``dims=2``, the default) and the
+3-D mode of issue #19 (``dims=3``: 3-D positions, goal points and actions; weights ``act3`` and
+``encoder3``, :func:`iagf.policies.store.weights_available`).
 """
 
 from iagf.policies.observation import GoalPolicies, PolicyObservation

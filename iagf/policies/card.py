@@ -125,7 +125,10 @@ def write_model_card(summary: dict[str, Any], weights_dir: Path | None = None, *
 VALIDATION_SEED_3D = 9_100_000
 """First seed of the 3-D card's held-out runs (the planar card uses 9_000_000 onward)."""
 LAYOUTS_3D = ("shelf", "default", "mirrored")
+HEIGHT_BLIND = "analytic on the plane projection (height-blind reference)"
 SHELF_PAIR_REPS = 4
+PAIR_AT = (0.25, 0.5)
+"""Fractions of the start→goal distance at which the A-vs-B check reads the posterior."""
 """Runs per style and goal of the shelf layout's A-vs-B check (goals on nearly one horizontal
 heading, told apart by height only)."""
 
@@ -142,15 +145,16 @@ def heading_angle_deg(layout_name: str, a: str = "A", b: str = "B") -> float:
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
-def pair_accuracy(traces, pair: tuple[int, int] = (0, 1)) -> tuple[float, float, int]:
+def pair_accuracy(traces, pair: tuple[int, int] = (0, 1), at: float = 0.5) -> tuple[float, float, int]:
     """Over single-goal runs toward one goal of ``pair``: (fraction with g* = the true goal at
-    half the path, fraction with P(true) > P(the pair's other goal) there, number of runs)."""
+    the fraction ``at`` of the path, fraction with P(true) > P(the pair's other goal) there,
+    number of runs)."""
     ok_star, ok_pair, n = [], [], 0
     for tr in traces:
         if tr.goal not in pair:
             continue
         n += 1
-        i = tr.at_half()
+        i = tr.at_progress(at)
         other = pair[1] if tr.goal == pair[0] else pair[0]
         ok_star.append(i is not None and tr.g_star[i] == tr.goal)
         ok_pair.append(i is not None and tr.posterior[i, tr.goal] > tr.posterior[i, other])
@@ -163,7 +167,7 @@ def card_validation_3d(weights_dir: Path | None, *, config: IAGFConfig = IAGFCon
     """3-D figures for the ACT and the analytic library: every goal × style × layout of
     :data:`LAYOUTS_3D` plus the S2 switches, and the shelf layout's A-vs-B runs."""
     from iagf.decision import make_decision
-    from iagf.policies.validation import validate
+    from iagf.policies.validation import PlaneProjectedLoop, validate
 
     figs, pairs = {}, {}
     for kind in ("act", "analytic"):
@@ -172,7 +176,12 @@ def card_validation_3d(weights_dir: Path | None, *, config: IAGFConfig = IAGFCon
                               progress=progress, dims=3)
         shelf = validate(mk, styles=STYLES, layouts=("shelf",), seed=VALIDATION_SEED_3D + 50_000, config=config,
                          progress=progress, dims=3, goals=(0, 1), reps=SHELF_PAIR_REPS, switches=())
-        pairs[kind] = pair_accuracy(shelf.single)
+        pairs[kind] = [pair_accuracy(shelf.single, at=f) for f in PAIR_AT]
+    # the height-blind reference: the planar analytic loop on the same runs' plane projection
+    blind = validate(lambda: PlaneProjectedLoop(make_decision("analytic", config=config)), styles=STYLES,
+                     layouts=("shelf",), seed=VALIDATION_SEED_3D + 50_000, config=config, progress=progress,
+                     dims=3, goals=(0, 1), reps=SHELF_PAIR_REPS, switches=())
+    pairs[HEIGHT_BLIND] = [pair_accuracy(blind.single, at=f) for f in PAIR_AT]
     return figs, pairs
 
 
@@ -259,16 +268,20 @@ def write_model_card_3d(summary: dict[str, Any], weights_dir: Path | None = None
         f"On the shelf layout the horizontal headings from the start to A (on the desk) and to B (on the"
         f" raised tray) differ by {angle:.1f}°; the goal points differ mainly in height. Over"
         f" {SHELF_PAIR_REPS} held-out runs per style toward A and toward B (seeds from"
-        f" {VALIDATION_SEED_3D + 50_000}), at half the path:",
+        f" {VALIDATION_SEED_3D + 50_000}), at a quarter and at half of the path:",
         "",
-        "| policy library | g* = the true goal | P(true) > P(the other of A, B) | runs |",
+        "| policy library | g* = the true goal (25% / 50%) | P(true) > P(the other of A, B) (25% / 50%) | runs |",
         "|---|---|---|---|",
     ]
-    for kind, (acc, pair, n) in pairs.items():
-        lines.append(f"| {kind} | {acc:.3f} | {pair:.3f} | {n} |")
+    for kind, rows in pairs.items():
+        acc = " / ".join(f"{r[0]:.3f}" for r in rows)
+        pair = " / ".join(f"{r[1]:.3f}" for r in rows)
+        lines.append(f"| {kind} | {acc} | {pair} | {rows[0][2]} |")
     lines += [
         "",
-        "A library blind to height would be near 0.5 on the last-but-one column.",
+        "The last row is the planar analytic library watching the same runs through their projection on"
+        " the desk plane (x, y of the TCP, the goal points and the command): what the horizontal headings"
+        " alone tell apart.",
         "",
         "## Limits",
         "",

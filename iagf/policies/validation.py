@@ -49,8 +49,12 @@ class RunTrace:
 
     def at_half(self) -> int | None:
         """Index of the first step with progress ≥ 0.5 (None if the run never got there)."""
-        i = int(np.argmax(self.progress >= 0.5))
-        return i if self.progress[i] >= 0.5 else None
+        return self.at_progress(0.5)
+
+    def at_progress(self, fraction: float) -> int | None:
+        """Index of the first step with progress ≥ ``fraction`` (None if never)."""
+        i = int(np.argmax(self.progress >= fraction))
+        return i if self.progress[i] >= fraction else None
 
 
 @dataclass(frozen=True)
@@ -92,6 +96,33 @@ def observed_run(spec: EpisodeSpec, make_loop: Callable, *, config: IAGFConfig =
     return RunTrace(goal=spec.goal, final_goal=final, t=ep["t"], g_star=g_star, progress=progress,
                     cosines=cos, t_switch=ep.get("t_switch"), layout=spec.layout,
                     posterior=np.array([r[4] for r in rows]))
+
+
+class PlaneProjectedLoop:
+    """A planar decision loop watching a 3-D run through its projection onto the desk plane:
+    it sees the x, y of the TCP, of the goal points and of the command only (height-blind).
+
+    The reference against which the 3-D card judges whether the 3-D libraries use height. Its
+    outputs are the planar loop's, with a_g given the TCP's height as third column (so the run's
+    3-D bookkeeping works; its direction cosines are not meaningful).
+    """
+
+    def __init__(self, loop) -> None:
+        if getattr(loop, "dims", 2) != 2:
+            raise ValueError("PlaneProjectedLoop wraps a planar decision loop")
+        self.loop = loop
+        self.dims = 3
+
+    def reset(self) -> None:
+        self.loop.reset()
+
+    def step(self, obs: PolicyObservation, v_h):
+        from dataclasses import replace
+
+        o = PolicyObservation.make(obs.x[:2], obs.z, obs.gripper, obs.items[:, :2])
+        out = self.loop.step(o, np.asarray(v_h, dtype=np.float64)[:2])
+        a_g = np.column_stack([out.a_g, np.full(out.a_g.shape[0], obs.x[2])])
+        return replace(out, a_g=a_g)
 
 
 HOLD_S = 0.5  # [s] g* must stay on the new goal this long to count as following it
