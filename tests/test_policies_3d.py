@@ -212,3 +212,19 @@ def test_shipped_3d_policies_tell_the_shelf_goals_apart_by_height():
                     seed=7_450_000, config=IAGFConfig(), dims=3, goals=(0, 1), switches=())
     acc, pair, n = pair_accuracy(figs.single)
     assert n == 6 and pair == 1.0 and acc >= 5 / 6
+
+
+def test_cli_collect_and_train_take_dims(tmp_path, capsys):
+    from app.cli import main
+
+    out = tmp_path / "d3"
+    assert main(["collect", "--dims", "3", "--layouts", "shelf", "--reps", "1", "--out", str(out)]) == 0
+    m = read_manifest(out)
+    assert m["dims"] == 3 and m["layouts"] == ["shelf"] and m["counts"]["total"] == 15
+    assert "15 3-D demonstrations" in capsys.readouterr().out
+    # a planar collection on a 3-D-only layout, and training of the wrong dims, are refused by name
+    assert main(["collect", "--layouts", "shelf", "--reps", "1", "--out", str(tmp_path / "d2")]) == 2
+    assert "layout 'shelf' supports dims (3,), not 2" in capsys.readouterr().err
+    assert main(["train", "--dims", "2", "--demos", str(out), "--out", str(tmp_path / "w")]) == 2
+    assert "are 3-D, training asked for dims=2" in capsys.readouterr().err
+    assert not (tmp_path / "w").exists()
