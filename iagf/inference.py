@@ -12,6 +12,9 @@ Beyond the paper, a Boltzmann rationality η scales the exponent, exp(η·(γ·s
 optional switch probability ε mixes the prior with the uniform
 distribution before each update, (1 − ε)·P + ε/|G|, so that a change of intent is never locked
 out by an overconfident posterior; ε = 0 is the paper exactly.
+
+The update sees only the similarities, so it is the same in the planar protocol and the 3-D
+mode (issue #19), where the commands and actions behind sim_enc and sim_dir are 3-vectors.
 """
 
 from __future__ import annotations
