@@ -7,6 +7,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 HOST   ?= 127.0.0.1
 PORT   ?= 8080
+DIMS   ?= 2
 
 .PHONY: install install-test chromium postgresql run test test-busy soak smoke bench clean
 
@@ -43,7 +44,7 @@ postgresql:
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null; }
 
 run: install
-	$(BIN)/iagf-sa serve --host $(HOST) --port $(PORT)
+	$(BIN)/iagf-sa serve --host $(HOST) --port $(PORT) --dims $(DIMS)
 
 test: install-test
 	$(BIN)/python -m pytest -q
