@@ -40,12 +40,23 @@ from iagf.sim.arm import SimArm
 from iagf.sim.scene import LAYOUTS
 from iagf.trial import Trial, TrialEvent, TrialSample, TrialSpec, TrialState, load_decision
 
-WORKSPACE_CLAMP = "box, reach cylinder, z_range"
-"""How x_d is kept inside the 3-D workspace: clamped into the layout's box (x, y), then moved
-radially (horizontally) within ``Layout.reach`` of the base's axis, then its height clamped into
-``Layout.z_range``. Criterion: the planar clamp unchanged on x, y (the reach that keeps the
-stretched singular pose out of every method's reach is horizontal), plus the height bounds of
-the 3-D workspace volume; a reference that would leave it stops at the edge and slides along it."""
+WORKSPACE_CLAMP = "box, reach cylinder, reach ball, z_range"
+"""How x_d is kept inside the 3-D workspace: clamped into the layout's box (x, y) and its height
+into ``Layout.z_range``, then moved radially (horizontally, at its height) within the reach of
+the base's axis at that height: ``min(Layout.reach, ρ_ball(z))`` (:func:`reach_at_height`).
+Criterion: the planar clamp unchanged on x, y (the horizontal reach that keeps the stretched
+singular pose out of every method's reach), and, since the arm straightens sooner the higher
+the TCP, a ball around the shoulder on the wrist point with the stretch the planar reach allows
+at the height where it was measured (:data:`REACH_CALIBRATION_Z`). A reference that would
+leave the volume stops at its edge and slides along it, at the height commanded."""
+
+REACH_CALIBRATION_Z = 0.20
+"""Height [m] of the TCP above the desk top at which ``Layout.reach`` (0.78 m) was measured:
+the planar layouts' task plane. The reach ball (:class:`ReachBall`) passes through the planar
+reach at this height, so every height gets the wrist-to-shoulder stretch the planar protocol
+allows (m(q) ≈ 0.077 under the posture task, 3 cm short of the straightened pose); above it
+the horizontal reach shrinks (≈ 0.72 m at z = 0.42 m, where the straight arm lies at ≈ 0.75 m),
+below it the reach cylinder governs."""
 
 SINGULARITY_GRADIENT = "full"
 """Where sign(Δm)·Δx is undefined, v_r,S is the direction of the full ∇_x m (3,) (the planar trial
@@ -53,18 +64,69 @@ projects it on the desk plane). Criterion: in 3-D the field acts on all three ax
 direction of steepest manipulability ascent is the one to guide along."""
 
 
+class ReachBall:
+    """The arm's reach at each height (see :data:`WORKSPACE_CLAMP`): the wrist point W (joint 6's
+    anchor) of a TCP at horizontal distance ρ and height z [m] lies ``wrist_back`` [m] nearer the
+    base's axis and ``wrist_up`` [m] above it (the tool held pointing down); the TCP is within
+    reach when |W − S| ≤ ``radius`` [m], S the shoulder (joint 2's anchor, on the base's axis at
+    ``shoulder_z`` [m]). Read from the arm's own model at its start pose."""
+
+    __slots__ = ("shoulder_z", "wrist_back", "wrist_up", "radius")
+
+    def __init__(self, shoulder_z: float, wrist_back: float, wrist_up: float, radius: float) -> None:
+        self.shoulder_z = float(shoulder_z)
+        self.wrist_back = float(wrist_back)
+        self.wrist_up = float(wrist_up)
+        self.radius = float(radius)
+
+    @classmethod
+    def of_arm(cls, arm: SimArm, reach: float, calibration_z: float = REACH_CALIBRATION_Z) -> "ReachBall":
+        """The ball of ``arm``'s model through the planar reach ``reach`` [m] at
+        ``calibration_z`` [m] (:data:`REACH_CALIBRATION_Z`)."""
+        import mujoco
+
+        m, d = arm.model, arm.data
+        j2 = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "panda_joint2")
+        j6 = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "panda_joint6")
+        if j2 < 0 or j6 < 0:
+            raise IAGFError("the arm model has no panda_joint2/panda_joint6 to measure its reach from")
+        s = np.asarray(d.xanchor[j2], dtype=float)
+        w = np.asarray(d.xanchor[j6], dtype=float)
+        x = np.asarray(arm.position, dtype=float)
+        rho_x = math.hypot(x[0], x[1])
+        wrist_back = rho_x - math.hypot(w[0], w[1])
+        wrist_up = float(w[2] - x[2])
+        radius = math.hypot(reach - wrist_back, calibration_z + wrist_up - s[2])
+        return cls(s[2], wrist_back, wrist_up, radius)
+
+    def horizontal_reach(self, z: float) -> float:
+        """The largest horizontal distance ρ [m] of a TCP at height ``z`` [m] within the ball
+        (0 where the ball does not reach that height)."""
+        dz = z + self.wrist_up - self.shoulder_z
+        q = self.radius * self.radius - dz * dz
+        return self.wrist_back + math.sqrt(q) if q > 0.0 else 0.0
+
+
+def reach_at_height(z: float, reach: float, ball: ReachBall | None) -> float:
+    """The horizontal reach [m] at TCP height ``z`` [m]: ``min(reach, ball.horizontal_reach(z))``
+    (``reach`` alone without a ball)."""
+    return reach if ball is None else min(reach, ball.horizontal_reach(z))
+
+
 def _clamp_to_volume(r0: float, r1: float, r2: float, volume: tuple[float, ...],
-                     reach: float) -> tuple[float, float, float]:
+                     reach: float, ball: ReachBall | None = None) -> tuple[float, float, float]:
     """(r0, r1, r2) [m] moved into the box (x_min, x_max, y_min, y_max, z_min, z_max), then
-    horizontally within ``reach`` [m] of the base's axis; unchanged when inside (see
+    horizontally within the reach at its height (:func:`reach_at_height`: ``reach`` [m] of the
+    base's axis, and inside ``ball`` when given); unchanged when inside (see
     :data:`WORKSPACE_CLAMP`)."""
     lo0, hi0, lo1, hi1, lo2, hi2 = volume
     r0 = min(max(r0, lo0), hi0)
     r1 = min(max(r1, lo1), hi1)
     r2 = min(max(r2, lo2), hi2)
     d = math.hypot(r0, r1)
-    if d > reach:
-        r0, r1 = r0 * (reach / d), r1 * (reach / d)
+    lim = reach if ball is None else min(reach, ball.horizontal_reach(r2))
+    if d > lim:
+        r0, r1 = r0 * (lim / d), r1 * (lim / d)
     return r0, r1, r2
 
 
@@ -106,6 +168,7 @@ class Trial3D(Trial):
         self._goal_at_grasp: NDArray[np.float64] | None = None
         self._volume = tuple(float(v) for v in self.arm.layout.workspace_volume)
         self._reach = float(self.arm.layout.reach)
+        self._ball = ReachBall.of_arm(self.arm, self._reach)
         x = self.arm.position
         self._ref = (float(x[0]), float(x[1]), float(x[2]))
         self._vref = (0.0, 0.0, 0.0)
@@ -173,7 +236,7 @@ class Trial3D(Trial):
                     r0, r1, r2 = moved
                     s0, s1, s2 = (r0 - x0) / h, (r1 - x1) / h, (r2 - x2) / h
             else:
-                c = _clamp_to_volume(r0, r1, r2, self._volume, self._reach)
+                c = _clamp_to_volume(r0, r1, r2, self._volume, self._reach, self._ball)
                 if c != (r0, r1, r2):
                     r0, r1, r2 = c
                     s0, s1, s2 = (r0 - x0) / h, (r1 - x1) / h, (r2 - x2) / h
@@ -237,7 +300,7 @@ class Trial3D(Trial):
         h = cfg.horizon
         x0, x1, x2 = self._anchor
         s0, s1, s2 = self._vref
-        r0, r1, r2 = _clamp_to_volume(x0 + h * s0, x1 + h * s1, x2 + h * s2, self._volume, self._reach)
+        r0, r1, r2 = _clamp_to_volume(x0 + h * s0, x1 + h * s1, x2 + h * s2, self._volume, self._reach, self._ball)
         if self._reference is Reference.HELD:
             self._vref = ((r0 - x0) / h, (r1 - x1) / h, (r2 - x2) / h)
         self._set_held(r0, r1, r2)
@@ -322,7 +385,7 @@ class Trial3D(Trial):
         """Hold x_d = (r0, r1, r2) [m] until the next decision step; ``_held_clamped`` is what
         the tick's volume clamp makes of it (None: unchanged)."""
         self._held = (r0, r1, r2)
-        c = _clamp_to_volume(r0, r1, r2, self._volume, self._reach)
+        c = _clamp_to_volume(r0, r1, r2, self._volume, self._reach, self._ball)
         self._held_clamped = None if c == (r0, r1, r2) else c
 
     def _decided_reference(self, x) -> NDArray[np.float64]:
@@ -334,7 +397,7 @@ class Trial3D(Trial):
         if self._reference is Reference.HELD:
             return np.array(self._held)
         r = np.asarray(x, dtype=float) + self.config.horizon * self._xd_dot
-        return np.array(_clamp_to_volume(float(r[0]), float(r[1]), float(r[2]), self._volume, self._reach))
+        return np.array(_clamp_to_volume(float(r[0]), float(r[1]), float(r[2]), self._volume, self._reach, self._ball))
 
     # the reference x_d [m], ẋ_d [m/s] and f_c [N] as float triples for the 1 kHz loop
     @property
