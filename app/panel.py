@@ -262,6 +262,7 @@ class ResearcherPanel:
         if self.method.value != snap.method and self.session.method == snap.method:
             self.method.value = snap.method
             self.method_help.content = METHOD_HELP.get(snap.method, "")
+        self._follow_mode(len(snap.x))
         for d in (self._t, self._C, self._beta, self._m, *self._p):
             d.clear()
         empty = np.zeros(0)
@@ -269,6 +270,18 @@ class ResearcherPanel:
             plot.data = tuple(empty for _ in plot.data)
         self.summary.content = self._summary(snap)
         return True
+
+    def _follow_mode(self, dims: int) -> None:
+        """The "3-D field" box and the layout menu follow a switch made elsewhere (the API,
+        ``Session.request_dims`` / ``request_layout``) once a trial of the session's new mode
+        (``dims``, from the snapshot) runs; not while a newer choice is on its way."""
+        box = self.dims_box
+        if box is not None and getattr(self.session, "dims", None) == dims and box.value != (dims == 3):
+            box.value = dims == 3
+        menu = self.layout
+        layout = getattr(self.session, "layout", None)
+        if menu is not None and layout in LAYOUTS and menu.value != layout:
+            menu.value = layout
 
     def update_outcome(self, snap: Snapshot) -> None:
         """The outcome banner (and a notification when it changes); empty while none."""

@@ -51,23 +51,45 @@ COLOR_STICK_LIVE = (220, 38, 38)
 COLOR_STICK_IDLE = (150, 150, 150)
 
 
-def stick_image(u: tuple[float, float] | NDArray[np.float64], live: bool) -> NDArray[np.uint8]:
-    """The stick's deflection ``u`` (unit disc; u[0] away from the base = up, u[1] left = left)
-    as a dot in a ring (STICK_PX² RGB); red while the lease is live, grey otherwise."""
+#: Width [px] of the vertical bar beside the ring in a 3-D session (u_z: up above the middle).
+STICK_BAR_PX = 20
+
+
+def stick_image(u: tuple[float, ...] | NDArray[np.float64], live: bool,
+                dims: int = 2) -> NDArray[np.uint8]:
+    """The stick's deflection ``u`` (unit ball; u[0] away from the base = up, u[1] left = left,
+    u[2] up) as a dot in a ring (STICK_PX² RGB) and, in a 3-D session (``dims`` 3), a bar to the
+    ring's right whose marker sits above its middle for up (u[2] > 0), below for down, in the
+    middle where ``u`` has no third component (a lapsed lease's zero command)
+    (STICK_PX × (STICK_PX + STICK_BAR_PX)); red while the lease is live, grey otherwise."""
     n = STICK_PX
     c = (n - 1) / 2.0
     r_ring = c - 2
-    yy, xx = np.mgrid[0:n, 0:n].astype(float)
-    img = np.full((n, n, 3), 250, dtype=np.uint8)
+    three = dims == 3
+    width = n + STICK_BAR_PX if three else n
+    yy, xx = np.mgrid[0:n, 0:width].astype(float)
+    img = np.full((n, width, 3), 250, dtype=np.uint8)
     d = np.hypot(xx - c, yy - c)
     img[np.abs(d - r_ring) <= 0.8] = (120, 120, 120)
-    img[(np.abs(xx - c) <= 0.5) | (np.abs(yy - c) <= 0.5)] = (215, 215, 215)
+    img[((np.abs(xx - c) <= 0.5) | (np.abs(yy - c) <= 0.5)) & (xx < n)] = (215, 215, 215)
     ux, uy = float(u[0]), float(u[1])
-    norm = float(np.hypot(ux, uy))
+    uz = float(u[2]) if three and len(u) >= 3 else 0.0
+    norm = float(np.sqrt(ux * ux + uy * uy + uz * uz))
     if norm > 1.0:
-        ux, uy = ux / norm, uy / norm
+        ux, uy, uz = ux / norm, uy / norm, uz / norm
+    color = COLOR_STICK_LIVE if live else COLOR_STICK_IDLE
     row, col = c - ux * (r_ring - STICK_DOT_PX), c - uy * (r_ring - STICK_DOT_PX)
-    img[np.hypot(xx - col, yy - row) <= STICK_DOT_PX] = COLOR_STICK_LIVE if live else COLOR_STICK_IDLE
+    img[np.hypot(xx - col, yy - row) <= STICK_DOT_PX] = color
+    if three:
+        bc = n + (STICK_BAR_PX - 1) / 2.0  # the bar's centre column
+        half = STICK_BAR_PX / 2.0 - 4.0
+        top, bottom = 2.0, n - 3.0
+        img[(np.abs(xx - bc) <= half) & (yy >= top) & (yy <= bottom)
+            & ((np.abs(xx - bc) >= half - 0.8) | (np.abs(yy - top) <= 0.8)
+               | (np.abs(yy - bottom) <= 0.8))] = (120, 120, 120)
+        img[(np.abs(xx - bc) <= half) & (np.abs(yy - c) <= 0.5)] = (215, 215, 215)
+        zrow = c - uz * (c - 2.0 - 3.0)
+        img[(np.abs(xx - bc) <= half - 1.5) & (np.abs(yy - zrow) <= 3.0)] = color
     return img
 
 
@@ -82,6 +104,7 @@ class SpectatorPanel(ResearcherPanel):
         self.method_visible = method is not None
         self.title = title
         self._stick_key: tuple | None = None
+        self._stick_dims = 2
 
     def header_text(self, ended: str | None = None) -> str:
         who = f"**Watching live** · {self.title} · read-only"
@@ -94,11 +117,28 @@ class SpectatorPanel(ResearcherPanel):
     def build(self, snap: Snapshot) -> None:
         gui = self.client.gui
         self.header = gui.add_markdown(self.header_text())
+        self._round = (snap.method, snap.t, len(snap.x))
         with gui.add_folder("Participant's stick"):
-            self.stick = gui.add_image(stick_image(snap.lease.u, snap.lease.live),
-                                       label="deflection (up = away from the base)", format="png")
+            self._stick_dims = len(snap.x)
+            self.stick = gui.add_image(stick_image(snap.lease.u, snap.lease.live, self._stick_dims),
+                                       label=self.stick_label(self._stick_dims), format="png")
         self.build_overlay_toggles("Field overlay (this view only)")
         self.build_plots(snap)
+
+    def new_round(self, snap: Snapshot) -> bool:
+        """Whether ``snap`` starts a new trial (another method, time ran back, another mode);
+        if so the plots are emptied. The header is the spectator's own and the panel has no
+        controls to follow the switch."""
+        prev = self._round
+        self._round = (snap.method, snap.t, len(snap.x))
+        if prev is None or (prev[0] == snap.method and snap.t >= prev[1] and prev[2] == len(snap.x)):
+            return False
+        for d in (self._t, self._C, self._beta, self._m, *self._p):
+            d.clear()
+        empty = np.zeros(0)
+        for plot in (self.plot_p, self.plot_cb, self.plot_m):
+            plot.data = tuple(empty for _ in plot.data)
+        return True
 
     def _summary(self, snap: Snapshot) -> str:
         text = super()._summary(snap)
@@ -108,12 +148,33 @@ class SpectatorPanel(ResearcherPanel):
         head, _, _ = text.partition("<br>")
         return head
 
+    @staticmethod
+    def stick_label(dims: int) -> str:
+        """The stick picture's label: what its parts mean in the session's mode."""
+        if dims == 3:
+            return "deflection (up = away from the base; bar: up/down)"
+        return "deflection (up = away from the base)"
+
     def update_stick(self, snap: Snapshot) -> None:
         u = snap.lease.u
-        key = (round(float(u[0]) * 40), round(float(u[1]) * 40), bool(snap.lease.live))
+        dims = len(snap.x)
+        uz = round(float(u[2]) * 40) if len(u) >= 3 else 0
+        key = (round(float(u[0]) * 40), round(float(u[1]) * 40), uz, bool(snap.lease.live), dims)
         if key != self._stick_key:
             self._stick_key = key
-            self.stick.image = stick_image(u, snap.lease.live)
+            self.stick.image = stick_image(u, snap.lease.live, dims)
+            if dims != self._stick_dims:
+                self._stick_dims = dims
+                self.stick.label = self.stick_label(dims)
+
+
+def _layout_model(name: str) -> Any:
+    """The compiled model of the layout ``name`` (``iagf.sim.scene.build_model``, cached per
+    layout), None for a name that is not a layout."""
+    from iagf.sim.scene import LAYOUTS, build_model
+
+    layout = LAYOUTS.get(name)
+    return None if layout is None else build_model(layout)
 
 
 class SpectatorView:
@@ -129,6 +190,7 @@ class SpectatorView:
         self.scene: SceneView | None = None
         self.updates = 0
         self.ended: str | None = None
+        self._layout: str | None = None  # the layout whose desk is drawn (None: the engine's)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True,
                                         name=f"spectate-{client.client_id}")
@@ -168,6 +230,10 @@ class SpectatorView:
 
     def _build(self, snap: Snapshot) -> None:
         model = self.session.engine_model()
+        layout = getattr(self.session, "layout", None)
+        if layout is not None:  # free play: the desk of the layout asked for last (the loop
+            model = _layout_model(layout) or model  # sends its first model only)
+            self._layout = layout
         with self.client.atomic():
             self.client.gui.configure_theme(control_width="medium", show_logo=False,
                                             show_share_button=False, brand_color=(33, 78, 140))
@@ -182,11 +248,24 @@ class SpectatorView:
             return
         plots = self.updates % PLOT_EVERY == 0
         with self.client.atomic():
-            self.scene.update(snap, labels=plots)
+            fresh = self.panel.new_round(snap)  # plots emptied
+            self._follow_layout()
+            self.scene.update(snap, labels=plots or fresh)
             self.panel.update(snap, plots=plots)
             self.panel.update_stick(snap)
         self.client.flush()
         self.updates += 1
+
+    def _follow_layout(self) -> None:
+        """Another free-play layout or mode switched to (the participant's panel, the API): draw
+        its desk (a shelf) and items from its model, as the session's own view does."""
+        layout = getattr(self.session, "layout", None)
+        if layout is None or layout == self._layout or self.scene is None:
+            return
+        model = _layout_model(layout)
+        if model is not None:
+            self._layout = layout
+            self.scene.set_model(model)
 
     def _tell_ended(self, reason: str) -> None:
         self.ended = reason
