@@ -61,6 +61,19 @@ def event_marks(events: tuple[dict, ...]) -> tuple[EventMark, ...]:
     return tuple(out)
 
 
+def _recording_dims(spec: dict, first: TrialFrame, source: str) -> int:
+    """The recording's mode: the trial spec's ``dims`` (2 where it has none: every planar
+    recording), which its frames' vectors must match (v_h, x_dot, f_c of that length)."""
+    dims = spec.get("dims", 2)
+    if isinstance(dims, bool) or dims not in (2, 3):
+        raise ReplayUnavailable(f"{source}: the trial spec's dims must be 2 or 3, got {dims!r}")
+    for name in ("v_h", "x_dot", "f_c"):
+        if len(getattr(first, name)) != dims:
+            raise ReplayUnavailable(f"{source}: the frames' {name} has {len(getattr(first, name))} "
+                                    f"components, the trial spec says dims {dims}")
+    return int(dims)
+
+
 class TrialReplay:
     """One recorded trial, ready to be drawn at any trial time. Thread-safe (one lock around
     the MuJoCo data that :meth:`snapshot` writes)."""
@@ -89,6 +102,11 @@ class TrialReplay:
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
             raise ReplayUnavailable(f"{source}: the trial spec's seed must be an integer, got {seed!r}")
         lay = LAYOUTS[layout] if seed is None else LAYOUTS[layout].jittered(seed)
+        self.dims = _recording_dims(spec, recording.frames[0], source)
+        if self.dims not in getattr(lay, "dims", (2,)):
+            raise ReplayUnavailable(f"{source}: the trial spec's layout {layout!r} does not support "
+                                    f"the {self.dims}-D mode the recording is of")
+        self.layout = lay
         self.model = build_model(lay)
         self._data = mujoco.MjData(self.model)
         self._mj = mujoco
@@ -140,11 +158,19 @@ class TrialReplay:
             body_pos = d.xpos[self._ids].copy()
             body_quat = d.xquat[self._ids].copy()
             tcp = d.site_xpos[self._site].copy()
-        goal_pos = np.array([f.items[g][:2] for g in self.goals], dtype=float)
+        if self.dims == 3:  # the goal points where the items stand in this frame, the TCP in space
+            from iagf.sim.scene import goal_point
+
+            items = {it.name: it for it in self.layout.items}
+            goal_pos = np.array([goal_point(items[g], f.items[g][:3]) for g in self.goals], dtype=float)
+            x = tcp.copy()
+        else:
+            goal_pos = np.array([f.items[g][:2] for g in self.goals], dtype=float)
+            x = tcp[:2].copy()
         events = tuple(m.label for m in self.marks if m.t <= f.t)[-4:]
         return Snapshot(
             t=f.t, method=str(self.recording.spec.get("method", "")), body_names=self.names,
-            body_pos=body_pos, body_quat=body_quat, x=tcp[:2].copy(), x_dot=np.array(f.x_dot),
+            body_pos=body_pos, body_quat=body_quat, x=x, x_dot=np.array(f.x_dot), dims=self.dims,
             z=float(tcp[2]), v_h=np.array(f.v_h), goals=self.goals, goal_pos=goal_pos,
             posterior=np.array(f.posterior), g_star=f.g_star, C=f.C, beta=f.beta, m=f.m,
             fields=dict(f.fields), f_c=np.array(f.f_c), grasp=f.grasp, lease=REPLAY_LEASE,

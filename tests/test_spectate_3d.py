@@ -169,3 +169,69 @@ def test_a_spectator_joining_after_the_switch_draws_the_shelf(two_clients):
         if spectator is not None:
             spectator.close()
         session.close("test over")
+
+
+# --- replaying a 3-D trial's recording ------------------------------------------------------------
+
+def _record_3d(path, seconds=1.0):
+    """A short 3-D shelf trial written the way a session records (participants.recording:
+    frames every FRAME_PERIOD_S of trial time, events, outcome), TCP driven up toward B."""
+    from iagf.command import HumanCommand
+    from iagf.trial import Trial, TrialSpec
+    from participants.recording import FRAME_PERIOD_S, TrialFrame, TrialRecorder
+
+    spec = TrialSpec(method="IAGF-SA", task="B", layout="shelf", dims=3, policy="analytic", seed=4)
+    trial = Trial(spec)
+    v = np.array([0.10, 0.0, 0.06])
+    trial.set_command(HumanCommand.from_velocity(v, max_speed=trial.config.max_speed))
+    rec = TrialRecorder(path, spec={"method": "IAGF-SA", "task": "B", "layout": "shelf", "seed": 4,
+                                    "dims": 3, "device": "joystick"})
+    every = int(round(FRAME_PERIOD_S / trial.dt))
+    k = 0
+    while trial.t < seconds:
+        if k % every == 0:
+            rec.frame(TrialFrame.of_trial(trial, grasp=False))
+        trial.tick()
+        k += 1
+    rec.event(0.5, "switch_prompt", goal="A")
+    rec.close(status="timeout", t_grasp=None, duration_s=trial.t)
+    return trial
+
+
+def test_a_3d_recording_replays_in_3d_on_the_shelf(tmp_path, two_clients):
+    from app.replay import TrialReplay
+    from app.scene import OverlayFlags, SceneView
+
+    path = tmp_path / "trial3d.mcap"
+    trial = _record_3d(path)
+    replay = TrialReplay.open(path)
+    assert replay.dims == 3
+    first, last = replay.snapshot(0), replay.snapshot(len(replay.frames) - 1)
+    assert first.dims == 3 and first.x.shape == (3,) and first.goal_pos.shape == (3, 3)
+    assert last.x[2] > first.x[2] + 0.02  # the recorded climb
+    assert last.x == pytest.approx(trial.arm.position, abs=0.01)
+    goals = trial.goal_positions
+    for i, g in enumerate(first.goals):
+        assert first.goal_pos[i] == pytest.approx(goals[g], abs=1e-3)  # items stood still (settling)
+    client, _ = two_clients
+    scene = SceneView(client, model=replay.model, flags=OverlayFlags())
+    scene.build(first)
+    scene.update(last, labels=True)
+    d = scene.describe()
+    assert d["dims"] == 3 and any(n.startswith("/static/shelf_") for n in d["static"])
+    assert d["surface"] is not None
+
+
+def test_a_recording_whose_frames_disagree_with_its_dims_is_refused(tmp_path):
+    from app.replay import ReplayUnavailable, TrialReplay
+    from participants.recording import read_trial
+
+    path = tmp_path / "mixed.mcap"
+    _record_3d(path, seconds=0.2)
+    rec = read_trial(path, frames=True)
+    rec.spec["dims"] = 2  # a planar spec over 3-D frames
+    with pytest.raises(ReplayUnavailable, match="v_h has 3 components"):
+        TrialReplay(rec, source="mixed.mcap")
+    rec.spec["dims"] = 4
+    with pytest.raises(ReplayUnavailable, match="dims must be 2 or 3"):
+        TrialReplay(rec, source="mixed.mcap")
