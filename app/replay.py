@@ -191,5 +191,6 @@ class TrialReplay:
                 "method": spec.get("method"), "mode_label": spec.get("mode_label"),
                 "task": spec.get("task"), "device": spec.get("device"),
                 "scenario": spec.get("scenario"), "status": out.get("status"),
+                "layout": spec.get("layout", "default"), "dims": self.dims,
                 "duration_s": self.duration, "frames": len(self.frames),
                 "marks": [(m.t, m.label) for m in self.marks]}

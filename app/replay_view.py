@@ -68,7 +68,8 @@ class ReplayView:
                 f"**Replay** · participant {s['participant'] or '—'} · trial "
                 f"{'—' if s['index'] is None else s['index'] + 1} · **{s['method'] or '—'}** "
                 f"({s['mode_label'] or '—'}) · task {s['task'] or '—'} · {s['device'] or '—'} · "
-                f"outcome **{s['status'] or '—'}** after {s['duration_s']:.2f} s")
+                f"outcome **{s['status'] or '—'}** after {s['duration_s']:.2f} s"
+                + (f" · **3-D field** ({s['layout']})" if s.get("dims") == 3 else ""))
             with gui.add_folder("Timeline"):
                 marks = tuple((round(m.t, 3), m.label) for m in r.marks) or None
                 self.slider = gui.add_slider("t [s]", min=0.0, max=round(r.duration, 3),

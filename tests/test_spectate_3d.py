@@ -206,6 +206,7 @@ def test_a_3d_recording_replays_in_3d_on_the_shelf(tmp_path, two_clients):
     trial = _record_3d(path)
     replay = TrialReplay.open(path)
     assert replay.dims == 3
+    assert replay.summary()["dims"] == 3 and replay.summary()["layout"] == "shelf"
     first, last = replay.snapshot(0), replay.snapshot(len(replay.frames) - 1)
     assert first.dims == 3 and first.x.shape == (3,) and first.goal_pos.shape == (3, 3)
     assert last.x[2] > first.x[2] + 0.02  # the recorded climb
