@@ -145,6 +145,7 @@ async def _drive(base: str, headers: dict, b: dict) -> dict:
     seen: dict = {"wrong": [], "notices": [], "x_start": None, "x_after_wrong": None,
                   "x_after_gamepad": None, "live_wrong": 0, "committed": False}
     seq, went = 0, False
+    phase = "keyboard"  # then "spacemouse", then the block's device, "gamepad"
     deadline = time.monotonic() + scaled(90.0)
     try:
         async with httpx.AsyncClient(base_url=base, headers=headers) as ah:
@@ -162,17 +163,20 @@ async def _drive(base: str, headers: dict, b: dict) -> dict:
                     continue
                 if not s["started"]:
                     continue
-                t = s["t"]
                 if seen["x_start"] is None:
                     seen["x_start"] = m["x"]
-                if t < 1.0:  # the wrong devices, pushing hard
-                    device = "keyboard" if t < 0.5 else "spacemouse"
+                if phase != "gamepad":  # the wrong devices, pushing hard, each until refused
+                    device = phase
                     if m["live"]:
                         seen["live_wrong"] += 1
                     if s["input"]["wrong_device"]:
                         seen["wrong"].append(s["input"]["wrong_device"])
                         seen["notices"].append(s["input"]["notice"])
                     seen["x_after_wrong"] = m["x"]
+                    # the next device once this state shows the current one refused: causal,
+                    # whatever the state rate of a loaded host
+                    if s["input"]["wrong_device"] == phase:
+                        phase = "spacemouse" if phase == "keyboard" else "gamepad"
                 else:  # the block's device
                     device = "gamepad"
                     seen["x_after_gamepad"] = m["x"]
