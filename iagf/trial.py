@@ -484,6 +484,19 @@ class Trial:
             g = arm.manipulability_gradient()[:2]
             ng = math.hypot(g[0], g[1])
             v_r_S = g / ng if ng > 1e-12 else None
+        self._conclude_decision(out, v_h, x, x_dot, m_now, v_r_S, items_xy)
+
+    def _conclude_decision(self, out: DecisionOutput, v_h, x, x_dot, m_now: float, v_r_S,
+                           goals) -> None:
+        """The decision step's end, the same in every mode: the fields and f_c along v_h, what
+        the tick applies of them, the switch prompts and the step's :class:`TrialSample`.
+
+        ``goals`` (G, dims): where each goal stands now (the plane position of each item; in 3-D
+        its goal point), the switching line's heading; vectors have the trial's dims.
+        """
+        cfg = self.config
+        arm = self.arm
+        method = self.spec.method
         self._m_prev, self._m = m_now, m_now
         self._x_prev_decision = x.copy()
         intent, singular, fused, f_c = self._fields(v_h, out, m_now, v_r_S, x, x_dot)
@@ -500,7 +513,7 @@ class Trial:
         n_switch = len(self.spec.task.goals) - 1
         if len(self._prompts) < n_switch and not self.done:
             # the line on the way to the goal pursued now, toward where that item stands now
-            heading = items_xy[GOALS.index(self.spec.task.goals[len(self._prompts)])]
+            heading = goals[GOALS.index(self.spec.task.goals[len(self._prompts)])]
             self._switch_line = arm.layout.switch_line(heading, origin=self._line_origin)
             if self._switch_line.signed_distance(x) >= 0.0:
                 self._prompts.append(self.t)
@@ -536,7 +549,7 @@ class Trial:
         cfg = self.config
         intent = singular = fused = None
         if not self._idle:
-            v_hat = v_h / math.hypot(v_h[0], v_h[1])
+            v_hat = v_h / self._length(v_h)
             if self.spec.use_intent_field and np.any(out.v_r_I):
                 intent = intent_field(v_hat, out.v_r_I, C=out.C, C_th=cfg.C_th, d1=cfg.d1)
             if self.spec.use_singularity_field:
@@ -553,8 +566,13 @@ class Trial:
             f_c = guidance_force(fused, K_p=cfg.K_p, K_d=cfg.K_d, x_d=self._decided_reference(x), x=x,
                                  x_dot=x_dot, xd_dot=self._xd_dot, D_a=D_a)
         else:
-            f_c = np.zeros(2)
+            f_c = np.zeros(self.dims)
         return intent, singular, fused, f_c
+
+    @staticmethod
+    def _length(v) -> float:
+        """‖v‖ of a plane vector (the planar trial's hypot; :class:`iagf.trial_3d.Trial3D` has its own)."""
+        return math.hypot(v[0], v[1])
 
     _idle = True
 

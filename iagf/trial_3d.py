@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from iagf.command import HumanCommand
 from iagf.decision import DecisionLoop
 from iagf.errors import CommandRefused, IAGFError
-from iagf.field import FieldMode, active_damping, singularity_direction
+from iagf.field import FieldMode, singularity_direction
 from iagf.methods import Method
 from iagf.config import Reference
 from iagf.policies.observation import PolicyObservation
@@ -310,70 +310,12 @@ class Trial3D(Trial):
             g = np.asarray(arm.manipulability_gradient(), dtype=float)  # (3,), see SINGULARITY_GRADIENT
             ng = _norm(g)
             v_r_S = g / ng if ng > 1e-12 else None
-        self._m_prev, self._m = m_now, m_now
-        self._x_prev_decision = x.copy()
-        intent, singular, fused, f_c = self._fields(v_h, out, m_now, v_r_S, x, x_dot)
-        self._intent, self._singular, self._field = intent, singular, fused
-        applied = method is Method.IAGF_SA and fused is not None
-        self._f_mode = fused.mode if applied else None
-        self._f_dh = fused.d_h if applied else 0.0
-        self._f_Da = (
-            active_damping(cfg.K_p * fused.d_h, K=cfg.K, M=cfg.M, zeta=cfg.field_damping_ratio)
-            if applied and fused.mode is FieldMode.ACTIVE
-            else 0.0
-        )
-        n_switch = len(self.spec.task.goals) - 1
-        if len(self._prompts) < n_switch and not self.done:
-            heading = items[GOALS.index(self.spec.task.goals[len(self._prompts)])]
-            self._switch_line = arm.layout.switch_line(heading, origin=self._line_origin)
-            if self._switch_line.signed_distance(x) >= 0.0:
-                self._prompts.append(self.t)
-                self.events.append(TrialEvent(self.t, "switch_prompt", goal=self.target))
-                self._line_origin = x.copy()
-        self.samples.append(
-            TrialSample(
-                t=self.t,
-                x=x,
-                x_dot=x_dot,
-                v_h=v_h,
-                a_h=out.a_h,
-                a_r=out.a_r,
-                a_SA=out.a_SA if method is not Method.NA else out.a_h,
-                posterior=out.posterior,
-                g_star=out.g_star,
-                C=out.C,
-                beta=out.beta if method is not Method.NA else 0.0,
-                field_mode=fused.mode.value if fused is not None else None,
-                d_h=fused.d_h if fused is not None else None,
-                f_c=f_c,
-                m=m_now,
-                target=self.target,
-                applied=applied,
-            )
-        )
+        self._conclude_decision(out, v_h, x, x_dot, m_now, v_r_S, items)
 
-    def _fields(self, v_h, out, m_now: float, v_r_S, x, x_dot):
-        """IntGF, SinGF, their fusion and f_c as in the planar trial, on 3-vectors."""
-        from iagf.field import fuse, guidance_force, intent_field, singularity_field
-
-        cfg = self.config
-        intent = singular = fused = None
-        if not self._idle:
-            v_hat = v_h / _norm(v_h)
-            if self.spec.use_intent_field and np.any(out.v_r_I):
-                intent = intent_field(v_hat, out.v_r_I, C=out.C, C_th=cfg.C_th, d1=cfg.d1)
-            if self.spec.use_singularity_field:
-                singular = singularity_field(v_hat, v_r_S, m=m_now, m_th=cfg.m_th, m_crit=cfg.m_crit, d1=cfg.d1)
-            fused = fuse(intent, singular, alpha=cfg.alpha) if intent is not None else singular
-        if self.spec.method is Method.IAGF_SA and fused is not None:
-            D_a = 0.0
-            if fused.mode is FieldMode.ACTIVE:
-                D_a = active_damping(cfg.K_p * fused.d_h, K=cfg.K, M=cfg.M, zeta=cfg.field_damping_ratio)
-            f_c = guidance_force(fused, K_p=cfg.K_p, K_d=cfg.K_d, x_d=self._decided_reference(x), x=x,
-                                 x_dot=x_dot, xd_dot=self._xd_dot, D_a=D_a)
-        else:
-            f_c = np.zeros(3)
-        return intent, singular, fused, f_c
+    @staticmethod
+    def _length(v) -> float:
+        """‖v‖ of a 3-vector [same unit as v]."""
+        return _norm(v)
 
     @property
     def goal_positions(self) -> dict[str, NDArray[np.float64]]:
