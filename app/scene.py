@@ -4,6 +4,9 @@ Robot: the Panda's visual meshes (``.dae`` of example-robot-data, loaded once pe
 trimesh + pycollada and sent as GLB) under one frame per MuJoCo body, named by the URDF link;
 each publish sets the frames from ``data.xpos`` / ``data.xquat`` (body frame = URDF link frame).
 Desk and items: drawn from the MuJoCo model's own geoms, so the picture is the simulated scene.
+A tab whose browser draws WebGL in software gets a light scene instead
+(:meth:`SceneView.use_software_lighting`): the Panda decimated (:mod:`app.robot_mesh`), two
+lights, no shadows, no environment map; same bodies, same poses.
 
 Field overlay (paper, Fig. "Representations of the IAGF"): the closed curve d(φ)·u(φ) of
 Eq. 2 drawn flat on the desk around the gripper's footprint (under the drop line of
@@ -94,6 +97,12 @@ SURFACE_POINTS = {"fused": 400, "IntGF": 160, "SinGF": 160}
 #: Only the faces toward the camera are drawn (one translucent layer over the arrows).
 SURFACE_OPACITY = {"fused": 0.4, "IntGF": 0.22, "SinGF": 0.3}
 NOT_APPLIED_OPACITY = 0.6
+#: A software-rendering client's two lights (:meth:`SceneView.use_software_lighting`):
+#: (key directional, sky hemisphere) intensities, in place of the key (1.4), the sky (1.2) and
+#: viser's default directional lights (3.0 from above, 0.4 from below). Criterion: the desk and
+#: the arm's white shells about as bright as on a GPU page, the shells' shading still showing
+#: their form (checked on screenshots).
+SOFTWARE_LIGHTS = (4.0, 1.5)
 #: Arrows' (shaft radius, head radius, head length) [m] on the desk (2-D) and in space (3-D).
 #: Criterion: in 3-D they are seen through the translucent surface, so they are drawn thicker.
 ARROW_SIZE = {2: (0.004, 0.011, 0.022), 3: (0.006, 0.016, 0.03)}
@@ -107,6 +116,7 @@ class LinkVisual:
     glb: bytes
     position: tuple[float, float, float]
     wxyz: tuple[float, float, float, float]
+    triangles: int = 0  # the mesh's triangles (every instance of its parts)
 
 
 def _rpy_to_wxyz(r: float, p: float, y: float) -> tuple[float, float, float, float]:
@@ -125,6 +135,7 @@ def panda_visuals() -> tuple[LinkVisual, ...]:
     root = ET.parse(panda_urdf_path()).getroot()
     out: list[LinkVisual] = []
     glb_cache: dict[str, bytes] = {}
+    tri_cache: dict[str, int] = {}
     for link in root.findall("link"):
         for vis in link.findall("visual"):
             mesh = vis.find("geometry/mesh")
@@ -134,13 +145,47 @@ def panda_visuals() -> tuple[LinkVisual, ...]:
             if fname not in glb_cache:
                 scene = trimesh.load(visual_mesh_path(fname.rsplit(".", 1)[0]), force="scene")
                 glb_cache[fname] = scene.export(file_type="glb")
+                tri_cache[fname] = sum(len(scene.geometry[g].faces)
+                                       for node in scene.graph.nodes_geometry
+                                       for _, g in [scene.graph[node]])
             origin = vis.find("origin")
             xyz = (0.0, 0.0, 0.0)
             wxyz = (1.0, 0.0, 0.0, 0.0)
             if origin is not None:
                 xyz = tuple(float(v) for v in origin.get("xyz", "0 0 0").split())  # type: ignore
                 wxyz = _rpy_to_wxyz(*(float(v) for v in origin.get("rpy", "0 0 0").split()))
-            out.append(LinkVisual(link.get("name", ""), glb_cache[fname], xyz, wxyz))  # type: ignore
+            out.append(LinkVisual(link.get("name", ""), glb_cache[fname], xyz, wxyz,  # type: ignore
+                                  tri_cache[fname]))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class LightVisual:
+    """A link's light visual for a software-rendering client (:mod:`app.robot_mesh`): its
+    visuals' parts decimated and merged into one mesh, at the link visual's pose."""
+
+    link: str
+    glb: bytes
+    position: tuple[float, float, float]
+    wxyz: tuple[float, float, float, float]
+    triangles: int
+    full_triangles: int
+
+
+@functools.cache
+def light_panda_visuals() -> tuple[LightVisual, ...]:
+    """:func:`panda_visuals`, each decimated by :func:`app.robot_mesh.light_glb` (made once
+    per process, ~1 s, at the first software-rendering client)."""
+    from app.robot_mesh import glb_parts, light_glb
+
+    made: dict[bytes, Any] = {}
+    out = []
+    for v in panda_visuals():
+        if v.glb not in made:  # the two fingers share one mesh
+            made[v.glb] = light_glb(glb_parts(v.glb))
+        lm = made[v.glb]
+        out.append(LightVisual(v.link, lm.glb, v.position, v.wxyz, lm.triangles,
+                               lm.full_triangles))
     return tuple(out)
 
 
@@ -299,7 +344,11 @@ class SceneView:
         self._arrows_shown: dict[str, bool] = {}
         self.aids: Any = None  # app.aids.GripperAids, built with the scene
         self._key_light: Any = None
+        self._hemisphere: Any = None
         self.software_lighting = False  # use_software_lighting() was applied
+        #: the arm's visual nodes: (link, triangles drawn, handle); the full meshes, or the
+        #: light ones once use_software_lighting() swapped them
+        self._visuals: list[tuple[str, int, Any]] = []
         self._goal_body: list[int] = []
         self._goal_half_h: list[float] = []  # item half heights [m] (3-D: markers at the item's base)
         #: 3-D overlay (built at the first 3-D snapshot): the fields' surfaces, as the 2-D lines
@@ -312,37 +361,71 @@ class SceneView:
         self._item_nodes: list[Any] = []
 
     def use_software_lighting(self) -> bool:
-        """Light the scene for a browser that draws WebGL in software (no GPU): no shadow maps
-        (the default lights' and the key light's) and no environment map; False (nothing
-        changed) until the scene is built. Criterion: shadow passes redraw every mesh once
-        more per light, and in software they, with the environment map's lighting, took the
-        frame rate below one frame per second on a 2-core machine (``benchmarks.frame_gaps``);
-        the drop line and footprint (app.aids) still show where the gripper is."""
+        """Make the scene light for a browser that draws WebGL in software (no GPU); False
+        (nothing changed) until the scene is built, True once done (idempotent).
+
+        * No shadow maps and no environment map. Criterion: shadow passes redraw every mesh
+          once more per light, and in software they, with the environment map's lighting, took
+          the frame rate below one frame per second on a 2-core machine
+          (``benchmarks.frame_gaps``); the drop line and footprint (app.aids) still show where
+          the gripper is.
+        * Two lights instead of four: viser's default lights (two directional) are off, the
+          key light and the sky take their share (:data:`SOFTWARE_LIGHTS`). Criterion: every
+          lit pixel evaluates every light, and the desk fills most of the canvas.
+        * The light Panda (:func:`light_panda_visuals`) in place of the visual meshes: the same
+          links under the same body frames (their poses are set as before), one mesh per link
+          at under a fifth of the triangles.
+        """
         if self._key_light is None:
             return False
+        if self.software_lighting:
+            return True
         sc = self.client.scene
-        sc.configure_default_lights(enabled=True, cast_shadow=False)
+        sc.configure_default_lights(enabled=False, cast_shadow=False)
         sc.configure_environment_map(hdri=None)
+        key, sky = SOFTWARE_LIGHTS
         self._key_light.cast_shadow = False
+        self._key_light.intensity = key
+        self._hemisphere.intensity = sky
+        self._swap_visuals([(v.link, v.triangles, v.glb, v.position, v.wxyz)
+                            for v in light_panda_visuals()], "light")
         self.software_lighting = True
         return True
+
+    def _swap_visuals(self, visuals: list[tuple[str, int, bytes, Any, Any]], kind: str) -> None:
+        """Draw the arm's links with ``visuals`` (link, triangles, GLB, position, wxyz in the
+        link frame) instead of the nodes drawn now (removed first)."""
+        for _, _, h in self._visuals:
+            h.remove()
+        self._visuals = []
+        sc = self.client.scene
+        for i, (link, tris, glb, pos, wxyz) in enumerate(visuals):
+            if link in self._frames:
+                h = sc.add_glb(f"/world/{link}/{kind}{i}", glb, position=pos, wxyz=wxyz,
+                               cast_shadow=kind == "visual", receive_shadow=kind == "visual")
+                self._visuals.append((link, tris, h))
+
+    def arm_triangles(self) -> dict[str, int]:
+        """Triangles drawn per link of the arm now (the full visual meshes or the light ones)."""
+        out: dict[str, int] = {}
+        for link, tris, _ in self._visuals:
+            out[link] = out.get(link, 0) + tris
+        return out
 
     def build(self, snap: Snapshot) -> None:
         sc = self.client.scene
         sc.set_up_direction("+z")
         apply_camera(self.client, next(iter(CAMERA_PRESETS)))  # the operator's view
-        sc.add_light_hemisphere("/light/sky", sky_color=(255, 255, 255), ground_color=(90, 80, 70),
-                                intensity=1.2)
+        self._hemisphere = sc.add_light_hemisphere(
+            "/light/sky", sky_color=(255, 255, 255), ground_color=(90, 80, 70), intensity=1.2)
         self._key_light = sc.add_light_directional("/light/key", color=(255, 255, 255), intensity=1.4,
                                                    position=(0.5, -0.6, 1.6), cast_shadow=True)
         self._add_static_geoms()
         for name, pos, quat in zip(snap.body_names, snap.body_pos, snap.body_quat):
             self._frames[name] = sc.add_frame(f"/world/{name}", show_axes=False,
                                               position=pos, wxyz=quat)
-        for i, v in enumerate(panda_visuals()):
-            if v.link in self._frames:
-                sc.add_glb(f"/world/{v.link}/visual{i}", v.glb, position=v.position,
-                           wxyz=v.wxyz)
+        self._swap_visuals([(v.link, v.triangles, v.glb, v.position, v.wxyz)
+                            for v in panda_visuals()], "visual")
         self._add_item_geoms(snap)
         for i, g in enumerate(snap.goals):
             gx, gy = snap.goal_pos[i][:2]
@@ -495,6 +578,7 @@ class SceneView:
                             "opacity": float(h.opacity), "wireframe": bool(h.wireframe)}
                         for k, h in self._surfaces.items()} or None,
             "static": sorted(h.name for h in self._static),
+            "arm_triangles": self.arm_triangles(),  # per link, as drawn now
             "goals": len(self._markers),
             "goal_xy": [[float(v) for v in m.position[:2]] for m in self._markers],
             "aids": None if self.aids is None else {
