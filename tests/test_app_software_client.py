@@ -211,3 +211,28 @@ def test_bad_cell_is_refused_by_name(cell):
 def test_bad_shapes_are_refused_by_name():
     with pytest.raises(ValueError, match="vertices must be"):
         cluster_decimate(np.zeros((4, 2)), np.zeros((1, 3), np.int64), 0.1)
+
+
+def test_the_3d_mode_draws_over_the_light_scene(viser_client):  # noqa: F811
+    """A software client in the 3-D field mode: the light Panda and the field's surfaces about
+    the TCP, as on a GPU client."""
+    from app.trial_engine import LAYOUT_3D
+
+    client, _ = viser_client
+    engine = TrialEngine("IAGF-SA", policy="analytic", seed=0, layout=LAYOUT_3D, dims=3)
+    lease = LeasedCommand(u=(0.0, 0.0, 0.0), grasp=False, live=True, reason="live", seq=0,
+                          t_client=0.0, expired_at=None)
+    scene = SceneView(client, model=engine.model, flags=OverlayFlags())
+    scene.build(engine.observe(method=engine.method, lease=lease))
+    assert scene.use_software_lighting()
+    d = engine.trial.goal_positions["B"] - engine.arm.position
+    for _ in range(500):
+        engine.command(0.08 * d / np.linalg.norm(d), False)
+        engine.tick()
+    s = engine.observe(method=engine.method, lease=lease)
+    scene.update(s)
+    out = scene.describe()
+    assert out["dims"] == 3 and out["surface"]["fused"]["visible"]
+    np.testing.assert_allclose(out["overlay_xyz"], s.x, atol=1e-9)
+    light = {v.link: v.triangles for v in light_panda_visuals()}
+    assert out["arm_triangles"] == {k: light[k] for k in out["arm_triangles"]}
