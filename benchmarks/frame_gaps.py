@@ -43,6 +43,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import socket
 import statistics
 import subprocess
@@ -184,6 +185,7 @@ def measure(*, seconds: float, warmup: float, plots: bool, chromium_args: list[s
 
     root = Path(__file__).resolve().parent.parent
     servers: list[tuple[str, subprocess.Popen, str]] = []
+    old: Path | None = None
     try:
         if baseline_rev is not None:
             old = _checkout(baseline_rev, root)
@@ -212,6 +214,8 @@ def measure(*, seconds: float, warmup: float, plots: bool, chromium_args: list[s
                 proc.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 proc.kill()
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
 
 
 _TCK = os.sysconf("SC_CLK_TCK")
