@@ -248,5 +248,11 @@ def test_a_software_rendering_browser_gets_the_lighter_scene(browser, server, ar
         while not (s.view is not None and s.view.describe().get("software_lighting")):
             assert time.monotonic() < deadline, "the scene was never lit for software rendering"
             time.sleep(0.1)
+        # and its 3-D canvas draws without multisampling (viser asks for antialias: true)
+        page.wait_for_function("document.querySelector('canvas[data-engine]') !== null", timeout=scaled(30) * 1000)
+        attrs = page.evaluate("""() => { const c = document.querySelector('canvas[data-engine]');
+          const gl = c.getContext('webgl2') || c.getContext('webgl');
+          return gl ? gl.getContextAttributes() : null; }""")
+        assert attrs is not None and attrs["antialias"] is False, attrs
     finally:
         ctx.close()

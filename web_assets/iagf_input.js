@@ -133,10 +133,13 @@
       return { renderer: null, webgl: false, software: false, error: String(e) };
     }
   }
+  // Its WebGL contexts also get no multisampling (MSAA): in software every sample is shaded on
+  // the CPU, and viser's canvas asks for antialias: true (benchmarks.frame_gaps, variant no-msaa).
   if (renderInfo.software) {
     const getContext = HTMLCanvasElement.prototype.getContext;
     HTMLCanvasElement.prototype.getContext = function (type, options) {
       if (type === "2d") options = Object.assign({ willReadFrequently: true }, options || {});
+      else if (type === "webgl2" || type === "webgl") options = Object.assign({}, options || {}, { antialias: false });
       return getContext.call(this, type, options);
     };
   }
