@@ -98,6 +98,13 @@ def _mode(mode: FieldMode) -> FieldMode:
 # Eq. 2
 
 
+def _cos(u: NDArray[np.float64], v: NDArray[np.float64]) -> float:
+    """uᵀv of two unit vectors, clipped to [−1, 1]: rounding can put it a few ulps outside, and
+    Eq. 2 then gives d1 − d2·uᵀv < 0 for d1 = d2, where the power mean of :func:`fuse` is not real.
+    Invariant: 0 <= d1 − d2 <= d <= d1 + d2."""
+    return min(1.0, max(-1.0, float(u @ v)))
+
+
 def radial_length(u: ArrayLike, v_r: ArrayLike, *, d1: float, d2: float, mode: FieldMode) -> float:
     """Eq. 2: d = d1 ∓ d2·uᵀv_r for unit vectors ``u`` and ``v_r`` of dimension 2 or 3.
 
@@ -108,7 +115,7 @@ def radial_length(u: ArrayLike, v_r: ArrayLike, *, d1: float, d2: float, mode: F
     d1, d2 = _lengths(d1, d2)
     u_ = _unit("u", u)
     v = _unit("v_r", v_r, u_.shape[0])
-    return d1 + mode.sign * d2 * float(u_ @ v)
+    return d1 + mode.sign * d2 * _cos(u_, v)
 
 
 @functools.lru_cache(maxsize=32)
@@ -214,7 +221,7 @@ def field_outline(
     d1, d2 = _lengths(d1, d2)
     v = _unit("v_r", v_r)
     u = _outline_directions(v.shape[0], n, directions)
-    d = d1 + mode.sign * d2 * (u @ v)
+    d = d1 + mode.sign * d2 * np.clip(u @ v, -1.0, 1.0)
     return d[:, None] * u
 
 
@@ -264,7 +271,7 @@ class FieldSample:
         a = float(self.alpha)  # type: ignore[arg-type]
         d = np.zeros(u.shape[0])
         for c in self.components:
-            d += (c.d1 + c.mode.sign * c.d2 * (u @ c.v_r)) ** a
+            d += (c.d1 + c.mode.sign * c.d2 * np.clip(u @ c.v_r, -1.0, 1.0)) ** a
         return (d ** (1.0 / a))[:, None] * u
 
     def as_dict(self) -> dict:
@@ -286,7 +293,7 @@ def _sample(
     vh = _unit("v_h", v_h)
     vr = _unit("v_r", v_r, vh.shape[0])
     d1, d2 = _lengths(d1, d2)
-    d_h = d1 + mode.sign * d2 * float(vh @ vr)
+    d_h = d1 + mode.sign * d2 * _cos(vh, vr)
     vh.setflags(write=False)
     vr.setflags(write=False)
     return FieldSample(mode=mode, d1=d1, d2=d2, d_h=d_h, v_r=vr, v_h=vh, source=source)

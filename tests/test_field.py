@@ -298,3 +298,20 @@ def test_field_sample_is_frozen_and_serialisable():
         s.v_r[0] = 5.0
     d = s.as_dict()
     assert d["mode"] == "active" and d["v_r"] == [0.0, 1.0]
+
+
+def test_a_direction_along_v_r_whose_dot_rounds_above_one_gives_a_radius_of_zero_not_below():
+    """uᵀv of a unit vector with itself can round to 1 + 2⁻⁵²; Eq. 2 with d1 = d2 then gave
+    d_h = −2.2e-16 and fuse's power mean a complex number. The cosine is clipped to [−1, 1]."""
+    from iagf.field import FieldMode, _sample, field_outline, fuse, radial_length
+
+    v = np.array([-0.8288355951220819, 0.5594922307401815])
+    assert float(v @ v) > 1.0  # the rounding this test is about
+    s = _sample(v, v, d1=1.0, d2=1.0, mode=FieldMode.PASSIVE, source="intent")
+    assert s.d_h == 0.0
+    assert radial_length(v, v, d1=1.0, d2=1.0, mode=FieldMode.PASSIVE) == 0.0
+    other = _sample(v, v, d1=1.0, d2=0.5, mode=FieldMode.PASSIVE, source="singular")
+    fused = fuse(s, other, alpha=2.0)
+    assert isinstance(fused.d_h, float) and fused.d_h == pytest.approx(0.5)
+    assert np.all(np.isfinite(fused.outline(directions=np.array([v]))))
+    assert np.all(field_outline(v, d1=1.0, d2=1.0, mode=FieldMode.PASSIVE, directions=np.array([v])) == 0.0)
