@@ -28,10 +28,12 @@ records for ``--seconds``:
 ``--no-plots`` collapses the panel's plot folders first (the scene alone). ``--variant
 no-canvas-fix`` undoes the input script's CPU-backed 2-D canvases (an init script makes its
 assignment to ``HTMLCanvasElement.prototype.getContext`` a no-op): the page as it was before;
-``both`` measures the two one after the other on one server. ``no-msaa`` and ``no-msaa-dpr``
-emulate, by init script, what a software-rendering page could do in its own script: WebGL
-contexts without multisampling, and (``-dpr``) ``devicePixelRatio`` at 2/3, so viser's
-adaptive floor (0.75) draws the canvas at half the CSS resolution. ``--baseline-rev REV``
+``both`` measures the two one after the other on one server (the no-op assignment also undoes
+the script's WebGL contexts without multisampling). ``no-msaa`` and ``no-msaa-dpr`` apply, by
+init script, WebGL contexts without multisampling and (``-dpr``) ``devicePixelRatio`` at 2/3, so
+viser's adaptive floor (0.75) draws the canvas at half the CSS resolution: what the shipped
+page's own script does for a software-rendering page (``web_assets/iagf_input.js``), so against
+a ``--baseline-rev`` from before that they measure the script's part. ``--baseline-rev REV``
 also serves the code of git revision REV (``git archive`` into a temporary folder) and
 measures each variant on both servers, alternating, ``--rounds`` times: old and new in one run.
 The issue's target is a median gap < 100 ms with the plots on (the max is printed too). Figures are printed and written as JSON, never asserted; on a shared machine

@@ -254,5 +254,8 @@ def test_a_software_rendering_browser_gets_the_lighter_scene(browser, server, ar
           const gl = c.getContext('webgl2') || c.getContext('webgl');
           return gl ? gl.getContextAttributes() : null; }""")
         assert attrs is not None and attrs["antialias"] is False, attrs
+        # and the page reports a device pixel ratio of 2/3: viser's adaptive resolution, which
+        # lowers a slow canvas to 0.75 × that ratio, then draws it at half the CSS resolution
+        assert page.evaluate("window.devicePixelRatio") == pytest.approx(2 / 3, abs=1e-12)
     finally:
         ctx.close()

@@ -135,7 +135,16 @@
   }
   // Its WebGL contexts also get no multisampling (MSAA): in software every sample is shaded on
   // the CPU, and viser's canvas asks for antialias: true (benchmarks.frame_gaps, variant no-msaa).
+  // And the page reports a device pixel ratio of SOFTWARE_DPR: viser's adaptive resolution lowers
+  // a slow canvas to 0.75 × the ratio, so the 3-D canvas then draws at half the CSS resolution (a
+  // quarter of the pixels to shade); the plots draw at the ratio. HTML (labels, panels, text) is
+  // laid out by the browser and stays sharp.
+  // Criterion: the largest ratio at which the median frame gap of a software page with the arm
+  // moving stays under 100 ms on a 2-core laptop-class CPU (benchmarks.frame_gaps, no-msaa-dpr).
+  const SOFTWARE_DPR = 2 / 3;
   if (renderInfo.software) {
+    try { Object.defineProperty(window, "devicePixelRatio", { configurable: true, get: () => SOFTWARE_DPR }); }
+    catch (e) { /* a browser that refuses: full resolution */ }
     const getContext = HTMLCanvasElement.prototype.getContext;
     HTMLCanvasElement.prototype.getContext = function (type, options) {
       if (type === "2d") options = Object.assign({ willReadFrequently: true }, options || {});
@@ -146,8 +155,8 @@
   function softwareNotice() {
     return "This browser draws the 3-D scene without a GPU" +
       (renderInfo.webgl ? "" : " (no WebGL)") +
-      ((script && script.dataset.page) === "free-play" ? "; the scene and the plots update less often."
-                                                     : "; the scene may update less often.");
+      ((script && script.dataset.page) === "free-play" ? "; the scene is drawn coarser, and the scene and the plots update less often."
+                                                     : "; the scene is drawn coarser and may update less often.");
   }
 
   const st = {
