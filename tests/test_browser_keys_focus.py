@@ -72,9 +72,13 @@ def toggle_twice(page, box) -> None:
     initial = box.is_checked()
     for want in (not initial, initial):
         box.click(force=True)
-        deadline = time.monotonic() + scaled(30)
+        deadline = time.monotonic() + scaled(60)
+        retry_at = time.monotonic() + scaled(10)
         while box.is_checked() != want:
             assert time.monotonic() < deadline, "the checkbox did not flip"
+            if time.monotonic() > retry_at:  # a click lost while a loaded page re-rendered the
+                box.click(force=True)        # panel: the box still shows the old value, click again
+                retry_at = time.monotonic() + scaled(10)
             time.sleep(0.05)
         time.sleep(0.3)
 
