@@ -97,15 +97,8 @@ def write_model_card(summary: dict[str, Any], weights_dir: Path | None = None, *
         " layout; the demonstrator drives, the decision loop observes (γ ="
         f" {config.gamma}, switch_prob = {config.switch_prob}). Held by `tests/test_decision.py` on other seeds.",
         "",
-        "| policy library | goal accuracy at 50% of the path | median switch latency [s] | p90 switch latency [s] | median cos(π_g, direction to g) |",
-        "|---|---|---|---|---|",
     ]
-    for kind, f in figs.items():
-        lat = np.asarray(f.switch_latencies)
-        lines.append(
-            f"| {kind} | {f.accuracy_at_half:.3f} ({f.n_single} runs) | {f.switch_latency_median:.2f}"
-            f" ({len(lat)} runs) | {np.percentile(lat, 90):.2f} | {f.direction_cosine_median:.3f} |"
-        )
+    lines += _validation_table(figs)
     lines += [
         "",
         "Switch latency: time from the goal change until g* equals the new goal and stays so for 0.5 s.",
@@ -249,15 +242,8 @@ def write_model_card_3d(summary: dict[str, Any], weights_dir: Path | None = None
         " the way) per style and layout; the demonstrator drives in 3-D, the decision loop (dims 3)"
         f" observes (γ = {config.gamma}, switch_prob = {config.switch_prob}).",
         "",
-        "| policy library | goal accuracy at 50% of the path | median switch latency [s] | p90 switch latency [s] | median cos(π_g, direction to g) |",
-        "|---|---|---|---|---|",
     ]
-    for kind, f in figs.items():
-        lat = np.asarray(f.switch_latencies)
-        lines.append(
-            f"| {kind} | {f.accuracy_at_half:.3f} ({f.n_single} runs) | {f.switch_latency_median:.2f}"
-            f" ({len(lat)} runs) | {np.percentile(lat, 90, method='higher'):.2f} | {f.direction_cosine_median:.3f} |"
-        )
+    lines += _validation_table(figs, p90_method="higher")
     lines += [
         "",
         "Switch latency: time from the goal change until g* equals the new goal and stays so for 0.5 s"
@@ -293,3 +279,20 @@ def write_model_card_3d(summary: dict[str, Any], weights_dir: Path | None = None
     path = d / "MODEL_CARD_3D.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def _validation_table(figs, *, p90_method: str = "linear") -> list[str]:
+    """The model card's validation table: one row per policy library of ``figs`` (its
+    :func:`iagf.policies.validation.validate` figures); ``p90_method`` is numpy's percentile
+    method for the p90 switch latency ("higher" keeps an inf of a run that never switched)."""
+    lines = [
+        "| policy library | goal accuracy at 50% of the path | median switch latency [s] | p90 switch latency [s] | median cos(π_g, direction to g) |",
+        "|---|---|---|---|---|",
+    ]
+    for kind, f in figs.items():
+        lat = np.asarray(f.switch_latencies)
+        lines.append(
+            f"| {kind} | {f.accuracy_at_half:.3f} ({f.n_single} runs) | {f.switch_latency_median:.2f}"
+            f" ({len(lat)} runs) | {np.percentile(lat, 90, method=p90_method):.2f} | {f.direction_cosine_median:.3f} |"
+        )
+    return lines
