@@ -439,8 +439,9 @@ class SceneView:
             body = f"item_{g}"
             self._goal_body.append(snap.body_names.index(body) if body in snap.body_names else -1)
             self._goal_half_h.append(self._half_height(body))
-        self.aids = GripperAids(self.client, model=self.model, body_names=snap.body_names)
-        self.aids.build(snap)
+        aids = GripperAids(self.client, model=self.model, body_names=snap.body_names)
+        aids.build(snap)
+        self.aids = aids  # published built: describe() on another thread never sees it half-made
         self._frames["__overlay"] = sc.add_frame("/overlay", show_axes=False,
                                                  position=(snap.x[0], snap.x[1], OVERLAY_Z))
         ring = np.column_stack([np.cos(np.linspace(-np.pi, np.pi, OUTLINE_POINTS, endpoint=False)),
