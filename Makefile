@@ -19,7 +19,7 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet torch==2.13.0
 	$(BIN)/python -m pip install --quiet -e .
-	$(BIN)/python -c 'import app.loop_warm'  # compile the torque and ACT kernels into their cache once
+	$(BIN)/python -c 'import app.session.loop_warm'  # compile the torque and ACT kernels into their cache once
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed

@@ -7,7 +7,7 @@
 Starts ``iagf-sa serve`` (thread isolation, analytic policy) as a subprocess on a free loopback
 port and opens the free-play page in headless Debian Chromium with the test suite's software
 WebGL flags (``--use-angle=swiftshader``: what a laptop without a GPU does). A faked gamepad
-circles its stick, so the arm moves and the researcher panel's live plots (``app.panel``,
+circles its stick, so the arm moves and the researcher panel's live plots (``app.view.panel``,
 ``build_plots``) scroll. After ``--warmup`` seconds from the scene's first frame, the page
 records for ``--seconds``:
 

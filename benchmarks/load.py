@@ -3,7 +3,7 @@
     python -m benchmarks.load [--clients 8] [--seconds 60] [--isolation process|thread]
 
 Starts ``iagf-sa serve`` as a subprocess on a free port. Each client is what a browser tab
-does on the wire: a headless viser client through our proxy (:mod:`app.viser_wire`: the
+does on the wire: a headless viser client through our proxy (:mod:`app.web.viser_wire`: the
 subprotocol, the first camera message, then it reads every scene frame) and an input
 websocket sending a circling stick at 60 Hz and reading the state echoes. Over a measurement
 window of ``--seconds`` (after every session is up) it prints, per session and overall:
@@ -38,7 +38,7 @@ import httpx
 import numpy as np
 import websockets
 
-from app.viser_wire import (SUBPROTOCOL, auth_message, camera_message_bytes, frame_names,
+from app.web.viser_wire import (SUBPROTOCOL, auth_message, camera_message_bytes, frame_names,
                              free_play_tab)
 
 WATCH = "/world/panda_link7"

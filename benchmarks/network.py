@@ -34,7 +34,7 @@ import httpx
 import numpy as np
 import websockets
 
-from app.viser_wire import SUBPROTOCOL, auth_message, camera_message_bytes, free_play_tab
+from app.web.viser_wire import SUBPROTOCOL, auth_message, camera_message_bytes, free_play_tab
 from tests.netproxy import NetProxy
 
 #: (name, one-way delay [s], jitter [s], mean time between stalls [s] or None, stall [s])

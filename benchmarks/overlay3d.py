@@ -3,10 +3,10 @@
     python -m benchmarks.overlay3d [--updates 300] [--policy analytic] [--json out.json]
 
 For each mode (2: the paper's planar curves on the desk; 3: the radial surfaces about the TCP)
-snapshots come from the real free-play engine (``app.trial_engine.TrialEngine``, IAGF-SA, a
+snapshots come from the real free-play engine (``app.session.trial_engine.TrialEngine``, IAGF-SA, a
 circling stick — in 3-D also rising and sinking — one snapshot every 25 ticks: the 40 Hz
 publish rate) on the mode's default layout ("default" in 2-D, "shelf" in 3-D). Each is drawn by
-the real :class:`app.scene.SceneView` (the whole scene update: bodies, aids, overlay) into a
+the real :class:`app.view.scene.SceneView` (the whole scene update: bodies, aids, overlay) into a
 real viser server with one real websocket client on loopback, inside ``client.atomic()`` +
 ``client.flush()`` as a session's publisher does. Figures per scene update:
 
@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from app.input import Device, LeasedCommand
+from app.session.input import Device, LeasedCommand
 from benchmarks.publish import WireClient, _thread_cpu
 from benchmarks.tick import cpu_model
 
@@ -43,7 +43,7 @@ TICKS_PER_UPDATE = 25  # 1 kHz / 40 Hz
 def snapshots(n: int, dims: int, policy: str) -> tuple[list[Any], Any, str]:
     """``n`` snapshots, the model and the layout of a free-play engine in ``dims`` under a
     circling stick."""
-    from app.trial_engine import TrialEngine, free_play_engines
+    from app.session.trial_engine import TrialEngine, free_play_engines
 
     layout = free_play_engines(None, dims).layout
     eng = TrialEngine("IAGF-SA", policy=policy, layout=layout, dims=dims)
@@ -67,7 +67,7 @@ def snapshots(n: int, dims: int, policy: str) -> tuple[list[Any], Any, str]:
 def measure(n: int, dims: int, policy: str) -> dict[str, Any]:
     import viser
 
-    from app.scene import OverlayFlags, SceneView, field_shape_key
+    from app.view.scene import OverlayFlags, SceneView, field_shape_key
 
     snaps, model, layout = snapshots(n + 10, dims, policy)
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
@@ -132,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--policy", default="analytic", choices=("act", "analytic"))
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
-    from app.heap import warm_session_modules
+    from app.web.heap import warm_session_modules
 
     warm_session_modules()
     res: dict[str, Any] = {"cpu": cpu_model(), "policy": a.policy}

@@ -2,9 +2,9 @@
 
     python -m benchmarks.publish [--updates 400] [--profile 20]
 
-Snapshots come from the real free-play engine (``app.trial_engine``, IAGF-SA, a circling stick,
+Snapshots come from the real free-play engine (``app.session.trial_engine``, IAGF-SA, a circling stick,
 one snapshot every 25 ticks: the 40 Hz publish rate). They are rendered by the real
-:class:`app.scene.SessionView` into a real viser server with one real websocket client on
+:class:`app.view.scene.SessionView` into a real viser server with one real websocket client on
 loopback, as a session's publisher does, and the figures are CPU time [µs] per scene update of
 the thread that does each part (``time.thread_time`` and the thread CPU clocks; other jobs on a
 shared machine do not inflate them):
@@ -13,7 +13,7 @@ shared machine do not inflate them):
   messages, the panel, the aids), inside ``client.atomic()`` + ``client.flush()``;
 * ``viser encode+send``: viser's event-loop thread (each window's ``as_serializable_dict``,
   msgpack, zstd and the websocket write);
-* ``report pickle`` / ``unpickle``: a :class:`app.loop.LoopReport` crossing the loop process's
+* ``report pickle`` / ``unpickle``: a :class:`app.session.loop.LoopReport` crossing the loop process's
   pipe (the loop process pickles, the server's receiver thread unpickles);
 * ``echo``: the input-echo message the loop sends per applied input (60/s while the stick is
   held): encoding in the loop process, decoding in the server;
@@ -38,8 +38,8 @@ from typing import Any
 
 import numpy as np
 
-from app.input import Device, LeasedCommand
-from app.loop import LoopReport
+from app.session.input import Device, LeasedCommand
+from app.session.loop import LoopReport
 from benchmarks.tick import cpu_model
 
 TICKS_PER_UPDATE = 25  # 1 kHz / 40 Hz
@@ -47,7 +47,7 @@ TICKS_PER_UPDATE = 25  # 1 kHz / 40 Hz
 
 def snapshots(n: int, method: str = "IAGF-SA") -> list[Any]:
     """``n`` snapshots of the real engine under a circling stick, one per 25 ticks."""
-    from app.trial_engine import make_trial_engine
+    from app.session.trial_engine import make_trial_engine
 
     eng = make_trial_engine(method)
     out = []
@@ -66,7 +66,7 @@ def snapshots(n: int, method: str = "IAGF-SA") -> list[Any]:
 
 
 class _Session:
-    """What :class:`app.scene.SessionView` reads of a session (nothing else runs here)."""
+    """What :class:`app.view.scene.SessionView` reads of a session (nothing else runs here)."""
 
     alive = True
     method = "IAGF-SA"
@@ -107,7 +107,7 @@ class WireClient:
     async def _run(self) -> None:
         import websockets
 
-        from app.viser_wire import SUBPROTOCOL, camera_message_bytes, decode_frame
+        from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes, decode_frame
 
         async with websockets.connect(f"ws://127.0.0.1:{self.port}", subprotocols=[SUBPROTOCOL],
                                       max_size=None, compression=None) as ws:
@@ -139,9 +139,9 @@ def _thread_cpu(ident: int) -> float:
 def measure(n: int, *, profile: int = 0) -> dict[str, Any]:
     import viser
 
-    from app.scene import SessionView
+    from app.view.scene import SessionView
 
-    from app.heap import warm_session_modules
+    from app.web.heap import warm_session_modules
 
     warm_session_modules()  # what the server loads (and marks missing) before it listens
     snaps = snapshots(n + 10)
@@ -154,7 +154,7 @@ def measure(n: int, *, profile: int = 0) -> dict[str, Any]:
         raise RuntimeError("the wire client did not connect")
     import mujoco  # noqa: F401
 
-    from app.trial_engine import make_trial_engine
+    from app.session.trial_engine import make_trial_engine
 
     model = make_trial_engine("IAGF-SA").model
     view = SessionView(got[0], _Session(snaps[0], model))
@@ -226,13 +226,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="also print the publisher's N costliest functions (cProfile)")
     ap.add_argument("--viser-pose-messages", action="store_true",
                     help="send viser's own pose message classes (the cost before "
-                         "app.viser_wire's direct serialisation), for comparison")
+                         "app.web.viser_wire's direct serialisation), for comparison")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     if a.viser_pose_messages:
         from viser import _messages
 
-        from app import viser_wire
+        from app.web import viser_wire
 
         viser_wire.SetPositionMessage = _messages.SetPositionMessage
         viser_wire.SetOrientationMessage = _messages.SetOrientationMessage

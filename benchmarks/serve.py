@@ -4,7 +4,7 @@
 
 Starts ``iagf-sa serve`` as a subprocess on a free port, then for each client count opens that
 many tabs' worth of connections — a headless viser client through our proxy (it speaks viser's
-wire protocol, :mod:`app.viser_wire`) and an input websocket sending a circling stick at
+wire protocol, :mod:`app.web.viser_wire`) and an input websocket sending a circling stick at
 60 Hz — and prints, per client count:
 
 * scene updates per second per client (frames carrying the pose of ``panda_link7``),
@@ -19,7 +19,7 @@ wire protocol, :mod:`app.viser_wire`) and an input websocket sending a circling 
   core] and per scene update delivered [µs], split by its threads (the sessions' publishers
   ``pub-…``, receivers ``recv-…`` and forwarders ``fwd-…``, viser's event loop ``viser``, the
   server's event loop — HTTP, the viser proxy, the input websockets — and the rest; threads
-  are named in the OS by :func:`app.priority.name_os_thread`), the loop processes' CPU, and the
+  are named in the OS by :func:`app.session.priority.name_os_thread`), the loop processes' CPU, and the
   bytes per scene frame on the wire.
 
 Each figure is printed with its target (issue 21) and the CPU model; with ``--repeat N`` each
@@ -80,7 +80,7 @@ def _cpu_s(stat_path: str) -> float:
 
 
 def _thread_group(pid: int, tid: int) -> str:
-    """A server thread's group by its OS name (``app.priority.name_os_thread``)."""
+    """A server thread's group by its OS name (``app.session.priority.name_os_thread``)."""
     if tid == pid:
         return "event loop (HTTP, proxy, input)"
     try:

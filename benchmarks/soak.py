@@ -38,7 +38,7 @@ import time
 import httpx
 import websockets
 
-from app.viser_wire import SUBPROTOCOL, auth_message, camera_message_bytes, free_play_tab
+from app.web.viser_wire import SUBPROTOCOL, auth_message, camera_message_bytes, free_play_tab
 from benchmarks.load import Server
 
 #: How far a figure may end above its baseline and still count as back: threads [count],

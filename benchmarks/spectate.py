@@ -36,7 +36,7 @@ from pathlib import Path
 import httpx
 import websockets
 
-from app.viser_wire import SUBPROTOCOL, camera_message_bytes, frame_names
+from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes, frame_names
 from benchmarks.load import CLIENT_NICE, WATCH, ClientStats, _client, free_port
 
 CREDENTIAL = secrets.token_urlsafe(24)

@@ -16,12 +16,12 @@ Channels (JSON messages with JSON-Schema schemas, log time = trial time t in ns)
 * ``/trial/network`` — one message at the end (before the outcome): the trial's network
   quality as the server saw it (:data:`NETWORK_KEYS`: input inter-arrival p50/p95/max [ms],
   the page's reported round trip p50/p95 [ms], lease lapses and the time held after them [s];
-  see ``app.netstats``). Files recorded before this channel existed read back with ``{}``.
+  see ``app.session.netstats``). Files recorded before this channel existed read back with ``{}``.
 * ``/trial/frame`` — one :class:`TrialFrame` every :data:`FRAME_PERIOD_S` of trial time: what
   the 3-D scene shows (joint positions q [rad], finger joints [m], item poses as their free
   joints' qpos, the IntGF / SinGF / fused field samples with mode, d_h, v_r, v_h, and the
   state the researcher's overlay and plots read). From it the replay
-  (:mod:`app.replay`) recomputes every body's pose with MuJoCo's forward kinematics of the
+  (:mod:`app.watch.replay`) recomputes every body's pose with MuJoCo's forward kinematics of the
   same model, so a replayed frame is the frame the live view drew. Files recorded before this
   channel existed stay readable (:func:`read_trial`); they cannot be replayed.
 
@@ -86,7 +86,7 @@ OUTCOME_SCHEMA = {
     "required": ["status", "duration_s"],
 }
 
-#: The ``/trial/network`` message's keys (``app.netstats.NETWORK_FIELDS``; None: not measured).
+#: The ``/trial/network`` message's keys (``app.session.netstats.NETWORK_FIELDS``; None: not measured).
 NETWORK_KEYS = ("inputs", "inter_arrival_p50_ms", "inter_arrival_p95_ms", "inter_arrival_max_ms",
                 "send_gap_max_ms", "owd_var_p95_ms", "rtt_p50_ms", "rtt_p95_ms",
                 "lapses", "stale_lapses", "held_s")
@@ -96,7 +96,7 @@ NETWORK_SCHEMA = {
     "required": list(NETWORK_KEYS),
 }
 
-#: The input devices a sample can name (``app.input.Device`` values) and "none" (no live input).
+#: The input devices a sample can name (``app.session.input.Device`` values) and "none" (no live input).
 SAMPLE_DEVICES = ("gamepad", "spacemouse", "keyboard", "none")
 #: The ``/trial/input`` message's keys: the block's allowed input device, decision-step samples
 #: driven by each device (and by none), and readings refused as from another device.

@@ -214,18 +214,18 @@ class StudyConfig:
         tasks_per_scenario: tasks each participant does per scenario (paper: 2).
         tutorial_s, practice_s: durations of the phases [s] (paper: 300 s, 600 s). Guidance,
             not minimums: the page gives them as the expected length, and a guided phase ends
-            when its content is done (see ``guided_phases``; criterion in :mod:`app.study_phases`).
+            when its content is done (see ``guided_phases``; criterion in :mod:`app.study.phases`).
         trial_timeout_s: a trial without a successful grasp ends after this [s].
         consent: text and version.
         tlx: NASA-TLX after each device block, one form per method next to CAS and SUS
             (:class:`TLXMode`; default ``off``, so the paper's protocol is unchanged).
-        spectator_sees_method: a researcher watching a trial live (``app.spectate``) sees the
+        spectator_sees_method: a researcher watching a trial live (``app.watch.spectate``) sees the
             trial's method name; default False: the live view shows the blind mode label only.
         breaks: a break screen ("take a rest; continue when ready") after the questionnaires
             of each device block but the last, before the next block's first trial; the
             participant ends it (default True; :meth:`shortened` turns it off).
         guided_phases: the tutorial and the practice run live in the 3-D scene
-            (:mod:`app.study_phases`: the tutorial's steps judged by the server, one practice
+            (:mod:`app.study.phases`: the tutorial's steps judged by the server, one practice
             trial per mode and device with outcome feedback) and end only when done; off: each
             is a page with a "finished" button (default True; :meth:`shortened` turns it off).
         deadzone: radial deadzone of the trial's device, fraction of full deflection, in

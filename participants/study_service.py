@@ -105,7 +105,7 @@ class StudyService:
         self.store.mark_phase_done(p.id, kind)
 
     def _guided(self, p: ParticipantRow, kind: PhaseKind) -> dict:
-        """A phase's live part (``StudyConfig.guided_phases``; :mod:`app.study_phases`):
+        """A phase's live part (``StudyConfig.guided_phases``; :mod:`app.study.phases`):
         ``guided``, ``complete`` and, for practice, its ``items`` (each with ``done`` and
         ``outcome``) and ``next`` (the first not done, or None). From the store's events."""
         if not self.config.guided_phases:

@@ -31,9 +31,9 @@ class LiveServer:
     def __init__(self, *, uvicorn_options: dict | None = None, **app_kwargs) -> None:
         import uvicorn
 
-        from app.http_timeout import uvicorn_protocols
-        from app.server import create_app
-        from app.viewer import MAX_VISER_MESSAGE_BYTES
+        from app.web.http_timeout import uvicorn_protocols
+        from app.web.server import create_app
+        from app.web.viewer import MAX_VISER_MESSAGE_BYTES
 
         self.app = create_app(**app_kwargs)
         self.port = _free_port()
@@ -92,7 +92,7 @@ def artifacts() -> Path:
 
 
 def input_auth(app, tab: str) -> str:
-    """The first message of a tab's input websocket (its server-made key, app.security.TabKeys)."""
+    """The first message of a tab's input websocket (its server-made key, app.web.security.TabKeys)."""
     import json
 
     return json.dumps({"type": "auth", "key": app.state.tab_keys.key_for(tab)})

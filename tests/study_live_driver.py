@@ -2,7 +2,7 @@
 
 HTTP: the participant API with the ``X-Participant-Token`` header. A live trial: the viser
 websocket of the trial page (through our proxy, with viser's subprotocol and first camera
-message — :mod:`app.viser_wire`) and the input websocket, over which the server pushes the
+message — :mod:`app.web.viser_wire`) and the input websocket, over which the server pushes the
 state (with its ``study`` part) and this driver sends device deflections. The operator is
 :class:`iagf.operators.GoalDirectedOperator`, fed only with what the page can know: the
 published end-effector state, the item positions, the first goal and the goals the server
@@ -22,7 +22,7 @@ import httpx
 import numpy as np
 import websockets
 
-from app.viser_wire import SUBPROTOCOL, camera_message_bytes
+from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes
 from iagf.config import IAGFConfig
 from iagf.operators import GoalDirectedOperator, OperatorObservation, OperatorParams, device_named
 

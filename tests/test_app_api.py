@@ -11,8 +11,8 @@ import pytest
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
-from app.server import ServerSettings, create_app
-from app.viser_wire import SUBPROTOCOL, camera_message_bytes
+from app.web.server import ServerSettings, create_app
+from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes
 from tests.conftest import input_auth
 
 

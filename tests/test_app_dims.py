@@ -12,8 +12,8 @@ import pickle
 import numpy as np
 import pytest
 
-from app.cli import main
-from app.trial_engine import (LAYOUT_2D, LAYOUT_3D, FreePlayEngines, TrialEngine, free_play_engines,
+from app.cli.main import main
+from app.session.trial_engine import (LAYOUT_2D, LAYOUT_3D, FreePlayEngines, TrialEngine, free_play_engines,
                               layout_dims)
 from iagf.errors import IAGFError
 from iagf.sim.scene import LAYOUTS
@@ -29,7 +29,7 @@ def planar_only(monkeypatch):
 
 
 def _session(make_engine):
-    from app.sessions import Session, SessionSettings
+    from app.session.session import Session, SessionSettings
 
     return Session(tab="d" * 22, client=None, make_engine=make_engine, make_view=None,
                    settings=SessionSettings(), method="SA", isolation="thread")
@@ -61,7 +61,7 @@ def test_serve_dims_3_defaults_to_the_shelf_and_refuses_a_planar_only_layout(cap
 
 
 def test_server_settings_dims_and_engines_must_agree():
-    from app.server import ServerSettings, create_app
+    from app.web.server import ServerSettings, create_app
 
     with pytest.raises(ValueError, match="dims"):
         ServerSettings(dims=1)
@@ -93,8 +93,8 @@ def test_switching_mode_keeps_or_falls_back_and_returns_to_the_session_s_layout(
 
 
 def test_a_session_switches_mode_through_its_loop_message_and_study_sessions_cannot():
-    from app.loop import ControlLoop
-    from app.trial_engine import make_trial_engine
+    from app.session.loop import ControlLoop
+    from app.session.trial_engine import make_trial_engine
 
     base = FreePlayEngines("default", 2, policy="analytic")
     s = _session(base)
@@ -152,15 +152,15 @@ def test_engines_take_v_h_to_their_dims():
 
 
 def _lease():
-    from app.input import LeasedCommand
+    from app.session.input import LeasedCommand
 
     return LeasedCommand(u=(0.0, 0.0), grasp=False, live=True, reason="live", seq=0, t_client=0.0,
                          expired_at=None)
 
 
 def test_the_panel_refuses_a_layout_without_the_session_s_mode(viser_client):  # noqa: F811
-    from app.panel import ResearcherPanel
-    from app.scene import OverlayFlags
+    from app.view.panel import ResearcherPanel
+    from app.view.scene import OverlayFlags
 
     client, _ = viser_client
     session = _session(FreePlayEngines("default", 2, policy="analytic"))

@@ -1,4 +1,4 @@
-"""The server settles its heap before it listens (app.heap): what sessions load is loaded, and
+"""The server settles its heap before it listens (app.web.heap): what sessions load is loaded, and
 everything alive then is out of the cyclic collector's scans.
 
 Each test runs in a fresh interpreter: freezing the test process's heap would change its GC.
@@ -22,12 +22,12 @@ def _python(code: str, timeout: float = 120) -> subprocess.CompletedProcess:
 def test_settle_heap_loads_the_scene_modules_and_freezes_what_is_alive():
     r = _python(
         "import gc, sys\n"
-        "from app.heap import settle_heap\n"
+        "from app.web.heap import settle_heap\n"
         "before = len(gc.get_objects())\n"
         "n = settle_heap()\n"
         "left = len(gc.get_objects())\n"
         "print(before, n, left, 'trimesh' in sys.modules, 'mujoco' in sys.modules)\n"
-        "from app.scene import panda_visuals\n"
+        "from app.view.scene import panda_visuals\n"
         "assert panda_visuals.cache_info().currsize == 1\n")
     assert r.returncode == 0, r.stderr
     before, frozen, left, trimesh, mujoco = r.stdout.split()
@@ -51,7 +51,7 @@ def test_serve_exits_with_an_error_when_its_port_is_taken():
 def test_missing_optional_modules_are_remembered_so_a_probe_fails_at_once():
     code = """
 import sys, importlib.util
-from app.heap import remember_missing
+from app.web.heap import remember_missing
 assert importlib.util.find_spec("json") is not None
 marked = remember_missing(("iagf_no_such_module_x", "json"))
 assert marked == ["iagf_no_such_module_x"], marked

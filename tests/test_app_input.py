@@ -1,4 +1,4 @@
-"""Input messages, the input lease and the rate cap (app.input)."""
+"""Input messages, the input lease and the rate cap (app.session.input)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from app.input import (LEASE_S, MAX_MESSAGE_BYTES, Device, DeviceInput, InputLease, InputRejected,
+from app.session.input import (LEASE_S, MAX_MESSAGE_BYTES, Device, DeviceInput, InputLease, InputRejected,
                        Ping, RateCap, Visibility, parse_input_message)
 
 

@@ -1,6 +1,6 @@
 """The input path in 3-D (issue #19): a deflection of three components [u_x, u_y, u_z] through
 the message parser, the input lease and the state message that tells the page the session's
-mode (app.input, app.engine). Planar messages parse exactly as before."""
+mode (app.session.input, app.session.engine). Planar messages parse exactly as before."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from app.engine import Snapshot
-from app.input import (LEASE_S, MAX_INPUT_DIMS, Device, DeviceInput, InputLease, InputRejected,
+from app.session.engine import Snapshot
+from app.session.input import (LEASE_S, MAX_INPUT_DIMS, Device, DeviceInput, InputLease, InputRejected,
                        parse_input_message)
 
 
@@ -191,8 +191,8 @@ def test_a_planar_session_takes_a_three_component_reading_as_its_plane_part() ->
 
     from fastapi.testclient import TestClient
 
-    from app.server import ServerSettings, create_app
-    from app.viser_wire import SUBPROTOCOL, camera_message_bytes
+    from app.web.server import ServerSettings, create_app
+    from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes
     from tests.conftest import input_auth
 
     app = create_app(ServerSettings(session_wait_s=5.0, researcher_token="r" * 24,

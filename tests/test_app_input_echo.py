@@ -16,12 +16,12 @@ import time
 import pytest
 from fastapi.testclient import TestClient
 
-from app.input import DeviceInput
-from app.loop import ControlLoop
-from app.server import ServerSettings, create_app
-from app.sessions import SessionSettings
-from app.trial_engine import make_trial_engine
-from app.viser_wire import SUBPROTOCOL, camera_message_bytes
+from app.session.input import DeviceInput
+from app.session.loop import ControlLoop
+from app.web.server import ServerSettings, create_app
+from app.session.session import SessionSettings
+from app.session.trial_engine import make_trial_engine
+from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes
 from tests.conftest import input_auth
 
 CRED = "test-researcher-credential-" + secrets.token_hex(8)

@@ -4,9 +4,9 @@ import pickle
 
 import pytest
 
-from app.cli import main
+from app.cli.main import main
 from tests.test_app_scene_pose import viser_client  # noqa: F401  (fixture: real server + client)
-from app.trial_engine import free_play_engines
+from app.session.trial_engine import free_play_engines
 from iagf.errors import IAGFError
 
 
@@ -26,15 +26,15 @@ def test_free_play_engines_build_trials_on_the_layout_and_survive_pickling():
 
 
 def _session(make_engine):
-    from app.sessions import Session, SessionSettings
+    from app.session.session import Session, SessionSettings
 
     return Session(tab="t" * 22, client=None, make_engine=make_engine, make_view=None,
                    settings=SessionSettings(), method="IAGF-SA", isolation="thread")
 
 
 def test_the_loop_switches_layout_and_keeps_the_method():
-    from app.loop import ControlLoop
-    from app.trial_engine import make_trial_engine
+    from app.session.loop import ControlLoop
+    from app.session.trial_engine import make_trial_engine
 
     loop = ControlLoop(free_play_engines("default"), "IAGF-SA", physics_hz=1000.0, publish_hz=40.0,
                        lease_s=0.15, max_speed=0.25)
@@ -50,7 +50,7 @@ def test_the_loop_switches_layout_and_keeps_the_method():
 
 
 def test_a_session_refuses_unknown_layouts_and_fixed_ones():
-    from app.trial_engine import make_trial_engine
+    from app.session.trial_engine import make_trial_engine
 
     s = _session(free_play_engines("default"))
     assert s.layout == "default"
@@ -67,9 +67,9 @@ def test_a_session_refuses_unknown_layouts_and_fixed_ones():
 
 
 def test_the_researcher_panel_offers_the_layouts(viser_client):  # noqa: F811
-    from app.input import LeasedCommand
-    from app.panel import ResearcherPanel
-    from app.scene import OverlayFlags
+    from app.session.input import LeasedCommand
+    from app.view.panel import ResearcherPanel
+    from app.view.scene import OverlayFlags
     from iagf.sim.scene import LAYOUTS
 
     client, messages = viser_client

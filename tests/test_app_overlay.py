@@ -12,12 +12,12 @@ import time
 import numpy as np
 import pytest
 
-from app.input import LeasedCommand
-from app.scene import (FIELD_SCALE_M, FIELD_STYLE, NOT_APPLIED_THICKNESS, OVERLAY_Z, OverlayFlags,
+from app.session.input import LeasedCommand
+from app.view.scene import (FIELD_SCALE_M, FIELD_STYLE, NOT_APPLIED_THICKNESS, OVERLAY_Z, OverlayFlags,
                        SceneView, SessionView, _segments, mode_color, outline_points)
-from app.sessions import Session, SessionSettings
-from app.study_view import ParticipantScene
-from app.trial_engine import TrialEngine
+from app.session.session import Session, SessionSettings
+from app.study.view import ParticipantScene
+from app.session.trial_engine import TrialEngine
 from iagf.field import FieldMode, intent_d2
 
 from tests.conftest import scaled
@@ -210,7 +210,7 @@ def test_a_method_switch_renames_the_header_and_empties_the_plots(viser_client):
 
 
 def test_the_outcome_banner_shows_what_the_simulation_decided(viser_client):  # noqa: F811
-    from app.panel import ResearcherPanel
+    from app.view.panel import ResearcherPanel
     from tests.test_outcome import grasp
 
     client, _ = viser_client

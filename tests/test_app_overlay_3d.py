@@ -13,11 +13,11 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from app.input import LeasedCommand
-from app.scene import (FIELD_SCALE_M, SURFACE_OPACITY, SURFACE_POINTS, NOT_APPLIED_OPACITY,
+from app.session.input import LeasedCommand
+from app.view.scene import (FIELD_SCALE_M, SURFACE_OPACITY, SURFACE_POINTS, NOT_APPLIED_OPACITY,
                        OverlayFlags, SceneView, SessionView, mode_color, sphere_directions,
                        sphere_faces)
-from app.trial_engine import LAYOUT_3D, FreePlayEngines, TrialEngine
+from app.session.trial_engine import LAYOUT_3D, FreePlayEngines, TrialEngine
 from iagf.field import FieldMode, field_outline
 from tests.conftest import scaled
 from tests.test_app_scene_pose import viser_client  # noqa: F401  (fixture: real server + client)
@@ -165,7 +165,7 @@ def _wait(cond, timeout=90.0, what="condition"):
 
 
 def test_the_panel_s_3d_toggle_switches_a_served_session_and_back(viser_client):  # noqa: F811
-    from app.sessions import Session, SessionSettings
+    from app.session.session import Session, SessionSettings
 
     client, _ = viser_client
     session = Session(tab="overlay3d-test-tab", client=client,
@@ -209,7 +209,7 @@ def drive_to(engine, target, seconds, gain=2.0, top=0.1):
 
 
 def test_the_aids_stand_on_the_shelf_and_grasp_only_from_the_capture_band(viser_client):  # noqa: F811
-    from app.aids import DESK_Z
+    from app.view.aids import DESK_Z
     from iagf.sim.grasp import capture_band
 
     client, _ = viser_client

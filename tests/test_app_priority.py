@@ -1,4 +1,4 @@
-"""Realtime and best-effort sessions (app.priority): beyond the realtime capacity a session's
+"""Realtime and best-effort sessions (app.session.priority): beyond the realtime capacity a session's
 loop process, and its scene publisher, run at a lower priority and publish at half the rate;
 the interpreter's switch interval is short only while a loop runs in a server thread.
 
@@ -14,9 +14,9 @@ import threading
 import pytest
 from fastapi.testclient import TestClient
 
-from app.priority import BEST_EFFORT_NICE, lower_thread_priority, thread_nice
-from app.server import ServerSettings, create_app
-from app.sessions import (BEST_EFFORT_PUBLISH_HZ, DEFAULT_SWITCH_S, THREAD_LOOP_SWITCH_S,
+from app.session.priority import BEST_EFFORT_NICE, lower_thread_priority, thread_nice
+from app.web.server import ServerSettings, create_app
+from app.session.session import (BEST_EFFORT_PUBLISH_HZ, DEFAULT_SWITCH_S, THREAD_LOOP_SWITCH_S,
                           SessionSettings)
 from tests.test_hardening_faults import Tab, _wait
 
@@ -100,7 +100,7 @@ def test_one_blas_thread_limits_openblas_for_the_process():
     code = ("from threadpoolctl import threadpool_info\n"
             "import numpy\n"
             "before = max(i['num_threads'] for i in threadpool_info())\n"
-            "from app.priority import one_blas_thread\n"
+            "from app.session.priority import one_blas_thread\n"
             "one_blas_thread()\n"
             "after = [i['num_threads'] for i in threadpool_info()]\n"
             "print(before, max(after))\n")

@@ -1,7 +1,7 @@
 """The publish path of a served session: what one scene update puts on the wire, and the
 threads that do it (issue 21: where the server's time goes with four sessions).
 
-* ``app.viser_wire``'s pose messages serialise to exactly the dicts viser's own do (one
+* ``app.web.viser_wire``'s pose messages serialise to exactly the dicts viser's own do (one
   direct dict instead of viser's walk over the dataclass's type hints), and coalesce with them.
 * A scene update in which nothing moved sends no pose message (delta publishing); one in which
   the arm moved sends at most one position and one orientation per body.
@@ -22,11 +22,11 @@ import pytest
 from fastapi.testclient import TestClient
 from viser import _messages
 
-from app import viser_wire
-from app.priority import OS_THREAD_NAME_MAX, name_os_thread
-from app.server import ServerSettings, create_app
-from app.sessions import SessionSettings
-from app.viewer import VISER_THREAD_NAME, ViserHost
+from app.web import viser_wire
+from app.session.priority import OS_THREAD_NAME_MAX, name_os_thread
+from app.web.server import ServerSettings, create_app
+from app.session.session import SessionSettings
+from app.web.viewer import VISER_THREAD_NAME, ViserHost
 from benchmarks.publish import WireClient, _Session, snapshots
 
 
@@ -73,8 +73,8 @@ def scene():
     """A real SessionView of the free-play engine in a real viser server, one wire client."""
     import viser
 
-    from app.scene import SessionView
-    from app.trial_engine import make_trial_engine
+    from app.view.scene import SessionView
+    from app.session.trial_engine import make_trial_engine
 
     snaps = snapshots(6)
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
@@ -178,9 +178,9 @@ def test_a_session_s_threads_and_viser_s_event_loop_carry_their_names_in_the_os(
 
 
 def test_the_receiver_takes_each_lease_lapse_of_the_repeated_reports_once_in_order():
-    from app.input import LeasedCommand
-    from app.loop import LeaseEvent, LoopReport
-    from app.sessions import Session
+    from app.session.input import LeasedCommand
+    from app.session.loop import LeaseEvent, LoopReport
+    from app.session.session import Session
 
     s = Session(tab="t" * 22, client=None, make_engine=lambda m: None, make_view=None,
                 settings=SessionSettings(isolation="thread"), method="IAGF-SA")
@@ -198,12 +198,12 @@ def test_the_receiver_takes_each_lease_lapse_of_the_repeated_reports_once_in_ord
 
 
 def _inset_every_pixel(aids, snap):
-    """The inset as app.aids drew it before its windows: every shape tested on every pixel."""
+    """The inset as app.view.aids drew it before its windows: every shape tested on every pixel."""
     import math
 
     import mujoco
 
-    from app.aids import (CAPTURE_RADIUS, COLOR_FOOTPRINT, COLOR_GRASPABLE, FINGER_HALF_SPAN,
+    from app.view.aids import (CAPTURE_RADIUS, COLOR_FOOTPRINT, COLOR_GRASPABLE, FINGER_HALF_SPAN,
                           INSET_PX, INSET_SPAN_M, _item_radius, item_under_gripper)
 
     n = INSET_PX
@@ -246,7 +246,7 @@ def _inset_every_pixel(aids, snap):
 def test_the_inset_drawn_on_windows_is_the_inset_drawn_on_every_pixel(scene):
     import dataclasses
 
-    from app.aids import GripperAids
+    from app.view.aids import GripperAids
     from iagf.sim.grasp import item_under_gripper
 
     view, _, snaps = scene

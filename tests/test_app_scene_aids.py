@@ -8,11 +8,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from app.aids import CAMERA_PRESETS, INSET_PX, apply_camera
-from app.input import LeasedCommand
-from app.scene import OverlayFlags, SceneView
-from app.study_view import ParticipantScene
-from app.trial_engine import TrialEngine
+from app.view.aids import CAMERA_PRESETS, INSET_PX, apply_camera
+from app.session.input import LeasedCommand
+from app.view.scene import OverlayFlags, SceneView
+from app.study.view import ParticipantScene
+from app.session.trial_engine import TrialEngine
 from iagf.sim.grasp import CAPTURE_RADIUS, item_under_gripper
 
 from tests.test_app_scene_pose import viser_client  # noqa: F401  (fixture: real server + client)

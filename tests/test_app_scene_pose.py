@@ -11,8 +11,8 @@ import pytest
 import viser
 import websockets
 
-from app.scene import POSE_TOL, set_pose
-from app.viser_wire import SUBPROTOCOL, camera_message_bytes, decode_frame
+from app.view.scene import POSE_TOL, set_pose
+from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes, decode_frame
 
 
 @pytest.fixture()

@@ -1,6 +1,6 @@
 """A browser that draws WebGL in software gets the light scene (issue #20, frame gaps without a
 GPU): on a real viser server with a real websocket client, what the server sends after
-SceneView.use_software_lighting() is the light Panda (app.robot_mesh: every link's visual
+SceneView.use_software_lighting() is the light Panda (app.view.robot_mesh: every link's visual
 decimated to one mesh with far fewer triangles, under the same body frames, at the same poses),
 two lights without shadows; a GPU client's scene is the full visual meshes, unchanged. The
 decimation itself: a closed surface stays closed-ish and close to the original, colours and
@@ -14,12 +14,12 @@ import time
 import numpy as np
 import pytest
 
-from app.robot_mesh import (CREASE_DEG, SOFTWARE_CELL_M, Part, cluster_decimate, crease_normals,
+from app.view.robot_mesh import (CREASE_DEG, SOFTWARE_CELL_M, Part, cluster_decimate, crease_normals,
                             glb_parts, glb_triangles, light_glb)
-from app.scene import (SOFTWARE_LIGHTS, OverlayFlags, SceneView, light_panda_visuals,
+from app.view.scene import (SOFTWARE_LIGHTS, OverlayFlags, SceneView, light_panda_visuals,
                        panda_visuals)
-from app.trial_engine import TrialEngine
-from app.input import LeasedCommand
+from app.session.trial_engine import TrialEngine
+from app.session.input import LeasedCommand
 from tests.test_app_scene_pose import viser_client  # noqa: F401  (fixture: real server + client)
 
 LEASE = LeasedCommand(u=(0.0, 0.0), grasp=False, live=True, reason="live", seq=0,
@@ -216,7 +216,7 @@ def test_bad_shapes_are_refused_by_name():
 def test_the_3d_mode_draws_over_the_light_scene(viser_client):  # noqa: F811
     """A software client in the 3-D field mode: the light Panda and the field's surfaces about
     the TCP, as on a GPU client."""
-    from app.trial_engine import LAYOUT_3D
+    from app.session.trial_engine import LAYOUT_3D
 
     client, _ = viser_client
     engine = TrialEngine("IAGF-SA", policy="analytic", seed=0, layout=LAYOUT_3D, dims=3)

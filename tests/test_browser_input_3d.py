@@ -41,8 +41,8 @@ RISE_M = 0.02
 
 @pytest.fixture(scope="module")
 def server():
-    from app.server import ServerSettings
-    from app.trial_engine import FreePlayEngines
+    from app.web.server import ServerSettings
+    from app.session.trial_engine import FreePlayEngines
 
     s = LiveServer(settings=ServerSettings(default_method="NA"),
                    make_engine=FreePlayEngines("default", 2, policy="analytic")).start()

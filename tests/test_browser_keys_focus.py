@@ -140,7 +140,7 @@ def test_keys_drive_after_every_control_of_the_free_play_page(browser, live_serv
         drive_and_check(page, "Connect SpaceMouse")
         server_drives(page, s, x_of(s))
         # the live plots scroll on a fixed x range [−10, 0] s (one redraw per update, see
-        # app.panel.build_plots): every chart built once, its x scale never re-fit to the data
+        # app.view.panel.build_plots): every chart built once, its x scale never re-fit to the data
         page.wait_for_function("""() => { const u = Object.values((window.__viserTestpoints || {}).uplots || {});
           return u.length >= 3 && u.every(p => p.chart.data[0].length > 5); }""")
         plots = page.evaluate("""() => Object.values(window.__viserTestpoints.uplots).map(p => ({

@@ -1,7 +1,7 @@
 """The study's input settings on the page (issue 20), in real Chromium.
 
 A trial page's input script carries ``data-study-input`` (the study's device, deadzone,
-sensitivity and dead-man). The pages here are rendered with :func:`app.page.render_page` by a
+sensitivity and dead-man). The pages here are rendered with :func:`app.web.page.render_page` by a
 route this test adds to a real free-play server, so the input socket and the session are the
 real ones. Checked: the panel shows the settings read-only (no control), the page uses them
 (the server's lease carries the deflection shaped by the study's deadzone and sensitivity, not
@@ -56,8 +56,8 @@ Object.defineProperty(Navigator.prototype, 'hid', {configurable: true, get: () =
 
 @pytest.fixture(scope="module")
 def server():
-    from app.page import render_page
-    from app.sessions import new_tab_id
+    from app.web.page import render_page
+    from app.session.session import new_tab_id
 
     srv = LiveServer()
     keys = srv.app.state.tab_keys

@@ -16,8 +16,8 @@ import httpx
 import pytest
 from tests.conftest import STUDY_DEVICES as DEVICES, LiveServer, scaled
 
-from app.server import ServerSettings
-from app.study_live import StudySettings
+from app.web.server import ServerSettings
+from app.study.live import StudySettings
 from participants.study import StudyConfig
 
 pytestmark = pytest.mark.browser

@@ -1,7 +1,7 @@
 """The server's word on the input shown on a study trial page (issue 20), in real Chromium.
 
 In a study whose dead-man is on, the server moves the arm only while the gamepad's LB is held
-(``app.input.InputLease.restrict(require_enable=True)``) and its state message says so
+(``app.session.input.InputLease.restrict(require_enable=True)``) and its state message says so
 (``study.input.notice``). The trial page shows that notice while it stands and hides it once
 LB is held — the participant learns why the arm does not move instead of guessing.
 """
@@ -12,8 +12,8 @@ import httpx
 import pytest
 from tests.conftest import LiveServer, scaled
 
-from app.server import ServerSettings
-from app.study_live import StudySettings
+from app.web.server import ServerSettings
+from app.study.live import StudySettings
 from participants.study import StudyConfig
 
 pytestmark = pytest.mark.browser

@@ -28,9 +28,9 @@ from starlette.websockets import WebSocketDisconnect
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
-from app.input import MAX_SEQ
-from app.server import ServerSettings, create_app
-from app.viser_wire import SUBPROTOCOL, auth_message, camera_message_bytes, free_play_tab
+from app.session.input import MAX_SEQ
+from app.web.server import ServerSettings, create_app
+from app.web.viser_wire import SUBPROTOCOL, auth_message, camera_message_bytes, free_play_tab
 from tests.conftest import LiveServer, input_auth
 
 CRED = "attack-researcher-credential-" + secrets.token_hex(6)
@@ -108,8 +108,8 @@ def test_a_release_right_after_its_claim_ends_the_session_the_claim_started() ->
     is built there), and the disconnect is reported meanwhile. With a thread per claim and
     per release the release found nothing to end and the claim then started a session no
     client would ever end (5 of 5 left running); in order, each ends."""
-    from app.sessions import SessionRegistry, SessionSettings
-    from app.trial_engine import make_trial_engine
+    from app.session.session import SessionRegistry, SessionSettings
+    from app.session.trial_engine import make_trial_engine
 
     def slow_plan(tab: str):
         time.sleep(0.3)
@@ -170,7 +170,7 @@ def test_input_sockets_waiting_for_sessions_hold_no_thread_and_leave_with_their_
 
 
 def test_too_many_waiting_sockets_are_refused_clearly(monkeypatch) -> None:
-    import app.sessions as sessions
+    import app.session.session as sessions
 
     monkeypatch.setattr(sessions, "MAX_WAITERS", 2)
     app = create_app(ServerSettings(session_wait_s=30.0, researcher_token=CRED), with_view=False)
@@ -362,7 +362,7 @@ def test_a_rebinding_host_is_refused_on_http_and_websockets() -> None:
 def test_allowed_hosts_from_the_command_line() -> None:
     import argparse
 
-    from app.serve import allowed_hosts
+    from app.cli.serve import allowed_hosts
 
     ns = argparse.Namespace(host="127.0.0.1", allow_host=["study.example.org"])
     assert allowed_hosts(ns) == ("localhost", "127.0.0.1", "::1", "study.example.org")
@@ -413,7 +413,7 @@ def test_uvicorns_access_formatter_prints_redacted_lines_without_tab_ids(capfd) 
 def test_the_auth_messages_software_gl_must_be_a_boolean(client) -> None:
     """``software_gl`` (the page draws WebGL in software) is optional in the auth message; a
     value that is not true/false closes the socket naming the field, and the session is
-    unchanged; true marks the session for the lighter scene (app.scene.use_software_lighting)."""
+    unchanged; true marks the session for the lighter scene (app.view.scene.use_software_lighting)."""
     tab, cm, vws, session = open_tab(client)
     try:
         key = client.app.state.tab_keys.key_for(tab)

@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from app.server import ServerSettings, create_app
-from app.sessions import SessionSettings
-from app.trial_engine import TrialEngine
-from app.viser_wire import SUBPROTOCOL, camera_message_bytes
+from app.web.server import ServerSettings, create_app
+from app.session.session import SessionSettings
+from app.session.trial_engine import TrialEngine
+from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes
 from tests.conftest import input_auth
 
 FAULT_AFTER_TICKS = 300

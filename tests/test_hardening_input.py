@@ -1,5 +1,5 @@
 """Bad input on the input websocket: hypothesis-generated messages (any JSON value, any text,
-any bytes, near-valid messages with one field wrong) through :func:`app.input.parse_input_message`
+any bytes, near-valid messages with one field wrong) through :func:`app.session.input.parse_input_message`
 — each is either a valid typed message or refused with :class:`InputRejected` naming what was
 wrong, never another exception — and the same garbage through the real ``/ws/input`` of a live
 session, which keeps working and stays error-free."""
@@ -17,9 +17,9 @@ from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from app.input import MAX_MESSAGE_BYTES, DeviceInput, InputRejected, parse_input_message
-from app.server import ServerSettings, create_app
-from app.viser_wire import SUBPROTOCOL, camera_message_bytes
+from app.session.input import MAX_MESSAGE_BYTES, DeviceInput, InputRejected, parse_input_message
+from app.web.server import ServerSettings, create_app
+from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes
 from tests.conftest import input_auth
 
 json_values = st.recursive(

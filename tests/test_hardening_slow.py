@@ -1,7 +1,7 @@
 """Slow and stalled clients against a real uvicorn on a loopback port (issue 16, item 9):
 connections that never finish their request headers are closed by the header-read deadline
-(app.http_timeout) while other requests are served, and a viewer that stops reading its viser
-websocket is dropped past the proxy's backlog bound (app.viewer.ViserHost.proxy), ending its
+(app.web.http_timeout) while other requests are served, and a viewer that stops reading its viser
+websocket is dropped past the proxy's backlog bound (app.web.viewer.ViserHost.proxy), ending its
 session, while a reading viewer keeps its own.
 
 Counts and times are bounded; every wait is for something the server does, with a deadline
@@ -22,9 +22,9 @@ import websockets
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from app.http_timeout import uvicorn_protocols
-from app.server import ServerSettings
-from app.viser_wire import SUBPROTOCOL, auth_message, camera_message_bytes, free_play_tab
+from app.web.http_timeout import uvicorn_protocols
+from app.web.server import ServerSettings
+from app.web.viser_wire import SUBPROTOCOL, auth_message, camera_message_bytes, free_play_tab
 from tests.conftest import LiveServer, scaled
 
 CRED = "slow-researcher-credential-" + secrets.token_hex(6)
@@ -141,7 +141,7 @@ def test_a_viewer_that_stops_reading_is_dropped_and_a_reading_one_is_not(caplog)
     server = LiveServer(settings=ServerSettings(researcher_token=CRED, viewer_backlog_bytes=bound),
                         uvicorn_options={"ws_ping_interval": None}).start()
     ws_base = server.url.replace("http", "ws")
-    caplog.set_level(logging.WARNING, logger="iagf.app.viewer")
+    caplog.set_level(logging.WARNING, logger="iagf.app.web.viewer")
     inputs = []
     reader = None
     stalled = None

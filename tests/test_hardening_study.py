@@ -19,10 +19,10 @@ import pytest
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
-from app.input import LeasedCommand
-from app.server import ServerSettings
-from app.study_live import BindingState, LiveBinding, StudyLive, StudySettings, StudyTrialEngine
-from app.viser_wire import SUBPROTOCOL, camera_message_bytes
+from app.session.input import LeasedCommand
+from app.web.server import ServerSettings
+from app.study.live import BindingState, LiveBinding, StudyLive, StudySettings, StudyTrialEngine
+from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes
 from participants.storage import Conflict, Method, StudyStore
 from participants.study import StudyConfig
 from participants.study_service import StudyService

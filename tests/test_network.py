@@ -5,8 +5,8 @@ tab (:func:`benchmarks.network.drive_tab`: 60 Hz input with its measured round t
 websocket goes through :class:`tests.netproxy.NetProxy`. Asserted are counts and causality —
 never how fast anything ran: a delayed stream keeps the lease live (no stale lapse while the
 tab sends), a stall longer than the lease holds the arm and counts one lapse, then input
-resumes and the arm moves again. Also: :class:`app.netstats.NetStats` and
-:func:`app.netstats.quality` on hand-made arrivals, the proxy's order and delay on raw bytes,
+resumes and the arm moves again. Also: :class:`app.session.netstats.NetStats` and
+:func:`app.session.netstats.quality` on hand-made arrivals, the proxy's order and delay on raw bytes,
 and the optional ``rtt`` field of an input message.
 """
 
@@ -21,9 +21,9 @@ import time
 import numpy as np
 import pytest
 
-from app.input import DeviceInput, InputRejected, parse_input_message
-from app.netstats import NETWORK_FIELDS, NetStats, quality
-from app.server import ServerSettings
+from app.session.input import DeviceInput, InputRejected, parse_input_message
+from app.session.netstats import NETWORK_FIELDS, NetStats, quality
+from app.web.server import ServerSettings
 from benchmarks.network import drive_tab
 from tests.conftest import LiveServer, scaled
 from tests.netproxy import NetProxy
@@ -208,8 +208,8 @@ def test_the_loop_feeds_its_netstats_every_input_and_each_lapse():
     ticks (a stall longer than the 150 ms lease), then 50 more: its NetStats counts 150 inputs,
     the lapses the loop itself recorded (at least the stall's), and time held after them; an
     engine with attach_network is handed it."""
-    from app.loop import ControlLoop
-    from app.trial_engine import make_trial_engine
+    from app.session.loop import ControlLoop
+    from app.session.trial_engine import make_trial_engine
 
     attached = []
 

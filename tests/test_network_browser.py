@@ -2,7 +2,7 @@
 
 The trial page (``web_assets/study/study-live.js``) grades its connection from its own measured
 input→state round trip and the lease lapses it is told of, with the thresholds of
-:func:`app.netstats.quality`. Checked by cause, not by speed (see the test).
+:func:`app.session.netstats.quality`. Checked by cause, not by speed (see the test).
 """
 
 from __future__ import annotations
@@ -13,10 +13,10 @@ import time
 import httpx
 import pytest
 
-from app.server import ServerSettings
-from app.study_live import StudySettings
+from app.web.server import ServerSettings
+from app.study.live import StudySettings
 from participants.study import StudyConfig
-from app.netstats import quality
+from app.session.netstats import quality
 from tests.conftest import STUDY_DEVICES, LiveServer, scaled
 from tests.netproxy import NetProxyProcess
 
@@ -76,7 +76,7 @@ GRADES = [(None, 0.0), (40.0, 0.0), (200.0, 0.0), (200.1, 0.0), (150.0, 1.0), (3
 def test_the_connection_indicator_grades_round_trip_and_lapses(browser, study_server, artifacts):
     """What the grade shows follows from what the page measured, by the server's own rule —
     not how fast this machine is: the page's grade of every (round trip, lapses) pair equals
-    ``app.netstats.quality``; behind a 125 ms one-way delay every round trip is ≥ 230 ms, so the
+    ``app.session.netstats.quality``; behind a 125 ms one-way delay every round trip is ≥ 230 ms, so the
     grade is not "good"; three stalls over the lease are three lapses, so it is "poor"."""
     server = study_server
     new = lambda: httpx.post(server.url + "/study/api/researcher/participants",  # noqa: E731

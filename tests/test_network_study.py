@@ -18,9 +18,9 @@ import httpx
 import pandas as pd
 import pytest
 
-from app.server import ServerSettings
-from app.sessions import SessionSettings
-from app.study_live import StudySettings
+from app.web.server import ServerSettings
+from app.session.session import SessionSettings
+from app.study.live import StudySettings
 from participants.recording import NETWORK_KEYS, read_trial
 from participants.storage import StudyStore
 from participants.study import StudyConfig

@@ -12,8 +12,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from app.input import LeasedCommand
-from app.trial_engine import FREE_PLAY_RESTART_S, TrialEngine
+from app.session.input import LeasedCommand
+from app.session.trial_engine import FREE_PLAY_RESTART_S, TrialEngine
 from iagf.errors import IAGFError
 from iagf.outcome import (KNOCKED_TILT_RAD, MISSED_SHOW_S, OutcomeKind, free_play_outcome,
                           knocked_over, tilt)

@@ -215,7 +215,7 @@ def test_shipped_3d_policies_tell_the_shelf_goals_apart_by_height():
 
 
 def test_cli_collect_and_train_take_dims(tmp_path, capsys):
-    from app.cli import main
+    from app.cli.main import main
 
     out = tmp_path / "d3"
     assert main(["collect", "--dims", "3", "--layouts", "shelf", "--reps", "1", "--out", str(out)]) == 0

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 from mcap.writer import Writer
 
-from app.replay import ReplayUnavailable, TrialReplay
-from app.scene import outline_points
-from app.study_live import StudyLive
+from app.watch.replay import ReplayUnavailable, TrialReplay
+from app.view.scene import outline_points
+from app.study.live import StudyLive
 from participants.recording import (
     FRAME_PERIOD_S,
     RecordingError,
@@ -63,7 +63,7 @@ def recorded(tmp_path_factory):
     live.go(p, b.tab)
     snaps = {}
     k = 0
-    from app.replay import REPLAY_LEASE
+    from app.watch.replay import REPLAY_LEASE
 
     while not engine.trial.done:
         v = np.array([0.08, 0.06]) if k < 1200 else np.array([0.02, -0.12])
@@ -210,7 +210,7 @@ def study_client(recorded):
     from fastapi import FastAPI
     from fastapi.testclient import TestClient
 
-    from app.routes_study import study_router
+    from app.study.routes import study_router
 
     _path, _snaps, _engine, service, store, d = recorded
     api = FastAPI()

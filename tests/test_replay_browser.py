@@ -19,11 +19,11 @@ pytestmark = pytest.mark.browser
 def replay_server(tmp_path_factory):
     import uvicorn
 
-    from app.replay import REPLAY_LEASE  # noqa: F401  (the module the server uses)
-    from app.replay_server import replay_app
-    from app.study_live import _recorded
-    from app.trial_engine import TrialEngine
-    from app.viewer import MAX_VISER_MESSAGE_BYTES
+    from app.watch.replay import REPLAY_LEASE  # noqa: F401  (the module the server uses)
+    from app.watch.replay_server import replay_app
+    from app.study.live import _recorded
+    from app.session.trial_engine import TrialEngine
+    from app.web.viewer import MAX_VISER_MESSAGE_BYTES
     from iagf.command import HumanCommand
     from participants.recording import TrialFrame, TrialRecorder
 
@@ -127,8 +127,8 @@ def study_server(recorded):  # noqa: F811
     import uvicorn
     from fastapi import FastAPI
 
-    from app.routes_study import study_router
-    from app.viewer import MAX_VISER_MESSAGE_BYTES
+    from app.study.routes import study_router
+    from app.web.viewer import MAX_VISER_MESSAGE_BYTES
 
     _path, _snaps, _engine, _service, store, d = recorded
     api = FastAPI()

@@ -26,10 +26,10 @@ from fastapi.routing import APIRoute, APIWebSocketRoute
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
-from app.routes_study import study_router
-from app.security import redact
-from app.server import ServerSettings, create_app
-from app.viser_wire import SUBPROTOCOL, camera_message_bytes
+from app.study.routes import study_router
+from app.web.security import redact
+from app.web.server import ServerSettings, create_app
+from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes
 from tests.conftest import input_auth
 from participants import storage
 from participants.storage import StudyStore

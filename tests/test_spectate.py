@@ -2,7 +2,7 @@
 
 One study-mode uvicorn server on loopback (real SQLite, free play opened beside the study),
 real viser, and real viser websocket clients speaking viser's wire protocol
-(:mod:`app.viser_wire`) as the participant and as the spectator. What is checked: the
+(:mod:`app.web.viser_wire`) as the participant and as the spectator. What is checked: the
 spectator's scene follows the arm as the participant's input moves it; the session counts no
 input from the spectator and starts no second session; GUI messages the spectator sends (to its
 own widgets, and forged with the participant's widget ids) change nothing of the participant's;
@@ -25,11 +25,11 @@ import pytest
 import websockets
 from viser import _messages
 
-from app.server import ServerSettings
-from app.sessions import SessionSettings
-from app.study_live import StudySettings
-from app.viser_wire import SUBPROTOCOL, auth_message, camera_message_bytes, decode_frame, free_play_tab
-from app.spectate import MAX_SPECTATORS
+from app.web.server import ServerSettings
+from app.session.session import SessionSettings
+from app.study.live import StudySettings
+from app.web.viser_wire import SUBPROTOCOL, auth_message, camera_message_bytes, decode_frame, free_play_tab
+from app.watch.spectate import MAX_SPECTATORS
 from participants.study import CONSENT, StudyConfig
 from tests.conftest import LiveServer, scaled
 from tests.study_live_driver import Participant
@@ -54,7 +54,7 @@ def server(tmp_path_factory):
     s.stop()
 
 
-#: app.viser_wire.decode_frame shares one zstd decompressor, which is not thread-safe: the
+#: app.web.viser_wire.decode_frame shares one zstd decompressor, which is not thread-safe: the
 #: clients below decode on their own threads, one at a time.
 _DECODE = threading.Lock()
 

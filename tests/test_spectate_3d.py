@@ -17,10 +17,10 @@ import pytest
 import viser
 import websockets
 
-from app.scene import SessionView
-from app.spectator_view import STICK_BAR_PX, STICK_PX, SpectatorView, stick_image
-from app.trial_engine import LAYOUT_3D, FreePlayEngines
-from app.viser_wire import SUBPROTOCOL, camera_message_bytes, decode_frame
+from app.view.scene import SessionView
+from app.watch.spectator_view import STICK_BAR_PX, STICK_PX, SpectatorView, stick_image
+from app.session.trial_engine import LAYOUT_3D, FreePlayEngines
+from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes, decode_frame
 from tests.conftest import scaled
 
 LIVE = (220, 38, 38)
@@ -96,7 +96,7 @@ def _wait(cond, timeout=90.0, what="condition"):
 
 
 def test_panel_and_spectator_follow_a_mode_and_layout_switched_through_the_api(two_clients):
-    from app.sessions import Session, SessionSettings
+    from app.session.session import Session, SessionSettings
 
     own, watcher = two_clients
     session = Session(tab="spectate3d-test-tab", client=own,
@@ -145,7 +145,7 @@ def test_panel_and_spectator_follow_a_mode_and_layout_switched_through_the_api(t
 
 
 def test_a_spectator_joining_after_the_switch_draws_the_shelf(two_clients):
-    from app.sessions import Session, SessionSettings
+    from app.session.session import Session, SessionSettings
 
     own, watcher = two_clients
     session = Session(tab="spectate3d-late-tab", client=own,
@@ -199,8 +199,8 @@ def _record_3d(path, seconds=1.0):
 
 
 def test_a_3d_recording_replays_in_3d_on_the_shelf(tmp_path, two_clients):
-    from app.replay import TrialReplay
-    from app.scene import OverlayFlags, SceneView
+    from app.watch.replay import TrialReplay
+    from app.view.scene import OverlayFlags, SceneView
 
     path = tmp_path / "trial3d.mcap"
     trial = _record_3d(path)
@@ -224,7 +224,7 @@ def test_a_3d_recording_replays_in_3d_on_the_shelf(tmp_path, two_clients):
 
 
 def test_a_recording_whose_frames_disagree_with_its_dims_is_refused(tmp_path):
-    from app.replay import ReplayUnavailable, TrialReplay
+    from app.watch.replay import ReplayUnavailable, TrialReplay
     from participants.recording import read_trial
 
     path = tmp_path / "mixed.mcap"

@@ -4,7 +4,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from app.cli import main
+from app.cli.main import main
 from participants.storage import StudyStore
 from participants.study import StudyConfig
 

@@ -25,11 +25,11 @@ import pytest
 import sqlalchemy as sa
 import websockets
 
-from app.input import Device, DeviceInput, InputLease, input_device_for
-from app.server import ServerSettings
-from app.sessions import SessionSettings
-from app.study_live import StudySettings
-from app.viser_wire import SUBPROTOCOL, camera_message_bytes
+from app.session.input import Device, DeviceInput, InputLease, input_device_for
+from app.web.server import ServerSettings
+from app.session.session import SessionSettings
+from app.study.live import StudySettings
+from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes
 from participants.recording import read_trial
 from participants.storage import StudyStore
 from participants.study import StudyConfig

@@ -10,7 +10,7 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from app.routes_study import study_router
+from app.study.routes import study_router
 from iagf.metrics import METRIC_NAMES
 from participants.questionnaires import CAS_KEYS, SUS_KEYS
 from participants.storage import StudyStore

@@ -11,8 +11,8 @@ import time
 import httpx
 import pytest
 
-from app.server import ServerSettings
-from app.study_live import StudySettings
+from app.web.server import ServerSettings
+from app.study.live import StudySettings
 from participants.storage import StudyStore
 from participants.study import StudyConfig
 from tests.conftest import LiveServer, scaled

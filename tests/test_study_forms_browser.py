@@ -11,8 +11,8 @@ import io
 import numpy as np
 import pytest
 
-from app.server import ServerSettings
-from app.study_live import StudySettings
+from app.web.server import ServerSettings
+from app.study.live import StudySettings
 from iagf.metrics import TrialMetrics
 from participants.questionnaires import CAS_KEYS, SUS_KEYS
 from participants.storage import StudyStore

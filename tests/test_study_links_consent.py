@@ -7,8 +7,8 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from app.routes_study import is_loopback_url, study_router
-from app.study_live import check_public_url
+from app.study.routes import is_loopback_url, study_router
+from app.study.live import check_public_url
 from participants.storage import StudyStore
 from participants.study import CONSENT, StudyConfig
 
@@ -106,8 +106,8 @@ def test_declining_consent_is_recorded_and_ends_participation(tmp_path):
 
 
 def test_serve_public_url_flag(tmp_path):
-    from app.cli import build_parser
-    from app.serve import allowed_hosts, study_settings
+    from app.cli.main import build_parser
+    from app.cli.serve import allowed_hosts, study_settings
 
     base = ["serve", "--db", str(tmp_path / "s.sqlite"), "--study-out", str(tmp_path / "out")]
     args = build_parser().parse_args([*base, "--public-url", "https://study.example.org/"])

@@ -26,9 +26,9 @@ import numpy as np
 import pytest
 import websockets.sync.client as wsc
 
-from app.server import ServerSettings
-from app.sessions import SessionSettings
-from app.study_live import StudySettings
+from app.web.server import ServerSettings
+from app.session.session import SessionSettings
+from app.study.live import StudySettings
 from participants.questionnaires import CAS_KEYS, SUS_KEYS
 from participants.recording import read_trial
 from participants.storage import StudyStore

@@ -16,9 +16,9 @@ import time
 
 import pytest
 
-from app.input import LeasedCommand, parse_input_message
-from app.loop import ControlLoop
-from app.study_live import PAUSE_STALE_S, BindingState, StudyLive
+from app.session.input import LeasedCommand, parse_input_message
+from app.session.loop import ControlLoop
+from app.study.live import PAUSE_STALE_S, BindingState, StudyLive
 from participants.recording import read_trial
 from participants.storage import Conflict, StudyStore
 from participants.study import StudyConfig

@@ -1,4 +1,4 @@
-"""The live tutorial and practice (app.study_phases) on the real pipeline: a scripted participant
+"""The live tutorial and practice (app.study.phases) on the real pipeline: a scripted participant
 steers the real MuJoCo arm (analytic policies) through the tutorial; its steps complete only as
 the server judges them from the simulation, the phase can be ended only then, and every step is
 an event in the real SQLite store. Practice trials run under the participant's blind mode labels,
@@ -19,7 +19,7 @@ from participants.tutorial import STEPS
 
 @pytest.fixture
 def env(tmp_path):
-    from app.study_live import StudyLive
+    from app.study.live import StudyLive
 
     store = StudyStore(tmp_path / "study.sqlite")
     config = StudyConfig.shortened(seed=1, devices=("joystick",), scenario_ids=("S1",),
@@ -164,8 +164,8 @@ def test_practice_and_tutorial_drive_with_their_one_device_only(env):
     """A practice trial restricts the loop's real InputLease to its block's device, as a
     scheduled trial does; the tutorial to the participant's first block's device. The phase
     page hands the same device and the study's settings to the page (data-study-input)."""
-    from app.input import Device, DeviceInput, InputLease, input_device_for
-    from app.routes_study import study_input_attr
+    from app.session.input import Device, DeviceInput, InputLease, input_device_for
+    from app.study.routes import study_input_attr
 
     service, live, p, store = env
     for phase in ("tutorial", "practice"):

@@ -11,7 +11,7 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from app.routes_study import study_router
+from app.study.routes import study_router
 from iagf.metrics import trial_metrics
 from participants.questionnaires import CAS_KEYS, SUS_KEYS
 from participants.schedule import make_schedule, mode_label_to_method

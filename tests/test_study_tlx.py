@@ -17,7 +17,7 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from app.routes_study import study_router
+from app.study.routes import study_router
 from iagf.metrics import trial_metrics
 from participants.analysis import analyze, export, tlx_stats, tlx_table
 from participants.questionnaires import (

@@ -10,8 +10,8 @@ import io
 import numpy as np
 import pytest
 
-from app.server import ServerSettings
-from app.study_live import StudySettings
+from app.web.server import ServerSettings
+from app.study.live import StudySettings
 from iagf.metrics import TrialMetrics
 from participants.questionnaires import TLX_KEYS, TLX_NAMES
 from participants.schedule import make_schedule

@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 from tests.conftest import scaled
 
-from app.input import DeviceInput, InputLease, parse_input_message
-from app.page import WEB_ASSETS
-from app.trial_engine import TrialEngine
+from app.session.input import DeviceInput, InputLease, parse_input_message
+from app.web.page import WEB_ASSETS
+from app.session.trial_engine import TrialEngine
 from iagf.config import IAGFConfig
 
 HEADINGS = [k * math.pi / 4 for k in range(8)]  # of the desired motion in the desk plane (x, y)

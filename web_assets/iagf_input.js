@@ -1,4 +1,4 @@
-/* IAGF-SA operator input, injected into viser's client page (see app/page.py).
+/* IAGF-SA operator input, injected into viser's client page (see app/web/page.py).
  *
  * 1. Gives this tab its own random id and moves the page to /session/<tab>: viser's client then
  *    opens its websocket at that path, so the server knows which tab a viewer belongs to.
@@ -348,7 +348,7 @@
     for (const c of cands) if (norm(c.u) > norm(best.u)) best = c;
     best.grasp = cands.some((c) => c.grasp);
     // With the dead-man on, the gamepad's LB state goes to the server, which moves the arm only
-    // while it is held (app.input.InputLease.restrict(require_enable=True) in a study).
+    // while it is held (app.session.input.InputLease.restrict(require_enable=True) in a study).
     const pad = cands.find((c) => c.dev === "gamepad");
     if (pad && pad.enable !== undefined) best.enable = pad.enable;
     return best;

@@ -2,7 +2,7 @@
 // end. Registered on window.IAGFStudyRenderers before participant.js runs.
 (function () {
   "use strict";
-  // A guided phase (StudyConfig.guided_phases) runs live on the trial page (app/study_phases.py):
+  // A guided phase (StudyConfig.guided_phases) runs live on the trial page (app/study/phases.py):
   // the tutorial's steps are judged by the server, practice trials give their outcome; the
   // "finished" button is offered only once the server says the phase is complete.
   function openLive(kind) {

@@ -149,7 +149,7 @@
                              : `[no device drove, ${i.wrong_device} refused]`;
     return s;
   }
-  // A trial's network quality as the server recorded it (app/netstats.py): the page's round
+  // A trial's network quality as the server recorded it (app/session/netstats.py): the page's round
   // trip p50/p95, the stale lease lapses and the time held after lapses, and the grade.
   function netLabel(n) {
     const s = document.createElement("span"); s.className = "net muted";

@@ -9,7 +9,7 @@
   "use strict";
   const me = document.currentScript;
   const API = me.dataset.api, HOME = me.dataset.home;
-  // "live": a scheduled trial; "phase-live": the tutorial or a practice trial (app/study_phases.py)
+  // "live": a scheduled trial; "phase-live": the tutorial or a practice trial (app/study/phases.py)
   const KIND = me.dataset.kind || "live";
   const input = document.querySelector("script[data-tab]");
   const tab = input && input.dataset.tab;
@@ -57,7 +57,7 @@
     els.cont = el("button", "sl-btn", "Continue"); els.cont.id = "study-continue"; els.cont.type = "button";
     els.cont.hidden = true; els.cont.disabled = true;
     els.cont.addEventListener("click", finishTutorial);
-    // the server's word on the input (the block's device, the dead-man): app.study_live input_state
+    // the server's word on the input (the block's device, the dead-man): app.study.live input_state
     els.notice = el("div", "sl-notice", ""); els.notice.id = "study-input-notice"; els.notice.hidden = true;
     els.notice.setAttribute("role", "alert");
     els.notice.style.cssText = "margin-top:0.5em;padding:0.35em 0.6em;border-radius:6px;background:#fff3cd;color:#5c4400;font-weight:600";
@@ -158,13 +158,13 @@
   // ------------------------------------------------------------------ connection quality
   // A plain grade from what this page measures: the input→state round trip (p95 of the last
   // ~2 s of echoes, iagf_input.js) and the server's lease lapses it was told of (a state turning
-  // not-live as "stale") in the last minute. The thresholds are app/netstats.py's quality():
+  // not-live as "stale") in the last minute. The thresholds are app/session/netstats.py's quality():
   // good: RTT ≤ 200 ms and no lapse; fair: RTT < 400 ms and ≤ 2 lapses per minute; else poor.
   // It reads nothing of the method: the same grade under every method (study mode is blind).
   const GOOD_RTT_MS = 200, FAIR_RTT_MS = 400, FAIR_LAPSES = 2;
   const net = { live: false, lapses: [], grade: "checking", rtt: null };
   st.net = net;  // for tests
-  function gradeOf(rtt, lapsesPerMin) {  // = app.netstats.quality (rtt null: not measured yet)
+  function gradeOf(rtt, lapsesPerMin) {  // = app.session.netstats.quality (rtt null: not measured yet)
     const r = rtt === null || !Number.isFinite(rtt) ? 0 : rtt;
     if (r <= GOOD_RTT_MS && lapsesPerMin <= 0) return "good";
     if (r < FAIR_RTT_MS && lapsesPerMin <= FAIR_LAPSES) return "fair";
@@ -194,7 +194,7 @@
   // ------------------------------------------------------------------ the trial
   // The scene is ready when viser has drawn what the server built for this trial: the page has
   // the trial's first state, viser's panel shows the participant's "How to steer" text (sent in
-  // the same message batch as the robot and the items, app/study_view.py) and two frames have
+  // the same message batch as the robot and the items, app/study/view.py) and two frames have
   // been painted since.
   function sceneWatch() {
     if (st.sceneReady) return;

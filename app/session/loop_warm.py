@@ -1,0 +1,19 @@
+"""Imported once by the loop processes' fork server (:data:`app.session.session.LOOP_PRELOAD`): the
+compiled kernels and the ACT network are loaded there, so every session's forked loop process
+starts with them (loading numba's cached code and the weights costs ~1 s per process).
+
+A failure here must not take the fork server down: it is logged, and each loop process then
+loads what it needs itself (and reports any error to its page).
+"""
+
+from __future__ import annotations
+
+import logging
+
+try:
+    from iagf.policies.act import ACTPolicies
+    from iagf.sim import osc_kernel  # noqa: F401  (the 1 kHz torque kernel)
+
+    ACTPolicies.load()  # the packaged network, built once and shared (iagf.policies.act._cached_net)
+except Exception:  # noqa: BLE001 - see the module docstring
+    logging.getLogger("iagf.app.session.loop_warm").exception("warming the loop processes failed")

@@ -1,0 +1,1 @@
+"""Study mode live: scheduled trials in participants' sessions, their recording, routes and pages."""
