@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from app.session.input import Device, LeasedCommand
+from app.session.input import InputDevice, LeasedCommand
 from benchmarks.publish import WireClient, _thread_cpu
 from benchmarks.tick import cpu_model
 
@@ -59,7 +59,7 @@ def snapshots(n: int, dims: int, policy: str) -> tuple[list[Any], Any, str]:
         eng.command(np.array(u) * 0.12, False)
         eng.tick()
         if (k + 1) % TICKS_PER_UPDATE == 0:
-            lease = LeasedCommand(u, False, True, "live", seq, 1e12 + k, None, Device.GAMEPAD)
+            lease = LeasedCommand(u, False, True, "live", seq, 1e12 + k, None, InputDevice.GAMEPAD)
             out.append(eng.observe(method="IAGF-SA", lease=lease))
     return out, eng.model, layout
 

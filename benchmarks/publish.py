@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from app.session.input import Device, LeasedCommand
+from app.session.input import InputDevice, LeasedCommand
 from app.session.loop import LoopReport
 from benchmarks.tick import cpu_model
 
@@ -60,7 +60,7 @@ def snapshots(n: int, method: str = "IAGF-SA") -> list[Any]:
         eng.command(np.array(u) * 0.12, False)
         eng.tick()
         if (k + 1) % TICKS_PER_UPDATE == 0:
-            lease = LeasedCommand(u, False, True, "live", seq, 1e12 + k, None, Device.GAMEPAD)
+            lease = LeasedCommand(u, False, True, "live", seq, 1e12 + k, None, InputDevice.GAMEPAD)
             out.append(eng.observe(method=method, lease=lease))
     return out
 

@@ -5,13 +5,13 @@ Prints median and p99 [µs], per call and amortized per 1 ms tick, of:
 
 * physics: ``mj_step1 + mj_step2`` (every tick);
 * controller: the command's checks + operational-space torques in one compiled call, including
-  MuJoCo's Jacobian and inertia solve, as ``SimArm.tick_xy`` runs them (every tick);
+  MuJoCo's Jacobian and inertia solve, as ``SimArm._tick_xy`` runs them (every tick);
 * kinematics: m(q) as the decision step gets it, ``SimArm.manipulability`` (MuJoCo's TCP
   Jacobian and one compiled determinant, once per decision step, 1/policy_rate s);
 * field: IntGF + SinGF + fusion + f_c of one decision step, as :class:`iagf.trial.Trial` runs
   them (once per decision step);
 * decision: the decision step (3 ACT policies + encoder + posterior + blending, one thread);
-* ``SimArm.tick_xy`` as a whole (what ``Trial.tick`` calls);
+* ``SimArm._tick_xy`` as a whole (what ``Trial.tick`` calls);
 * the whole IAGF-SA tick: ``Trial.tick`` of a moving IAGF-SA trial (ACT policies), the decision
   step amortised over its period — what issue 21 judges, as a ratio to the physics floor.
 
@@ -69,7 +69,7 @@ def _arm_parts(n: int) -> dict:
         t0 = clock()
         mujoco.mj_step1(m, d)
         t1 = clock()
-        ctl.compute_xy(d, xd0, xd1, vd0, vd1, 0.0, 0.0, True)  # checked, as SimArm.tick_xy does
+        ctl.compute_xy(d, xd0, xd1, vd0, vd1, 0.0, 0.0, True)  # checked, as SimArm._tick_xy does
         t2 = clock()
         mujoco.mj_step2(m, d)
         arm._synced = False
@@ -86,7 +86,7 @@ def _arm_parts(n: int) -> dict:
         v = np.array([0.05 * np.cos(i * 1e-3), 0.05 * np.sin(i * 1e-3)])
         xd0, xd1, vd0, vd1 = *x_d.tolist(), *v.tolist()
         t0 = clock()
-        arm.tick_xy(xd0, xd1, vd0, vd1, 0.0, 0.0)
+        arm._tick_xy(xd0, xd1, vd0, vd1, 0.0, 0.0)
         total.append(clock() - t0)
     return {"physics": _med_p99(phys), "controller": _med_p99(ctrl), "kinematics": _med_p99(kin),
             "physics+controller": _med_p99(np.add(phys, ctrl)), "simarm_tick": _med_p99(total)}
@@ -227,7 +227,7 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"{name:<24s} {pc[key]['median_us']:13.1f} µs {pc[key]['p99_us']:7.1f} µs {am[key + '_us']:7.1f} µs "
               f"{rt[key]:7.2f}×")
     print(f"{'sum per tick':<24s} {'':>16s} {'':>10s} {am['sum_us']:7.1f} µs {rt['sum']:7.2f}×")
-    print(f"{'SimArm.tick_xy (whole)':<24s} {pc['simarm_tick']['median_us']:13.1f} µs {pc['simarm_tick']['p99_us']:7.1f} µs "
+    print(f"{'SimArm._tick_xy (whole)':<24s} {pc['simarm_tick']['median_us']:13.1f} µs {pc['simarm_tick']['p99_us']:7.1f} µs "
           f"{pc['simarm_tick']['median_us']:7.1f} µs {rt['simarm_tick']:7.2f}×")
     w = r["whole_tick"]
     print(f"{'IAGF-SA Trial.tick':<24s} {'':>16s} {'':>10s} {w['tick_us']:7.1f} µs {w['ratio']:7.2f}×  "

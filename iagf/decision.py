@@ -48,7 +48,7 @@ from iagf.policies.encoder import CommandEncoder, sim_dir as _sim_dir
 from iagf.policies.observation import GoalPolicies, PolicyObservation, check_dims
 
 
-class PolicyKind(enum.Enum):
+class PolicyKind(enum.StrEnum):
     """Which policy library produces a_g."""
 
     ACT = "act"  # learned ACT policies (the paper's method), default

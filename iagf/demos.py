@@ -38,7 +38,7 @@ On-disk format (version :data:`FORMAT_VERSION`), one folder::
         goal ()             goal index (0, 1, 2)
 
 3-D mode (issue #19, ``dims=3``; ``iagf-sa collect --dims 3``): the demonstrator steers the TCP
-in space through :meth:`iagf.sim.arm.SimArm.tick_xyz` toward the item's 3-D goal point (its
+in space through :meth:`iagf.sim.arm.SimArm._tick_xyz` toward the item's 3-D goal point (its
 pre-grasp point, :meth:`iagf.sim.arm.SimArm.goal_points`) and presses grasp there. The Bézier
 path is 3-D: its bow is horizontal (perpendicular to the way and to the vertical) and its
 control point stands at least :data:`APPROACH_LIFT` above the goal point, so the path ends with
@@ -232,7 +232,7 @@ def goal_positions(arm) -> NDArray[np.float64]:
 def drive(arm, v: NDArray, ticks: int, tau: float, *, hold_z: float | None = None) -> None:
     """Hold the command a = x + τ·v, ẋ_d = v for ``ticks`` 1 ms ticks (one decision period).
 
-    A 3-D arm gets the command on all three axes (:meth:`iagf.sim.arm.SimArm.tick_xyz`);
+    A 3-D arm gets the command on all three axes (:meth:`iagf.sim.arm.SimArm._tick_xyz`);
     ``hold_z`` [m] replaces the commanded height (while the grasp primitive moves the TCP in z,
     the command keeps the height where the grasp began)."""
     if _arm_dims(arm) == 2:
@@ -246,7 +246,7 @@ def drive(arm, v: NDArray, ticks: int, tau: float, *, hold_z: float | None = Non
         x2 = float(hold_z)
     v0, v1, v2 = (float(c) for c in v)
     for _ in range(ticks):
-        arm.tick_xyz(x0, x1, x2, v0, v1, v2, 0.0, 0.0, 0.0)
+        arm._tick_xyz(x0, x1, x2, v0, v1, v2, 0.0, 0.0, 0.0)
 
 
 def move_to(arm, target: NDArray, *, config: IAGFConfig, timeout_s: float = 2.0) -> None:

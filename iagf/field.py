@@ -50,6 +50,14 @@ class FieldMode(enum.Enum):
         return -1 if self is FieldMode.PASSIVE else 1
 
 
+class FieldSource(enum.StrEnum):
+    """Which guidance field a :class:`FieldSample` is: IntGF, SinGF, or their fusion (paper, Sec. "Hybrid Guidance Field")."""
+
+    INTENT = "intent"  # IntGF, along the robot's intended direction v_r,I
+    SINGULARITY = "singularity"  # SinGF, along v_r,S = sign(Δm)·Δx
+    HYBRID = "hybrid"  # the fused field, d_h = (d_h,I^α + d_h,S^α)^(1/α) or stiffness-prioritised
+
+
 # ---------------------------------------------------------------------------------------------
 # validation helpers
 
@@ -239,7 +247,7 @@ class FieldSample:
         d_h: radial length along v_h — what scales the guidance force.
         v_r: the robot's intended direction (unit).
         v_h: the human's input direction (unit).
-        source: "intent" (IntGF), "singularity" (SinGF) or "hybrid".
+        source: which field this is (:class:`FieldSource`).
         components: for a homogeneous hybrid, the two fused fields; else empty.
         alpha: the fusion exponent of a hybrid (None otherwise).
     """
@@ -250,7 +258,7 @@ class FieldSample:
     d_h: float
     v_r: NDArray[np.float64]
     v_h: NDArray[np.float64]
-    source: str = "intent"
+    source: FieldSource = FieldSource.INTENT
     components: tuple["FieldSample", ...] = field(default=())
     alpha: float | None = None
 
@@ -288,7 +296,7 @@ class FieldSample:
 
 
 def _sample(
-    v_h: ArrayLike, v_r: ArrayLike, *, d1: float, d2: float, mode: FieldMode, source: str
+    v_h: ArrayLike, v_r: ArrayLike, *, d1: float, d2: float, mode: FieldMode, source: FieldSource
 ) -> FieldSample:
     vh = _unit("v_h", v_h)
     vr = _unit("v_r", v_r, vh.shape[0])
@@ -346,7 +354,7 @@ def intent_field(v_h: ArrayLike, v_r_I: ArrayLike, *, C: float, C_th: float, d1:
     """IntGF: d_h,I = d1 + sign(C − C_th)·d2(C)·v_hᵀv_r,I for unit v_h, v_r,I (dim 2 or 3)."""
     d2 = intent_d2(C, C_th=C_th, d1=d1)
     mode = intent_mode(C, C_th=C_th)
-    return _sample(v_h, v_r_I, d1=d1, d2=d2, mode=mode, source="intent")
+    return _sample(v_h, v_r_I, d1=d1, d2=d2, mode=mode, source=FieldSource.INTENT)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -417,7 +425,7 @@ def singularity_field(
     if v_r_S is None:
         _unit("v_h", v_h)
         return None
-    return _sample(v_h, v_r_S, d1=d1, d2=d2, mode=mode, source="singularity")
+    return _sample(v_h, v_r_S, d1=d1, d2=d2, mode=mode, source=FieldSource.SINGULARITY)
 
 
 def singularity_direction(
@@ -482,7 +490,7 @@ def fuse(intent: FieldSample, singular: FieldSample | None, *, alpha: float) -> 
         d_h=d_h,
         v_r=lead.v_r,
         v_h=intent.v_h,
-        source="hybrid",
+        source=FieldSource.HYBRID,
         components=(intent, singular),
         alpha=a,
     )

@@ -158,7 +158,7 @@ class HapticDevice:
     kind: str = "haptic"
 
 
-Device = JoystickDevice | HapticDevice
+DeviceModel = JoystickDevice | HapticDevice
 
 #: Deadzone of the joystick's vertical (z) axis, the right stick's, as a fraction of its range.
 #: Criterion: the same as the left stick's default ``JoystickDevice.deadzone`` (one pad, one
@@ -166,7 +166,7 @@ Device = JoystickDevice | HapticDevice
 VERTICAL_DEADZONE = JoystickDevice().deadzone
 
 
-def device_named(name: str) -> Device:
+def device_named(name: str) -> DeviceModel:
     """``"joystick"`` or ``"haptic"`` → the device model with default parameters."""
     if name == "joystick":
         return JoystickDevice()
@@ -240,7 +240,7 @@ class GoalDirectedOperator:
     def __init__(
         self,
         params: OperatorParams,
-        device: Device,
+        device: DeviceModel,
         *,
         max_speed: float,
         rng: np.random.Generator,

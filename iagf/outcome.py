@@ -1,6 +1,6 @@
 """What a free-play round came to, decided from the simulation: grasped, missed, knocked over.
 
-Pure functions of a trial's events (:class:`iagf.trial.TrialEvent`: ``t`` [s], ``kind``,
+Pure functions of a trial's events (:class:`iagf.events.TrialEvent`: ``t`` [s], ``kind``,
 ``goal``) and the items' live MuJoCo orientations (unit quaternions (w, x, y, z)); no clocks,
 no I/O. The browser only shows the result (:mod:`app.view.scene`, :mod:`app.view.panel`).
 

@@ -54,6 +54,7 @@ from iagf.command import HumanCommand
 from iagf.config import IAGFConfig, Reference
 from iagf.decision import DecisionLoop, DecisionOutput, PolicyKind
 from iagf.errors import CommandRefused, IAGFError
+from iagf.events import EventKind, TrialEvent, TrialOutcome
 from iagf.methods import Method
 from iagf.field import (
     FieldMode,
@@ -146,21 +147,6 @@ class TrialSpec:
     @property
     def scenario(self) -> Scenario:
         return self.task.scenario
-
-
-@dataclass(frozen=True)
-class TrialEvent:
-    """Something that happened at trial time ``t`` [s].
-
-    kinds: "switch_prompt" (goal = the new goal), "grasp_start", "grasp_success",
-    "grasp_missed", "grasp_wrong" (goal = the item grasped), "timeout", "command_refused"
-    (detail = the reason).
-    """
-
-    t: float
-    kind: str
-    goal: str | None = None
-    detail: str | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -389,7 +375,7 @@ class Trial:
         if self._cmd.grasp or self._grasp_was_down:
             self._handle_grasp_button()
         # x_d and f_c in Python floats (the same IEEE operations as on (2,) arrays)
-        x0, x1, v0, v1 = self.arm.measured_plane_xy()
+        x0, x1, v0, v1 = self.arm._measured_xy()
         s0, s1 = self._vref
         if not self._idle:
             h = self.config.horizon
@@ -429,7 +415,7 @@ class Trial:
             f0 = f1 = 0.0
         self._fref = (f0, f1)
         try:
-            self.arm.tick_xy(r0, r1, s0, s1, f0, f1)
+            self.arm._tick_xy(r0, r1, s0, s1, f0, f1)
         except CommandRefused as exc:
             self.events.append(TrialEvent(self.t, "command_refused", detail=str(exc)))
             self.arm.hold()

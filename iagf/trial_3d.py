@@ -6,7 +6,7 @@ trial becomes a world vector (x, y, z) [m, m/s, N] with z up: the TCP position x
 posterior is unchanged. The tool orientation stays held (pointing down). Per 1 ms tick the
 same steps as the planar trial (see :mod:`iagf.trial`); where they differ:
 
-* Eq. 1 acts on x, y and z (``SimArm.tick_xyz``): M, K, D of :class:`iagf.config.IAGFConfig`
+* Eq. 1 acts on x, y and z (``SimArm._tick_xyz``): M, K, D of :class:`iagf.config.IAGFConfig`
   per axis, and the field's f_c on all three axes.
 * The decision loop is the 3-D one (``load_decision(policy, config, dims=3)``); the goal of an
   item, in the policies' observations, the switching planes, :attr:`Trial3D.goal_positions`
@@ -38,7 +38,8 @@ from iagf.policies.observation import PolicyObservation
 from iagf.scenarios import GOALS
 from iagf.sim.arm import SimArm
 from iagf.sim.scene import LAYOUTS
-from iagf.trial import Trial, TrialEvent, TrialSample, TrialSpec, TrialState, load_decision
+from iagf.events import TrialEvent
+from iagf.trial import Trial, TrialSample, TrialSpec, TrialState, load_decision
 
 WORKSPACE_CLAMP = "box, reach cylinder, reach ball, z_range"
 """How x_d is kept inside the 3-D workspace: clamped into the layout's box (x, y) and its height
@@ -217,7 +218,7 @@ class Trial3D(Trial):
             self._decide()
         if self._cmd.grasp or self._grasp_was_down:
             self._handle_grasp_button()
-        x0, x1, x2, v0, v1, v2 = self.arm.measured_xyz()
+        x0, x1, x2, v0, v1, v2 = self.arm._measured_xyz()
         s0, s1, s2 = self._vref
         if not self._idle:
             h = self.config.horizon
@@ -257,7 +258,7 @@ class Trial3D(Trial):
             f0 = f1 = f2 = 0.0
         self._fref = (f0, f1, f2)
         try:
-            self.arm.tick_xyz(r0, r1, r2, s0, s1, s2, f0, f1, f2)
+            self.arm._tick_xyz(r0, r1, r2, s0, s1, s2, f0, f1, f2)
         except CommandRefused as exc:
             self.events.append(TrialEvent(self.t, "command_refused", detail=str(exc)))
             self.arm.hold()

@@ -45,7 +45,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from iagf.errors import IAGFError
-from iagf.field import FieldMode, FieldSample
+from iagf.field import FieldMode, FieldSample, FieldSource
 from iagf.metrics import ALIGNMENT_RADIUS, TrialMetrics, trial_metrics
 
 _VEC2 = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
@@ -96,7 +96,7 @@ NETWORK_SCHEMA = {
     "required": list(NETWORK_KEYS),
 }
 
-#: The input devices a sample can name (``app.session.input.Device`` values) and "none" (no live input).
+#: The input devices a sample can name (``iagf.devices.InputDevice`` values) and "none" (no live input).
 SAMPLE_DEVICES = ("gamepad", "spacemouse", "keyboard", "none")
 #: The ``/trial/input`` message's keys: the block's allowed input device, decision-step samples
 #: driven by each device (and by none), and readings refused as from another device.
@@ -242,7 +242,7 @@ def field_from_json(d: dict | None) -> FieldSample | None:
         return None
     return FieldSample(mode=FieldMode(d["mode"]), d1=float(d["d1"]), d2=float(d["d2"]),
                        d_h=float(d["d_h"]), v_r=np.array(d["v_r"], dtype=float),
-                       v_h=np.array(d["v_h"], dtype=float), source=str(d["source"]),
+                       v_h=np.array(d["v_h"], dtype=float), source=FieldSource(d["source"]),
                        components=tuple(field_from_json(c) for c in d.get("components") or ()),
                        alpha=None if d.get("alpha") is None else float(d["alpha"]))
 

@@ -21,6 +21,7 @@ import json
 from dataclasses import asdict, dataclass
 from enum import Enum
 
+from iagf.devices import Device  # the paper's device conditions (one Device type for the product)
 from iagf.errors import IAGFError
 from iagf.methods import Method as _Method
 from iagf.scenarios import TASKS as _PIPELINE_TASKS
@@ -29,14 +30,6 @@ from iagf.scenarios import Scenario as _PipelineScenario
 
 # The collaboration methods are the pipeline's own (one definition for the whole product).
 Method = _Method
-
-
-class Device(str, Enum):
-    """Control device (paper: Xbox 360 controller / 3D Systems Touch)."""
-
-    JOYSTICK = "joystick"  # gamepad (Gamepad API)
-    HAPTIC = "haptic"  # SpaceMouse / haptic channel (WebHID)
-
 
 from iagf.scenarios import GOALS  # noqa: E402  (one list of goals for the product)
 

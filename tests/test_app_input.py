@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from app.session.input import (LEASE_S, MAX_MESSAGE_BYTES, Device, DeviceInput, InputLease, InputRejected,
+from app.session.input import (LEASE_S, MAX_MESSAGE_BYTES, InputDevice, DeviceInput, InputLease, InputRejected,
                        Ping, RateCap, Visibility, parse_input_message)
 
 
@@ -21,7 +21,7 @@ def msg(**kw) -> str:
 def test_valid_input_parses() -> None:
     m = parse_input_message(msg())
     assert isinstance(m, DeviceInput)
-    assert m.u == (0.5, -0.25) and m.device is Device.GAMEPAD and m.seq == 1
+    assert m.u == (0.5, -0.25) and m.device is InputDevice.GAMEPAD and m.seq == 1
     assert isinstance(parse_input_message('{"type":"ping","seq":3,"t":1.5}'), Ping)
     v = parse_input_message('{"type":"visibility","seq":4,"t":2,"hidden":true}')
     assert isinstance(v, Visibility) and v.hidden

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from app.session.engine import Snapshot
-from app.session.input import (LEASE_S, MAX_INPUT_DIMS, Device, DeviceInput, InputLease, InputRejected,
+from app.session.input import (LEASE_S, MAX_INPUT_DIMS, InputDevice, DeviceInput, InputLease, InputRejected,
                        parse_input_message)
 
 
@@ -25,7 +25,7 @@ def msg(**kw) -> str:
 def test_a_three_component_deflection_parses_as_sent() -> None:
     m = parse_input_message(msg())
     assert isinstance(m, DeviceInput)
-    assert m.u == (0.5, -0.25, 0.5) and m.device is Device.GAMEPAD
+    assert m.u == (0.5, -0.25, 0.5) and m.device is InputDevice.GAMEPAD
     # the norm counts every component: (0.6, 0.6) alone is inside the disc, and so is
     # (0.6, 0.6, 0.5) (|v| = 0.985)
     assert parse_input_message(msg(v=[0.6, 0.6, 0.5])).u == (0.6, 0.6, 0.5)
@@ -87,7 +87,7 @@ def test_the_lease_carries_three_components_and_lapses_to_zero() -> None:
     assert lease.dims == MAX_INPUT_DIMS == 3
     assert lease.grant(parse_input_message(msg(seq=1, v=[0.0, 0.0, 1.0])), 10.0)
     live = lease.command(10.0 + LEASE_S - 1e-6)
-    assert live.live and live.u == (0.0, 0.0, 1.0) and live.device is Device.GAMEPAD
+    assert live.live and live.u == (0.0, 0.0, 1.0) and live.device is InputDevice.GAMEPAD
     stale = lease.command(10.0 + LEASE_S + 1e-6)
     assert not stale.live and stale.reason == "stale" and not any(stale.u)
     # a planar reading after a 3-D one: the lease hands out what came (the engine pads z)
@@ -100,19 +100,19 @@ def test_a_study_lease_is_planar_and_refuses_a_vertical_component() -> None:
     3-component reading (the lease lapses, the arm holds) instead of handing its planar engine
     a command that engine cannot take."""
     lease = InputLease()
-    lease.restrict(Device.GAMEPAD, require_enable=True)
+    lease.restrict(InputDevice.GAMEPAD, require_enable=True)
     assert lease.dims == 2
     assert lease.grant(parse_input_message(msg(seq=1, v=[0.5, 0.0], enable=True)), 10.0)
     before = lease.command(10.01)
     assert not lease.grant(parse_input_message(msg(seq=2, v=[0.5, 0.0, 0.5], enable=True)), 10.02)
     assert lease.wrong_dims == 1 and lease.wrong_device == 0
     assert lease.command(10.01) == before and before.u == (0.5, 0.0)
-    assert lease.accepted[Device.GAMEPAD] == 1
+    assert lease.accepted[InputDevice.GAMEPAD] == 1
     # the study's dead-man rule still applies to planar readings
     assert lease.grant(parse_input_message(msg(seq=3, v=[0.5, 0.0])), 10.05)
     assert lease.deadman_released and lease.command(10.06).u == (0.0, 0.0)
     # a 3-D restricted lease (asked for explicitly) takes three, and its dead-man zeroes three
-    lease.restrict(Device.SPACEMOUSE, require_enable=True, dims=3)
+    lease.restrict(InputDevice.SPACEMOUSE, require_enable=True, dims=3)
     assert lease.grant(parse_input_message(msg(seq=4, v=[0.0, 0.0, 0.7], device="spacemouse")),
                        10.1)
     assert lease.command(10.11).u == (0.0, 0.0, 0.0)
@@ -132,7 +132,7 @@ def test_restrict_refuses_a_bad_dims(dims) -> None:
 def _snapshot(**kw) -> Snapshot:
     lease = InputLease()
     lease.grant(DeviceInput(seq=7, t_client=5.0, u=(0.0, 0.0, 0.8), grasp=False,
-                            device=Device.KEYBOARD), 1.0)
+                            device=InputDevice.KEYBOARD), 1.0)
     base = dict(t=0.0, method="IAGF-SA", body_names=(), body_pos=np.zeros((0, 3)),
                 body_quat=np.zeros((0, 4)), x=np.array([0.45, 0.0]), x_dot=np.zeros(2), z=0.2,
                 v_h=np.zeros(2), goals=("A", "B", "C"), goal_pos=np.zeros((3, 2)),

@@ -205,7 +205,7 @@ def test_kernel_checks_refuse_what_the_python_checks_refuse_and_change_nothing(k
     d, c = arm.data, arm.controller
     before = (d.qpos.copy(), d.qvel.copy(), d.time, d.ctrl.copy(), c._work.copy(), c.measured_xy())
     with pytest.raises(CommandRefused) as fast:
-        arm.tick_xy(*x_d, *v, *f)
+        arm._tick_xy(*x_d, *v, *f)
     assert str(fast.value) == str(py.value)
     np.testing.assert_array_equal(d.qpos, before[0])
     np.testing.assert_array_equal(d.qvel, before[1])
@@ -237,7 +237,7 @@ def test_manipulability_from_mujoco_equals_pinocchio():
     qs, got = [], []
     x0 = arm.x
     for i in range(300):
-        arm.tick_xy(float(x0[0]) + 1e-3 * i * 0.1, float(x0[1]), 0.1, 0.0, 0.0, 0.0)
+        arm._tick_xy(float(x0[0]) + 1e-3 * i * 0.1, float(x0[1]), 0.1, 0.0, 0.0, 0.0)
         if i % 50 == 0:
             qs.append(arm.q)
             got.append(arm.manipulability())

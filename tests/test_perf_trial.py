@@ -1,7 +1,7 @@
 """The 1 kHz fast paths of the trial loop give the same numbers as the array-based reference.
 
 ``Trial.tick`` keeps x_d, ẋ_d and f_c as Python floats, clamps the held x_d once per decision
-step and calls ``SimArm.tick_xy``; ``ArrayTrial`` below is the tick written directly on (2,)
+step and calls ``SimArm._tick_xy``; ``ArrayTrial`` below is the tick written directly on (2,)
 arrays — every reference mode of :class:`iagf.config.Reference`, the workspace clamp on every
 tick, :func:`iagf.field.guidance_force` and the validated ``SimArm.tick``. Both must produce
 bit-identical trajectories, including where the clamp acts; ``check_command_xy`` must refuse
@@ -20,7 +20,8 @@ from iagf.config import IAGFConfig, Reference
 from iagf.field import FieldMode, active_damping, guidance_force
 from iagf.sim.controller import CommandLimits, check_command_xy, validate_command
 from iagf.simulate import OPERATOR_RATE, run_trial
-from iagf.trial import HumanCommand, Trial, TrialEvent, TrialSpec, _clamp_to_workspace
+from iagf.events import TrialEvent
+from iagf.trial import HumanCommand, Trial, TrialSpec, _clamp_to_workspace
 
 
 class ArrayTrial(Trial):

@@ -51,7 +51,7 @@ def drive3(arm, target, *, v=0.2, tmax=8.0, tol=0.002):
         if n < tol and np.linalg.norm(arm.velocity) < 0.01:
             return
         vel = d / n * min(v, 2 * n) if n > 1e-9 else np.zeros(3)
-        arm.tick_xyz(*(x + arm.config.horizon * vel).tolist(), *vel.tolist(), 0.0, 0.0, 0.0)
+        arm._tick_xyz(*(x + arm.config.horizon * vel).tolist(), *vel.tolist(), 0.0, 0.0, 0.0)
     raise AssertionError(f"TCP did not reach {target}: at {arm.position}")
 
 
@@ -81,7 +81,7 @@ def _planar_run(**kw):
     taus = []
     for i in range(300):
         ph = 2 * math.pi * i / 300
-        arm.tick_xy(float(x0[0]) + 0.03 * (math.cos(ph) - 1), float(x0[1]) + 0.03 * math.sin(ph),
+        arm._tick_xy(float(x0[0]) + 0.03 * (math.cos(ph) - 1), float(x0[1]) + 0.03 * math.sin(ph),
                     -0.1 * math.sin(ph), 0.1 * math.cos(ph), 2.0 * math.cos(3 * ph), -1.0)
         taus.append(arm.controller.tau)
     arm.start_grasp()
@@ -198,7 +198,7 @@ def test_a_step_in_z_follows_the_mass_spring_damper_of_M_K_D(A):
     p0 = arm.position
     ys, xy = [], []
     for _ in range(1500):
-        arm.tick_xyz(p0[0], p0[1], p0[2] + A, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        arm._tick_xyz(p0[0], p0[1], p0[2] + A, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         p = arm.position
         ys.append((p[2] - p0[2]) * np.sign(A))
         xy.append(np.hypot(p[0] - p0[0], p[1] - p0[1]))
@@ -218,7 +218,7 @@ def test_a_constant_vertical_force_gives_the_offset_K_inverse_f_c():
     p0 = arm.position
     f = np.array([1.5, -1.0, 3.0])
     for _ in range(1500):
-        arm.tick_xyz(*p0.tolist(), 0.0, 0.0, 0.0, *f.tolist())
+        arm._tick_xyz(*p0.tolist(), 0.0, 0.0, 0.0, *f.tolist())
     np.testing.assert_allclose(arm.position - p0, f / cfg.K, atol=3e-4)  # (10, −6.7, 20) mm
 
 
@@ -228,7 +228,7 @@ def test_speed_and_acceleration_caps_act_on_the_3d_vector():
     p0 = arm.position
     peak_v, peak_a = 0.0, 0.0
     for _ in range(700):
-        arm.tick_xyz(p0[0] + 0.15, p0[1], p0[2] + 0.15, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        arm._tick_xyz(p0[0] + 0.15, p0[1], p0[2] + 0.15, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         v = arm.velocity
         peak_v = max(peak_v, float(np.linalg.norm(v)))
         peak_a = max(peak_a, float(np.linalg.norm(arm.controller.a_xyz)))
@@ -241,12 +241,12 @@ def test_measured_xyz_is_the_step_start_state_and_position_velocity_are_3d():
     arm = SimArm(seed=None, dims=3)
     p, v = arm.position, arm.velocity
     assert p.shape == (3,) and v.shape == (3,)
-    assert arm.measured_xyz() == (*p.tolist(), *v.tolist())
+    assert arm._measured_xyz() == (*p.tolist(), *v.tolist())
     np.testing.assert_allclose(p, arm.layout.start, atol=1e-9)
-    arm.tick_xyz(*(p + [0.0, 0.0, 0.01]).tolist(), 0.0, 0.0, 0.05, 0.0, 0.0, 0.0)
+    arm._tick_xyz(*(p + [0.0, 0.0, 0.01]).tolist(), 0.0, 0.0, 0.05, 0.0, 0.0, 0.0)
     before_p, before_v = arm.position, arm.velocity
-    arm.tick_xyz(*(p + [0.0, 0.0, 0.01]).tolist(), 0.0, 0.0, 0.05, 0.0, 0.0, 0.0)
-    meas = arm.measured_xyz()
+    arm._tick_xyz(*(p + [0.0, 0.0, 0.01]).tolist(), 0.0, 0.0, 0.05, 0.0, 0.0, 0.0)
+    meas = arm._measured_xyz()
     np.testing.assert_allclose(meas[:3], before_p, rtol=0, atol=1e-12)
     np.testing.assert_allclose(meas[3:], before_v, rtol=0, atol=1e-12)
     assert before_v[2] > 0.0 and arm.position[2] > before_p[2]
@@ -256,7 +256,7 @@ def test_hold_in_3d_holds_x_y_and_z():
     arm = SimArm(seed=None, dims=3)
     p0 = arm.position
     for _ in range(300):  # moving up and sideways
-        arm.tick_xyz(p0[0], p0[1] + 0.03, p0[2] + 0.03, 0.0, 0.1, 0.1, 0.0, 0.0, 0.0)
+        arm._tick_xyz(p0[0], p0[1] + 0.03, p0[2] + 0.03, 0.0, 0.1, 0.1, 0.0, 0.0, 0.0)
     arm.hold()
     h = arm.position
     arm.hold(1500)
@@ -271,16 +271,16 @@ def test_a_3d_target_outside_z_range_is_refused_naming_z_and_changes_nothing(z):
     arm = SimArm(seed=None, dims=3)
     p = arm.position
     for _ in range(100):
-        arm.tick_xyz(p[0] + 0.02, p[1], p[2], 0.1, 0.0, 0.0, 0.0, 0.0, 0.0)
+        arm._tick_xyz(p[0] + 0.02, p[1], p[2], 0.1, 0.0, 0.0, 0.0, 0.0, 0.0)
     d = arm.data
-    before = (d.qpos.copy(), d.qvel.copy(), d.time, d.ctrl.copy(), arm.measured_xyz())
+    before = (d.qpos.copy(), d.qvel.copy(), d.time, d.ctrl.copy(), arm._measured_xyz())
     with pytest.raises(CommandRefused, match=r"x_d's z=.* outside z_range \[0.02, 0.6\]"):
-        arm.tick_xyz(p[0], p[1], z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        arm._tick_xyz(p[0], p[1], z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     np.testing.assert_array_equal(d.qpos, before[0])
     np.testing.assert_array_equal(d.qvel, before[1])
     assert d.time == before[2]
     np.testing.assert_array_equal(d.ctrl, before[3])
-    assert arm.measured_xyz() == before[4]
+    assert arm._measured_xyz() == before[4]
     x_hold = arm.position
     arm.hold(800)  # then it holds where the refusal found it
     assert np.linalg.norm(arm.position - x_hold) < 5e-3
@@ -290,8 +290,8 @@ def test_z_range_is_a_command_limit():
     arm = SimArm(seed=None, dims=3, limits=CommandLimits(z_range=(0.25, 0.3)))
     p = arm.position
     with pytest.raises(CommandRefused, match="z=0.200 m lies outside z_range"):
-        arm.tick_xyz(p[0], p[1], 0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    arm.tick_xyz(p[0], p[1], 0.26, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        arm._tick_xyz(p[0], p[1], 0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    arm._tick_xyz(p[0], p[1], 0.26, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for bad in [(0.3, 0.2), (0.1, float("nan")), (0.2,)]:
         with pytest.raises(IAGFError, match="z_range"):
             CommandLimits(z_range=bad)
@@ -317,7 +317,7 @@ def test_3d_refusals_use_3d_norms_and_step_nothing(k):
     x_d, v, f, msg = _bad3(p)[k]
     t = arm.time
     with pytest.raises(CommandRefused, match=msg):
-        arm.tick_xyz(*x_d, *v, *f)
+        arm._tick_xyz(*x_d, *v, *f)
     with pytest.raises(CommandRefused, match=msg):
         arm.tick3(x_d, v, f)
     assert arm.time == t
@@ -329,7 +329,7 @@ def test_tick3_validates_shapes_and_steps_like_tick_xyz():
     for i in range(50):
         cmd = (p + [0.001 * i, 0.0, -0.001 * i], [0.05, 0.0, -0.05], [0.5, 0.0, 1.0])
         a.tick3(*cmd)
-        b.tick_xyz(*(float(v) for c in cmd for v in c))
+        b._tick_xyz(*(float(v) for c in cmd for v in c))
     np.testing.assert_array_equal(a.q, b.q)
     with pytest.raises(CommandRefused, match=r"shape \(3,\)"):
         a.tick3(p[:2], np.zeros(3), np.zeros(3))
@@ -341,14 +341,14 @@ def test_planar_and_3d_entry_points_refuse_the_other_mode():
     arm3 = SimArm(seed=None, dims=3)
     p = arm3.position
     with pytest.raises(IAGFError, match="3-D"):
-        arm3.tick_xy(float(p[0]), float(p[1]), 0.0, 0.0, 0.0, 0.0)
+        arm3._tick_xy(float(p[0]), float(p[1]), 0.0, 0.0, 0.0, 0.0)
     with pytest.raises(IAGFError, match="3-D"):
         arm3.tick(p[:2], np.zeros(2), np.zeros(2))
     arm2 = SimArm(seed=None)
-    with pytest.raises(IAGFError, match="tick_xyz needs a 3-D arm"):
-        arm2.tick_xyz(*p.tolist(), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    with pytest.raises(IAGFError, match="_tick_xyz needs a 3-D arm"):
+        arm2._tick_xyz(*p.tolist(), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     with pytest.raises(IAGFError, match="3-D arm"):
-        arm2.measured_xyz()
+        arm2._measured_xyz()
     with pytest.raises(IAGFError, match="supports dims"):
         SimArm(SHELF_LAYOUT, seed=None)  # the shelf layout is 3-D only
     with pytest.raises(IAGFError, match="dims"):
@@ -436,10 +436,10 @@ def test_while_the_grasp_runs_a_bad_3d_command_is_still_refused_and_steps_nothin
     assert arm.grasp_primitive.active
     p, t = arm.position, arm.time
     with pytest.raises(CommandRefused, match="z_range"):
-        arm.tick_xyz(p[0], p[1], 0.7, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        arm._tick_xyz(p[0], p[1], 0.7, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     assert arm.time == t
     for _ in range(6000):  # a valid command is overridden by the primitive until it finishes
-        arm.tick_xyz(*p.tolist(), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        arm._tick_xyz(*p.tolist(), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         if arm.grasp_status.phase.finished:
             break
     assert arm.grasp_status.succeeded("B")

@@ -25,7 +25,7 @@ import pytest
 import sqlalchemy as sa
 import websockets
 
-from app.session.input import Device, DeviceInput, InputLease, input_device_for
+from app.session.input import InputDevice, DeviceInput, InputLease, input_device_for
 from app.web.server import ServerSettings
 from app.session.session import SessionSettings
 from app.study.live import StudySettings
@@ -40,45 +40,45 @@ R = {"Authorization": f"Bearer {CRED}"}
 
 
 # --- the lease's restriction (unit) ------------------------------------------------------------
-def _reading(seq: int, device: Device, *, enabled: bool | None = None) -> DeviceInput:
+def _reading(seq: int, device: InputDevice, *, enabled: bool | None = None) -> DeviceInput:
     return DeviceInput(seq=seq, t_client=0.0, u=(0.5, 0.0), grasp=True, device=device,
                        enabled=enabled)
 
 
 def test_a_restricted_lease_refuses_and_counts_other_devices():
     lease = InputLease()
-    lease.restrict(Device.GAMEPAD)
-    assert not lease.grant(_reading(1, Device.KEYBOARD), 0.0)
-    assert not lease.grant(_reading(2, Device.SPACEMOUSE), 0.01)
+    lease.restrict(InputDevice.GAMEPAD)
+    assert not lease.grant(_reading(1, InputDevice.KEYBOARD), 0.0)
+    assert not lease.grant(_reading(2, InputDevice.SPACEMOUSE), 0.01)
     cmd = lease.command(0.02)
     assert not cmd.live and cmd.u == (0.0, 0.0) and cmd.reason == "no input yet"
-    assert lease.wrong_device == 2 and lease.last_wrong == (Device.SPACEMOUSE, 0.01)
-    assert lease.grant(_reading(3, Device.GAMEPAD), 0.03)
+    assert lease.wrong_device == 2 and lease.last_wrong == (InputDevice.SPACEMOUSE, 0.01)
+    assert lease.grant(_reading(3, InputDevice.GAMEPAD), 0.03)
     cmd = lease.command(0.04)
-    assert cmd.live and cmd.u == (0.5, 0.0) and cmd.device is Device.GAMEPAD
-    assert lease.current is cmd and lease.accepted[Device.GAMEPAD] == 1
+    assert cmd.live and cmd.u == (0.5, 0.0) and cmd.device is InputDevice.GAMEPAD
+    assert lease.current is cmd and lease.accepted[InputDevice.GAMEPAD] == 1
     lease.restrict(None)  # free play: any device
-    assert lease.grant(_reading(4, Device.KEYBOARD), 0.05)
-    assert lease.command(0.06).device is Device.KEYBOARD
+    assert lease.grant(_reading(4, InputDevice.KEYBOARD), 0.05)
+    assert lease.command(0.06).device is InputDevice.KEYBOARD
 
 
 def test_the_dead_man_is_enforced_by_the_server():
     lease = InputLease()
-    lease.restrict(Device.GAMEPAD, require_enable=True)
-    assert lease.grant(_reading(1, Device.GAMEPAD), 0.0)  # no "enable" sent: no motion
+    lease.restrict(InputDevice.GAMEPAD, require_enable=True)
+    assert lease.grant(_reading(1, InputDevice.GAMEPAD), 0.0)  # no "enable" sent: no motion
     assert lease.command(0.01).u == (0.0, 0.0) and not lease.command(0.01).grasp
     assert lease.deadman_released
-    assert lease.grant(_reading(2, Device.GAMEPAD, enabled=False), 0.015)
+    assert lease.grant(_reading(2, InputDevice.GAMEPAD, enabled=False), 0.015)
     assert lease.command(0.016).u == (0.0, 0.0)
-    assert lease.grant(_reading(3, Device.GAMEPAD, enabled=True), 0.02)
+    assert lease.grant(_reading(3, InputDevice.GAMEPAD, enabled=True), 0.02)
     assert lease.command(0.03).u == (0.5, 0.0) and not lease.deadman_released
 
 
 def test_study_devices_map_to_input_devices_in_one_place():
     from participants.study import Device as StudyDevice
 
-    assert input_device_for(StudyDevice.JOYSTICK) is Device.GAMEPAD
-    assert input_device_for("haptic") is Device.SPACEMOUSE
+    assert input_device_for(StudyDevice.JOYSTICK) is InputDevice.GAMEPAD
+    assert input_device_for("haptic") is InputDevice.SPACEMOUSE
     with pytest.raises(ValueError, match="valid: \\['haptic', 'joystick'\\]"):
         input_device_for("keyboard")
 

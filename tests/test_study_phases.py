@@ -164,7 +164,7 @@ def test_practice_and_tutorial_drive_with_their_one_device_only(env):
     """A practice trial restricts the loop's real InputLease to its block's device, as a
     scheduled trial does; the tutorial to the participant's first block's device. The phase
     page hands the same device and the study's settings to the page (data-study-input)."""
-    from app.session.input import Device, DeviceInput, InputLease, input_device_for
+    from app.session.input import InputDevice, DeviceInput, InputLease, input_device_for
     from app.study.routes import study_input_attr
 
     service, live, p, store = env
@@ -176,8 +176,8 @@ def test_practice_and_tutorial_drive_with_their_one_device_only(env):
         lease = InputLease()
         engine.attach_input(lease)
         device = input_device_for(b.item["device"])
-        assert device is Device.GAMEPAD  # the study's one device here is the joystick
-        other = DeviceInput(seq=1, t_client=0.0, u=(0.5, 0.0), grasp=False, device=Device.KEYBOARD)
+        assert device is InputDevice.GAMEPAD  # the study's one device here is the joystick
+        other = DeviceInput(seq=1, t_client=0.0, u=(0.5, 0.0), grasp=False, device=InputDevice.KEYBOARD)
         assert not lease.grant(other, 0.0) and lease.wrong_device == 1
         own = DeviceInput(seq=2, t_client=0.0, u=(0.5, 0.0), grasp=False, device=device)
         assert lease.grant(own, 0.0)

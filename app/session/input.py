@@ -23,7 +23,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
-from enum import Enum
+from iagf.devices import INPUT_DEVICE_OF, Device, InputDevice
 
 #: Largest accepted input message [bytes]; a gamepad message is ~150 bytes.
 MAX_MESSAGE_BYTES = 4096
@@ -53,44 +53,22 @@ class InputRejected(ValueError):
     """An input message was refused; the message says why. Nothing was changed."""
 
 
-class Device(Enum):
-    """The input device a message came from (what the page reads: ``iagf_input.js``).
-
-    Not to be confused with the study's conditions, ``participants.study.Device`` (the paper's
-    ``joystick`` and ``haptic``): :data:`INPUT_DEVICE_OF_STUDY_DEVICE` below is the one place
-    that maps a study device to the input device that may drive its trials.
-    """
-
-    GAMEPAD = "gamepad"
-    SPACEMOUSE = "spacemouse"
-    KEYBOARD = "keyboard"
-
-
-#: The one mapping of the study's devices (``participants.study.Device`` values: the paper's
-#: Xbox 360 controller → ``joystick``, its 3D Systems Touch → ``haptic``, here a SpaceMouse /
-#: 3D mouse) to the input device that drives a trial of that device block. The keyboard drives
-#: free play only: it is no condition of the paper's study.
-INPUT_DEVICE_OF_STUDY_DEVICE: dict[str, Device] = {
-    "joystick": Device.GAMEPAD,
-    "haptic": Device.SPACEMOUSE,
-}
 #: Plain words for each input device, for what the participant's page says.
-DEVICE_WORDS: dict[Device, str] = {
-    Device.GAMEPAD: "gamepad",
-    Device.SPACEMOUSE: "3D mouse",
-    Device.KEYBOARD: "keyboard",
+DEVICE_WORDS: dict[InputDevice, str] = {
+    InputDevice.GAMEPAD: "gamepad",
+    InputDevice.SPACEMOUSE: "3D mouse",
+    InputDevice.KEYBOARD: "keyboard",
 }
 
 
-def input_device_for(study_device: object) -> Device:
+def input_device_for(study_device: object) -> InputDevice:
     """The input device that drives trials of ``study_device`` (a ``participants.study.Device``
     or its value); raises ``ValueError`` naming the valid study devices."""
-    key = getattr(study_device, "value", study_device)
     try:
-        return INPUT_DEVICE_OF_STUDY_DEVICE[key]
-    except (KeyError, TypeError):
+        return INPUT_DEVICE_OF[Device(study_device)]
+    except (ValueError, KeyError, TypeError):
         raise ValueError(f"unknown study device {study_device!r}; valid: "
-                         f"{sorted(INPUT_DEVICE_OF_STUDY_DEVICE)}") from None
+                         f"{sorted(d.value for d in INPUT_DEVICE_OF)}") from None
 
 
 @dataclass(frozen=True)
@@ -103,7 +81,7 @@ class DeviceInput:
     t_client: float  # client timestamp [ms], echoed back for latency
     u: tuple[float, float] | tuple[float, float, float]
     grasp: bool
-    device: Device
+    device: InputDevice
     #: the page's latest measured input→state round trip [ms] (``rtt``), None if not sent
     rtt_ms: float | None = None
     #: the dead-man state the page sent (``enable``), None if it sent none
@@ -214,10 +192,10 @@ def parse_input_message(raw: str | bytes) -> InputMessage:
         u = tuple(c / norm for c in u)
     grasp = _bool("grasp", obj.get("grasp", False))
     try:
-        device = Device(obj.get("device"))
+        device = InputDevice(obj.get("device"))
     except ValueError:
         raise InputRejected(
-            f"device must be one of {[d.value for d in Device]}, got {obj.get('device')!r}"
+            f"device must be one of {[d.value for d in InputDevice]}, got {obj.get('device')!r}"
         ) from None
     enabled = None
     if "enable" in obj:
@@ -273,7 +251,7 @@ class LeasedCommand:
     t_client: float  # its client timestamp [ms] (for the latency echo)
     expired_at: float | None  # server time [s] at which the lease lapsed, if it did
     #: the device of the last accepted input (None: none yet); it drives while ``live``
-    device: Device | None = None
+    device: InputDevice | None = None
 
 
 class InputLease:
@@ -310,25 +288,25 @@ class InputLease:
         self._hidden = False
         self._connected = True
         self._revoked_at: float | None = None
-        self._device: Device | None = None
-        self.only: Device | None = None  # restrict(): the one device that may drive
+        self._device: InputDevice | None = None
+        self.only: InputDevice | None = None  # restrict(): the one device that may drive
         self.require_enable = False
         self.dims = MAX_INPUT_DIMS  # restrict(): the most components a reading may have
         self.wrong_dims = 0  # readings refused: more components than ``dims``
         self.deadman_released = False  # the last granted reading was held by the dead-man rule
         self.wrong_device = 0  # readings refused: another device than ``only``
-        self.last_wrong: tuple[Device, float] | None = None  # (device, server time [s])
-        self.accepted: dict[Device, int] = {d: 0 for d in Device}
+        self.last_wrong: tuple[InputDevice, float] | None = None  # (device, server time [s])
+        self.accepted: dict[InputDevice, int] = {d: 0 for d in InputDevice}
         self.current: LeasedCommand | None = None
 
-    def restrict(self, device: Device | None, *, require_enable: bool = False,
+    def restrict(self, device: InputDevice | None, *, require_enable: bool = False,
                  dims: int | None = None) -> None:
         """Let only ``device`` drive from now on (None: any device, as in free play);
         ``require_enable``: its readings move the arm only with the dead-man held; ``dims``:
         the most components a reading may have (None: 2 for a restricted lease — a study
         trial is planar — and :data:`MAX_INPUT_DIMS` for free play)."""
-        if device is not None and not isinstance(device, Device):
-            raise ValueError(f"restrict() takes an app.session.input.Device or None, got {device!r}")
+        if device is not None and not isinstance(device, InputDevice):
+            raise ValueError(f"restrict() takes an app.session.input.InputDevice or None, got {device!r}")
         if dims is None:
             dims = MAX_INPUT_DIMS if device is None else 2
         if isinstance(dims, bool) or dims not in (2, 3):
@@ -344,7 +322,7 @@ class InputLease:
         components than :attr:`dims` (counted)."""
         if msg.seq <= self._seq:
             return False
-        device = Device(msg.device)  # a Device, or its value
+        device = InputDevice(msg.device)  # a InputDevice, or its value
         if self.only is not None and device is not self.only:
             self.wrong_device += 1
             self.last_wrong = (device, now)

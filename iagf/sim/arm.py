@@ -6,8 +6,8 @@ kinematics for m(q). Each :meth:`SimArm.tick` validates the planar command, comp
 between ``mj_step1`` and ``mj_step2`` and advances the physics by one step. Nothing here reads a
 clock or starts a thread; for one layout, config and seed every run is identical.
 
-``SimArm(dims=3)`` is the 3-D mode (issue 19): :meth:`SimArm.tick_xyz` / :meth:`SimArm.tick3`
-take 3-D commands and Eq. 1 acts on the TCP height too; the planar ``tick`` / ``tick_xy``
+``SimArm(dims=3)`` is the 3-D mode (issue 19): :meth:`SimArm._tick_xyz` / :meth:`SimArm.tick3`
+take 3-D commands and Eq. 1 acts on the TCP height too; the planar ``tick`` / ``_tick_xy``
 belong to ``dims=2`` (the default, the paper's protocol) and refuse on a 3-D arm.
 """
 
@@ -78,7 +78,7 @@ class SimArm:
 
     Plane quantities are (2,) arrays in the world x–y plane [m], [m/s], [N]. ``dims`` 2 (the
     paper's planar mode: the TCP height held at ``layout.plane_z``) or 3 (the 3-D mode: Eq. 1
-    on x, y and z; commands through :meth:`tick_xyz` / :meth:`tick3`, 3-vectors in world
+    on x, y and z; commands through :meth:`_tick_xyz` / :meth:`tick3`, 3-vectors in world
     axes); the layout must support it (``Layout.dims``). Both start at ``layout.start``.
     """
 
@@ -102,7 +102,7 @@ class SimArm:
         self.dims = dims
         if dims == 3:  # the planar entry points refuse on a 3-D arm (no check on the planar path)
             self.tick = self._planar_refused
-            self.tick_xy = self._planar_refused
+            self._tick_xy = self._planar_refused
         self._mj = mujoco
         self.nominal_layout = layout
         self.config = config
@@ -162,7 +162,7 @@ class SimArm:
             raise
         self._hold_xy = None
 
-    def tick_xy(self, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float) -> None:
+    def _tick_xy(self, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float) -> None:
         """:meth:`tick` with the command as six floats: x_d [m], ẋ_d [m/s], f_c [N] (x, y each).
 
         The same checks (finite, reach, |ẋ_d|, |f_c|, |x_d − x|) and the same refusal; what the
@@ -176,7 +176,7 @@ class SimArm:
             raise
         self._hold_xy = None
 
-    def tick_xyz(self, xd0: float, xd1: float, xd2: float, vd0: float, vd1: float, vd2: float,
+    def _tick_xyz(self, xd0: float, xd1: float, xd2: float, vd0: float, vd1: float, vd2: float,
                  f0: float, f1: float, f2: float) -> None:
         """One 1 ms step of the 3-D mode: x_d [m], ẋ_d [m/s], f_c [N] as nine floats (x, y, z
         each), Eq. 1 on all three axes (:meth:`OperationalSpaceController.compute_xyz`).
@@ -187,7 +187,7 @@ class SimArm:
         (keep calling :meth:`hold` or send a valid command). 3-D arms only.
         """
         if self.dims != 3:
-            raise IAGFError("tick_xyz needs a 3-D arm (SimArm(dims=3)); this one is planar: use tick_xy")
+            raise IAGFError("_tick_xyz needs a 3-D arm (SimArm(dims=3)); this one is planar: use _tick_xy")
         try:
             self._step3(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, check=True)
         except CommandRefused:
@@ -197,7 +197,7 @@ class SimArm:
         self._hold_xyz = None
 
     def tick3(self, x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike = (0.0, 0.0, 0.0)) -> None:
-        """:meth:`tick_xyz` with the command as (3,) arrays x_d [m], ẋ_d [m/s], f_c [N], validated
+        """:meth:`_tick_xyz` with the command as (3,) arrays x_d [m], ẋ_d [m/s], f_c [N], validated
         (shape, finiteness and the limits; :class:`CommandRefused` otherwise)."""
         if self.dims != 3:
             raise IAGFError("tick3 needs a 3-D arm (SimArm(dims=3)); this one is planar: use tick")
@@ -207,10 +207,10 @@ class SimArm:
             if self._hold_xyz is None:
                 self._hold_xyz = self.position
             raise
-        self.tick_xyz(*xd.tolist(), *vd.tolist(), *fc.tolist())
+        self._tick_xyz(*xd.tolist(), *vd.tolist(), *fc.tolist())
 
     def _planar_refused(self, *args, **kwargs) -> None:
-        raise IAGFError("this SimArm is 3-D (dims=3): command it with tick_xyz or tick3, not tick/tick_xy")
+        raise IAGFError("this SimArm is 3-D (dims=3): command it with _tick_xyz or tick3, not tick/_tick_xy")
 
     def hold(self, steps: int = 1) -> None:
         """Hold the TCP where it was when holding began, for ``steps`` ticks (ẋ_d = 0, f_c = 0);
@@ -290,19 +290,19 @@ class SimArm:
         mj.mj_step2(m, d)
         self._synced = False
 
-    def measured_xyz(self) -> tuple[float, float, float, float, float, float]:
+    def _measured_xyz(self) -> tuple[float, float, float, float, float, float]:
         """The 3-D TCP state (x0, x1, x2, ẋ0, ẋ1, ẋ2) [m], [m/s] as six floats, measured at the
         start of the last step (one step older than :attr:`position`); before the first step
         the exact current state. 3-D arms only."""
         if self.dims != 3:
-            raise IAGFError("measured_xyz needs a 3-D arm (SimArm(dims=3)); use measured_plane_xy")
+            raise IAGFError("measured_xyz needs a 3-D arm (SimArm(dims=3)); use _measured_xy")
         meas = self.controller.measured_xyz()
         if meas is None:
             x, v = self.position, self.velocity
             return float(x[0]), float(x[1]), float(x[2]), float(v[0]), float(v[1]), float(v[2])
         return meas
 
-    def measured_plane_xy(self) -> tuple[float, float, float, float]:
+    def _measured_xy(self) -> tuple[float, float, float, float]:
         """:meth:`measured_plane_state` as four floats (x0, x1, ẋ0, ẋ1) [m], [m/s]."""
         meas = self.controller.measured_xy()
         if meas is None:

@@ -386,7 +386,7 @@ SHELF_TRAY = Shelf("tray", centre_xy=(0.72, 0.0), size=(0.045, 0.05, 0.135), top
 #: B's 17° above. The straight line start → B passes the tray's near edge with the fingertips
 #: ~5 cm above its top. Goal points (pre-grasp, :func:`goal_point`): A (0.60, 0.02, 0.145),
 #: B (0.72, 0.0, 0.345), C (0.34, −0.22, 0.17) m. Measured m(q) with the controller's posture
-#: task, TCP driven there by ``SimArm.tick_xyz`` (seeds None, 1, 2, 11–13; tests/test_sim_3d.py
+#: task, TCP driven there by ``SimArm._tick_xyz`` (seeds None, 1, 2, 11–13; tests/test_sim_3d.py
 #: grasps each item from its goal point): start 0.061–0.065, A 0.075–0.082, B 0.080–0.089 (the
 #: straight routes to A and B stay ≥ 0.061), C 0.028–0.031 (m_crit < m < m_th: SinGF-D, as the
 #: default layout's C).

@@ -1,0 +1,49 @@
+"""Projection of one record onto another: the one way a record's fields reach another record.
+
+A decision step's state is recorded once (:class:`iagf.trial.TrialSample`); what the trial
+reports (:class:`iagf.trial.TrialState`), what a session publishes, what a study records and
+what a participant's page receives are *projections* of it: the target record takes the
+source's attributes that it names, so a field added to a record reaches exactly the records that
+declare it, and no hand-copied field list can fall out of step. A whitelist target (one that
+declares only what may be shown) therefore cannot leak a field it does not name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, TypeVar
+
+from iagf.errors import IAGFError
+
+T = TypeVar("T")
+
+_MISSING = object()
+
+
+def project(source: Any, target_cls: type[T], /, **overrides: Any) -> T:
+    """``target_cls`` (a dataclass) built from the attributes of ``source`` that it names.
+
+    Every init field of ``target_cls`` takes, in this order: ``overrides[name]``, else
+    ``getattr(source, name)``, else the field's default. A field with none of the three raises
+    :class:`IAGFError` naming it; an override that ``target_cls`` does not declare raises too.
+    ``source`` is read only (attributes and properties alike); nothing is copied deeply.
+    """
+    if not (isinstance(target_cls, type) and dataclasses.is_dataclass(target_cls)):
+        raise IAGFError(f"project() targets a dataclass type, got {target_cls!r}")
+    fields = [f for f in dataclasses.fields(target_cls) if f.init]
+    names = {f.name for f in fields}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise IAGFError(f"{target_cls.__name__} has no field(s) {unknown}; its fields: {sorted(names)}")
+    values: dict[str, Any] = {}
+    for f in fields:
+        if f.name in overrides:
+            values[f.name] = overrides[f.name]
+            continue
+        v = getattr(source, f.name, _MISSING)
+        if v is not _MISSING:
+            values[f.name] = v
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise IAGFError(f"{target_cls.__name__}.{f.name} is neither an attribute of "
+                            f"{type(source).__name__} nor given")
+    return target_cls(**values)
