@@ -16,18 +16,22 @@ for a name, an e-mail address or any other personal data.
 
 from __future__ import annotations
 
+import enum
 import hashlib
 import math
 import secrets
 import uuid
+from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
+from types import MappingProxyType
 
 import sqlalchemy as sa
 from sqlalchemy.engine import Engine
 
 from iagf.errors import IAGFError
+from iagf.events import TrialOutcome
 from iagf.metrics import METRIC_NAMES, TrialMetrics
 from participants.questionnaires import Response
 from participants.recording import INPUT_KEYS, NETWORK_KEYS, SAMPLE_DEVICES, driving_device
@@ -58,14 +62,37 @@ INPUT_COLUMNS = ("input_device",) + INPUT_COUNT_COLUMNS
 PARTICIPANT_ADDED_COLUMNS = ("declined_at",)
 
 
-class TrialStatus:
+class TrialStatus(enum.StrEnum):
+    """A scheduled trial's state in the store: ``pending`` → ``running`` → one of the ended
+    states (:data:`ENDED_STATUSES`). A trial left ``running`` by a crash is re-run; an ended
+    trial never changes again. Stored as its string value (the ``trial_status`` constraint)."""
+
     PENDING = "pending"
     RUNNING = "running"
-    COMPLETED = "completed"
+    COMPLETED = "completed"  # the final goal was grasped (TrialOutcome.SUCCESS)
     TIMEOUT = "timeout"
     WRONG_ITEM = "wrong_item"  # the participant grasped another item than the final goal
-    ENDED = (COMPLETED, TIMEOUT, WRONG_ITEM)
-    ALL = (PENDING, RUNNING, COMPLETED, TIMEOUT, WRONG_ITEM)
+
+    @property
+    def ended(self) -> bool:
+        """Whether the trial is over (its metrics and recording are committed)."""
+        return self in ENDED_STATUSES
+
+
+#: The states of a trial that is over, in the order error messages list them.
+ENDED_STATUSES = (TrialStatus.COMPLETED, TrialStatus.TIMEOUT, TrialStatus.WRONG_ITEM)
+#: A trial's outcome (:class:`iagf.events.TrialOutcome`) → its status in the store.
+STATUS_OF_OUTCOME: Mapping[TrialOutcome, TrialStatus] = MappingProxyType({
+    TrialOutcome.SUCCESS: TrialStatus.COMPLETED, TrialOutcome.TIMEOUT: TrialStatus.TIMEOUT,
+    TrialOutcome.WRONG_ITEM: TrialStatus.WRONG_ITEM})
+
+
+def ended_status(status: object) -> TrialStatus:
+    """``status`` (a :class:`TrialStatus` or its string) as an ended status; :class:`IAGFError`
+    listing the ended statuses otherwise."""
+    if isinstance(status, str) and status in ENDED_STATUSES:
+        return TrialStatus(status)
+    raise IAGFError(f"status must be one of {tuple(s.value for s in ENDED_STATUSES)}, got {status!r}")
 
 
 metadata = sa.MetaData()
@@ -109,7 +136,7 @@ trials = sa.Table(
     sa.Column("mode_label", sa.String(16), nullable=False),
     sa.Column("seed", sa.BigInteger, nullable=False),
     sa.Column("timeout_s", sa.Float, nullable=False),
-    sa.Column("status", sa.String(16), nullable=False, default=TrialStatus.PENDING),
+    sa.Column("status", sa.String(16), nullable=False, default=TrialStatus.PENDING.value),
     sa.Column("attempts", sa.Integer, nullable=False, default=0),
     sa.Column("started_at", sa.DateTime(timezone=True)),
     sa.Column("ended_at", sa.DateTime(timezone=True)),
@@ -120,7 +147,7 @@ trials = sa.Table(
     sa.Column("input_device", sa.String(16)),
     *(sa.Column(name, sa.Integer) for name in INPUT_COUNT_COLUMNS),
     sa.UniqueConstraint("participant_id", "idx"),
-    sa.CheckConstraint(f"status IN {TrialStatus.ALL!r}", name="trial_status"),
+    sa.CheckConstraint(f"status IN {tuple(s.value for s in TrialStatus)!r}", name="trial_status"),
 )
 
 answers = sa.Table(
@@ -185,7 +212,7 @@ class TrialRow:
     mode_label: str
     seed: int
     timeout_s: float
-    status: str
+    status: TrialStatus
     attempts: int
     duration_s: float | None
     metrics: TrialMetrics | None
@@ -208,7 +235,8 @@ def _nan_if_none(v):
 
 def _trial(r) -> TrialRow:
     metrics = None
-    if r.status in TrialStatus.ENDED:
+    status = TrialStatus(r.status)
+    if status.ended:
         metrics = TrialMetrics(**{n: _nan_if_none(getattr(r, n)) for n in METRIC_NAMES})
     net = {k: getattr(r, c) for k, c in zip(NETWORK_KEYS, NETWORK_COLUMNS)}
     inp = None
@@ -217,7 +245,7 @@ def _trial(r) -> TrialRow:
                **{f"samples_{d}": getattr(r, f"input_samples_{d}") for d in SAMPLE_DEVICES}}
     return TrialRow(r.participant_id, r.idx, Device(r.device), Method(r.method), r.scenario,
                     Task.parse(r.task), r.device_block, r.mode_label, r.seed, r.timeout_s,
-                    r.status, r.attempts, r.duration_s, metrics, r.mcap_path,
+                    status, r.attempts, r.duration_s, metrics, r.mcap_path,
                     net if any(v is not None for v in net.values()) else None, inp)
 
 
@@ -279,7 +307,7 @@ class StudyStore:
                         participant_id=pid, idx=t.index, device=t.device.value,
                         method=t.method.value, scenario=t.scenario, task=t.task.id,
                         device_block=t.device_block, mode_label=t.mode_label, seed=t.seed,
-                        timeout_s=t.timeout_s, status=TrialStatus.PENDING, attempts=0,
+                        timeout_s=t.timeout_s, status=TrialStatus.PENDING.value, attempts=0,
                     ) for t in sched.trials])
                     c.execute(events.insert().values(participant_id=pid, at=_now(), kind="enrolled",
                                                      data={"ordinal": ordinal}))
@@ -375,7 +403,7 @@ class StudyStore:
         with self.engine.connect() as c:
             r = c.execute(sa.select(trials)
                           .where(trials.c.participant_id == participant_id,
-                                 trials.c.status.in_((TrialStatus.PENDING, TrialStatus.RUNNING)))
+                                 trials.c.status.in_((TrialStatus.PENDING.value, TrialStatus.RUNNING.value)))
                           .order_by(trials.c.idx).limit(1)).first()
         return None if r is None else _trial(r)
 
@@ -385,23 +413,22 @@ class StudyStore:
             raise Conflict(f"trial {index} is not the next trial "
                            f"(next: {None if nxt is None else nxt.index})")
         with self.engine.begin() as c:
-            if nxt.status == TrialStatus.RUNNING:
+            if nxt.status is TrialStatus.RUNNING:
                 c.execute(events.insert().values(participant_id=participant_id, trial_idx=index,
                                                  at=_now(), kind="trial_interrupted"))
             c.execute(trials.update().where(trials.c.participant_id == participant_id, trials.c.idx == index)
-                      .values(status=TrialStatus.RUNNING, attempts=trials.c.attempts + 1, started_at=_now()))
+                      .values(status=TrialStatus.RUNNING.value, attempts=trials.c.attempts + 1, started_at=_now()))
             c.execute(events.insert().values(participant_id=participant_id, trial_idx=index,
                                              at=_now(), kind="trial_started"))
         return self.trial(participant_id, index)
 
-    def finish_trial(self, participant_id: int, index: int, *, status: str, metrics: TrialMetrics,
+    def finish_trial(self, participant_id: int, index: int, *, status: TrialStatus | str, metrics: TrialMetrics,
                      duration_s: float, mcap_path: str | None = None,
                      network: dict | None = None, input: dict | None = None) -> TrialRow:
         """Commit a trial's end (status, summary metrics, MCAP path and, when given, its network
         summary: :data:`NETWORK_KEYS` → finite number or None, and its input summary:
         ``participants.recording.INPUT_KEYS`` → counts) in one transaction."""
-        if status not in TrialStatus.ENDED:
-            raise IAGFError(f"status must be one of {TrialStatus.ENDED}, got {status!r}")
+        status = ended_status(status)
         if not isinstance(metrics, TrialMetrics):
             raise IAGFError(f"metrics must be a TrialMetrics, got {type(metrics).__name__}")
         if isinstance(duration_s, bool) or not isinstance(duration_s, (int, float)) \
@@ -429,13 +456,13 @@ class StudyStore:
         with self.engine.begin() as c:
             n = c.execute(trials.update()
                           .where(trials.c.participant_id == participant_id, trials.c.idx == index,
-                                 trials.c.status == TrialStatus.RUNNING)
-                          .values(status=status, ended_at=_now(), duration_s=float(duration_s),
+                                 trials.c.status == TrialStatus.RUNNING.value)
+                          .values(status=status.value, ended_at=_now(), duration_s=float(duration_s),
                                   mcap_path=mcap_path, **values)).rowcount
             if n != 1:
                 raise Conflict(f"trial {index} is not running")
             c.execute(events.insert().values(participant_id=participant_id, trial_idx=index,
-                                             at=_now(), kind=f"trial_{status}"))
+                                             at=_now(), kind=f"trial_{status.value}"))
         return self.trial(participant_id, index)
 
     # --- questionnaires --------------------------------------------------------------------

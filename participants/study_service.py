@@ -21,7 +21,15 @@ from iagf.metrics import TrialMetrics
 from participants.questionnaires import QuestionnaireError, definition, validate
 from participants.recording import read_trial
 from participants.schedule import make_schedule, mode_label_to_method
-from participants.storage import Conflict, NotFound, ParticipantRow, StudyStore, TrialRow, TrialStatus
+from participants.storage import (
+    ENDED_STATUSES,
+    Conflict,
+    NotFound,
+    ParticipantRow,
+    StudyStore,
+    TrialRow,
+    TrialStatus,
+)
 from participants.study import Device, Method, PhaseKind, StudyConfig, TLXMode
 
 
@@ -148,7 +156,7 @@ class StudyService:
         n_blocks = len(self.config.devices)
         for b in range(n_blocks):
             block = [t for t in trials if t.device_block == b]
-            pending = [t for t in block if t.status not in TrialStatus.ENDED]
+            pending = [t for t in block if not t.status.ended]
             if pending:
                 return {"kind": "trial", **self.participant_view(pending[0], len(trials))}
             forms = self.pending_forms(p, b)
@@ -166,7 +174,7 @@ class StudyService:
         ended this one, and no trial of the block has begun."""
         if not self.config.breaks:
             return False
-        if any(t.device_block == block and t.status != TrialStatus.PENDING for t in trials):
+        if any(t.device_block == block and t.status is not TrialStatus.PENDING for t in trials):
             return False
         return not any((e["data"] or {}).get("device_block") == block
                        for e in self.store.events_of(p.id, "break_done"))
@@ -187,7 +195,7 @@ class StudyService:
     def participant_view(t: TrialRow, n_trials: int) -> dict:
         return {"index": t.index, "n_trials": n_trials, "device": t.device.value,
                 "device_block": t.device_block, "mode_label": t.mode_label, "scenario": t.scenario,
-                "first_goal": t.task.goals[0], "timeout_s": t.timeout_s, "status": t.status}
+                "first_goal": t.task.goals[0], "timeout_s": t.timeout_s, "status": t.status.value}
 
     def _require_trial_next(self, p: ParticipantRow, index: int) -> None:
         step = self.next_step(p)
@@ -204,7 +212,7 @@ class StudyService:
     def recording_path(self, p: ParticipantRow, index: int) -> Path:
         return self.recordings_dir / self.study_id / p.code / f"trial_{index:03d}.mcap"
 
-    def end_trial(self, p: ParticipantRow, index: int, *, status: str, metrics: TrialMetrics,
+    def end_trial(self, p: ParticipantRow, index: int, *, status: TrialStatus | str, metrics: TrialMetrics,
                   duration_s: float, mcap_path: str | Path | None = None,
                   network: dict | None = None, input: dict | None = None) -> TrialRow:
         """Commit the end of a running trial (one transaction; ``network``: its network summary;
@@ -218,7 +226,7 @@ class StudyService:
         """Compute the four metrics from the trial's MCAP file and commit the trial."""
         rec = read_trial(mcap_path)
         status = rec.outcome.get("status")
-        if status not in TrialStatus.ENDED:
+        if status not in ENDED_STATUSES:
             raise IAGFError(f"recording {mcap_path} has no final outcome (status {status!r})")
         return self.end_trial(p, index, status=status, metrics=rec.metrics(goal_xy),
                               duration_s=float(rec.outcome["duration_s"]), mcap_path=mcap_path,
@@ -256,13 +264,13 @@ class StudyService:
         out = []
         for p in self.store.participants(self.study_id):
             trials = self.store.trials(p.id)
-            ended = [t for t in trials if t.status in TrialStatus.ENDED]
+            ended = [t for t in trials if t.status.ended]
             wrong = sum((t.input or {}).get("wrong_device") or 0 for t in trials)
             drove = sorted({t.input["device"] for t in trials if t.input and t.input.get("device")})
             out.append(dict(code=p.code, ordinal=p.ordinal, consented=p.consent_version is not None,
                             declined=p.declined, devices_used=drove, wrong_device_inputs=wrong,
                             trials_done=len(ended), trials_total=len(trials),
-                            timeouts=sum(t.status == TrialStatus.TIMEOUT for t in trials),
+                            timeouts=sum(t.status is TrialStatus.TIMEOUT for t in trials),
                             forms_done=len(self.store.answered(p.id)),
                             forms_total=len(self.config.devices) * len(self.config.methods) * len(self.config.instruments),
                             next=self.next_step(p)["kind"]))
