@@ -2,7 +2,7 @@
 
 Channels (JSON messages with JSON-Schema schemas, log time = trial time t in ns):
 
-* ``/trial/sample`` — one :class:`TrialSample` per decision step: a_h, a_r, a_SA, x, ẋ [m, m/s],
+* ``/trial/sample`` — one :class:`RecordedSample` per decision step: a_h, a_r, a_SA, x, ẋ [m, m/s],
   posterior P(g) over the goals, confidence C, arbitration β, field mode, hybrid radial length
   d_h, guidance force f_c [N], manipulability m(q), the events of that step, and ``device``:
   the input device whose live input drove that step (``gamepad`` | ``spacemouse`` |
@@ -44,9 +44,11 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
+from iagf.devices import InputDevice
 from iagf.errors import IAGFError
 from iagf.field import FieldMode, FieldSample, FieldSource
 from iagf.metrics import ALIGNMENT_RADIUS, TrialMetrics, trial_metrics
+from iagf.records import project
 
 _VEC2 = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
 
@@ -96,8 +98,10 @@ NETWORK_SCHEMA = {
     "required": list(NETWORK_KEYS),
 }
 
-#: The input devices a sample can name (``iagf.devices.InputDevice`` values) and "none" (no live input).
-SAMPLE_DEVICES = ("gamepad", "spacemouse", "keyboard", "none")
+#: What a sample names when no live input drove its step.
+NO_DEVICE = "none"
+#: The input devices a sample can name (``iagf.devices.InputDevice`` values) and :data:`NO_DEVICE`.
+SAMPLE_DEVICES = (*(d.value for d in InputDevice), NO_DEVICE)
 #: The ``/trial/input`` message's keys: the block's allowed input device, decision-step samples
 #: driven by each device (and by none), and readings refused as from another device.
 INPUT_KEYS = ("allowed", "samples_gamepad", "samples_spacemouse", "samples_keyboard",
@@ -159,6 +163,8 @@ FRAME_SCHEMA = {
     "required": ["t", "q", "gripper", "items", "x_dot", "v_h", "posterior", "g_star", "C", "beta",
                  "m", "f_c", "grasp", "fields"],
 }
+#: The frame's vector fields (tuples of floats).
+_FRAME_VECTORS = ("q", "gripper", "x_dot", "v_h", "posterior", "f_c")
 #: Trial time between two scene frames [s] (40 Hz: the live view's publish rate).
 FRAME_PERIOD_S = 0.025
 #: The channels a recording can replay from, and what each holds (for "what is missing").
@@ -178,13 +184,20 @@ _SCALAR_FIELDS = ("C", "beta", "d_h", "m")
 def _vec2(name: str, v) -> tuple[float, float]:
     a = np.asarray(v, dtype=float).reshape(-1)
     if a.shape != (2,) or not np.all(np.isfinite(a)):
-        raise IAGFError(f"TrialSample.{name} must be 2 finite numbers, got {v!r}")
+        raise IAGFError(f"RecordedSample.{name} must be 2 finite numbers, got {v!r}")
     return float(a[0]), float(a[1])
 
 
 @dataclass(frozen=True)
-class TrialSample:
-    """One decision step of a trial (units: [s], [m], [m/s], [N])."""
+class RecordedSample:
+    """One decision step as a study records it on ``/trial/sample`` (units: [s], [m], [m/s], [N]).
+
+    A projection of the trial's record of the step (:class:`iagf.trial.TrialSample`,
+    :meth:`of_step`) plus what only the study knows: the events of the step [t_k, t_{k+1}) and
+    the input device that drove it. Invariants: vectors are 2 finite floats (the study is
+    planar), ``posterior`` a probability vector, ``field_mode`` one of :data:`FIELD_MODES`
+    ("none": no field along v_h, then ``d_h`` is 0), ``device`` one of :data:`SAMPLE_DEVICES`.
+    """
 
     t: float
     a_h: tuple[float, float]
@@ -200,25 +213,38 @@ class TrialSample:
     f_c: tuple[float, float]
     m: float
     events: tuple[str, ...] = ()
-    device: str = "none"  # SAMPLE_DEVICES: the input device that drove this step
+    device: str = NO_DEVICE  # SAMPLE_DEVICES: the input device that drove this step
 
     def __post_init__(self) -> None:
         if self.device not in SAMPLE_DEVICES:
-            raise IAGFError(f"TrialSample.device must be one of {SAMPLE_DEVICES}, got {self.device!r}")
+            raise IAGFError(f"RecordedSample.device must be one of {SAMPLE_DEVICES}, got {self.device!r}")
+        object.__setattr__(self, "device", str(self.device))
         for n in _VEC_FIELDS:
             object.__setattr__(self, n, _vec2(n, getattr(self, n)))
         for n in ("t", *_SCALAR_FIELDS):
             v = getattr(self, n)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
-                raise IAGFError(f"TrialSample.{n} must be a finite number, got {v!r}")
+                raise IAGFError(f"RecordedSample.{n} must be a finite number, got {v!r}")
             object.__setattr__(self, n, float(v))
         p = np.asarray(self.posterior, dtype=float).reshape(-1)
         if p.size == 0 or not np.all(np.isfinite(p)) or np.any(p < 0) or abs(p.sum() - 1) > 1e-6:
-            raise IAGFError(f"TrialSample.posterior must be a probability vector, got {self.posterior!r}")
+            raise IAGFError(f"RecordedSample.posterior must be a probability vector, got {self.posterior!r}")
         object.__setattr__(self, "posterior", tuple(float(v) for v in p))
         if self.field_mode not in FIELD_MODES:
-            raise IAGFError(f"TrialSample.field_mode must be one of {FIELD_MODES}, got {self.field_mode!r}")
+            raise IAGFError(f"RecordedSample.field_mode must be one of {FIELD_MODES}, got {self.field_mode!r}")
+        object.__setattr__(self, "field_mode", str(self.field_mode))
         object.__setattr__(self, "events", tuple(str(e) for e in self.events))
+
+    @classmethod
+    def of_step(cls, sample, *, events=(), device: str = NO_DEVICE) -> RecordedSample:
+        """The recorded form of ``sample`` (an :class:`iagf.trial.TrialSample`): its fields by
+        name (:func:`iagf.records.project`), no field along v_h (``field_mode`` None) as mode
+        "none" with d_h 0; ``events``: the kinds of the step's events; ``device``: the input
+        device whose live input drove the step (:data:`NO_DEVICE`: none)."""
+        mode = sample.field_mode
+        return project(sample, cls, events=events, device=device,
+                       field_mode="none" if mode is None else str(getattr(mode, "value", mode)),
+                       d_h=0.0 if sample.d_h is None else sample.d_h)
 
     def to_json(self) -> dict:
         return {"t": self.t, **{n: list(getattr(self, n)) for n in _VEC_FIELDS},
@@ -253,7 +279,8 @@ class TrialFrame:
 
     q (7,) [rad]; gripper (2,) finger joints [m]; items: name -> free-joint qpos (7,)
     (position [m], unit quaternion w, x, y, z); x_dot, v_h (2,) [m/s]; f_c (2,) [N]; fields:
-    "IntGF", "SinGF", "fused" -> :class:`iagf.field.FieldSample` or None.
+    "IntGF", "SinGF", "fused" -> :class:`iagf.field.FieldSample` or None. Vectors are tuples
+    of floats and scalars floats, whatever they were given as (JSON round-trips bit for bit).
     """
 
     t: float
@@ -272,9 +299,17 @@ class TrialFrame:
     grasp_phase: str
     fields: dict[str, FieldSample | None]
 
+    def __post_init__(self) -> None:
+        for n in _FRAME_VECTORS:
+            object.__setattr__(self, n, tuple(float(v) for v in getattr(self, n)))
+        for n in ("t", "C", "beta", "m"):
+            object.__setattr__(self, n, float(getattr(self, n)))
+
     @classmethod
     def of_trial(cls, trial, *, grasp: bool) -> TrialFrame:
-        """The frame of an ``iagf.trial.Trial`` now (read on its owner's thread: a copy).
+        """The frame of an ``iagf.trial.Trial`` now (read on its owner's thread: a copy): the
+        trial's state (:attr:`iagf.trial.Trial.state`) projected by name
+        (:func:`iagf.records.project`) plus the joint and item positions.
 
         ``grasp``: the grasp command the session executes. The qpos layout is the desk
         scene's (:func:`iagf.sim.scene.build_model`): 7 arm joints, 2 finger joints, then one
@@ -286,14 +321,10 @@ class TrialFrame:
         for g in trial.goal_positions:
             adr = int(model.jnt_qposadr[model.joint(f"item_{g}_free").id])
             items[g] = tuple(float(v) for v in qpos[adr:adr + 7])
-        return cls(t=float(st.t), q=tuple(float(v) for v in qpos[:7]),
-                   gripper=(float(qpos[7]), float(qpos[8])), items=items,
-                   x_dot=tuple(float(v) for v in st.x_dot), v_h=tuple(float(v) for v in st.v_h),
-                   posterior=tuple(float(p) for p in st.posterior),
-                   g_star=int(st.g_star) if trial.samples else None, C=float(st.C),
-                   beta=float(st.beta), m=float(st.m), f_c=tuple(float(v) for v in st.f_c),
-                   grasp=bool(grasp), grasp_phase=str(st.grasp_phase),
-                   fields={"IntGF": st.intent, "SinGF": st.singular, "fused": st.field})
+        return project(st, cls, q=qpos[:7], gripper=(qpos[7], qpos[8]), items=items,
+                       g_star=int(st.g_star) if trial.samples else None, grasp=bool(grasp),
+                       grasp_phase=str(st.grasp_phase),
+                       fields={"IntGF": st.intent, "SinGF": st.singular, "fused": st.field})
 
     def to_json(self) -> dict:
         return {"t": self.t, "q": list(self.q), "gripper": list(self.gripper),
@@ -345,11 +376,12 @@ class TrialRecorder:
         self._seq += 1
         self._w.add_message(self._ch[topic], _ns(t), json.dumps(payload).encode(), _ns(t), self._seq)
 
-    def write(self, sample: TrialSample) -> None:
-        if not isinstance(sample, TrialSample):
-            raise IAGFError(f"write() takes a TrialSample, got {type(sample).__name__}")
+    def write(self, sample: RecordedSample) -> None:
+        """One decision step's sample on ``/trial/sample``; its ``t`` must exceed the last one's."""
+        if not isinstance(sample, RecordedSample):
+            raise IAGFError(f"write() takes a RecordedSample, got {type(sample).__name__}")
         if sample.t <= self._last_t:
-            raise IAGFError(f"TrialSample.t must increase: {sample.t} after {self._last_t}")
+            raise IAGFError(f"RecordedSample.t must increase: {sample.t} after {self._last_t}")
         self._last_t = sample.t
         self._add("/trial/sample", sample.t, sample.to_json())
 

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from participants.recording import TrialRecorder, TrialSample
+from participants.recording import TrialRecorder, RecordedSample
 from participants.storage import StudyStore
 from participants.study import StudyConfig
 from participants.study_service import StudyService
@@ -43,7 +43,7 @@ def main(db: str, rec_dir: str, kill_at: int) -> None:
         path = service.recording_path(p, i)
         rec = TrialRecorder(path, spec={"index": i, "method": spec.method.value, "task": spec.task.id})
         for k in range(len(t)):
-            rec.write(TrialSample(t=t[k], a_h=a_h[k], a_r=a_r[k], a_SA=a_h[k], x=x[k], x_dot=(0, 0),
+            rec.write(RecordedSample(t=t[k], a_h=a_h[k], a_r=a_r[k], a_SA=a_h[k], x=x[k], x_dot=(0, 0),
                                   posterior=(1 / 3, 1 / 3, 1 / 3), C=0.0, beta=0.0, field_mode="none",
                                   d_h=2.0, f_c=(0, 0), m=m[k]))
             if i == kill_at and k == len(t) // 2:

@@ -22,9 +22,9 @@ from app.view.scene import outline_points
 from app.study.live import StudyLive
 from participants.recording import (
     FRAME_PERIOD_S,
+    RecordedSample,
     RecordingError,
     TrialRecorder,
-    TrialSample,
     read_trial,
 )
 from participants.storage import StudyStore
@@ -148,7 +148,7 @@ def _old_recording(path: Path) -> Path:
 
     from participants.recording import EVENT_SCHEMA, OUTCOME_SCHEMA, SAMPLE_SCHEMA
 
-    s = TrialSample(t=0.0, a_h=(0.5, 0.0), a_r=(0.5, 0.0), a_SA=(0.5, 0.0), x=(0.5, 0.0),
+    s = RecordedSample(t=0.0, a_h=(0.5, 0.0), a_r=(0.5, 0.0), a_SA=(0.5, 0.0), x=(0.5, 0.0),
                     x_dot=(0.0, 0.0), posterior=(1 / 3, 1 / 3, 1 / 3), C=0.0, beta=0.0,
                     field_mode="none", d_h=0.0, f_c=(0.0, 0.0), m=0.08)
     with open(path, "wb") as f:

@@ -8,7 +8,7 @@ import pytest
 from mcap.reader import make_reader
 
 from iagf.errors import IAGFError
-from participants.recording import TrialRecorder, TrialSample, read_trial
+from participants.recording import RecordedSample, TrialFrame, TrialRecorder, read_trial
 
 
 def sample(t, x, **kw):
@@ -16,7 +16,7 @@ def sample(t, x, **kw):
              x_dot=(0.1, 0.0), posterior=(0.6, 0.3, 0.1), C=0.3, beta=0.2, field_mode="passive",
              d_h=1.5, f_c=(0.0, -1.0), m=0.08 - x / 10)
     d.update(kw)
-    return TrialSample(**d)
+    return RecordedSample(**d)
 
 
 def test_round_trip_and_metrics(tmp_path):
@@ -56,9 +56,9 @@ def test_round_trip_and_metrics(tmp_path):
 
 
 @pytest.mark.parametrize("kw, msg", [
-    (dict(x_dot=(math.nan, 0)), "TrialSample.x_dot must be 2 finite"),
-    (dict(f_c=(1, 2, 3)), "TrialSample.f_c"),
-    (dict(C=math.inf), "TrialSample.C must be a finite"),
+    (dict(x_dot=(math.nan, 0)), "RecordedSample.x_dot must be 2 finite"),
+    (dict(f_c=(1, 2, 3)), "RecordedSample.f_c"),
+    (dict(C=math.inf), "RecordedSample.C must be a finite"),
     (dict(posterior=(0.5, 0.6, 0.1)), "probability vector"),
     (dict(field_mode="pulling"), "field_mode must be one of"),
 ])
@@ -67,12 +67,59 @@ def test_bad_samples(kw, msg):
         sample(0.0, 0.0, **kw)
 
 
+def _trial_sample(**kw):
+    from iagf.trial import TrialSample
+
+    d = dict(t=0.25, x=np.array([0.5, 0.01]), x_dot=np.array([0.1, 0.0]), v_h=np.array([0.2, 0.0]),
+             a_h=np.array([0.51, 0.0]), a_r=np.array([0.52, 0.01]), a_SA=np.array([0.515, 0.005]),
+             posterior=np.array([0.6, 0.3, 0.1]), g_star=0, C=0.3, beta=0.2, field_mode="active",
+             d_h=1.25, f_c=np.array([0.5, -1.0]), m=0.07, target="A", applied=True)
+    d.update(kw)
+    return TrialSample(**d)
+
+
+def test_recorded_sample_is_the_trial_sample_projected():
+    s = _trial_sample()
+    r = RecordedSample.of_step(s, events=("switch_prompt",), device="keyboard")
+    for name in ("t", "C", "beta", "d_h", "m", "field_mode"):
+        assert getattr(r, name) == getattr(s, name)
+    for name in ("a_h", "a_r", "a_SA", "x", "x_dot", "f_c", "posterior"):
+        assert getattr(r, name) == tuple(float(v) for v in getattr(s, name))
+    assert r.events == ("switch_prompt",) and r.device == "keyboard"
+    assert type(r.to_json()["device"]) is str
+
+
+def test_recorded_sample_of_a_step_without_a_field():
+    from iagf.devices import InputDevice
+    from iagf.events import EventKind
+
+    r = RecordedSample.of_step(_trial_sample(field_mode=None, d_h=None, applied=False),
+                               events=(EventKind.GRASP_START,), device=InputDevice.GAMEPAD)
+    assert (r.field_mode, r.d_h) == ("none", 0.0)
+    assert r.to_json()["events"] == ["grasp_start"] and r.to_json()["device"] == "gamepad"
+    assert RecordedSample.of_step(_trial_sample()).device == "none"
+
+
+def test_frame_of_a_trial_projects_its_state():
+    from iagf.trial import Trial, TrialSpec
+
+    trial = Trial(TrialSpec(method="IAGF-SA", task="A->C", policy="analytic"))
+    for _ in range(120):
+        trial.tick()
+    f = TrialFrame.of_trial(trial, grasp=False)
+    st = trial.state
+    assert f.t == float(st.t) and f.q == tuple(float(v) for v in trial.arm.data.qpos[:7])
+    assert f.x_dot == tuple(float(v) for v in st.x_dot) and f.posterior == tuple(st.posterior)
+    assert (f.C, f.beta, f.m, f.g_star) == (float(st.C), float(st.beta), float(st.m), int(st.g_star))
+    assert TrialFrame.from_json(json.loads(json.dumps(f.to_json()))).to_json() == f.to_json()
+
+
 def test_recorder_refuses_time_going_back_and_abort(tmp_path):
     rec = TrialRecorder(tmp_path / "t.mcap", spec={})
     rec.write(sample(0.1, 0.0))
     with pytest.raises(IAGFError, match="must increase"):
         rec.write(sample(0.1, 0.0))
-    with pytest.raises(IAGFError, match="takes a TrialSample"):
+    with pytest.raises(IAGFError, match="takes a RecordedSample"):
         rec.write({"t": 1})
     rec.abort()
     assert list(tmp_path.iterdir()) == []
