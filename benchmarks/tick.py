@@ -1,6 +1,7 @@
 """Cost of one 1 kHz tick, split into physics, controller, kinematics, field and decision.
 
-Run: ``python -m benchmarks.tick [--ticks 5000] [--json FILE]`` from the repository root.
+Run: ``python -m benchmarks.tick [--ticks 5000] [--decisions 300] [--json FILE]`` from the
+repository root (figures and the machines they came from: ``benchmarks/README.md``).
 Prints median and p99 [µs], per call and amortized per 1 ms tick, of:
 
 * physics: ``mj_step1 + mj_step2`` (every tick);
@@ -13,7 +14,7 @@ Prints median and p99 [µs], per call and amortized per 1 ms tick, of:
 * decision: the decision step (3 ACT policies + encoder + posterior + blending, one thread);
 * ``SimArm._tick_xy`` as a whole (what ``Trial.tick`` calls);
 * the whole IAGF-SA tick: ``Trial.tick`` of a moving IAGF-SA trial (ACT policies), the decision
-  step amortised over its period — what issue 21 judges, as a ratio to the physics floor.
+  step amortised over its period, as a ratio to the physics floor (the target: ≤ 1.6×).
 
 Each figure is printed next to its ratio to the physics floor, the bare ``mj_step1 + mj_step2``
 of the same scene measured in the same run (for the whole tick: on a copy of the trial's own
@@ -69,7 +70,7 @@ def _arm_parts(n: int) -> dict:
         t0 = clock()
         mujoco.mj_step1(m, d)
         t1 = clock()
-        ctl.compute_xy(d, xd0, xd1, vd0, vd1, 0.0, 0.0, True)  # checked, as SimArm._tick_xy does
+        ctl._compute_xy(d, xd0, xd1, vd0, vd1, 0.0, 0.0, True)  # checked, as SimArm._tick_xy does
         t2 = clock()
         mujoco.mj_step2(m, d)
         arm._synced = False

@@ -37,8 +37,8 @@ On-disk format (version :data:`FORMAT_VERSION`), one folder::
         a (T, 2) [m]        the action a_t = x_t + τ·v_t (next end-effector position)
         goal ()             goal index (0, 1, 2)
 
-3-D mode (issue #19, ``dims=3``; ``iagf-sa collect --dims 3``): the demonstrator steers the TCP
-in space through :meth:`iagf.sim.arm.SimArm._tick_xyz` toward the item's 3-D goal point (its
+3-D mode (``dims=3``; ``iagf-sa collect --dims 3``): the demonstrator steers the TCP in space
+through :meth:`iagf.sim.arm.SimArm.tick` of a 3-D arm toward the item's 3-D goal point (its
 pre-grasp point, :meth:`iagf.sim.arm.SimArm.goal_points`) and presses grasp there. The Bézier
 path is 3-D: its bow is horizontal (perpendicular to the way and to the vertical) and its
 control point stands at least :data:`APPROACH_LIFT` above the goal point, so the path ends with
@@ -232,21 +232,14 @@ def goal_positions(arm) -> NDArray[np.float64]:
 def drive(arm, v: NDArray, ticks: int, tau: float, *, hold_z: float | None = None) -> None:
     """Hold the command a = x + τ·v, ẋ_d = v for ``ticks`` 1 ms ticks (one decision period).
 
-    A 3-D arm gets the command on all three axes (:meth:`iagf.sim.arm.SimArm._tick_xyz`);
-    ``hold_z`` [m] replaces the commanded height (while the grasp primitive moves the TCP in z,
-    the command keeps the height where the grasp began)."""
-    if _arm_dims(arm) == 2:
-        x_d = arm.x + tau * v
-        for _ in range(ticks):
-            arm.tick(x_d, v)
-        return
-    p = arm.position
-    x0, x1, x2 = (float(p[i] + tau * v[i]) for i in range(3))
-    if hold_z is not None:
-        x2 = float(hold_z)
-    v0, v1, v2 = (float(c) for c in v)
+    A 3-D arm gets the command on all three axes; ``hold_z`` [m] (3-D only) replaces the
+    commanded height (while the grasp primitive moves the TCP in z, the command keeps the height
+    where the grasp began)."""
+    x_d = arm_position(arm) + tau * v
+    if hold_z is not None and _arm_dims(arm) == 3:
+        x_d[2] = float(hold_z)
     for _ in range(ticks):
-        arm._tick_xyz(x0, x1, x2, v0, v1, v2, 0.0, 0.0, 0.0)
+        arm.tick(x_d, v)
 
 
 def move_to(arm, target: NDArray, *, config: IAGFConfig, timeout_s: float = 2.0) -> None:

@@ -1,11 +1,12 @@
 """The compiled operational-space controller gives the torques of the textbook formulation.
 
-:meth:`OperationalSpaceController.compute_xy` runs the law in one numba-compiled call
+:meth:`OperationalSpaceController.compute` runs the law in one numba-compiled call
 (:mod:`iagf.sim.osc_kernel`). This test runs, on the same MuJoCo data every tick, a
 straightforward numpy reference — τ = Jᵀ Λ (a − J̇q̇) + h + Nᵀ τ_0 with two solves — and requires
 the same torques to 1e-9 N·m, along a trajectory that exercises the speed cap, the guidance
 force, the joint-limit spring and the joint-speed damping. The command checks the kernel runs
-refuse what the Python checks refuse, with their messages, and change nothing.
+refuse what the Python checks (:func:`validate_command`, :func:`check_offset`) refuse, with their
+messages, and change nothing.
 """
 
 import math
@@ -109,14 +110,14 @@ def test_fast_osc_equals_reference_at_joint_position_and_speed_limits():
     assert c.q_hi[6] - q_lo_spring[0] < c.gains.limit_margin
 
 
-def test_measured_plane_state_is_the_step_start_tcp_state():
+def test_measured_state_is_the_step_start_tcp_state():
     arm = SimArm(seed=None)
-    x0, v0 = arm.measured_plane_state()
+    x0, v0 = arm.measured_state()
     np.testing.assert_array_equal(x0, arm.x)
     arm.tick(arm.x + [0.01, 0.0], np.zeros(2), np.zeros(2))
     before = arm.x
     arm.tick(arm.x + [0.01, 0.0], np.zeros(2), np.zeros(2))
-    x, v = arm.measured_plane_state()
+    x, v = arm.measured_state()
     np.testing.assert_array_equal(x, before)
     assert x.shape == (2,) and v.shape == (2,) and x.dtype == np.float64
 
@@ -128,7 +129,7 @@ def test_kernel_refuses_arrays_of_the_wrong_dtype_or_layout_instead_of_recompili
     c = arm.controller
     mujoco.mj_step1(arm.model, arm.data)
     x = arm.x
-    c.compute_xy(arm.data, float(x[0]), float(x[1]), 0.0, 0.0, 0.0, 0.0)
+    c.compute(arm.data, x, np.zeros(2), np.zeros(2))
     good = list(c._args)
     tail = (float(x[0]), float(x[1]), 0.0, 0.0, 0.0, 0.0, c.z_d, True, True)
     before = arm.data.ctrl.copy()
@@ -192,7 +193,7 @@ def _bad_commands(x):
 @pytest.mark.parametrize("k", range(8))
 def test_kernel_checks_refuse_what_the_python_checks_refuse_and_change_nothing(k):
     from iagf.errors import CommandRefused
-    from iagf.sim.controller import check_command_xy, check_offset_xy
+    from iagf.sim.controller import check_offset, validate_command
 
     arm = SimArm(seed=2)
     for _ in range(5):
@@ -200,10 +201,10 @@ def test_kernel_checks_refuse_what_the_python_checks_refuse_and_change_nothing(k
     x = arm.x
     x_d, v, f = _bad_commands(x)[k]
     with pytest.raises(CommandRefused) as py:
-        check_command_xy(*x_d, *v, *f, arm.limits)
-        check_offset_xy(*x_d, *x, arm.limits)
+        validate_command(x_d, v, f, arm.limits)
+        check_offset(x_d, x, arm.limits)
     d, c = arm.data, arm.controller
-    before = (d.qpos.copy(), d.qvel.copy(), d.time, d.ctrl.copy(), c._work.copy(), c.measured_xy())
+    before = (d.qpos.copy(), d.qvel.copy(), d.time, d.ctrl.copy(), c._work.copy(), c.measured_state())
     with pytest.raises(CommandRefused) as fast:
         arm._tick_xy(*x_d, *v, *f)
     assert str(fast.value) == str(py.value)
@@ -212,7 +213,7 @@ def test_kernel_checks_refuse_what_the_python_checks_refuse_and_change_nothing(k
     assert d.time == before[2]
     np.testing.assert_array_equal(d.ctrl, before[3])
     np.testing.assert_array_equal(c._work[6:12], before[4][6:12])  # the Jacobian history
-    assert c.measured_xy() == before[5]
+    np.testing.assert_array_equal(np.array(c.measured_state()), np.array(before[5]))
 
 
 def test_checked_and_unchecked_ticks_give_identical_torques():

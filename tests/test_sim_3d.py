@@ -108,11 +108,11 @@ def test_3d_kernel_holding_z_gives_the_planar_kernels_torques_bit_for_bit():
         mujoco.mj_step1(m, d)
         cmd = (float(x0[0]) + 0.0005 * i, float(x0[1]) - 0.0002 * i, 0.1, -0.05, 1.5, -0.7)
         saved = (c._work.copy(), c._has_prev)
-        c.compute_xy(d, *cmd)
+        c._compute_xy(d, *cmd)
         planar = c.tau
         c._work[:] = saved[0]
         c._has_prev = saved[1]
-        c.compute_xyz(d, cmd[0], cmd[1], 0.3, cmd[2], cmd[3], 0.2, cmd[4], cmd[5], 9.0, hold_z=True)
+        c._compute_xyz(d, cmd[0], cmd[1], 0.3, cmd[2], cmd[3], 0.2, cmd[4], cmd[5], 9.0, hold_z=True)
         np.testing.assert_array_equal(c.tau, planar)
         mujoco.mj_step2(m, d)
 
@@ -172,9 +172,9 @@ def test_the_compiled_3d_law_equals_the_numpy_reference():
     for x_d, v_d, f_c in cmds:
         mujoco.mj_step1(m, d)
         expected, J_prev_next = _reference_torques3(c, d, J_prev, x_d, v_d, f_c)
-        c.compute_xyz(d, *x_d.tolist(), *v_d.tolist(), *f_c.tolist())
+        c.compute(d, x_d, v_d, f_c)
         np.testing.assert_allclose(c.tau, expected, rtol=0, atol=1e-9)
-        capped += np.linalg.norm(c.a_xyz) >= PANDA_MAX_ACCEL - 1e-9
+        capped += np.linalg.norm(c.acceleration) >= PANDA_MAX_ACCEL - 1e-9
         J_prev = J_prev_next
         mujoco.mj_step2(m, d)
     assert capped > 10  # the acceleration cap was exercised
@@ -231,7 +231,7 @@ def test_speed_and_acceleration_caps_act_on_the_3d_vector():
         arm._tick_xyz(p0[0] + 0.15, p0[1], p0[2] + 0.15, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         v = arm.velocity
         peak_v = max(peak_v, float(np.linalg.norm(v)))
-        peak_a = max(peak_a, float(np.linalg.norm(arm.controller.a_xyz)))
+        peak_a = max(peak_a, float(np.linalg.norm(arm.controller.acceleration)))
         assert abs(v[0] - v[2]) < 0.02  # straight along the diagonal
     assert cfg.max_speed * 0.9 < peak_v <= cfg.max_speed * 1.02
     assert PANDA_MAX_ACCEL * 0.99 < peak_a <= PANDA_MAX_ACCEL + 1e-9
@@ -319,22 +319,22 @@ def test_3d_refusals_use_3d_norms_and_step_nothing(k):
     with pytest.raises(CommandRefused, match=msg):
         arm._tick_xyz(*x_d, *v, *f)
     with pytest.raises(CommandRefused, match=msg):
-        arm.tick3(x_d, v, f)
+        arm.tick(x_d, v, f)
     assert arm.time == t
 
 
-def test_tick3_validates_shapes_and_steps_like_tick_xyz():
+def test_tick_of_a_3d_arm_validates_shapes_and_steps_like_tick_xyz():
     a, b = SimArm(seed=3, dims=3), SimArm(seed=3, dims=3)
     p = a.position
     for i in range(50):
         cmd = (p + [0.001 * i, 0.0, -0.001 * i], [0.05, 0.0, -0.05], [0.5, 0.0, 1.0])
-        a.tick3(*cmd)
+        a.tick(*cmd)
         b._tick_xyz(*(float(v) for c in cmd for v in c))
     np.testing.assert_array_equal(a.q, b.q)
     with pytest.raises(CommandRefused, match=r"shape \(3,\)"):
-        a.tick3(p[:2], np.zeros(3), np.zeros(3))
+        a.tick(p[:2], np.zeros(3), np.zeros(3))
     with pytest.raises(CommandRefused, match="numeric"):
-        a.tick3(p, "fast", np.zeros(3))
+        a.tick(p, "fast", np.zeros(3))
 
 
 def test_planar_and_3d_entry_points_refuse_the_other_mode():
@@ -342,7 +342,7 @@ def test_planar_and_3d_entry_points_refuse_the_other_mode():
     p = arm3.position
     with pytest.raises(IAGFError, match="3-D"):
         arm3._tick_xy(float(p[0]), float(p[1]), 0.0, 0.0, 0.0, 0.0)
-    with pytest.raises(IAGFError, match="3-D"):
+    with pytest.raises(CommandRefused, match=r"shape \(3,\)"):
         arm3.tick(p[:2], np.zeros(2), np.zeros(2))
     arm2 = SimArm(seed=None)
     with pytest.raises(IAGFError, match="_tick_xyz needs a 3-D arm"):

@@ -5,9 +5,16 @@ import pytest
 
 from iagf.config import IAGFConfig
 from iagf.control import impedance_acceleration
-from iagf.errors import CommandRefused
+from iagf.errors import CommandRefused, IAGFError
 from iagf.sim.arm import SimArm
-from iagf.sim.controller import ImpedanceLaw
+from iagf.sim.controller import (
+    CommandLimits,
+    ImpedanceLaw,
+    _check_command_xy,
+    _check_command_xyz,
+    check_offset,
+    validate_command,
+)
 
 ZERO = np.zeros(2)
 
@@ -98,3 +105,50 @@ def test_bad_commands_are_refused_and_the_arm_holds(cmd, message):
     arm.hold(1000)
     assert np.linalg.norm(arm.x - x_hold) < 5e-3
     assert np.linalg.norm(arm.x_dot) < 1e-2
+
+
+LIM = CommandLimits()
+BAD = [
+    ((np.nan, 0.5), (0.0, 0.0), (0.0, 0.0)),
+    ((0.5, 0.0), (0.0, np.inf), (0.0, 0.0)),
+    ((0.5, 0.0), (0.0, 0.0), (-np.inf, 0.0)),
+    ((0.05, 0.0), (0.0, 0.0), (0.0, 0.0)),  # inside r_min
+    ((0.9, 0.0), (0.0, 0.0), (0.0, 0.0)),  # beyond r_max
+    ((0.5, 0.0), (1.5, 1.5), (0.0, 0.0)),  # too fast
+    ((0.5, 0.0), (0.0, 0.0), (90.0, 60.0)),  # too much force
+]
+
+
+@pytest.mark.parametrize("x_d, v, f", BAD)
+def test_float_checks_refuse_what_validate_command_refuses(x_d, v, f):
+    """The arm's private float checks (the 1 kHz path) and the array API refuse alike, with one
+    message; in 3-D too (the command lifted to z = 0.3 m, a height within ``z_range``)."""
+    with pytest.raises(CommandRefused) as ref:
+        validate_command(np.array(x_d), np.array(v), np.array(f), LIM)
+    with pytest.raises(CommandRefused) as fast:
+        _check_command_xy(*x_d, *v, *f, LIM)
+    assert str(fast.value) == str(ref.value)
+    x3, v3, f3 = (*x_d, 0.3), (*v, 0.0), (*f, 0.0)
+    with pytest.raises(CommandRefused) as ref3:
+        validate_command(np.array(x3), np.array(v3), np.array(f3), LIM, dims=3)
+    with pytest.raises(CommandRefused) as fast3:
+        _check_command_xyz(*x3, *v3, *f3, LIM)
+    assert str(fast3.value) == str(ref3.value)
+
+
+def test_float_checks_accept_a_valid_command():
+    _check_command_xy(0.5, 0.1, 0.2, -0.1, 3.0, 1.0, LIM)
+    xd, vd, fc = validate_command([0.5, 0.1], [0.2, -0.1], [3.0, 1.0], LIM)
+    assert xd.dtype == np.float64 and xd.shape == vd.shape == fc.shape == (2,)
+    xd, vd, fc = validate_command([0.5, 0.1, 0.3], [0.2, -0.1, 0.0], [3.0, 1.0, 0.0], LIM, dims=3)
+    assert xd.shape == vd.shape == fc.shape == (3,)
+    with pytest.raises(CommandRefused, match=r"shape \(2,\)"):
+        validate_command([0.5, 0.1, 0.3], [0.0, 0.0], [0.0, 0.0], LIM)
+
+
+def test_check_offset_measures_in_the_command_s_dimensions():
+    check_offset([0.5, 0.0], [0.3, 0.0], LIM)  # 0.2 m
+    with pytest.raises(CommandRefused, match="0.310 m from the TCP"):
+        check_offset([0.5, 0.0, 0.41], [0.5, 0.0, 0.1], LIM)
+    with pytest.raises(IAGFError, match="check_offset"):
+        check_offset([0.5, 0.0], [0.5, 0.0, 0.1], LIM)

@@ -6,9 +6,13 @@ kinematics for m(q). Each :meth:`SimArm.tick` validates the planar command, comp
 between ``mj_step1`` and ``mj_step2`` and advances the physics by one step. Nothing here reads a
 clock or starts a thread; for one layout, config and seed every run is identical.
 
-``SimArm(dims=3)`` is the 3-D mode (issue 19): :meth:`SimArm._tick_xyz` / :meth:`SimArm.tick3`
-take 3-D commands and Eq. 1 acts on the TCP height too; the planar ``tick`` / ``_tick_xy``
-belong to ``dims=2`` (the default, the paper's protocol) and refuse on a 3-D arm.
+``SimArm(dims=3)`` is the 3-D mode: :meth:`SimArm.tick` takes 3-D commands and Eq. 1 acts on
+the TCP height too; ``dims=2`` (the default, the paper's protocol) takes planar ones.
+
+Public API: arrays (:meth:`SimArm.tick`, :meth:`SimArm.hold`, :meth:`SimArm.measured_state`,
+the state properties). The float forms ``_tick_xy`` / ``_tick_xyz`` (the command as six /
+nine Python floats) and ``_measured_xy`` / ``_measured_xyz`` are private: their one caller
+outside :mod:`iagf.sim` is the trial's 1 kHz loop, which keeps its command in floats.
 """
 
 from __future__ import annotations
@@ -27,18 +31,14 @@ from iagf.sim.controller import (
     CommandLimits,
     HoldGains,
     OperationalSpaceController,
-    check_command_xy,
-    check_command_xyz,
-    check_offset_xy,
-    check_offset_xyz,
+    _check_command_xy,
+    _check_command_xyz,
+    _check_offset_xy,
+    _check_offset_xyz,
     validate_command,
-    validate_command3,
 )
 from iagf.sim.grasp import GraspParams, GraspPhase, GraspPrimitive, GraspStatus
 from iagf.sim.scene import DEFAULT_LAYOUT, ITEM_NAMES, Layout, build_model, goal_point
-
-_ZERO2 = np.zeros(2)
-
 
 @compiled(numba.float64(numba.float64[:, ::1]))
 def yoshikawa(jac):
@@ -78,8 +78,8 @@ class SimArm:
 
     Plane quantities are (2,) arrays in the world x–y plane [m], [m/s], [N]. ``dims`` 2 (the
     paper's planar mode: the TCP height held at ``layout.plane_z``) or 3 (the 3-D mode: Eq. 1
-    on x, y and z; commands through :meth:`_tick_xyz` / :meth:`tick3`, 3-vectors in world
-    axes); the layout must support it (``Layout.dims``). Both start at ``layout.start``.
+    on x, y and z; commands are then 3-vectors in world axes); the layout must support it
+    (``Layout.dims``). Both start at ``layout.start``.
     """
 
     def __init__(
@@ -100,8 +100,7 @@ class SimArm:
         if dims not in layout.dims:
             raise IAGFError(f"SimArm: layout {layout.name!r} supports dims {tuple(layout.dims)}, not {dims}")
         self.dims = dims
-        if dims == 3:  # the planar entry points refuse on a 3-D arm (no check on the planar path)
-            self.tick = self._planar_refused
+        if dims == 3:  # the planar float entry refuses on a 3-D arm (no check on the planar path)
             self._tick_xy = self._planar_refused
         self._mj = mujoco
         self.nominal_layout = layout
@@ -128,7 +127,7 @@ class SimArm:
         mj.mj_forward(self.model, self.data)
         self.controller = OperationalSpaceController(
             self.model, config=self.config, z_d=self.layout.plane_z, R_d=R_TOOL_DOWN, q_posture=q0, gains=self._gains,
-            limits=self.limits,
+            limits=self.limits, dims=self.dims,
         )
         self.grasp_primitive = GraspPrimitive(self.layout.items, params=self._grasp_params, dims=self.dims,
                                               shelves=self.layout.shelves)
@@ -146,28 +145,39 @@ class SimArm:
         self._synced = True
 
     # ------------------------------------------------------------------ stepping
-    def tick(self, x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike = _ZERO2) -> None:
-        """One 1 ms step toward the planar target x_d [m] with ẋ_d [m/s] and guidance f_c [N].
+    def tick(self, x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike | None = None) -> None:
+        """One 1 ms step toward the target x_d [m] with ẋ_d [m/s] and guidance f_c [N] (zero when
+        None), each (dims,): the desk plane's x, y on a planar arm, world x, y, z on a 3-D one.
 
-        Raises :class:`CommandRefused` for a non-finite or out-of-range command; the arm then
-        holds its current position (the refused command is not stepped; keep calling
+        Raises :class:`CommandRefused` for a malformed, non-finite or out-of-range command
+        (:func:`iagf.sim.controller.validate_command`, then |x_d − x| on this step's TCP); the
+        arm then holds its current position (the refused command is not stepped; keep calling
         :meth:`hold` or send a valid command).
         """
+        if f_c is None:
+            f_c = np.zeros(self.dims)
         try:
-            xd, vd, fc = validate_command(x_d, xd_dot, f_c, self.limits)
-            self._step(*xd.tolist(), *vd.tolist(), *fc.tolist(), check=True)
+            xd, vd, fc = validate_command(x_d, xd_dot, f_c, self.limits, dims=self.dims)
         except CommandRefused:
+            self._begin_hold()
+            raise
+        if self.dims == 2:
+            self._tick_xy(*xd.tolist(), *vd.tolist(), *fc.tolist())
+        else:
+            self._tick_xyz(*xd.tolist(), *vd.tolist(), *fc.tolist())
+
+    def _begin_hold(self) -> None:
+        """Remember where holding begins (the TCP now), unless the arm already holds."""
+        if self.dims == 2:
             if self._hold_xy is None:
                 self._hold_xy = self.x.copy()
-            raise
-        self._hold_xy = None
+        elif self._hold_xyz is None:
+            self._hold_xyz = self.position
 
     def _tick_xy(self, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float) -> None:
-        """:meth:`tick` with the command as six floats: x_d [m], ẋ_d [m/s], f_c [N] (x, y each).
-
-        The same checks (finite, reach, |ẋ_d|, |f_c|, |x_d − x|) and the same refusal; what the
-        1 kHz loop of :class:`iagf.trial.Trial` calls.
-        """
+        """:meth:`tick` of a planar arm with the command as six floats: x_d [m], ẋ_d [m/s], f_c
+        [N] (x, y each); the same checks (finite, reach, |ẋ_d|, |f_c|, |x_d − x|, in the
+        controller's kernel) and the same refusal."""
         try:
             self._step(xd0, xd1, vd0, vd1, f0, f1, check=True)
         except CommandRefused:
@@ -178,16 +188,11 @@ class SimArm:
 
     def _tick_xyz(self, xd0: float, xd1: float, xd2: float, vd0: float, vd1: float, vd2: float,
                  f0: float, f1: float, f2: float) -> None:
-        """One 1 ms step of the 3-D mode: x_d [m], ẋ_d [m/s], f_c [N] as nine floats (x, y, z
-        each), Eq. 1 on all three axes (:meth:`OperationalSpaceController.compute_xyz`).
-
-        The checks of :func:`iagf.sim.controller.check_command_xyz` (finite, reach, x_d's z
-        within ``limits.z_range``, |ẋ_d|, |f_c|) and |x_d − x| (3-D norms); a refused command
-        raises :class:`CommandRefused` without stepping and the arm then holds where it is
-        (keep calling :meth:`hold` or send a valid command). 3-D arms only.
-        """
+        """:meth:`tick` of a 3-D arm with the command as nine floats: x_d [m], ẋ_d [m/s], f_c [N]
+        (x, y, z each), Eq. 1 on all three axes; the same checks (finite, reach, x_d's z within
+        ``limits.z_range``, |ẋ_d|, |f_c|, |x_d − x|, 3-D norms) and the same refusal."""
         if self.dims != 3:
-            raise IAGFError("_tick_xyz needs a 3-D arm (SimArm(dims=3)); this one is planar: use _tick_xy")
+            raise IAGFError("_tick_xyz needs a 3-D arm (SimArm(dims=3)); this one is planar: use tick")
         try:
             self._step3(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, check=True)
         except CommandRefused:
@@ -196,21 +201,8 @@ class SimArm:
             raise
         self._hold_xyz = None
 
-    def tick3(self, x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike = (0.0, 0.0, 0.0)) -> None:
-        """:meth:`_tick_xyz` with the command as (3,) arrays x_d [m], ẋ_d [m/s], f_c [N], validated
-        (shape, finiteness and the limits; :class:`CommandRefused` otherwise)."""
-        if self.dims != 3:
-            raise IAGFError("tick3 needs a 3-D arm (SimArm(dims=3)); this one is planar: use tick")
-        try:
-            xd, vd, fc = validate_command3(x_d, xd_dot, f_c, self.limits)
-        except CommandRefused:
-            if self._hold_xyz is None:
-                self._hold_xyz = self.position
-            raise
-        self._tick_xyz(*xd.tolist(), *vd.tolist(), *fc.tolist())
-
     def _planar_refused(self, *args, **kwargs) -> None:
-        raise IAGFError("this SimArm is 3-D (dims=3): command it with _tick_xyz or tick3, not tick/_tick_xy")
+        raise IAGFError("this SimArm is 3-D (dims=3): command it with tick or _tick_xyz, not _tick_xy")
 
     def hold(self, steps: int = 1) -> None:
         """Hold the TCP where it was when holding began, for ``steps`` ticks (ẋ_d = 0, f_c = 0);
@@ -242,12 +234,12 @@ class SimArm:
         self._synced = True
         gp = self.grasp_primitive
         if gp.status.phase is GraspPhase.IDLE:
-            self.controller.compute_xy(d, xd0, xd1, vd0, vd1, f0, f1, check)
+            self.controller._compute_xy(d, xd0, xd1, vd0, vd1, f0, f1, check)
         else:
             if check:
                 p = self._site_pos
-                check_command_xy(xd0, xd1, vd0, vd1, f0, f1, self.limits)
-                check_offset_xy(xd0, xd1, float(p[0]), float(p[1]), self.limits)
+                _check_command_xy(xd0, xd1, vd0, vd1, f0, f1, self.limits)
+                _check_offset_xy(xd0, xd1, float(p[0]), float(p[1]), self.limits)
             active = gp.active
             g0, g1, z_d, finger = gp.step(d.time, m.opt.timestep, self.layout.plane_z, self._site_pos,
                                           self._items_now(), self._touching)
@@ -256,7 +248,7 @@ class SimArm:
             self.controller.z_d = z_d
             d.ctrl[7] = finger
             d.ctrl[8] = finger
-            self.controller.compute_xy(d, xd0, xd1, vd0, vd1, f0, f1)
+            self.controller._compute_xy(d, xd0, xd1, vd0, vd1, f0, f1)
         mj.mj_step2(m, d)
         self._synced = False
 
@@ -271,12 +263,12 @@ class SimArm:
         gp = self.grasp_primitive
         ctl = self.controller
         if gp.status.phase is GraspPhase.IDLE:
-            ctl.compute_xyz(d, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, check)
+            ctl._compute_xyz(d, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, check)
         else:
             if check:
                 p = self._site_pos
-                check_command_xyz(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, self.limits)
-                check_offset_xyz(xd0, xd1, xd2, float(p[0]), float(p[1]), float(p[2]), self.limits)
+                _check_command_xyz(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, self.limits)
+                _check_offset_xyz(xd0, xd1, xd2, float(p[0]), float(p[1]), float(p[2]), self.limits)
             active = gp.active
             g0, g1, z_d, finger = gp.step(d.time, m.opt.timestep, gp.lift_z, self._site_pos,
                                           self._items_now(), self._touching)
@@ -284,27 +276,26 @@ class SimArm:
             d.ctrl[8] = finger
             if active:
                 ctl.z_d = z_d
-                ctl.compute_xyz(d, g0, g1, z_d, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, True)
+                ctl._compute_xyz(d, g0, g1, z_d, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, True)
             else:
-                ctl.compute_xyz(d, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2)
+                ctl._compute_xyz(d, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2)
         mj.mj_step2(m, d)
         self._synced = False
 
     def _measured_xyz(self) -> tuple[float, float, float, float, float, float]:
-        """The 3-D TCP state (x0, x1, x2, ẋ0, ẋ1, ẋ2) [m], [m/s] as six floats, measured at the
-        start of the last step (one step older than :attr:`position`); before the first step
-        the exact current state. 3-D arms only."""
+        """:meth:`measured_state` of a 3-D arm as six floats (x0, x1, x2, ẋ0, ẋ1, ẋ2) [m], [m/s]."""
         if self.dims != 3:
-            raise IAGFError("measured_xyz needs a 3-D arm (SimArm(dims=3)); use _measured_xy")
-        meas = self.controller.measured_xyz()
+            raise IAGFError("_measured_xyz needs a 3-D arm (SimArm(dims=3)); use _measured_xy")
+        meas = self.controller._measured_xyz()
         if meas is None:
             x, v = self.position, self.velocity
             return float(x[0]), float(x[1]), float(x[2]), float(v[0]), float(v[1]), float(v[2])
         return meas
 
     def _measured_xy(self) -> tuple[float, float, float, float]:
-        """:meth:`measured_plane_state` as four floats (x0, x1, ẋ0, ẋ1) [m], [m/s]."""
-        meas = self.controller.measured_xy()
+        """:meth:`measured_state` in the plane as four floats (x0, x1, ẋ0, ẋ1) [m], [m/s] (of
+        either arm: the planar components)."""
+        meas = self.controller._measured_xy()
         if meas is None:
             x, v = self.x, self.x_dot
             return float(x[0]), float(x[1]), float(v[0]), float(v[1])
@@ -383,16 +374,20 @@ class SimArm:
         self._mj.mj_jacSite(self.model, self.data, jacp, None, self.controller.site)
         return (jacp[:2, :7] @ self.data.qvel[:7]).copy()
 
-    def measured_plane_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(x, ẋ) in the plane as the controller measured them at the start of the last step.
+    def measured_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(x, ẋ), (dims,) each [m], [m/s], as the controller measured them at the start of the
+        last step: the plane's on a planar arm, x, y, z on a 3-D one.
 
-        What a 1 kHz controller sees of its sensors: one step (1 ms) older than :attr:`x`, and
-        free — no extra kinematics pass. Before the first step, the exact current state.
+        What a 1 kHz controller sees of its sensors: one step (1 ms) older than :attr:`x` /
+        :attr:`position`, and free — no extra kinematics pass. Before the first step, the exact
+        current state.
         """
-        c = self.controller
-        if c.x_meas is None:
-            return self.x, self.x_dot
-        return c.x_meas, c.xdot_meas
+        meas = self.controller.measured_state()
+        if meas is None:
+            if self.dims == 2:
+                return self.x, self.x_dot
+            return self.position, self.velocity
+        return meas
 
     @property
     def q(self) -> NDArray[np.float64]:

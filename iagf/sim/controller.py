@@ -10,10 +10,10 @@ Task (6-D, world frame, TCP site ``tcp``):
   ``a_z = K_z(z_d − z) − D_z ż``, ``α = K_R e_R − D_R ω`` with e_R the rotation vector from the
   current to the desired orientation.
 
-In the 3-D mode (issue 19, :meth:`OperationalSpaceController.compute_xyz`) Eq. 1 acts on x, y
-and z alike — ``a = M⁻¹(K(x_d − x) + D(ẋ_d − ẋ) + f_c)`` with M, K, D of IAGFConfig per axis,
-the speed and acceleration caps on the 3-vector — and only the orientation stays held; while
-the grasp primitive runs it holds the height it commands stiffly, as in the plane.
+In the 3-D mode (``OperationalSpaceController(dims=3)``) Eq. 1 acts on x, y and z alike —
+``a = M⁻¹(K(x_d − x) + D(ẋ_d − ẋ) + f_c)`` with M, K, D of IAGFConfig per axis, the speed and
+acceleration caps on the 3-vector — and only the orientation stays held; while the grasp
+primitive runs it holds the height it commands stiffly, as in the plane.
 
 Torque (Khatib's operational-space formulation; M(q) joint inertia, h = Coriolis + gravity)::
 
@@ -24,12 +24,16 @@ with J the 6×7 TCP Jacobian. The loop uses MuJoCo's own quantities of the curre
 (``mj_jacSite``, ``mj_solveM`` on the factorised inertia, ``qfrc_bias``); the rest of the law
 runs in one compiled call (:mod:`iagf.sim.osc_kernel`, numba), with Eq. 1 in the pre-validated
 form of :class:`ImpedanceLaw` (identical to :func:`iagf.control.impedance_acceleration`, which
-validates its inputs on every call and costs ~60 µs — longer than the whole tick budget of
-~50 µs at 20× real time).
+validates its inputs on every call).
 
-Limits (GUIDE §3 safety facts): joint torques are clipped to the URDF efforts (87 / 12 N·m);
-near a joint position limit a spring pushes back; joint speeds above 95 % of the URDF limits
-(2.175 / 2.61 rad/s) are damped.
+Limits: joint torques are clipped to the URDF efforts (87 / 12 N·m); near a joint position
+limit a spring pushes back; joint speeds above 95 % of the URDF limits (2.175 / 2.61 rad/s) are
+damped.
+
+Public API: arrays (:func:`validate_command`, :func:`check_offset`,
+:meth:`OperationalSpaceController.compute`). The float forms of the same checks and of the
+torque call (``_check_command_xy``, ``_compute_xy``, …) are private to :mod:`iagf.sim`: the
+arm's 1 kHz step calls them with the command as Python floats.
 """
 
 from __future__ import annotations
@@ -122,35 +126,57 @@ class CommandLimits:
 
 
 def validate_command(
-    x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike, limits: CommandLimits
+    x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike, limits: CommandLimits, *, dims: int = 2
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """The command as three (2,) float arrays, or :class:`CommandRefused` saying what is wrong.
+    """The command as three (dims,) float arrays, or :class:`CommandRefused` saying what is wrong.
 
-    Checks shape, finiteness, |ẋ_d| and |f_c| and that x_d lies within the reach annulus;
-    :func:`check_offset` checks |x_d − x| once the TCP position of the step is known.
+    x_d [m], ẋ_d [m/s], f_c [N]; ``dims`` 2 (the desk plane, x and y) or 3 (x, y, z). Checks
+    shape, finiteness, that x_d lies within the reach annulus (and, in 3-D, its z within
+    ``limits.z_range``), |ẋ_d| and |f_c| (norms of ``dims`` components); :func:`check_offset`
+    checks |x_d − x| once the TCP position of the step is known.
     """
+    if dims not in (2, 3):
+        raise IAGFError(f"validate_command: dims must be 2 or 3, got {dims!r}")
+    where = "in the desk plane" if dims == 2 else "(x, y, z) in 3-D"
     out = []
     for name, v in (("x_d", x_d), ("xd_dot", xd_dot), ("f_c", f_c)):
         try:
             a = np.asarray(v, dtype=np.float64)
         except (TypeError, ValueError) as exc:
-            raise CommandRefused(f"{name} must be a numeric (2,) vector, got {v!r}; the arm holds") from exc
-        if a.shape != (2,):
-            raise CommandRefused(f"{name} must have shape (2,) in the desk plane, got {a.shape}; the arm holds")
+            raise CommandRefused(f"{name} must be a numeric ({dims},) vector, got {v!r}; the arm holds") from exc
+        if a.shape != (dims,):
+            raise CommandRefused(f"{name} must have shape ({dims},) {where}, got {a.shape}; the arm holds")
         out.append(a)
     xd, vd, fc = out
-    check_command_xy(*xd.tolist(), *vd.tolist(), *fc.tolist(), limits)
+    if dims == 2:
+        _check_command_xy(*xd.tolist(), *vd.tolist(), *fc.tolist(), limits)
+    else:
+        _check_command_xyz(*xd.tolist(), *vd.tolist(), *fc.tolist(), limits)
     return xd, vd, fc
 
 
-def check_command_xy(
+def check_offset(x_d: ArrayLike, x: ArrayLike, limits: CommandLimits) -> None:
+    """:class:`CommandRefused` if x_d lies more than ``limits.max_offset`` [m] from the TCP x.
+
+    x_d, x: (2,) in the desk plane or (3,) in space [m], both of one length (the norm's).
+    """
+    xd = np.asarray(x_d, dtype=np.float64)
+    xp = np.asarray(x, dtype=np.float64)
+    if xd.shape != xp.shape or xd.shape not in ((2,), (3,)):
+        raise IAGFError(f"check_offset: x_d and x must both be (2,) or (3,), got {xd.shape} and {xp.shape}")
+    if xd.shape == (2,):
+        _check_offset_xy(*xd.tolist(), *xp.tolist(), limits)
+    else:
+        _check_offset_xyz(*xd.tolist(), *xp.tolist(), limits)
+
+
+def _check_command_xy(
     x0: float, x1: float, v0: float, v1: float, f0: float, f1: float, limits: CommandLimits
 ) -> None:
-    """The checks of :func:`validate_command` on a command given as six Python floats.
+    """The checks of :func:`validate_command` on a planar command given as six Python floats.
 
     x_d = (x0, x1) [m], ẋ_d = (v0, v1) [m/s], f_c = (f0, f1) [N]: each finite, x_d within the
-    reach annulus, |ẋ_d| and |f_c| within ``limits``; else :class:`CommandRefused`. The 1 kHz
-    loop of :class:`iagf.trial.Trial` calls this directly (no arrays to build per tick).
+    reach annulus, |ẋ_d| and |f_c| within ``limits``; else :class:`CommandRefused`.
     """
     if not math.isfinite(x0 + x1 + v0 + v1 + f0 + f1):  # one test per tick; which one, below
         for name, a, b in (("x_d", x0, x1), ("xd_dot", v0, v1), ("f_c", f0, f1)):
@@ -167,26 +193,7 @@ def check_command_xy(
         raise CommandRefused(f"|f_c|={math.hypot(f0, f1):.1f} N exceeds {limits.max_force} N; the arm holds")
 
 
-def validate_command3(
-    x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike, limits: CommandLimits
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """:func:`validate_command` for a 3-D command: three (3,) float arrays (x, y, z), or
-    :class:`CommandRefused` saying what is wrong (:func:`check_command_xyz`)."""
-    out = []
-    for name, v in (("x_d", x_d), ("xd_dot", xd_dot), ("f_c", f_c)):
-        try:
-            a = np.asarray(v, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise CommandRefused(f"{name} must be a numeric (3,) vector, got {v!r}; the arm holds") from exc
-        if a.shape != (3,):
-            raise CommandRefused(f"{name} must have shape (3,) (x, y, z) in 3-D, got {a.shape}; the arm holds")
-        out.append(a)
-    xd, vd, fc = out
-    check_command_xyz(*xd.tolist(), *vd.tolist(), *fc.tolist(), limits)
-    return xd, vd, fc
-
-
-def check_command_xyz(
+def _check_command_xyz(
     x0: float, x1: float, x2: float, v0: float, v1: float, v2: float, f0: float, f1: float, f2: float,
     limits: CommandLimits,
 ) -> None:
@@ -217,24 +224,7 @@ def check_command_xyz(
         raise CommandRefused(f"|f_c|={force:.1f} N exceeds {limits.max_force} N; the arm holds")
 
 
-def check_offset_xyz(xd0: float, xd1: float, xd2: float, x0: float, x1: float, x2: float,
-                     limits: CommandLimits) -> None:
-    """:class:`CommandRefused` if the 3-D x_d = (xd0, xd1, xd2) lies more than
-    ``limits.max_offset`` [m] from the TCP x = (x0, x1, x2)."""
-    e0, e1, e2 = xd0 - x0, xd1 - x1, xd2 - x2
-    dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-    if dist > limits.max_offset:
-        raise CommandRefused(
-            f"x_d={[xd0, xd1, xd2]} is {dist:.3f} m from the TCP, more than {limits.max_offset} m; the arm holds"
-        )
-
-
-def check_offset(x_d: NDArray[np.float64], x: NDArray[np.float64], limits: CommandLimits) -> None:
-    """:class:`CommandRefused` if x_d lies more than ``limits.max_offset`` [m] from the TCP x."""
-    check_offset_xy(float(x_d[0]), float(x_d[1]), float(x[0]), float(x[1]), limits)
-
-
-def check_offset_xy(xd0: float, xd1: float, x0: float, x1: float, limits: CommandLimits) -> None:
+def _check_offset_xy(xd0: float, xd1: float, x0: float, x1: float, limits: CommandLimits) -> None:
     """:func:`check_offset` on floats: x_d = (xd0, xd1), x = (x0, x1) [m]."""
     dist = math.hypot(xd0 - x0, xd1 - x1)
     if dist > limits.max_offset:
@@ -243,14 +233,27 @@ def check_offset_xy(xd0: float, xd1: float, x0: float, x1: float, limits: Comman
         )
 
 
+def _check_offset_xyz(xd0: float, xd1: float, xd2: float, x0: float, x1: float, x2: float,
+                      limits: CommandLimits) -> None:
+    """:func:`check_offset` on floats: x_d = (xd0, xd1, xd2), x = (x0, x1, x2) [m] (3-D norm)."""
+    e0, e1, e2 = xd0 - x0, xd1 - x1, xd2 - x2
+    dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    if dist > limits.max_offset:
+        raise CommandRefused(
+            f"x_d={[xd0, xd1, xd2]} is {dist:.3f} m from the TCP, more than {limits.max_offset} m; the arm holds"
+        )
+
+
 class OperationalSpaceController:
     """Computes the seven arm torques of one 1 ms tick from MuJoCo data (module docstring).
 
     Call :meth:`compute` after ``mj_step1`` (positions/velocities, inertia and bias of the
-    current step are then up to date) and before ``mj_step2``. The gains, R_d, q_posture and
-    the command ``limits`` are fixed at construction (they are compiled into the kernel's
-    parameters; R_d and q_posture are read-only arrays); z_d may change at every tick (the
-    grasp primitive lowers it).
+    current step are then up to date) and before ``mj_step2``. ``dims`` 2 (the planar law, the
+    height held at :attr:`z_d`) or 3 (Eq. 1 on x, y and z); commands, :attr:`acceleration` and
+    :meth:`measured_state` have ``dims`` components. The gains, R_d, q_posture and the command
+    ``limits`` are fixed at construction (they are compiled into the kernel's parameters; R_d
+    and q_posture are read-only arrays); z_d may change at every tick (the grasp primitive
+    lowers it).
     """
 
     def __init__(
@@ -263,11 +266,15 @@ class OperationalSpaceController:
         q_posture: ArrayLike,
         gains: HoldGains = HoldGains(),
         limits: CommandLimits = CommandLimits(),
+        dims: int = 2,
     ) -> None:
         import mujoco
 
         from iagf.sim import osc_kernel
 
+        if dims not in (2, 3) or isinstance(dims, bool):
+            raise IAGFError(f"OperationalSpaceController: dims must be 2 (planar) or 3, got {dims!r}")
+        self.dims = dims
         self._mj = mujoco
         self._kernel = osc_kernel.osc_torques
         self._kernel3 = osc_kernel.osc_torques3
@@ -310,17 +317,13 @@ class OperationalSpaceController:
         self._data = None
 
     @property
-    def a_xy(self) -> tuple[float, float]:
-        """The last commanded planar acceleration, after the caps [m/s²] (zeros before a step)."""
-        a0, a1 = self._out[:2].tolist()
-        return a0, a1
-
-    @property
-    def a_xyz(self) -> tuple[float, float, float]:
-        """The last commanded 3-D acceleration after the caps [m/s²] (of a :meth:`compute_xyz`
-        step; zeros before one)."""
-        a0, a1, a2 = self._out[0], self._out[1], self._out[13]
-        return float(a0), float(a1), float(a2)
+    def acceleration(self) -> NDArray[np.float64]:
+        """The last commanded TCP acceleration after the caps, (dims,) [m/s²] (zeros before a
+        step; in the 3-D mode of a step that held the height, its z is the hold's)."""
+        o = self._out
+        if self.dims == 2:
+            return o[:2].copy()
+        return np.array([o[0], o[1], o[13]])
 
     @property
     def tau(self) -> NDArray[np.float64]:
@@ -331,30 +334,29 @@ class OperationalSpaceController:
         """Forget the previous Jacobian and measurement (after a state reset)."""
         self._has_prev = False
 
-    def measured_xy(self) -> tuple[float, float, float, float] | None:
-        """The planar TCP state (x0, x1, ẋ0, ẋ1) [m], [m/s] measured at the start of the last
-        step, as four floats (None before one)."""
+    def measured_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """(x, ẋ), (dims,) each [m], [m/s]: the TCP state measured at the start of the last
+        step (None before one)."""
+        if not self._has_prev:
+            return None
+        o = self._out
+        if self.dims == 2:
+            return o[2:4].copy(), o[4:6].copy()
+        return np.array([o[2], o[3], o[14]]), np.array([o[4], o[5], o[15]])
+
+    def _measured_xy(self) -> tuple[float, float, float, float] | None:
+        """:meth:`measured_state` of the plane as four floats (x0, x1, ẋ0, ẋ1) [m], [m/s]."""
         if not self._has_prev:
             return None
         p0, p1, v0, v1 = self._out[2:6].tolist()
         return p0, p1, v0, v1
 
-    def measured_xyz(self) -> tuple[float, float, float, float, float, float] | None:
-        """The 3-D TCP state (x0, x1, x2, ẋ0, ẋ1, ẋ2) [m], [m/s] measured at the start of the
-        last :meth:`compute_xyz` step, as six floats (None before one)."""
+    def _measured_xyz(self) -> tuple[float, float, float, float, float, float] | None:
+        """:meth:`measured_state` in 3-D as six floats (x0, x1, x2, ẋ0, ẋ1, ẋ2) [m], [m/s]."""
         if not self._has_prev:
             return None
         o = self._out
         return float(o[2]), float(o[3]), float(o[14]), float(o[4]), float(o[5]), float(o[15])
-
-    # the planar TCP state measured at the start of the last step [m], [m/s] (None before one)
-    @property
-    def x_meas(self) -> NDArray[np.float64] | None:
-        return self._out[2:4].copy() if self._has_prev else None
-
-    @property
-    def xdot_meas(self) -> NDArray[np.float64] | None:
-        return self._out[4:6].copy() if self._has_prev else None
 
     def _bind(self, data) -> None:
         """Cache views into ``data``'s arrays (their memory lives as long as ``data``) and the
@@ -370,27 +372,38 @@ class OperationalSpaceController:
         self._law = partial(self._kernel, *self._args)
         self._law3 = partial(self._kernel3, *self._args)
 
-    def compute(self, data, x_d, xd_dot, f_c) -> NDArray[np.float64]:
-        """Arm torques τ (7,) [N·m] for the validated planar command; also written to ctrl.
+    def compute(self, data, x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike, *, check: bool = False,
+                hold_z: bool = False) -> NDArray[np.float64]:
+        """Arm torques τ (7,) [N·m] for the command x_d [m], ẋ_d [m/s], f_c [N], (dims,) each;
+        also written to ``data.ctrl``.
 
         Torques beyond the URDF efforts are clipped to :data:`JOINT_TORQUE_LIMIT` (the motors'
-        ``ctrlrange``); the returned τ is the clipped value.
+        ``ctrlrange``); the returned τ is the clipped value. With ``check``, the command first
+        passes the checks of :func:`validate_command` and :func:`check_offset` against
+        ``limits`` (on the TCP position of this step); a refused one raises their
+        :class:`CommandRefused` and changes no torque, no Jacobian history and no measurement.
+        ``hold_z`` (3-D only): the planar law with the height held stiffly at :attr:`z_d`
+        (what the grasp primitive needs); the command's z components are then not used.
         """
-        self.compute_xy(data, float(x_d[0]), float(x_d[1]), float(xd_dot[0]), float(xd_dot[1]),
-                        float(f_c[0]), float(f_c[1]))
+        if self.dims == 2:
+            if hold_z:
+                raise IAGFError("compute: hold_z needs a 3-D controller (dims=3); the planar law holds z always")
+            self._compute_xy(data, float(x_d[0]), float(x_d[1]), float(xd_dot[0]), float(xd_dot[1]),
+                             float(f_c[0]), float(f_c[1]), check)
+        else:
+            self._compute_xyz(data, float(x_d[0]), float(x_d[1]), float(x_d[2]), float(xd_dot[0]),
+                              float(xd_dot[1]), float(xd_dot[2]), float(f_c[0]), float(f_c[1]), float(f_c[2]),
+                              check, hold_z)
         return self.tau
 
-    def compute_xy(self, data, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float,
-                   check: bool = False) -> None:
-        """:meth:`compute` with the command as six floats: x_d [m], ẋ_d [m/s], f_c [N] (the
-        torques go to ``data.ctrl``; :attr:`tau` reads them back).
+    def _compute_xy(self, data, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float,
+                    check: bool = False) -> None:
+        """:meth:`compute` of the planar law with the command as six floats: x_d [m], ẋ_d [m/s],
+        f_c [N] (the torques go to ``data.ctrl``; :attr:`tau` reads them back).
 
-        With ``check``, the command first passes the checks of :func:`check_command_xy` and
-        :func:`check_offset_xy` against ``limits`` (in the kernel, on the TCP position of this
-        step); a refused one raises their :class:`CommandRefused` and changes no torque, no
-        Jacobian history and no measurement. MuJoCo fills the TCP Jacobian J and X = J M⁻¹ (on
-        the factorised inertia of this step); the rest runs in one compiled call,
-        :func:`iagf.sim.osc_kernel.osc_torques`.
+        With ``check``, the checks of :func:`_check_command_xy` and :func:`_check_offset_xy` run
+        in the kernel. MuJoCo fills the TCP Jacobian J and X = J M⁻¹ (on the factorised inertia
+        of this step); the rest runs in one compiled call, :func:`iagf.sim.osc_kernel.osc_torques`.
         """
         if data is not self._data:
             self._bind(data)
@@ -403,22 +416,22 @@ class OperationalSpaceController:
     def _raise_refusal(self, data, xd0, xd1, vd0, vd1, f0, f1) -> None:
         """The :class:`CommandRefused` of the kernel's refusal, with the Python checks' message."""
         p = data.site_xpos[self.site]
-        check_command_xy(xd0, xd1, vd0, vd1, f0, f1, self.limits)
-        check_offset_xy(xd0, xd1, float(p[0]), float(p[1]), self.limits)
+        _check_command_xy(xd0, xd1, vd0, vd1, f0, f1, self.limits)
+        _check_offset_xy(xd0, xd1, float(p[0]), float(p[1]), self.limits)
         # only a bound met to the last bit can get here (C's hypot and Python's may round apart)
         raise CommandRefused(f"x_d={[xd0, xd1]}, xd_dot={[vd0, vd1]}, f_c={[f0, f1]} is at a limit "
                              f"of {self.limits}; the arm holds")
 
-    def compute_xyz(self, data, xd0: float, xd1: float, xd2: float, vd0: float, vd1: float, vd2: float,
-                    f0: float, f1: float, f2: float, check: bool = False, hold_z: bool = False) -> None:
-        """The torques of one 3-D tick (module docstring) to ``data.ctrl``: x_d (xd0, xd1, xd2)
+    def _compute_xyz(self, data, xd0: float, xd1: float, xd2: float, vd0: float, vd1: float, vd2: float,
+                     f0: float, f1: float, f2: float, check: bool = False, hold_z: bool = False) -> None:
+        """:meth:`compute` of the 3-D law with the command as nine floats: x_d (xd0, xd1, xd2)
         [m], ẋ_d [m/s], f_c [N] in world x, y, z; Eq. 1 on all three axes
         (:func:`iagf.sim.osc_kernel.osc_torques3`).
 
-        ``hold_z``: the planar law with the height held stiffly at :attr:`z_d` (what the grasp
-        primitive needs); xd2, vd2, f2 are then not used. ``check``: the checks of
-        :func:`check_command_xyz` and :func:`check_offset_xyz` first, in the kernel; a refused
-        command raises their :class:`CommandRefused` and changes nothing.
+        ``hold_z``: the planar law with the height held stiffly at :attr:`z_d`; xd2, vd2, f2 are
+        then not used. ``check``: the checks of :func:`_check_command_xyz` and
+        :func:`_check_offset_xyz` first, in the kernel; a refused command raises their
+        :class:`CommandRefused` and changes nothing.
         """
         if data is not self._data:
             self._bind(data)
@@ -426,8 +439,8 @@ class OperationalSpaceController:
         self._solve_inertia()
         if self._law3(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, self.z_d, hold_z, self._has_prev, check):
             p = data.site_xpos[self.site]
-            check_command_xyz(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, self.limits)
-            check_offset_xyz(xd0, xd1, xd2, float(p[0]), float(p[1]), float(p[2]), self.limits)
+            _check_command_xyz(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, self.limits)
+            _check_offset_xyz(xd0, xd1, xd2, float(p[0]), float(p[1]), float(p[2]), self.limits)
             raise CommandRefused(f"x_d={[xd0, xd1, xd2]}, xd_dot={[vd0, vd1, vd2]}, f_c={[f0, f1, f2]} is at a "
                                  f"limit of {self.limits}; the arm holds")
         self._has_prev = True

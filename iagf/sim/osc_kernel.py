@@ -3,7 +3,7 @@
 :class:`iagf.sim.controller.OperationalSpaceController` calls :func:`osc_torques` once per
 physics step, after MuJoCo has filled the TCP Jacobian (``mj_jacSite``) and X = J M⁻¹
 (``mj_solveM``). Everything after those two calls happens here, in one compiled call: the
-command's checks (those of :func:`iagf.sim.controller.check_command_xy` and ``check_offset_xy``,
+command's checks (those of :func:`iagf.sim.controller._check_command_xy` and ``_check_offset_xy``,
 when asked), then the law, instead of numpy calls and Python float operations per tick
 (figures in ``benchmarks.tick`` and the commit messages).
 
@@ -247,7 +247,7 @@ def osc_torques(work, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, vd0, vd1, 
     (:func:`pack_params`); out (≥ 13,) receives a_xy, x, ẋ and τ. Command: x_d = (xd0, xd1) [m],
     ẋ_d = (vd0, vd1) [m/s], f_c = (f0, f1) [N]; z_d the height to hold [m]; has_prev: rows 6–11
     hold a previous step. With ``check``, the command is first held to the limits in P (the
-    checks of ``check_command_xy`` then ``check_offset_xy``, in that order) and a refused one
+    checks of ``_check_command_xy`` then ``_check_offset_xy``, in that order) and a refused one
     returns :data:`REFUSED_COMMAND` or :data:`REFUSED_OFFSET` having written nothing; else
     returns :data:`STEPPED`.
     """
@@ -285,7 +285,7 @@ def osc_torques3(work, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, xd2, vd0,
     ``check``: finite, x_d within the reach annulus (horizontal distance from the base's axis)
     and its z within [P_Z_MIN, P_Z_MAX], |ẋ_d| and |f_c| (3-D norms, √(Σ c²)) within their
     limits, else :data:`REFUSED_COMMAND`; then |x_d − x| (3-D) else :data:`REFUSED_OFFSET` —
-    the order and arithmetic of ``controller.check_command_xyz`` / ``check_offset_xyz``.
+    the order and arithmetic of ``controller._check_command_xyz`` / ``_check_offset_xyz``.
     """
     p0, p1, p2 = pos[0], pos[1], pos[2]
     if check:
