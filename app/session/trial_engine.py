@@ -1,7 +1,8 @@
 """The session's engine: ``iagf.trial.Trial`` behind the :class:`app.session.engine.Engine` protocol.
 
-The trial pipeline (sim + decision + field + controller) lives in ``iagf/trial.py``; this module
-only converts: the human command in, a :class:`app.session.engine.Snapshot` out.
+The trial pipeline (sim + decision + field + controller) lives in :mod:`iagf.trial`; this
+module only adapts: the human command in, a :class:`app.session.engine.Snapshot` out (the
+trial's state projected by name, :func:`iagf.records.project`).
 """
 
 from __future__ import annotations
@@ -16,7 +17,9 @@ from numpy.typing import NDArray
 from app.session.engine import Engine, Snapshot
 from app.session.input import LeasedCommand
 from iagf.config import IAGFConfig
+from iagf.decision import PolicyKind
 from iagf.outcome import free_play_outcome
+from iagf.records import project
 from iagf.sim.scene import ITEM_NAMES
 
 log = logging.getLogger("iagf.app.session.engine")
@@ -95,11 +98,12 @@ class TrialEngine:
     :meth:`command` takes v_h of 2 or 3 components and uses the first ``dims`` of them (a
     missing z is 0)."""
 
-    def __init__(self, method: str, *, policy: str = "act", config: IAGFConfig = IAGFConfig(),
-                 seed: int = 0, layout: str = "default", dims: int = 2) -> None:
+    def __init__(self, method: str, *, policy: PolicyKind | str = PolicyKind.ACT,
+                 config: IAGFConfig = IAGFConfig(), seed: int = 0, layout: str = "default",
+                 dims: int = 2) -> None:
         self.method = method
         self.layout = layout
-        self.policy = policy
+        self.policy = PolicyKind.parse(policy)
         self.config = config
         self.seed = seed
         self.dims = check_dims(dims)
@@ -174,6 +178,11 @@ class TrialEngine:
                 self._new_trial()
 
     def observe(self, *, method: str, lease: LeasedCommand) -> Snapshot:
+        """The trial's state (:attr:`iagf.trial.Trial.state`) projected onto a
+        :class:`~app.session.engine.Snapshot` by field name (t, x, x_dot, z, v_h, posterior,
+        C, beta, m, f_c, dims), plus what the session adds: the rendered bodies' poses, the
+        goals, the fields by overlay key, the grasp command, the lease, the recent events as
+        text, the standing fields, the free-play outcome and the reset countdown."""
         st = self.trial.state  # (reads arm.x first: the kinematics below are of this state)
         d = self.arm.data
         goals = tuple(ITEM_NAMES)
@@ -187,20 +196,14 @@ class TrialEngine:
         reset_in = None
         if self._done_at is not None:
             reset_in = max(0.0, FREE_PLAY_RESTART_S - (float(st.t) - self._done_at))
-        return Snapshot(
-            t=float(st.t), method=method, body_names=self._names,
-            body_pos=d.xpos[self._ids].copy(), body_quat=body_quat,
-            x=st.x, x_dot=st.x_dot, z=float(st.z), v_h=np.asarray(st.v_h, dtype=float),
-            goals=goals,
+        return project(
+            st, Snapshot, method=method, body_names=self._names,
+            body_pos=d.xpos[self._ids].copy(), body_quat=body_quat, goals=goals,
             goal_pos=np.array([self.trial.goal_positions[g] for g in goals]),
-            posterior=np.asarray(st.posterior, dtype=float),
             g_star=int(st.g_star) if self.trial.samples else None,
-            C=float(st.C), beta=float(st.beta), m=float(st.m),
             fields={"IntGF": st.intent, "SinGF": st.singular, "fused": st.field},
-            f_c=np.asarray(st.f_c, dtype=float), grasp=self._grasp, lease=lease, events=events,
-            standing=self._standing_fields(st), outcome=outcome, reset_in=reset_in,
-            dims=self.dims,
-        )
+            grasp=self._grasp, lease=lease, events=events, standing=self._standing_fields(st),
+            outcome=outcome, reset_in=reset_in)
 
     def _standing_fields(self, st) -> dict | None:
         """The fields' shapes while the human gives no direction (:mod:`iagf.field_shape`),
@@ -228,7 +231,7 @@ class TrialEngine:
 
 
 def make_trial_engine(method: str, layout: str = "default", dims: int = 2, *,
-                      policy: str = "act") -> Engine:
+                      policy: PolicyKind | str = PolicyKind.ACT) -> Engine:
     """The engine of one free-play session for ``method`` ("NA", "SA" or "IAGF-SA") on the desk
     ``layout`` (a name of :data:`iagf.sim.scene.LAYOUTS`) in ``dims`` (2: planar, 3): the trial
     pipeline with the learned (ACT) policies (``policy="analytic"``: the analytic ones).
@@ -244,20 +247,23 @@ class FreePlayEngines:
     :meth:`with_layout` is how a session switches layout (the researcher panel's "Layout" menu)
     or mode (its "3-D field" toggle). ``planar_layout``: the layout to return to when a session
     goes back to 2-D (the one it had before it went to 3-D); None: :attr:`layout` if it is
-    planar, else :data:`LAYOUT_2D`. ``policy``: the robot policies ("act", the learned ones, or
-    "analytic"), kept across switches."""
+    planar, else :data:`LAYOUT_2D`. ``policy``: the robot policies (a
+    :class:`iagf.decision.PolicyKind` or its name: "act", the learned ones, or "analytic"),
+    kept across switches."""
 
     layout: str = "default"
     dims: int = 2
     planar_layout: str | None = None
-    policy: str = "act"
+    policy: PolicyKind = PolicyKind.ACT
 
     def __post_init__(self) -> None:
         from iagf.errors import IAGFError
 
         object.__setattr__(self, "dims", check_dims(self.dims))
-        if self.policy not in ("act", "analytic"):
-            raise IAGFError(f"policy must be 'act' or 'analytic', got {self.policy!r}")
+        try:
+            object.__setattr__(self, "policy", PolicyKind(self.policy))
+        except (ValueError, TypeError):
+            raise IAGFError(f"policy must be 'act' or 'analytic', got {self.policy!r}") from None
         check_layout_dims(self.layout, self.dims)  # IAGFError: unknown layout, or not this mode
         if self.planar_layout is not None:
             check_layout_dims(self.planar_layout, 2)
