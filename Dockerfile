@@ -15,9 +15,7 @@ WORKDIR /home/iagf/app
 COPY --chown=iagf:iagf . .
 USER iagf
 
-# Optional: point pip at a CPU-only PyTorch index to keep the image small, e.g.
-#   docker build --build-arg PIP_EXTRA_INDEX_URL=<cpu wheel index> -t iagf-sa .
-ARG PIP_EXTRA_INDEX_URL
+# `make install` installs the runtime only (no torch: serving never imports it).
 ENV PYTHON=python3.11 \
     PYTHONUNBUFFERED=1
 RUN make install

@@ -14,14 +14,15 @@ DIMS   ?= 2
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
-# Runtime install. torch is pinned in pyproject.toml to the CPU build these machines carry.
+# Runtime install: what `make run` needs, without torch (only training and the parity tests use it).
 $(VENV)/.installed: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet torch==2.13.0
 	$(BIN)/python -m pip install --quiet -e .
 	$(BIN)/python -c 'import app.session.loop_warm'  # compile the torque and ACT kernels into their cache once
 	touch $@
 
+# Test install: the test extra pulls the train extra, torch==2.13.0 (pyproject.toml), the CPU
+# build these machines carry.
 $(VENV)/.installed-test: $(VENV)/.installed
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $@
