@@ -4,13 +4,13 @@
 
 Runs each benchmark in its own subprocess with a time limit (a benchmark that fails or runs
 out of time is reported as such; the peer never fails the run), then prints one table — each
-figure next to its target (issue 9) with met / missed — and writes all raw figures to one JSON
+figure next to its target with met / missed — and writes all raw figures to one JSON
 file. Full mode takes about 8–10 minutes on the 2-core machine, ``--quick`` about 3.
 
 Machines of this kind differ by 2× and more, so the CPU model is printed, and every time of a
 tick is shown next to its ratio to the physics floor (the bare ``mj_step1 + mj_step2`` of the
 same scene measured in the same run, column ``× floor``); targets on the tick are judged on that
-ratio (issue 21), not on the absolute time.
+ratio, not on the absolute time (figures and machines: ``benchmarks/README.md``).
 
 Clocks: tick parts use ``perf_counter`` medians; the headless real-time factor is judged on the
 process's CPU time (= one core's time, robust to other jobs on a shared machine) and its wall
@@ -191,7 +191,7 @@ def table(res: dict) -> list[tuple]:
     elif "sweep" in res:
         _row(rows, "12-participant evaluation", res["sweep"].get("error", "not run"), "", "", None)
     o = res.get("overlay3d", {})
-    if "dims3" in o:  # the 3-D field mode's overlay (issue #19), same run as the planar one
+    if "dims3" in o:  # the 3-D field mode's overlay, same run as the planar one
         o2, o3 = o["dims2"], o["dims3"]
         _row(rows, "scene update CPU median, 2-D overlay", o2["update_median_us"], "µs", "", None)
         _row(rows, "scene update CPU median, 3-D overlay (surface)", o3["update_median_us"], "µs", "",

@@ -12,7 +12,7 @@ similarities (sim_enc, sim_dir) can be replayed offline under any (η, ε): the 
 operator is pursuing at each decision step (a proper scoring rule: it rewards calibrated
 probabilities, not any method's performance). γ stays at its config value.
 
-Then, with the configured (η, ε), it prints the issue-15 targets, measured on IAGF-SA trials
+Then, with the configured (η, ε), it prints the inference's targets, measured on IAGF-SA trials
 (where the field is on, so the damping field's share is what a participant would feel):
 
 * goal accuracy at 50 % of the path (S1: g* = the goal when the end-effector has covered half
@@ -34,6 +34,7 @@ import numpy as np
 
 from iagf.command import HumanCommand
 from iagf.config import IAGFConfig
+from iagf.devices import Device
 from iagf.operators import OperatorParams
 from iagf.scenarios import GOALS, TASKS, Scenario
 from iagf.simulate import run_trial
@@ -60,7 +61,7 @@ def _participant(k: int, scenario: Scenario) -> OperatorParams:
     return p if scenario is Scenario.S3 else replace(p, hesitation=0.0)
 
 
-def record(method: str, task, device: str, k: int, cfg: IAGFConfig) -> tuple[Trial, Steps, OperatorParams]:
+def record(method: str, task, device: Device, k: int, cfg: IAGFConfig) -> tuple[Trial, Steps, OperatorParams]:
     """Run one trial; the decision outputs of every step and the operator's current goal."""
     params = _participant(k, task.scenario)
     spec = TrialSpec(method=method, task=task, device=device, seed=CALIBRATION_SEED + k, config=cfg,
@@ -125,7 +126,7 @@ def collect(cfg: IAGFConfig, participants: int) -> list[Episode]:
     """NA trials of every task on both devices for ``participants`` simulated participants."""
     eps = []
     for k in range(participants):
-        for device in ("joystick", "haptic"):
+        for device in Device:
             for sc in Scenario:
                 for task in TASKS[sc]:
                     trial, steps, params = record("NA", task, device, k, cfg)
@@ -207,7 +208,7 @@ def targets(cfg: IAGFConfig, trials: int, method: str = "IAGF-SA") -> dict:
     acc_hits = acc_n = 0
     drops, rises, shares = [], [], []
     for k in range(trials):
-        for device in ("joystick", "haptic"):
+        for device in Device:
             for sc in Scenario:
                 task = TASKS[sc][k % len(TASKS[sc])]
                 trial, steps, params = record(method, task, device, k, cfg)

@@ -10,8 +10,10 @@ import time
 
 import numpy as np
 
+from iagf.decision import PolicyKind
 
-def bench(kind: str, n: int = 3000) -> tuple[float, float]:
+
+def bench(kind: PolicyKind, n: int = 3000) -> tuple[float, float]:
     from threadpoolctl import threadpool_limits
 
     from iagf.decision import make_decision
@@ -36,9 +38,9 @@ def bench(kind: str, n: int = 3000) -> tuple[float, float]:
 
 def main() -> None:
     print("decision step (3 goals' policies + encoder + posterior + blending), one CPU thread")
-    for kind in ("act", "analytic"):
+    for kind in PolicyKind:
         med, p99 = bench(kind)
-        print(f"  {kind:8s}  median {med:.3f} ms   p99 {p99:.3f} ms   (target <= 2 ms)")
+        print(f"  {kind.value:8s}  median {med:.3f} ms   p99 {p99:.3f} ms   (target <= 2 ms)")
 
 
 if __name__ == "__main__":

@@ -36,8 +36,9 @@ page's own script does for a software-rendering page (``web_assets/iagf_input.js
 a ``--baseline-rev`` from before that they measure the script's part. ``--baseline-rev REV``
 also serves the code of git revision REV (``git archive`` into a temporary folder) and
 measures each variant on both servers, alternating, ``--rounds`` times: old and new in one run.
-The issue's target is a median gap < 100 ms with the plots on (the max is printed too). Figures are printed and written as JSON, never asserted; on a shared machine
-compare only variants of one run, next to the load average printed with them.
+The target is a median gap < 100 ms with the plots on (the max is printed too). Figures are
+printed and written as JSON, never asserted; on a shared machine compare only variants of one
+run, next to the load average printed with them.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ Real-time factor = simulated seconds / seconds of whole trials driven by the sim
 operator on ONE core (BLAS limited to one thread; the runtime never imports torch), inference and policies included,
 by two clocks: wall (``perf_counter``) and this process's CPU time (``process_time``: what the
 trial costs on one core, robust to other jobs sharing the machine).
-The target (issue 6 / 9) is IAGF-SA with the learned policies at least 20× real time.
+The target is IAGF-SA with the learned policies at least 20× real time.
 The three methods run in turn on each trial (NA, SA, IAGF-SA on task 1, then on task 2, …):
 this machine's speed drifts by up to 2× within minutes, and method after method would hand
 a slow spell to one of them.
@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     from threadpoolctl import threadpool_limits
 
-    threadpool_limits(1)  # one core: the real-time factor of the issue is per core
+    threadpool_limits(1)  # one core: the target real-time factor is per core
     results = {"rtf": []}
     from iagf.simulate import run_trial
     from iagf.trial import TrialSpec

@@ -1,7 +1,7 @@
 """A probe of the machine itself: how often and how long every process is held.
 
-A virtual machine's host can stop the whole guest for milliseconds (measured on this product's
-2-core VMs: ~10 ms about every 20 s, now and then ~75 ms). A served session's control loop
+A virtual machine's host can stop the whole guest for milliseconds (what was seen on this
+product's VMs: ``benchmarks/README.md``). A served session's control loop
 cannot run through such a stall, so its missed ticks are the machine's, not the loop's. The
 probe makes that visible next to the loop's counts: a child process at the loop's priority
 sleeps ``SLEEP_S`` at a time and records each wake-up that comes more than ``MIN_STALL_S``

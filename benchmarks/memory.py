@@ -28,11 +28,12 @@ def main(argv: list[str] | None = None) -> dict:
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)  # one BLAS thread: the runtime needs no torch
+    from iagf.decision import PolicyKind
     from iagf.simulate import run_trial
     from iagf.trial import TrialSpec
 
     before = _rss_mb()
-    run = run_trial(TrialSpec(method="IAGF-SA", task="A->C", seed=3, timeout_s=10.0, policy="act"))
+    run = run_trial(TrialSpec(method="IAGF-SA", task="A->C", seed=3, timeout_s=10.0, policy=PolicyKind.ACT))
     r = {"imports_rss_mb": before, "trial_process_rss_mb": _rss_mb(),
          "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "sim_s": run.trial.t}
     print(f"headless trial process: RSS {r['trial_process_rss_mb']:.0f} MB (imports alone {before:.0f} MB, "

@@ -1,4 +1,4 @@
-"""The 3-D overlay's cost per scene update, next to the planar overlay's (issue #19).
+"""The 3-D overlay's cost per scene update, next to the planar overlay's.
 
     python -m benchmarks.overlay3d [--updates 300] [--policy analytic] [--json out.json]
 

@@ -121,6 +121,7 @@ def ours(seconds: float) -> dict:
     import torch
 
     torch.set_num_threads(1)
+    from iagf.decision import PolicyKind
     from iagf.sim.arm import SimArm
     from iagf.simulate import run_trial
     from iagf.trial import TrialSpec
@@ -132,8 +133,8 @@ def ours(seconds: float) -> dict:
     arm.hold(n)
     hold = {"sim_s": seconds, "wall_per_sim_s": (time.perf_counter() - t0) / seconds,
             "cpu_per_sim_s": (time.process_time() - c0) / seconds}
-    run_trial(TrialSpec(method="IAGF-SA", task="B", seed=0, timeout_s=0.5, policy="act"))  # warm-up
-    spec = TrialSpec(method="IAGF-SA", task="A->C", seed=100, timeout_s=seconds, policy="act")
+    run_trial(TrialSpec(method="IAGF-SA", task="B", seed=0, timeout_s=0.5, policy=PolicyKind.ACT))  # warm-up
+    spec = TrialSpec(method="IAGF-SA", task="A->C", seed=100, timeout_s=seconds, policy=PolicyKind.ACT)
     start: list[tuple[float, float, float]] = []  # clocks and sim time after the first tick
 
     def first_tick(trial) -> None:

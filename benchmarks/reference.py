@@ -24,6 +24,8 @@ import numpy as np
 
 from iagf.command import HumanCommand
 from iagf.config import IAGFConfig, Reference
+from iagf.decision import PolicyKind
+from iagf.devices import Device
 from iagf.metrics import ALIGNMENT_RADIUS
 from iagf.simulate import run_trial
 from iagf.trial import Trial, TrialSpec
@@ -33,7 +35,7 @@ METHODS = ("NA", "SA", "IAGF-SA")
 
 def steady_speed_ratio(cfg: IAGFConfig, method: str, speed: float = 0.08) -> float:
     """|ẋ| / |ẋ_d| over the last 0.4 s of a 1.2 s constant command toward +y."""
-    trial = Trial(TrialSpec(method=method, task="B", policy="analytic", config=cfg))
+    trial = Trial(TrialSpec(method=method, task="B", policy=PolicyKind.ANALYTIC, config=cfg))
     cmd = HumanCommand.from_deflection([0.0, speed / cfg.max_speed], max_speed=cfg.max_speed)
     trial.step(cmd, 0.8)
     ratios = []
@@ -47,7 +49,7 @@ def steady_speed_ratio(cfg: IAGFConfig, method: str, speed: float = 0.08) -> flo
 
 def near_goal(cfg: IAGFConfig, method: str, seed: int) -> dict:
     """Task A, nominal joystick operator: the near-goal figures of the module docstring."""
-    spec = TrialSpec(method=method, task="A", device="joystick", seed=seed, config=cfg)
+    spec = TrialSpec(method=method, task="A", device=Device.JOYSTICK, seed=seed, config=cfg)
     forces: list[float] = []
     speeds: list[float] = []
 

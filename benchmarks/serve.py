@@ -22,7 +22,7 @@ wire protocol, :mod:`app.web.viser_wire`) and an input websocket sending a circl
   are named in the OS by :func:`app.session.priority.name_os_thread`), the loop processes' CPU, and the
   bytes per scene frame on the wire.
 
-Each figure is printed with its target (issue 21) and the CPU model; with ``--repeat N`` each
+Each figure is printed with its target and the CPU model; with ``--repeat N`` each
 client count runs N times and the medians are reported (a shared machine is noisy: the
 end-to-end figures are judged on medians, the CPU figures say where the time goes).
 
@@ -54,7 +54,7 @@ CREDENTIAL = secrets.token_urlsafe(24)
 RESEARCHER = {"Authorization": f"Bearer {CREDENTIAL}"}
 
 
-#: Targets of issue 21, per figure: (text, test).
+#: The served targets, per figure: (text, test).
 TARGETS = {
     "updates": ("≥ 30/s", lambda v: v >= 30.0),
     "p95": ("≤ 30 ms", lambda v: v <= 30.0),
@@ -279,8 +279,8 @@ def _verdict(key: str, value: float) -> str:
 
 
 def print_targets(res: dict) -> None:
-    """Each figure of issue 21 next to its target (medians over the repeats)."""
-    print(f"\nagainst the targets (issue 21), median of {res['repeat']} run(s) each, "
+    """Each served figure next to its target (medians over the repeats)."""
+    print(f"\nagainst the targets, median of {res['repeat']} run(s) each, "
           f"CPU {res['cpu_model']}:")
     for r in res["runs"]:
         n = r["clients"]

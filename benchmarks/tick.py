@@ -35,6 +35,7 @@ import mujoco
 import numpy as np
 
 from iagf.config import IAGFConfig
+from iagf.decision import PolicyKind
 from iagf.sim.arm import SimArm
 
 
@@ -101,7 +102,7 @@ def _field_and_decision(n: int) -> dict:
     from iagf.trial import Trial, TrialSpec
 
     threadpool_limits(1)  # one BLAS thread: the runtime needs no torch
-    trial = Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy="act"))
+    trial = Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy=PolicyKind.ACT))
     fields, decisions = [], []
     clock = time.perf_counter
     orig_step = trial.decision.step
@@ -128,7 +129,7 @@ def _field_and_decision(n: int) -> dict:
         trial.tick()
         k += 1
         if trial.t > 30:
-            trial = Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy="act"))
+            trial = Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy=PolicyKind.ACT))
             orig_step, orig_fields = trial.decision.step, trial._fields
             trial.decision.step, trial._fields = timed_step, timed_fields
     return {"field": _med_p99(fields), "decision": _med_p99(decisions), "decisions": len(decisions)}
@@ -151,7 +152,7 @@ def whole_tick(ticks: int = 20000, block: int = 50) -> dict:
     from iagf.trial import Trial, TrialSpec
 
     threadpool_limits(1)
-    spec = TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy="act", timeout_s=1e6)
+    spec = TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy=PolicyKind.ACT, timeout_s=1e6)
     trial = Trial(spec)
     m = trial.arm.model
     bare = mujoco.MjData(m)

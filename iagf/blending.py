@@ -7,7 +7,7 @@ Argall 2018). Our schedule is the linear arbitration of Dragan & Srinivasa (2013
 β = 0 up to a confidence C0 and rising linearly to β_max at C = 1.
 
 The actions are next end-effector positions of any one dimension: plane points (2,) in the
-paper's protocol, 3-D points (3,) in the 3-D mode (issue #19); the formulas are the same.
+paper's protocol, 3-D points (3,) in the 3-D mode; the formulas are the same.
 """
 
 from __future__ import annotations

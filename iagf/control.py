@@ -34,8 +34,8 @@ def as_vector(name: str, value: ArrayLike, dim: int | None = None) -> NDArray[np
 
 
 def all_finite(a: NDArray[np.float64]) -> bool:
-    """Whether every entry is finite (the paper's vectors are 2–3 long: a Python loop is 3×
-    cheaper there than numpy's ufunc + reduction; the decision step checks ~12 per call)."""
+    """Whether every entry is finite (up to 16 entries — the paper's vectors are 2–3 long — by a
+    Python loop, which is cheaper there than numpy's ufunc + reduction; larger arrays by numpy)."""
     if a.size <= 16:
         return all(map(math.isfinite, a.ravel().tolist()))
     return bool(np.isfinite(a).all())

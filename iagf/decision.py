@@ -22,7 +22,7 @@ Pure: no clocks; the caller calls :meth:`DecisionLoop.step` once per decision pe
 policies, the step runs in one compiled call (:mod:`iagf.decision_kernel`), equal to the
 functions cited above on the loop's (valid by construction) state.
 
-3-D mode (issue #19, beyond the paper): with policies and encoder of ``dims`` = 3 every vector
+3-D mode (beyond the paper): with policies and encoder of ``dims`` = 3 every vector
 above (x, v_h, a_h, a_g, a_r, a_SA, v_r,I and the command windows) is a 3-vector in world axes;
 the posterior, C and β are unchanged in kind. That step runs the same equations in numpy
 (:func:`infer_and_blend_numpy`, built from the functions cited above); the compiled kernel stays

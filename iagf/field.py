@@ -76,7 +76,7 @@ def _unit(name: str, value: ArrayLike, dim: int | None = None) -> NDArray[np.flo
     v = as_vector(name, value, dim)
     if v.shape[0] not in (2, 3):
         raise IAGFError(f"{name} must have dimension 2 or 3, got {v.shape[0]}")
-    n = math.sqrt(float(v @ v))  # = np.linalg.norm(v) for a real vector, ~4× cheaper
+    n = math.sqrt(float(v @ v))  # = np.linalg.norm(v) for a real vector, without its call overhead
     if n == 0.0:
         raise IAGFError(f"{name} must be a unit vector, got the zero vector")
     if abs(n - 1.0) > UNIT_TOL:

@@ -14,7 +14,7 @@ distribution before each update, (1 − ε)·P + ε/|G|, so that a change of int
 out by an overconfident posterior; ε = 0 is the paper exactly.
 
 The update sees only the similarities, so it is the same in the planar protocol and the 3-D
-mode (issue #19), where the commands and actions behind sim_enc and sim_dir are 3-vectors.
+mode, where the commands and actions behind sim_enc and sim_dir are 3-vectors.
 """
 
 from __future__ import annotations

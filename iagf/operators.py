@@ -31,9 +31,9 @@ Devices
       shared control models of this form, Abbink et al. 2012), and the guidance force f_c acts
       on the handle scaled by ``force_scale`` so that it fits the device's ≈ 3.3 N peak force.
 
-3-D mode (issue #19, beyond the paper)
+3-D mode (beyond the paper)
     The observation's vectors are (x, y, z) [m, m/s, N] and the goal of an item is its pre-grasp
-    point (:mod:`iagf.trial_3d`); the human model is the same law on 3-vectors (proportional
+    point (the 3-D trial of :mod:`iagf.trial`); the human model is the same law on 3-vectors (proportional
     approach to the goal point, the same motor noise per axis, the grasp once within
     ``grasp_radius`` of the goal point in 3-D). The joystick is two sticks: the left one gives
     x, y (its deadzone and saturation on the 2-D deflection, as in the plane), the right one's
@@ -55,6 +55,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iagf.command import HumanCommand
+from iagf.devices import Device
 from iagf.errors import IAGFError
 
 
@@ -133,7 +134,7 @@ class JoystickDevice:
 
     deadzone: float = 0.05
 
-    kind: str = "joystick"
+    kind: Device = Device.JOYSTICK
 
 
 @dataclass(frozen=True)
@@ -155,7 +156,7 @@ class HapticDevice:
     force_scale: float = 0.33
     dt: float = 0.001
 
-    kind: str = "haptic"
+    kind: Device = Device.HAPTIC
 
 
 DeviceModel = JoystickDevice | HapticDevice
@@ -166,13 +167,12 @@ DeviceModel = JoystickDevice | HapticDevice
 VERTICAL_DEADZONE = JoystickDevice().deadzone
 
 
-def device_named(name: str) -> DeviceModel:
-    """``"joystick"`` or ``"haptic"`` → the device model with default parameters."""
-    if name == "joystick":
+def device_named(device: Device | str) -> DeviceModel:
+    """The device model, with default parameters, of a :class:`iagf.devices.Device` (or its
+    string); :class:`IAGFError` naming the valid devices otherwise."""
+    if Device.parse(device) is Device.JOYSTICK:
         return JoystickDevice()
-    if name == "haptic":
-        return HapticDevice()
-    raise IAGFError(f"device must be 'joystick' or 'haptic', got {name!r}")
+    return HapticDevice()
 
 
 def _norm2(v: NDArray[np.float64]) -> float:

@@ -11,7 +11,7 @@ robot-state format). Two interchangeable implementations share :class:`GoalPolic
 :mod:`iagf.policies.encoder` holds the 3-layer MLP command encoder behind ``sim_enc``.
 
 Both libraries and the encoder exist for the planar protocol (``dims=2``, the default) and the
-3-D mode of issue #19 (``dims=3``: 3-D positions, goal points and actions; weights ``act3`` and
+3-D mode (``dims=3``: 3-D positions, goal points and actions; weights ``act3`` and
 ``encoder3``, :func:`iagf.policies.store.weights_available`).
 """
 

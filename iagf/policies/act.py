@@ -34,7 +34,7 @@ policies run as one batched forward — mathematically they are independent netw
 Inference runs in numpy (:class:`ACTPolicies`), mirroring :class:`ACTNet`'s forward exactly
 (tests check both agree), because torch's per-call overhead exceeds the decision step's budget.
 
-3-D mode (issue #19, ``ACTHyper.dims = 3``, weights ``act3``): x is the TCP position (x, y, z)
+3-D mode (``ACTHyper.dims = 3``, weights ``act3``): x is the TCP position (x, y, z)
 and p_g the item's 3-D goal (pre-grasp) point, so the features are ``[x(3), gripper, p_g(3),
 p_g − x(3)]`` (10 values; the proprio token ``[x, gripper]``, the goal token ``[p_g, p_g − x]``)
 and the actions u are 3-D, (k, 3) per chunk. Same architecture and ensembling otherwise.
@@ -304,7 +304,7 @@ def make_act_net(G: int, hyper: ACTHyper, seed: int = 0):
 
 
 def _softmax(x: NDArray) -> NDArray:
-    # the reductions as ufunc.reduce: ndarray.max / .sum cost ~2 µs more each on these shapes
+    # the reductions as ufunc.reduce: ndarray.max / .sum add their method overhead on these shapes
     e = np.exp(x - np.maximum.reduce(x, axis=-1, keepdims=True))
     return e / np.add.reduce(e, axis=-1, keepdims=True)
 
@@ -557,7 +557,7 @@ class ACTPolicies:
 
 
 def _files_digest(*paths: Path) -> str:
-    """BLAKE2b of the files' bytes (~0.3 ms for the shipped 285 kB): rewritten weights, even of
+    """BLAKE2b of the files' bytes: rewritten weights, even of
     the same size within one file-time tick, get a new digest."""
     import hashlib
 
@@ -572,8 +572,8 @@ def _files_digest(*paths: Path) -> str:
 def _cached_net(directory: str, digest: str, name: str = WEIGHTS_NAME) -> tuple[_NumpyACT, dict[str, Any]]:
     """The checked network and metadata of ``directory``'s ACT weights ``name`` with content ``digest``.
 
-    Loading and checking the 52 tensors costs ~6 ms, a sixth of a second per minute of trials in
-    the evaluation; the network is read-only, so one per process serves every trial.
+    The network is read-only, so one per process serves every trial (the 52 tensors are loaded
+    and checked once).
     """
     w, meta = load_weights(Path(directory), name, kind="act", expected_shapes=_act_expected_shapes)
     return _NumpyACT(w, ACTHyper(**meta["hyper"])), meta

@@ -12,10 +12,9 @@ each goal g, exactly the network of :func:`iagf.policies.act.make_act_net` in ev
     û = q W_head + b_head                                        (k, 2) normalised actions
 
 with MHA the multi-head scaled dot-product attention (``heads`` heads of d/heads) followed by
-its output projection, FF = W₂ ReLU(W₁ x + b₁) + b₂ and LN the layer norm (ε = 1e-5). The
-numpy formulation it replaces took ~50 small array operations (~150–250 µs on this project's
-machines); this is one call (``benchmarks.decision``). It agrees with torch to 1e-5
-(tests/test_policies_models.py) and is deterministic.
+its output projection, FF = W₂ ReLU(W₁ x + b₁) + b₂ and LN the layer norm (ε = 1e-5), in one
+compiled call instead of ~50 small array operations (its cost: ``benchmarks.decision``). It
+agrees with torch to 1e-5 (tests/test_policies_models.py) and is deterministic.
 
 Arrays are float64 and C-contiguous; layer stacks have shape (L, G, …).
 """

@@ -22,11 +22,11 @@ STYLES = ("steady", "brisk", "curved", "hesitant", "noisy")
 
 def card_validation(weights_dir: Path | None, *, config: IAGFConfig = IAGFConfig(), progress: bool = True):
     """Figures for the ACT and the analytic library on held-out runs (both layouts, all styles)."""
-    from iagf.decision import make_decision
+    from iagf.decision import PolicyKind, make_decision
     from iagf.policies.validation import validate
 
     figs = {}
-    for kind in ("act", "analytic"):
+    for kind in PolicyKind:
         figs[kind] = validate(
             lambda kind=kind: make_decision(kind, config=config, weights_dir=weights_dir),
             styles=STYLES, layouts=("default", "mirrored"), seed=VALIDATION_SEED, config=config, progress=progress,
@@ -159,11 +159,11 @@ def pair_accuracy(traces, pair: tuple[int, int] = (0, 1), at: float = 0.5) -> tu
 def card_validation_3d(weights_dir: Path | None, *, config: IAGFConfig = IAGFConfig(), progress: bool = True):
     """3-D figures for the ACT and the analytic library: every goal × style × layout of
     :data:`LAYOUTS_3D` plus the S2 switches, and the shelf layout's A-vs-B runs."""
-    from iagf.decision import make_decision
+    from iagf.decision import PolicyKind, make_decision
     from iagf.policies.validation import PlaneProjectedLoop, validate
 
     figs, pairs = {}, {}
-    for kind in ("act", "analytic"):
+    for kind in PolicyKind:
         mk = lambda kind=kind: make_decision(kind, config=config, weights_dir=weights_dir, dims=3)  # noqa: E731
         figs[kind] = validate(mk, styles=STYLES, layouts=LAYOUTS_3D, seed=VALIDATION_SEED_3D, config=config,
                               progress=progress, dims=3)
@@ -171,7 +171,7 @@ def card_validation_3d(weights_dir: Path | None, *, config: IAGFConfig = IAGFCon
                          progress=progress, dims=3, goals=(0, 1), reps=SHELF_PAIR_REPS, switches=())
         pairs[kind] = [pair_accuracy(shelf.single, at=f) for f in PAIR_AT]
     # the height-blind reference: the planar analytic loop on the same runs' plane projection
-    blind = validate(lambda: PlaneProjectedLoop(make_decision("analytic", config=config)), styles=STYLES,
+    blind = validate(lambda: PlaneProjectedLoop(make_decision(PolicyKind.ANALYTIC, config=config)), styles=STYLES,
                      layouts=("shelf",), seed=VALIDATION_SEED_3D + 50_000, config=config, progress=progress,
                      dims=3, goals=(0, 1), reps=SHELF_PAIR_REPS, switches=())
     pairs[HEIGHT_BLIND] = [pair_accuracy(blind.single, at=f) for f in PAIR_AT]

@@ -6,7 +6,7 @@ sees the end-effector plane position x [m], its height z [m], the gripper state 
 position of item g [m]. The tool orientation is held fixed (pointing down) by the controller,
 so the pose reduces to (x, z).
 
-In the 3-D mode (issue #19, beyond the paper) x is the TCP position (x, y, z) [m] in world axes,
+In the 3-D mode (beyond the paper) x is the TCP position (x, y, z) [m] in world axes,
 z = x[2], and item g's position is its 3-D goal point, the pre-grasp point above the item
 (:func:`iagf.sim.scene.goal_point`): the point the policy must bring the TCP to. ``dims`` = D
 is the length of x and of every item row (2 or 3).

@@ -11,7 +11,7 @@ present with the shape the metadata and the architecture require, and raises
 :class:`iagf.errors.ModelFormatError` otherwise, telling the user to run ``iagf-sa train``.
 These are the only functions of :mod:`iagf.policies` that touch files.
 
-The 3-D mode (issue #19) has its own weights, ``act3`` and ``encoder3`` (:func:`weights_name`),
+The 3-D mode has its own weights, ``act3`` and ``encoder3`` (:func:`weights_name`),
 next to the planar ``act`` and ``encoder``; their metadata's ``hyper`` carries ``"dims": 3``.
 """
 

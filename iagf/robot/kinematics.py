@@ -15,7 +15,7 @@ aligning joints 5 and 7, the elbow straightening at the edge of reach). The plan
 would miss the wrist singularity and the orientation rows; the 6-D measure sees them all. Units
 mix [m/rad] and [1]; with the Panda's ~0.3–0.4 m links m is of order 0.1 in good poses. The
 thresholds m_th = 0.05 and m_crit = 0.025 of :class:`iagf.config.IAGFConfig` are chosen for this
-6-D measure (see the measured values in :mod:`iagf.sim.scene`).
+6-D measure (the values each layout gives: :mod:`iagf.sim.scene`).
 
 Gradient with respect to the end-effector position: ∂m/∂q_i = m · tr((J Jᵀ)⁻¹ (∂J/∂q_i) Jᵀ)
 from the analytic derivative of the geometric Jacobian, mapped to the TCP position by the
@@ -58,8 +58,8 @@ class Pose:
 def _arm_model():
     """The 7-joint reduced pinocchio model (fingers locked), built once per process.
 
-    Parsing the URDF and reducing the model costs ~2.5 ms; kinematics only read the model (all
-    results go to each instance's own ``pinocchio.Data``), so every instance shares it.
+    Kinematics only read the model (all results go to each instance's own ``pinocchio.Data``),
+    so every instance shares it and the URDF is parsed once.
     """
     import pinocchio as pin
 

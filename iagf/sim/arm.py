@@ -40,6 +40,7 @@ from iagf.sim.controller import (
 from iagf.sim.grasp import GraspParams, GraspPhase, GraspPrimitive, GraspStatus
 from iagf.sim.scene import DEFAULT_LAYOUT, ITEM_NAMES, Layout, build_model, goal_point
 
+
 @compiled(numba.float64(numba.float64[:, ::1]))
 def yoshikawa(jac):
     """m = sqrt(det(J Jᵀ)) [−] of J = the arm's 7 columns of the (6, nv) TCP Jacobian ``jac``.

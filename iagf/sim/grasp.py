@@ -22,7 +22,7 @@ touches both fingers for ``hold_time`` = 0.5 s without interruption; otherwise t
 records "nothing". Which item ends up held is recorded, so a wrong item is visible as such
 (``GraspStatus.item`` ≠ the target).
 
-In the 3-D mode (issue 19; ``GraspPrimitive(..., dims=3)``) the TCP is not at a fixed task
+In the 3-D mode (``GraspPrimitive(..., dims=3)``) the TCP is not at a fixed task
 plane: the grasp starts from the TCP's current height, an item is captured only when the TCP
 is also at the right height — from the item's grasp height up to ``capture_height`` above its
 pre-grasp point (:func:`iagf.sim.scene.goal_point`) — and after closing the lift returns to the

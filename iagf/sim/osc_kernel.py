@@ -4,8 +4,8 @@
 physics step, after MuJoCo has filled the TCP Jacobian (``mj_jacSite``) and X = J M⁻¹
 (``mj_solveM``). Everything after those two calls happens here, in one compiled call: the
 command's checks (those of :func:`iagf.sim.controller._check_command_xy` and ``_check_offset_xy``,
-when asked), then the law, instead of numpy calls and Python float operations per tick
-(figures in ``benchmarks.tick`` and the commit messages).
+when asked), then the law, with no numpy call or Python float operation per tick (its cost:
+``benchmarks.tick``, figures in ``benchmarks/README.md``).
 
 The law is the controller module's (see its docstring for the symbols)::
 
@@ -27,8 +27,8 @@ in another order), and every run of the same trial is bit-identical.
 
 The two kernels share the part after the task acceleration (:func:`_torques`: orientation
 hold, J̇q̇, Λ, posture task, limits) and the planar Eq. 1 with its caps (:func:`_eq1_plane`),
-inlined by numba into each, so the planar kernel's arithmetic is what it was before the 3-D
-kernel existed (tests/test_sim_3d.py holds its torques bit for bit).
+inlined by numba into each, so both run the planar law with one arithmetic (tests/test_sim_3d.py
+holds the 3-D kernel's ``hold_z`` torques to the planar kernel's bit for bit).
 """
 
 from __future__ import annotations

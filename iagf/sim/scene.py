@@ -10,13 +10,13 @@ collision STLs become mesh geoms (MuJoCo reads neither ``package://`` URIs nor `
 the scene adds the desk, the items as free bodies, a TCP site ``tcp``, seven torque motors with
 the URDF effort limits (87 / 12 N·m) and two position-controlled finger actuators.
 MuJoCo's sleeping is enabled (``<flag sleep="enable"/>``): items resting on the desk sleep,
-and their contacts cost nothing, until a finger touches them (measured: a step 28.8 → 9.5 µs).
+and their contacts cost nothing, until a finger touches them.
 
-Measured manipulability (6-D, :mod:`iagf.robot.kinematics`) on the default layout under the
-controller's posture task — see ``tests/test_sim_scene.py`` and the report of issue 3 — is
-documented next to :data:`DEFAULT_LAYOUT`.
+The manipulability m(q) (6-D, :mod:`iagf.robot.kinematics`) each layout gives under the
+controller's posture task is documented next to the layout (:data:`DEFAULT_LAYOUT`,
+:data:`SINGULAR_LAYOUT`, :data:`SHELF_LAYOUT`); the tests hold it.
 
-3-D mode (issue 19): items may stand on shelves (:class:`Shelf`, static boxes; ``Item.base_z``),
+3-D mode: items may stand on shelves (:class:`Shelf`, static boxes; ``Item.base_z``),
 a layout says which modes it supports (``Layout.dims``) and the height range of its 3-D
 workspace volume (``Layout.z_range``); an item's 3-D goal is its pre-grasp point
 (:func:`goal_point`). :data:`SHELF_LAYOUT` puts B on a raised tray in line with A on the desk.
@@ -188,7 +188,7 @@ class Layout:
     pose out of reach of every method while the box's corners lie farther out; jitter: half-width [m] of the uniform perturbation ``jittered`` applies to
     every item and to the start position ("varied initial conditions").
 
-    3-D mode (issue 19): shelves: static boxes items may stand on (an item with base_z > 0
+    3-D mode: shelves: static boxes items may stand on (an item with base_z > 0
     stands on the shelf whose top is at that height and whose footprint holds its centre);
     dims: the modes the layout supports (2: the paper's planar protocol, 3: the 3-D field
     mode); z_range: (z_min, z_max) [m] of the 3-D workspace volume the TCP is kept in (it
@@ -344,7 +344,7 @@ def _items(a_xy, b_xy, c_xy) -> tuple[Item, ...]:
 
 #: The default layout: the TCP starts in the well-conditioned middle of the desk; A (left) and
 #: B (far) are comfortable; C stands near the base column on the right, so the straight route
-#: start → C folds the arm and m(q) falls below m_th (measured values in the module docstring).
+#: start → C folds the arm and m(q) falls below m_th (``tests/test_sim_arm.py``).
 DEFAULT_LAYOUT = Layout(
     name="default",
     items=_items((0.60, 0.25), (0.70, -0.05), (0.34, -0.22)),
@@ -378,15 +378,15 @@ def _on_shelf(items: tuple[Item, ...], name: str, shelf: Shelf) -> tuple[Item, .
 #: grasping A at its most jittered, so the tray never blocks the approach to A from above.
 SHELF_TRAY = Shelf("tray", centre_xy=(0.72, 0.0), size=(0.045, 0.05, 0.135), top_z=0.27)
 
-#: The 3-D layout of issue 19 (dims (3,)): A (glue stick) on the desk at (0.60, 0.02), B
+#: The 3-D layout (dims (3,)): A (glue stick) on the desk at (0.60, 0.02), B
 #: (sharpener box) on :data:`SHELF_TRAY` at (0.72, 0.0), 27 cm above the desk, and C (marker)
 #: near the base column at (0.34, −0.22) as in the default layout. From the start (0.47, 0.0),
 #: 0.27 m above the desk, the horizontal headings to A and B differ by 8.7° (A 8.7°, B 0°):
 #: only the vertical component separates them — A's goal point lies 43° below the horizontal,
 #: B's 17° above. The straight line start → B passes the tray's near edge with the fingertips
 #: ~5 cm above its top. Goal points (pre-grasp, :func:`goal_point`): A (0.60, 0.02, 0.145),
-#: B (0.72, 0.0, 0.345), C (0.34, −0.22, 0.17) m. Measured m(q) with the controller's posture
-#: task, TCP driven there by ``SimArm._tick_xyz`` (seeds None, 1, 2, 11–13; tests/test_sim_3d.py
+#: B (0.72, 0.0, 0.345), C (0.34, −0.22, 0.17) m. m(q) with the controller's posture
+#: task, TCP driven there by ``SimArm.tick`` (seeds None, 1, 2, 11–13; tests/test_sim_3d.py
 #: grasps each item from its goal point): start 0.061–0.065, A 0.075–0.082, B 0.080–0.089 (the
 #: straight routes to A and B stay ≥ 0.061), C 0.028–0.031 (m_crit < m < m_th: SinGF-D, as the
 #: default layout's C).
@@ -582,7 +582,8 @@ def build_mjcf(layout: Layout) -> str:
 
 
 def compile_model(layout: Layout = DEFAULT_LAYOUT):
-    """``build_mjcf(layout)`` compiled by MuJoCo (a fresh compile every call, ~16 ms)."""
+    """``build_mjcf(layout)`` compiled by MuJoCo (a fresh compile every call; :func:`build_model`
+    copies a cached one)."""
     import mujoco
 
     return mujoco.MjModel.from_xml_string(build_mjcf(layout))
@@ -604,7 +605,7 @@ def build_model(layout: Layout = DEFAULT_LAYOUT):
     """The compiled ``mujoco.MjModel`` of the scene (1 ms step; see the module docstring).
 
     Equal to :func:`compile_model` field by field (tested; only ``stat.center`` / ``extent``,
-    which frame MuJoCo's own viewer, keep the first compile's values), ~10× faster: a layout's model is
+    which frame MuJoCo's own viewer, keep the first compile's values): a layout's model is
     compiled once, then each call copies it and places the items — their body positions and
     their free joints' initial ``qpos0``, rounded as the MJCF text rounds them. Trials of one
     layout differ only there (``Layout.jittered``).
