@@ -21,9 +21,9 @@ manipulability ``m`` (N,) of each step.
 * Minimum manipulability [−]: ``min m`` over the samples up to the grasp (the whole trial
   without one); lower values mean closer to a singular configuration.
 
-3-D mode (issue #19, beyond the paper): the same functions on (N, 3) series — positions and
+3-D mode (beyond the paper): the same functions on (N, 3) series — positions and
 actions in world axes (x, y, z), the goal its 3-D goal point (the item's pre-grasp point, see
-:mod:`iagf.trial_3d`), m(q) the same 6-D Yoshikawa measure of the full TCP Jacobian. The
+:class:`iagf.trial.Trial3D`), m(q) the same 6-D Yoshikawa measure of the full TCP Jacobian. The
 disagreement's cosines are then between 3-D command vectors and "near the target" is the ball
 of :data:`ALIGNMENT_RADIUS` around the goal point (the planar metric's disc, one dimension up).
 """
@@ -31,6 +31,7 @@ of :data:`ALIGNMENT_RADIUS` around the goal point (the planar metric's disc, one
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -162,4 +163,19 @@ def trial_metrics(t, x, a_h, a_r, m, goal_xy, *, t_grasp: float | None,
         disagreement=disagreement(a_h[:k] - x[:k], a_r[:k] - x[:k], eps=eps),
         alignment_time=alignment_time(t, x, goal_xy, t_grasp=tg, radius=radius),
         min_manipulability=min_manipulability(t, m, t_grasp=tg),
+    )
+
+
+def sample_metrics(samples: Sequence, goal_xy, *, t_grasp: float | None,
+                   radius: float = ALIGNMENT_RADIUS, eps: float = DIRECTION_EPS) -> TrialMetrics:
+    """:func:`trial_metrics` of a trial's records: ``samples`` are its decision steps'
+    :class:`iagf.trial.TrialSample` (any records with ``t``, ``x``, ``a_h``, ``a_r``, ``m``), in
+    time order; ``goal_xy`` the final goal's position [m] (its 3-D goal point in a 3-D trial)."""
+    return trial_metrics(
+        np.array([s.t for s in samples]),
+        np.array([s.x for s in samples]),
+        np.array([s.a_h for s in samples]),
+        np.array([s.a_r for s in samples]),
+        np.array([s.m for s in samples]),
+        goal_xy, t_grasp=t_grasp, radius=radius, eps=eps,
     )

@@ -15,6 +15,7 @@ import numpy as np
 
 from iagf.decision import DecisionLoop
 from iagf.errors import IAGFError
+from iagf.events import EventKind, TrialOutcome
 from iagf.operators import GoalDirectedOperator, OperatorObservation, OperatorParams, device_named
 from iagf.scenarios import Scenario
 from iagf.trial import Trial, TrialSpec
@@ -22,9 +23,8 @@ from iagf.trial import Trial, TrialSpec
 
 #: How often the simulated operator acts [Hz]: the browser app samples the gamepad / SpaceMouse /
 #: keyboard and sends the command at 60 Hz (``web_assets/iagf_input.js`` SEND_HZ), so the
-#: simulated operator reaches the trial through the same input rate as a person does. (It was
-#: 100 Hz; the human model's own time constants — 0.2 s visual delay, 0.1 s noise filter — are
-#: far slower than either rate.)
+#: simulated operator reaches the trial through the same input rate as a person does (the human
+#: model's own time constants — 0.2 s visual delay, 0.1 s noise filter — are far slower).
 OPERATOR_RATE = 60.0
 
 
@@ -36,7 +36,7 @@ class OperatorRun:
     params: OperatorParams
 
     @property
-    def outcome(self) -> str | None:
+    def outcome(self) -> TrialOutcome | None:
         return self.trial.outcome
 
 
@@ -109,7 +109,7 @@ def run_trial(
             on_tick(trial)
         tick += 1
         if len(trial.events) > seen:
-            if any(e.kind == "grasp_missed" for e in trial.events[seen:]):
+            if any(e.kind is EventKind.GRASP_MISSED for e in trial.events[seen:]):
                 operator.retry_grasp()
             seen = len(trial.events)
     return OperatorRun(trial=trial, params=params)

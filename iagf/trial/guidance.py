@@ -1,0 +1,100 @@
+"""The guidance the trial applies: the fields along the human's direction and the force f_c.
+
+Once per decision step, :func:`fields_along` evaluates IntGF (Eq. 2–3 with the intent
+direction v_r,I and confidence C), SinGF (with v_r,S and m(q)) and their fusion along
+v̂_h = v_h/‖v_h‖; :meth:`Guidance.of` turns the fused field into the gains the ticks apply
+until the next decision step. On every tick, :meth:`Guidance.force` is THE f_c of the trial —
+what the arm is stepped with and what the decision step's :class:`~iagf.trial.TrialSample`
+records (the force of the tick the sample is taken on):
+
+* PASSIVE (Eq. 4): f_c = −K_d·d_h·ẋ            (damps the motion: f_cᵀẋ ≤ 0)
+* ACTIVE (Eq. 5):  f_c = K_p·d_h·(x_d − x) + D_a·(ẋ_d − ẋ)
+  with D_a = :func:`iagf.field.active_damping` (K_p·d_h), the damping matched to the added
+  stiffness (0 for ``field_damping_ratio`` 0: the paper's term alone);
+* none (no field, NA, SA, or a finished trial): f_c = 0.
+
+The same formula as :func:`iagf.field.guidance_force`, on the float tuples of the 1 kHz loop.
+Units: K_p [N/m], K_d, D_a [N·s/m], x, x_d [m], ẋ, ẋ_d [m/s], f_c [N].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from iagf.config import IAGFConfig
+from iagf.decision import DecisionOutput
+from iagf.field import FieldMode, FieldSample, active_damping, fuse, intent_field, singularity_field
+
+
+def fields_along(v_h: NDArray[np.float64], out: DecisionOutput, *, m: float,
+                 v_r_S: NDArray[np.float64] | None, config: IAGFConfig, use_intent: bool,
+                 use_singularity: bool, norm: Callable[[NDArray[np.float64]], float],
+                 ) -> tuple[FieldSample | None, FieldSample | None, FieldSample | None]:
+    """(IntGF, SinGF, fused) along v_h [m/s] (‖v_h‖ ≥ min_speed: the caller's idle test).
+
+    IntGF needs a robot direction (v_r,I ≠ 0) and ``use_intent``; SinGF ``use_singularity``;
+    the fused field is their power-mean fusion (exponent ``config.alpha``), or SinGF alone
+    without IntGF. None where a field is not defined.
+    """
+    cfg = config
+    intent = singular = None
+    v_hat = v_h / norm(v_h)
+    if use_intent and np.any(out.v_r_I):
+        intent = intent_field(v_hat, out.v_r_I, C=out.C, C_th=cfg.C_th, d1=cfg.d1)
+    if use_singularity:
+        singular = singularity_field(v_hat, v_r_S, m=m, m_th=cfg.m_th, m_crit=cfg.m_crit, d1=cfg.d1)
+    fused = fuse(intent, singular, alpha=cfg.alpha) if intent is not None else singular
+    return intent, singular, fused
+
+
+@dataclass(frozen=True, slots=True)
+class Guidance:
+    """The gains one decision step gives the ticks: ``mode`` (None: no force), ``k`` (PASSIVE:
+    −K_d·d_h [N·s/m]; ACTIVE: K_p·d_h [N/m]) and ``D_a`` [N·s/m] (ACTIVE only, else 0)."""
+
+    mode: FieldMode | None = None
+    k: float = 0.0
+    D_a: float = 0.0
+
+    @classmethod
+    def of(cls, fused: FieldSample | None, *, applies: bool, config: IAGFConfig) -> "Guidance":
+        """The gains of the fused field where the method applies it (IAGF-SA), else none."""
+        if not applies or fused is None:
+            return NO_GUIDANCE
+        cfg = config
+        if fused.mode is FieldMode.PASSIVE:
+            return cls(FieldMode.PASSIVE, -cfg.K_d * fused.d_h)
+        D_a = active_damping(cfg.K_p * fused.d_h, K=cfg.K, M=cfg.M, zeta=cfg.field_damping_ratio)
+        return cls(FieldMode.ACTIVE, cfg.K_p * fused.d_h, D_a)
+
+    def force(self, x_d: tuple[float, ...], xd_dot: tuple[float, ...],
+              measured: tuple[float, ...]) -> tuple[float, ...]:
+        """f_c [N] (dims floats) at the tick's x_d [m] and ẋ_d [m/s] (dims floats each) and the
+        ``measured`` state (x..., ẋ...) [m, m/s] (2·dims floats, as the arm's controller measured
+        it); see the module docstring. dims is 2 or 3."""
+        mode = self.mode
+        if mode is None:
+            return _ZERO2 if len(x_d) == 2 else _ZERO3
+        k = self.k
+        if mode is FieldMode.PASSIVE:
+            if len(x_d) == 2:
+                return k * measured[2], k * measured[3]
+            return k * measured[3], k * measured[4], k * measured[5]
+        c = self.D_a
+        if len(x_d) == 2:
+            return (k * (x_d[0] - measured[0]) + c * (xd_dot[0] - measured[2]),
+                    k * (x_d[1] - measured[1]) + c * (xd_dot[1] - measured[3]))
+        return (k * (x_d[0] - measured[0]) + c * (xd_dot[0] - measured[3]),
+                k * (x_d[1] - measured[1]) + c * (xd_dot[1] - measured[4]),
+                k * (x_d[2] - measured[2]) + c * (xd_dot[2] - measured[5]))
+
+
+_ZERO2 = (0.0, 0.0)
+_ZERO3 = (0.0, 0.0, 0.0)
+
+#: No guidance force (NA, SA, no field defined, a finished trial).
+NO_GUIDANCE = Guidance()

@@ -1,0 +1,97 @@
+"""The reference of Eq. 1: the decision step's commanded velocity ẋ_d and position x_d, and
+what each 1 ms tick makes of them (:class:`iagf.config.Reference`), kept inside the workspace.
+
+At decision step k (time t_k, end-effector at x_k, decision period T):
+
+* ẋ_d = 0 while idle (‖v_h‖ < min_speed, or a grasp running), v_h in NA (no blending), and the
+  blended velocity (a_SA − x_k)/τ otherwise; capped at ``max_speed`` [m/s] along its direction
+  (:func:`commanded_velocity`).
+* x_d = x_k + τ·ẋ_d moved into the workspace; with ``Reference.HELD`` ẋ_d is then
+  (x_d − x_k)/τ, consistent with the clamped x_d (:func:`plan_reference`).
+
+Per tick (time t, measured position x), :func:`tick_reference`: HELD x_d as planned, PATH
+x_k + (t − t_k)·ẋ_d, REANCHORED x + τ·ẋ_d; a tick's x_d outside the workspace is moved to its
+edge and ẋ_d = (x_d − x)/τ (so the arm slides along it). Units: [m], [m/s], [s]; points are
+float tuples of the trial's dims (2 or 3).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from iagf.config import Reference
+
+#: A workspace clamp: a point (float tuple) [m] → the nearest point inside (the same floats if inside).
+Clamp = Callable[[tuple[float, ...]], tuple[float, ...]]
+
+
+def commanded_velocity(v_h: NDArray[np.float64], a_SA: NDArray[np.float64], x: NDArray[np.float64], *,
+                       blends: bool, idle: bool, horizon: float, max_speed: float,
+                       norm: Callable[[NDArray[np.float64]], float]) -> NDArray[np.float64]:
+    """ẋ_d [m/s] of one decision step: 0 if ``idle``, v_h without blending (NA), else
+    (a_SA − x)/τ with τ = ``horizon`` [s]; scaled down to ``max_speed`` where ``norm`` of it exceeds it."""
+    if idle:
+        xd_dot = np.zeros(x.shape[0])
+    elif not blends:
+        xd_dot = v_h
+    else:
+        xd_dot = (a_SA - x) / horizon
+    s = norm(xd_dot)
+    if s > max_speed:
+        xd_dot = xd_dot * (max_speed / s)
+    return xd_dot
+
+
+@dataclass(frozen=True)
+class ReferencePlan:
+    """What one decision step fixes of the reference: ``anchor`` x_k [m], ``xd_dot`` ẋ_d [m/s]
+    (for HELD consistent with ``held``), ``held`` the clamped x_k + τ·ẋ_d [m], and ``held_tick``
+    the workspace clamp of ``held`` where it moves it again (None: it does not), the same on every
+    tick of the step. ``constant``: (x_d, ẋ_d) where every tick of the step applies the same
+    (HELD with ``held_tick`` None: what :func:`tick_reference` returns then), else None. Float
+    tuples of the trial's dims."""
+
+    anchor: tuple[float, ...]
+    xd_dot: tuple[float, ...]
+    held: tuple[float, ...]
+    held_tick: tuple[float, ...] | None
+    constant: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+
+
+def plan_reference(x: tuple[float, ...], xd_dot: tuple[float, ...], *, mode: Reference,
+                   horizon: float, clamp: Clamp) -> ReferencePlan:
+    """The :class:`ReferencePlan` of a decision step at x_k = ``x`` [m] with ẋ_d = ``xd_dot``
+    [m/s]: x_d = clamp(x_k + τ·ẋ_d); for ``Reference.HELD`` ẋ_d becomes (x_d − x_k)/τ."""
+    h = horizon
+    held = clamp(tuple([a + h * s for a, s in zip(x, xd_dot)]))
+    if mode is Reference.HELD:
+        xd_dot = tuple([(r - a) / h for r, a in zip(held, x)])
+    again = clamp(held)
+    held_tick = None if again == held else again
+    constant = (held, xd_dot) if mode is Reference.HELD and held_tick is None else None
+    return ReferencePlan(anchor=x, xd_dot=xd_dot, held=held, held_tick=held_tick, constant=constant)
+
+
+def tick_reference(plan: ReferencePlan, x: tuple[float, ...], *, mode: Reference, elapsed: float,
+                   horizon: float, clamp: Clamp) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(x_d [m], ẋ_d [m/s]) applied on a tick at measured position ``x`` [m], ``elapsed`` [s]
+    after the decision step (module docstring); x_d inside the workspace."""
+    h = horizon
+    s = plan.xd_dot
+    if mode is Reference.HELD:
+        moved = plan.held_tick  # the held x_d's clamp, computed once per decision step
+        if moved is None:
+            return plan.held, s
+        return moved, tuple([(r - xi) / h for r, xi in zip(moved, x)])
+    if mode is Reference.PATH:
+        r = tuple([a + elapsed * si for a, si in zip(plan.anchor, s)])
+    else:
+        r = tuple([xi + h * si for xi, si in zip(x, s)])
+    c = clamp(r)
+    if c != r:
+        return c, tuple([(ci - xi) / h for ci, xi in zip(c, x)])
+    return r, s

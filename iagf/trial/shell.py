@@ -1,0 +1,395 @@
+"""The trial's stepping shell: :class:`Trial` steps the pure pieces one 1 ms tick at a time.
+
+Per tick (:meth:`Trial.tick`): on the decision period the decision step (:meth:`Trial._decide`:
+the decision loop, :func:`~iagf.trial.reference.commanded_velocity`,
+:func:`~iagf.trial.reference.plan_reference`, :func:`~iagf.trial.guidance.fields_along`,
+:meth:`~iagf.trial.guidance.Guidance.of`, :meth:`~iagf.trial.prompter.SwitchPrompter.step`);
+then the grasp button, :func:`~iagf.trial.reference.tick_reference`,
+:meth:`~iagf.trial.guidance.Guidance.force` and the arm's step (Eq. 1); after it the grasp judge
+(:func:`~iagf.trial.grasp_judge.judge_grasp`) and the timeout. The decision step's
+:class:`~iagf.trial.sample.TrialSample` is completed on its own tick with the f_c that tick
+applies. The shell keeps the tick's x_d, ẋ_d and f_c as float tuples (the arm's float entry,
+``SimArm._tick_xy`` / ``_tick_xyz``); everything dimension-specific is in the few hooks that
+:class:`iagf.trial.shell_3d.Trial3D` overrides.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from iagf.command import HumanCommand
+from iagf.decision import DecisionLoop, DecisionOutput
+from iagf.errors import CommandRefused, IAGFError
+from iagf.events import EventKind, TrialEvent, TrialOutcome
+from iagf.field import singularity_direction
+from iagf.metrics import sample_metrics
+from iagf.policies.observation import PolicyObservation
+from iagf.records import project
+from iagf.scenarios import GOALS
+from iagf.sim.arm import SimArm
+from iagf.sim.scene import LAYOUTS, SwitchLine
+from iagf.trial.grasp_judge import judge_grasp
+from iagf.trial.guidance import NO_GUIDANCE, Guidance, fields_along
+from iagf.trial.policies import load_decision
+from iagf.trial.prompter import SwitchPrompter
+from iagf.trial.reference import ReferencePlan, commanded_velocity, plan_reference, tick_reference
+from iagf.trial.sample import TrialSample, TrialState
+from iagf.trial.spec import TrialSpec
+from iagf.trial.workspace import PlaneWorkspace
+
+#: The trial class of each dims (2: :class:`Trial`; 3: registered by :mod:`iagf.trial.shell_3d`).
+TRIAL_OF_DIMS: dict[int, type] = {}
+
+
+class Trial:
+    """One trial of :class:`~iagf.trial.spec.TrialSpec`, stepped one 1 ms tick at a time.
+
+    Not thread-safe: one owner (a session's loop thread, or a headless driver) calls
+    :meth:`set_command`, :meth:`tick` and reads :attr:`state`.
+
+    ``Trial(spec)`` with ``spec.dims == 3`` builds the 3-D trial, :class:`iagf.trial.Trial3D`
+    (a subclass): the same shell on 3-vectors.
+    """
+
+    #: 2: the paper's planar trial; :class:`iagf.trial.Trial3D` has 3.
+    dims = 2
+    _command_shape = "a planar trial takes a 2-component command"
+
+    def __new__(cls, spec: TrialSpec, *args, **kwargs):
+        if cls is Trial and isinstance(spec, TrialSpec):
+            cls = TRIAL_OF_DIMS.get(spec.dims, Trial)
+        return super().__new__(cls)
+
+    def __init__(self, spec: TrialSpec, *, decision: DecisionLoop | None = None) -> None:
+        if not isinstance(spec, TrialSpec):
+            raise IAGFError(f"spec must be a TrialSpec, got {type(spec).__name__}")
+        if spec.dims != self.dims:
+            raise IAGFError(f"{type(self).__name__} needs a spec with dims {self.dims}, got dims {spec.dims}")
+        if decision is not None and getattr(decision, "dims", 2) != self.dims:
+            raise IAGFError(f"a {self.dims}-D trial needs a {self.dims}-D decision loop, "
+                            f"got dims {getattr(decision, 'dims', 2)}")
+        self.spec = spec
+        cfg = spec.config
+        self.config = cfg
+        self.arm = SimArm(LAYOUTS[spec.layout], config=cfg, seed=spec.seed, dims=self.dims)
+        self.decision = decision if decision is not None else load_decision(spec.policy, cfg, dims=self.dims)
+        self.decision.reset()
+        self.dt = float(self.arm.model.opt.timestep)
+        self.ticks_per_decision = max(1, int(round(cfg.policy_period / self.dt)))
+        self.events: list[TrialEvent] = []
+        self.samples: list[TrialSample] = []
+        self.done = False
+        self.outcome: TrialOutcome | None = None
+        self.start_goal_positions = self.goal_positions  # where the items stood at the start
+        self._tick = 0
+        self._cmd = HumanCommand.zero(self.dims)
+        self._grasp_was_down = False
+        self._grasp_seen: float | None = None
+        self._goal_at_grasp: NDArray[np.float64] | None = None
+        self._workspace = self._make_workspace()
+        self._reference = cfg.reference
+        x = self._position()
+        x_k = tuple([float(c) for c in x])
+        zero = (0.0,) * self.dims
+        self._plan = ReferencePlan(anchor=x_k, xd_dot=zero, held=x_k, held_tick=None)
+        self._tick_decided = 0
+        self._idle = True
+        self._ref, self._sref, self._fref = x_k, zero, zero  # the last tick's x_d, ẋ_d, f_c
+        self._guidance = NO_GUIDANCE
+        self._prompter = SwitchPrompter(spec.task.goals, origin=self._first_line_origin())
+        self._switch_line = self.arm.layout.switch_line(self.goal_positions[spec.task.goals[0]],
+                                                        origin=self._prompter.origin)
+        self._x_prev_decision = x.copy()
+        self._m_prev = self.arm.manipulability()
+        self._m = self._m_prev
+        self._out: DecisionOutput | None = None
+        self._intent = self._singular = self._field = None
+        self._pending: dict | None = None  # the decision step's sample, less the tick's f_c
+        self._measure = self.arm._measured_xy if self.dims == 2 else self.arm._measured_xyz
+        self._step_arm = self.arm._tick_xy if self.dims == 2 else self.arm._tick_xyz
+
+    # -- the dimension's hooks (the planar ones; Trial3D has its own) ------------------------------
+
+    def _make_workspace(self):
+        lay = self.arm.layout
+        return PlaneWorkspace(tuple(float(v) for v in lay.workspace), float(lay.reach))
+
+    def _first_line_origin(self) -> NDArray[np.float64] | None:
+        return None  # the layout's start
+
+    def _position(self) -> NDArray[np.float64]:
+        return self.arm.x
+
+    def _velocity(self) -> NDArray[np.float64]:
+        return self.arm.x_dot
+
+    def _height(self, x) -> float:
+        return self.arm.z
+
+    def _observe(self, x, gripper: float) -> tuple[PolicyObservation, NDArray[np.float64]]:
+        """The policies' observation and the goals' points (G, dims) [m] where the items stand now."""
+        items = self.arm.item_positions()  # live MuJoCo poses: an item nudged is assisted where it is now
+        items_xy = np.array([items[g][:2] for g in GOALS])
+        return PolicyObservation.make(x, self.arm.z, gripper, items_xy), items_xy
+
+    @staticmethod
+    def _length(v) -> float:
+        """‖v‖ of a plane vector."""
+        return math.hypot(v[0], v[1])
+
+    @staticmethod
+    def _command_speed(v) -> float:
+        return float(np.hypot(v[0], v[1]))
+
+    @property
+    def goal_positions(self) -> dict[str, NDArray[np.float64]]:
+        """Every item's current plane position [m] (MuJoCo), by name: what the policies, the
+        switching lines and the simulated operator see."""
+        items = self.arm.item_positions()
+        return {g: items[g][:2].copy() for g in GOALS}
+
+    # -- input --------------------------------------------------------------------------------
+
+    def set_command(self, cmd: HumanCommand) -> None:
+        """The latest human command (``dims`` components [m/s]); held until replaced. Refuses
+        speeds above the cap."""
+        if not isinstance(cmd, HumanCommand):
+            raise CommandRefused(f"cmd must be a HumanCommand, got {type(cmd).__name__}")
+        if cmd.v.shape != (self.dims,):
+            raise CommandRefused(f"{self._command_shape}, got {cmd.v.shape[0]} components")
+        speed = self._command_speed(cmd.v)
+        if not math.isfinite(speed) or speed > self.config.max_speed * (1 + 1e-9):
+            raise CommandRefused(f"|v| = {speed} m/s is not finite or exceeds {self.config.max_speed} m/s")
+        self._cmd = cmd
+
+    # -- reading ------------------------------------------------------------------------------
+
+    @property
+    def t(self) -> float:
+        """Trial time [s]: ticks stepped × dt."""
+        return self._tick * self.dt
+
+    @property
+    def target(self) -> str:
+        """The goal the participant is currently asked to pursue."""
+        return self._prompter.target
+
+    @property
+    def prompts(self) -> tuple[float, ...]:
+        """Trial times [s] of the switch prompts so far."""
+        return self._prompter.prompts
+
+    @property
+    def switch_line(self) -> SwitchLine:
+        """The switching line (plane, in 3-D) checked at the latest decision step."""
+        return self._switch_line
+
+    @property
+    def decision_output(self) -> DecisionOutput | None:
+        """The latest decision step's output (read-only; None before the first)."""
+        return self._out
+
+    @property
+    def f_c(self) -> NDArray[np.float64]:
+        """The guidance force f_c [N] (dims,) applied on the latest tick (zero in NA and SA), a copy."""
+        return np.array(self._fref)
+
+    @property
+    def x_d(self) -> NDArray[np.float64]:
+        """The reference x_d [m] (dims,) of the latest tick (inside the workspace), a copy."""
+        return np.array(self._ref)
+
+    @property
+    def xd_dot(self) -> NDArray[np.float64]:
+        """The reference velocity ẋ_d [m/s] (dims,) of the latest tick, a copy."""
+        return np.array(self._sref)
+
+    @property
+    def state(self) -> TrialState:
+        """The trial now (:class:`TrialState`): the decision step's fields projected from its output."""
+        out = self._out
+        x = self._position()
+        if out is None:
+            G = len(GOALS)
+            out = SimpleNamespace(posterior=np.full(G, 1.0 / G), g_star=0, C=0.0, beta=0.0, a_h=x, a_r=x, a_SA=x)
+        return project(
+            out, TrialState,
+            t=self.t, x=x, x_dot=self._velocity(), z=self._height(x), q=self.arm.q,
+            v_h=np.array(self._cmd.v),
+            beta=out.beta if self.spec.method.blends else 0.0,
+            intent=self._intent, singular=self._singular, field=self._field,
+            f_c=np.array(self._fref), m=self._m, target=self.target, events=tuple(self.events),
+            grasp_phase=self.arm.grasp_status.phase.value, done=self.done, outcome=self.outcome,
+            dims=self.dims,
+        )
+
+    # -- stepping -----------------------------------------------------------------------------
+
+    def step(self, cmd: HumanCommand, duration_s: float) -> TrialState:
+        """Set ``cmd`` and advance ``duration_s`` [s] (or until the trial ends)."""
+        self.set_command(cmd)
+        n = max(1, int(round(duration_s / self.dt)))
+        for _ in range(n):
+            if self.done:
+                break
+            self.tick()
+        return self.state
+
+    def tick(self) -> None:
+        """Advance one physics step (1 ms); runs the decision step on its own period."""
+        if self.done:
+            self.arm.hold()
+            self._tick += 1
+            return
+        if self._tick % self.ticks_per_decision == 0:
+            self._decide()
+        if self._cmd.grasp or self._grasp_was_down:
+            self._handle_grasp_button()
+        meas = self._measure()  # (x..., ẋ...) as the controller measured them, float locals
+        plan = self._plan
+        if self._idle:
+            r, s = self._ref, plan.xd_dot  # held where idling began
+        else:
+            r, s = plan.constant or tick_reference(
+                plan, meas[: self.dims], mode=self._reference,
+                elapsed=(self._tick - self._tick_decided) * self.dt,
+                horizon=self.config.horizon, clamp=self._workspace.clamp)
+            self._ref = r
+        f = self._guidance.force(r, s, meas)
+        self._sref, self._fref = s, f
+        if self._pending is not None:  # the decision step's sample, with the f_c of its tick
+            self.samples.append(TrialSample(**self._pending, f_c=np.array(f)))
+            self._pending = None
+        try:
+            self._step_arm(*r, *s, *f)
+        except CommandRefused as exc:
+            self.events.append(TrialEvent(self.t, EventKind.COMMAND_REFUSED, detail=str(exc)))
+            self.arm.hold()
+        self._tick += 1
+        self._check_grasp()
+        if not self.done and self._tick * self.dt >= self.spec.timeout_s - 1e-12:  # self.t
+            self._finish(TrialOutcome.TIMEOUT)
+            self.events.append(TrialEvent(self.t, EventKind.TIMEOUT))
+
+    def _decide(self) -> None:
+        """The decision step: decision loop, reference, fields, guidance, prompts, the sample."""
+        cfg = self.config
+        arm = self.arm
+        spec = self.spec
+        method = spec.method
+        x = self._position()
+        x_dot = self._velocity()
+        v_h = np.array(self._cmd.v, dtype=float)
+        grasping = arm.grasp_primitive.active
+        obs, goal_points = self._observe(x, 1.0 if grasping else 0.0)
+        out = self.decision.step(obs, v_h)
+        self._out = out
+        idle = bool(self._length(v_h) < cfg.min_speed) or grasping
+        self._idle = idle
+        x_k = tuple([float(c) for c in x])
+        if idle:
+            self._ref = x_k
+        xd_dot = commanded_velocity(v_h, out.a_SA, x, blends=method.blends, idle=idle,
+                                    horizon=cfg.horizon, max_speed=cfg.max_speed, norm=self._length)
+        self._plan = plan_reference(x_k, tuple([float(c) for c in xd_dot]), mode=self._reference,
+                                    horizon=cfg.horizon, clamp=self._workspace.clamp)
+        self._tick_decided = self._tick
+        # manipulability and the singularity direction over consecutive decision steps
+        m_now = arm.manipulability()
+        v_r_S = singularity_direction(self._m_prev, m_now, self._x_prev_decision, x)
+        if v_r_S is None and not idle and m_now <= cfg.m_th:  # only where SinGF needs it
+            g = np.asarray(arm.manipulability_gradient(), dtype=float)[: self.dims]
+            ng = self._length(g)
+            v_r_S = g / ng if ng > 1e-12 else None
+        self._m_prev = self._m = m_now
+        self._x_prev_decision = x.copy()
+        fused = None
+        if idle:
+            self._intent = self._singular = self._field = None
+        else:
+            self._intent, self._singular, fused = fields_along(
+                v_h, out, m=m_now, v_r_S=v_r_S, config=cfg, use_intent=spec.use_intent_field,
+                use_singularity=spec.use_singularity_field, norm=self._length)
+            self._field = fused
+        applied = method.applies_field and fused is not None
+        self._guidance = Guidance.of(fused, applies=applied, config=cfg)
+        if not self.done:
+            before = len(self._prompter.prompts)
+            self._prompter, line = self._prompter.step(self.t, x, goal_points, arm.layout.switch_line)
+            if line is not None:
+                self._switch_line = line
+            if len(self._prompter.prompts) > before:
+                self.events.append(TrialEvent(self.t, EventKind.SWITCH_PROMPT, goal=self.target))
+        self._pending = dict(
+            t=self.t, x=x, x_dot=x_dot, v_h=v_h, a_h=out.a_h, a_r=out.a_r,
+            a_SA=out.a_SA if method.blends else out.a_h, posterior=out.posterior,
+            g_star=out.g_star, C=out.C, beta=out.beta if method.blends else 0.0,
+            field_mode=fused.mode.value if fused is not None else None,
+            d_h=fused.d_h if fused is not None else None, m=m_now, target=self.target,
+            applied=applied,
+        )
+
+    # -- grasping -----------------------------------------------------------------------------
+
+    def _handle_grasp_button(self) -> None:
+        down = self._cmd.grasp
+        if down and not self._grasp_was_down and not self.arm.grasp_primitive.active:
+            self._goal_at_grasp = self.goal_positions[self.spec.task.final_goal]
+            self.arm.start_grasp()
+            self.events.append(TrialEvent(self.t, EventKind.GRASP_START))
+        self._grasp_was_down = down
+
+    def _check_grasp(self) -> None:
+        status = self.arm.grasp_primitive.status
+        if status.t_done is None or not status.phase.finished:  # t_done: set only when finished
+            return
+        if self._grasp_seen == status.t_done:
+            return
+        self._grasp_seen = status.t_done
+        task = self.spec.task
+        verdict = judge_grasp(status.phase, status.item, final_goal=task.final_goal,
+                              prompted_all=not self._prompter.pending, free_play=self.spec.free_play)
+        self.events.append(TrialEvent(self.t, verdict.event, goal=verdict.goal))
+        if verdict.outcome is not None:
+            self._finish(verdict.outcome)
+
+    def _finish(self, outcome: TrialOutcome) -> None:
+        self.done = True
+        self.outcome = outcome
+        self._guidance = NO_GUIDANCE
+
+    # -- the paper's objective metrics ----------------------------------------------------------
+
+    @property
+    def t_grasp(self) -> float | None:
+        """Start [s] of the grasp that succeeded (the participant's grasp command), else None."""
+        if self.outcome is not TrialOutcome.SUCCESS:
+            return None
+        starts = [e.t for e in self.events if e.kind is EventKind.GRASP_START]
+        return starts[-1] if starts else None
+
+    def metrics(self) -> dict[str, float]:
+        """The four objective metrics (:mod:`iagf.metrics`) of this trial's samples so far.
+
+        Completion time runs from the trial start to the grasp command that succeeded: the grasp
+        primitive that follows takes the same time in every method, so it is left out. The
+        alignment radius is about the final goal (:data:`iagf.metrics.ALIGNMENT_RADIUS`), where it
+        stood when the last grasp began (where it stands now without a grasp).
+        """
+        s = self.samples
+        if not s:
+            raise IAGFError("the trial has no samples yet: step it first")
+        tg = self.t_grasp
+        if tg is not None:
+            tg = min(max(tg, s[0].t), s[-1].t)
+        goal = self._goal_at_grasp
+        if goal is None:
+            goal = self.goal_positions[self.spec.task.final_goal]
+        return sample_metrics(s, goal, t_grasp=tg).as_dict()
+
+
+TRIAL_OF_DIMS[Trial.dims] = Trial
