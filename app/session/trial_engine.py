@@ -114,7 +114,8 @@ class TrialEngine:
 
     def _new_trial(self) -> None:
         from iagf.scenarios import TASKS, Scenario
-        from iagf.trial import Method, Trial, TrialSpec
+        from iagf.methods import Method
+        from iagf.trial import Trial, TrialSpec
 
         extra = {} if self.dims == 2 else {"dims": self.dims}  # planar: the spec as before
         spec = TrialSpec(method=Method.parse(self.method), task=TASKS[Scenario.S1][0],
