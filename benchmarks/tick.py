@@ -9,8 +9,8 @@ Prints median and p99 [µs], per call and amortized per 1 ms tick, of:
   MuJoCo's Jacobian and inertia solve, as ``SimArm._tick_xy`` runs them (every tick);
 * kinematics: m(q) as the decision step gets it, ``SimArm.manipulability`` (MuJoCo's TCP
   Jacobian and one compiled determinant, once per decision step, 1/policy_rate s);
-* field: IntGF + SinGF + fusion + f_c of one decision step, as :class:`iagf.trial.Trial` runs
-  them (once per decision step);
+* field: IntGF + SinGF + fusion along v_h of one decision step, as :class:`iagf.trial.Trial`
+  runs them (:func:`iagf.trial.guidance.fields_along`, once per decision step);
 * decision: the decision step (3 ACT policies + encoder + posterior + blending, one thread);
 * ``SimArm._tick_xy`` as a whole (what ``Trial.tick`` calls);
 * the whole IAGF-SA tick: ``Trial.tick`` of a moving IAGF-SA trial (ACT policies), the decision
@@ -95,24 +95,21 @@ def _arm_parts(n: int) -> dict:
 
 
 def _field_and_decision(n: int) -> dict:
-    """Field evaluation and decision step of a moving IAGF-SA trial, per decision step."""
+    """Field evaluation and decision step of a moving IAGF-SA trial, per decision step.
+
+    The field is :func:`iagf.trial.guidance.fields_along` as the trial's shell calls it (IntGF,
+    SinGF and their fusion along v_h), timed by wrapping the shell's reference to it for the
+    duration of the measurement."""
     from threadpoolctl import threadpool_limits
 
+    import iagf.trial.shell as shell
     from iagf.command import HumanCommand
     from iagf.trial import Trial, TrialSpec
 
     threadpool_limits(1)  # one BLAS thread: the runtime needs no torch
-    trial = Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy=PolicyKind.ACT))
     fields, decisions = [], []
     clock = time.perf_counter
-    orig_step = trial.decision.step
-    orig_fields = trial._fields
-
-    def timed_step(*a, **k):
-        t0 = clock()
-        r = orig_step(*a, **k)
-        decisions.append(clock() - t0)
-        return r
+    orig_fields = shell.fields_along
 
     def timed_fields(*a, **k):
         t0 = clock()
@@ -120,18 +117,32 @@ def _field_and_decision(n: int) -> dict:
         fields.append(clock() - t0)
         return r
 
-    trial.decision.step = timed_step
-    trial._fields = timed_fields
-    k = 0
-    while len(decisions) < n and not trial.done:
-        ph = 2 * np.pi * k * trial.dt / 8.0
-        trial.set_command(HumanCommand(v=np.array([0.12 * np.cos(ph), 0.12 * np.sin(ph)]), grasp=False))
-        trial.tick()
-        k += 1
-        if trial.t > 30:
-            trial = Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy=PolicyKind.ACT))
-            orig_step, orig_fields = trial.decision.step, trial._fields
-            trial.decision.step, trial._fields = timed_step, timed_fields
+    def new_trial() -> Trial:
+        trial = Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy=PolicyKind.ACT))
+        orig_step = trial.decision.step
+
+        def timed_step(*a, **k):
+            t0 = clock()
+            r = orig_step(*a, **k)
+            decisions.append(clock() - t0)
+            return r
+
+        trial.decision.step = timed_step
+        return trial
+
+    shell.fields_along = timed_fields
+    try:
+        trial = new_trial()
+        k = 0
+        while len(decisions) < n and not trial.done:
+            ph = 2 * np.pi * k * trial.dt / 8.0
+            trial.set_command(HumanCommand(v=np.array([0.12 * np.cos(ph), 0.12 * np.sin(ph)]), grasp=False))
+            trial.tick()
+            k += 1
+            if trial.t > 30:
+                trial = new_trial()
+    finally:
+        shell.fields_along = orig_fields
     return {"field": _med_p99(fields), "decision": _med_p99(decisions), "decisions": len(decisions)}
 
 
