@@ -33,6 +33,7 @@ from participants.questionnaires import (
     CAS_ITEMS, CAS_KEYS, SUS_KEYS, TLX_KEYS, TLX_NAMES, TLX_SCALES, TLX_WEIGHT_KEYS, QuestionnaireError,
     raw_tlx, sus_score, weighted_tlx,
 )
+from participants.storage import ENDED_STATUSES
 from participants.study import Device, Method
 
 METHOD_ORDER = [m.value for m in Method]
@@ -44,7 +45,7 @@ METRIC_LABELS = {
 }
 #: Panel order of the paper's objective figures: the three of H1, then disagreement (H2).
 PANEL_ORDER = ("completion_time", "alignment_time", "min_manipulability", "disagreement")
-METHOD_COLORS = {"NA": "#9e9e9e", "SA": "#4f81bd", "IAGF-SA": "#c0504d"}
+METHOD_COLORS = {Method.NA.value: "#9e9e9e", Method.SA.value: "#4f81bd", Method.IAGF_SA.value: "#c0504d"}
 ALPHA = 0.05
 
 
@@ -58,7 +59,7 @@ def stars(p: float) -> str:
 def trial_table(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
     """Ended trials with the participant's code: one row per trial."""
     t = frames["trials"]
-    t = t[t["status"].isin(["completed", "timeout", "wrong_item"])]
+    t = t[t["status"].isin([s.value for s in ENDED_STATUSES])]
     p = frames["participants"][["id", "code"]].rename(columns={"id": "participant_id"})
     cols = ["participant_id", "code", "idx", "device", "method", "scenario", "task", "status", *METRIC_NAMES]
     return t.merge(p, on="participant_id")[cols].reset_index(drop=True)

@@ -11,8 +11,8 @@ statistics and figures are those of the study (:func:`participants.analysis.anal
 Simulated participants answer no questionnaires, so H3 (subjective experience) is not
 evaluated here.
 
-3-D mode (issue #19, beyond the paper): ``EvaluationConfig(dims=3)`` runs the same protocol
-through the 3-D trial (:mod:`iagf.trial_3d`) on a layout that supports it — "shelf" by default
+3-D mode (beyond the paper): ``EvaluationConfig(dims=3)`` runs the same protocol through the
+3-D trial (``TrialSpec(dims=3)``) on a layout that supports it — "shelf" by default
 (:data:`DEFAULT_LAYOUT_3D`), where one goal stands on a raised shelf — with the operators in 3-D
 (:mod:`iagf.operators`) and the same four metrics (alignment in a ball around the goal point, m(q)
 of the full 6-D Jacobian). Its rows carry ``dims`` and ``layout`` columns; planar rows are as before.
@@ -29,11 +29,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from iagf.decision import PolicyKind
+from iagf.devices import Device
 from iagf.errors import IAGFError
+from iagf.events import TrialOutcome
+from iagf.methods import Method
 from iagf.metrics import METRIC_NAMES
 from iagf.operators import OperatorParams
 from iagf.scenarios import Scenario
 from participants.schedule import TrialPlan, make_schedule
+from participants.storage import TrialStatus
 from participants.study import StudyConfig
 
 PARTICIPANT_CODE = "SIM-{:02d}"
@@ -42,7 +47,7 @@ PARTICIPANT_CODE = "SIM-{:02d}"
 DEFAULT_LAYOUT_2D = "default"
 #: The layout of a 3-D evaluation unless one is named. Criterion: the layout built for 3-D, where a
 #: goal on the raised shelf and one on the desk share a horizontal heading from the start, so that
-#: only the vertical component of the human's command tells them apart (issue #19).
+#: only the vertical component of the human's command tells them apart.
 DEFAULT_LAYOUT_3D = "shelf"
 
 
@@ -51,8 +56,8 @@ class EvaluationConfig:
     """What to evaluate.
 
     participants: simulated participants (paper: 12). seed: study seed (schedules, layouts,
-    operators). trial_timeout_s: simulated seconds before a trial times out. policy: "act" or
-    "analytic". tasks_per_scenario: paper 2; 1 for quick runs. scenarios: which of S1–S3 run
+    operators). trial_timeout_s: simulated seconds before a trial times out. policy: a
+    :class:`iagf.decision.PolicyKind` or its name ("act" or "analytic"). tasks_per_scenario: paper 2; 1 for quick runs. scenarios: which of S1–S3 run
     (all three in the paper). dims: 2 (the paper) or 3 (the 3-D mode). layout: the desk layout,
     None for the default of ``dims`` (:data:`DEFAULT_LAYOUT_2D`, :data:`DEFAULT_LAYOUT_3D`).
     """
@@ -60,7 +65,7 @@ class EvaluationConfig:
     participants: int = 12
     seed: int = 0
     trial_timeout_s: float = 60.0
-    policy: str = "act"
+    policy: PolicyKind = PolicyKind.ACT
     tasks_per_scenario: int = 2
     scenarios: tuple[str, ...] = ("S1", "S2", "S3")
     dims: int = 2
@@ -71,15 +76,17 @@ class EvaluationConfig:
             raise IAGFError(f"participants must be a positive integer, got {self.participants!r}")
         if not (math.isfinite(self.trial_timeout_s) and self.trial_timeout_s > 0):
             raise IAGFError(f"trial_timeout_s must be > 0 [s], got {self.trial_timeout_s!r}")
-        if self.policy not in ("act", "analytic"):
-            raise IAGFError(f"policy must be 'act' or 'analytic', got {self.policy!r}")
+        try:
+            object.__setattr__(self, "policy", PolicyKind(self.policy))
+        except (ValueError, TypeError):
+            raise IAGFError(f"policy must be 'act' or 'analytic', got {self.policy!r}") from None
         if isinstance(self.dims, bool) or self.dims not in (2, 3):
             raise IAGFError(f"dims must be 2 (planar, the paper) or 3 (the 3-D mode), got {self.dims!r}")
         if self.layout is not None or self.dims == 3:
             from iagf.trial import TrialSpec
 
             # the layout and (in 3-D) the weights checked once, as every trial would
-            TrialSpec(method="NA", task="A", layout=self.layout_name, policy=self.policy, dims=self.dims)
+            TrialSpec(method=Method.NA, task="A", layout=self.layout_name, policy=self.policy, dims=self.dims)
 
     @property
     def layout_name(self) -> str:
@@ -107,7 +114,7 @@ class Job:
     plan: TrialPlan
     params: OperatorParams
     timeout_s: float
-    policy: str
+    policy: PolicyKind
     dims: int = 2
     layout: str = DEFAULT_LAYOUT_2D
 
@@ -123,7 +130,10 @@ def jobs(cfg: EvaluationConfig) -> list[Job]:
 
 
 def run_job(job: Job) -> dict:
-    """One trial → one row of the trials table (the study's column names)."""
+    """One trial → one row of the trials table (the study's column names; plain strings).
+
+    ``status``: "completed" for a successful trial, else "timeout" (a simulated operator that
+    grasps the wrong item counts as not completing); ``outcome``: the trial's own outcome."""
     from dataclasses import replace
 
     from iagf.simulate import run_trial
@@ -132,7 +142,7 @@ def run_job(job: Job) -> dict:
     plan = job.plan
     task = plan.task.pipeline_task()
     params = job.params if task.scenario is Scenario.S3 else replace(job.params, hesitation=0.0)
-    spec = TrialSpec(method=plan.method, task=task, device=plan.device.value, seed=plan.seed,
+    spec = TrialSpec(method=plan.method, task=task, device=plan.device, seed=plan.seed,
                      timeout_s=job.timeout_s, policy=job.policy, layout=job.layout, dims=job.dims)
     trial = run_trial(spec, params=params, operator_seed=plan.seed).trial
     metrics = trial.metrics()
@@ -144,8 +154,9 @@ def run_job(job: Job) -> dict:
         "method": plan.method.value,
         "scenario": plan.scenario,
         "task": plan.task.id,
-        "status": "completed" if trial.outcome == "success" else "timeout",
-        "outcome": trial.outcome,
+        "status": (TrialStatus.COMPLETED if trial.outcome == TrialOutcome.SUCCESS
+                   else TrialStatus.TIMEOUT).value,
+        "outcome": TrialOutcome(trial.outcome).value,
         "sim_time_s": trial.t,
         **{k: float(metrics[k]) for k in METRIC_NAMES},
         **extra,
@@ -206,17 +217,18 @@ H1_METRICS = ("completion_time", "alignment_time", "min_manipulability")
 def _cell_verdict(cell: pd.DataFrame, pairs: pd.DataFrame, metric: str) -> dict:
     """Means per method, omnibus p, and whether IAGF-SA beats NA and SA significantly."""
     means = cell.groupby("method")[metric].mean()
-    row = {f"mean_{m}": float(means.get(m, np.nan)) for m in ("NA", "SA", "IAGF-SA")}
+    ours = Method.IAGF_SA.value
+    row = {f"mean_{m.value}": float(means.get(m.value, np.nan)) for m in Method}
     sign = BETTER[metric]
     beats = {}
-    for other in ("NA", "SA"):
-        pr = pairs[((pairs["A"] == other) & (pairs["B"] == "IAGF-SA")) | ((pairs["A"] == "IAGF-SA") & (pairs["B"] == other))] \
+    for other in (Method.NA.value, Method.SA.value):
+        pr = pairs[((pairs["A"] == other) & (pairs["B"] == ours)) | ((pairs["A"] == ours) & (pairs["B"] == other))] \
             if len(pairs) else pairs  # no pairwise tests (e.g. one participant): p is nan
         p = float(pr["p_corr"].iloc[0]) if len(pr) else np.nan
-        direction = sign * (row["mean_IAGF-SA"] - row[f"mean_{other}"]) > 0
+        direction = sign * (row[f"mean_{ours}"] - row[f"mean_{other}"]) > 0
         beats[other] = bool(direction and np.isfinite(p) and p < 0.05)
         row[f"p_vs_{other}"] = p
-    row["supported"] = beats["NA"] and beats["SA"]
+    row["supported"] = beats[Method.NA.value] and beats[Method.SA.value]
     return row
 
 
@@ -229,7 +241,7 @@ def hypotheses(trials: pd.DataFrame, anova: pd.DataFrame, pairwise: pd.DataFrame
     """
     from participants.analysis import cell_means
 
-    cells = cell_means(trials[trials["status"].isin(["completed", "timeout"])])
+    cells = cell_means(trials[trials["status"].isin([TrialStatus.COMPLETED.value, TrialStatus.TIMEOUT.value])])
     out = []
     for (device, scenario), cell in cells.groupby(["device", "scenario"]):
         for hyp, metrics in (("H1", H1_METRICS), ("H2", ("disagreement",))):
@@ -243,7 +255,8 @@ def hypotheses(trials: pd.DataFrame, anova: pd.DataFrame, pairwise: pd.DataFrame
                 row = {"hypothesis": hyp, "device": device, "scenario": scenario, "metric": metric,
                        "p_anova": p_omni, **v}
                 if hyp == "H2":
-                    sa_na = pr[((pr["A"] == "NA") & (pr["B"] == "SA")) | ((pr["A"] == "SA") & (pr["B"] == "NA"))] if len(pr) else pr
+                    na, sa = Method.NA.value, Method.SA.value
+                    sa_na = pr[((pr["A"] == na) & (pr["B"] == sa)) | ((pr["A"] == sa) & (pr["B"] == na))] if len(pr) else pr
                     p = float(sa_na["p_corr"].iloc[0]) if len(sa_na) else np.nan
                     row["SA_better_than_NA"] = bool(np.isfinite(p) and p < 0.05 and v["mean_SA"] < v["mean_NA"])
                 out.append(row)
@@ -263,12 +276,12 @@ def confidence_course(cfg: EvaluationConfig, path: Path) -> Path:
     panels = []
     for scenario in cfg.scenarios:
         plan = next((p for p in make_schedule(cfg.study, 0).trials
-                     if p.scenario == scenario and p.method.value == "IAGF-SA" and p.device.value == "joystick"), None)
+                     if p.scenario == scenario and p.method is Method.IAGF_SA and p.device is Device.JOYSTICK), None)
         if plan is None:
             continue
         task = plan.task.pipeline_task()
         prm = params if task.scenario is Scenario.S3 else replace(params, hesitation=0.0)
-        spec = TrialSpec(method="IAGF-SA", task=task, device="joystick", seed=plan.seed,
+        spec = TrialSpec(method=Method.IAGF_SA, task=task, device=Device.JOYSTICK, seed=plan.seed,
                          timeout_s=cfg.trial_timeout_s, policy=cfg.policy, layout=cfg.layout_name,
                          dims=cfg.dims)
         trial = run_trial(spec, params=prm, operator_seed=plan.seed).trial

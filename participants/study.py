@@ -23,15 +23,10 @@ from enum import Enum
 
 from iagf.devices import Device  # the paper's device conditions (one Device type for the product)
 from iagf.errors import IAGFError
-from iagf.methods import Method as _Method
+from iagf.methods import Method  # the pipeline's collaboration methods (one definition)
+from iagf.scenarios import GOALS  # one list of goals for the product
 from iagf.scenarios import TASKS as _PIPELINE_TASKS
 from iagf.scenarios import Scenario as _PipelineScenario
-
-
-# The collaboration methods are the pipeline's own (one definition for the whole product).
-Method = _Method
-
-from iagf.scenarios import GOALS  # noqa: E402  (one list of goals for the product)
 
 
 class TLXMode(str, Enum):

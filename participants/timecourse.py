@@ -11,10 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
+from iagf.field import FieldMode
 from iagf.trial import Trial
 
-#: Colours of the field modes, as the browser's overlay draws them.
-MODE_COLOURS = {"passive": "#2f6fdf", "active": "#f08a24"}
+#: Colours of the field modes (by :class:`iagf.field.FieldMode` value), as the browser's overlay draws them.
+MODE_COLOURS = {FieldMode.PASSIVE.value: "#2f6fdf", FieldMode.ACTIVE.value: "#f08a24"}
 
 
 def plot_confidence_course(trials: list[tuple[str, Trial, float]], path: str | Path) -> Path:

@@ -10,7 +10,17 @@ import sqlalchemy as sa
 from iagf.metrics import TrialMetrics
 from participants.questionnaires import CAS_KEYS, SUS_KEYS, validate_cas, validate_sus
 from participants.schedule import make_schedule
-from participants.storage import Conflict, NotFound, StudyStore, TrialStatus, hash_token
+from iagf.events import TrialOutcome
+from participants.storage import (
+    ENDED_STATUSES,
+    STATUS_OF_OUTCOME,
+    Conflict,
+    NotFound,
+    StudyStore,
+    TrialStatus,
+    ended_status,
+    hash_token,
+)
 from participants.study import Device, Method, PhaseKind, StudyConfig
 
 from tests.study_pg import new_database, start_postgres
@@ -120,6 +130,29 @@ def test_trial_lifecycle_resume_and_conflicts(store):
         store.study_config("nope")
     kinds = [e for e in store.frames(sid)["events"]["kind"]]
     assert kinds.count("trial_started") == 4 and "trial_interrupted" in kinds
+
+
+def test_trial_status_is_a_str_enum_stored_as_its_string(store):
+    assert [s.value for s in TrialStatus] == ["pending", "running", "completed", "timeout", "wrong_item"]
+    assert [s for s in TrialStatus if s.ended] == list(ENDED_STATUSES)
+    assert {o: s for o, s in STATUS_OF_OUTCOME.items()} == {
+        TrialOutcome.SUCCESS: TrialStatus.COMPLETED, TrialOutcome.TIMEOUT: TrialStatus.TIMEOUT,
+        TrialOutcome.WRONG_ITEM: TrialStatus.WRONG_ITEM}
+    assert ended_status("timeout") is TrialStatus.TIMEOUT
+    with pytest.raises(ValueError, match=r"one of \('completed', 'timeout', 'wrong_item'\), got 'running'"):
+        ended_status("running")
+    sid = store.create_study(StudyConfig.shortened(seed=2))
+    p, _ = store.create_participant(sid)
+    store.start_trial(p.id, 0)
+    t = store.finish_trial(p.id, 0, status=TrialStatus.WRONG_ITEM, metrics=TrialMetrics(*(math.nan,) * 4),
+                           duration_s=2.0)
+    assert t.status is TrialStatus.WRONG_ITEM and store.trials(p.id)[1].status is TrialStatus.PENDING
+    with store.engine.connect() as c:
+        raw = c.execute(sa.select(sa.column("status")).select_from(sa.table("trials"))
+                        .where(sa.column("participant_id") == p.id).order_by(sa.column("idx"))
+                        .limit(2)).all()
+    assert [type(r[0]) for r in raw] == [str, str] and [r[0] for r in raw] == ["wrong_item", "pending"]
+    assert [e["trial_idx"] for e in store.events_of(p.id, "trial_wrong_item")] == [0]
 
 
 def test_answers_round_trip_and_no_double_submit(store):
