@@ -70,7 +70,7 @@ def record(method: str, task, device: Device, k: int, cfg: IAGFConfig) -> tuple[
     last = [None]
 
     def on_tick(trial: Trial) -> None:
-        out = trial._out
+        out = trial.decision_output
         if out is not None and out is not last[0]:
             last[0] = out
             t = trial.t - trial.dt

@@ -41,7 +41,7 @@ def steady_speed_ratio(cfg: IAGFConfig, method: str, speed: float = 0.08) -> flo
     ratios = []
     for _ in range(400):
         trial.tick()
-        vd = np.asarray(trial._vref)
+        vd = trial.xd_dot
         if np.hypot(*vd) > 1e-6:
             ratios.append(float(np.hypot(*trial.arm.x_dot) / np.hypot(*vd)))
     return float(np.median(ratios))
