@@ -27,7 +27,7 @@ def test_settle_heap_loads_the_scene_modules_and_freezes_what_is_alive():
         "n = settle_heap()\n"
         "left = len(gc.get_objects())\n"
         "print(before, n, left, 'trimesh' in sys.modules, 'mujoco' in sys.modules)\n"
-        "from app.view.scene import panda_visuals\n"
+        "from app.view.robot_visuals import panda_visuals\n"
         "assert panda_visuals.cache_info().currsize == 1\n")
     assert r.returncode == 0, r.stderr
     before, frozen, left, trimesh, mujoco = r.stdout.split()

@@ -13,7 +13,7 @@ import pytest
 from tests.conftest import LiveServer, scaled
 
 from app.web.server import ServerSettings
-from app.study.live import StudySettings
+from app.study.settings import StudySettings
 from participants.study import StudyConfig
 
 pytestmark = pytest.mark.browser

@@ -21,7 +21,10 @@ from websockets.sync.client import connect
 
 from app.session.input import LeasedCommand
 from app.web.server import ServerSettings
-from app.study.live import BindingState, LiveBinding, StudyLive, StudySettings, StudyTrialEngine
+from app.study.bindings import BindingState, LiveBinding
+from app.study.live import StudyLive
+from app.study.settings import StudySettings
+from app.study.trial_engine import StudyTrialEngine
 from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes
 from participants.storage import Conflict, Method, StudyStore
 from participants.study import StudyConfig
@@ -187,7 +190,7 @@ def test_two_simultaneous_live_posts_one_wins_the_other_gets_409(tmp_path) -> No
                                                   policy="analytic"))
     server = LiveServer(settings=settings, with_view=False).start()
     try:
-        live = server.app.state.study_live
+        live = server.app.state.study.live
         service = live.service
         token = httpx.post(server.url + "/study/api/researcher/participants",
                            headers=R).json()["token"]

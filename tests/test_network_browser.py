@@ -14,7 +14,7 @@ import httpx
 import pytest
 
 from app.web.server import ServerSettings
-from app.study.live import StudySettings
+from app.study.settings import StudySettings
 from participants.study import StudyConfig
 from app.session.netstats import quality
 from tests.conftest import STUDY_DEVICES, LiveServer, scaled

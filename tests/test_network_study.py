@@ -19,8 +19,8 @@ import pandas as pd
 import pytest
 
 from app.web.server import ServerSettings
-from app.session.session import SessionSettings
-from app.study.live import StudySettings
+from app.session.settings import SessionSettings
+from app.study.settings import StudySettings
 from participants.recording import NETWORK_KEYS, read_trial
 from participants.storage import StudyStore
 from participants.study import StudyConfig

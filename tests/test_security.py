@@ -26,7 +26,7 @@ from fastapi.routing import APIRoute, APIWebSocketRoute
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
-from app.study.routes import study_router
+from app.study.compose import compose_study
 from app.web.security import redact
 from app.web.server import ServerSettings, create_app
 from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes
@@ -52,17 +52,18 @@ def build_app(tmp_path: Path, *, token: str | None = CRED, **settings):
     store = StudyStore(tmp_path / "study.sqlite")
     api = create_app(ServerSettings(researcher_token=token, session_wait_s=0.5, **settings),
                      with_view=False)
-    router = study_router(store, researcher_token=CRED, output_dir=tmp_path / "out",
-                          config=StudyConfig.shortened(seed=1), accept_client_trial_reports=True)
-    api.include_router(router)
-    return api, router, store
+    study = compose_study(store, researcher_token=CRED, output_dir=tmp_path / "out",
+                          config=StudyConfig.shortened(seed=1), accept_client_trial_reports=True,
+                          sessions=lambda: api.state.iagf.registry)
+    api.include_router(study.router)
+    return api, study, store
 
 
 @pytest.fixture
 def env(tmp_path):
-    api, router, store = build_app(tmp_path)
+    api, study, store = build_app(tmp_path)
     with TestClient(api, base_url="http://localhost") as c:
-        yield c, api, router, store
+        yield c, api, study, store
     store.close()
 
 
@@ -172,7 +173,7 @@ def test_websockets_accept_own_and_listed_origins(tmp_path) -> None:
 
 
 def test_http_bodies_over_the_cap_get_413_and_store_nothing(env) -> None:
-    client, api, router, store = env
+    client, api, study, store = env
     tok = client.post("/study/api/researcher/participants", headers=R).json()["token"]
     h = {"X-Participant-Token": tok, "Content-Type": "application/json"}
     big = json.dumps({"version": "x" * 200_000})
@@ -191,7 +192,7 @@ def test_http_bodies_over_the_cap_get_413_and_store_nothing(env) -> None:
 
 
 def test_participant_tokens_are_random_and_only_their_hash_is_stored(env, tmp_path) -> None:
-    client, api, router, store = env
+    client, api, study, store = env
     made = [client.post("/study/api/researcher/participants", headers=R).json() for _ in range(5)]
     tokens = [m["token"] for m in made]
     assert len(set(tokens)) == 5
@@ -266,7 +267,7 @@ def test_tokens_and_tab_ids_never_appear_in_server_logs(tmp_path) -> None:
     for lg in uv:
         lg.propagate, lg.disabled = True, False
         lg.setLevel(logging.DEBUG)
-    api, router, store = build_app(tmp_path)
+    api, study, store = build_app(tmp_path)
     port = _free_port()
     server = uvicorn.Server(uvicorn.Config(api, host="127.0.0.1", port=port, log_config=None,
                                            log_level="debug", access_log=True, lifespan="on"))
@@ -287,7 +288,7 @@ def test_tokens_and_tab_ids_never_appear_in_server_logs(tmp_path) -> None:
             assert http.get("/study/api/me/next",
                             headers={"X-Participant-Token": "guess-" + made["token"]}).status_code == 401
             # a participant's whole (shortened) protocol
-            step = run_participant(http, router.service, made["token"], np.random.default_rng(2))
+            step = run_participant(http, study.service, made["token"], np.random.default_rng(2))
             assert step["kind"] == "done"
             # a browser-like session: viser through the proxy, input with the tab id
             with connect(f"ws://127.0.0.1:{port}/session/{tab}", subprotocols=[SUBPROTOCOL],

@@ -27,8 +27,8 @@ import websockets
 
 from app.session.input import InputDevice, DeviceInput, InputLease, input_device_for
 from app.web.server import ServerSettings
-from app.session.session import SessionSettings
-from app.study.live import StudySettings
+from app.session.settings import SessionSettings
+from app.study.settings import StudySettings
 from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes
 from participants.recording import read_trial
 from participants.storage import StudyStore

@@ -10,7 +10,7 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from app.study.routes import study_router
+from app.study.compose import compose_study
 from iagf.metrics import METRIC_NAMES
 from participants.questionnaires import CAS_KEYS, SUS_KEYS
 from participants.storage import StudyStore
@@ -22,11 +22,11 @@ CRED = "researcher-credential-0123456789"
 def client_for(tmp_path, **config):
     store = StudyStore(tmp_path / "study.sqlite")
     app = FastAPI()
-    router = study_router(store, researcher_token=CRED, output_dir=tmp_path / "out",
+    study = compose_study(store, researcher_token=CRED, output_dir=tmp_path / "out",
                           config=StudyConfig.shortened(seed=2, scenario_ids=("S1",), methods=("NA",),
                                                        **config),
                           accept_client_trial_reports=True)
-    app.include_router(router)
+    app.include_router(study.router)
     return TestClient(app), store
 
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from app.web.server import ServerSettings
-from app.study.live import StudySettings
+from app.study.settings import StudySettings
 from iagf.metrics import TrialMetrics
 from participants.questionnaires import CAS_KEYS, SUS_KEYS
 from participants.storage import StudyStore

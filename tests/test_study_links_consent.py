@@ -7,8 +7,9 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from app.study.routes import is_loopback_url, study_router
-from app.study.live import check_public_url
+from app.study.compose import compose_study
+from app.study.researcher_routes import is_loopback_url
+from app.study.settings import check_public_url
 from participants.storage import StudyStore
 from participants.study import CONSENT, StudyConfig
 
@@ -19,9 +20,9 @@ R = {"Authorization": f"Bearer {CRED}"}
 def _client(tmp_path, *, public_url=None, base_url="http://testserver", **config):
     store = StudyStore(tmp_path / "study.sqlite")
     app = FastAPI()
-    router = study_router(store, researcher_token=CRED, output_dir=tmp_path / "out",
+    study = compose_study(store, researcher_token=CRED, output_dir=tmp_path / "out",
                           config=StudyConfig.shortened(seed=3, **config), public_url=public_url)
-    app.include_router(router)
+    app.include_router(study.router)
     return TestClient(app, base_url=base_url), store
 
 

@@ -27,8 +27,8 @@ import pytest
 import websockets.sync.client as wsc
 
 from app.web.server import ServerSettings
-from app.session.session import SessionSettings
-from app.study.live import StudySettings
+from app.session.settings import SessionSettings
+from app.study.settings import StudySettings
 from participants.questionnaires import CAS_KEYS, SUS_KEYS
 from participants.recording import read_trial
 from participants.storage import StudyStore

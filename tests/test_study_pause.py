@@ -18,7 +18,10 @@ import pytest
 
 from app.session.input import LeasedCommand, parse_input_message
 from app.session.loop import ControlLoop
-from app.study.live import PAUSE_STALE_S, BindingState, StudyLive
+from app.session.messages import InputConnected, InputReading, PageVisibility
+from app.study.bindings import BindingState
+from app.study.live import StudyLive
+from app.study.trial_engine import PAUSE_STALE_S
 from participants.recording import read_trial
 from participants.storage import Conflict, StudyStore
 from participants.study import StudyConfig
@@ -76,11 +79,11 @@ def test_a_hidden_tab_pauses_the_trial_clock_until_the_participant_continues(bou
 
     def feeder():  # the page: a reading every 10 ms while visible (iagf_input.js sends none hidden)
         seq = 0
-        inbox.put(("connect", None, time.perf_counter()))
+        inbox.put(InputConnected(time.perf_counter()))
         while not stop.is_set():
             if not hidden.is_set():
                 seq += 1
-                inbox.put(("input", _reading(seq), time.perf_counter()))
+                inbox.put(InputReading(_reading(seq), time.perf_counter()))
             time.sleep(0.01)
 
     th = threading.Thread(target=loop.run, kwargs=dict(
@@ -96,7 +99,7 @@ def test_a_hidden_tab_pauses_the_trial_clock_until_the_participant_continues(bou
         t_go = time.perf_counter()
         wait_for(lambda: engine.trial.t >= 0.3, what="0.3 s of trial time")
         hidden.set()
-        inbox.put(("visibility", True, time.perf_counter()))
+        inbox.put(PageVisibility(True, time.perf_counter()))
         wait_for(lambda: engine.paused == "hidden", what="the pause")
         t_paused = engine.trial.t
         time.sleep(1.2)  # hidden for a while: the trial clock must not move
@@ -108,7 +111,7 @@ def test_a_hidden_tab_pauses_the_trial_clock_until_the_participant_continues(bou
         time.sleep(0.3)
         assert engine.paused == "hidden" and engine.trial.t == t_paused
         hidden.clear()
-        inbox.put(("visibility", False, time.perf_counter()))
+        inbox.put(PageVisibility(False, time.perf_counter()))
         wait_for(lambda: engine.paused is None, what="the resume")
         wait_for(lambda: b.state == BindingState.COMMITTED, what="the commit")
         wall = time.perf_counter() - t_go

@@ -165,7 +165,7 @@ def test_practice_and_tutorial_drive_with_their_one_device_only(env):
     scheduled trial does; the tutorial to the participant's first block's device. The phase
     page hands the same device and the study's settings to the page (data-study-input)."""
     from app.session.input import InputDevice, DeviceInput, InputLease, input_device_for
-    from app.study.routes import study_input_attr
+    from app.study.live_routes import study_input_attr
 
     service, live, p, store = env
     for phase in ("tutorial", "practice"):

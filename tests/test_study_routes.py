@@ -11,7 +11,7 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from app.study.routes import study_router
+from app.study.compose import compose_study
 from iagf.metrics import trial_metrics
 from participants.questionnaires import CAS_KEYS, SUS_KEYS
 from participants.schedule import make_schedule, mode_label_to_method
@@ -27,11 +27,11 @@ CRED = "researcher-credential-0123456789"
 def env(tmp_path):
     store = StudyStore(tmp_path / "study.sqlite")
     app = FastAPI()
-    router = study_router(store, researcher_token=CRED, output_dir=tmp_path / "out",
+    study = compose_study(store, researcher_token=CRED, output_dir=tmp_path / "out",
                           config=StudyConfig.shortened(seed=3), accept_client_trial_reports=True)
-    app.include_router(router)
+    app.include_router(study.router)
     with TestClient(app) as client:
-        yield client, router.service, store, tmp_path
+        yield client, study.service, store, tmp_path
     store.close()
 
 
@@ -142,7 +142,7 @@ def test_researcher_routes_refuse_without_credential(env):
             assert r.status_code == 401, (path, headers, r.status_code)
     assert client.get("/study/api/researcher/progress", headers=R).json()["participants"] == []
     with pytest.raises(ValueError, match="at least 16"):
-        study_router(None, researcher_token="short", output_dir=".")
+        compose_study(None, researcher_token="short", output_dir=".")
 
 
 def test_participant_token_and_order_checks(env):

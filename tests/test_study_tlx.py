@@ -17,7 +17,7 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from app.study.routes import study_router
+from app.study.compose import compose_study
 from iagf.metrics import trial_metrics
 from participants.analysis import analyze, export, tlx_stats, tlx_table
 from participants.questionnaires import (
@@ -175,11 +175,11 @@ def tlx_form(method: str, rng) -> tuple[dict, dict, dict]:
 def make_env(tmp_path, tlx):
     store = StudyStore(tmp_path / "study.sqlite")
     app = FastAPI()
-    router = study_router(store, researcher_token=CRED, output_dir=tmp_path / "out",
+    study = compose_study(store, researcher_token=CRED, output_dir=tmp_path / "out",
                           config=StudyConfig.shortened(seed=5, scenario_ids=("S1",), tlx=tlx),
                           accept_client_trial_reports=True)
-    app.include_router(router)
-    return store, app, router.service
+    app.include_router(study.router)
+    return store, app, study.service
 
 
 @pytest.fixture

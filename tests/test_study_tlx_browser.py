@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from app.web.server import ServerSettings
-from app.study.live import StudySettings
+from app.study.settings import StudySettings
 from iagf.metrics import TrialMetrics
 from participants.questionnaires import TLX_KEYS, TLX_NAMES
 from participants.schedule import make_schedule

@@ -8,7 +8,7 @@ import httpx
 import pytest
 
 from app.web.server import ServerSettings
-from app.study.live import StudySettings
+from app.study.settings import StudySettings
 from participants.storage import StudyStore
 from participants.study import StudyConfig
 from tests.conftest import LiveServer, scaled

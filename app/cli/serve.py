@@ -113,7 +113,7 @@ def study_settings(args: argparse.Namespace):
         return None
     from pathlib import Path
 
-    from app.study.live import StudySettings
+    from app.study.settings import StudySettings
     from iagf.errors import IAGFError
     from participants.study import StudyConfig
 
@@ -173,7 +173,7 @@ def run_serve(args: argparse.Namespace) -> int:
 
     from app.web.http_timeout import HEADER_TIMEOUT_S, uvicorn_protocols
     from app.web.server import ServerSettings, create_app
-    from app.session.session import SessionSettings
+    from app.session.settings import SessionSettings
     from app.web.viewer import MAX_VISER_MESSAGE_BYTES
 
     if not 0 < args.port < 65536:

@@ -44,12 +44,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from app.session.input import LeasedCommand
-from app.session.session import SessionPlan, SessionRefused
+from app.session.input import InputDevice, LeasedCommand, input_device_for
+from app.session.plan import SessionPlan, SessionRefused
 from app.session.trial_engine import rendered_bodies
+from app.study.bindings import FORGETTABLE, BindingState
+from app.study.snapshot import StudySnapshot, study_snapshot
+from app.study.view import ParticipantView
 from iagf.config import IAGFConfig
 from iagf.errors import IAGFError
-from iagf.sim.scene import ITEM_NAMES
+from iagf.events import EventKind
+from iagf.methods import Method
 from participants.schedule import make_schedule, mode_label_to_method, trial_seed
 from participants.study_service import PRACTICE_SEED_BASE, practice_plan
 from participants.storage import Conflict, NotFound, ParticipantRow
@@ -64,6 +68,9 @@ TUTORIAL_SWITCH_TASK = "A->C"
 PHASE_BINDING_TTL_S = 600.0
 #: A tutorial part never times out by itself (the participant takes the time they need) [s].
 TUTORIAL_PART_S = 3600.0
+#: States of an attempt that a newer one (or its session's end) abandons.
+_UNDERWAY = (BindingState.WAITING, BindingState.READY, BindingState.RUNNING)
+
 @dataclass
 class PhaseBinding:
     """One attempt at the tutorial or at one practice trial, bound to a server-made tab id."""
@@ -74,7 +81,7 @@ class PhaseBinding:
     item: dict  # practice: practice_plan's entry; tutorial: {"n": 0, "device": …, "mode_label": "Tutorial"}
     n_items: int
     created_at: float = field(default_factory=time.monotonic)
-    state: str = "waiting"  # waiting → ready → running → ended → committed (or abandoned)
+    state: BindingState = BindingState.WAITING  # waiting → ready → running → ended → committed
     go: threading.Event = field(default_factory=threading.Event)
     error: str | None = None
     result: dict[str, Any] | None = None
@@ -114,7 +121,7 @@ class _EventWriter:
             except Exception as exc:  # never silently: the page shows it
                 log.exception("participant %s: phase event %s failed", self._b.participant.code, kind)
                 self._b.error = f"could not be stored: {exc}"
-                self._b.state = "failed"
+                self._b.state = BindingState.FAILED
 
 
 class PhaseEngine:
@@ -154,11 +161,9 @@ class PhaseEngine:
         tutorial: the participant's first block's; a practice trial: its block's) under the
         study's dead-man rule, as :meth:`app.study.live.StudyTrialEngine.attach_input` does for
         a scheduled trial — practice with a device is practice with that device only."""
-        from app.session.input import input_device_for
-
         device = input_device_for(self.binding.item["device"])
         lease.restrict(device, require_enable=bool(self.service.config.deadman)
-                       and device.value == "gamepad")
+                       and device is InputDevice.GAMEPAD)
 
     def _new_trial(self, old: Any) -> Any:
         from iagf.trial import Trial, TrialSpec
@@ -166,7 +171,7 @@ class PhaseEngine:
         b = self.binding
         if self.tutorial:
             switch = "grasp" in self.progress.done
-            spec = TrialSpec(method="NA", task=TUTORIAL_SWITCH_TASK if switch else TUTORIAL_FREE_TASK,
+            spec = TrialSpec(method=Method.NA, task=TUTORIAL_SWITCH_TASK if switch else TUTORIAL_FREE_TASK,
                              device=b.item["device"], seed=trial_seed(self.service.config.seed,
                                                                       b.participant.ordinal, 9_999),
                              timeout_s=TUTORIAL_PART_S, policy=self.policy, config=self.config,
@@ -174,7 +179,7 @@ class PhaseEngine:
         else:
             sched = make_schedule(self.service.config, b.participant.ordinal)
             method = mode_label_to_method(sched, b.item["mode_label"])
-            spec = TrialSpec(method=method.value, task=b.item["task"], device=b.item["device"],
+            spec = TrialSpec(method=method, task=b.item["task"], device=b.item["device"],
                              seed=trial_seed(self.service.config.seed, b.participant.ordinal,
                                              PRACTICE_SEED_BASE + b.item["n"]),
                              timeout_s=float(self.service.config.trial_timeout_s),
@@ -202,10 +207,10 @@ class PhaseEngine:
     def tick(self) -> None:
         b = self.binding
         if not self._started:
-            if not b.go.is_set() or b.state != "ready":
+            if not b.go.is_set() or b.state != BindingState.READY:
                 return
             self._started = True
-            b.state = "running"
+            b.state = BindingState.RUNNING
             self._events.put(f"{b.phase}_start", {k: b.item[k] for k in ("n", "device", "mode_label")})
         trial = self.trial
         trial.tick()
@@ -222,11 +227,11 @@ class PhaseEngine:
         self._n_samples, self._n_events = len(trial.samples), len(trial.events)
         prompt = grasped = None
         for e in events:
-            if e.kind == "switch_prompt":
+            if e.kind == EventKind.SWITCH_PROMPT:
                 prompt = e.goal
                 self._prompts.append({"n": len(self._prompts) + 1, "goal": e.goal,
                                       "t": round(self._t_offset + e.t, 3)})
-            elif e.kind in ("grasp_success", "grasp_wrong"):
+            elif e.kind in (EventKind.GRASP_SUCCESS, EventKind.GRASP_WRONG):
                 grasped = e.goal
         if not new and prompt is None and grasped is None:
             return
@@ -241,9 +246,10 @@ class PhaseEngine:
             self._events.put("tutorial_step", {"step": step, "t": round(self._t_offset + trial.t, 3)})
         if self.progress.complete:
             self._finished = True
-            self.binding.state = "ended"
+            self.binding.state = BindingState.ENDED
             self.binding.result = {"status": "complete", "duration_s": round(self._t_offset + trial.t, 3)}
-            self._events.put("tutorial_complete", dict(self.binding.result), then_state="committed")
+            self._events.put("tutorial_complete", dict(self.binding.result),
+                             then_state=BindingState.COMMITTED)
         elif trial.done:  # a part ended without its step: the next part starts afresh
             self._t_offset += trial.t
             self.trial = self._new_trial(trial)
@@ -253,14 +259,14 @@ class PhaseEngine:
     def _finish_practice(self, trial: Any) -> None:
         b = self.binding
         self._finished = True
-        b.state = "ended"
+        b.state = BindingState.ENDED
         grasped = next((e.goal for e in reversed(trial.events)
-                        if e.kind in ("grasp_success", "grasp_wrong")), None)
+                        if e.kind in (EventKind.GRASP_SUCCESS, EventKind.GRASP_WRONG)), None)
         b.result = {"status": trial.outcome, "duration_s": round(trial.t, 3), "grasped": grasped,
                     "goal": trial.spec.task.final_goal}
         data = {k: b.item[k] for k in ("n", "device", "mode_label", "task")} | {
             "outcome": trial.outcome, "duration_s": round(trial.t, 3)}
-        self._events.put("practice_trial", data, then_state="committed")
+        self._events.put("practice_trial", data, then_state=BindingState.COMMITTED)
 
     def close(self) -> None:
         self._events.close()
@@ -274,28 +280,18 @@ class PhaseEngine:
                 "timeout_s": b.item.get("timeout_s"), "first_goal": trial.spec.task.goals[0],
                 "target": trial.target, "prompts": list(self._prompts) if self.tutorial else
                 [{"n": i + 1, "goal": e.goal, "t": round(e.t, 3)}
-                 for i, e in enumerate(x for x in trial.events if x.kind == "switch_prompt")],
+                 for i, e in enumerate(x for x in trial.events if x.kind == EventKind.SWITCH_PROMPT)],
                 "goals": self._goals_public, "grasp_phase": self.arm.grasp_status.phase.value,
                 "done": self._finished, "outcome": None if self.tutorial else trial.outcome,
                 "result": b.result, "error": b.error, "paused": None, "pauses": 0,
                 "steps": self.progress.public() if self.tutorial else None,
                 "complete": self.progress.complete if self.tutorial else self._finished}
 
-    def observe(self, *, method: str, lease: LeasedCommand) -> Any:
-        from app.study.live import StudySnapshot
-
-        st = self.trial.state
-        d = self.arm.data
-        goals = tuple(ITEM_NAMES)
-        return StudySnapshot(
-            t=float(st.t), method=self.binding.item["mode_label"], body_names=self._names,
-            body_pos=d.xpos[self._ids].copy(), body_quat=d.xquat[self._ids].copy(),
-            x=st.x, x_dot=st.x_dot, z=float(st.z), v_h=np.asarray(st.v_h, dtype=float),
-            goals=goals, goal_pos=np.array([self.trial.goal_positions[g] for g in goals]),
-            posterior=np.full(len(goals), 1.0 / len(goals)), g_star=None, C=0.0, beta=0.0,
-            m=float(st.m), fields={"IntGF": None, "SinGF": None, "fused": st.field},
-            f_c=np.asarray(st.f_c, dtype=float), grasp=self._grasp, lease=lease,
-            mode_label=self.binding.item["mode_label"], study=self.public_state(), rumble_on=False)
+    def observe(self, *, method: str, lease: LeasedCommand) -> StudySnapshot:
+        label = self.binding.item["mode_label"]
+        return study_snapshot(self.trial, self._names, self._ids, method=label, grasp=self._grasp,
+                              lease=lease, mode_label=label, study=self.public_state(),
+                              rumble_on=False)
 
 
 class StudyPhases:
@@ -334,13 +330,13 @@ class StudyPhases:
                          input_key=self.tab_keys.key_for(tab))
         with self._lock:
             old = self._by_participant.get(p.id)
-            if old is not None and old.state in ("waiting", "ready", "running"):
-                old.state = "abandoned"  # a newer attempt (another tab) takes over
+            if old is not None and old.state in _UNDERWAY:
+                old.state = BindingState.ABANDONED  # a newer attempt (another tab) takes over
             self._by_participant[p.id] = b
             self._by_tab[tab] = b
             now = time.monotonic()
             for t, old_b in list(self._by_tab.items()):  # forget ended attempts after a while
-                if old_b.state in ("committed", "abandoned", "failed", "waiting") and \
+                if old_b.state in FORGETTABLE and \
                         now - old_b.created_at > PHASE_BINDING_TTL_S:
                     del self._by_tab[t]
         return b
@@ -357,7 +353,7 @@ class StudyPhases:
         b = self.binding_of(p, tab)
         if b is None:
             raise NotFound("no tutorial or practice trial of yours has this tab")
-        if b.state != "ready" or b.go.is_set():
+        if b.state != BindingState.READY or b.go.is_set():
             raise Conflict(f"it cannot start: it is {b.state}")
         b.go.set()
         return b
@@ -366,21 +362,19 @@ class StudyPhases:
         b = self.binding(tab)
         if b is None:
             return None
-        if b.state != "waiting":
+        if b.state != BindingState.WAITING:
             raise SessionRefused(f"this {b.phase} attempt is {b.state}; open it again from the study page")
-        from app.study.view import ParticipantView
-
         try:
             engine = PhaseEngine(b, self.service, policy=self.policy, config=self.config)
         except (IAGFError, OSError, ValueError) as exc:
-            b.state, b.error = "failed", f"the {b.phase} could not be set up: {exc}"
+            b.state, b.error = BindingState.FAILED, f"the {b.phase} could not be set up: {exc}"
             raise SessionRefused(b.error) from exc
-        b.state = "ready"
+        b.state = BindingState.READY
 
         def on_end(session: Any, reason: str) -> None:
             engine.close()
-            if b.state in ("waiting", "ready", "running"):
-                b.state = "abandoned"
+            if b.state in _UNDERWAY:
+                b.state = BindingState.ABANDONED
 
         return SessionPlan(make_engine=lambda _m: engine, make_view=ParticipantView,
                            method=b.item["mode_label"], on_end=on_end)

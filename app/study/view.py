@@ -14,7 +14,9 @@ from __future__ import annotations
 from typing import Any
 
 from app.session.engine import Snapshot
-from app.view.scene import OverlayFlags, SceneView, first_snapshot
+from app.view.flags import OverlayFlags
+from app.view.scene import SceneView
+from app.view.session_view import first_snapshot
 
 
 #: The participant's only GUI (the view is from behind the robot's base).

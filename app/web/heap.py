@@ -58,7 +58,7 @@ def warm_session_modules() -> None:
     remember_missing()  # the inset's PNG encoder probes for them on every image
 
     import app.session.trial_engine  # noqa: F401  (the default engine factory and the desk's scene)
-    from app.view.scene import panda_visuals
+    from app.view.robot_visuals import panda_visuals
 
     panda_visuals()  # trimesh, COLLADA, the meshes as GLB (cached for every session)
 

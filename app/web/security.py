@@ -9,6 +9,8 @@
   the client sends it chunked); websockets cap their messages themselves.
 * :func:`add_cors` — CORS for an explicit list of origins only; with an empty list (the default)
   no CORS header is ever sent, so browsers refuse every cross-origin read.
+* :func:`origin_allowed` — a websocket's ``Origin`` check: the server's own origin or a listed
+  one (clients that send no Origin, not browsers, pass).
 * :class:`RedactSecrets` — a :class:`logging.Filter` that rewrites log records so that tab ids
   (``/session/<tab>``, ``/api/sessions/<tab>``, ``?tab=<tab>``), participant tokens (``#t=<token>``,
   ``X-Participant-Token``) and Bearer credentials never reach a log line, whichever logger
@@ -23,6 +25,7 @@ import logging
 import re
 from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Any
+from urllib.parse import urlsplit
 
 from fastapi import FastAPI, Header, HTTPException
 
@@ -226,6 +229,19 @@ def add_cors(api: FastAPI, origins: tuple[str, ...]) -> None:
     api.add_middleware(CORSMiddleware, allow_origins=list(origins), allow_credentials=False,
                        allow_methods=["GET", "POST"],
                        allow_headers=["Authorization", "Content-Type", "X-Participant-Token"])
+
+
+def origin_allowed(headers: Any, allowed: tuple[str, ...]) -> bool:
+    """True when the websocket's Origin is this server's own origin or an allowed one."""
+    origin = headers.get("origin")
+    if origin is None:
+        return True  # not a browser; a browser always sends Origin on websockets
+    origin = origin.rstrip("/").lower()
+    if origin in (o.rstrip("/").lower() for o in allowed):
+        return True
+    host = (headers.get("host") or "").lower()
+    parts = urlsplit(origin)
+    return bool(host) and parts.scheme in ("http", "https") and parts.netloc == host
 
 
 _SECRETS = (

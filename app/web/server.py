@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
 import re
 import threading
@@ -41,16 +40,19 @@ from typing import Any
 from urllib.parse import urlsplit
 
 from fastapi import Depends, FastAPI, HTTPException, Query, WebSocket
-from fastapi.responses import HTMLResponse, JSONResponse, Response
-from starlette.websockets import WebSocketDisconnect, WebSocketState
+from fastapi.responses import HTMLResponse, Response
 
 from app.session.engine import EngineFactory
-from app.session.input import MAX_MESSAGE_BYTES, InputRejected, RateCap, parse_input_message
+from app.session.plan import ViewFactory
+from app.session.registry import SessionRegistry
+from app.session.settings import SessionSettings
+from app.web.input_socket import serve_input_socket
 from app.web.page import STATIC_FILES, WEB_ASSETS, render_page
 from app.web.security import (LOCAL_HOSTS, MAX_BODY_BYTES, AllowedHosts, BodySizeLimit, TabKeys,
-                          add_cors, check_credential, install_log_redaction, researcher_dependency)
-from app.session.session import SessionRegistry, SessionSettings, TooManyWaiting, ViewFactory
-from app.web.viewer import MAX_VIEWER_BACKLOG_BYTES, ViserHost, short
+                              add_cors, check_credential, install_log_redaction, origin_allowed,
+                              researcher_dependency)
+from app.web.viewer import MAX_VIEWER_BACKLOG_BYTES, ViserHost
+from iagf.methods import Method
 
 log = logging.getLogger("iagf.app.web.server")
 
@@ -58,9 +60,8 @@ log = logging.getLogger("iagf.app.web.server")
 TAB_RE = re.compile(r"^[A-Za-z0-9_-]{16,64}$")
 #: How long an input websocket waits for its tab's session to appear [s].
 SESSION_WAIT_S = 30.0
-#: How long an input websocket may take to send its ``auth`` message [s].
-AUTH_WAIT_S = 10.0
-METHODS = ("NA", "SA", "IAGF-SA")
+#: The method names a free-play session may start with.
+METHODS = tuple(m.value for m in Method)
 
 
 @dataclass(frozen=True)
@@ -72,7 +73,7 @@ class ServerSettings:
     default_method: str = "IAGF-SA"
     max_sessions: int = 16
     session_wait_s: float = SESSION_WAIT_S  # an input websocket waits this long for its tab [s]
-    study: Any = None  # app.study.live.StudySettings: study mode (routes under /study/)
+    study: Any = None  # app.study.settings.StudySettings: study mode (routes under /study/)
     #: The researcher credential (Bearer) of /api/sessions; None: the study's credential in
     #: study mode, else researcher routes refuse every request.
     researcher_token: str | None = field(default=None, repr=False)
@@ -84,7 +85,7 @@ class ServerSettings:
     #: Most of viser's data waiting for one browser [bytes]; a browser that stops reading is
     #: dropped past it (close code 1013), ending its session (app.web.viewer.ViserHost.proxy).
     viewer_backlog_bytes: int = MAX_VIEWER_BACKLOG_BYTES
-    #: Free play's mode: 2 = the paper's planar protocol, 3 = the 3-D field mode (issue #19);
+    #: Free play's mode: 2 = the paper's planar protocol, 3 = the 3-D field mode;
     #: the engines (``create_app``'s make_engine) must be of this mode. Studies stay planar.
     dims: int = 2
 
@@ -119,19 +120,6 @@ class ServerSettings:
                 raise ValueError(f"allowed origin must look like http(s)://host[:port], got {o!r}")
 
 
-def origin_allowed(headers: Any, allowed: tuple[str, ...]) -> bool:
-    """True when the websocket's Origin is this server's own origin or an allowed one."""
-    origin = headers.get("origin")
-    if origin is None:
-        return True  # not a browser; a browser always sends Origin on websockets
-    origin = origin.rstrip("/").lower()
-    if origin in (o.rstrip("/").lower() for o in allowed):
-        return True
-    host = (headers.get("host") or "").lower()
-    parts = urlsplit(origin)
-    return bool(host) and parts.scheme in ("http", "https") and parts.netloc == host
-
-
 class App:
     """The server's state: the viser host and the session registry."""
 
@@ -144,7 +132,7 @@ class App:
             plan_for=plan_for)
         self.host = ViserHost(on_claimed=self._claimed, on_released=self._released)
         if settings.session.isolation == "process":
-            from app.session.session import prewarm_loop_processes
+            from app.session.process_context import prewarm_loop_processes
 
             threading.Thread(target=prewarm_loop_processes, name="loop-prewarm",
                              daemon=True).start()
@@ -170,7 +158,7 @@ def _default_engine(dims: int = 2) -> EngineFactory:
 
 
 def _default_view() -> ViewFactory:
-    from app.view.scene import SessionView
+    from app.view.session_view import SessionView
 
     return SessionView
 
@@ -193,20 +181,26 @@ def create_app(
                          f"{engine_dims}-D engines")
     view = make_view or (_default_view() if with_view else None)
 
-    live = None  # the study's live trials (study mode only)
+    running: App | None = None  # the server's state while it runs (set by the lifespan)
+    study: Any = None  # the composed study (app.study.compose.Study), study mode only
+
+    def state() -> App:
+        assert running is not None, "the app is not running (its lifespan has not started)"
+        return running
 
     @contextlib.asynccontextmanager
     async def lifespan(api: FastAPI) -> AsyncIterator[None]:
+        nonlocal running
         install_log_redaction()  # after uvicorn configured its loggers
-        state = App(settings, engine, view, plan_for=None if live is None else live.plan_for)
-        api.state.iagf = state
+        running = App(settings, engine, view,
+                      plan_for=None if study is None else study.live.plan_for)
+        api.state.iagf = running  # for tests and tools that inspect a running app
         try:
             yield
         finally:
-            await asyncio.to_thread(state.close)
-            store = getattr(api.state, "study_store", None)
-            if store is not None:
-                store.close()
+            await asyncio.to_thread(running.close)
+            if study is not None:
+                study.close()
 
     api = FastAPI(title="IAGF-SA", version="0.1.0", lifespan=lifespan)
     api.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
@@ -215,21 +209,46 @@ def create_app(
     install_log_redaction()
     researcher = researcher_dependency(settings.credential)
     tab_keys = TabKeys()
-    api.state.tab_keys = tab_keys
+    api.state.tab_keys = tab_keys  # for tests and tools that drive a tab's input
+
+    async def refused(ws: WebSocket, tab: str, what: str) -> bool:
+        """Close (and say True for) a websocket from a foreign Origin or with a malformed tab id."""
+        if not origin_allowed(ws.headers, settings.allowed_origins):
+            log.warning("%s websocket refused: Origin %r not allowed", what, ws.headers.get("origin"))
+            await ws.close(code=1008, reason="origin not allowed")
+            return True
+        if not TAB_RE.match(tab):
+            await ws.close(code=1008, reason="tab must be 16-64 characters [A-Za-z0-9_-]")
+            return True
+        return False
+
+    async def serve_viser(ws: WebSocket, tab: str) -> None:
+        """Check and accept a tab's viser websocket, then proxy it (study pages use it too)."""
+        st = state()
+        if await refused(ws, tab, "viser"):
+            return
+        wanted = st.host.subprotocol
+        offered = ws.scope.get("subprotocols") or []
+        if wanted not in offered:
+            log.warning("viser websocket refused: client offered %s, server is %s", offered, wanted)
+            await ws.close(code=1002, reason=f"viewer version mismatch: need {wanted}")
+            return
+        await ws.accept(subprotocol=wanted)
+        await st.host.proxy(ws, tab, max_backlog_bytes=st.settings.viewer_backlog_bytes)
+
     if settings.study is not None:
-        from app.study.live import mount_study
+        from app.study.compose import open_study
 
-        live = mount_study(api, settings.study, tab_keys=tab_keys)
-    api.state.study_live = live
-
-    def state_of(request_app: FastAPI) -> App:
-        return request_app.state.iagf
+        study = open_study(settings.study, tab_keys=tab_keys, sessions=lambda: state().registry,
+                           serve_viser=serve_viser)
+        api.include_router(study.router)
+    api.state.study = study  # for tests and tools that inspect the study
 
     def free_play_page() -> HTMLResponse:
         """The free-play page with a new server-made tab id and its input key (or 403)."""
         if not settings.free_play_open:
             return HTMLResponse(_CLOSED_PAGE, status_code=403)
-        from app.session.session import new_tab_id
+        from app.session.registry import new_tab_id
 
         tab = new_tab_id()
         html = render_page(title="IAGF-SA · free play", page="free-play",
@@ -257,19 +276,19 @@ def create_app(
 
     @api.get("/healthz")
     async def healthz() -> dict[str, Any]:
-        st: App = api.state.iagf
+        st = state()
         return {"status": "ok", "sessions": len(st.registry.live()),
                 "uptime_s": round(time.time() - st.started_at, 3)}
 
     @api.get("/api/sessions", dependencies=[Depends(researcher)])
     async def sessions() -> dict[str, Any]:
-        st: App = api.state.iagf
+        st = state()
         live = [s.status() for s in st.registry.live()]
         return {"live": live, "ended": list(st.registry.ended)}
 
     @api.get("/api/sessions/{tab}", dependencies=[Depends(researcher)])
     async def session_status(tab: str) -> dict[str, Any]:
-        st: App = api.state.iagf
+        st = state()
         s = st.registry.get(tab)
         if s is not None:
             return s.status()
@@ -285,52 +304,14 @@ def create_app(
             return
         await serve_viser(ws, tab)
 
-    async def refused(ws: WebSocket, tab: str, what: str) -> bool:
-        """Close (and say True for) a websocket from a foreign Origin or with a malformed tab id."""
-        if not origin_allowed(ws.headers, settings.allowed_origins):
-            log.warning("%s websocket refused: Origin %r not allowed", what, ws.headers.get("origin"))
-            await ws.close(code=1008, reason="origin not allowed")
-            return True
-        if not TAB_RE.match(tab):
-            await ws.close(code=1008, reason="tab must be 16-64 characters [A-Za-z0-9_-]")
-            return True
-        return False
-
-    async def serve_viser(ws: WebSocket, tab: str) -> None:
-        """Check and accept a tab's viser websocket, then proxy it (study pages use it too)."""
-        st: App = api.state.iagf
-        if await refused(ws, tab, "viser"):
-            return
-        wanted = st.host.subprotocol
-        offered = ws.scope.get("subprotocols") or []
-        if wanted not in offered:
-            log.warning("viser websocket refused: client offered %s, server is %s", offered, wanted)
-            await ws.close(code=1002, reason=f"viewer version mismatch: need {wanted}")
-            return
-        await ws.accept(subprotocol=wanted)
-        await st.host.proxy(ws, tab, max_backlog_bytes=st.settings.viewer_backlog_bytes)
-
-    api.state.serve_viser = serve_viser
-
     @api.websocket("/ws/input")
     async def input_ws(ws: WebSocket, tab: str = Query("")) -> None:
-        st: App = api.state.iagf
+        st = state()
         if await refused(ws, tab, "input"):
             return
         await ws.accept()
-        try:
-            authed = await asyncio.wait_for(_authenticate(ws, tab, tab_keys), AUTH_WAIT_S)
-        except TimeoutError:
-            await _close(ws, 4401, f"no auth message within {AUTH_WAIT_S:.0f} s")
-            return
-        if not authed:
-            return
-        session = await _await_session(ws, st.registry, tab, settings.session_wait_s)
-        if session is None:
-            return
-        if authed.get("software_gl", False):
-            session.software_gl = True  # the publisher lights this tab's scene for it
-        await _serve_input(ws, session)
+        await serve_input_socket(ws, tab, keys=tab_keys, registry=st.registry,
+                                 session_wait_s=settings.session_wait_s)
 
     return api
 
@@ -338,142 +319,3 @@ def create_app(
 _CLOSED_PAGE = """<!doctype html><meta charset="utf-8"><title>Not available</title>
 <main style="font:16px system-ui;margin:3em auto;max-width:34em"><h1>Free play is closed</h1>
 <p>This server runs a user study. Open the personal study link you were given.</p></main>"""
-
-
-async def _close(ws: WebSocket, code: int, reason: str, *, fatal: bool = True) -> None:
-    """Tell the page why (an error message), then close with ``code`` and ``reason``."""
-    with contextlib.suppress(RuntimeError, WebSocketDisconnect):
-        await ws.send_text(json.dumps({"type": "error", "fatal": fatal, "error": reason}))
-        await ws.close(code=code, reason=reason)
-
-
-async def _authenticate(ws: WebSocket, tab: str, keys: TabKeys) -> dict | None:
-    """Read the first message: it must be ``{"type": "auth", "key": <tab's key>}``, optionally
-    with ``"software_gl": true | false`` (the page's browser draws WebGL in software); anything
-    else closes the socket (4401, the reason says what was wrong) and returns None. Returns the
-    accepted message."""
-    m = await ws.receive()
-    if m["type"] == "websocket.disconnect":
-        return False
-    raw = m.get("text")
-    if raw is None:
-        raw = (m.get("bytes") or b"").decode("utf-8", "replace")
-    if len(raw) > MAX_MESSAGE_BYTES:
-        await _close(ws, 4401, "the auth message is too large")
-        return False
-    try:
-        obj = json.loads(raw)
-    except (ValueError, RecursionError):
-        obj = None
-    if not isinstance(obj, dict) or obj.get("type") != "auth" or "key" not in obj:
-        await _close(ws, 4401, 'the first message must be {"type": "auth", "key": …}')
-        return None
-    if not isinstance(obj.get("software_gl", False), bool):
-        await _close(ws, 4401, f"software_gl must be true or false, got {obj['software_gl']!r:.40}")
-        return None
-    if not keys.check(tab, obj["key"]):
-        log.warning("input websocket for tab %s refused: wrong key", short(tab))
-        await _close(ws, 4401, "wrong input key for this tab")
-        return None
-    return obj
-
-
-async def _await_session(ws: WebSocket, registry: SessionRegistry, tab: str,
-                         timeout: float) -> Any:
-    """The tab's session, awaited without a thread; None when it did not come within
-    ``timeout`` [s] (the page is told), the client left (the wait is cancelled at once) or too
-    many others wait. Messages the client sends meanwhile are dropped (no session to take
-    them)."""
-
-    async def client_left() -> None:
-        while (await ws.receive())["type"] != "websocket.disconnect":
-            pass
-
-    waiter = asyncio.create_task(registry.wait_for_async(tab, timeout))
-    watcher = asyncio.create_task(client_left())
-    try:
-        await asyncio.wait([waiter, watcher], return_when=asyncio.FIRST_COMPLETED)
-        left = watcher.done()
-    finally:
-        for t in (waiter, watcher):
-            if not t.done():
-                t.cancel()
-        await asyncio.gather(waiter, watcher, return_exceptions=True)
-    if not waiter.cancelled() and waiter.exception() is None:
-        session = waiter.result()
-        if session is None:
-            await _close(ws, 4404, "no session for this tab")
-        elif left:
-            return None  # the client left just as the session came
-        return session
-    if not waiter.cancelled() and isinstance(waiter.exception(), TooManyWaiting):
-        await _close(ws, 1013, "too many connections waiting for a session; try again")
-    return None
-
-
-async def _serve_input(ws: WebSocket, session: Any) -> None:
-    """Receive, validate and enqueue input; send the session's state back (latest wins)."""
-    loop = asyncio.get_running_loop()
-    outbox: asyncio.Queue[dict[str, Any]] = asyncio.Queue(maxsize=32)
-
-    def put(msg: dict[str, Any]) -> None:
-        if outbox.full():
-            with contextlib.suppress(asyncio.QueueEmpty):
-                outbox.get_nowait()  # drop the oldest: state messages supersede each other
-        outbox.put_nowait(msg)
-
-    def sink(msg: dict[str, Any]) -> None:
-        with contextlib.suppress(RuntimeError):  # loop closed during shutdown
-            loop.call_soon_threadsafe(put, msg)
-
-    async def sender() -> None:
-        while True:
-            msg = await outbox.get()
-            await ws.send_text(json.dumps(msg))
-            if msg.get("type") == "ended":
-                await ws.close(code=1000, reason="session ended")
-                return
-
-    rate = RateCap()
-    tab = session.tab
-    rejected = 0
-    last_log = 0.0
-    connection = session.input_connected(sink)
-    send_task = asyncio.create_task(sender())
-    try:
-        await ws.send_text(json.dumps({"type": "hello", "session": short(tab), "method": session.method,
-                                       "lease_ms": session.settings.lease_s * 1e3,
-                                       "max_bytes": MAX_MESSAGE_BYTES}))
-        while True:
-            m = await ws.receive()
-            if m["type"] == "websocket.disconnect":
-                break
-            raw = m.get("text")
-            if raw is None:
-                raw = m.get("bytes") or b""
-            now = time.perf_counter()
-            try:
-                if not rate.allow(now):
-                    raise InputRejected(f"rate cap exceeded ({rate.rate:.0f} messages/s)")
-                msg = parse_input_message(raw)
-            except InputRejected as exc:
-                rejected += 1
-                if now - last_log > 1.0:
-                    log.warning("session %s: input rejected (%d so far): %s", short(tab),
-                                rejected, exc)
-                    last_log = now
-                put({"type": "error", "error": str(exc), "rejected": rejected})
-                continue
-            if not session.submit(msg, now, connection=connection):
-                await _close(ws, 4409, "a newer connection took over this tab's input")
-                break
-    except WebSocketDisconnect:
-        pass
-    finally:
-        session.input_disconnected(sink)
-        send_task.cancel()
-        with contextlib.suppress(asyncio.CancelledError, Exception):
-            await send_task
-        if ws.application_state != WebSocketState.DISCONNECTED:
-            with contextlib.suppress(RuntimeError, WebSocketDisconnect):  # the client left first
-                await ws.close()

@@ -26,7 +26,7 @@ import viser
 import websockets
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
-from app.session.input import RateCap
+from app.session.rate_cap import RateCap
 from app.session.priority import name_os_thread
 
 log = logging.getLogger("iagf.app.web.viewer")
