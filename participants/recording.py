@@ -52,6 +52,11 @@ from iagf.records import project
 
 _VEC2 = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
 
+#: What a sample names when no live input drove its step.
+NO_DEVICE = "none"
+#: The input devices a sample can name (``iagf.devices.InputDevice`` values) and :data:`NO_DEVICE`.
+SAMPLE_DEVICES = (*(d.value for d in InputDevice), NO_DEVICE)
+
 SAMPLE_SCHEMA = {
     "title": "iagf_sa.TrialSample",
     "type": "object",
@@ -70,7 +75,7 @@ SAMPLE_SCHEMA = {
         "f_c": {**_VEC2, "description": "guidance force [N]"},
         "m": {"type": "number", "description": "manipulability m(q)"},
         "events": {"type": "array", "items": {"type": "string"}},
-        "device": {"type": "string", "enum": ["gamepad", "spacemouse", "keyboard", "none"],
+        "device": {"type": "string", "enum": list(SAMPLE_DEVICES),
                    "description": "input device whose live input drove this step; none: no live input"},
     },
     "required": ["t", "a_h", "a_r", "a_SA", "x", "x_dot", "posterior", "C", "beta",
@@ -98,14 +103,9 @@ NETWORK_SCHEMA = {
     "required": list(NETWORK_KEYS),
 }
 
-#: What a sample names when no live input drove its step.
-NO_DEVICE = "none"
-#: The input devices a sample can name (``iagf.devices.InputDevice`` values) and :data:`NO_DEVICE`.
-SAMPLE_DEVICES = (*(d.value for d in InputDevice), NO_DEVICE)
 #: The ``/trial/input`` message's keys: the block's allowed input device, decision-step samples
 #: driven by each device (and by none), and readings refused as from another device.
-INPUT_KEYS = ("allowed", "samples_gamepad", "samples_spacemouse", "samples_keyboard",
-              "samples_none", "wrong_device")
+INPUT_KEYS = ("allowed", *(f"samples_{d}" for d in SAMPLE_DEVICES), "wrong_device")
 INPUT_SCHEMA = {
     "title": "iagf_sa.TrialInput", "type": "object",
     "properties": {"allowed": {"type": ["string", "null"]},
@@ -176,7 +176,8 @@ REPLAY_CHANNELS = {
 TRIAL_TOPICS = ("/trial/sample", "/trial/event", "/trial/outcome", "/trial/frame", "/trial/network",
                 "/trial/input")
 
-FIELD_MODES = ("none", "passive", "active")
+#: A sample's field mode: "none" (no field along v_h) or a :class:`iagf.field.FieldMode` value.
+FIELD_MODES = ("none", *(m.value for m in FieldMode))
 _VEC_FIELDS = ("a_h", "a_r", "a_SA", "x", "x_dot", "f_c")
 _SCALAR_FIELDS = ("C", "beta", "d_h", "m")
 
