@@ -1,4 +1,4 @@
-"""The decision step in 3-D (issue #19): the numpy path computes the compiled kernel's equations
+"""The decision step in 3-D: the numpy path computes the compiled kernel's equations
 (checked where both run: the plane), and in 3-D it infers the goal the human heads for, also
 when two goals share the horizontal heading and differ only in height."""
 

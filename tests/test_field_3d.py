@@ -1,4 +1,4 @@
-"""The guidance field on 3-vectors (issue #19): it reduces to the planar field for vectors in the
+"""The guidance field on 3-vectors: it reduces to the planar field for vectors in the
 desk plane, and matches Eq. 2's closed form d(u) = d1 ∓ d2·uᵀv_r off the plane."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The policies in 3-D (issue #19): the ACT runtime against its torch twin, the 3-D weights'
+"""The policies in 3-D: the ACT runtime against its torch twin, the 3-D weights'
 files and checks, the 3-D demonstrations in the simulator, a tiny training run, and the shipped
 3-D weights re-checked on held-out simulated runs (fresh seeds, real MuJoCo)."""
 

@@ -1,4 +1,4 @@
-"""The simulated arm and scene in the 3-D mode (issue 19): Eq. 1 on z, the 3-D refusals, the
+"""The simulated arm and scene in the 3-D mode: Eq. 1 on z, the 3-D refusals, the
 3-D grasp (desk and shelf), the layout API, and the planar mode left exactly as it was."""
 
 import hashlib
