@@ -67,7 +67,9 @@ def snapshots(n: int, dims: int, policy: str) -> tuple[list[Any], Any, str]:
 def measure(n: int, dims: int, policy: str) -> dict[str, Any]:
     import viser
 
-    from app.view.scene import OverlayFlags, SceneView, field_shape_key
+    from app.view.field_geometry import field_shape_key
+    from app.view.flags import OverlayFlags
+    from app.view.scene import SceneView
 
     snaps, model, layout = snapshots(n + 10, dims, policy)
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)

@@ -4,7 +4,7 @@
 
 Snapshots come from the real free-play engine (``app.session.trial_engine``, IAGF-SA, a circling stick,
 one snapshot every 25 ticks: the 40 Hz publish rate). They are rendered by the real
-:class:`app.view.scene.SessionView` into a real viser server with one real websocket client on
+:class:`app.view.session_view.SessionView` into a real viser server with one real websocket client on
 loopback, as a session's publisher does, and the figures are CPU time [µs] per scene update of
 the thread that does each part (``time.thread_time`` and the thread CPU clocks; other jobs on a
 shared machine do not inflate them):
@@ -66,7 +66,7 @@ def snapshots(n: int, method: str = "IAGF-SA") -> list[Any]:
 
 
 class _Session:
-    """What :class:`app.view.scene.SessionView` reads of a session (nothing else runs here)."""
+    """What :class:`app.view.session_view.SessionView` reads of a session (nothing else runs here)."""
 
     alive = True
     method = "IAGF-SA"
@@ -139,7 +139,7 @@ def _thread_cpu(ident: int) -> float:
 def measure(n: int, *, profile: int = 0) -> dict[str, Any]:
     import viser
 
-    from app.view.scene import SessionView
+    from app.view.session_view import SessionView
 
     from app.web.heap import warm_session_modules
 

@@ -160,7 +160,7 @@ def _lease():
 
 def test_the_panel_refuses_a_layout_without_the_session_s_mode(viser_client):  # noqa: F811
     from app.view.panel import ResearcherPanel
-    from app.view.scene import OverlayFlags
+    from app.view.flags import OverlayFlags
 
     client, _ = viser_client
     session = _session(FreePlayEngines("default", 2, policy="analytic"))

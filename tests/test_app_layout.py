@@ -69,7 +69,7 @@ def test_a_session_refuses_unknown_layouts_and_fixed_ones():
 def test_the_researcher_panel_offers_the_layouts(viser_client):  # noqa: F811
     from app.session.input import LeasedCommand
     from app.view.panel import ResearcherPanel
-    from app.view.scene import OverlayFlags
+    from app.view.flags import OverlayFlags
     from iagf.sim.scene import LAYOUTS
 
     client, messages = viser_client

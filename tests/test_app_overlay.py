@@ -13,8 +13,11 @@ import numpy as np
 import pytest
 
 from app.session.input import LeasedCommand
-from app.view.scene import (FIELD_SCALE_M, FIELD_STYLE, NOT_APPLIED_THICKNESS, OVERLAY_Z, OverlayFlags,
-                       SceneView, SessionView, _segments, mode_color, outline_points)
+from app.view.field_geometry import outline_points, segments
+from app.view.flags import OverlayFlags
+from app.view.scene import SceneView
+from app.view.session_view import SessionView
+from app.view.style import FIELD_SCALE_M, FIELD_STYLE, NOT_APPLIED_THICKNESS, OVERLAY_Z, mode_color
 from app.session.session import Session, SessionSettings
 from app.study.view import ParticipantScene
 from app.session.trial_engine import TrialEngine
@@ -60,8 +63,8 @@ def test_the_overlay_is_the_fields_curve_on_the_desk_at_the_stated_scale(viser_c
     scene.build(s)
     d = scene.describe()
     np.testing.assert_allclose(d["overlay_xyz"], [s.x[0], s.x[1], OVERLAY_Z], atol=1e-9)
-    line = scene._lines["fused"]
-    np.testing.assert_allclose(line.points, _segments(outline_points(fused), 1, 0), atol=1e-6)
+    line = scene.overlay.lines["fused"]
+    np.testing.assert_allclose(line.points, segments(outline_points(fused), 1, 0), atol=1e-6)
     # the scale: the curve's longest and shortest radius are (d1 ± d2)·FIELD_SCALE_M
     r = radii(line.points)
     assert r.max() == pytest.approx((fused.d1 + fused.d2) * FIELD_SCALE_M, rel=2e-3)
@@ -99,8 +102,8 @@ def test_the_field_stays_drawn_when_the_stick_is_released(viser_client):  # noqa
     scene.update(s)
     d = scene.describe()
     assert d["overlay"]["fused"]["visible"] and d["overlay"]["IntGF"]["visible"]
-    np.testing.assert_allclose(scene._lines["fused"].points,
-                               _segments(outline_points(standing), 1, 0), atol=1e-6)
+    np.testing.assert_allclose(scene.overlay.lines["fused"].points,
+                               segments(outline_points(standing), 1, 0), atol=1e-6)
     assert d["arrows"] == {"v_h": False, "v_r": True}  # the robot's direction, no human one
 
 
@@ -139,7 +142,7 @@ def test_the_participants_scene_has_no_overlay_and_no_note(viser_client):  # noq
     d = scene.describe()
     assert not any(o["visible"] for o in d["overlay"].values())
     assert d["note"] == {"text": "", "visible": False}
-    assert not scene._ref.visible
+    assert not scene.overlay.reference.visible
 
 
 def test_singgf_is_drawn_near_the_singularity_of_the_singular_layout(viser_client):  # noqa: F811
@@ -160,8 +163,8 @@ def test_singgf_is_drawn_near_the_singularity_of_the_singular_layout(viser_clien
     scene.update(s)
     d = scene.describe()
     assert d["overlay"]["SinGF"]["visible"]
-    np.testing.assert_allclose(scene._lines["SinGF"].points,
-                               _segments(outline_points(s.fields["SinGF"]), 1, 2), atol=1e-6)
+    np.testing.assert_allclose(scene.overlay.lines["SinGF"].points,
+                               segments(outline_points(s.fields["SinGF"]), 1, 2), atol=1e-6)
     assert d["overlay"]["SinGF"]["color"] == list(mode_color(s.fields["SinGF"].mode))
     run(engine, (0.0, 0.0), 0.3)  # released: SinGF's standing shape, from ∇m
     s = snap(engine)

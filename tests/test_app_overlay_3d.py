@@ -14,9 +14,12 @@ import numpy as np
 import pytest
 
 from app.session.input import LeasedCommand
-from app.view.scene import (FIELD_SCALE_M, SURFACE_OPACITY, SURFACE_POINTS, NOT_APPLIED_OPACITY,
-                       OverlayFlags, SceneView, SessionView, mode_color, sphere_directions,
-                       sphere_faces)
+from app.view.field_geometry import sphere_directions, sphere_faces
+from app.view.flags import OverlayFlags
+from app.view.scene import SceneView
+from app.view.session_view import SessionView
+from app.view.style import (FIELD_SCALE_M, NOT_APPLIED_OPACITY, SURFACE_OPACITY, SURFACE_POINTS,
+                            mode_color)
 from app.session.trial_engine import LAYOUT_3D, FreePlayEngines, TrialEngine
 from iagf.field import FieldMode, field_outline
 from tests.conftest import scaled
@@ -73,13 +76,13 @@ def test_the_surface_is_field_outline_in_3d_about_the_tcp_at_the_stated_scale(vi
     assert d["dims"] == 3
     np.testing.assert_allclose(d["overlay_xyz"], s.x, atol=1e-9)  # centred at the TCP itself
     n = SURFACE_POINTS["fused"]
-    verts = scene.surface_vertices("fused")
+    verts = scene.overlay.surface_vertices("fused")
     outline = fused.outline(n)  # a hybrid's parts fused pointwise
     if not fused.components:
         np.testing.assert_array_equal(outline, field_outline(fused.v_r, d1=fused.d1, d2=fused.d2,
                                                              mode=fused.mode, n=n))
     np.testing.assert_allclose(verts, s.x + FIELD_SCALE_M * outline, atol=2e-6)  # float32
-    np.testing.assert_array_equal(scene._surfaces["fused"].faces, sphere_faces(n))
+    np.testing.assert_array_equal(scene.overlay.surfaces["fused"].faces, sphere_faces(n))
     r = np.linalg.norm(verts - s.x, axis=1)
     assert r.max() == pytest.approx((fused.d1 + fused.d2) * FIELD_SCALE_M, rel=0.02)
     far = (verts[int(np.argmax(r))] - s.x) / r.max()  # longest along v_r (active) or against it
@@ -88,7 +91,7 @@ def test_the_surface_is_field_outline_in_3d_about_the_tcp_at_the_stated_scale(vi
     assert sf["visible"] and not sf["wireframe"] and sf["color"] == list(mode_color(fused.mode))
     assert sf["opacity"] == pytest.approx(SURFACE_OPACITY["fused"]) and sf["opacity"] < 1.0
     intent = s.fields["IntGF"]
-    iv = scene.surface_vertices("IntGF")
+    iv = scene.overlay.surface_vertices("IntGF")
     np.testing.assert_allclose(iv, s.x + FIELD_SCALE_M * intent.outline(SURFACE_POINTS["IntGF"]),
                                atol=2e-6)
     assert d["surface"]["IntGF"]["wireframe"] and d["surface"]["IntGF"]["visible"]
@@ -106,7 +109,7 @@ def test_the_surface_is_field_outline_in_3d_about_the_tcp_at_the_stated_scale(vi
     s2 = snap(engine)
     scene.update(s2)
     f2 = s2.overlay_fields["fused"]
-    np.testing.assert_allclose(scene.surface_vertices("fused"),
+    np.testing.assert_allclose(scene.overlay.surface_vertices("fused"),
                                s2.x + FIELD_SCALE_M * f2.outline(n), atol=2e-6)
 
 
@@ -128,7 +131,7 @@ def test_sa_draws_the_surface_greyed_and_fainter_and_the_stick_released_keeps_it
     scene.update(s)
     d = scene.describe()
     assert d["surface"]["fused"]["visible"] and d["arrows"] == {"v_h": False, "v_r": True}
-    np.testing.assert_allclose(scene.surface_vertices("fused"), s.x + FIELD_SCALE_M
+    np.testing.assert_allclose(scene.overlay.surface_vertices("fused"), s.x + FIELD_SCALE_M
                                * s.standing["fused"].outline(SURFACE_POINTS["fused"]), atol=2e-6)
     # the toggles hide the surfaces as they hide the curves
     scene.flags.fused = False

@@ -73,7 +73,7 @@ def scene():
     """A real SessionView of the free-play engine in a real viser server, one wire client."""
     import viser
 
-    from app.view.scene import SessionView
+    from app.view.session_view import SessionView
     from app.session.trial_engine import make_trial_engine
 
     snaps = snapshots(6)

@@ -10,7 +10,8 @@ import pytest
 
 from app.view.aids import CAMERA_PRESETS, INSET_PX, apply_camera
 from app.session.input import LeasedCommand
-from app.view.scene import OverlayFlags, SceneView
+from app.view.flags import OverlayFlags
+from app.view.scene import SceneView
 from app.study.view import ParticipantScene
 from app.session.trial_engine import TrialEngine
 from iagf.sim.grasp import CAPTURE_RADIUS, item_under_gripper

@@ -11,7 +11,7 @@ import pytest
 import viser
 import websockets
 
-from app.view.scene import POSE_TOL, set_pose
+from app.view.pose import POSE_TOL, set_pose
 from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes, decode_frame
 
 

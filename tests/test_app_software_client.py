@@ -16,8 +16,9 @@ import pytest
 
 from app.view.robot_mesh import (CREASE_DEG, SOFTWARE_CELL_M, Part, cluster_decimate, crease_normals,
                             glb_parts, glb_triangles, light_glb)
-from app.view.scene import (SOFTWARE_LIGHTS, OverlayFlags, SceneView, light_panda_visuals,
-                       panda_visuals)
+from app.view.flags import OverlayFlags
+from app.view.robot_visuals import light_panda_visuals, panda_visuals
+from app.view.scene import SOFTWARE_LIGHTS, SceneView
 from app.session.trial_engine import TrialEngine
 from app.session.input import LeasedCommand
 from tests.test_app_scene_pose import viser_client  # noqa: F401  (fixture: real server + client)

@@ -18,7 +18,7 @@ import pytest
 from mcap.writer import Writer
 
 from app.watch.replay import ReplayUnavailable, TrialReplay
-from app.view.scene import outline_points
+from app.view.field_geometry import outline_points
 from app.study.live import StudyLive
 from participants.recording import (
     FRAME_PERIOD_S,

@@ -17,7 +17,7 @@ import pytest
 import viser
 import websockets
 
-from app.view.scene import SessionView
+from app.view.session_view import SessionView
 from app.watch.spectator_view import STICK_BAR_PX, STICK_PX, SpectatorView, stick_image
 from app.session.trial_engine import LAYOUT_3D, FreePlayEngines
 from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes, decode_frame
@@ -200,7 +200,8 @@ def _record_3d(path, seconds=1.0):
 
 def test_a_3d_recording_replays_in_3d_on_the_shelf(tmp_path, two_clients):
     from app.watch.replay import TrialReplay
-    from app.view.scene import OverlayFlags, SceneView
+    from app.view.flags import OverlayFlags
+    from app.view.scene import SceneView
 
     path = tmp_path / "trial3d.mcap"
     trial = _record_3d(path)

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from app.view.pose import set_pose
 from iagf.sim.grasp import CAPTURE_RADIUS, item_under_gripper
 
 #: Colours (RGB 0-255) of the footprint and of the "graspable" highlight.
@@ -66,7 +67,7 @@ class CameraPreset:
 #: Camera presets by label; the first is the default view.
 CAMERA_PRESETS: dict[str, CameraPreset] = {
     # Behind the base and to its left: the arm does not hide the gripper's footprint, and the
-    # desk around it (the field overlay, :mod:`app.view.scene`) fills the middle of the view.
+    # desk around it (the field overlay, :mod:`app.view.overlay`) fills the middle of the view.
     "Operator (behind the base)": CameraPreset((-0.30, 0.42, 1.08), (0.52, -0.02, 0.0)),
     # 1 cm behind the vertical keeps viser's +z-up orbit camera defined; +x points up on screen.
     "Top-down": CameraPreset((0.49, 0.0, 1.45), (0.5, 0.0, 0.0)),
@@ -196,8 +197,6 @@ class GripperAids:
         return {n[5:]: snap.body_pos[i] for n, i in zip(self.items, self._item_index)}
 
     def update(self, snap: Any) -> None:
-        from app.view.scene import set_pose
-
         x, y, z = float(snap.x[0]), float(snap.x[1]), float(snap.z)
         dims3 = len(snap.x) == 3
         floor = self._floor(x, y) if dims3 else DESK_Z

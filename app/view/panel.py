@@ -8,7 +8,7 @@
   blended action, IAGF-SA the blended action plus the guidance force f_c). Switching restarts
   the free-play trial with the new method; the header renames it at once and the plots start
   empty from the new trial's t = 0 (so does a restart).
-* 3-D field (free play only): the 3-D field mode (issue #19: the command, the field and Eq. 1
+* 3-D field (free play only): the 3-D field mode (the command, the field and Eq. 1
   in x, y and z; the overlay a surface about the gripper) or the paper's planar protocol; a
   switch starts a new trial with the method kept, on the layout where it supports the mode
   (else "shelf" in 3-D; back in 2-D the layout the session had).
@@ -29,55 +29,27 @@ from typing import Any
 import numpy as np
 
 from app.session.engine import Snapshot
-from app.view.scene import COLOR_ACTIVE, COLOR_HUMAN, COLOR_PASSIVE, COLOR_ROBOT, OverlayFlags
+from app.view.flags import OverlayFlags
+from app.view.plots import GOAL_COLORS, LIVE_X_SERIES, WINDOW_S, live_scales, series
+from app.view.style import LEGEND_MD, field_applied
 from iagf.config import IAGFConfig
+from iagf.field import FieldMode
+from iagf.methods import Method
+from iagf.outcome import OutcomeKind
 from iagf.sim.scene import LAYOUTS
 
-METHODS = ("NA", "SA", "IAGF-SA")
+#: The method menu's choices (their names), in the paper's order.
+METHODS = tuple(m.value for m in Method)
 METHOD_HELP = {
-    "NA": "No assistance: the raw human command drives the impedance controller.",
-    "SA": "Shared autonomy: the blended action a_SA = (1−β)·a_h + β·a_r; f_c = 0.",
-    "IAGF-SA": "Blended action plus the guidance force f_c of the fused field (Eq. 1).",
+    Method.NA: "No assistance: the raw human command drives the impedance controller.",
+    Method.SA: "Shared autonomy: the blended action a_SA = (1−β)·a_h + β·a_r; f_c = 0.",
+    Method.IAGF_SA: "Blended action plus the guidance force f_c of the fused field (Eq. 1).",
 }
-WINDOW_S = 10.0
-GOAL_COLORS = ("#d97706", "#2563eb", "#dc2626")
-
-
-X_SERIES = {"label": "t [s]"}
-
-
-def _series(label: str, stroke: str, width: float = 2, dash: list[int] | None = None) -> dict:
-    """A uPlot series without point markers."""
-    out: dict = {"label": label, "stroke": stroke, "width": width, "points": {"show": False}}
-    if dash:
-        out["dash"] = dash
-    return out
-
-
-def _scales(lo: float, hi: float) -> dict:
-    return {"x": {"time": False}, "y": {"auto": False, "range": [lo, hi]}}
-
-
-#: The live plots' x: seconds before the latest sample, on a fixed range (see build_plots).
-LIVE_X_SERIES = {"label": "t − now [s]"}
-
-
-def _live_scales(lo: float, hi: float) -> dict:
-    return {"x": {"time": False, "range": [-WINDOW_S, 0.0]}, "y": {"auto": False, "range": [lo, hi]}}
-
-
-def _hex(rgb: tuple[int, int, int]) -> str:
-    return "#{:02x}{:02x}{:02x}".format(*rgb)
-
-
-LEGEND_MD = f"""
-<span style="color:{_hex(COLOR_PASSIVE)}">■</span> damping field (passive) &nbsp;
-<span style="color:{_hex(COLOR_ACTIVE)}">■</span> stiffness field (active)<br>
-thick solid = fused &nbsp;·&nbsp; dashed = IntGF &nbsp;·&nbsp; dotted = SinGF<br>
-3-D: translucent surface = fused &nbsp;·&nbsp; wireframes = IntGF, SinGF<br>
-<span style="color:{_hex(COLOR_HUMAN)}">➜</span> human v_h (length d_h) &nbsp;
-<span style="color:{_hex(COLOR_ROBOT)}">➜</span> robot v_r
-"""
+#: The outcome banner's colour (CSS) and the notification's colour (viser), by outcome.
+OUTCOME_COLOR = {OutcomeKind.GRASPED: "#16a34a", OutcomeKind.MISSED: "#b45309",
+                 OutcomeKind.KNOCKED_OVER: "#dc2626"}
+OUTCOME_NOTIFICATION = {OutcomeKind.GRASPED: "green", OutcomeKind.MISSED: "yellow",
+                        OutcomeKind.KNOCKED_OVER: "red"}
 
 
 class ResearcherPanel:
@@ -192,10 +164,10 @@ class ResearcherPanel:
         (what :meth:`update` fills; the spectator's panel, :mod:`app.watch.spectator_view`, too).
 
         The plots' x axis is time relative to the latest sample, fixed at [−WINDOW_S, 0] s
-        (``_live_scales``). Criterion: the browser's cost per update. viser's client re-scales
-        an auto-scaled x axis after every data update, a second full redraw of the plot; a
-        fixed range is not re-scaled, so each update redraws each plot once, and the tick
-        labels stay put (measured: ``benchmarks/frame_gaps.py``)."""
+        (:func:`app.view.plots.live_scales`). Criterion: the browser's cost per update. viser's
+        client re-scales an auto-scaled x axis after every data update, a second full redraw of
+        the plot; a fixed range is not re-scaled, so each update redraws each plot once, and the
+        tick labels stay put (``benchmarks/frame_gaps.py`` measures the frame gaps)."""
         gui = self.client.gui
         cfg = self.config
         goals = snap.goals
@@ -205,23 +177,23 @@ class ResearcherPanel:
             self.summary = gui.add_markdown(self._summary(snap))
             self.plot_p = gui.add_uplot(
                 (empty,) * (1 + len(goals)),
-                (LIVE_X_SERIES,) + tuple(_series(f"P({g})", GOAL_COLORS[i % 3])
+                (LIVE_X_SERIES,) + tuple(series(f"P({g})", GOAL_COLORS[i % 3])
                                          for i, g in enumerate(goals)),
-                title="posterior P(g)", aspect=2.2, scales=_live_scales(0.0, 1.0),
+                title="posterior P(g)", aspect=2.2, scales=live_scales(0.0, 1.0),
             )
             self.plot_cb = gui.add_uplot(
                 (empty,) * 4,
-                (LIVE_X_SERIES, _series("C", "#7c3aed"), _series("C_th", "#7c3aed", 1, [4, 4]),
-                 _series("β", "#0f766e")),
-                title="confidence C and arbitration β", aspect=2.2, scales=_live_scales(0.0, 1.0),
+                (LIVE_X_SERIES, series("C", "#7c3aed"), series("C_th", "#7c3aed", 1, [4, 4]),
+                 series("β", "#0f766e")),
+                title="confidence C and arbitration β", aspect=2.2, scales=live_scales(0.0, 1.0),
             )
         with gui.add_folder("Manipulability"):
             self.plot_m = gui.add_uplot(
                 (empty,) * 4,
-                (LIVE_X_SERIES, _series("m(q)", "#1f2937"),
-                 _series(f"m_th={cfg.m_th:g}", "#d97706", 1, [4, 4]),
-                 _series(f"m_crit={cfg.m_crit:g}", "#dc2626", 1, [2, 3])),
-                title="m(q) vs m_th, m_crit", aspect=2.2, scales=_live_scales(0.0, 0.12),
+                (LIVE_X_SERIES, series("m(q)", "#1f2937"),
+                 series(f"m_th={cfg.m_th:g}", "#d97706", 1, [4, 4]),
+                 series(f"m_crit={cfg.m_crit:g}", "#dc2626", 1, [2, 3])),
+                title="m(q) vs m_th, m_crit", aspect=2.2, scales=live_scales(0.0, 0.12),
             )
         with gui.add_folder("Status", expand_by_default=False):
             self.status = gui.add_markdown("")
@@ -230,10 +202,11 @@ class ResearcherPanel:
         g = "—" if snap.g_star is None else snap.goals[snap.g_star]
         fused = snap.fields.get("fused")
         shape = snap.overlay_fields.get("fused")  # the standing shape while no push is given
-        mode = "—" if shape is None else ("damping" if shape.mode.value == "passive" else "stiffness")
-        applied = "applied" if snap.method == "IAGF-SA" else "not applied (f_c = 0)"
+        mode = "—" if shape is None else ("damping" if shape.mode is FieldMode.PASSIVE else "stiffness")
+        acts = field_applied(snap.method)
+        applied = "applied" if acts else "not applied (f_c = 0)"
         if fused is None and shape is not None:
-            applied = "no push: no force" if snap.method == "IAGF-SA" else applied
+            applied = "no push: no force" if acts else applied
         return (f"g* = **{g}** · C = {snap.C:.2f} · β = {snap.beta:.2f} · m = {snap.m:.3f}<br>"
                 f"field: {mode}, {applied} · |f_c| = {float(np.linalg.norm(snap.f_c)):.2f} N")
 
@@ -299,11 +272,11 @@ class ResearcherPanel:
             if label is not None:
                 label.visible = False
             return
-        color = {"grasped": "#16a34a", "missed": "#b45309", "knocked_over": "#dc2626"}[o.kind.value]
+        color = OUTCOME_COLOR[o.kind]
         body = "Press <b>Restart</b> to set the desk up again."
         if snap.reset_in is not None:
             body = f"The desk resets in {snap.reset_in:.0f} s — or press <b>Restart</b>."
-        elif o.kind.value == "missed":
+        elif o.kind is OutcomeKind.MISSED:
             body = "Line the gripper up over the item (the footprint turns green), then grasp."
         self.banner.content = (f"<div style='font-size:1.15em;font-weight:700;color:{color}'>"
                                f"{o.title}</div>{body}")
@@ -319,7 +292,16 @@ class ResearcherPanel:
         self._notification = self.client.add_notification(
             o.title, body.replace("<b>", "").replace("</b>", ""), with_close_button=True,
             auto_close_seconds=None if o.sticky else 4.0,
-            color={"grasped": "green", "missed": "yellow", "knocked_over": "red"}[o.kind.value])
+            color=OUTCOME_NOTIFICATION[o.kind])
+
+    def describe(self) -> dict[str, Any]:
+        """What the panel shows now (for the API and the tests): header, banner, the outcome's
+        label in the scene, the plotted times [s] and the number of points plotted."""
+        label = self._scene_banner
+        return {"header": self.header.content, "banner": self.banner.content,
+                "outcome_label": None if label is None or not label.visible else label.text,
+                "plot_t": [float(v) for v in self._t],  # simulated times [s] plotted
+                "plot_points": int(len(self.plot_p.data[0]))}
 
     def update(self, snap: Snapshot, *, plots: bool) -> None:
         if not plots:

@@ -1,10 +1,10 @@
 """A light Panda for browsers that draw WebGL in software: the visual meshes decimated.
 
 A page without a GPU (SwiftShader, llvmpipe) draws every triangle of the 3-D scene on the CPU.
-The Panda's visual meshes (``.dae`` of example-robot-data, :func:`app.view.scene.panda_visuals`)
-have ~135 k triangles in 59 parts; their vertex work and overdraw were most of a frame there
-(``benchmarks.frame_gaps``). This module makes, once per process, a light copy of each link's
-visual: its parts merged into one mesh per link (one draw call), each part's colour kept as
+The Panda's visual meshes (``.dae`` of example-robot-data,
+:func:`app.view.robot_visuals.panda_visuals`) are many parts of many triangles, whose vertex
+work and overdraw a software renderer pays on every frame (``benchmarks.frame_gaps`` measures
+it). This module makes, once per process, a light copy of each link's visual: its parts merged into one mesh per link (one draw call), each part's colour kept as
 vertex colours, the surface simplified by vertex clustering with quadric placement
 (Lindstrom 2000, "Out-of-core simplification of large polygonal models"), and smooth normals
 that keep creases (corners whose faces turn by more than :data:`CREASE_DEG` get their own

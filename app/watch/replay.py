@@ -28,6 +28,7 @@ from app.session.engine import Snapshot
 from app.session.input import LeasedCommand
 from app.session.trial_engine import rendered_bodies
 from iagf.errors import IAGFError
+from iagf.events import EventKind
 from participants.recording import RecordingError, TrialFrame, TrialRecording, read_trial
 
 #: The lease a replayed snapshot carries (nobody drives a replay).
@@ -39,12 +40,20 @@ class ReplayUnavailable(RecordingError):
     """A readable recording that cannot be replayed (the message says what it lacks)."""
 
 
+#: The timeline's label of each event kind ({goal}: the goal it concerns); a kind not here
+#: (a refused command, a kind this version does not know) is labelled with its name.
+MARK_LABELS = {EventKind.SWITCH_PROMPT: "prompt → {goal}", EventKind.GRASP_START: "grasp",
+               EventKind.GRASP_SUCCESS: "grasped {goal}", EventKind.GRASP_WRONG: "wrong item {goal}",
+               EventKind.GRASP_MISSED: "grasp missed", EventKind.TIMEOUT: "timeout"}
+
+
 @dataclass(frozen=True)
 class EventMark:
-    """A trial event on the timeline: time [s], kind ("switch_prompt", "grasp_start", …), label."""
+    """A trial event on the timeline: time [s], kind (an :class:`iagf.events.EventKind`, or the
+    recorded word where it is none), label."""
 
     t: float
-    kind: str
+    kind: EventKind | str
     label: str
 
 
@@ -52,11 +61,13 @@ def event_marks(events: tuple[dict, ...]) -> tuple[EventMark, ...]:
     """The recording's events as timeline marks (prompts name the new goal)."""
     out = []
     for e in events:
-        kind = str(e.get("kind", ""))
+        raw = str(e.get("kind", ""))
+        try:
+            kind: EventKind | str = EventKind(raw)
+        except ValueError:
+            kind = raw
         goal = (e.get("data") or {}).get("goal")
-        label = {"switch_prompt": f"prompt → {goal}", "grasp_start": "grasp",
-                 "grasp_success": f"grasped {goal}", "grasp_wrong": f"wrong item {goal}",
-                 "grasp_missed": "grasp missed", "timeout": "timeout"}.get(kind, kind)
+        label = MARK_LABELS[kind].format(goal=goal) if kind in MARK_LABELS else raw
         out.append(EventMark(float(e.get("t", 0.0)), kind, label))
     return tuple(out)
 

@@ -29,6 +29,7 @@ from fastapi.responses import HTMLResponse
 
 from app.watch.replay import TrialReplay
 from app.watch.hub import ViewHub
+from app.web.security import origin_allowed
 
 log = logging.getLogger("iagf.app.watch.replay")
 
@@ -115,7 +116,6 @@ _GONE = """<!doctype html><meta charset="utf-8"><title>Replay not available</tit
 def add_replay_routes(router: APIRouter, hub: ReplayHub, *, allowed_origins: tuple[str, ...] = ()) -> None:
     """``GET /replay/{id}`` (the page), ``WS /replay/{id}`` (its viser websocket, own origin
     only) and ``GET /replay/{id}/state`` (what each tab's scene shows) on ``router``."""
-    from app.web.server import origin_allowed
 
     @router.get("/replay/{rid}", response_class=HTMLResponse, include_in_schema=False)
     def page(rid: str):

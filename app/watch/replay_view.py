@@ -24,9 +24,11 @@ from typing import Any
 
 import numpy as np
 
-from app.view.panel import GOAL_COLORS, LEGEND_MD, X_SERIES, _scales, _series
+from app.view.flags import OverlayFlags
+from app.view.plots import GOAL_COLORS, X_SERIES, scales, series
+from app.view.scene import SceneView
+from app.view.style import LEGEND_MD
 from app.watch.replay import TrialReplay
-from app.view.scene import OverlayFlags, SceneView
 from iagf.config import IAGFConfig
 from participants.recording import FRAME_PERIOD_S
 
@@ -123,19 +125,19 @@ class ReplayView:
         with gui.add_folder("Goal inference"):
             self.plot_p = gui.add_uplot(
                 (empty,) * (1 + len(snap.goals)),
-                (X_SERIES,) + tuple(_series(f"P({g})", GOAL_COLORS[i % 3]) for i, g in enumerate(snap.goals)),
-                title="posterior P(g)", aspect=2.2, scales=_scales(0.0, 1.0))
+                (X_SERIES,) + tuple(series(f"P({g})", GOAL_COLORS[i % 3]) for i, g in enumerate(snap.goals)),
+                title="posterior P(g)", aspect=2.2, scales=scales(0.0, 1.0))
             self.plot_cb = gui.add_uplot(
                 (empty,) * 4,
-                (X_SERIES, _series("C", "#7c3aed"), _series("C_th", "#7c3aed", 1, [4, 4]),
-                 _series("β", "#0f766e")),
-                title="confidence C and arbitration β", aspect=2.2, scales=_scales(0.0, 1.0))
+                (X_SERIES, series("C", "#7c3aed"), series("C_th", "#7c3aed", 1, [4, 4]),
+                 series("β", "#0f766e")),
+                title="confidence C and arbitration β", aspect=2.2, scales=scales(0.0, 1.0))
         with gui.add_folder("Manipulability"):
             self.plot_m = gui.add_uplot(
                 (empty,) * 4,
-                (X_SERIES, _series("m(q)", "#1f2937"), _series(f"m_th={cfg.m_th:g}", "#d97706", 1, [4, 4]),
-                 _series(f"m_crit={cfg.m_crit:g}", "#dc2626", 1, [2, 3])),
-                title="m(q) vs m_th, m_crit", aspect=2.2, scales=_scales(0.0, 0.12))
+                (X_SERIES, series("m(q)", "#1f2937"), series(f"m_th={cfg.m_th:g}", "#d97706", 1, [4, 4]),
+                 series(f"m_crit={cfg.m_crit:g}", "#dc2626", 1, [2, 3])),
+                title="m(q) vs m_th, m_crit", aspect=2.2, scales=scales(0.0, 0.12))
 
     def _events_text(self) -> str:
         marks = self.replay.marks
@@ -208,8 +210,7 @@ class ReplayView:
                                    "slider": float(self.slider.value) if self.scene else None}
             if self.scene is not None:
                 out["scene"] = self.scene.describe()
-                out["poses"] = {name: [float(v) for v in h.position]
-                                for name, h in self.scene._frames.items() if not name.startswith("__")}
+                out["poses"] = self.scene.body_positions()
                 out["plot_points"] = int(len(self.plot_m.data[0]))
             return out
 

@@ -29,6 +29,7 @@ from fastapi import APIRouter, HTTPException, WebSocket
 from fastapi.responses import HTMLResponse
 
 from app.watch.hub import ViewHub
+from app.web.security import origin_allowed
 
 log = logging.getLogger("iagf.app.watch.spectate")
 
@@ -123,7 +124,6 @@ def add_spectate_routes(router: APIRouter, hub: SpectateHub, *,
     """``GET /spectate/{id}`` (the page), ``WS /spectate/{id}`` (its viser websocket, own
     origin only) and ``GET /spectate/{id}/state`` (what each spectator's view shows)."""
     from app.watch.replay_server import replay_page
-    from app.web.server import origin_allowed
 
     def gone(o: OpenSpectate | None) -> HTMLResponse | None:
         if o is None:

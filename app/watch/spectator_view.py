@@ -34,9 +34,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.session.engine import Snapshot
-from app.view.panel import ResearcherPanel
 from app.session.priority import BEST_EFFORT_NICE, lower_thread_priority
-from app.view.scene import OverlayFlags, SceneView
+from app.view.flags import OverlayFlags
+from app.view.panel import ResearcherPanel
+from app.view.scene import SceneView
 
 log = logging.getLogger("iagf.app.watch.spectate")
 
@@ -285,8 +286,7 @@ class SpectatorView:
         if self.scene is not None:
             out.update(self.scene.describe())
             out["header"] = self.panel.header.content
-            out["poses"] = {name: [float(v) for v in h.position]
-                            for name, h in self.scene._frames.items() if not name.startswith("__")}
+            out["poses"] = self.scene.body_positions()
         return out
 
     def close(self) -> None:
