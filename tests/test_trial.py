@@ -118,14 +118,14 @@ def test_held_reference_is_the_decision_steps_a_SA():
     """Between decision steps x_d stays at the step's a_SA (NA: x_k + τ·v_h), not at x + τ·v."""
     trial = Trial(TrialSpec(method="NA", task="B", seed=0, policy="act"))
     trial.step(cmd(0.0, 0.08), 0.5)
-    while trial._tick % trial.ticks_per_decision != 0:
+    while round(trial.t / trial.dt) % trial.ticks_per_decision != 0:
         trial.tick()
     trial.tick()  # the decision step's tick
     a_SA = trial.samples[-1].a_SA
     refs = []
     for _ in range(trial.ticks_per_decision - 1):
         trial.tick()
-        refs.append(trial._ref)
+        refs.append(tuple(trial.x_d))
     np.testing.assert_allclose(np.array(refs), np.tile(a_SA, (len(refs), 1)), atol=1e-12)
     assert float(np.linalg.norm(trial.arm.x - trial.samples[-1].x)) > 1e-3  # the arm moved meanwhile
 
@@ -139,19 +139,26 @@ def test_unknown_reference_is_refused_by_name():
 
 def test_active_field_brings_its_critical_damping():
     """IAGF-SA, confident and aligned: the recorded active f_c is K_p·d_h·(x_d − x) plus
-    D_a·(ẋ_d − ẋ) with D_a = 2·(√((K + K_p·d_h)·M) − √(K·M)); with ζ = 0 it is the paper's term."""
+    D_a·(ẋ_d − ẋ) with D_a = 2·(√((K + K_p·d_h)·M) − √(K·M)); with ζ = 0 it is the paper's term.
+    x, ẋ are the state the controller measured for the sample's tick (one tick older than the
+    sample's x), x_d = a_SA held and ẋ_d = (a_SA − x_k)/τ."""
     from iagf.field import active_damping
 
     for zeta in (1.0, 0.0):
         cfg = replace(IAGFConfig(), field_damping_ratio=zeta)
         trial = Trial(TrialSpec(method="IAGF-SA", task="A", seed=0, policy="act", config=cfg))
         trial.step(cmd(0.02, 0.1), 1.2)
+        while round(trial.t / trial.dt) % trial.ticks_per_decision != 0:
+            trial.tick()
+        x_m, v_m = trial.arm.measured_state()
+        trial.tick()  # the decision step's tick: its sample records the f_c this tick applies
         s = trial.samples[-1]
         assert s.applied and s.field_mode == "active"
+        np.testing.assert_array_equal(s.f_c, trial.f_c)
         D_a = active_damping(cfg.K_p * s.d_h, K=cfg.K, M=cfg.M, zeta=zeta)
         assert (D_a > 5.0) if zeta else (D_a == 0.0)
         xd_dot = (s.a_SA - s.x) / cfg.horizon
-        want = cfg.K_p * s.d_h * (s.a_SA - s.x) + D_a * (xd_dot - s.x_dot)
+        want = cfg.K_p * s.d_h * (s.a_SA - x_m) + D_a * (xd_dot - v_m)
         np.testing.assert_allclose(s.f_c, want, atol=1e-9)
 
 
@@ -290,7 +297,7 @@ def test_bad_input_is_refused_and_changes_nothing():
         (dict(method="SA", task="A", device="wiimote"), "device must be"),
         (dict(method="SA", task="A", layout="moon"), "unknown layout"),
         (dict(method="SA", task="A", timeout_s=-1), "timeout_s"),
-        (dict(method="SA", task="A", policy="oracle"), "unknown policy"),
+        (dict(method="SA", task="A", policy="oracle"), "policy must be one of"),
     ],
 )
 def test_bad_specs(kwargs, words):
@@ -324,7 +331,7 @@ def test_the_assistance_goes_to_where_an_item_is_now(method):
     np.testing.assert_allclose(trial.start_goal_positions["A"], start_A)
     to_new = new_A - trial.arm.x
     trial.step(HumanCommand(v=0.1 * to_new / np.linalg.norm(to_new), grasp=False), 0.5)
-    out = trial._out
+    out = trial.decision_output
     x = trial.arm.x
     u_new = (new_A - x) / np.linalg.norm(new_A - x)
     u_old = (start_A - x) / np.linalg.norm(start_A - x)
@@ -336,13 +343,13 @@ def test_the_assistance_goes_to_where_an_item_is_now(method):
 
 def test_the_switching_line_follows_the_first_goal():
     a = Trial(TrialSpec(method="NA", task="A->C", seed=0))
-    line0 = a._switch_line
+    line0 = a.switch_line
     _move_item(a, "A", (0.0, 0.08))
     a.step(HumanCommand.zero(), 0.06)
-    assert a._switch_line.normal != line0.normal
+    assert a.switch_line.normal != line0.normal
     g = a.goal_positions["A"]
     d = g - np.asarray(a.arm.layout.start_xy)
-    np.testing.assert_allclose(a._switch_line.normal, d / np.linalg.norm(d), atol=1e-9)
+    np.testing.assert_allclose(a.switch_line.normal, d / np.linalg.norm(d), atol=1e-9)
 
 
 @pytest.mark.parametrize("method", ["NA", "SA", "IAGF-SA"])

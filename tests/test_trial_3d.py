@@ -26,7 +26,8 @@ from iagf.policies.store import weights_available
 from iagf.simulate import run_trial
 from iagf.sim.scene import LAYOUTS
 from iagf.trial import Trial, TrialSpec
-from iagf.trial_3d import Trial3D, _clamp_to_volume
+from iagf.trial import Trial3D
+from iagf.trial.workspace import clamp_to_volume
 
 SHELF = LAYOUTS["shelf"]
 RAISED = next(it.name for it in SHELF.items if it.base_z > 0)  # the item on the shelf
@@ -100,16 +101,16 @@ def test_a_vertical_command_lifts_the_tcp_and_the_volume_stops_it_at_z_max():
     np.testing.assert_allclose(s.a_h, s.x + trial.config.horizon * s.v_h, atol=1e-12)
     z_max = SHELF.z_range[1]
     trial.step(HumanCommand.from_velocity([0.0, 0.0, 0.2], max_speed=V), 4.0)
-    assert trial._ref[2] <= z_max + 1e-12 and trial.arm.position[2] < z_max + 0.01
+    assert trial.x_d[2] <= z_max + 1e-12 and trial.arm.position[2] < z_max + 0.01
     assert not any(e.kind == "command_refused" for e in trial.events)
 
 
 def test_clamp_to_the_workspace_volume():
     vol = (0.2, 0.8, -0.4, 0.4, 0.05, 0.45)
-    assert _clamp_to_volume(0.5, 0.0, 0.2, vol, 0.78) == (0.5, 0.0, 0.2)
-    assert _clamp_to_volume(0.5, 0.0, 0.9, vol, 0.78) == (0.5, 0.0, 0.45)
-    assert _clamp_to_volume(0.5, 0.0, -0.1, vol, 0.78) == (0.5, 0.0, 0.05)
-    r0, r1, r2 = _clamp_to_volume(0.8, 0.4, 0.3, vol, 0.78)
+    assert clamp_to_volume(0.5, 0.0, 0.2, vol, 0.78) == (0.5, 0.0, 0.2)
+    assert clamp_to_volume(0.5, 0.0, 0.9, vol, 0.78) == (0.5, 0.0, 0.45)
+    assert clamp_to_volume(0.5, 0.0, -0.1, vol, 0.78) == (0.5, 0.0, 0.05)
+    r0, r1, r2 = clamp_to_volume(0.8, 0.4, 0.3, vol, 0.78)
     assert math.hypot(r0, r1) == pytest.approx(0.78) and r2 == 0.3 and r1 / r0 == pytest.approx(0.5)
 
 

@@ -1,6 +1,6 @@
 """The 3-D trial at the edge of the workspace volume (issue #19): a command held toward the edge of
 reach and up stops at the volume's edge at the height commanded, and never lets the arm straighten
-and fall (the horizontal reach shrinks with height: :class:`iagf.trial_3d.ReachBall`)."""
+and fall (the horizontal reach shrinks with height: :class:`iagf.trial.workspace.ReachBall`)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from iagf.config import IAGFConfig
 from iagf.methods import Method
 from iagf.sim.scene import LAYOUTS
 from iagf.trial import Trial, TrialSpec
-from iagf.trial_3d import REACH_CALIBRATION_Z, ReachBall, _clamp_to_volume, reach_at_height
+from iagf.trial.workspace import REACH_CALIBRATION_Z, ReachBall, clamp_to_volume, reach_at_height
 
 SHELF = LAYOUTS["shelf"]
 M_CRIT = IAGFConfig().m_crit
@@ -48,7 +48,7 @@ def test_held_out_and_up_never_lowers_the_tcp_and_keeps_the_volume(method):
     rho = np.hypot(x[:, 0], x[:, 1])
     assert (x[:, 0] <= x_max + 0.005).all() and (x[:, 2] <= z_max + 0.005).all()
     assert (rho <= SHELF.reach + 0.005).all()
-    ball = trial._ball
+    ball = trial.workspace.ball
     assert (rho <= np.array([ball.horizontal_reach(z) for z in x[:, 2]]) + 0.005).all()
     assert m.min() > M_CRIT, f"m(q) fell to {m.min():.4f}: the arm straightened"
     assert not [e for e in trial.events if e.kind == "command_refused"]
@@ -59,14 +59,14 @@ def test_held_diagonal_slides_along_the_edge_of_reach_at_the_top():
     rho = np.hypot(x[:, 0], x[:, 1])
     top = x[-1]
     assert top[2] == pytest.approx(SHELF.z_range[1], abs=0.01)
-    assert rho[-1] == pytest.approx(trial._ball.horizontal_reach(top[2]), abs=0.01)
+    assert rho[-1] == pytest.approx(trial.workspace.ball.horizontal_reach(top[2]), abs=0.01)
     assert x[-1, 1] > x[len(x) // 2, 1] + 0.01  # still sliding sideways along the edge
     assert x[:, 2].min() >= x[0, 2] - 0.005 and m.min() > M_CRIT
 
 
 def test_reach_ball_passes_through_the_planar_reach_and_shrinks_with_height():
     trial = Trial(TrialSpec(method="NA", task="A", layout="shelf", dims=3, policy="analytic"))
-    ball = trial._ball
+    ball = trial.workspace.ball
     assert ball.horizontal_reach(REACH_CALIBRATION_Z) == pytest.approx(SHELF.reach, abs=1e-9)
     zs = np.linspace(REACH_CALIBRATION_Z, SHELF.z_range[1], 8)
     reach = [ball.horizontal_reach(z) for z in zs]
@@ -86,14 +86,14 @@ def test_reach_ball_passes_through_the_planar_reach_and_shrinks_with_height():
 def test_clamp_with_the_ball_moves_horizontally_at_the_height_commanded():
     ball = ReachBall(shoulder_z=0.333, wrist_back=0.088, wrist_up=0.2104, radius=0.6963)
     vol = SHELF.workspace_volume
-    r = _clamp_to_volume(0.80, 0.0, 0.42, vol, 0.78, ball)
+    r = clamp_to_volume(0.80, 0.0, 0.42, vol, 0.78, ball)
     assert r[2] == 0.42 and r[1] == 0.0
     assert r[0] == pytest.approx(ball.horizontal_reach(0.42)) and r[0] < 0.73
-    r = _clamp_to_volume(0.60, 0.60, 0.60, vol, 0.78, ball)  # above z_max and outside the box
+    r = clamp_to_volume(0.60, 0.60, 0.60, vol, 0.78, ball)  # above z_max and outside the box
     assert r[2] == vol[5] and math.hypot(r[0], r[1]) == pytest.approx(ball.horizontal_reach(vol[5]))
     inside = (0.5, 0.1, 0.3)
-    assert _clamp_to_volume(*inside, vol, 0.78, ball) == inside
-    assert _clamp_to_volume(0.80, 0.0, 0.42, vol, 0.78) == (0.78, 0.0, 0.42)  # no ball: the cylinder
+    assert clamp_to_volume(*inside, vol, 0.78, ball) == inside
+    assert clamp_to_volume(0.80, 0.0, 0.42, vol, 0.78) == (0.78, 0.0, 0.42)  # no ball: the cylinder
 
 
 def test_default_layout_in_3d_held_out_and_up_stays_out_of_the_stretched_pose():

@@ -189,6 +189,12 @@ class Trial:
         return self._switch_line
 
     @property
+    def workspace(self):
+        """The workspace x_d is kept in (:class:`~iagf.trial.workspace.PlaneWorkspace`; in 3-D
+        :class:`~iagf.trial.workspace.VolumeWorkspace`, with the arm's reach ball)."""
+        return self._workspace
+
+    @property
     def decision_output(self) -> DecisionOutput | None:
         """The latest decision step's output (read-only; None before the first)."""
         return self._out
