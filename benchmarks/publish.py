@@ -13,7 +13,7 @@ shared machine do not inflate them):
   messages, the panel, the aids), inside ``client.atomic()`` + ``client.flush()``;
 * ``viser encode+send``: viser's event-loop thread (each window's ``as_serializable_dict``,
   msgpack, zstd and the websocket write);
-* ``report pickle`` / ``unpickle``: a :class:`app.session.loop.LoopReport` crossing the loop process's
+* ``report pickle`` / ``unpickle``: a :class:`app.session.messages.LoopReport` crossing the loop process's
   pipe (the loop process pickles, the server's receiver thread unpickles);
 * ``echo``: the input-echo message the loop sends per applied input (60/s while the stick is
   held): encoding in the loop process, decoding in the server;
@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from app.session.input import InputDevice, LeasedCommand
-from app.session.loop import LoopReport
+from app.session.messages import InputEcho, LoopReport
 from benchmarks.tick import cpu_model
 
 TICKS_PER_UPDATE = 25  # 1 kHz / 40 Hz
@@ -194,7 +194,7 @@ def measure(n: int, *, profile: int = 0) -> dict[str, Any]:
 
     reports = [LoopReport(s, s.lease, 1000, 0, 0, 100, ()) for s in snaps[10:]]
     t = time.thread_time()
-    blobs = [pickle.dumps(("report", r), protocol=pickle.HIGHEST_PROTOCOL) for r in reports]
+    blobs = [pickle.dumps(r, protocol=pickle.HIGHEST_PROTOCOL) for r in reports]
     t_pickle = (time.thread_time() - t) / n
     t = time.thread_time()
     for b in blobs:
@@ -202,9 +202,9 @@ def measure(n: int, *, profile: int = 0) -> dict[str, Any]:
     t_unpickle = (time.thread_time() - t) / n
     echoes = [s.input_feedback(t_echo=s.lease.t_client) for s in snaps[10:]]
     t = time.thread_time()
-    eb = [pickle.dumps(("echo", e)) for e in echoes]
+    eb = [pickle.dumps(InputEcho(e)) for e in echoes]
     for b in eb:
-        json.dumps(pickle.loads(b)[1])
+        json.dumps(pickle.loads(b).state)
     t_echo = (time.thread_time() - t) / n
     return {
         "cpu": cpu_model(), "updates": n,

@@ -8,7 +8,8 @@ import math
 import pytest
 
 from app.session.input import (LEASE_S, MAX_MESSAGE_BYTES, InputDevice, DeviceInput, InputLease, InputRejected,
-                       Ping, RateCap, Visibility, parse_input_message)
+                       Ping, Visibility, parse_input_message)
+from app.session.rate_cap import RateCap
 
 
 def msg(**kw) -> str:

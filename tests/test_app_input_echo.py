@@ -18,8 +18,9 @@ from fastapi.testclient import TestClient
 
 from app.session.input import DeviceInput
 from app.session.loop import ControlLoop
+from app.session.messages import EchoInputs, InputConnected, InputReading, PageVisibility, StopLoop
 from app.web.server import ServerSettings, create_app
-from app.session.session import SessionSettings
+from app.session.settings import SessionSettings
 from app.session.trial_engine import make_trial_engine
 from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes
 from tests.conftest import input_auth
@@ -35,13 +36,13 @@ def _inputs(n: int, every_ticks: int):
         calls[0] += 1
         c, now = calls[0], time.perf_counter()
         if c == 1:
-            return [("connect", None, now)]
+            return [InputConnected(now)]
         if c % every_ticks == 0:
             k = c // every_ticks
             if k > n:
-                return [("stop", None, now)]
-            return [("input", DeviceInput(seq=k, t_client=1000.0 + k, u=(0.5, 0.0), grasp=False,
-                                          device="gamepad"), now)]
+                return [StopLoop(now)]
+            return [InputReading(DeviceInput(seq=k, t_client=1000.0 + k, u=(0.5, 0.0), grasp=False,
+                                                 device="gamepad"), now)]
         return []
 
     return inbox
@@ -50,7 +51,7 @@ def _inputs(n: int, every_ticks: int):
 def test_the_loop_echoes_every_new_input_once_right_after_applying_it():
     loop = ControlLoop(make_trial_engine, "IAGF-SA", physics_hz=1000.0, publish_hz=2.0,
                        lease_s=0.15, max_speed=0.25)
-    loop.handle("echo", True, 0.0)  # what the registry sends while few sessions are live
+    loop.handle(EchoInputs(True, 0.0))  # what the registry sends while few sessions are live
     echoes: list[tuple[int, dict]] = []
     reports: list[int] = []
     loop.run(inbox=_inputs(40, 16), publish=lambda r: reports.append(r.ticks),
@@ -67,7 +68,7 @@ def test_the_loop_echoes_every_new_input_once_right_after_applying_it():
 def test_no_echo_without_a_live_lease():
     loop = ControlLoop(make_trial_engine, "IAGF-SA", physics_hz=1000.0, publish_hz=2.0,
                        lease_s=0.15, max_speed=0.25)
-    loop.handle("echo", True, 0.0)
+    loop.handle(EchoInputs(True, 0.0))
     echoes: list[dict] = []
     calls = [0]
 
@@ -75,12 +76,12 @@ def test_no_echo_without_a_live_lease():
         calls[0] += 1
         now = time.perf_counter()
         if calls[0] == 1:
-            return [("connect", None, now), ("visibility", True, now)]
+            return [InputConnected(now), PageVisibility(True, now)]
         if calls[0] > 200:
-            return [("stop", None, now)]
+            return [StopLoop(now)]
         if calls[0] % 16 == 0:
-            return [("input", DeviceInput(seq=calls[0], t_client=1.0, u=(0.5, 0.0), grasp=False,
-                                          device="gamepad"), now)]
+            return [InputReading(DeviceInput(seq=calls[0], t_client=1.0, u=(0.5, 0.0), grasp=False,
+                                                 device="gamepad"), now)]
         return []
 
     loop.run(inbox=inbox, publish=lambda r: None, stopped=lambda: False, echo=echoes.append)

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from app.session.loop import LEAD_TICKS, SLACK_TICKS, FixedRateClock
+from app.session.clock import LEAD_TICKS, SLACK_TICKS, FixedRateClock
 
 
 @pytest.mark.parametrize(("lead", "slack"), [(0, 0), (3, 1), (LEAD_TICKS, SLACK_TICKS)])

@@ -16,8 +16,8 @@ from fastapi.testclient import TestClient
 
 from app.session.priority import BEST_EFFORT_NICE, lower_thread_priority, thread_nice
 from app.web.server import ServerSettings, create_app
-from app.session.session import (BEST_EFFORT_PUBLISH_HZ, DEFAULT_SWITCH_S, THREAD_LOOP_SWITCH_S,
-                          SessionSettings)
+from app.session.registry import DEFAULT_SWITCH_S, THREAD_LOOP_SWITCH_S
+from app.session.settings import BEST_EFFORT_PUBLISH_HZ, SessionSettings
 from tests.test_hardening_faults import Tab, _wait
 
 
@@ -38,9 +38,9 @@ def test_sessions_beyond_the_realtime_capacity_run_best_effort() -> None:
             st_a, st_b = a.session.status(), b.session.status()
             assert (st_a["priority"], st_b["priority"]) == ("realtime", "best-effort")
             # the best-effort scene: half the rate, from a lower-priority publisher thread
-            pub = b.session._pub_thread
+            pub = b.session.publisher.thread
             assert thread_nice(pub.native_id) == min(19, base + BEST_EFFORT_NICE)
-            assert thread_nice(a.session._pub_thread.native_id) == base
+            assert thread_nice(a.session.publisher.thread.native_id) == base
             _wait(lambda: a.session._publish_hz() > 0 and b.session._publish_hz() > 0,
                   what="both scenes publishing")
             _wait(lambda: b.session._publish_hz() < 0.75 * a.session._publish_hz()

@@ -57,7 +57,7 @@ Object.defineProperty(Navigator.prototype, 'hid', {configurable: true, get: () =
 @pytest.fixture(scope="module")
 def server():
     from app.web.page import render_page
-    from app.session.session import new_tab_id
+    from app.session.registry import new_tab_id
 
     srv = LiveServer()
     keys = srv.app.state.tab_keys

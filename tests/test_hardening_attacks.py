@@ -108,7 +108,8 @@ def test_a_release_right_after_its_claim_ends_the_session_the_claim_started() ->
     is built there), and the disconnect is reported meanwhile. With a thread per claim and
     per release the release found nothing to end and the claim then started a session no
     client would ever end (5 of 5 left running); in order, each ends."""
-    from app.session.session import SessionRegistry, SessionSettings
+    from app.session.registry import SessionRegistry
+    from app.session.settings import SessionSettings
     from app.session.trial_engine import make_trial_engine
 
     def slow_plan(tab: str):
@@ -170,7 +171,7 @@ def test_input_sockets_waiting_for_sessions_hold_no_thread_and_leave_with_their_
 
 
 def test_too_many_waiting_sockets_are_refused_clearly(monkeypatch) -> None:
-    import app.session.session as sessions
+    import app.session.registry as sessions
 
     monkeypatch.setattr(sessions, "MAX_WAITERS", 2)
     app = create_app(ServerSettings(session_wait_s=30.0, researcher_token=CRED), with_view=False)

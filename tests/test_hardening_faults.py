@@ -20,7 +20,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.web.server import ServerSettings, create_app
-from app.session.session import SessionSettings
+from app.session.settings import SessionSettings
 from app.session.trial_engine import TrialEngine
 from app.web.viser_wire import SUBPROTOCOL, camera_message_bytes
 from tests.conftest import input_auth

@@ -209,6 +209,7 @@ def test_the_loop_feeds_its_netstats_every_input_and_each_lapse():
     the lapses the loop itself recorded (at least the stall's), and time held after them; an
     engine with attach_network is handed it."""
     from app.session.loop import ControlLoop
+    from app.session.messages import InputConnected, InputReading, StopLoop
     from app.session.trial_engine import make_trial_engine
 
     attached = []
@@ -226,14 +227,14 @@ def test_the_loop_feeds_its_netstats_every_input_and_each_lapse():
         calls[0] += 1
         c, now = calls[0], time.perf_counter()
         if c == 1:
-            return [("connect", None, now)]
+            return [InputConnected(now)]
         if c > 100 * 16 + 400 + 50 * 16:
-            return [("stop", None, now)]
+            return [StopLoop(now)]
         if c % 16 or 100 * 16 < c <= 100 * 16 + 400:
             return []
         seq[0] += 1
-        return [("input", DeviceInput(seq=seq[0], t_client=1000.0 + 16.0 * c, u=(0.3, 0.0), grasp=False,
-                                      device="gamepad", rtt_ms=120.0), now)]
+        return [InputReading(DeviceInput(seq=seq[0], t_client=1000.0 + 16.0 * c, u=(0.3, 0.0),
+                                         grasp=False, device="gamepad", rtt_ms=120.0), now)]
 
     loop.run(inbox=inbox, publish=lambda r: None, stopped=lambda: False)
     s = loop.net.summary(time.perf_counter())

@@ -9,13 +9,15 @@ keyboard and sends JSON messages over ``/ws/input``. Nothing it sends is trusted
   command is a *lease*: it is only valid for ``lease_s`` (150 ms, the stale-input stop of teleop
   servo stacks) after the last fresh message; a hidden tab or a disconnect revokes it at once.
   An expired or revoked lease commands zero deflection, so the arm holds.
-* :class:`RateCap` is a token bucket per connection; messages over the cap are dropped.
+* :class:`app.session.rate_cap.RateCap` (a token bucket per connection) drops messages over
+  the cap before they are parsed.
 
 Deflection ``u`` is dimensionless in the unit disc (planar sessions: ``[u_x, u_y]``) or the unit
-ball (3-D sessions, issue #19: ``[u_x, u_y, u_z]``, ``u_z > 0`` up); the session scales it by
+ball (3-D sessions: ``[u_x, u_y, u_z]``, ``u_z > 0`` up); the session scales it by
 ``max_speed`` [m/s] to the paper's human command velocity ``v_h``. A reading keeps the number of
-components it came with; the engine takes ``v_h[:dims]`` and pads a missing ``u_z`` with 0. Times here are seconds of a monotonic server
-clock passed in by the caller (this module reads no clock itself).
+components it came with; the engine takes ``v_h[:dims]`` and pads a missing ``u_z`` with 0.
+Times here are seconds of a monotonic server clock passed in by the caller (this module reads
+no clock itself).
 """
 
 from __future__ import annotations
@@ -33,9 +35,6 @@ MAX_MESSAGE_BYTES = 4096
 #: lease while J < 66 ms (lapses per minute behind a proxy: ``benchmarks/network.py``). Only a
 #: stall (no input for 150 ms at the server) lapses it — the hold it exists for.
 LEASE_S = 0.150
-#: Accepted input rate per connection [messages/s] (sustained) and burst [messages].
-RATE_PER_S = 250.0
-RATE_BURST = 250.0  # one second's worth: messages that queue up while the server is busy arrive together
 #: Largest accepted sequence number: 2^31 − 1, over a year of messages at 60 Hz. Sequence
 #: numbers start afresh with each input connection (:meth:`InputLease.connect`), so neither a
 #: huge one nor a long session can leave a tab unable to send newer ones.
@@ -45,7 +44,7 @@ MAX_RTT_MS = 60_000.0
 #: Deepest JSON nesting accepted in an input message (a valid one has depth 2).
 MAX_DEPTH = 8
 #: Most components of a deflection ``v``: (u_x, u_y) in the desk plane, u_z (up) in a 3-D
-#: session (issue #19). A free-play lease takes either; a study's lease takes 2 (planar).
+#: session. A free-play lease takes either; a study's lease takes 2 (planar).
 MAX_INPUT_DIMS = 3
 
 
@@ -141,7 +140,8 @@ def parse_input_message(raw: str | bytes) -> InputMessage:
     "v": [u_x, u_y] with u_x² + u_y² ≤ 1 (a 3-D session's page: [u_x, u_y, u_z] with
     u_x² + u_y² + u_z² ≤ 1, u_z > 0 up), "grasp": bool, "device": "gamepad" | "spacemouse" |
     "keyboard", "enable"?: bool, "rtt"?: 0 ≤ ms ≤ 60000}`` (``rtt``: the page's latest measured
-    input→state round trip, recorded in the trial's network statistics, never used to steer); ``{"type": "visibility", "seq", "t", "hidden": bool}``;
+    input→state round trip, recorded in the trial's network statistics, never used to steer);
+    ``{"type": "visibility", "seq", "t", "hidden": bool}``;
     ``{"type": "ping", "seq", "t"}``. An input with ``enable: false`` (dead-man released)
     is read as zero deflection and no grasp.
     """
@@ -322,7 +322,7 @@ class InputLease:
         components than :attr:`dims` (counted)."""
         if msg.seq <= self._seq:
             return False
-        device = InputDevice(msg.device)  # a InputDevice, or its value
+        device = InputDevice(msg.device)  # an InputDevice, or its value
         if self.only is not None and device is not self.only:
             self.wrong_device += 1
             self.last_wrong = (device, now)
@@ -382,26 +382,3 @@ class InputLease:
                                  self._t_last + self.lease_s, dev)
         return LeasedCommand(self._u, self._grasp, True, "live", self._seq, self._t_client, None,
                              dev)
-
-
-class RateCap:
-    """Token bucket: ``allow(now)`` is False once more than ``burst`` messages arrive faster
-    than ``rate`` per second [1/s]. Dropped messages change nothing."""
-
-    def __init__(self, *, rate: float = RATE_PER_S, burst: float = RATE_BURST) -> None:
-        if rate <= 0 or burst < 1:
-            raise ValueError(f"RateCap needs rate > 0 and burst >= 1, got {rate!r}, {burst!r}")
-        self.rate, self.burst = rate, burst
-        self._tokens = burst
-        self._t: float | None = None
-        self.dropped = 0
-
-    def allow(self, now: float) -> bool:
-        if self._t is not None:
-            self._tokens = min(self.burst, self._tokens + (now - self._t) * self.rate)
-        self._t = now
-        if self._tokens >= 1.0:
-            self._tokens -= 1.0
-            return True
-        self.dropped += 1
-        return False

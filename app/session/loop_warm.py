@@ -1,6 +1,6 @@
-"""Imported once by the loop processes' fork server (:data:`app.session.session.LOOP_PRELOAD`): the
-compiled kernels and the ACT network are loaded there, so every session's forked loop process
-starts with them (loading numba's cached code and the weights costs ~1 s per process).
+"""Imported once by the loop processes' fork server (:data:`app.session.process_context.LOOP_PRELOAD`):
+the compiled kernels and the ACT network are loaded there, so every session's forked loop
+process starts with them instead of loading numba's cached code and the weights itself.
 
 A failure here must not take the fork server down: it is logged, and each loop process then
 loads what it needs itself (and reports any error to its page).

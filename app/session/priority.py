@@ -1,11 +1,11 @@
 """CPU priority of best-effort sessions: the sessions a machine can hold keep real time.
 
-Two cores hold about four served sessions in real time (``benchmarks/serve.py``). With more,
-an even share of the CPU would make *every* loop miss ticks (measured with 8 clients: 0 of 8
-held 1 kHz). So the first :attr:`app.session.session.SessionSettings.realtime_capacity` live sessions
-run at full priority and any later one runs *best-effort*: its loop (process or thread) and
-its scene publisher run at nice +:data:`BEST_EFFORT_NICE`; on a loaded machine the realtime
-sessions keep their 1 kHz loops and the best-effort ones are what degrades. The priority is
+A machine holds a bounded number of served sessions in real time (``benchmarks/serve.py``);
+with more, an even share of the CPU would make *every* loop miss ticks. So the first
+:attr:`app.session.settings.SessionSettings.realtime_capacity` live sessions run at full
+priority and any later one runs *best-effort*: its loop (process or thread) and its scene
+publisher run at nice +:data:`BEST_EFFORT_NICE`; on a loaded machine the realtime sessions keep
+their 1 kHz loops and the best-effort ones are what degrades. The priority is
 decided when a session starts (a best-effort session stays best-effort: an unprivileged
 process can lower a priority, never raise it back); the API shows it per session.
 
@@ -55,10 +55,8 @@ def one_blas_thread() -> None:
 
     The control loop's matrices are tiny (6×7 Jacobians, the policies' 32-wide layers). With
     OpenBLAS's default of one thread per core, some products hand work to a second BLAS thread
-    that busy-waits; on a loaded machine that thread is not scheduled and the caller spins:
-    measured in a served loop process, decision ticks of 4–16 ms of CPU (against ~0.5 ms),
-    each one a burst of missed ticks; with another process busy on the second core, 77 ticks
-    over 2 ms of CPU in 120 s of a trial with OpenBLAS's default, 1 with one thread.
+    that busy-waits; on a loaded machine that thread is not scheduled and the caller spins, and
+    each such decision tick is a burst of missed ticks (figures in benchmarks/README.md).
     """
     from threadpoolctl import threadpool_limits
 
