@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from app.cli.main import main
+from app.session.messages import Restart, SwitchLayout
 from app.session.trial_engine import (LAYOUT_2D, LAYOUT_3D, FreePlayEngines, TrialEngine, free_play_engines,
                               layout_dims)
 from iagf.errors import IAGFError
@@ -29,7 +30,8 @@ def planar_only(monkeypatch):
 
 
 def _session(make_engine):
-    from app.session.session import Session, SessionSettings
+    from app.session.session import Session
+    from app.session.settings import SessionSettings
 
     return Session(tab="d" * 22, client=None, make_engine=make_engine, make_view=None,
                    settings=SessionSettings(), method="SA", isolation="thread")
@@ -104,12 +106,13 @@ def test_a_session_switches_mode_through_its_loop_message_and_study_sessions_can
     s.request_dims(2)  # already: nothing to do
     assert s._inbox.empty()
     s.request_dims(3)
-    kind, arg, _ = s._inbox.get_nowait()
-    assert kind == "layout" and arg == base.with_dims(3) and s.dims == 3 and s.layout == "default"
+    msg = s._inbox.get_nowait()
+    assert isinstance(msg, SwitchLayout) and msg.layout == base.with_dims(3)
+    assert s.dims == 3 and s.layout == "default"
     s.request_layout(LAYOUT_3D)  # a 3-D layout in 3-D
-    assert s._inbox.get_nowait()[1] == LAYOUT_3D and s.layout == LAYOUT_3D
+    assert s._inbox.get_nowait().layout == LAYOUT_3D and s.layout == LAYOUT_3D
     s.request_dims(2)
-    kind, arg, _ = s._inbox.get_nowait()
+    arg = s._inbox.get_nowait().layout
     assert arg == FreePlayEngines("default", 2, policy="analytic") and s.layout == "default"
     with pytest.raises(IAGFError, match="does not support 2-D"):
         s.request_layout(LAYOUT_3D)
@@ -121,10 +124,10 @@ def test_a_session_switches_mode_through_its_loop_message_and_study_sessions_can
     # the loop: the message's factory replaces its own; the method is kept
     loop = ControlLoop(base, "SA", physics_hz=1000.0, publish_hz=40.0, lease_s=0.15, max_speed=0.25)
     assert loop.engine.dims == 2
-    loop.handle("layout", base.with_dims(3), 0.0)
+    loop.handle(SwitchLayout(base.with_dims(3), 0.0))
     assert loop.engine.dims == 3 and loop.engine.trial.spec.dims == 3
     assert loop.engine.trial.spec.method.value == "SA" and loop.engine.layout == "default"
-    loop.handle("reset", None, 0.0)
+    loop.handle(Restart(0.0))
     assert loop.engine.dims == 3
 
 
@@ -171,11 +174,11 @@ def test_the_panel_refuses_a_layout_without_the_session_s_mode(viser_client):  #
     assert panel.layout.value == "default" and session.layout == "default"
     assert session._inbox.empty()  # nothing asked of the loop
     panel.dims_box.value = True  # then the 3-D toggle: the layout kept (default supports 3-D)
-    kind, arg, _ = session._inbox.get_nowait()
-    assert kind == "layout" and arg.dims == 3 and arg.layout == "default"
+    msg = session._inbox.get_nowait()
+    assert isinstance(msg, SwitchLayout) and msg.layout.dims == 3 and msg.layout.layout == "default"
     assert "3-D field" in panel.header.content
     panel.layout.value = LAYOUT_3D  # now it is a layout of the mode
-    assert session._inbox.get_nowait()[1] == LAYOUT_3D
+    assert session._inbox.get_nowait().layout == LAYOUT_3D
     study = _session(lambda method: None)  # engines without modes: no toggle
     p2 = ResearcherPanel(client, study, OverlayFlags())
     p2.build(TrialEngine("SA", policy="analytic").observe(method="SA", lease=_lease()))

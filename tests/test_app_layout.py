@@ -6,6 +6,7 @@ import pytest
 
 from app.cli.main import main
 from tests.test_app_scene_pose import viser_client  # noqa: F401  (fixture: real server + client)
+from app.session.messages import Restart, SwitchLayout
 from app.session.trial_engine import free_play_engines
 from iagf.errors import IAGFError
 
@@ -26,7 +27,8 @@ def test_free_play_engines_build_trials_on_the_layout_and_survive_pickling():
 
 
 def _session(make_engine):
-    from app.session.session import Session, SessionSettings
+    from app.session.session import Session
+    from app.session.settings import SessionSettings
 
     return Session(tab="t" * 22, client=None, make_engine=make_engine, make_view=None,
                    settings=SessionSettings(), method="IAGF-SA", isolation="thread")
@@ -39,14 +41,14 @@ def test_the_loop_switches_layout_and_keeps_the_method():
     loop = ControlLoop(free_play_engines("default"), "IAGF-SA", physics_hz=1000.0, publish_hz=40.0,
                        lease_s=0.15, max_speed=0.25)
     assert loop.engine.trial.spec.layout == "default"
-    loop.handle("layout", "singular", 0.0)
+    loop.handle(SwitchLayout("singular", 0.0))
     assert loop.engine.trial.spec.layout == "singular" and loop.engine.trial.spec.method.value == "IAGF-SA"
-    loop.handle("reset", None, 0.0)  # a restart stays on the new layout
+    loop.handle(Restart(0.0))  # a restart stays on the new layout
     assert loop.engine.trial.spec.layout == "singular"
     fixed = ControlLoop(make_trial_engine, "NA", physics_hz=1000.0, publish_hz=40.0, lease_s=0.15,
                         max_speed=0.25)
     with pytest.raises(ValueError, match="no layouts"):
-        fixed.handle("layout", "singular", 0.0)
+        fixed.handle(SwitchLayout("singular", 0.0))
 
 
 def test_a_session_refuses_unknown_layouts_and_fixed_ones():
@@ -58,8 +60,8 @@ def test_a_session_refuses_unknown_layouts_and_fixed_ones():
         s.request_layout("nope")
     assert s._inbox.empty()  # nothing was asked of the loop
     s.request_layout("singular")
-    kind, arg, _ = s._inbox.get_nowait()
-    assert (kind, arg) == ("layout", "singular") and s.layout == "singular"
+    msg = s._inbox.get_nowait()
+    assert isinstance(msg, SwitchLayout) and msg.layout == "singular" and s.layout == "singular"
     study_like = _session(make_trial_engine)
     assert study_like.layout is None
     with pytest.raises(IAGFError, match="fixed"):
@@ -81,5 +83,5 @@ def test_the_researcher_panel_offers_the_layouts(viser_client):  # noqa: F811
     panel.build(engine.observe(method="IAGF-SA", lease=lease))
     assert panel.layout is not None and tuple(panel.layout.options) == tuple(LAYOUTS)
     panel.layout.value = "singular"  # what the page's menu does
-    kind, arg, _ = session._inbox.get_nowait()
-    assert (kind, arg) == ("layout", "singular")
+    msg = session._inbox.get_nowait()
+    assert isinstance(msg, SwitchLayout) and msg.layout == "singular"

@@ -18,7 +18,8 @@ from app.view.flags import OverlayFlags
 from app.view.scene import SceneView
 from app.view.session_view import SessionView
 from app.view.style import FIELD_SCALE_M, FIELD_STYLE, NOT_APPLIED_THICKNESS, OVERLAY_Z, mode_color
-from app.session.session import Session, SessionSettings
+from app.session.session import Session
+from app.session.settings import SessionSettings
 from app.study.view import ParticipantScene
 from app.session.trial_engine import TrialEngine
 from iagf.field import FieldMode, intent_d2

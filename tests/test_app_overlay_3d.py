@@ -168,7 +168,8 @@ def _wait(cond, timeout=90.0, what="condition"):
 
 
 def test_the_panel_s_3d_toggle_switches_a_served_session_and_back(viser_client):  # noqa: F811
-    from app.session.session import Session, SessionSettings
+    from app.session.session import Session
+    from app.session.settings import SessionSettings
 
     client, _ = viser_client
     session = Session(tab="overlay3d-test-tab", client=client,

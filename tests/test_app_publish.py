@@ -25,7 +25,7 @@ from viser import _messages
 from app.web import viser_wire
 from app.session.priority import OS_THREAD_NAME_MAX, name_os_thread
 from app.web.server import ServerSettings, create_app
-from app.session.session import SessionSettings
+from app.session.settings import SessionSettings
 from app.web.viewer import VISER_THREAD_NAME, ViserHost
 from benchmarks.publish import WireClient, _Session, snapshots
 
@@ -159,7 +159,7 @@ def test_a_session_s_threads_and_viser_s_event_loop_carry_their_names_in_the_os(
         try:
             s = tab.session
             short = s.tab[:6]
-            for t, prefix in ((s._pub_thread, "pub"), *zip(s._loop_threads, ("recv", "fwd"))):
+            for t, prefix in ((s.publisher.thread, "pub"), *zip(s.loop.threads, ("recv", "fwd"))):
                 _wait(lambda t=t, prefix=prefix: _comm(t.native_id) == f"{prefix}-{short}",
                       what=f"the {prefix} thread named in the OS")
         finally:
@@ -179,7 +179,7 @@ def test_a_session_s_threads_and_viser_s_event_loop_carry_their_names_in_the_os(
 
 def test_the_receiver_takes_each_lease_lapse_of_the_repeated_reports_once_in_order():
     from app.session.input import LeasedCommand
-    from app.session.loop import LeaseEvent, LoopReport
+    from app.session.messages import LeaseEvent, LoopReport
     from app.session.session import Session
 
     s = Session(tab="t" * 22, client=None, make_engine=lambda m: None, make_view=None,

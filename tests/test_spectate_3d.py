@@ -96,7 +96,8 @@ def _wait(cond, timeout=90.0, what="condition"):
 
 
 def test_panel_and_spectator_follow_a_mode_and_layout_switched_through_the_api(two_clients):
-    from app.session.session import Session, SessionSettings
+    from app.session.session import Session
+    from app.session.settings import SessionSettings
 
     own, watcher = two_clients
     session = Session(tab="spectate3d-test-tab", client=own,
@@ -145,7 +146,8 @@ def test_panel_and_spectator_follow_a_mode_and_layout_switched_through_the_api(t
 
 
 def test_a_spectator_joining_after_the_switch_draws_the_shelf(two_clients):
-    from app.session.session import Session, SessionSettings
+    from app.session.session import Session
+    from app.session.settings import SessionSettings
 
     own, watcher = two_clients
     session = Session(tab="spectate3d-late-tab", client=own,
