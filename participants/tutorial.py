@@ -28,19 +28,30 @@ within ~0.3 s of zero command).
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass, replace
 
 from iagf.errors import IAGFError
 
+
+class TutorialStep(enum.StrEnum):
+    """A guided step of the tutorial (see the module docstring for when each is done)."""
+
+    STEER = "steer"
+    STOP = "stop"
+    GRASP = "grasp"
+    SWITCH = "switch"
+
+
 #: The steps, in the order they must be done.
-STEPS: tuple[str, ...] = ("steer", "stop", "grasp", "switch")
+STEPS: tuple[TutorialStep, ...] = tuple(TutorialStep)
 #: What the participant is asked to do at each step (the page shows these).
-STEP_TEXT: dict[str, str] = {
-    "steer": "Steer the gripper around the desk with your device.",
-    "stop": "Let go of the stick: hold the gripper still for a moment.",
-    "grasp": "Move over any item and press grasp (A / left button / Space).",
-    "switch": "Listen: when a new item is named, switch to it and grasp that one.",
+STEP_TEXT: dict[TutorialStep, str] = {
+    TutorialStep.STEER: "Steer the gripper around the desk with your device.",
+    TutorialStep.STOP: "Let go of the stick: hold the gripper still for a moment.",
+    TutorialStep.GRASP: "Move over any item and press grasp (A / left button / Space).",
+    TutorialStep.SWITCH: "Listen: when a new item is named, switch to it and grasp that one.",
 }
 #: Path length in the desk plane that completes "steer" [m].
 STEER_PATH_M = 0.15
@@ -79,7 +90,7 @@ class TutorialObs:
 class TutorialProgress:
     """Where the tutorial stands: the steps done (in order) and what the next step has seen."""
 
-    done: tuple[str, ...] = ()
+    done: tuple[TutorialStep, ...] = ()
     path_m: float = 0.0  # path travelled so far [m]
     last: tuple[float, float] | None = None  # the previous observation's x [m]
     last_t: float | None = None  # the previous observation's t [s]
@@ -87,7 +98,7 @@ class TutorialProgress:
     prompted: str | None = None  # the item the latest switch prompt named (after "grasp")
 
     @property
-    def step(self) -> str | None:
+    def step(self) -> TutorialStep | None:
         """The step to do now (None: all done)."""
         return STEPS[len(self.done)] if len(self.done) < len(STEPS) else None
 
@@ -97,7 +108,7 @@ class TutorialProgress:
 
     def public(self) -> list[dict]:
         """The steps for the page: id, text and whether the server judged it done."""
-        return [{"id": s, "text": STEP_TEXT[s], "done": s in self.done, "now": s == self.step}
+        return [{"id": s.value, "text": STEP_TEXT[s], "done": s in self.done, "now": s is self.step}
                 for s in STEPS]
 
 
@@ -113,20 +124,20 @@ def judge(p: TutorialProgress, obs: TutorialObs) -> TutorialProgress:
     still_since = (p.still_since if p.still_since is not None else obs.t) if still else None
     q = replace(p, path_m=p.path_m + moved, last=obs.x, last_t=obs.t, still_since=still_since)
     done = q.done
-    if step == "steer" and q.path_m >= STEER_PATH_M:
-        done += ("steer",)
+    if step is TutorialStep.STEER and q.path_m >= STEER_PATH_M:
+        done += (step,)
         q = replace(q, still_since=None)  # the stop is timed from after the steer
-    elif step == "stop" and still_since is not None and obs.t - still_since >= STILL_HOLD_S:
-        done += ("stop",)
-    elif step == "grasp" and obs.grasped is not None:
-        done += ("grasp",)
-    elif step == "switch":
+    elif step is TutorialStep.STOP and still_since is not None and obs.t - still_since >= STILL_HOLD_S:
+        done += (step,)
+    elif step is TutorialStep.GRASP and obs.grasped is not None:
+        done += (step,)
+    elif step is TutorialStep.SWITCH:
         if obs.prompt is not None:
             q = replace(q, prompted=obs.prompt)
         elif obs.grasped is not None and q.prompted is not None and obs.grasped == q.prompted:
-            done += ("switch",)
+            done += (step,)
     return replace(q, done=done)
 
 
 __all__ = ["STEPS", "STEP_TEXT", "STEER_PATH_M", "STILL_HOLD_S", "STILL_SPEED", "TutorialObs",
-           "TutorialProgress", "judge"]
+           "TutorialProgress", "TutorialStep", "judge"]

@@ -7,7 +7,7 @@ import pytest
 
 from iagf.errors import IAGFError
 from participants.tutorial import (STEER_PATH_M, STILL_HOLD_S, STILL_SPEED, STEPS, TutorialObs,
-                                   TutorialProgress, judge)
+                                   TutorialProgress, TutorialStep, judge)
 
 
 def run(obs, p=None):
@@ -85,3 +85,11 @@ def test_time_must_not_go_back():
     p = judge(TutorialProgress(), TutorialObs(1.0, (0, 0), (0, 0)))
     with pytest.raises(IAGFError, match="time order"):
         judge(p, TutorialObs(0.5, (0, 0), (0, 0)))
+
+
+def test_steps_are_a_str_enum_and_the_page_gets_their_names():
+    assert STEPS == tuple(TutorialStep) and [s.value for s in STEPS] == ["steer", "stop", "grasp", "switch"]
+    pub = TutorialProgress(done=(TutorialStep.STEER,)).public()
+    assert [(type(p["id"]), p["id"], p["done"], p["now"]) for p in pub] == [
+        (str, "steer", True, False), (str, "stop", False, True),
+        (str, "grasp", False, False), (str, "switch", False, False)]
