@@ -2,7 +2,7 @@
 
 One object owns the MuJoCo model and data, the operational-space controller
 (:mod:`iagf.sim.controller`), the grasp primitive (:mod:`iagf.sim.grasp`) and pinocchio
-kinematics for m(q). Each :meth:`SimArm.tick` validates the planar command, computes torques
+kinematics for m(q). Each :meth:`SimArm.tick` validates the command, computes torques
 between ``mj_step1`` and ``mj_step2`` and advances the physics by one step. Nothing here reads a
 clock or starts a thread; for one layout, config and seed every run is identical.
 
@@ -182,8 +182,7 @@ class SimArm:
         try:
             self._step(xd0, xd1, vd0, vd1, f0, f1, check=True)
         except CommandRefused:
-            if self._hold_xy is None:
-                self._hold_xy = self.x.copy()
+            self._begin_hold()
             raise
         self._hold_xy = None
 
@@ -197,8 +196,7 @@ class SimArm:
         try:
             self._step3(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, check=True)
         except CommandRefused:
-            if self._hold_xyz is None:
-                self._hold_xyz = self.position
+            self._begin_hold()
             raise
         self._hold_xyz = None
 
@@ -208,15 +206,12 @@ class SimArm:
     def hold(self, steps: int = 1) -> None:
         """Hold the TCP where it was when holding began, for ``steps`` ticks (ẋ_d = 0, f_c = 0);
         in 3-D x, y and z (Eq. 1 toward the held point)."""
+        self._begin_hold()
         if self.dims == 3:
-            if self._hold_xyz is None:
-                self._hold_xyz = self.position
             h0, h1, h2 = self._hold_xyz.tolist()
             for _ in range(steps):
                 self._step3(h0, h1, h2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             return
-        if self._hold_xy is None:
-            self._hold_xy = self.x.copy()
         h0, h1 = self._hold_xy.tolist()
         for _ in range(steps):
             self._step(h0, h1, 0.0, 0.0, 0.0, 0.0)
