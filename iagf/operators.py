@@ -33,7 +33,7 @@ Devices
 
 3-D mode (beyond the paper)
     The observation's vectors are (x, y, z) [m, m/s, N] and the goal of an item is its pre-grasp
-    point (the 3-D trial of :mod:`iagf.trial`); the human model is the same law on 3-vectors (proportional
+    point (:class:`iagf.trial.Trial3D`); the human model is the same law on 3-vectors (proportional
     approach to the goal point, the same motor noise per axis, the grasp once within
     ``grasp_radius`` of the goal point in 3-D). The joystick is two sticks: the left one gives
     x, y (its deadzone and saturation on the 2-D deflection, as in the plane), the right one's
