@@ -35,6 +35,7 @@ import numpy as np
 from iagf.command import HumanCommand
 from iagf.config import IAGFConfig
 from iagf.devices import Device
+from iagf.field import FieldMode
 from iagf.operators import OperatorParams
 from iagf.scenarios import GOALS, TASKS, Scenario
 from iagf.simulate import run_trial
@@ -235,7 +236,7 @@ def targets(cfg: IAGFConfig, trials: int, method: str = "IAGF-SA") -> dict:
                     rises.append(rise)
                     if math.isfinite(rise) and rise > 0:
                         w = (t >= turn) & (t < turn + rise)
-                        shares.append(float(np.mean([mode[i] == "passive" for i in np.nonzero(w)[0]])))
+                        shares.append(float(np.mean([mode[i] == FieldMode.PASSIVE.value for i in np.nonzero(w)[0]])))
     bis = bisector_share(cfg)
     res = {
         "accuracy_at_half_path": acc_hits / max(acc_n, 1),
