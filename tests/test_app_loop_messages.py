@@ -91,3 +91,28 @@ def test_every_message_pickles_small_and_equal():
         assert type(msg) in TO_LOOP + FROM_LOOP
         assert not hasattr(msg, "__dict__")  # slotted
         assert pickle.loads(pickle.dumps(msg)) == msg
+
+
+def test_a_loop_process_refuses_what_is_no_message_on_its_pipe_and_keeps_running():
+    import time
+
+    s = Session(tab="p" * 22, client=None, make_engine=make_trial_engine, make_view=None,
+                settings=SessionSettings(isolation="process"), method="SA")
+    assert isinstance(s.loop, ProcessLoop) and isinstance(s.loop, LoopHandle)
+    s.start()
+    try:
+        assert s.engine_model(timeout=60.0) is not None and s.pid is not None
+        s.loop._conn.send(("input", None, 0.0))  # the old tuple protocol, past the handle's check
+        s.loop._conn.send("stop")
+        deadline = time.monotonic() + 30.0
+        seq = 0
+        while s.input_accepted < 3 and time.monotonic() < deadline:
+            seq += 1
+            s.submit(DeviceInput(seq=seq, t_client=float(seq), u=(0.2, 0.0), grasp=False,
+                                 device=InputDevice.GAMEPAD), time.perf_counter())
+            time.sleep(0.02)
+        assert s.input_accepted >= 3  # still ticking, applying inputs
+        assert s.status()["error"] is None and s.alive
+    finally:
+        s.close("test over")
+    assert s.end_reason == "test over"
