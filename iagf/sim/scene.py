@@ -20,7 +20,7 @@ controller's posture task is documented next to the layout (:data:`DEFAULT_LAYOU
 a layout says which modes it supports (``Layout.dims``) and the height range of its 3-D
 workspace volume (``Layout.z_range``); an item's 3-D goal is its pre-grasp point
 (:func:`goal_point`). :data:`SHELF_LAYOUT` puts B on a raised tray in line with A on the desk.
-A layout without shelves builds the MJCF it built before shelves existed.
+A layout without shelves adds no shelf bodies to the MJCF.
 """
 
 from __future__ import annotations
@@ -536,8 +536,8 @@ def _shelf_mjcf(shelf: Shelf) -> str:
 def build_mjcf(layout: Layout) -> str:
     """The MJCF text of the whole scene for ``layout`` (see the module docstring).
 
-    Shelves are world geoms after the desk; a layout without shelves gives the text it gave
-    before shelves existed, byte for byte (tests/test_sim_3d.py).
+    Shelves are world geoms after the desk; a layout without shelves has none, and its text is
+    fixed byte for byte (tests/test_sim_3d.py holds its digest).
     """
     urdf = ET.parse(panda_urdf_path()).getroot()
     assets, robot = _robot_mjcf(urdf)
