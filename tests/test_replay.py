@@ -210,19 +210,19 @@ def study_client(recorded):
     from fastapi import FastAPI
     from fastapi.testclient import TestClient
 
-    from app.study.routes import study_router
+    from app.study.compose import compose_study
 
     _path, _snaps, _engine, service, store, d = recorded
     api = FastAPI()
-    router = study_router(store, researcher_token=CRED, output_dir=d)
-    api.include_router(router)
+    study = compose_study(store, researcher_token=CRED, output_dir=d)
+    api.include_router(study.router)
     with TestClient(api) as c:
-        yield c, router, service, store
-    router.replays.stop()
+        yield c, study, service, store
+    study.replays.stop()
 
 
 def test_replay_route_needs_the_researcher(study_client):
-    c, router, service, store = study_client
+    c, study, service, store = study_client
     p = store.participants(service.study_id)[0]
     lst = f"/study/api/researcher/participants/{p.code}/recordings"
     op = f"/study/api/researcher/participants/{p.code}/trials/0/replay"
@@ -245,7 +245,7 @@ def test_replay_route_needs_the_researcher(study_client):
 
 
 def test_replay_route_refuses_a_bad_recording(study_client, bad_files):
-    c, router, service, store = study_client
+    c, study, service, store = study_client
     p = store.participants(service.study_id)[0]
     row = next(t for t in store.trials(p.id) if t.index == 0)
     R = {"Authorization": f"Bearer {CRED}"}

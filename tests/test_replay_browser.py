@@ -21,11 +21,10 @@ def replay_server(tmp_path_factory):
 
     from app.watch.replay import REPLAY_LEASE  # noqa: F401  (the module the server uses)
     from app.watch.replay_server import replay_app
-    from app.study.live import _recorded
     from app.session.trial_engine import TrialEngine
     from app.web.viewer import MAX_VISER_MESSAGE_BYTES
     from iagf.command import HumanCommand
-    from participants.recording import TrialFrame, TrialRecorder
+    from participants.recording import RecordedSample, TrialFrame, TrialRecorder
 
     path = tmp_path_factory.mktemp("replay") / "trial.mcap"
     eng = TrialEngine("IAGF-SA", policy="analytic", seed=2)
@@ -41,7 +40,7 @@ def replay_server(tmp_path_factory):
         if k == 1500:
             rec.event(tr.t, "switch_prompt", goal="C")
     for s in tr.samples[:-1]:
-        rec.write(_recorded(s, ()))
+        rec.write(RecordedSample.of_step(s))
     rec.close(status="timeout", t_grasp=None, duration_s=tr.t)
 
     api, hub, rid = replay_app(path)
@@ -127,13 +126,13 @@ def study_server(recorded):  # noqa: F811
     import uvicorn
     from fastapi import FastAPI
 
-    from app.study.routes import study_router
+    from app.study.compose import compose_study
     from app.web.viewer import MAX_VISER_MESSAGE_BYTES
 
     _path, _snaps, _engine, _service, store, d = recorded
     api = FastAPI()
-    router = study_router(store, researcher_token=CRED, output_dir=d)
-    api.include_router(router)
+    study = compose_study(store, researcher_token=CRED, output_dir=d)
+    api.include_router(study.router)
     port = _free_port()
     server = uvicorn.Server(uvicorn.Config(api, host="127.0.0.1", port=port, log_level="warning",
                                            ws_max_size=MAX_VISER_MESSAGE_BYTES))
@@ -143,14 +142,14 @@ def study_server(recorded):  # noqa: F811
     while not server.started:
         assert time.monotonic() < deadline and th.is_alive(), "the study server did not start"
         time.sleep(0.05)
-    yield f"http://127.0.0.1:{port}", router
+    yield f"http://127.0.0.1:{port}", study
     server.should_exit = True
     th.join(timeout=20)
-    router.replays.stop()
+    study.replays.stop()
 
 
 def test_dashboard_replay_button_opens_the_trial(study_server, browser):
-    base, router = study_server
+    base, study = study_server
     ctx = browser.new_context(viewport={"width": 1400, "height": 900})
     page = ctx.new_page()
     try:
@@ -165,7 +164,7 @@ def test_dashboard_replay_button_opens_the_trial(study_server, browser):
         replay_page = popup.value
         replay_page.wait_for_url("**/study/replay/**", timeout=scaled(30) * 1000)
         rid = replay_page.url.rsplit("/", 1)[-1]
-        view = _wait(lambda: next((v for v in router.replays.views(rid) if v.shown > 0), None),
+        view = _wait(lambda: next((v for v in study.replays.views(rid) if v.shown > 0), None),
                      "the replay scene of the dashboard's trial")
         assert view.replay.summary()["index"] == 0 and len(view.replay.frames) > 40
     finally:

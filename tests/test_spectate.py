@@ -27,7 +27,7 @@ from viser import _messages
 
 from app.web.server import ServerSettings
 from app.session.settings import SessionSettings
-from app.study.live import StudySettings
+from app.study.settings import StudySettings
 from app.web.viser_wire import SUBPROTOCOL, auth_message, camera_message_bytes, decode_frame, free_play_tab
 from app.watch.spectate import MAX_SPECTATORS
 from participants.study import CONSENT, StudyConfig
