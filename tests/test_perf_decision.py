@@ -3,7 +3,7 @@
 :meth:`DecisionLoop.step` runs inference and blending in one compiled call
 (:func:`iagf.decision_kernel.infer_and_blend`). ``ReferenceLoop`` below is the step written with
 the validated public functions (encoder, update_posterior, confidence, robot_action, β, blend)
-on 6-step deques, as it was before the kernel; both loops run side by side on the same policies'
+on 6-step deques (the paper's equations one call each); both loops run side by side on the same policies'
 actions, through slow commands (no update), the windows' filling, a change of heading and a
 reset, and must agree to 1e-12.
 """
