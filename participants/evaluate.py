@@ -15,7 +15,8 @@ evaluated here.
 3-D trial (``TrialSpec(dims=3)``) on a layout that supports it — "shelf" by default
 (:data:`DEFAULT_LAYOUT_3D`), where one goal stands on a raised shelf — with the operators in 3-D
 (:mod:`iagf.operators`) and the same four metrics (alignment in a ball around the goal point, m(q)
-of the full 6-D Jacobian). Its rows carry ``dims`` and ``layout`` columns; planar rows are as before.
+of the full 6-D Jacobian). Its rows carry ``dims`` and ``layout`` columns; rows of a planar
+evaluation on the default desk have neither.
 """
 
 from __future__ import annotations

@@ -113,14 +113,13 @@ class TrialEngine:
         self._new_trial()
 
     def _new_trial(self) -> None:
-        from iagf.scenarios import TASKS, Scenario
         from iagf.methods import Method
+        from iagf.scenarios import TASKS, Scenario
         from iagf.trial import Trial, TrialSpec
 
-        extra = {} if self.dims == 2 else {"dims": self.dims}  # planar: the spec as before
         spec = TrialSpec(method=Method.parse(self.method), task=TASKS[Scenario.S1][0],
                          timeout_s=FREE_PLAY_TIMEOUT_S, policy=self.policy, config=self.config,
-                         seed=self.seed, free_play=True, layout=self.layout, **extra)
+                         seed=self.seed, free_play=True, layout=self.layout, dims=self.dims)
         self.trial = Trial(spec)
         self.arm = self.trial.arm
         self.model = self.arm.model
