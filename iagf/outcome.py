@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from iagf.errors import IAGFError
+from iagf.events import EventKind
 
 #: An item counts as knocked over beyond this tilt of its up axis from the vertical [rad] (60°).
 KNOCKED_TILT_RAD = math.radians(60.0)
@@ -106,11 +107,11 @@ def free_play_outcome(events: Iterable[Any], item_quats: Mapping[str, ArrayLike]
     success = missed = None
     last_start = -math.inf
     for e in events:
-        if e.kind == "grasp_success":
+        if e.kind == EventKind.GRASP_SUCCESS:  # == : a recording's kind may be the plain string
             success = e
-        elif e.kind == "grasp_missed":
+        elif e.kind == EventKind.GRASP_MISSED:
             missed = e
-        elif e.kind == "grasp_start":
+        elif e.kind == EventKind.GRASP_START:
             last_start = e.t
     if success is not None:
         return Outcome(OutcomeKind.GRASPED, success.goal, float(success.t))

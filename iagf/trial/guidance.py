@@ -80,17 +80,21 @@ class Guidance:
         if mode is None:
             return _ZERO2 if len(x_d) == 2 else _ZERO3
         k = self.k
-        if mode is FieldMode.PASSIVE:
-            if len(x_d) == 2:
-                return k * measured[2], k * measured[3]
-            return k * measured[3], k * measured[4], k * measured[5]
-        c = self.D_a
         if len(x_d) == 2:
-            return (k * (x_d[0] - measured[0]) + c * (xd_dot[0] - measured[2]),
-                    k * (x_d[1] - measured[1]) + c * (xd_dot[1] - measured[3]))
-        return (k * (x_d[0] - measured[0]) + c * (xd_dot[0] - measured[3]),
-                k * (x_d[1] - measured[1]) + c * (xd_dot[1] - measured[4]),
-                k * (x_d[2] - measured[2]) + c * (xd_dot[2] - measured[5]))
+            x0, x1, v0, v1 = measured
+            if mode is FieldMode.PASSIVE:
+                return k * v0, k * v1
+            r0, r1 = x_d
+            s0, s1 = xd_dot
+            c = self.D_a
+            return k * (r0 - x0) + c * (s0 - v0), k * (r1 - x1) + c * (s1 - v1)
+        x0, x1, x2, v0, v1, v2 = measured
+        if mode is FieldMode.PASSIVE:
+            return k * v0, k * v1, k * v2
+        r0, r1, r2 = x_d
+        s0, s1, s2 = xd_dot
+        c = self.D_a
+        return k * (r0 - x0) + c * (s0 - v0), k * (r1 - x1) + c * (s1 - v1), k * (r2 - x2) + c * (s2 - v2)
 
 
 _ZERO2 = (0.0, 0.0)

@@ -271,7 +271,10 @@ class Trial:
             self.samples.append(TrialSample(**self._pending, f_c=np.array(f)))
             self._pending = None
         try:
-            self._step_arm(*r, *s, *f)
+            if self.dims == 2:  # positional floats: the arm's float entry (a starred call costs more)
+                self._step_arm(r[0], r[1], s[0], s[1], f[0], f[1])
+            else:
+                self._step_arm(r[0], r[1], r[2], s[0], s[1], s[2], f[0], f[1], f[2])
         except CommandRefused as exc:
             self.events.append(TrialEvent(self.t, EventKind.COMMAND_REFUSED, detail=str(exc)))
             self.arm.hold()
