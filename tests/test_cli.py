@@ -32,3 +32,16 @@ def test_bad_argument_is_a_clear_error():
     assert out.returncode != 0
     assert "error: C must lie in [0, 1]" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_the_command_lines_choices_are_the_vocabularys_values():
+    from app.cli.choices import DEVICES, ISOLATIONS, METHODS, POLICIES
+    from app.session.settings import Isolation
+    from iagf.decision import PolicyKind
+    from iagf.devices import Device
+    from iagf.methods import Method
+
+    assert METHODS == tuple(m.value for m in Method)
+    assert DEVICES == tuple(d.value for d in Device)
+    assert POLICIES == tuple(k.value for k in PolicyKind)
+    assert ISOLATIONS == tuple(i.value for i in Isolation)

@@ -8,6 +8,9 @@ import os
 import sys
 import time
 
+from app.cli.choices import DEVICES, POLICIES
+from iagf.devices import Device
+
 
 def add_smoke(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -15,8 +18,8 @@ def add_smoke(sub: argparse._SubParsersAction) -> None:
         help="one short headless trial per method with a simulated operator; non-zero exit on failure",
     )
     p.add_argument("--task", default="A->C", help="task to run, e.g. 'B', 'A->C', 'A->B->A' (default A->C)")
-    p.add_argument("--device", default="joystick", choices=["joystick", "haptic"])
-    p.add_argument("--policy", default="act", choices=["act", "analytic"])
+    p.add_argument("--device", default=Device.JOYSTICK.value, choices=list(DEVICES))
+    p.add_argument("--policy", default="act", choices=list(POLICIES))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--timeout", type=float, default=30.0, help="simulated seconds per trial")
     p.add_argument("--dims", type=int, default=2, choices=[2, 3],
@@ -28,6 +31,7 @@ def add_smoke(sub: argparse._SubParsersAction) -> None:
 def run_smoke(args: argparse.Namespace) -> int:
     from app.session.priority import one_blas_thread
     from iagf.errors import IAGFError
+    from iagf.events import TrialOutcome
     from iagf.methods import Method
     from iagf.simulate import run_trial
     from iagf.trial import TrialSpec
@@ -37,7 +41,7 @@ def run_smoke(args: argparse.Namespace) -> int:
     failures: list[str] = []
     layout = args.layout or (DEFAULT_LAYOUT_3D if args.dims == 3 else DEFAULT_LAYOUT_2D)
     try:
-        TrialSpec(method="NA", task=args.task, device=args.device, layout=layout, policy=args.policy,
+        TrialSpec(method=Method.NA, task=args.task, device=args.device, layout=layout, policy=args.policy,
                   dims=args.dims)
     except IAGFError as exc:
         print(f"smoke: {exc}", file=sys.stderr)
@@ -63,16 +67,16 @@ def run_smoke(args: argparse.Namespace) -> int:
         print(f"{method.value:8s} {str(trial.outcome):10s} {trial.t:8.2f} {wall:8.2f} {trial.t / wall:6.1f} "
               f"{m['completion_time']:8.2f} {m['disagreement']:8.3f} {m['alignment_time']:9.2f} "
               f"{m['min_manipulability']:7.4f} {warn:4d}")
-        if trial.outcome != "success":
+        if trial.outcome != TrialOutcome.SUCCESS:
             failures.append(f"{method.value}: outcome {trial.outcome}")
         if warn:
             failures.append(f"{method.value}: {warn} MuJoCo warnings")
         bad = [k for k, v in m.items() if not math.isfinite(v)]
         if bad:
             failures.append(f"{method.value}: non-finite metrics {bad}")
-        if method is Method.IAGF_SA and not any(s.applied for s in trial.samples):
-            failures.append("IAGF-SA: the guidance force never acted")
-        if method is not Method.IAGF_SA and any(s.applied for s in trial.samples):
+        if method.applies_field and not any(s.applied for s in trial.samples):
+            failures.append(f"{method.value}: the guidance force never acted")
+        if not method.applies_field and any(s.applied for s in trial.samples):
             failures.append(f"{method.value}: a guidance force acted outside IAGF-SA")
     if failures:
         print("smoke: FAILED", *failures, sep="\n  ", file=sys.stderr)
@@ -92,7 +96,7 @@ def add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="runs/evaluation", help="output folder for tables, figures and report")
     p.add_argument("--timeout", type=float, default=60.0, help="simulated seconds before a trial times out")
     p.add_argument("--tasks-per-scenario", type=int, default=2, help="paper: 2; 1 for a quick run")
-    p.add_argument("--policy", default="act", choices=["act", "analytic"])
+    p.add_argument("--policy", default="act", choices=list(POLICIES))
     p.add_argument("--scenarios", default="S1,S2,S3", help="comma-separated scenarios to run (default all)")
     p.add_argument("--dims", type=int, default=2, choices=[2, 3],
                    help="2: the paper's planar protocol (default); 3: the 3-D mode beyond the paper")
@@ -108,6 +112,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
     from iagf.errors import IAGFError
     from participants.evaluate import EvaluationConfig, evaluate, jobs, summary_table
+    from participants.storage import TrialStatus
 
     try:
         cfg = EvaluationConfig(participants=args.participants, seed=args.seed, trial_timeout_s=args.timeout,
@@ -126,6 +131,6 @@ def run_evaluate(args: argparse.Namespace) -> int:
                       progress=lambda it: tqdm(it, total=n, unit="trial", file=sys.stderr))
     wall = time.perf_counter() - t0
     print(summary_table(result.hypotheses))
-    timeouts = sum(1 for r in result.rows if r["status"] == "timeout")
+    timeouts = sum(1 for r in result.rows if r["status"] == TrialStatus.TIMEOUT)
     print(f"evaluate: {n} trials ({timeouts} timeouts) in {wall:.1f} s; report: {result.files['report']}")
     return 0

@@ -1,7 +1,7 @@
 """``iagf-sa collect`` and ``iagf-sa train``: demonstrations in the simulator, then the learned
 policies and command encoder (see :mod:`iagf.demos`, :mod:`iagf.policies.train`).
 
-``--dims 3`` (issue #19): 3-D demonstrations (default folder ``demos3/``) and the 3-D weights
+``--dims 3``: 3-D demonstrations (default folder ``demos3/``) and the 3-D weights
 ``act3``/``encoder3`` with ``MODEL_CARD_3D.md``; without it everything is planar, as before.
 """
 

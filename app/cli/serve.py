@@ -7,6 +7,9 @@ import contextlib
 import logging
 import sys
 
+from app.cli.choices import ISOLATIONS, METHODS, POLICIES
+from iagf.methods import Method
+
 
 def add_serve(sub: argparse._SubParsersAction) -> None:
     """Register the ``serve`` subcommand."""
@@ -14,7 +17,7 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--host", default="127.0.0.1",
                    help="interface to listen on (0.0.0.0 in a container) [default: 127.0.0.1]")
     p.add_argument("--port", type=int, default=8080, help="port to listen on [default: 8080]")
-    p.add_argument("--method", default="IAGF-SA", choices=("NA", "SA", "IAGF-SA"),
+    p.add_argument("--method", default=Method.IAGF_SA.value, choices=METHODS,
                    help="method a new session starts with [default: IAGF-SA]")
     p.add_argument("--layout", default=None, metavar="NAME",
                    help="desk layout of free play, e.g. 'singular' (an item by the base column "
@@ -34,7 +37,7 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
                         "host are refused: the DNS-rebinding defence")
     p.add_argument("--cors-origin", action="append", default=[], metavar="URL",
                    help="origin allowed cross-origin HTTP reads (repeatable; none by default)")
-    p.add_argument("--isolation", default="process", choices=("process", "thread"),
+    p.add_argument("--isolation", default="process", choices=ISOLATIONS,
                    help="where each free-play session's 1 kHz loop runs: its own process (own "
                         "interpreter lock) or a thread of the server [default: process]")
     p.add_argument("--max-sessions", type=int, default=16, help="concurrent tabs [default: 16]")
@@ -56,7 +59,7 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--researcher-token-file", default=None, metavar="FILE",
                    help=f"file holding the researcher credential (else ${TOKEN_ENV}; else a new "
                         "one is written to DIR/researcher-token)")
-    g.add_argument("--policy", default="act", choices=("act", "analytic"),
+    g.add_argument("--policy", default="act", choices=POLICIES,
                    help="robot policies in study trials [default: act, the learned ones]")
     g.add_argument("--free-play", action="store_true",
                    help="also serve free play (its method selector and researcher panel) in "
@@ -218,13 +221,13 @@ def run_serve(args: argparse.Namespace) -> int:
         app, host=args.host, port=args.port, log_level=args.log_level,
         ws_max_size=MAX_VISER_MESSAGE_BYTES, ws_ping_interval=5.0, ws_ping_timeout=5.0,
         # viser's frames are zstd-compressed already and input messages are ~100 bytes:
-        # per-message deflate only cost the server CPU (~4 % with four tabs)
+        # per-message deflate would only cost the server CPU
         ws_per_message_deflate=False,
         **protocols)  # header-read deadline; a close never waits on a peer that stopped reading
     config.load()  # uvicorn's protocol modules, imported before the heap is settled
     from app.web.heap import settle_heap
 
-    settle_heap()  # no 70–200 ms collector pauses once sessions run (see app.web.heap)
+    settle_heap()  # no long collector pauses once sessions run (see app.web.heap)
     server = uvicorn.Server(config)
     with contextlib.suppress(KeyboardInterrupt):
         server.run()

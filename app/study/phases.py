@@ -57,7 +57,7 @@ from iagf.methods import Method
 from participants.schedule import make_schedule, mode_label_to_method, trial_seed
 from participants.study_service import PRACTICE_SEED_BASE, practice_plan
 from participants.storage import Conflict, NotFound, ParticipantRow
-from participants.tutorial import TutorialObs, TutorialProgress, judge
+from participants.tutorial import TutorialObs, TutorialProgress, TutorialStep, judge
 
 log = logging.getLogger("iagf.app.study")
 
@@ -170,7 +170,7 @@ class PhaseEngine:
 
         b = self.binding
         if self.tutorial:
-            switch = "grasp" in self.progress.done
+            switch = TutorialStep.GRASP in self.progress.done
             spec = TrialSpec(method=Method.NA, task=TUTORIAL_SWITCH_TASK if switch else TUTORIAL_FREE_TASK,
                              device=b.item["device"], seed=trial_seed(self.service.config.seed,
                                                                       b.participant.ordinal, 9_999),

@@ -1,10 +1,9 @@
 """Short garbage-collector pauses in the server process, so no tab's input or scene waits.
 
 Python's cyclic collector stops every thread of a process while it scans. In the server, the
-first session imports ~1000 more modules (MuJoCo, pinocchio, trimesh, the scene's meshes) and
-the heap then held ~160 000 tracked objects: each full collection held the event loop, every
-publisher and every input hop for 70–200 ms (measured with four tabs: 2–3 of them a minute),
-the tail of the input→state latency.
+first session imports the heavy modules (MuJoCo, pinocchio, trimesh, the scene's meshes), whose
+objects every full collection would scan again, holding the event loop, every publisher and
+every input hop meanwhile: the tail of the input→state latency (figures in benchmarks/README.md).
 
 :func:`settle_heap` runs once at start-up, before the server listens: it loads what every
 session's scene needs (MuJoCo, the engine's modules, the Panda's meshes), collects, and moves
@@ -25,7 +24,7 @@ log = logging.getLogger("iagf.app.web.heap")
 
 #: Optional modules that viser's image encoder and imageio's Pillow plugin try to import on
 #: *every* encoded image (``import cv2``, then ``pillow_heif`` twice): absent, each try walks
-#: ``sys.path`` again (~0.1 ms per inset image of every tab). See :func:`remember_missing`.
+#: ``sys.path`` again, for every inset image of every tab. See :func:`remember_missing`.
 PROBED_OPTIONAL_MODULES = ("cv2", "pillow_heif")
 
 

@@ -26,8 +26,8 @@ SUBPROTOCOL = f"viser-v{viser.__version__}"
 def _fast_pose_message(base: type, field: str) -> type:
     """``base`` (viser's ``SetPositionMessage`` or ``SetOrientationMessage``) with a direct
     ``as_serializable_dict``: the same dict (``name``, ``field``, ``owner``, ``type``; floats)
-    as viser's generic one, which walks the dataclass's type hints for every message (~12 µs
-    each, ~20 per scene update: a third of viser's encoding thread). Same class name, fields,
+    as viser's generic one, which walks the dataclass's type hints for every message (tens of
+    them per scene update; figures in benchmarks/README.md). Same class name, fields,
     entity markers and redundancy key, so the message buffer coalesces it with viser's own."""
 
     def as_serializable_dict(self: Any, binary_buffers: list | None = None) -> dict[str, Any]:
