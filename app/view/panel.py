@@ -31,7 +31,8 @@ import numpy as np
 from app.session.engine import Snapshot
 from app.view.flags import OverlayFlags
 from app.view.plots import GOAL_COLORS, LIVE_X_SERIES, WINDOW_S, live_scales, series
-from app.view.style import LEGEND_MD, field_applied
+from app.view.style import field_applied
+from app.view.toggles import add_overlay_toggles
 from iagf.config import IAGFConfig
 from iagf.field import FieldMode
 from iagf.methods import Method
@@ -142,22 +143,7 @@ class ResearcherPanel:
 
     def build_overlay_toggles(self, title: str) -> None:
         """The overlay's checkboxes and legend in a folder ``title``; they set :attr:`flags`."""
-        gui = self.client.gui
-        with gui.add_folder(title):
-            toggles = {
-                "fused": gui.add_checkbox("Fused field", initial_value=self.flags.fused),
-                "IntGF": gui.add_checkbox("IntGF (intent)", initial_value=self.flags.IntGF),
-                "SinGF": gui.add_checkbox("SinGF (singularity)", initial_value=self.flags.SinGF),
-                "arrows": gui.add_checkbox("Direction arrows", initial_value=self.flags.arrows),
-            }
-            gui.add_markdown(LEGEND_MD)
-        for key, box in toggles.items():
-            def bind(key: str = key, box: Any = box) -> None:
-                @box.on_update
-                def _(_: Any) -> None:
-                    setattr(self.flags, key, bool(box.value))
-            bind()
-        self.toggles = toggles
+        self.toggles = add_overlay_toggles(self.client.gui, self.flags, title)
 
     def build_plots(self, snap: Snapshot) -> None:
         """The read-only part: the summary line, the three live plots and the status line

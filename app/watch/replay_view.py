@@ -27,7 +27,7 @@ import numpy as np
 from app.view.flags import OverlayFlags
 from app.view.plots import GOAL_COLORS, X_SERIES, scales, series
 from app.view.scene import SceneView
-from app.view.style import LEGEND_MD
+from app.view.toggles import add_overlay_toggles
 from app.watch.replay import TrialReplay
 from iagf.config import IAGFConfig
 from participants.recording import FRAME_PERIOD_S
@@ -80,26 +80,12 @@ class ReplayView:
                 self.pause_button = gui.add_button("Pause")
                 self.speed_box = gui.add_dropdown("Speed", tuple(SPEEDS), initial_value="1×")
                 self.events_md = gui.add_markdown(self._events_text())
-            with gui.add_folder("Field overlay"):
-                toggles = {
-                    "fused": gui.add_checkbox("Fused field", initial_value=True),
-                    "IntGF": gui.add_checkbox("IntGF (intent)", initial_value=True),
-                    "SinGF": gui.add_checkbox("SinGF (singularity)", initial_value=True),
-                    "arrows": gui.add_checkbox("Direction arrows", initial_value=True),
-                }
-                gui.add_markdown(LEGEND_MD)
+            add_overlay_toggles(gui, self.flags, "Field overlay",
+                                on_change=lambda: self.show(self.t, force=True))
             self._add_plots(snap)
             self.scene = SceneView(self.client, model=r.model, flags=self.flags)
             self.scene.build(snap)
         self.client.flush()
-        for key, box in toggles.items():
-            def bind(key: str = key, box: Any = box) -> None:
-                @box.on_update
-                def _(_: Any) -> None:
-                    setattr(self.flags, key, bool(box.value))
-                    self.show(self.t, force=True)
-            bind()
-
         @self.slider.on_update
         def _(_: Any) -> None:
             self.show(float(self.slider.value))
