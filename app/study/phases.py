@@ -14,8 +14,8 @@ the participant's command alone), so nothing of a study mode is taught or seen b
 trials; the page shows "Tutorial", never a method.
 
 Practice (paper: "a 10-minute practice session"). One practice trial per mode and device, in
-the participant's own orders (:func:`practice_plan`): device block by device block, "Mode 1",
-"Mode 2", … under the method that label stands for in the participant's schedule, so each mode
+the participant's own orders (:func:`participants.study_service.practice_plan`): device block by
+device block, "Mode 1", "Mode 2", … under the method that label stands for in the participant's schedule, so each mode
 is met once with each device under the same blind label the trials use. Each is an S2 task with
 the study's trial timeout; the page gives the outcome ("Grasped B ✓", "Time is up"). Practice
 trials are not study trials: nothing is recorded to MCAP or the trials table.
@@ -33,6 +33,7 @@ accepts a guided phase only once the store shows it complete.
 
 from __future__ import annotations
 
+import enum
 import logging
 import queue
 import secrets
@@ -55,7 +56,7 @@ from iagf.errors import IAGFError
 from iagf.events import EventKind
 from iagf.methods import Method
 from participants.schedule import make_schedule, mode_label_to_method, trial_seed
-from participants.study_service import PRACTICE_SEED_BASE, practice_plan
+from participants.study_service import PRACTICE_SEED_BASE
 from participants.storage import Conflict, NotFound, ParticipantRow
 from participants.tutorial import TutorialObs, TutorialProgress, TutorialStep, judge
 
@@ -71,13 +72,20 @@ TUTORIAL_PART_S = 3600.0
 #: States of an attempt that a newer one (or its session's end) abandons.
 _UNDERWAY = (BindingState.WAITING, BindingState.READY, BindingState.RUNNING)
 
+class Phase(enum.StrEnum):
+    """The guided phases run live before the trials."""
+
+    TUTORIAL = "tutorial"
+    PRACTICE = "practice"
+
+
 @dataclass
 class PhaseBinding:
     """One attempt at the tutorial or at one practice trial, bound to a server-made tab id."""
 
     tab: str
     participant: ParticipantRow
-    phase: str  # "tutorial" | "practice"
+    phase: Phase
     item: dict  # practice: practice_plan's entry; tutorial: {"n": 0, "device": …, "mode_label": "Tutorial"}
     n_items: int
     created_at: float = field(default_factory=time.monotonic)
@@ -154,7 +162,7 @@ class PhaseEngine:
 
     @property
     def tutorial(self) -> bool:
-        return self.binding.phase == "tutorial"
+        return self.binding.phase is Phase.TUTORIAL
 
     def attach_input(self, lease: Any) -> None:
         """The loop's :class:`app.session.input.InputLease`, restricted to this phase's one device (the
@@ -311,14 +319,14 @@ class StudyPhases:
         practice trial); NotFound for another name, Conflict when it is not their next step or
         is already complete (nothing changes then). A previous attempt that has not ended is
         abandoned (a newer tab takes over)."""
-        if phase not in ("tutorial", "practice"):
-            raise NotFound(f"unknown phase {phase!r}; valid: ['tutorial', 'practice']")
+        if phase not in tuple(Phase):
+            raise NotFound(f"unknown phase {phase!r}; valid: {[p.value for p in Phase]}")
         step = self.service.next_step(p)
         if step["kind"] != phase or not step.get("guided"):
             raise Conflict(f"no live {phase} is due now (next: {step['kind']})")
         if step.get("complete"):
             raise Conflict(f"the {step['kind']} is complete; continue to the next step")
-        if step["kind"] == "tutorial":
+        if step["kind"] == Phase.TUTORIAL:
             sched = make_schedule(self.service.config, p.ordinal)
             item = {"n": 0, "device": sched.device_order[0].value, "mode_label": "Tutorial"}
             n_items = 1
@@ -326,7 +334,7 @@ class StudyPhases:
             item = dict(step["items"][step["next"]], timeout_s=self.service.config.trial_timeout_s)
             n_items = len(step["items"])
         tab = secrets.token_urlsafe(16)
-        b = PhaseBinding(tab=tab, participant=p, phase=step["kind"], item=item, n_items=n_items,
+        b = PhaseBinding(tab=tab, participant=p, phase=Phase(step["kind"]), item=item, n_items=n_items,
                          input_key=self.tab_keys.key_for(tab))
         with self._lock:
             old = self._by_participant.get(p.id)
@@ -380,4 +388,4 @@ class StudyPhases:
                            method=b.item["mode_label"], on_end=on_end)
 
 
-__all__ = ["PhaseBinding", "PhaseEngine", "StudyPhases", "practice_plan"]
+__all__ = ["Phase", "PhaseBinding", "PhaseEngine", "StudyPhases"]

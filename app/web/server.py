@@ -45,7 +45,7 @@ from fastapi.responses import HTMLResponse, Response
 from app.session.engine import EngineFactory
 from app.session.plan import ViewFactory
 from app.session.registry import SessionRegistry
-from app.session.settings import SessionSettings
+from app.session.settings import Isolation, SessionSettings
 from app.web.input_socket import serve_input_socket
 from app.web.page import STATIC_FILES, WEB_ASSETS, render_page
 from app.web.security import (LOCAL_HOSTS, MAX_BODY_BYTES, AllowedHosts, BodySizeLimit, TabKeys,
@@ -131,7 +131,7 @@ class App:
             default_method=settings.default_method, max_sessions=settings.max_sessions,
             plan_for=plan_for)
         self.host = ViserHost(on_claimed=self._claimed, on_released=self._released)
-        if settings.session.isolation == "process":
+        if settings.session.isolation == Isolation.PROCESS:
             from app.session.process_context import prewarm_loop_processes
 
             threading.Thread(target=prewarm_loop_processes, name="loop-prewarm",
