@@ -11,6 +11,8 @@ import argparse
 import json
 from pathlib import Path
 
+from iagf.errors import IAGFError
+
 DEFAULT_DEMOS = Path("demos")
 DEFAULT_DEMOS_3D = Path("demos3")
 
@@ -57,6 +59,11 @@ def _collect(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
+    try:
+        import torch  # noqa: F401  (training only; `make run` does not install it)
+    except ImportError:
+        raise IAGFError("training needs PyTorch, which the runtime install (make run) leaves out: "
+                        "pip install -e '.[train]' (or make install-test)") from None
     from iagf.policies.card import write_model_card
     from iagf.policies.train import TrainOptions, train_all
 

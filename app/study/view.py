@@ -52,7 +52,7 @@ class ParticipantScene(SceneView):
 
 
 class ParticipantView:
-    """The study session's :class:`app.session.session.View` (built and updated by its publisher)."""
+    """The study session's :class:`app.session.plan.View` (built and updated by its publisher)."""
 
     def __init__(self, client: Any, session: Any) -> None:
         self.client = client
