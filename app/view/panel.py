@@ -222,13 +222,17 @@ class ResearcherPanel:
             self.method.value = snap.method
             self.method_help.content = METHOD_HELP.get(snap.method, "")
         self._follow_mode(len(snap.x))
+        self.clear_plots()
+        self.summary.content = self._summary(snap)
+        return True
+
+    def clear_plots(self) -> None:
+        """Empty the plots and their windows (a new trial: no line runs back in time)."""
         for d in (self._t, self._C, self._beta, self._m, *self._p):
             d.clear()
         empty = np.zeros(0)
         for plot in (self.plot_p, self.plot_cb, self.plot_m):
             plot.data = tuple(empty for _ in plot.data)
-        self.summary.content = self._summary(snap)
-        return True
 
     def _follow_mode(self, dims: int) -> None:
         """The "3-D field" box and the layout menu follow a switch made elsewhere (the API,

@@ -134,11 +134,7 @@ class SpectatorPanel(ResearcherPanel):
         self._round = (snap.method, snap.t, len(snap.x))
         if prev is None or (prev[0] == snap.method and snap.t >= prev[1] and prev[2] == len(snap.x)):
             return False
-        for d in (self._t, self._C, self._beta, self._m, *self._p):
-            d.clear()
-        empty = np.zeros(0)
-        for plot in (self.plot_p, self.plot_cb, self.plot_m):
-            plot.data = tuple(empty for _ in plot.data)
+        self.clear_plots()
         return True
 
     def _summary(self, snap: Snapshot) -> str:
