@@ -17,7 +17,7 @@ if TYPE_CHECKING:
 
 
 class View(Protocol):
-    """What renders a session into its tab (``app.view.scene.SessionView``); its publisher
+    """What renders a session into its tab (``app.view.session_view.SessionView``); its publisher
     thread calls :meth:`build` once, :meth:`update` per snapshot, :meth:`close` at the end."""
 
     def build(self) -> None: ...
