@@ -248,3 +248,28 @@ def test_pages_and_assets_served(env):
 
 def test_task_ids_in_descriptor_roundtrip():
     assert Task.parse("B>C>B").label == "B → C → B"
+
+
+def test_the_study_is_composed_in_one_place_and_nothing_hangs_on_its_router(tmp_path):
+    """compose_study builds store → service → live → router, each injected into the next: the
+    router carries none of them, and live routes refuse to be built without the viser proxy."""
+    from app.study.live import StudyLive
+    from app.study.routes import study_router
+    from app.watch.replay_server import ReplayHub
+    from app.watch.spectate import SpectateHub
+
+    store = StudyStore(tmp_path / "study.sqlite")
+    try:
+        study = compose_study(store, researcher_token=CRED, output_dir=tmp_path / "out",
+                              config=StudyConfig.shortened(seed=3), live_policy="analytic",
+                              serve_viser=lambda ws, tab: None)
+        assert study.store is store and study.live is not None
+        assert study.live.service is study.service and study.live.phases.service is study.service
+        for name in ("service", "live", "replays", "spectate"):
+            assert not hasattr(study.router, name), name
+        with pytest.raises(ValueError, match="serve_viser"):
+            study_router(study.service, researcher_token=CRED, output_dir=tmp_path / "out",
+                         replays=ReplayHub(), spectate=SpectateHub(),
+                         live=StudyLive(study.service, policy="analytic"))
+    finally:
+        store.close()
