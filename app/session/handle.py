@@ -62,7 +62,7 @@ class LoopHandle(Protocol):
 
     @property
     def threads(self) -> tuple[threading.Thread, ...]:
-        """The server threads that run or serve the loop (named ``loop-…``, ``recv-…``, ``fwd-…``)."""
+        """The server threads that run or serve the loop (``loop-…``, or ``recv-…`` and ``fwd-…``)."""
         ...
 
     def start(self, method: str, options: Mapping[str, float], *, nice: int) -> None:

@@ -25,6 +25,8 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from enum import StrEnum
+
 from iagf.devices import INPUT_DEVICE_OF, Device, InputDevice
 
 #: Largest accepted input message [bytes]; a gamepad message is ~150 bytes.
@@ -235,6 +237,16 @@ def _nesting(raw: str | bytes) -> int:
     return deepest
 
 
+class LeaseReason(StrEnum):
+    """Why the lease commands what it does (:attr:`LeasedCommand.reason`): LIVE, or why not."""
+
+    LIVE = "live"
+    NO_INPUT_YET = "no input yet"
+    STALE = "stale"  # no fresh input for lease_s
+    HIDDEN = "hidden"
+    DISCONNECTED = "disconnected"
+
+
 @dataclass(frozen=True)
 class LeasedCommand:
     """What the control loop executes now: deflection ``u`` and grasp, and why.
@@ -246,7 +258,7 @@ class LeasedCommand:
     u: tuple[float, float] | tuple[float, float, float]
     grasp: bool
     live: bool  # False: expired, hidden or disconnected -> u = 0
-    reason: str  # "live", "no input yet", "stale", "hidden", "disconnected"
+    reason: LeaseReason  # LIVE, or why the command is zero
     seq: int  # sequence number of the last accepted input (-1: none)
     t_client: float  # its client timestamp [ms] (for the latency echo)
     expired_at: float | None  # server time [s] at which the lease lapsed, if it did
@@ -367,18 +379,18 @@ class InputLease:
 
     def _command(self, now: float) -> LeasedCommand:
         zero = (0.0, 0.0)
-        dev = self._device
+        dev, seq, t_client = self._device, self._seq, self._t_client
         if not self._connected:
-            return LeasedCommand(zero, False, False, "disconnected", self._seq, self._t_client,
+            return LeasedCommand(zero, False, False, LeaseReason.DISCONNECTED, seq, t_client,
                                  self._revoked_at, dev)
         if self._hidden:
-            return LeasedCommand(zero, False, False, "hidden", self._seq, self._t_client,
+            return LeasedCommand(zero, False, False, LeaseReason.HIDDEN, seq, t_client,
                                  self._revoked_at, dev)
         if self._t_last is None:
-            return LeasedCommand(zero, False, False, "no input yet", self._seq, self._t_client,
+            return LeasedCommand(zero, False, False, LeaseReason.NO_INPUT_YET, seq, t_client,
                                  None, dev)
         if now - self._t_last > self.lease_s:
-            return LeasedCommand(zero, False, False, "stale", self._seq, self._t_client,
+            return LeasedCommand(zero, False, False, LeaseReason.STALE, seq, t_client,
                                  self._t_last + self.lease_s, dev)
-        return LeasedCommand(self._u, self._grasp, True, "live", self._seq, self._t_client, None,
+        return LeasedCommand(self._u, self._grasp, True, LeaseReason.LIVE, seq, t_client, None,
                              dev)

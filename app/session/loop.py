@@ -108,7 +108,8 @@ class ControlLoop:
                 raise refuse(msg, TO_LOOP)
 
     def run(self, *, inbox: Inbox, publish: Callable[[LoopReport], None],
-            stopped: Callable[[], bool], echo: Callable[[dict[str, Any]], None] | None = None) -> None:
+            stopped: Callable[[], bool],
+            echo: Callable[[dict[str, Any]], None] | None = None) -> None:
         """Tick until ``stopped()`` or a :class:`StopLoop` message; exceptions propagate.
 
         The clock's deadlines are anchored after the first tick of each engine (the loop's

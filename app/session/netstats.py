@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from app.session.input import LeaseReason
 from participants.recording import NETWORK_KEYS
 
 #: The summary's keys, in order: the MCAP ``/trial/network`` message's, and the trial table's
@@ -105,7 +106,7 @@ class NetStats:
         if self._lapsed_since is not None:
             return
         self.lapses += 1
-        if reason == "stale":
+        if reason == LeaseReason.STALE:
             self.stale_lapses += 1
         self._lapsed_since = now
 

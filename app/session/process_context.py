@@ -1,4 +1,4 @@
-"""The loop processes' ``multiprocessing`` context: a fork server, with the loop's modules preloaded.
+"""The loop processes' ``multiprocessing`` context: a fork server with the loop's modules loaded.
 
 A fork of the threaded server is unsafe, so loop processes come from a ``forkserver`` that
 imported :data:`LOOP_PRELOAD` once (MuJoCo, pinocchio, the compiled kernels, the ACT network);

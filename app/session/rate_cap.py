@@ -8,7 +8,8 @@ from __future__ import annotations
 
 #: Accepted input rate per connection [messages/s] (sustained) and burst [messages].
 RATE_PER_S = 250.0
-RATE_BURST = 250.0  # one second's worth: messages that queue up while the server is busy arrive together
+#: (one second's worth: messages that queue up while the server is busy arrive together)
+RATE_BURST = 250.0
 
 
 class RateCap:

@@ -1,4 +1,4 @@
-"""All live sessions by tab id (:class:`SessionRegistry`) and the policies it applies as they come and go.
+"""All live sessions by tab id (:class:`SessionRegistry`), and the policies it applies to them.
 
 Policies (plain functions of the live sessions, applied with the registry's lock held at every
 start and end): which sessions run at full priority (:func:`runs_realtime`), whether the loops

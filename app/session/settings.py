@@ -1,4 +1,4 @@
-"""A session's rates and limits (:class:`SessionSettings`) and where its loop runs (:class:`Isolation`).
+"""A session's rates and limits (:class:`SessionSettings`), where its loop runs (:class:`Isolation`).
 
 Invariants: every rate is a positive finite number [Hz], ``publish_hz ≤ physics_hz``; the
 capacities are integers ≥ 0 or None (None: derived from the CPU count).
@@ -16,7 +16,7 @@ from iagf.config import IAGFConfig
 
 
 class Isolation(StrEnum):
-    """Where a session's control loop runs (:mod:`app.session.handle` has one implementation each)."""
+    """Where a session's control loop runs (one :mod:`app.session.handle` implementation each)."""
 
     #: its own process (``multiprocessing`` forkserver) with its own interpreter lock: no other
     #: session, publisher or the proxy can delay its ticks, and a crash ends only that session
