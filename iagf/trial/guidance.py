@@ -1,14 +1,15 @@
 """The guidance the trial applies: the fields along the human's direction and the force f_c.
 
-Once per decision step, :func:`fields_along` evaluates IntGF (Eq. 2–3 with the intent
-direction v_r,I and confidence C), SinGF (with v_r,S and m(q)) and their fusion along
+Once per decision step, :func:`fields_along` evaluates IntGF (Eq. 2 about the intent
+direction v_r,I, scaled by the confidence C), SinGF (about v_r,S, by m(q)) and their fusion along
 v̂_h = v_h/‖v_h‖; :meth:`Guidance.of` turns the fused field into the gains the ticks apply
 until the next decision step. On every tick, :meth:`Guidance.force` is THE f_c of the trial —
 what the arm is stepped with and what the decision step's :class:`~iagf.trial.TrialSample`
-records (the force of the tick the sample is taken on):
+records (the force of the tick the sample is taken on), the paper's Eq. 4/5 (Sec. "Passive
+Mode" / "Active Mode"):
 
-* PASSIVE (Eq. 4): f_c = −K_d·d_h·ẋ            (damps the motion: f_cᵀẋ ≤ 0)
-* ACTIVE (Eq. 5):  f_c = K_p·d_h·(x_d − x) + D_a·(ẋ_d − ẋ)
+* PASSIVE: f_c = −K_d·d_h·ẋ            (damps the motion: f_cᵀẋ ≤ 0)
+* ACTIVE:  f_c = K_p·d_h·(x_d − x) + D_a·(ẋ_d − ẋ)
   with D_a = :func:`iagf.field.active_damping` (K_p·d_h), the damping matched to the added
   stiffness (0 for ``field_damping_ratio`` 0: the paper's term alone);
 * none (no field, NA, SA, or a finished trial): f_c = 0.
