@@ -243,3 +243,17 @@ def test_the_other_reference_modes_run_in_3d(reference):
     run = run_trial(spec3(method="IAGF-SA", task="A", config=cfg), operator_seed=6)
     assert run.trial.outcome == "success" and run.trial.arm.warnings == 0
     assert not any(e.kind == "command_refused" for e in run.trial.events)
+
+
+def test_3d_samples_record_the_force_applied_on_their_tick():
+    """A 3-D IAGF-SA trial: every decision step's sample carries the f_c its own tick applied."""
+    trial = Trial(TrialSpec(method="IAGF-SA", task="B", layout="shelf", dims=3, policy="analytic", seed=1))
+    trial.set_command(HumanCommand(v=np.array([0.05, 0.08, 0.02]), grasp=False))
+    applied = 0
+    for _ in range(800):
+        n = len(trial.samples)
+        trial.tick()
+        if len(trial.samples) > n:
+            np.testing.assert_array_equal(trial.samples[-1].f_c, trial.f_c)
+            applied += trial.samples[-1].applied
+    assert applied > 0
