@@ -2,7 +2,7 @@
 
 Pure functions of a trial's events (:class:`iagf.events.TrialEvent`: ``t`` [s], ``kind``,
 ``goal``) and the items' live MuJoCo orientations (unit quaternions (w, x, y, z)); no clocks,
-no I/O. The browser only shows the result (:mod:`app.view.scene`, :mod:`app.view.panel`).
+no I/O. The browser only shows the result (:mod:`app.view.panel`).
 
 * **Grasped** — the trial's latest ``grasp_success`` (free play: any item held ends the round).
 * **Knocked over** — an item whose up axis is tilted more than :data:`KNOCKED_TILT_RAD` from
