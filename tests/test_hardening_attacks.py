@@ -414,7 +414,8 @@ def test_uvicorns_access_formatter_prints_redacted_lines_without_tab_ids(capfd) 
 def test_the_auth_messages_software_gl_must_be_a_boolean(client) -> None:
     """``software_gl`` (the page draws WebGL in software) is optional in the auth message; a
     value that is not true/false closes the socket naming the field, and the session is
-    unchanged; true marks the session for the lighter scene (app.view.scene.use_software_lighting)."""
+    unchanged; true marks the session for the lighter scene
+    (app.view.scene.SceneView.use_software_lighting)."""
     tab, cm, vws, session = open_tab(client)
     try:
         key = client.app.state.tab_keys.key_for(tab)

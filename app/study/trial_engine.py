@@ -17,7 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.session.engine import Snapshot
-from app.session.input import DEVICE_WORDS, InputDevice, InputLease, LeasedCommand, input_device_for
+from app.session.input import (DEVICE_WORDS, InputDevice, InputLease, LeasedCommand, LeaseReason,
+                               input_device_for)
 from app.session.trial_engine import rendered_bodies
 from app.study.bindings import BindingState, LiveBinding
 from app.study.snapshot import study_snapshot
@@ -31,7 +32,7 @@ from participants.study_service import StudyService
 log = logging.getLogger("iagf.app.study")
 
 #: Lease reasons that pause a running trial at once (StudyTrialEngine.lease_changed).
-PAUSE_REASONS = ("hidden", "disconnected")
+PAUSE_REASONS = (LeaseReason.HIDDEN, LeaseReason.DISCONNECTED)
 #: A lease that has been stale this long pauses it too [s]: inputs stopped arriving on a socket
 #: that stayed open; 1 s is ~7 lease periods, past the lapses a busy browser or network makes.
 PAUSE_STALE_S = 1.0
@@ -138,12 +139,12 @@ class StudyTrialEngine:
         """
         self._lease_live = cmd.live
         if self._paused is not None:
-            if self._paused[0] == "stale" and cmd.reason in PAUSE_REASONS:
+            if self._paused[0] == LeaseReason.STALE and cmd.reason in PAUSE_REASONS:
                 self._paused = (cmd.reason, self._paused[1])  # now hidden / gone: needs a click
             return
         if not self._started or self._finished or cmd.live:
             return
-        stale = (cmd.reason == "stale" and cmd.expired_at is not None
+        stale = (cmd.reason == LeaseReason.STALE and cmd.expired_at is not None
                  and now - cmd.expired_at >= PAUSE_STALE_S)
         if cmd.reason in PAUSE_REASONS or stale:
             self._paused = (cmd.reason, now)
@@ -161,7 +162,8 @@ class StudyTrialEngine:
         """Whether the trial stays paused at this tick: until the lease is live again and, after
         a hidden tab or a lost socket, the participant has continued (a stale pause — the
         inputs stopped, the page stayed — ends by itself when they arrive again)."""
-        if not self._lease_live or not (self._paused[0] == "stale" or self.binding.resume.is_set()):  # type: ignore[index]
+        reason = self._paused[0]  # type: ignore[index]
+        if not self._lease_live or not (reason == LeaseReason.STALE or self.binding.resume.is_set()):
             return True
         reason, since = self._paused  # type: ignore[misc]
         duration = time.perf_counter() - since
