@@ -70,7 +70,7 @@ class ServerSettings:
 
     allowed_origins: tuple[str, ...] = ()
     session: SessionSettings = field(default_factory=SessionSettings)
-    default_method: str = "IAGF-SA"
+    default_method: str = Method.IAGF_SA.value
     max_sessions: int = 16
     session_wait_s: float = SESSION_WAIT_S  # an input websocket waits this long for its tab [s]
     study: Any = None  # app.study.settings.StudySettings: study mode (routes under /study/)
