@@ -37,18 +37,18 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from app.session.clock import TickStats
 from app.session.engine import EngineFactory, Snapshot
 from app.session.handle import LOOP_HANDLES, LoopHandle, LoopOutputs
-from app.session.input import DeviceInput, InputMessage, LeasedCommand, Ping, Visibility
+from app.session.input import DeviceInput, InputMessage, Ping, Visibility
 from app.session.messages import (EchoInputs, InputConnected, InputDisconnected, InputReading,
                                   LeaseEvent, LoopReport, PageVisibility, Restart, SwitchLayout,
                                   SwitchMethod, ToLoop, refuse)
-from app.session.clock import TickStats
 from app.session.plan import InputSink, View, ViewFactory
 from app.session.priority import BEST_EFFORT_NICE
 from app.session.publisher import Publisher
-from app.session.shared import LoopState
 from app.session.settings import ISOLATIONS, Isolation, SessionSettings
+from app.session.shared import LoopState
 from app.web.security import short
 
 log = logging.getLogger("iagf.app.session.session")
