@@ -24,6 +24,7 @@ from app.session.plan import SessionPlan, SessionPlanner, SessionRefused, ViewFa
 from app.session.session import Session
 from app.session.settings import Isolation, SessionSettings
 from app.web.security import short
+from iagf.methods import Method
 
 log = logging.getLogger("iagf.app.session.registry")
 
@@ -112,7 +113,7 @@ class SessionRegistry:
         make_engine: EngineFactory,
         make_view: ViewFactory | None,
         settings: SessionSettings = SessionSettings(),
-        default_method: str = "IAGF-SA",
+        default_method: str = Method.IAGF_SA.value,
         max_sessions: int = 16,
         plan_for: SessionPlanner | None = None,
     ) -> None:
