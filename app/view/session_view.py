@@ -1,6 +1,6 @@
 """One free-play tab of a session: its scene and its researcher panel, drawn by its publisher.
 
-:class:`SessionView` is the session's :class:`app.session.session.View`: built once on the
+:class:`SessionView` is the session's :class:`app.session.plan.View`: built once on the
 session's publisher thread from the first snapshot, then updated with every snapshot (the
 plots at their own rate). It composes :class:`app.view.scene.SceneView` and
 :class:`app.view.panel.ResearcherPanel` over one :class:`app.view.flags.OverlayFlags` (the
@@ -30,7 +30,7 @@ def first_snapshot(session: Any) -> Snapshot | None:
 
 
 class SessionView:
-    """Scene + researcher panel of one session (the session's :class:`app.session.session.View`)."""
+    """Scene + researcher panel of one session (the session's :class:`app.session.plan.View`)."""
 
     def __init__(self, client: Any, session: Any) -> None:
         self.client = client
