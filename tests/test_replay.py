@@ -275,3 +275,35 @@ def test_recorder_refuses_a_non_frame():
             rec.frame({"t": 0})
         finally:
             rec.abort()
+
+
+def test_a_replay_websocket_from_another_origin_or_viser_version_is_refused(recorded):
+    """The viewer's websocket checks (app.watch.hub.viewer_refusal), on the real replay app: a
+    foreign Origin is closed with 1008 before the hub's viser host is even started; a client of
+    another viser version (no matching subprotocol) with 1002, naming the version it needs."""
+    from fastapi.testclient import TestClient
+    from starlette.websockets import WebSocketDisconnect
+
+    from app.watch.replay_server import replay_app
+
+    path = recorded[0]
+    api, hub, rid = replay_app(path)
+    try:
+        with TestClient(api) as c:
+            with pytest.raises(WebSocketDisconnect) as e:
+                with c.websocket_connect(f"/replay/{rid}", headers={"Origin": "http://evil.example"}):
+                    pass
+            assert (e.value.code, e.value.reason) == (1008, "origin not allowed")
+            assert hub._host is None, "a refused origin started the viewer's viser host"
+            with pytest.raises(WebSocketDisconnect) as e:
+                with c.websocket_connect(f"/replay/{rid}", headers={"Origin": "http://testserver"},
+                                         subprotocols=["viser-v0.0.0"]):
+                    pass
+            assert e.value.code == 1002 and "viewer version mismatch: need " in e.value.reason
+            assert hub.host.subprotocol in e.value.reason
+            with pytest.raises(WebSocketDisconnect) as e:
+                with c.websocket_connect("/replay/" + "B" * 22, headers={"Origin": "http://testserver"}):
+                    pass
+            assert (e.value.code, e.value.reason) == (1008, "no such replay")
+    finally:
+        hub.stop()

@@ -13,10 +13,26 @@ import re
 import threading
 from typing import Any, Generic, TypeVar
 
+from app.web.security import origin_allowed
+
 #: What a well-formed id looks like (anything else is unknown without a look-up).
 ID_RE = re.compile(r"^[A-Za-z0-9_-]{16,64}$")
 
 E = TypeVar("E")  # an open entry: has a ``views`` dict (viser client id -> view)
+
+
+def viewer_refusal(websocket: Any, hub: "ViewHub", allowed_origins: Any) -> tuple[int, str] | None:
+    """Why a viewer's websocket is refused before it reaches ``hub``'s viser server, as the
+    (close code, reason) to close it with, or None when it may be accepted: 1008 when its Origin
+    is not one of ``allowed_origins`` (:func:`app.web.security.origin_allowed`; checked first,
+    so a refused origin never starts the hub's viser host), 1002 when its viser client speaks
+    another protocol version than the host's."""
+    if not origin_allowed(websocket.headers, allowed_origins):
+        return 1008, "origin not allowed"
+    host = hub.host
+    if host.subprotocol not in (websocket.scope.get("subprotocols") or []):
+        return 1002, f"viewer version mismatch: need {host.subprotocol}"
+    return None
 
 
 class ViewHub(Generic[E]):

@@ -28,8 +28,7 @@ from fastapi import APIRouter, HTTPException, WebSocket
 from fastapi.responses import HTMLResponse
 
 from app.watch.replay import TrialReplay
-from app.watch.hub import ViewHub
-from app.web.security import origin_allowed
+from app.watch.hub import ViewHub, viewer_refusal
 
 log = logging.getLogger("iagf.app.watch.replay")
 
@@ -138,14 +137,11 @@ def add_replay_routes(router: APIRouter, hub: ReplayHub, *, allowed_origins: tup
         if hub.get(rid) is None:
             await websocket.close(code=1008, reason="no such replay")
             return
-        if not origin_allowed(websocket.headers, allowed_origins):
-            await websocket.close(code=1008, reason="origin not allowed")
+        refused = viewer_refusal(websocket, hub, allowed_origins)
+        if refused is not None:
+            await websocket.close(code=refused[0], reason=refused[1])
             return
         host = hub.host
-        offered = websocket.scope.get("subprotocols") or []
-        if host.subprotocol not in offered:
-            await websocket.close(code=1002, reason=f"viewer version mismatch: need {host.subprotocol}")
-            return
         await websocket.accept(subprotocol=host.subprotocol)
         await host.proxy(websocket, rid)
 

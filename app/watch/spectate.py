@@ -27,8 +27,7 @@ from typing import Any
 from fastapi import APIRouter, HTTPException, WebSocket
 from fastapi.responses import HTMLResponse
 
-from app.watch.hub import ViewHub
-from app.web.security import origin_allowed
+from app.watch.hub import ViewHub, viewer_refusal
 
 log = logging.getLogger("iagf.app.watch.spectate")
 
@@ -162,14 +161,11 @@ def add_spectate_routes(router: APIRouter, hub: SpectateHub, *,
         if not o.session.alive:
             await websocket.close(code=1008, reason="the session has ended")
             return
-        if not origin_allowed(websocket.headers, allowed_origins()):
-            await websocket.close(code=1008, reason="origin not allowed")
+        refused = viewer_refusal(websocket, hub, allowed_origins())
+        if refused is not None:
+            await websocket.close(code=refused[0], reason=refused[1])
             return
         host = hub.host
-        offered = websocket.scope.get("subprotocols") or []
-        if host.subprotocol not in offered:
-            await websocket.close(code=1002, reason=f"viewer version mismatch: need {host.subprotocol}")
-            return
         if not hub.enter(o):
             await websocket.close(code=1013, reason=f"{MAX_SPECTATORS} spectators already watch")
             return
