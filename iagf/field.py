@@ -481,6 +481,9 @@ def fuse(intent: FieldSample, singular: FieldSample | None, *, alpha: float) -> 
         )
     if intent.mode is not singular.mode:
         return intent if intent.mode is FieldMode.ACTIVE else singular
+    if not (intent.d_h >= 0.0 and singular.d_h >= 0.0):  # Eq. 2 with 0 <= d2 <= d1 never gives d < 0
+        raise IAGFError(f"fuse needs radial lengths d_h >= 0 (Eq. 2 with 0 <= d2 <= d1), got "
+                        f"intent d_h={intent.d_h!r}, singular d_h={singular.d_h!r}")
     d_h = (intent.d_h**a + singular.d_h**a) ** (1.0 / a)
     lead = intent if intent.d2 >= singular.d2 else singular
     return FieldSample(

@@ -289,6 +289,22 @@ def test_fuse_mismatched_dimensions():
         fuse(a, b, alpha=4)
 
 
+def test_fuse_refuses_a_negative_radial_length_by_name():
+    """A sample whose d_h < 0 (not one Eq. 2 can give: a hand-made or rounded one) is refused
+    by fuse with an error naming d_h, instead of a complex power mean."""
+    import dataclasses
+
+    v = np.array([1.0, 0.0])
+    good = intent_field(v, v, C=0.2, C_th=0.4, d1=1.0)
+    bad = dataclasses.replace(good, d_h=-2.220446049250313e-16)
+    s = singularity_field(v, v, m=0.03, m_th=0.05, m_crit=0.025, d1=1.0)
+    assert s.mode is good.mode
+    for i, j in ((bad, s), (s, bad)):
+        with pytest.raises(IAGFError, match="d_h >= 0"):
+            fuse(i, j, alpha=4)
+    assert isinstance(fuse(good, s, alpha=4).d_h, float)
+
+
 def test_field_sample_is_frozen_and_serialisable():
     s = intent_field([1, 0], [0, 1], C=0.9, C_th=0.4, d1=2)
     assert isinstance(s, FieldSample)

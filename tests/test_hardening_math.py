@@ -31,7 +31,7 @@ def samples(draw, m=None):
     d1 = draw(st.floats(0.0, 5.0))
     d2 = draw(st.floats(0.0, 1.0)) * d1
     vh, vr, md = draw(unit2), draw(unit2), m or draw(mode)
-    return FieldSample(mode=md, d1=d1, d2=d2, d_h=d1 + md.sign * d2 * float(vh @ vr),
+    return FieldSample(mode=md, d1=d1, d2=d2, d_h=d1 + md.sign * d2 * min(1.0, max(-1.0, float(vh @ vr))),
                        v_r=vr, v_h=vh, source="intent")
 
 
