@@ -4,6 +4,7 @@ with nothing stored."""
 
 import io
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -242,7 +243,10 @@ def test_pages_and_assets_served(env):
     js = client.get("/study/assets/participant.js")
     assert js.status_code == 200 and "X-Participant-Token" in js.text and "location.hash" in js.text
     assert "announceGoal" in client.get("/study/assets/study-audio.js").text
-    assert client.get("/study/assets/..%2F..%2Fapp%2Froutes_study.py").status_code == 404
+    # a path out of the assets folder to a file that exists there: refused, not served
+    root = Path(__file__).resolve().parents[1]
+    assert (root / "web_assets" / "study" / ".." / ".." / "app" / "study" / "routes.py").is_file()
+    assert client.get("/study/assets/..%2F..%2Fapp%2Fstudy%2Froutes.py").status_code == 404
     assert client.get("/study/assets/nope.js").status_code == 404
 
 
