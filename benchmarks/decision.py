@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from iagf.decision import PolicyKind
+from iagf.policies.kind import PolicyKind
 
 
 def bench(kind: PolicyKind, n: int = 3000) -> tuple[float, float]:

@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> dict:
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)  # one BLAS thread: the runtime needs no torch
-    from iagf.decision import PolicyKind
+    from iagf.policies.kind import PolicyKind
     from iagf.simulate import run_trial
     from iagf.trial import TrialSpec
 

@@ -121,7 +121,7 @@ def ours(seconds: float) -> dict:
     import torch
 
     torch.set_num_threads(1)
-    from iagf.decision import PolicyKind
+    from iagf.policies.kind import PolicyKind
     from iagf.sim.arm import SimArm
     from iagf.simulate import run_trial
     from iagf.trial import TrialSpec

@@ -24,7 +24,7 @@ import numpy as np
 
 from iagf.command import HumanCommand
 from iagf.config import IAGFConfig, Reference
-from iagf.decision import PolicyKind
+from iagf.policies.kind import PolicyKind
 from iagf.devices import Device
 from iagf.metrics import ALIGNMENT_RADIUS
 from iagf.simulate import run_trial

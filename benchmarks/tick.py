@@ -35,7 +35,7 @@ import mujoco
 import numpy as np
 
 from iagf.config import IAGFConfig
-from iagf.decision import PolicyKind
+from iagf.policies.kind import PolicyKind
 from iagf.sim.arm import SimArm
 
 

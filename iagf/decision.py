@@ -44,24 +44,9 @@ from iagf.config import IAGFConfig
 from iagf.control import all_finite, as_vector
 from iagf.decision_kernel import O_SIM_ENC
 from iagf.errors import IAGFError
+from iagf.policies.kind import PolicyKind
 from iagf.policies.encoder import CommandEncoder, sim_dir as _sim_dir
 from iagf.policies.observation import GoalPolicies, PolicyObservation, check_dims
-
-
-class PolicyKind(enum.StrEnum):
-    """Which policy library produces a_g."""
-
-    ACT = "act"  # learned ACT policies (the paper's method), default
-    ANALYTIC = "analytic"  # straight line, minimum-jerk speed (ablations, quick tests)
-
-    @classmethod
-    def parse(cls, value: "PolicyKind | str") -> "PolicyKind":
-        if isinstance(value, cls):
-            return value
-        try:
-            return cls(value)
-        except ValueError:
-            raise IAGFError(f"unknown policy {value!r}; valid: {[k.value for k in cls]}") from None
 
 
 @dataclass(frozen=True)

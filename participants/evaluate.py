@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from iagf.decision import PolicyKind
+from iagf.policies.kind import PolicyKind
 from iagf.devices import Device
 from iagf.errors import IAGFError
 from iagf.events import TrialOutcome
@@ -58,7 +58,7 @@ class EvaluationConfig:
 
     participants: simulated participants (paper: 12). seed: study seed (schedules, layouts,
     operators). trial_timeout_s: simulated seconds before a trial times out. policy: a
-    :class:`iagf.decision.PolicyKind` or its name ("act" or "analytic"). tasks_per_scenario: paper 2; 1 for quick runs. scenarios: which of S1–S3 run
+    :class:`iagf.policies.kind.PolicyKind` or its name ("act" or "analytic"). tasks_per_scenario: paper 2; 1 for quick runs. scenarios: which of S1–S3 run
     (all three in the paper). dims: 2 (the paper) or 3 (the 3-D mode). layout: the desk layout,
     None for the default of ``dims`` (:data:`DEFAULT_LAYOUT_2D`, :data:`DEFAULT_LAYOUT_3D`).
     """

@@ -37,7 +37,7 @@ def test_bad_argument_is_a_clear_error():
 def test_the_command_lines_choices_are_the_vocabularys_values():
     from app.cli.choices import DEVICES, ISOLATIONS, METHODS, POLICIES
     from app.session.settings import Isolation
-    from iagf.decision import PolicyKind
+    from iagf.policies.kind import PolicyKind
     from iagf.devices import Device
     from iagf.methods import Method
 

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from iagf.config import IAGFConfig
-from iagf.decision import DecisionLoop, PolicyKind, make_decision
+from iagf.decision import DecisionLoop, make_decision
+from iagf.policies.kind import PolicyKind
 from iagf.errors import IAGFError
 from iagf.policies.analytic import AnalyticPolicies
 from iagf.policies.encoder import CommandEncoder

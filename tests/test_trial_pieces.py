@@ -125,7 +125,7 @@ def test_grasp_judge(phase, item, prompted_all, free_play, want):
 
 
 def test_spec_parses_its_vocabulary_into_enums():
-    from iagf.decision import PolicyKind
+    from iagf.policies.kind import PolicyKind
     from iagf.devices import Device
     from iagf.errors import IAGFError
     from iagf.trial import TrialSpec

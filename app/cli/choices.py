@@ -2,9 +2,8 @@
 
 Methods and devices come from their enums (:class:`iagf.methods.Method`,
 :class:`iagf.devices.Device`, both light to import). The policy kinds and the loop isolations
-are spelled out: their enums live in modules that load the compiled decision kernel
-(:class:`iagf.decision.PolicyKind`) or NumPy (:class:`app.session.settings.Isolation`), too
-slow to import for building the parser; ``tests/test_cli.py`` checks they name the same values.
+are spelled out: their enums' packages load NumPy (:class:`iagf.policies.kind.PolicyKind`,
+:class:`app.session.settings.Isolation`), too slow to import for building the parser; ``tests/test_cli.py`` checks they name the same values.
 """
 
 from __future__ import annotations
@@ -16,7 +15,7 @@ from iagf.methods import Method
 METHODS = tuple(m.value for m in Method)
 #: The paper's device conditions (``Device`` values).
 DEVICES = tuple(d.value for d in Device)
-#: The robot's policy kinds (``iagf.decision.PolicyKind`` values).
+#: The robot's policy kinds (``iagf.policies.kind.PolicyKind`` values).
 POLICIES = ("act", "analytic")
 #: Where a session's loop runs (``app.session.settings.Isolation`` values).
 ISOLATIONS = ("process", "thread")

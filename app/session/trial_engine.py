@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from app.session.engine import Engine, Snapshot
 from app.session.input import LeasedCommand
 from iagf.config import IAGFConfig
-from iagf.decision import PolicyKind
+from iagf.policies.kind import PolicyKind
 from iagf.outcome import free_play_outcome
 from iagf.records import project
 from iagf.sim.scene import ITEM_NAMES
@@ -248,7 +248,7 @@ class FreePlayEngines:
     or mode (its "3-D field" toggle). ``planar_layout``: the layout to return to when a session
     goes back to 2-D (the one it had before it went to 3-D); None: :attr:`layout` if it is
     planar, else :data:`LAYOUT_2D`. ``policy``: the robot policies (a
-    :class:`iagf.decision.PolicyKind` or its name: "act", the learned ones, or "analytic"),
+    :class:`iagf.policies.kind.PolicyKind` or its name: "act", the learned ones, or "analytic"),
     kept across switches."""
 
     layout: str = "default"

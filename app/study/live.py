@@ -58,7 +58,7 @@ from app.study.trial_engine import StudyTrialEngine
 from app.study.view import ParticipantView
 from app.web.security import TabKeys
 from iagf.config import IAGFConfig
-from iagf.decision import PolicyKind
+from iagf.policies.kind import PolicyKind
 from iagf.errors import IAGFError
 from participants.storage import Conflict, NotFound, ParticipantRow
 from participants.study_service import StudyService

@@ -22,7 +22,8 @@ STYLES = ("steady", "brisk", "curved", "hesitant", "noisy")
 
 def card_validation(weights_dir: Path | None, *, config: IAGFConfig = IAGFConfig(), progress: bool = True):
     """Figures for the ACT and the analytic library on held-out runs (both layouts, all styles)."""
-    from iagf.decision import PolicyKind, make_decision
+    from iagf.decision import make_decision
+    from iagf.policies.kind import PolicyKind
     from iagf.policies.validation import validate
 
     figs = {}
@@ -159,7 +160,8 @@ def pair_accuracy(traces, pair: tuple[int, int] = (0, 1), at: float = 0.5) -> tu
 def card_validation_3d(weights_dir: Path | None, *, config: IAGFConfig = IAGFConfig(), progress: bool = True):
     """3-D figures for the ACT and the analytic library: every goal × style × layout of
     :data:`LAYOUTS_3D` plus the S2 switches, and the shelf layout's A-vs-B runs."""
-    from iagf.decision import PolicyKind, make_decision
+    from iagf.decision import make_decision
+    from iagf.policies.kind import PolicyKind
     from iagf.policies.validation import PlaneProjectedLoop, validate
 
     figs, pairs = {}, {}

@@ -5,7 +5,8 @@ from __future__ import annotations
 from functools import lru_cache
 
 from iagf.config import IAGFConfig
-from iagf.decision import DecisionLoop, PolicyKind
+from iagf.decision import DecisionLoop
+from iagf.policies.kind import PolicyKind
 from iagf.errors import IAGFError
 
 

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass, field
 
 from iagf.config import IAGFConfig
-from iagf.decision import PolicyKind
+from iagf.policies.kind import PolicyKind
 from iagf.devices import Device
 from iagf.errors import IAGFError
 from iagf.methods import Method
@@ -20,7 +20,7 @@ class TrialSpec:
 
     device: the paper's device condition (:class:`iagf.devices.Device`; its string accepted).
     timeout_s: the trial ends unsuccessfully after this much simulated time [s].
-    policy: :class:`iagf.decision.PolicyKind` — ACT (learned policies, the paper's method) or
+    policy: :class:`iagf.policies.kind.PolicyKind` — ACT (learned policies, the paper's method) or
         ANALYTIC (ablation, fast); its string accepted.
     use_intent_field / use_singularity_field: ablations of IntGF / SinGF in IAGF-SA.
     free_play: the browser's free play — grasping any item ends the trial successfully (the
