@@ -31,7 +31,6 @@ the planar path (tests hold the two to 1e-12 on the same planar inputs).
 
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass
 from pathlib import Path

@@ -22,7 +22,6 @@ evaluation on the default desk have neither.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
