@@ -108,7 +108,7 @@ class Trial:
         self._m = self._m_prev
         self._out: DecisionOutput | None = None
         self._intent = self._singular = self._field = None
-        self._pending: dict | None = None  # the decision step's sample, less the tick's f_c
+        self._pending: tuple | None = None  # (decision output, the sample's other fields), less the tick's f_c
         self._measure = self.arm._measured_xy if self.dims == 2 else self.arm._measured_xyz
         self._step_arm = self.arm._tick_xy if self.dims == 2 else self.arm._tick_xyz
 
@@ -268,7 +268,8 @@ class Trial:
         f = self._guidance.force(r, s, meas)
         self._sref, self._fref = s, f
         if self._pending is not None:  # the decision step's sample, with the f_c of its tick
-            self.samples.append(TrialSample(**self._pending, f_c=np.array(f)))
+            out, extra = self._pending
+            self.samples.append(project(out, TrialSample, **extra, f_c=np.array(f)))
             self._pending = None
         try:
             if self.dims == 2:  # positional floats: the arm's float entry (a starred call costs more)
@@ -333,14 +334,15 @@ class Trial:
                 self._switch_line = line
             if len(self._prompter.prompts) > before:
                 self.events.append(TrialEvent(self.t, EventKind.SWITCH_PROMPT, goal=self.target))
-        self._pending = dict(
-            t=self.t, x=x, x_dot=x_dot, v_h=v_h, a_h=out.a_h, a_r=out.a_r,
-            a_SA=out.a_SA if method.blends else out.a_h, posterior=out.posterior,
-            g_star=out.g_star, C=out.C, beta=out.beta if method.blends else 0.0,
+        # the decision step's own fields (a_h, a_r, posterior, g_star, C, …) by name from its
+        # output; what the trial adds or overrides here
+        self._pending = (out, dict(
+            t=self.t, x=x, x_dot=x_dot, v_h=v_h,
+            a_SA=out.a_SA if method.blends else out.a_h, beta=out.beta if method.blends else 0.0,
             field_mode=fused.mode.value if fused is not None else None,
             d_h=fused.d_h if fused is not None else None, m=m_now, target=self.target,
             applied=applied,
-        )
+        ))
 
     # -- grasping -----------------------------------------------------------------------------
 
