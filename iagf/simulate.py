@@ -104,10 +104,15 @@ def run_trial(
         if now != slot:
             slot = now
             trial.set_command(operator.act(observe(trial)))
-        trial.tick()
-        if on_tick is not None:
+        if on_tick is None:  # up to the operator's next act in one call (Trial.run: the same ticks)
+            n = 1
+            while int((tick + n) * per_tick + 1e-9) == slot:
+                n += 1
+            tick += trial.run(n)
+        else:
+            trial.tick()
             on_tick(trial)
-        tick += 1
+            tick += 1
         if len(trial.events) > seen:
             if any(e.kind is EventKind.GRASP_MISSED for e in trial.events[seen:]):
                 operator.retry_grasp()

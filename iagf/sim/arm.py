@@ -200,6 +200,81 @@ class SimArm:
             raise
         self._hold_xyz = None
 
+    def _tick_guided_xy(self, xd0: float, xd1: float, vd0: float, vd1: float, fc_mode: int, fc_k: float,
+                        fc_c: float) -> bool:
+        """:meth:`_tick_xy` with f_c [N] from the guidance law on the state the controller
+        measured at the previous step (``fc_mode`` ``osc_kernel.FC_PASSIVE``: f_c = fc_k·ẋ̂;
+        ``FC_ACTIVE``: fc_k·(x_d − x̂) + fc_c·(ẋ_d − ẋ̂)), the whole tick in one compiled call;
+        the f_c it applied: :meth:`_guided_fc`. The same checks and refusal as :meth:`_tick_xy`.
+
+        Returns False, having stepped nothing, where that path is closed — a grasp runs, or no
+        step has been measured yet — and the caller steps :meth:`_tick_xy` with its own f_c.
+        """
+        if self.grasp_primitive.status.phase is not GraspPhase.IDLE or not self.controller._has_prev:
+            return False
+        self._synced = True  # a refusal leaves mj_step1's derived quantities current
+        try:
+            self.controller._step_xy(self.data, xd0, xd1, vd0, vd1, 0.0, 0.0, fc_mode, fc_k, fc_c, True)
+        except CommandRefused:
+            self._begin_hold()
+            raise
+        self._synced = False
+        self._hold_xy = None
+        return True
+
+    def _tick_guided_xyz(self, xd0: float, xd1: float, xd2: float, vd0: float, vd1: float, vd2: float,
+                         fc_mode: int, fc_k: float, fc_c: float) -> bool:
+        """:meth:`_tick_guided_xy` of a 3-D arm (:meth:`_tick_xyz`'s checks, the guidance law on
+        x, y and z)."""
+        if self.dims != 3:
+            raise IAGFError("_tick_guided_xyz needs a 3-D arm (SimArm(dims=3)); this one is planar")
+        if self.grasp_primitive.status.phase is not GraspPhase.IDLE or not self.controller._has_prev:
+            return False
+        self._synced = True
+        try:
+            self.controller._step_xyz(self.data, xd0, xd1, xd2, vd0, vd1, vd2, 0.0, 0.0, 0.0, fc_mode, fc_k,
+                                      fc_c, True)
+        except CommandRefused:
+            self._begin_hold()
+            raise
+        self._synced = False
+        self._hold_xyz = None
+        return True
+
+    def _run_xy(self, n: int, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float,
+                fc_mode: int, fc_k: float, fc_c: float) -> int:
+        """Up to ``n`` ticks of :meth:`_tick_guided_xy` (``fc_mode`` ``FC_GIVEN``: of
+        :meth:`_tick_xy` with f_c = (f0, f1)) with one command, in one compiled call: what n such
+        calls do, while the grasp primitive stays idle. Stops before a tick the checks refuse,
+        stepping nothing of it and raising nothing (the caller steps that tick alone to get the
+        refusal); returns the ticks stepped, 0 where the path is closed (a grasp runs, no
+        step measured yet)."""
+        if n < 1 or self.grasp_primitive.status.phase is not GraspPhase.IDLE or not self.controller._has_prev:
+            return 0
+        k = self.controller._run_xy(self.data, n, xd0, xd1, vd0, vd1, f0, f1, fc_mode, fc_k, fc_c)
+        self._synced = k < n  # stopped at a refusal: its mj_step1 left the kinematics current
+        if k:
+            self._hold_xy = None
+        return k
+
+    def _run_xyz(self, n: int, xd0: float, xd1: float, xd2: float, vd0: float, vd1: float, vd2: float,
+                 f0: float, f1: float, f2: float, fc_mode: int, fc_k: float, fc_c: float) -> int:
+        """:meth:`_run_xy` of a 3-D arm (ticks of :meth:`_tick_guided_xyz` / :meth:`_tick_xyz`)."""
+        if self.dims != 3:
+            raise IAGFError("_run_xyz needs a 3-D arm (SimArm(dims=3)); this one is planar")
+        if n < 1 or self.grasp_primitive.status.phase is not GraspPhase.IDLE or not self.controller._has_prev:
+            return 0
+        k = self.controller._run_xyz(self.data, n, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, fc_mode, fc_k, fc_c)
+        self._synced = k < n
+        if k:
+            self._hold_xyz = None
+        return k
+
+    def _guided_fc(self) -> tuple[float, ...]:
+        """The f_c [N] (dims floats) of the last tick stepped by :meth:`_tick_guided_xy` /
+        :meth:`_tick_guided_xyz`."""
+        return self.controller._fc()
+
     def _planar_refused(self, *args, **kwargs) -> None:
         raise IAGFError("this SimArm is 3-D (dims=3): command it with tick or _tick_xyz, not _tick_xy")
 
@@ -220,31 +295,34 @@ class SimArm:
         """One physics step; with ``check`` a refused command raises before anything advances.
 
         ``mj_step1`` only derives quantities (state and time do not change), so a command
-        refused after it leaves the arm as it was. While the grasp primitive is idle, the checks
-        run in the controller's kernel on this step's TCP position; while it runs they come
+        refused after it leaves the arm as it was. While the grasp primitive is idle, the whole
+        tick — ``mj_step1``, the checks on this step's TCP position, the torques, ``mj_step2`` —
+        is one compiled call (the controller's ``_step_xy``); while it runs the checks come
         first, in Python, as the primitive then steps its own state and owns the target.
         """
+        gp = self.grasp_primitive
+        if gp.status.phase is GraspPhase.IDLE:  # the whole tick in one compiled call
+            self._synced = True  # a refusal leaves mj_step1's derived quantities current
+            self.controller._step_xy(self.data, xd0, xd1, vd0, vd1, f0, f1, 0, 0.0, 0.0, check)
+            self._synced = False
+            return
         mj = self._mj
         m, d = self.model, self.data
         mj.mj_step1(m, d)
         self._synced = True
-        gp = self.grasp_primitive
-        if gp.status.phase is GraspPhase.IDLE:
-            self.controller._compute_xy(d, xd0, xd1, vd0, vd1, f0, f1, check)
-        else:
-            if check:
-                p = self._site_pos
-                _check_command_xy(xd0, xd1, vd0, vd1, f0, f1, self.limits)
-                _check_offset_xy(xd0, xd1, float(p[0]), float(p[1]), self.limits)
-            active = gp.active
-            g0, g1, z_d, finger = gp.step(d.time, m.opt.timestep, self.layout.plane_z, self._site_pos,
-                                          self._items_now(), self._touching)
-            if active:  # the primitive owns the planar target while it runs (centring, then holding)
-                xd0, xd1, vd0, vd1, f0, f1 = g0, g1, 0.0, 0.0, 0.0, 0.0
-            self.controller.z_d = z_d
-            d.ctrl[7] = finger
-            d.ctrl[8] = finger
-            self.controller._compute_xy(d, xd0, xd1, vd0, vd1, f0, f1)
+        if check:
+            p = self._site_pos
+            _check_command_xy(xd0, xd1, vd0, vd1, f0, f1, self.limits)
+            _check_offset_xy(xd0, xd1, float(p[0]), float(p[1]), self.limits)
+        active = gp.active
+        g0, g1, z_d, finger = gp.step(d.time, m.opt.timestep, self.layout.plane_z, self._site_pos,
+                                      self._items_now(), self._touching)
+        if active:  # the primitive owns the planar target while it runs (centring, then holding)
+            xd0, xd1, vd0, vd1, f0, f1 = g0, g1, 0.0, 0.0, 0.0, 0.0
+        self.controller.z_d = z_d
+        d.ctrl[7] = finger
+        d.ctrl[8] = finger
+        self.controller._compute_xy(d, xd0, xd1, vd0, vd1, f0, f1)
         mj.mj_step2(m, d)
         self._synced = False
 
@@ -252,29 +330,31 @@ class SimArm:
         """:meth:`_step` of the 3-D mode. While the grasp primitive runs, it owns the target (its
         planar centring and its height, held stiffly); once it has finished, the command's
         Eq. 1 acts on all three axes again (the fingers stay as the grasp left them)."""
+        gp = self.grasp_primitive
+        ctl = self.controller
+        if gp.status.phase is GraspPhase.IDLE:  # the whole tick in one compiled call
+            self._synced = True
+            ctl._step_xyz(self.data, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, 0, 0.0, 0.0, check)
+            self._synced = False
+            return
         mj = self._mj
         m, d = self.model, self.data
         mj.mj_step1(m, d)
         self._synced = True
-        gp = self.grasp_primitive
-        ctl = self.controller
-        if gp.status.phase is GraspPhase.IDLE:
-            ctl._compute_xyz(d, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, check)
+        if check:
+            p = self._site_pos
+            _check_command_xyz(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, self.limits)
+            _check_offset_xyz(xd0, xd1, xd2, float(p[0]), float(p[1]), float(p[2]), self.limits)
+        active = gp.active
+        g0, g1, z_d, finger = gp.step(d.time, m.opt.timestep, gp.lift_z, self._site_pos,
+                                      self._items_now(), self._touching)
+        d.ctrl[7] = finger
+        d.ctrl[8] = finger
+        if active:
+            ctl.z_d = z_d
+            ctl._compute_xyz(d, g0, g1, z_d, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, True)
         else:
-            if check:
-                p = self._site_pos
-                _check_command_xyz(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, self.limits)
-                _check_offset_xyz(xd0, xd1, xd2, float(p[0]), float(p[1]), float(p[2]), self.limits)
-            active = gp.active
-            g0, g1, z_d, finger = gp.step(d.time, m.opt.timestep, gp.lift_z, self._site_pos,
-                                          self._items_now(), self._touching)
-            d.ctrl[7] = finger
-            d.ctrl[8] = finger
-            if active:
-                ctl.z_d = z_d
-                ctl._compute_xyz(d, g0, g1, z_d, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, True)
-            else:
-                ctl._compute_xyz(d, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2)
+            ctl._compute_xyz(d, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2)
         mj.mj_step2(m, d)
         self._synced = False
 

@@ -270,7 +270,7 @@ class OperationalSpaceController:
     ) -> None:
         import mujoco
 
-        from iagf.sim import osc_kernel
+        from iagf.sim import mj_native, osc_kernel
 
         if dims not in (2, 3) or isinstance(dims, bool):
             raise IAGFError(f"OperationalSpaceController: dims must be 2 (planar) or 3, got {dims!r}")
@@ -313,8 +313,10 @@ class OperationalSpaceController:
             q_lo=self.q_lo, q_hi=self.q_hi, v_soft=self._v_soft, tau_max=JOINT_TORQUE_LIMIT, limits=limits,
             MinvK3=self.law3.MinvK, MinvD3=self.law3.MinvD, Minv3=self.law3.Minv,
         )
-        self._out = np.zeros(osc_kernel.OUT3_SIZE)  # the planar kernel writes the first OUT_SIZE
+        self._out = np.zeros(osc_kernel.OUT_STEP_SIZE)  # the planar kernel writes the first OUT_SIZE
         self._data = None
+        self._fns = mj_native.functions()
+        self._fc_at = slice(osc_kernel.OUT_FC, osc_kernel.OUT_FC + dims)  # f_c of a guided tick
 
     @property
     def acceleration(self) -> NDArray[np.float64]:
@@ -371,6 +373,13 @@ class OperationalSpaceController:
         self._solve_inertia = partial(mj.mj_solveM, self.model, data, self._X, self._jac6)  # X = J M⁻¹
         self._law = partial(self._kernel, *self._args)
         self._law3 = partial(self._kernel3, *self._args)
+        from iagf.sim import mj_native, osc_kernel
+
+        native = (self._fns, *mj_native.addresses(self.model, data), site, *self._args)
+        self._tick = partial(osc_kernel.osc_step, *native)  # mj_step1 … mj_step2, one call
+        self._tick3 = partial(osc_kernel.osc_step3, *native)
+        self._ticks = partial(osc_kernel.osc_steps, *native)  # a stretch of ticks, one call
+        self._ticks3 = partial(osc_kernel.osc_steps3, *native)
 
     def compute(self, data, x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike, *, check: bool = False,
                 hold_z: bool = False) -> NDArray[np.float64]:
@@ -413,6 +422,60 @@ class OperationalSpaceController:
             self._raise_refusal(data, xd0, xd1, vd0, vd1, f0, f1)
         self._has_prev = True
 
+    def _step_xy(self, data, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float,
+                 fc_mode: int = 0, fc_k: float = 0.0, fc_c: float = 0.0, check: bool = False) -> None:
+        """A whole planar physics tick of ``data``: ``mj_step1``, :meth:`_compute_xy`'s torques,
+        ``mj_step2``, in one compiled call (:func:`iagf.sim.osc_kernel.osc_step`).
+
+        f_c [N] is (f0, f1) for ``fc_mode`` 0 (``osc_kernel.FC_GIVEN``), else the guidance law
+        of ``FC_PASSIVE`` / ``FC_ACTIVE`` with gains fc_k, fc_c on the state measured at the
+        previous step (:meth:`_measured_xy`; there must be one), read back by :meth:`_fc`. A
+        refused command (``check``) raises :class:`CommandRefused` after ``mj_step1`` with
+        nothing else changed, as :meth:`_compute_xy` does.
+        """
+        if data is not self._data:
+            self._bind(data)
+        if self._tick(xd0, xd1, vd0, vd1, f0, f1, fc_mode, fc_k, fc_c, self.z_d, self._has_prev, check):
+            if fc_mode:
+                f0, f1 = self._out[self._fc_at].tolist()
+            self._raise_refusal(data, xd0, xd1, vd0, vd1, f0, f1)
+        self._has_prev = True
+
+    def _step_xyz(self, data, xd0: float, xd1: float, xd2: float, vd0: float, vd1: float, vd2: float,
+                  f0: float, f1: float, f2: float, fc_mode: int = 0, fc_k: float = 0.0, fc_c: float = 0.0,
+                  check: bool = False) -> None:
+        """:meth:`_step_xy` of the 3-D law (:func:`iagf.sim.osc_kernel.osc_step3`, Eq. 1 on x, y
+        and z; f_c (3,) given or from the guidance law on x, y, z)."""
+        if data is not self._data:
+            self._bind(data)
+        if self._tick3(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, fc_mode, fc_k, fc_c, self.z_d, False,
+                       self._has_prev, check):
+            if fc_mode:
+                f0, f1, f2 = self._out[self._fc_at].tolist()
+            self._raise_refusal3(data, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2)
+        self._has_prev = True
+
+    def _run_xy(self, data, n: int, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float,
+                fc_mode: int, fc_k: float, fc_c: float) -> int:
+        """Up to ``n`` checked ticks of :meth:`_step_xy` with one command, in one compiled call
+        (:func:`iagf.sim.osc_kernel.osc_steps`); needs a previous step. Stops before the first
+        tick the checks refuse (its ``mj_step1`` ran, nothing else changed); returns the ticks
+        stepped."""
+        if data is not self._data:
+            self._bind(data)
+        return self._ticks(xd0, xd1, vd0, vd1, f0, f1, fc_mode, fc_k, fc_c, self.z_d, n)
+
+    def _run_xyz(self, data, n: int, xd0: float, xd1: float, xd2: float, vd0: float, vd1: float, vd2: float,
+                 f0: float, f1: float, f2: float, fc_mode: int, fc_k: float, fc_c: float) -> int:
+        """:meth:`_run_xy` of the 3-D law (:func:`iagf.sim.osc_kernel.osc_steps3`)."""
+        if data is not self._data:
+            self._bind(data)
+        return self._ticks3(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, fc_mode, fc_k, fc_c, self.z_d, n)
+
+    def _fc(self) -> tuple[float, ...]:
+        """The f_c [N] (dims floats) of the last tick whose f_c came from the guidance law."""
+        return tuple(self._out[self._fc_at].tolist())
+
     def _raise_refusal(self, data, xd0, xd1, vd0, vd1, f0, f1) -> None:
         """The :class:`CommandRefused` of the kernel's refusal, with the Python checks' message."""
         p = data.site_xpos[self.site]
@@ -438,9 +501,13 @@ class OperationalSpaceController:
         self._jacobian()
         self._solve_inertia()
         if self._law3(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, self.z_d, hold_z, self._has_prev, check):
-            p = data.site_xpos[self.site]
-            _check_command_xyz(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, self.limits)
-            _check_offset_xyz(xd0, xd1, xd2, float(p[0]), float(p[1]), float(p[2]), self.limits)
-            raise CommandRefused(f"x_d={[xd0, xd1, xd2]}, xd_dot={[vd0, vd1, vd2]}, f_c={[f0, f1, f2]} is at a "
-                                 f"limit of {self.limits}; the arm holds")
+            self._raise_refusal3(data, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2)
         self._has_prev = True
+
+    def _raise_refusal3(self, data, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2) -> None:
+        """:meth:`_raise_refusal` of a 3-D command."""
+        p = data.site_xpos[self.site]
+        _check_command_xyz(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, self.limits)
+        _check_offset_xyz(xd0, xd1, xd2, float(p[0]), float(p[1]), float(p[2]), self.limits)
+        raise CommandRefused(f"x_d={[xd0, xd1, xd2]}, xd_dot={[vd0, vd1, vd2]}, f_c={[f0, f1, f2]} is at a "
+                             f"limit of {self.limits}; the arm holds")

@@ -39,6 +39,7 @@ import numba
 import numpy as np
 
 from iagf.jit import compiled
+from iagf.sim import mj_native as mn
 
 # layout of the constant parameter vector P
 P_DT = 0  # physics step [s]
@@ -72,6 +73,16 @@ OUT_SIZE = 13
 #: :func:`osc_torques3` writes those 13 (a, x, ẋ in x and y) and the z components after them:
 #: out[13] a_z [m/s²], out[14] z [m], out[15] ż [m/s]
 OUT3_SIZE = 16
+#: :func:`osc_step` / :func:`osc_step3` write the f_c [N] of a guided tick (not ``FC_GIVEN``) at
+#: out[OUT_FC:OUT_FC + dims]
+OUT_FC = 16
+#: the output vector's length with f_c (what the controller allocates)
+OUT_STEP_SIZE = 19
+#: where :func:`osc_step`'s f_c comes from: given (f0, f1); or the guidance law on the TCP state
+#: measured at the previous step (x̂, ẋ̂ at out[2:6]): passive f_c = k·ẋ̂ (Eq. 4, k = −K_d·d_h),
+#: active f_c = k·(x_d − x̂) + c·(ẋ_d − ẋ̂) (Eq. 5, k = K_p·d_h, c = D_a) — the arithmetic of
+#: :meth:`iagf.trial.guidance.Guidance.force`
+FC_GIVEN, FC_PASSIVE, FC_ACTIVE = 0, 1, 2
 #: rows of the work array: this step's Jacobian J (6), the previous step's (6), X = J M⁻¹ (6)
 WORK_ROWS = 18
 #: what :func:`osc_torques` returns: stepped, or refused (nothing written) for the command itself
@@ -329,3 +340,121 @@ def osc_torques3(work, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, xd2, vd0,
     a[0], a[1], a[2] = a0, a1, a2
     _torques(work, q, qd, xmat, bias, ctrl, P, out, v, a, has_prev)
     return STEPPED
+
+
+_I8 = numba.int64
+_STEP_SIGNATURE = numba.int64(
+    numba.int64[::1], _I8, _I8, _I8,
+    _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
+    _F8, _F8, _F8, _F8, _F8, _F8, _I8, _F8, _F8,
+    _F8, numba.boolean, numba.boolean,
+)
+_STEP3_SIGNATURE = numba.int64(
+    numba.int64[::1], _I8, _I8, _I8,
+    _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
+    _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _I8, _F8, _F8,
+    _F8, numba.boolean, numba.boolean, numba.boolean,
+)
+
+
+@numba.njit(inline="always", nogil=True)
+def _jacobian_and_solve(fns, m, d, site, work):
+    """MuJoCo fills rows 0–5 of ``work`` with the TCP Jacobian J (``mj_jacSite``: translation
+    rows 0–2, rotation 3–5) and rows 12–17 with X = J M⁻¹ (``mj_solveM`` on this step's
+    factorised inertia; M symmetric, so M⁻¹ Jᵀ's rows)."""
+    w = mn.address_of(work)
+    row = 8 * work.shape[1]  # bytes per row of nv float64
+    mn.call_jac_site(fns[mn.F_JAC_SITE], m, d, w, w + 3 * row, site)
+    mn.call_solve_m(fns[mn.F_SOLVE_M], m, d, w + 12 * row, w, 6)
+
+
+@compiled(_STEP_SIGNATURE)
+def osc_step(fns, m, d, site, work, q, qd, pos, xmat, bias, ctrl, P, out,
+             xd0, xd1, vd0, vd1, f0, f1, fc_mode, fc_k, fc_c, z_d, has_prev, check):
+    """One whole planar physics tick: ``mj_step1``, J and X = J M⁻¹, :func:`osc_torques` on the
+    command, then ``mj_step2`` — the sequence ``SimArm`` runs while no grasp runs, in one call.
+
+    fns: :func:`iagf.sim.mj_native.functions`; m, d: the ``mjModel*`` / ``mjData*`` whose
+    arrays q … ctrl view (:func:`~iagf.sim.mj_native.addresses`); site: the TCP site's id; the
+    other arrays and the command as :func:`osc_torques`. f_c [N] is (f0, f1) for ``fc_mode``
+    :data:`FC_GIVEN`, else the guidance law of :data:`FC_PASSIVE` / :data:`FC_ACTIVE` with gains
+    fc_k, fc_c on the state measured at the previous step (``has_prev`` must hold), then written
+    to out[OUT_FC:OUT_FC + 2] before the checks (a given f_c is not written there: those slots
+    keep the last guided tick's). A refused command (``check``) returns
+    :data:`REFUSED_COMMAND` / :data:`REFUSED_OFFSET` after ``mj_step1`` and before anything
+    changes state (``mj_step1`` derives quantities only): no torque written, no ``mj_step2``.
+    """
+    if fc_mode != FC_GIVEN:
+        if fc_mode == FC_PASSIVE:
+            f0, f1 = fc_k * out[4], fc_k * out[5]
+        else:
+            f0 = fc_k * (xd0 - out[2]) + fc_c * (vd0 - out[4])
+            f1 = fc_k * (xd1 - out[3]) + fc_c * (vd1 - out[5])
+        out[OUT_FC], out[OUT_FC + 1] = f0, f1
+    mn.call_model_data(fns[mn.F_STEP1], m, d)
+    _jacobian_and_solve(fns, m, d, site, work)
+    status = osc_torques(work, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, vd0, vd1, f0, f1, z_d,
+                         has_prev, check)
+    if status == STEPPED:
+        mn.call_model_data(fns[mn.F_STEP2], m, d)
+    return status
+
+
+@compiled(_STEP3_SIGNATURE)
+def osc_step3(fns, m, d, site, work, q, qd, pos, xmat, bias, ctrl, P, out,
+              xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, fc_mode, fc_k, fc_c, z_d, hold_z, has_prev, check):
+    """:func:`osc_step` of the 3-D mode: :func:`osc_torques3` between ``mj_step1`` and
+    ``mj_step2``; f_c (3,) [N] given or from the guidance law on x, y, z as there, written to
+    out[OUT_FC:OUT_FC + 3]."""
+    if fc_mode != FC_GIVEN:
+        if fc_mode == FC_PASSIVE:
+            f0, f1, f2 = fc_k * out[4], fc_k * out[5], fc_k * out[15]
+        else:
+            f0 = fc_k * (xd0 - out[2]) + fc_c * (vd0 - out[4])
+            f1 = fc_k * (xd1 - out[3]) + fc_c * (vd1 - out[5])
+            f2 = fc_k * (xd2 - out[14]) + fc_c * (vd2 - out[15])
+        out[OUT_FC], out[OUT_FC + 1], out[OUT_FC + 2] = f0, f1, f2
+    mn.call_model_data(fns[mn.F_STEP1], m, d)
+    _jacobian_and_solve(fns, m, d, site, work)
+    status = osc_torques3(work, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, xd2, vd0, vd1, vd2,
+                          f0, f1, f2, z_d, hold_z, has_prev, check)
+    if status == STEPPED:
+        mn.call_model_data(fns[mn.F_STEP2], m, d)
+    return status
+
+
+_STEPS_SIGNATURE = numba.int64(
+    numba.int64[::1], _I8, _I8, _I8,
+    _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
+    _F8, _F8, _F8, _F8, _F8, _F8, _I8, _F8, _F8, _F8, _I8,
+)
+_STEPS3_SIGNATURE = numba.int64(
+    numba.int64[::1], _I8, _I8, _I8,
+    _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
+    _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _I8, _F8, _F8, _F8, _I8,
+)
+
+
+@compiled(_STEPS_SIGNATURE)
+def osc_steps(fns, m, d, site, work, q, qd, pos, xmat, bias, ctrl, P, out,
+              xd0, xd1, vd0, vd1, f0, f1, fc_mode, fc_k, fc_c, z_d, n):
+    """Up to ``n`` ticks of :func:`osc_step` with one command (checked each tick, a previous
+    step measured): the stretch between two decision steps where only the arm moves. Stops
+    before the first refused tick (that tick's ``mj_step1`` ran, nothing else); returns the
+    ticks stepped. Each tick is :func:`osc_step`'s, so n ticks here equal n calls of it."""
+    for i in range(n):
+        if osc_step(fns, m, d, site, work, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, vd0, vd1, f0, f1,
+                    fc_mode, fc_k, fc_c, z_d, True, True) != STEPPED:
+            return i
+    return n
+
+
+@compiled(_STEPS3_SIGNATURE)
+def osc_steps3(fns, m, d, site, work, q, qd, pos, xmat, bias, ctrl, P, out,
+               xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, fc_mode, fc_k, fc_c, z_d, n):
+    """:func:`osc_steps` of the 3-D mode (ticks of :func:`osc_step3`, Eq. 1 on x, y, z)."""
+    for i in range(n):
+        if osc_step3(fns, m, d, site, work, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, xd2, vd0, vd1, vd2,
+                     f0, f1, f2, fc_mode, fc_k, fc_c, z_d, False, True, True) != STEPPED:
+            return i
+    return n

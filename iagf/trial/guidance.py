@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from iagf.config import IAGFConfig
 from iagf.decision import DecisionOutput
 from iagf.field import FieldMode, FieldSample, active_damping, fuse, intent_field, singularity_field
+from iagf.sim.osc_kernel import FC_ACTIVE, FC_GIVEN, FC_PASSIVE
 
 
 def fields_along(v_h: NDArray[np.float64], out: DecisionOutput, *, m: float,
@@ -55,11 +56,20 @@ def fields_along(v_h: NDArray[np.float64], out: DecisionOutput, *, m: float,
 @dataclass(frozen=True, slots=True)
 class Guidance:
     """The gains one decision step gives the ticks: ``mode`` (None: no force), ``k`` (PASSIVE:
-    −K_d·d_h [N·s/m]; ACTIVE: K_p·d_h [N/m]) and ``D_a`` [N·s/m] (ACTIVE only, else 0)."""
+    −K_d·d_h [N·s/m]; ACTIVE: K_p·d_h [N/m]) and ``D_a`` [N·s/m] (ACTIVE only, else 0).
+
+    ``law``: ``mode`` as the arm's compiled tick names it (``osc_kernel.FC_PASSIVE`` /
+    ``FC_ACTIVE``, ``FC_GIVEN`` for none; ``SimArm._tick_guided_xy``), which then evaluates
+    :meth:`force`'s arithmetic on the same measured state with k and D_a.
+    """
 
     mode: FieldMode | None = None
     k: float = 0.0
     D_a: float = 0.0
+    law: int = FC_GIVEN
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "law", _LAW_OF[self.mode])
 
     @classmethod
     def of(cls, fused: FieldSample | None, *, applies: bool, config: IAGFConfig) -> "Guidance":
@@ -98,6 +108,7 @@ class Guidance:
         return k * (r0 - x0) + c * (s0 - v0), k * (r1 - x1) + c * (s1 - v1), k * (r2 - x2) + c * (s2 - v2)
 
 
+_LAW_OF = {None: FC_GIVEN, FieldMode.PASSIVE: FC_PASSIVE, FieldMode.ACTIVE: FC_ACTIVE}
 _ZERO2 = (0.0, 0.0)
 _ZERO3 = (0.0, 0.0, 0.0)
 

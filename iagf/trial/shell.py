@@ -111,6 +111,7 @@ class Trial:
         self._pending: tuple | None = None  # (decision output, the sample's other fields), less the tick's f_c
         self._measure = self.arm._measured_xy if self.dims == 2 else self.arm._measured_xyz
         self._step_arm = self.arm._tick_xy if self.dims == 2 else self.arm._tick_xyz
+        self._step_guided = self.arm._tick_guided_xy if self.dims == 2 else self.arm._tick_guided_xyz
 
     # -- the dimension's hooks (the planar ones; Trial3D has its own) ------------------------------
 
@@ -199,10 +200,15 @@ class Trial:
         """The latest decision step's output (read-only; None before the first)."""
         return self._out
 
+    def _fc_now(self) -> tuple[float, ...]:
+        """f_c [N] of the latest tick: the shell's, or the arm's compiled tick's (``_fref`` None)."""
+        f = self._fref
+        return self.arm._guided_fc() if f is None else f
+
     @property
     def f_c(self) -> NDArray[np.float64]:
         """The guidance force f_c [N] (dims,) applied on the latest tick (zero in NA and SA), a copy."""
-        return np.array(self._fref)
+        return np.array(self._fc_now())
 
     @property
     def x_d(self) -> NDArray[np.float64]:
@@ -228,7 +234,7 @@ class Trial:
             v_h=np.array(self._cmd.v),
             beta=out.beta if self.spec.method.blends else 0.0,
             intent=self._intent, singular=self._singular, field=self._field,
-            f_c=np.array(self._fref), m=self._m, target=self.target, events=tuple(self.events),
+            f_c=np.array(self._fc_now()), m=self._m, target=self.target, events=tuple(self.events),
             grasp_phase=self.arm.grasp_status.phase.value, done=self.done, outcome=self.outcome,
             dims=self.dims,
         )
@@ -238,12 +244,46 @@ class Trial:
     def step(self, cmd: HumanCommand, duration_s: float) -> TrialState:
         """Set ``cmd`` and advance ``duration_s`` [s] (or until the trial ends)."""
         self.set_command(cmd)
-        n = max(1, int(round(duration_s / self.dt)))
-        for _ in range(n):
-            if self.done:
-                break
-            self.tick()
+        self.run(max(1, int(round(duration_s / self.dt))))
         return self.state
+
+    def run(self, ticks: int) -> int:
+        """Advance ``ticks`` ticks, or until the trial ends (returns the ticks advanced): what as
+        many :meth:`tick` calls do, bit for bit. The stretches in which only the arm moves — no decision step, no grasp
+        button or primitive, a reference constant over the stretch (HELD, or idle), no sample
+        pending, no timeout — go to the arm's compiled loop in one call (``SimArm._run_xy``);
+        every other tick is :meth:`tick`."""
+        start = self._tick
+        end = start + int(ticks)
+        per = self.ticks_per_decision
+        while self._tick < end and not self.done:
+            n = min(end - self._tick, per - self._tick % per) if self._tick % per else 0
+            if n > 1 and self._pending is None and not (self._cmd.grasp or self._grasp_was_down) \
+                    and (self._tick + n) * self.dt < self.spec.timeout_s - 1e-12 and self._run_stretch(n):
+                continue
+            self.tick()
+        return self._tick - start
+
+    def _run_stretch(self, n: int) -> bool:
+        """Up to ``n`` ticks of the arm's compiled loop with this decision step's constant x_d,
+        ẋ_d and guidance (see :meth:`run`); False (nothing stepped) where it does not apply."""
+        if self._idle:
+            r, s = self._ref, self._plan.xd_dot
+        elif self._plan.constant is not None:
+            r, s = self._plan.constant
+            self._ref = r
+        else:
+            return False
+        g = self._guidance
+        if self.dims == 2:
+            k = self.arm._run_xy(n, r[0], r[1], s[0], s[1], 0.0, 0.0, g.law, g.k, g.D_a)
+        else:
+            k = self.arm._run_xyz(n, r[0], r[1], r[2], s[0], s[1], s[2], 0.0, 0.0, 0.0, g.law, g.k, g.D_a)
+        if k == 0:
+            return False
+        self._sref, self._fref = s, (None if g.mode is not None else g.force(r, s, None))
+        self._tick += k
+        return True
 
     def tick(self) -> None:
         """Advance one physics step (1 ms); runs the decision step on its own period."""
@@ -255,29 +295,42 @@ class Trial:
             self._decide()
         if self._cmd.grasp or self._grasp_was_down:
             self._handle_grasp_button()
-        meas = self._measure()  # (x..., ẋ...) as the controller measured them, float locals
         plan = self._plan
+        meas = None  # (x..., ẋ...) as the controller measured them, float locals, where needed
         if self._idle:
             r, s = self._ref, plan.xd_dot  # held where idling began
+        elif plan.constant is not None:
+            r, s = plan.constant
+            self._ref = r
         else:
-            r, s = plan.constant or tick_reference(
+            meas = self._measure()
+            r, s = tick_reference(
                 plan, meas[: self.dims], mode=self._reference,
                 elapsed=(self._tick - self._tick_decided) * self.dt,
                 horizon=self.config.horizon, clamp=self._workspace.clamp)
             self._ref = r
-        f = self._guidance.force(r, s, meas)
+        g = self._guidance
+        f = None  # None: the arm's compiled tick evaluated f_c (g.law), read back by _fc_now
+        refused = None
+        try:  # positional floats: the arm's float entries (a starred call costs more)
+            guided = g.mode is not None and meas is None and (
+                self._step_guided(r[0], r[1], s[0], s[1], g.law, g.k, g.D_a) if self.dims == 2 else
+                self._step_guided(r[0], r[1], r[2], s[0], s[1], s[2], g.law, g.k, g.D_a))
+            if not guided:  # no field, the first step, a grasp running, or a reference that needed meas
+                f = g.force(r, s, meas if meas is not None or g.mode is None else self._measure())
+                if self.dims == 2:
+                    self._step_arm(r[0], r[1], s[0], s[1], f[0], f[1])
+                else:
+                    self._step_arm(r[0], r[1], r[2], s[0], s[1], s[2], f[0], f[1], f[2])
+        except CommandRefused as exc:
+            refused = exc
         self._sref, self._fref = s, f
         if self._pending is not None:  # the decision step's sample, with the f_c of its tick
             out, extra = self._pending
-            self.samples.append(project(out, TrialSample, **extra, f_c=np.array(f)))
+            self.samples.append(project(out, TrialSample, **extra, f_c=np.array(self._fc_now())))
             self._pending = None
-        try:
-            if self.dims == 2:  # positional floats: the arm's float entry (a starred call costs more)
-                self._step_arm(r[0], r[1], s[0], s[1], f[0], f[1])
-            else:
-                self._step_arm(r[0], r[1], r[2], s[0], s[1], s[2], f[0], f[1], f[2])
-        except CommandRefused as exc:
-            self.events.append(TrialEvent(self.t, EventKind.COMMAND_REFUSED, detail=str(exc)))
+        if refused is not None:
+            self.events.append(TrialEvent(self.t, EventKind.COMMAND_REFUSED, detail=str(refused)))
             self.arm.hold()
         self._tick += 1
         self._check_grasp()
