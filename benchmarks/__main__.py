@@ -100,10 +100,14 @@ def table(res: dict) -> list[tuple]:
                          ("decision_us", "tick: decision step, amortized")):
             _row(rows, label, a[k], "µs", "", None, a[k] / floor)
         _row(rows, "tick: sum of the parts", a["sum_us"], "µs", "", None, a["sum_us"] / floor)
-        w = t.get("whole_tick")
-        if w:
-            _row(rows, "tick: IAGF-SA Trial.tick, decision amortised", w["tick_us"], "µs", "≤ 1.6× floor",
-                 w["ratio"] <= 1.6, w["ratio"])
+        whole = t.get("whole_tick") or {}
+        for key, label, judged in (("run", "tick: IAGF-SA Trial.run (headless), decision amortised", True),
+                                   ("tick", "tick: IAGF-SA Trial.tick per call (served loop)", False)):
+            w = whole.get(key)
+            if not w:
+                continue
+            _row(rows, label, w["tick_us"], "µs", "≤ 1.6× floor" if judged else "",
+                 (w["ratio"] <= 1.6) if judged else None, w["ratio"])
             if "ratio_cpu" in w:
                 _row(rows, "  the same on thread CPU time (shared machine)", w["ratio_cpu"], "×", "", None,
                      w["ratio_cpu"])

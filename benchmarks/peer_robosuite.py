@@ -20,8 +20,8 @@ camera observations), one thread each:
   simulated operator (:func:`iagf.simulate.run_trial`).
 
 Like for like with robosuite's clock, which starts after ``make``, ``reset`` and five warm-up
-steps: ours starts at the trial's first tick (building the scene, the IK and loading the
-policies are left out), after a short warm-up trial (the first trial of a process also loads
+steps: ours starts just before the trial's first tick (building the scene, the IK and loading
+the policies are left out; ``run_trial``'s ``on_start``), after a short warm-up trial (the first trial of a process also loads
 the compiled kernels and the policies' weights).
 
 Ratios are robosuite's wall (and CPU) time over ours; > 1 means robosuite is slower.
@@ -135,13 +135,12 @@ def ours(seconds: float) -> dict:
             "cpu_per_sim_s": (time.process_time() - c0) / seconds}
     run_trial(TrialSpec(method="IAGF-SA", task="B", seed=0, timeout_s=0.5, policy=PolicyKind.ACT))  # warm-up
     spec = TrialSpec(method="IAGF-SA", task="A->C", seed=100, timeout_s=seconds, policy=PolicyKind.ACT)
-    start: list[tuple[float, float, float]] = []  # clocks and sim time after the first tick
+    start: list[tuple[float, float, float]] = []  # clocks and sim time before the first tick
 
     def first_tick(trial) -> None:
-        if not start:
-            start.append((time.perf_counter(), time.process_time(), trial.t))
+        start.append((time.perf_counter(), time.process_time(), trial.t))
 
-    tr = run_trial(spec, on_tick=first_tick).trial
+    tr = run_trial(spec, on_start=first_tick).trial  # stepped as the headless driver steps it
     t1, c1 = time.perf_counter(), time.process_time()
     t0, c0, sim0 = start[0]
     sim = tr.t - sim0

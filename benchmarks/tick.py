@@ -13,8 +13,10 @@ Prints median and p99 [µs], per call and amortized per 1 ms tick, of:
   runs them (:func:`iagf.trial.guidance.fields_along`, once per decision step);
 * decision: the decision step (3 ACT policies + encoder + posterior + blending, one thread);
 * ``SimArm._tick_xy`` as a whole (what ``Trial.tick`` calls);
-* the whole IAGF-SA tick: ``Trial.tick`` of a moving IAGF-SA trial (ACT policies), the decision
-  step amortised over its period, as a ratio to the physics floor (the target: ≤ 1.6×).
+* the whole IAGF-SA tick of a moving IAGF-SA trial (ACT policies), the decision step amortised
+  over its period, as a ratio to the physics floor: stepped by ``Trial.run`` as the headless
+  driver steps it (the target: ≤ 1.6×), and by one ``Trial.tick`` call per tick as a served
+  session's loop does.
 
 Each figure is printed next to its ratio to the physics floor, the bare ``mj_step1 + mj_step2``
 of the same scene measured in the same run (for the whole tick: on a copy of the trial's own
@@ -147,15 +149,19 @@ def _field_and_decision(n: int) -> dict:
 
 
 def whole_tick(ticks: int = 20000, block: int = 50) -> dict:
-    """``Trial.tick`` of a moving IAGF-SA trial (ACT) per tick, decision step amortised, and the
-    bare physics step of the same scene, both per tick [µs] and their ratio.
+    """A moving IAGF-SA trial (ACT) per tick, decision step amortised, two ways, against the
+    bare physics step of the same scene: per tick [µs] and the ratios.
 
-    The trial runs in blocks of ``block`` ticks (one decision period); after each, a copy of its
-    MuJoCo data is stepped ``block`` times bare (``mj_step1 + mj_step2``), so both clocks see the
-    same scene, contacts and machine state. Medians over blocks; ``ratio`` is the median of the
-    per-block ratios. ``ratio_cpu`` is the same on this thread's CPU time (``time.thread_time``):
-    on a shared machine a wall-clock block that lost the core to another job counts its wait,
-    the CPU-time block does not.
+    * ``tick``: one ``Trial.tick`` call per tick (the served session's 1 kHz loop);
+    * ``run``: ``Trial.run`` up to the operator's next act (the headless driver,
+      ``iagf.simulate.run_trial``), which steps the stretches between decision steps in one call.
+
+    Both trials run under the same command (a slow circle at 0.12 m/s, set at the operator's
+    ~60 Hz) in blocks of ``block`` ticks (one decision period); after each block a copy of that
+    trial's MuJoCo data is stepped ``block`` times bare (``mj_step1 + mj_step2``), so both
+    clocks see the same scene, contacts and machine state. Medians over blocks; ``ratio`` is the
+    median of the per-block ratios, ``ratio_cpu`` the same on this thread's CPU time
+    (``time.thread_time``: a block that lost the core to another job counts only its own work).
     """
     from threadpoolctl import threadpool_limits
 
@@ -164,40 +170,58 @@ def whole_tick(ticks: int = 20000, block: int = 50) -> dict:
 
     threadpool_limits(1)
     spec = TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy=PolicyKind.ACT, timeout_s=1e6)
-    trial = Trial(spec)
-    m = trial.arm.model
-    bare = mujoco.MjData(m)
     clock, cpu = time.perf_counter, time.thread_time
-    tick_us, floor_us, cpu_ratio = [], [], []
-    k = 0
-    while k < ticks:
-        c0 = cpu()
-        t0 = clock()
+    every = 17  # the operator's ~60 Hz
+
+    def command(k: int) -> HumanCommand:
+        ph = 2 * np.pi * k * 1e-3 / 8.0
+        return HumanCommand(v=np.array([0.12 * np.cos(ph), 0.12 * np.sin(ph)]), grasp=False)
+
+    def by_tick(trial, k):
         for _ in range(block):
-            if k % 17 == 0:  # the operator's ~60 Hz: a slow circle at 0.12 m/s
-                ph = 2 * np.pi * k * 1e-3 / 8.0
-                trial.set_command(HumanCommand(v=np.array([0.12 * np.cos(ph), 0.12 * np.sin(ph)]), grasp=False))
+            if k % every == 0:
+                trial.set_command(command(k))
             trial.tick()
             k += 1
-        t1 = clock()
-        c1 = cpu()
-        mujoco.mj_copyData(bare, m, trial.arm.data)
-        c2 = cpu()
-        t2 = clock()
-        for _ in range(block):
-            mujoco.mj_step1(m, bare)
-            mujoco.mj_step2(m, bare)
-        t3 = clock()
-        c3 = cpu()
-        tick_us.append((t1 - t0) / block * 1e6)
-        floor_us.append((t3 - t2) / block * 1e6)
-        if c3 > c2:
-            cpu_ratio.append((c1 - c0) / (c3 - c2))
-    tick_us, floor_us = np.array(tick_us), np.array(floor_us)
-    return {"tick_us": float(np.median(tick_us)), "floor_us": float(np.median(floor_us)),
-            "ratio": float(np.median(tick_us / floor_us)),
-            "ratio_cpu": float(np.median(cpu_ratio)) if cpu_ratio else float("nan"),
-            "blocks": len(tick_us), "block": block}
+        return k
+
+    def by_run(trial, k):
+        end = k + block
+        while k < end:
+            if k % every == 0:
+                trial.set_command(command(k))
+            k += trial.run(min(every - k % every, end - k))
+        return k
+
+    out = {}
+    runs = {name: {"trial": Trial(spec), "k": 0, "tick": [], "floor": [], "cpu": []}
+            for name in ("tick", "run")}
+    drive = {"tick": by_tick, "run": by_run}
+    for _ in range(max(1, ticks // block)):
+        for name, r in runs.items():  # the two ways alternated, block by block
+            trial = r["trial"]
+            m = trial.arm.model
+            bare = r.setdefault("bare", mujoco.MjData(m))
+            c0, t0 = cpu(), clock()
+            r["k"] = drive[name](trial, r["k"])
+            t1, c1 = clock(), cpu()
+            mujoco.mj_copyData(bare, m, trial.arm.data)
+            c2, t2 = cpu(), clock()
+            for _ in range(block):
+                mujoco.mj_step1(m, bare)
+                mujoco.mj_step2(m, bare)
+            t3, c3 = clock(), cpu()
+            r["tick"].append((t1 - t0) / block * 1e6)
+            r["floor"].append((t3 - t2) / block * 1e6)
+            if c3 > c2:
+                r["cpu"].append((c1 - c0) / (c3 - c2))
+    for name, r in runs.items():
+        tick_us, floor_us = np.array(r["tick"]), np.array(r["floor"])
+        out[name] = {"tick_us": float(np.median(tick_us)), "floor_us": float(np.median(floor_us)),
+                     "ratio": float(np.median(tick_us / floor_us)),
+                     "ratio_cpu": float(np.median(r["cpu"])) if r["cpu"] else float("nan"),
+                     "blocks": len(tick_us), "block": block}
+    return out
 
 
 def measure(ticks: int = 5000, decisions: int = 300) -> dict:
@@ -242,12 +266,13 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"{'sum per tick':<24s} {'':>16s} {'':>10s} {am['sum_us']:7.1f} µs {rt['sum']:7.2f}×")
     print(f"{'SimArm._tick_xy (whole)':<24s} {pc['simarm_tick']['median_us']:13.1f} µs {pc['simarm_tick']['p99_us']:7.1f} µs "
           f"{pc['simarm_tick']['median_us']:7.1f} µs {rt['simarm_tick']:7.2f}×")
-    w = r["whole_tick"]
-    print(f"{'IAGF-SA Trial.tick':<24s} {'':>16s} {'':>10s} {w['tick_us']:7.1f} µs {w['ratio']:7.2f}×  "
-          f"(decision amortised; floor {w['floor_us']:.1f} µs on the trial's own scene, {w['blocks']} interleaved blocks; "
-          f"target ≤ 1.6×)")
-    print(f"{'  on thread CPU time':<24s} {'':>16s} {'':>10s} {'':>10s} {w['ratio_cpu']:7.2f}×  "
-          f"(the same blocks; a block that waited for the core counts only its own work)")
+    for key, label, note in (("run", "IAGF-SA Trial.run", "the headless driver; target ≤ 1.6×"),
+                             ("tick", "IAGF-SA Trial.tick", "one call per tick, the served loop")):
+        w = r["whole_tick"][key]
+        print(f"{label:<24s} {'':>16s} {'':>10s} {w['tick_us']:7.1f} µs {w['ratio']:7.2f}×  "
+              f"({note}; decision amortised; floor {w['floor_us']:.1f} µs on the trial's own scene, "
+              f"{w['blocks']} interleaved blocks)")
+        print(f"{'  on thread CPU time':<24s} {'':>16s} {'':>10s} {'':>10s} {w['ratio_cpu']:7.2f}×")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(r, f, indent=2)

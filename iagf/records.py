@@ -11,6 +11,7 @@ declares only what may be shown) therefore cannot leak a field it does not name.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any, TypeVar
 
 from iagf.errors import IAGFError
@@ -28,22 +29,33 @@ def project(source: Any, target_cls: type[T], /, **overrides: Any) -> T:
     :class:`IAGFError` naming it; an override that ``target_cls`` does not declare raises too.
     ``source`` is read only (attributes and properties alike); nothing is copied deeply.
     """
-    if not (isinstance(target_cls, type) and dataclasses.is_dataclass(target_cls)):
-        raise IAGFError(f"project() targets a dataclass type, got {target_cls!r}")
-    fields = [f for f in dataclasses.fields(target_cls) if f.init]
-    names = {f.name for f in fields}
-    unknown = sorted(set(overrides) - names)
-    if unknown:
+    try:
+        fields, names = _init_fields(target_cls)
+    except TypeError:  # unhashable: not a class at all
+        raise IAGFError(f"project() targets a dataclass type, got {target_cls!r}") from None
+    if not names.issuperset(overrides):
+        unknown = sorted(set(overrides) - names)
         raise IAGFError(f"{target_cls.__name__} has no field(s) {unknown}; its fields: {sorted(names)}")
     values: dict[str, Any] = {}
-    for f in fields:
-        if f.name in overrides:
-            values[f.name] = overrides[f.name]
+    for name, required in fields:
+        if name in overrides:
+            values[name] = overrides[name]
             continue
-        v = getattr(source, f.name, _MISSING)
+        v = getattr(source, name, _MISSING)
         if v is not _MISSING:
-            values[f.name] = v
-        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            raise IAGFError(f"{target_cls.__name__}.{f.name} is neither an attribute of "
+            values[name] = v
+        elif required:
+            raise IAGFError(f"{target_cls.__name__}.{name} is neither an attribute of "
                             f"{type(source).__name__} nor given")
     return target_cls(**values)
+
+
+@functools.lru_cache(maxsize=64)
+def _init_fields(target_cls: type) -> tuple[tuple[tuple[str, bool], ...], frozenset[str]]:
+    """(name, required) of ``target_cls``'s init fields in order, and their names: read once per
+    class (a dataclass's fields are fixed when its class is made)."""
+    if not (isinstance(target_cls, type) and dataclasses.is_dataclass(target_cls)):
+        raise IAGFError(f"project() targets a dataclass type, got {target_cls!r}")
+    fields = tuple((f.name, f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING)
+                   for f in dataclasses.fields(target_cls) if f.init)
+    return fields, frozenset(n for n, _ in fields)

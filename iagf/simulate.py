@@ -76,12 +76,15 @@ def run_trial(
     operator_rate: float = OPERATOR_RATE,
     decision: DecisionLoop | None = None,
     on_tick: Callable[[Trial], None] | None = None,
+    on_start: Callable[[Trial], None] | None = None,
 ) -> OperatorRun:
     """Run ``spec`` to its end with a simulated operator; returns the finished trial.
 
     ``params`` default to the nominal operator, hesitant in S3. The operator's noise is seeded
     by ``operator_seed``; the desk by ``spec.seed``; both runs of one pair are identical.
-    ``on_tick``, if given, is called with the trial after every tick (benchmarks read it there).
+    ``on_tick``, if given, is called with the trial after every tick (benchmarks read it there);
+    without it, the ticks up to the operator's next act run in one :meth:`Trial.run` call (the
+    same ticks). ``on_start``, if given, is called once with the built trial before its first tick.
     """
     if not (operator_rate > 0 and np.isfinite(operator_rate)):
         raise IAGFError(f"operator_rate must be > 0 [Hz], got {operator_rate!r}")
@@ -99,6 +102,8 @@ def run_trial(
     seen = 0
     tick = 0
     slot = -1
+    if on_start is not None:
+        on_start(trial)
     while not trial.done:
         now = int(tick * per_tick + 1e-9)
         if now != slot:

@@ -501,6 +501,13 @@ class SimArm:
         self._mj.mj_jacSite(self.model, self.data, jac[:3], jac[3:], self.controller.site)
         return yoshikawa(jac)
 
+    def _velocity_of_jacobian(self) -> NDArray[np.float64]:
+        """The TCP velocity (dims,) [m/s] (:attr:`x_dot` of a planar arm, :attr:`velocity` of a
+        3-D one, the same arithmetic) from the Jacobian that :meth:`manipulability` has just
+        filled: call it right after that, with no step in between (the decision step's read of
+        x, ẋ and m(q) on one kinematics pass)."""
+        return self._jac_m[:self.dims, :7] @ self.data.qvel[:7]
+
     def manipulability_gradient(self) -> NDArray[np.float64]:
         """∇_x m (3,) [1/m] at the current configuration."""
         return self.kinematics.manipulability_gradient(self.q)

@@ -345,7 +345,8 @@ class Trial:
         spec = self.spec
         method = spec.method
         x = self._position()
-        x_dot = self._velocity()
+        m_now = arm.manipulability()  # m(q), then ẋ on the same Jacobian
+        x_dot = arm._velocity_of_jacobian()
         v_h = np.array(self._cmd.v, dtype=float)
         grasping = arm.grasp_primitive.active
         obs, goal_points = self._observe(x, 1.0 if grasping else 0.0)
@@ -361,8 +362,7 @@ class Trial:
         self._plan = plan_reference(x_k, tuple([float(c) for c in xd_dot]), mode=self._reference,
                                     horizon=cfg.horizon, clamp=self._workspace.clamp)
         self._tick_decided = self._tick
-        # manipulability and the singularity direction over consecutive decision steps
-        m_now = arm.manipulability()
+        # the singularity direction over consecutive decision steps
         v_r_S = singularity_direction(self._m_prev, m_now, self._x_prev_decision, x)
         if v_r_S is None and not idle and m_now <= cfg.m_th:  # only where SinGF needs it
             g = np.asarray(arm.manipulability_gradient(), dtype=float)[: self.dims]
