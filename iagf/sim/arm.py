@@ -3,7 +3,8 @@
 One object owns the MuJoCo model and data, the operational-space controller
 (:mod:`iagf.sim.controller`), the grasp primitive (:mod:`iagf.sim.grasp`) and pinocchio
 kinematics for m(q). Each :meth:`SimArm.tick` validates the command, computes torques
-between ``mj_step1`` and ``mj_step2`` and advances the physics by one step. Nothing here reads a
+between ``mj_step1`` and ``mj_step2`` and advances the physics by one step — while no grasp runs,
+all in one compiled call (:func:`iagf.sim.osc_kernel.osc_step`). Nothing here reads a
 clock or starts a thread; for one layout, config and seed every run is identical.
 
 ``SimArm(dims=3)`` is the 3-D mode: :meth:`SimArm.tick` takes 3-D commands and Eq. 1 acts on
@@ -11,8 +12,10 @@ the TCP height too; ``dims=2`` (the default, the paper's protocol) takes planar 
 
 Public API: arrays (:meth:`SimArm.tick`, :meth:`SimArm.hold`, :meth:`SimArm.measured_state`,
 the state properties). The float forms ``_tick_xy`` / ``_tick_xyz`` (the command as six /
-nine Python floats) and ``_measured_xy`` / ``_measured_xyz`` are private: their one caller
-outside :mod:`iagf.sim` is the trial's 1 kHz loop, which keeps its command in floats.
+nine Python floats), ``_tick_guided_xy`` / ``_tick_guided_xyz`` (f_c from the guidance law in
+the compiled tick), ``_run_xy`` / ``_run_xyz`` (a stretch of ticks in one call) and
+``_measured_xy`` / ``_measured_xyz`` are private: their one caller outside :mod:`iagf.sim` is
+the trial's 1 kHz loop, which keeps its command in floats.
 """
 
 from __future__ import annotations

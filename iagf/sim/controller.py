@@ -21,10 +21,12 @@ Torque (Khatib's operational-space formulation; M(q) joint inertia, h = Coriolis
     τ_0 = K_n (q_posture − q) − D_n q̇      (null-space posture task)
 
 with J the 6×7 TCP Jacobian. The loop uses MuJoCo's own quantities of the current step
-(``mj_jacSite``, ``mj_solveM`` on the factorised inertia, ``qfrc_bias``); the rest of the law
-runs in one compiled call (:mod:`iagf.sim.osc_kernel`, numba), with Eq. 1 in the pre-validated
-form of :class:`ImpedanceLaw` (identical to :func:`iagf.control.impedance_acceleration`, which
-validates its inputs on every call).
+(``mj_jacSite``, ``mj_solveM`` on the factorised inertia, ``qfrc_bias``); the law runs compiled
+(:mod:`iagf.sim.osc_kernel`, numba), with Eq. 1 in the pre-validated form of
+:class:`ImpedanceLaw` (identical to :func:`iagf.control.impedance_acceleration`, which validates
+its inputs on every call). A whole tick — ``mj_step1``, J, M⁻¹, the law, ``mj_step2`` — is one
+compiled call (``_step_xy``, :func:`iagf.sim.osc_kernel.osc_step`); :meth:`~OperationalSpaceController.compute`
+is the law alone, between the caller's own ``mj_step1`` and ``mj_step2``.
 
 Limits: joint torques are clipped to the URDF efforts (87 / 12 N·m); near a joint position
 limit a spring pushes back; joint speeds above 95 % of the URDF limits (2.175 / 2.61 rad/s) are

@@ -1,11 +1,14 @@
 """The operational-space torque law of one 1 kHz tick, compiled (numba) for the tick budget.
 
-:class:`iagf.sim.controller.OperationalSpaceController` calls :func:`osc_torques` once per
-physics step, after MuJoCo has filled the TCP Jacobian (``mj_jacSite``) and X = J M⁻¹
-(``mj_solveM``). Everything after those two calls happens here, in one compiled call: the
-command's checks (those of :func:`iagf.sim.controller._check_command_xy` and ``_check_offset_xy``,
-when asked), then the law, with no numpy call or Python float operation per tick (its cost:
-``benchmarks.tick``, figures in ``benchmarks/README.md``).
+One physics tick of :class:`iagf.sim.arm.SimArm` is one call, :func:`osc_step` (3-D:
+:func:`osc_step3`): ``mj_step1``, the TCP Jacobian (``mj_jacSite``) and X = J M⁻¹
+(``mj_solveM``), called by address (:mod:`iagf.sim.mj_native`), the guidance force where asked,
+then :func:`osc_torques` — the command's checks (those of
+:func:`iagf.sim.controller._check_command_xy` and ``_check_offset_xy``, when asked) and the law —
+and ``mj_step2``, with no numpy call or Python float operation per tick; :func:`osc_steps` is a
+stretch of such ticks under one command (its cost: ``benchmarks.tick``, figures in
+``benchmarks/README.md``). :func:`osc_torques` alone is the law between a caller's own
+``mj_step1`` and ``mj_step2`` (the grasp primitive's ticks, which step it in between).
 
 The law is the controller module's (see its docstring for the symbols)::
 

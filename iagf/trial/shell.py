@@ -8,8 +8,11 @@ then the grasp button, :func:`~iagf.trial.reference.tick_reference`,
 :meth:`~iagf.trial.guidance.Guidance.force` and the arm's step (Eq. 1); after it the grasp judge
 (:func:`~iagf.trial.grasp_judge.judge_grasp`) and the timeout. The decision step's
 :class:`~iagf.trial.sample.TrialSample` is completed on its own tick with the f_c that tick
-applies. The shell keeps the tick's x_d, ẋ_d and f_c as float tuples (the arm's float entry,
-``SimArm._tick_xy`` / ``_tick_xyz``); everything dimension-specific is in the few hooks that
+applies. The shell keeps the tick's x_d, ẋ_d and f_c as float tuples (the arm's float entries:
+``SimArm._tick_guided_xy``, where the compiled tick evaluates f_c from :attr:`Guidance.law`, else
+``_tick_xy`` with :meth:`Guidance.force`); :meth:`Trial.run` steps the stretches between decision
+steps in which only the arm moves in one call of the arm's loop (``SimArm._run_xy``), bit for
+bit what as many ticks do. Everything dimension-specific is in the few hooks that
 :class:`iagf.trial.shell_3d.Trial3D` overrides.
 """
 
@@ -249,10 +252,10 @@ class Trial:
 
     def run(self, ticks: int) -> int:
         """Advance ``ticks`` ticks, or until the trial ends (returns the ticks advanced): what as
-        many :meth:`tick` calls do, bit for bit. The stretches in which only the arm moves — no decision step, no grasp
-        button or primitive, a reference constant over the stretch (HELD, or idle), no sample
-        pending, no timeout — go to the arm's compiled loop in one call (``SimArm._run_xy``);
-        every other tick is :meth:`tick`."""
+        many :meth:`tick` calls do, bit for bit. The stretches in which only the arm moves — no
+        decision step, no grasp button or primitive, a reference constant over the stretch
+        (HELD, or idle), no sample pending, no timeout — go to the arm's compiled loop in one
+        call (``SimArm._run_xy``); every other tick is :meth:`tick`."""
         start = self._tick
         end = start + int(ticks)
         per = self.ticks_per_decision
