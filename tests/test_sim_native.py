@@ -219,3 +219,40 @@ def test_run_trial_in_stretches_equals_it_tick_by_tick():
     assert a.metrics() == b.metrics()
     np.testing.assert_array_equal(a.arm.data.qpos, b.arm.data.qpos)
     assert [(e.t, e.kind) for e in a.events] == [(e.t, e.kind) for e in b.events]
+
+
+@pytest.mark.parametrize("dims,hold_z", [(2, False), (3, False), (3, True)])
+def test_the_compiled_finish_equals_the_torque_call_and_mj_step2(dims, hold_z):
+    """The grasp primitive's ticks: the caller's mj_step1, then the compiled rest of the tick
+    (controller._finish_xy / _finish_xyz: torques and mj_step2), against the controller's torque
+    call and the bindings' mj_step2 on a twin arm, tick by tick, bit for bit."""
+    a, b = SimArm(seed=2, dims=dims), SimArm(seed=2, dims=dims)
+    x0 = b.position.tolist()
+    for x_d, v, f in _commands(x0, 200, dims):
+        for arm in (a, b):
+            mujoco.mj_step1(arm.model, arm.data)
+        if dims == 2:
+            a.controller._finish_xy(a.data, *x_d, *v, *f)
+            b.controller._compute_xy(b.data, *x_d, *v, *f)
+        else:
+            a.controller._finish_xyz(a.data, *x_d, *v, *f, hold_z)
+            b.controller._compute_xyz(b.data, *x_d, *v, *f, False, hold_z)
+        mujoco.mj_step2(b.model, b.data)
+        np.testing.assert_array_equal(a.data.ctrl, b.data.ctrl)
+        np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
+        assert a.data.time == b.data.time
+
+
+def test_a_grasp_runs_to_its_end_through_the_compiled_finish():
+    """A grasp over an item (the primitive's centring, descent, closing, lift and hold, each tick
+    finished by the compiled call) grasps it."""
+    trial = Trial(TrialSpec(method="NA", task="A", seed=0, policy="analytic", timeout_s=8.0))
+    goal = trial.goal_positions["A"]
+    while not trial.done and trial.t < 6.0:
+        e = goal - trial.arm.x
+        n = float(np.hypot(*e))
+        v = e / n * min(0.15, 3 * n) if n > 1e-3 else np.zeros(2)
+        trial.set_command(HumanCommand(v=v, grasp=n < 0.01))
+        trial.run(17)
+    kinds = [ev.kind for ev in trial.events]
+    assert EventKind.GRASP_START in kinds and trial.arm.grasp_status.phase.value == "grasped"

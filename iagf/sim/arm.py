@@ -137,6 +137,7 @@ class SimArm:
                                               shelves=self.layout.shelves)
         self._item_body = {n: self.model.body(f"item_{n}").id for n in ITEM_NAMES}
         self._item_geom = {n: self.model.geom(f"item_{n}_geom").id for n in ITEM_NAMES}
+        self._item_views = {n: self.data.xpos[b] for n, b in self._item_body.items()}  # live views
         left = self.model.body("panda_leftfinger").id
         right = self.model.body("panda_rightfinger").id
         self._left_geoms = {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] == left}
@@ -325,8 +326,7 @@ class SimArm:
         self.controller.z_d = z_d
         d.ctrl[7] = finger
         d.ctrl[8] = finger
-        self.controller._compute_xy(d, xd0, xd1, vd0, vd1, f0, f1)
-        mj.mj_step2(m, d)
+        self.controller._finish_xy(d, xd0, xd1, vd0, vd1, f0, f1)  # torques and mj_step2, one call
         self._synced = False
 
     def _step3(self, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, check: bool = False) -> None:
@@ -353,12 +353,11 @@ class SimArm:
                                       self._items_now(), self._touching)
         d.ctrl[7] = finger
         d.ctrl[8] = finger
-        if active:
+        if active:  # torques and mj_step2, one call
             ctl.z_d = z_d
-            ctl._compute_xyz(d, g0, g1, z_d, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, True)
+            ctl._finish_xyz(d, g0, g1, z_d, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, True)
         else:
-            ctl._compute_xyz(d, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2)
-        mj.mj_step2(m, d)
+            ctl._finish_xyz(d, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2)
         self._synced = False
 
     def _measured_xyz(self) -> tuple[float, float, float, float, float, float]:
@@ -403,7 +402,8 @@ class SimArm:
         return self.grasp_primitive.status
 
     def _items_now(self) -> dict[str, NDArray[np.float64]]:
-        return {n: self.data.xpos[b] for n, b in self._item_body.items()}
+        """Item name → its centre (3,) [m]: live views into ``data.xpos`` (read them, don't keep them)."""
+        return self._item_views
 
     def _touching(self, name: str) -> bool:
         g = self._item_geom[name]

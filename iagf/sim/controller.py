@@ -382,6 +382,8 @@ class OperationalSpaceController:
         self._tick3 = partial(osc_kernel.osc_step3, *native)
         self._ticks = partial(osc_kernel.osc_steps, *native)  # a stretch of ticks, one call
         self._ticks3 = partial(osc_kernel.osc_steps3, *native)
+        self._finish = partial(osc_kernel.osc_finish, *native)  # after the caller's mj_step1
+        self._finish3 = partial(osc_kernel.osc_finish3, *native)
 
     def compute(self, data, x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike, *, check: bool = False,
                 hold_z: bool = False) -> NDArray[np.float64]:
@@ -473,6 +475,24 @@ class OperationalSpaceController:
         if data is not self._data:
             self._bind(data)
         return self._ticks3(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, fc_mode, fc_k, fc_c, self.z_d, n)
+
+    def _finish_xy(self, data, xd0: float, xd1: float, vd0: float, vd1: float, f0: float, f1: float) -> None:
+        """The rest of a planar tick after the caller's own ``mj_step1``: :meth:`_compute_xy`'s
+        torques (unchecked: the caller has checked the command) and ``mj_step2``, in one
+        compiled call (:func:`iagf.sim.osc_kernel.osc_finish`)."""
+        if data is not self._data:
+            self._bind(data)
+        self._finish(xd0, xd1, vd0, vd1, f0, f1, self.z_d, self._has_prev)
+        self._has_prev = True
+
+    def _finish_xyz(self, data, xd0: float, xd1: float, xd2: float, vd0: float, vd1: float, vd2: float,
+                    f0: float, f1: float, f2: float, hold_z: bool = False) -> None:
+        """:meth:`_finish_xy` of the 3-D law (:func:`iagf.sim.osc_kernel.osc_finish3`; ``hold_z``
+        as in :meth:`_compute_xyz`)."""
+        if data is not self._data:
+            self._bind(data)
+        self._finish3(xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, self.z_d, hold_z, self._has_prev)
+        self._has_prev = True
 
     def _fc(self) -> tuple[float, ...]:
         """The f_c [N] (dims floats) of the last tick whose f_c came from the guidance law."""

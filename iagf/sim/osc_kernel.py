@@ -461,3 +461,36 @@ def osc_steps3(fns, m, d, site, work, q, qd, pos, xmat, bias, ctrl, P, out,
                      f0, f1, f2, fc_mode, fc_k, fc_c, z_d, False, True, True) != STEPPED:
             return i
     return n
+
+
+_FINISH_SIGNATURE = numba.void(
+    numba.int64[::1], _I8, _I8, _I8,
+    _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
+    _F8, _F8, _F8, _F8, _F8, _F8, _F8, numba.boolean,
+)
+_FINISH3_SIGNATURE = numba.void(
+    numba.int64[::1], _I8, _I8, _I8,
+    _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
+    _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, numba.boolean, numba.boolean,
+)
+
+
+@compiled(_FINISH_SIGNATURE)
+def osc_finish(fns, m, d, site, work, q, qd, pos, xmat, bias, ctrl, P, out,
+               xd0, xd1, vd0, vd1, f0, f1, z_d, has_prev):
+    """The rest of a planar tick whose ``mj_step1`` the caller ran (and, between, stepped the
+    grasp primitive): J and X = J M⁻¹, :func:`osc_torques` unchecked (the caller checked the
+    command before the primitive stepped), ``mj_step2``. Arguments as :func:`osc_step`."""
+    _jacobian_and_solve(fns, m, d, site, work)
+    osc_torques(work, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, vd0, vd1, f0, f1, z_d, has_prev, False)
+    mn.call_model_data(fns[mn.F_STEP2], m, d)
+
+
+@compiled(_FINISH3_SIGNATURE)
+def osc_finish3(fns, m, d, site, work, q, qd, pos, xmat, bias, ctrl, P, out,
+                xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, z_d, hold_z, has_prev):
+    """:func:`osc_finish` of the 3-D mode (:func:`osc_torques3`, ``hold_z`` as there)."""
+    _jacobian_and_solve(fns, m, d, site, work)
+    osc_torques3(work, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, z_d,
+                 hold_z, has_prev, False)
+    mn.call_model_data(fns[mn.F_STEP2], m, d)
