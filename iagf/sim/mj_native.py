@@ -91,29 +91,15 @@ def call_model_data(typingctx, fn, m, d):
 
 
 @intrinsic
-def call_jac_site(typingctx, fn, m, d, jacp, jacr, site):
-    """``mj_jacSite(m, d, jacp, jacr, site)`` at address ``fn``: jacp, jacr the addresses of
-    (3, nv) float64 rows, site the site's id."""
+def call_two_arrays(typingctx, fn, m, d, a, b, k):
+    """``fn(m, d, a, b, k)``: a ``void (const mjModel*, mjData*, mjtNum*, mjtNum*, int)`` at
+    address ``fn`` — ``mj_jacSite(m, d, jacp, jacr, site)``, ``mj_solveM(m, d, x, y, n)`` — with
+    a, b the addresses of float64 arrays (:func:`address_of`) and k the int argument."""
 
     def codegen(context, builder, signature, args):
         fnty = ir.FunctionType(ir.VoidType(), [_I8P, _I8P, _I8P, _I8P, ir.IntType(32)])
         f = builder.inttoptr(args[0], fnty.as_pointer())
-        ptrs = [builder.inttoptr(a, _I8P) for a in args[1:5]]
-        builder.call(f, [*ptrs, builder.trunc(args[5], ir.IntType(32))])
-        return context.get_dummy_value()
-
-    return types.void(types.int64, types.int64, types.int64, types.int64, types.int64, types.int64), codegen
-
-
-@intrinsic
-def call_solve_m(typingctx, fn, m, d, x, y, n):
-    """``mj_solveM(m, d, x, y, n)`` at address ``fn``: x = M⁻¹ y for n rows of nv float64 (x, y
-    addresses), on the inertia factorised by ``mj_step1``."""
-
-    def codegen(context, builder, signature, args):
-        fnty = ir.FunctionType(ir.VoidType(), [_I8P, _I8P, _I8P, _I8P, ir.IntType(32)])
-        f = builder.inttoptr(args[0], fnty.as_pointer())
-        ptrs = [builder.inttoptr(a, _I8P) for a in args[1:5]]
+        ptrs = [builder.inttoptr(v, _I8P) for v in args[1:5]]
         builder.call(f, [*ptrs, builder.trunc(args[5], ir.IntType(32))])
         return context.get_dummy_value()
 

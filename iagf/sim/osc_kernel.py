@@ -367,8 +367,8 @@ def _jacobian_and_solve(fns, m, d, site, work):
     factorised inertia; M symmetric, so M⁻¹ Jᵀ's rows)."""
     w = mn.address_of(work)
     row = 8 * work.shape[1]  # bytes per row of nv float64
-    mn.call_jac_site(fns[mn.F_JAC_SITE], m, d, w, w + 3 * row, site)
-    mn.call_solve_m(fns[mn.F_SOLVE_M], m, d, w + 12 * row, w, 6)
+    mn.call_two_arrays(fns[mn.F_JAC_SITE], m, d, w, w + 3 * row, site)  # jacp rows 0–2, jacr 3–5
+    mn.call_two_arrays(fns[mn.F_SOLVE_M], m, d, w + 12 * row, w, 6)  # X (rows 12–17) = M⁻¹ J's 6 rows
 
 
 @compiled(_STEP_SIGNATURE)
