@@ -10,7 +10,7 @@ import enum
 import math
 from dataclasses import dataclass, fields
 
-from iagf.errors import IAGFError
+from iagf.errors import IAGFError, parse_member
 
 
 class Reference(enum.Enum):
@@ -33,12 +33,7 @@ class Reference(enum.Enum):
 
     @classmethod
     def parse(cls, value: "Reference | str") -> "Reference":
-        if isinstance(value, cls):
-            return value
-        try:
-            return cls(value)
-        except ValueError:
-            raise IAGFError(f"unknown reference {value!r}; valid: {[k.value for k in cls]}") from None
+        return parse_member(cls, value, "reference")
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,11 @@ subclass) with a message naming the argument, its value and the valid range. It 
 
 from __future__ import annotations
 
+import enum
+from typing import TypeVar
+
+E = TypeVar("E", bound=enum.Enum)
+
 
 class IAGFError(ValueError):
     """An argument outside its documented domain (message names argument and valid range)."""
@@ -18,3 +23,14 @@ class CommandRefused(IAGFError):
 
 class ModelFormatError(IAGFError):
     """Stored weights do not match the expected format version or shapes."""
+
+
+def parse_member(cls: type[E], value: "E | object", what: str) -> E:
+    """``value`` as a member of the enum ``cls`` (a member or its value), else :class:`IAGFError`
+    saying "unknown {what}" and naming the valid values."""
+    if isinstance(value, cls):
+        return value
+    try:
+        return cls(value)
+    except ValueError:
+        raise IAGFError(f"unknown {what} {value!r}; valid: {[k.value for k in cls]}") from None

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import enum
 
-from iagf.errors import IAGFError
+from iagf.errors import parse_member
 
 
 class PolicyKind(enum.StrEnum):
@@ -18,9 +18,4 @@ class PolicyKind(enum.StrEnum):
     @classmethod
     def parse(cls, value: "PolicyKind | str") -> "PolicyKind":
         """``value`` as a PolicyKind (a member or its name); :class:`IAGFError` naming the valid ones."""
-        if isinstance(value, cls):
-            return value
-        try:
-            return cls(value)
-        except ValueError:
-            raise IAGFError(f"unknown policy {value!r}; valid: {[k.value for k in cls]}") from None
+        return parse_member(cls, value, "policy")

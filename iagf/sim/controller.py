@@ -367,6 +367,8 @@ class OperationalSpaceController:
         three calls of a tick with their fixed arguments bound."""
         from functools import partial
 
+        from iagf.sim import mj_native, osc_kernel
+
         mj, site = self._mj, self.site
         self._data = data
         self._args = (self._work, data.qpos[:7], data.qvel[:7], data.site_xpos[site],
@@ -375,8 +377,6 @@ class OperationalSpaceController:
         self._solve_inertia = partial(mj.mj_solveM, self.model, data, self._X, self._jac6)  # X = J M⁻¹
         self._law = partial(self._kernel, *self._args)
         self._law3 = partial(self._kernel3, *self._args)
-        from iagf.sim import mj_native, osc_kernel
-
         native = (self._fns, *mj_native.addresses(self.model, data), site, *self._args)
         self._tick = partial(osc_kernel.osc_step, *native)  # mj_step1 … mj_step2, one call
         self._tick3 = partial(osc_kernel.osc_step3, *native)

@@ -94,14 +94,16 @@ STEPPED, REFUSED_COMMAND, REFUSED_OFFSET = 0, 1, 2
 
 _F8_1D = numba.float64[::1]
 _F8_2D = numba.float64[:, ::1]
-_SIGNATURE = numba.int64(
-    _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
-    numba.float64, numba.float64, numba.float64, numba.float64, numba.float64, numba.float64,
-    numba.float64, numba.boolean, numba.boolean,
-)
 _F8 = numba.float64
+#: the arrays every kernel takes: work, q, qd, pos, xmat, bias, ctrl, P, out
+_ARRAYS = (_F8_2D,) + (_F8_1D,) * 8
+_SIGNATURE = numba.int64(
+    *_ARRAYS,
+    _F8, _F8, _F8, _F8, _F8, _F8,
+    _F8, numba.boolean, numba.boolean,
+)
 _SIGNATURE3 = numba.int64(
-    _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
+    *_ARRAYS,
     _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8,
     _F8, numba.boolean, numba.boolean, numba.boolean,
 )
@@ -346,15 +348,15 @@ def osc_torques3(work, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, xd2, vd0,
 
 
 _I8 = numba.int64
+#: what the kernels that call MuJoCo take first: fns, m, d, site, then the arrays
+_NATIVE = (numba.int64[::1], _I8, _I8, _I8) + _ARRAYS
 _STEP_SIGNATURE = numba.int64(
-    numba.int64[::1], _I8, _I8, _I8,
-    _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
+    *_NATIVE,
     _F8, _F8, _F8, _F8, _F8, _F8, _I8, _F8, _F8,
     _F8, numba.boolean, numba.boolean,
 )
 _STEP3_SIGNATURE = numba.int64(
-    numba.int64[::1], _I8, _I8, _I8,
-    _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
+    *_NATIVE,
     _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _I8, _F8, _F8,
     _F8, numba.boolean, numba.boolean, numba.boolean,
 )
@@ -427,13 +429,11 @@ def osc_step3(fns, m, d, site, work, q, qd, pos, xmat, bias, ctrl, P, out,
 
 
 _STEPS_SIGNATURE = numba.int64(
-    numba.int64[::1], _I8, _I8, _I8,
-    _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
+    *_NATIVE,
     _F8, _F8, _F8, _F8, _F8, _F8, _I8, _F8, _F8, _F8, _I8,
 )
 _STEPS3_SIGNATURE = numba.int64(
-    numba.int64[::1], _I8, _I8, _I8,
-    _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
+    *_NATIVE,
     _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _I8, _F8, _F8, _F8, _I8,
 )
 
@@ -464,13 +464,11 @@ def osc_steps3(fns, m, d, site, work, q, qd, pos, xmat, bias, ctrl, P, out,
 
 
 _FINISH_SIGNATURE = numba.void(
-    numba.int64[::1], _I8, _I8, _I8,
-    _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
+    *_NATIVE,
     _F8, _F8, _F8, _F8, _F8, _F8, _F8, numba.boolean,
 )
 _FINISH3_SIGNATURE = numba.void(
-    numba.int64[::1], _I8, _I8, _I8,
-    _F8_2D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D, _F8_1D,
+    *_NATIVE,
     _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, numba.boolean, numba.boolean,
 )
 

@@ -21,7 +21,7 @@ Units: K_p [N/m], K_d, D_a [N·s/m], x, x_d [m], ẋ, ẋ_d [m/s], f_c [N].
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -66,7 +66,7 @@ class Guidance:
     mode: FieldMode | None = None
     k: float = 0.0
     D_a: float = 0.0
-    law: int = FC_GIVEN
+    law: int = field(init=False, default=FC_GIVEN)  # derived from mode (__post_init__)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "law", _LAW_OF[self.mode])

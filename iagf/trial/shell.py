@@ -267,16 +267,24 @@ class Trial:
             self.tick()
         return self._tick - start
 
+    def _held_reference(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+        """(x_d, ẋ_d) where every tick of this decision step applies the same — idle (held
+        where idling began) or the plan's constant reference (recorded as the tick's x_d) —
+        else None (the tick's reference depends on the measured state)."""
+        if self._idle:
+            return self._ref, self._plan.xd_dot
+        held = self._plan.constant
+        if held is not None:
+            self._ref = held[0]
+        return held
+
     def _run_stretch(self, n: int) -> bool:
         """Up to ``n`` ticks of the arm's compiled loop with this decision step's constant x_d,
         ẋ_d and guidance (see :meth:`run`); False (nothing stepped) where it does not apply."""
-        if self._idle:
-            r, s = self._ref, self._plan.xd_dot
-        elif self._plan.constant is not None:
-            r, s = self._plan.constant
-            self._ref = r
-        else:
+        held = self._held_reference()
+        if held is None:
             return False
+        r, s = held
         g = self._guidance
         if self.dims == 2:
             k = self.arm._run_xy(n, r[0], r[1], s[0], s[1], 0.0, 0.0, g.law, g.k, g.D_a)
@@ -298,17 +306,14 @@ class Trial:
             self._decide()
         if self._cmd.grasp or self._grasp_was_down:
             self._handle_grasp_button()
-        plan = self._plan
         meas = None  # (x..., ẋ...) as the controller measured them, float locals, where needed
-        if self._idle:
-            r, s = self._ref, plan.xd_dot  # held where idling began
-        elif plan.constant is not None:
-            r, s = plan.constant
-            self._ref = r
+        held = self._held_reference()
+        if held is not None:
+            r, s = held
         else:
             meas = self._measure()
             r, s = tick_reference(
-                plan, meas[: self.dims], mode=self._reference,
+                self._plan, meas[: self.dims], mode=self._reference,
                 elapsed=(self._tick - self._tick_decided) * self.dt,
                 horizon=self.config.horizon, clamp=self._workspace.clamp)
             self._ref = r
@@ -320,7 +325,9 @@ class Trial:
                 self._step_guided(r[0], r[1], s[0], s[1], g.law, g.k, g.D_a) if self.dims == 2 else
                 self._step_guided(r[0], r[1], r[2], s[0], s[1], s[2], g.law, g.k, g.D_a))
             if not guided:  # no field, the first step, a grasp running, or a reference that needed meas
-                f = g.force(r, s, meas if meas is not None or g.mode is None else self._measure())
+                if meas is None and g.mode is not None:
+                    meas = self._measure()
+                f = g.force(r, s, meas)
                 if self.dims == 2:
                     self._step_arm(r[0], r[1], s[0], s[1], f[0], f[1])
                 else:
