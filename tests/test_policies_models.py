@@ -197,3 +197,36 @@ def test_loaded_act_networks_are_shared_read_only_and_follow_the_files(tmp_path)
     again = ACTPolicies.load(tmp_path)
     assert again.net is not first.net
     np.testing.assert_allclose(again.net.w["head.bias"], first.net.w["head.bias"] + 0.5, atol=1e-6)
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_act_in_one_compiled_call_equals_the_chunk_then_its_ensembling(dims):
+    """ACTPolicies.act (features, forward, the ring and its gather in one compiled call) gives
+    the bits of chunk() → ensembler.push() → + x, step for step, across the ring's wrap and a
+    reset; nothing is shared between the two instances but the read-only network."""
+    a, b = ACTPolicies.load(dims=dims), ACTPolicies.load(dims=dims)
+    rng = np.random.default_rng(dims)
+    for step in range(2 * a.hyper.chunk + 3):
+        if step == a.hyper.chunk + 1:
+            a.reset()
+            b.reset()
+        x = rng.uniform(0.3, 0.6, dims)
+        o = PolicyObservation.make(x, 0.15, float(step % 2), x + rng.uniform(-0.3, 0.3, (3, dims)))
+        got = a.act(o)
+        want = o.x[None, :] + b.ensembler.push(b.chunk(o))
+        assert got.shape == (3, dims)
+        assert np.array_equal(got, want), (step, got - want)
+
+
+def test_act_normalisation_must_be_finite_with_positive_std(tmp_path):
+    _saved_act(tmp_path)
+    meta_path = tmp_path / "act.json"
+    meta = json.loads(meta_path.read_text())
+    for key, value in (("obs_std", [1.0] * 7 + [0.0]), ("obs_mean", [0.0] * 7 + [float("nan")]),
+                       ("obs_std", [1.0] * 7 + [-1.0])):
+        bad = dict(meta, normalisation=dict(meta["normalisation"], **{key: value}))
+        meta_path.write_text(json.dumps(bad))
+        with pytest.raises(ModelFormatError, match="obs_std > 0.*iagf-sa train"):
+            ACTPolicies.load(tmp_path)
+    meta_path.write_text(json.dumps(meta))
+    assert ACTPolicies.load(tmp_path).act(obs()).shape == (3, 2)

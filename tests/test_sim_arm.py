@@ -104,3 +104,21 @@ def test_reset_restores_the_start():
     np.testing.assert_array_equal(arm.q, q0)
     np.testing.assert_allclose(arm.x, x0, atol=1e-9)
     assert arm.time == 0.0
+
+
+def test_item_plane_reads_the_items_where_they_stand_now_in_the_order_asked():
+    from iagf.errors import IAGFError
+
+    arm = SimArm(seed=3)
+    arm.hold(200)  # the items settle
+    for names in (("A", "B", "C"), ("C", "A")):
+        got = arm.item_plane(names)
+        items = arm.item_positions()
+        assert got.shape == (len(names), 2) and got.flags.c_contiguous
+        assert np.array_equal(got, np.array([items[n][:2] for n in names]))
+    b = arm.model.body("item_B").id  # an item moved: read where it is now, not where it was
+    arm.data.qpos[arm.model.jnt_qposadr[arm.model.body_jntadr[b]]] += 0.05
+    arm._synced = False
+    assert arm.item_plane(("A", "B", "C"))[1, 0] == pytest.approx(arm.item_positions()["B"][0])
+    with pytest.raises(IAGFError, match="no item named 'D'.*'A', 'B', 'C'"):
+        arm.item_plane(("A", "D"))

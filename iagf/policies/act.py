@@ -317,7 +317,9 @@ class _NumpyACT:
     weights staged at load time (mathematically the same network):
 
     * the first decoder layer's self-attention acts on the constant learned queries only, so its
-      output q0 is a constant (computed here with numpy);
+      output q0 is a constant (computed here with numpy), and so are its cross-attention
+      queries q0 W_q + b_q (qc0, by the kernel's own product:
+      :func:`iagf.policies.act_kernel.cross_queries`);
     * the proprio and goal tokens come from one product with a block-diagonal weight (the zero
       blocks add exact zeros), their biases and positions summed into one;
     * each self-attention's q, k, v projections are one product with the three weights side by
@@ -387,7 +389,13 @@ class _NumpyACT:
             "cross_attn.o.weight", "cross_attn.o.bias", "norm2.weight", "norm2.bias",
             "ff1.weight", "ff1.bias", "ff2.weight", "ff2.bias", "norm3.weight", "norm3.bias"))
         c = np.ascontiguousarray
-        return (c(self.W_in), c(self.b_in), c(self.latent_tok), c(self.q0), *e, *d,
+        from iagf.policies.act_kernel import cross_queries
+
+        q0 = c(self.q0)
+        c_Wq, c_bq = d[6], d[7]  # the decoder layers' cross-attention query projections
+        qc0 = np.empty(q0.shape)
+        cross_queries(q0, c_Wq, c_bq, qc0)
+        return (c(self.W_in), c(self.b_in), c(self.latent_tok), q0, qc0, *e, *d,
                 c(w["head.weight"]), c(w["head.bias"]))
 
     def _lin(self, name: str, x: NDArray) -> NDArray:
@@ -458,19 +466,34 @@ class TemporalEnsembler:
     def push(self, chunk: NDArray) -> NDArray:
         if chunk.ndim != 3 or chunk.shape[1] != self.k:
             raise IAGFError(f"chunk must have shape (G, {self.k}, D), got {chunk.shape}")
+        slot, slots, ages = self.advance(chunk.shape)
+        self._ring[slot] = chunk
+        return self.combine(self._ring[slots, :, ages])
+
+    def advance(self, shape: tuple[int, ...]) -> tuple[int, NDArray[np.int64], NDArray[np.int64]]:
+        """Make room for the next chunk of ``shape`` (G, k, D): (the ring slot to write it to,
+        then for the n chunks present after it the ring slots and positions of their
+        predictions for this step, oldest first). The newest chunk predicts this step at
+        position 0; the chunk pushed a steps earlier (ring slot head − a) at position a."""
         k = self.k
-        if self._ring is None or self._ring.shape[1:] != chunk.shape:
-            self._ring = np.empty((k, *chunk.shape))
+        if self._ring is None or self._ring.shape[1:] != tuple(shape):
+            self._ring = np.empty((k, *shape))
             self._head, self._n = -1, 0
         self._head = (self._head + 1) % k
-        self._ring[self._head] = chunk
         n = self._n = min(self._n + 1, k)
-        # The newest chunk predicts this step at position 0; the chunk pushed a steps earlier
-        # (ring slot head − a) predicts it at position a: (n, G, D), oldest first; then
-        # Σ_i w_i·preds_i as one (1, n)·(n, G·D) product (what np.tensordot(w, preds, 1) computes).
         slots, ages = self._index[self._head][n]
-        preds = self._ring[slots, :, ages]
-        return np.dot(self._weights[n], preds.reshape(n, -1)).reshape(chunk.shape[0], chunk.shape[2])
+        return self._head, slots, ages
+
+    @property
+    def ring(self) -> NDArray[np.float64]:
+        """The last k chunks (k, G, k, D), written through :meth:`advance`'s slot."""
+        return self._ring
+
+    def combine(self, preds: NDArray) -> NDArray:
+        """Σ_i w_i·preds_i over the n predictions (n, G, D) for this step, oldest first, as one
+        (1, n)·(n, G·D) product (what np.tensordot(w, preds, 1) computes): (G, D)."""
+        n = preds.shape[0]
+        return np.dot(self._weights[n], preds.reshape(n, -1)).reshape(preds.shape[1], preds.shape[2])
 
 
 def _act_expected_shapes(meta: dict[str, Any]) -> dict[str, tuple[int, ...]]:
@@ -505,11 +528,23 @@ class ACTPolicies:
         F = obs_dim(self.dims)
         if self.obs_mean.shape != (F,) or self.obs_std.shape != (F,) or not self.action_scale > 0:
             raise ModelFormatError(f"ACT normalisation has wrong shapes or scale; {RETRAIN_HINT}")
+        if not (np.all(np.isfinite(self.obs_mean)) and np.all(self.obs_std > 0) and np.all(np.isfinite(self.obs_std))
+                and math.isfinite(self.action_scale)):
+            raise ModelFormatError(f"ACT normalisation must be finite with obs_std > 0, got obs_mean "
+                                   f"{self.obs_mean.tolist()}, obs_std {self.obs_std.tolist()}, action_scale "
+                                   f"{self.action_scale!r}; {RETRAIN_HINT}")
         if net is None and weights is None:
             raise IAGFError("ACTPolicies needs weights or a built network")
         self.net = _NumpyACT(weights, self.hyper) if net is None else net
         m = float(meta.get("ensemble_m", 0.01)) if ensemble_m is None else float(ensemble_m)
         self.ensembler = TemporalEnsembler(self.hyper.chunk, m=m)
+        from iagf.policies.act_kernel import act_step
+
+        self._step = act_step
+        self._features = np.empty((len(self.goals), F))  # act_step's work array
+        D = self.dims  # compiled (or loaded from the cache) now, not in a decision
+        self.act(PolicyObservation(x=np.zeros(D), z=0.0, gripper=0.0, items=np.zeros((len(self.goals), D))))
+        self.reset()
 
     @classmethod
     def load(cls, directory: Path | None = None, *, dims: int = 2, **kwargs: Any) -> "ACTPolicies":
@@ -542,18 +577,31 @@ class ACTPolicies:
 
     def chunk(self, obs: PolicyObservation) -> NDArray[np.float64]:
         """The raw predicted chunk u_{t+j} (G, k, D) [m] (no ensembling, no state change)."""
+        self._check(obs)
+        f = (observation_features(obs) - self.obs_mean) / self.obs_std
+        return self.net(f) * self.action_scale
+
+    def _check(self, obs: PolicyObservation) -> None:
         if obs.items.shape[0] != len(self.goals):
             raise IAGFError(
                 f"observation has {obs.items.shape[0]} items, policies have {len(self.goals)} goals {self.goals}"
             )
         if obs.x.shape[0] != self.dims:
             raise IAGFError(f"observation has dimension {obs.x.shape[0]}, the ACT policies dims={self.dims}")
-        f = (observation_features(obs) - self.obs_mean) / self.obs_std
-        return self.net(f) * self.action_scale
 
     def act(self, obs: PolicyObservation) -> NDArray[np.float64]:
-        u = self.ensembler.push(self.chunk(obs))
-        return obs.x[None, :] + u
+        """a_g = x + the ensembled chunk prediction for this step (G, D) [m]: :meth:`chunk` and
+        ``ensembler.push`` with the features, the forward and the ring's gather in one compiled
+        call (:func:`iagf.policies.act_kernel.act_step`, the same arithmetic)."""
+        self._check(obs)
+        G, D = obs.items.shape
+        e = self.ensembler
+        slot, slots, ages = e.advance((G, self.hyper.chunk, D))
+        preds = np.empty((slots.shape[0], G, D))
+        net = self.net
+        self._step(obs.x, obs.z, obs.gripper, obs.items, self.obs_mean, self.obs_std, self.action_scale,
+                   self._features, net._args, net.h.heads, e.ring, slot, slots, ages, preds)
+        return obs.x[None, :] + e.combine(preds)
 
 
 def _files_digest(*paths: Path) -> str:

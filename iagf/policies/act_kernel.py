@@ -6,7 +6,8 @@ each goal g, exactly the network of :func:`iagf.policies.act.make_act_net` in ev
 
     mem = [latent token, proprio token, goal token]            (3, d), positions added
     encoder layer:  mem = LN₁(mem + MHA(mem, mem));  mem = LN₂(mem + FF(mem))
-    q = q0 (the first decoder layer's self-attention on the constant learned queries)
+    q = q0 (the first decoder layer's self-attention on the constant learned queries; its
+            cross-attention queries q0 W_q + b_q are constant too, staged as qc0)
     decoder layer l:  (l > 0) q = LN₁(q + MHA(q, q));
                       q = LN₂(q + MHA(q, mem));  q = LN₃(q + FF(q))
     û = q W_head + b_head                                        (k, 2) normalised actions
@@ -105,13 +106,27 @@ def _feed_forward(x, W1, b1, W2, b2, hid, out):
 
 
 @compiled()
-def act_forward(f, W_in, b_in, latent_tok, q0,
+def cross_queries(q0, c_Wq, c_bq, qc0):
+    """qc0[g] (k, d) = q0[g] c_Wq[0, g] + c_bq[0, g]: the first decoder layer's cross-attention
+    queries, constant because its input is the constant q0 (the products :func:`act_forward`
+    would compute, by the same :func:`_linear`); zeros without a decoder layer."""
+    if c_Wq.shape[0] == 0:
+        qc0[:] = 0.0
+        return
+    for g in range(q0.shape[0]):
+        _linear(q0[g], c_Wq[0, g], c_bq[0, g], qc0[g])
+
+
+@compiled()
+def act_forward(f, W_in, b_in, latent_tok, q0, qc0,
                  e_Wqkv, e_bqkv, e_Wo, e_bo, e_n1w, e_n1b, e_W1, e_b1, e_W2, e_b2, e_n2w, e_n2b,
                  s_Wqkv, s_bqkv, s_Wo, s_bo, d_n1w, d_n1b,
                  c_Wq, c_bq, c_Wkv, c_bkv, c_Wo, c_bo, d_n2w, d_n2b,
                  d_W1, d_b1, d_W2, d_b2, d_n3w, d_n3b,
                  head_W, head_b, heads, out):
-    """û (G, k, 2) into ``out`` for normalised features f (G, 8) (module docstring)."""
+    """û (G, k, 2) into ``out`` for normalised features f (G, 8) (module docstring); qc0 (G,
+    k, d): the first decoder layer's cross-attention queries of the constant q0
+    (:func:`cross_queries`)."""
     G = f.shape[0]
     k, d = q0.shape[1], q0.shape[2]
     dh = d // heads
@@ -154,12 +169,52 @@ def act_forward(f, W_in, b_in, latent_tok, q0,
                 _attention(qkv_q, 0, qkv_q, d, qkv_q, 2 * d, heads, dh, att_q)
                 _linear(att_q, s_Wo[l, g], s_bo[l, g], o_q)
                 _add_layernorm(q, o_q, d_n1w[l, g], d_n1b[l, g])
-            _linear(q, c_Wq[l, g], c_bq[l, g], qc)
             _linear(mem, c_Wkv[l, g], c_bkv[l, g], kv)
-            _attention(qc, 0, kv, 0, kv, d, heads, dh, att_q)
+            if l > 0:
+                _linear(q, c_Wq[l, g], c_bq[l, g], qc)
+                _attention(qc, 0, kv, 0, kv, d, heads, dh, att_q)
+            else:  # q is still q0: its queries are constant
+                _attention(qc0[g], 0, kv, 0, kv, d, heads, dh, att_q)
             _linear(att_q, c_Wo[l, g], c_bo[l, g], o_q)
             _add_layernorm(q, o_q, d_n2w[l, g], d_n2b[l, g])
             _feed_forward(q, d_W1[l, g], d_b1[l, g], d_W2[l, g], d_b2[l, g], hid_q, o_q)
             _add_layernorm(q, o_q, d_n3w[l, g], d_n3b[l, g])
         _linear(q, head_W[g], head_b[g], out[g])
 
+
+
+@compiled()
+def act_step(x, z, gripper, items, obs_mean, obs_std, action_scale, f, net, heads, ring, slot,
+             slots, ages, preds):
+    """One decision step of the policy library up to its ensembling, in one call: the
+    normalised features f (G, F) of the observation (x (D,) [m], z [m], gripper, items (G, D)
+    [m]; :func:`iagf.policies.act.observation_features`, then (f − mean)/std), the forward
+    :func:`act_forward` (``net``: its weight arguments, ``heads``) into the ring slot ``slot``
+    (ring (k, G, k, D)) scaled by ``action_scale`` [m] — the chunk u_{t+j} — and, for the n =
+    len(slots) chunks present, each one's prediction for this step, preds[i] = ring[slots[i], :,
+    ages[i]] (oldest first, preds (≥ n, G, D)). The same arithmetic, element for element, as
+    ``ACTPolicies.chunk`` and ``TemporalEnsembler.push`` before their weighted sum."""
+    G, D = items.shape
+    F = f.shape[1]
+    for g in range(G):
+        for j in range(D):
+            f[g, j] = x[j]
+            f[g, F - 2 * D + j] = items[g, j]
+            f[g, F - D + j] = items[g, j] - x[j]
+        if D == 2:
+            f[g, 2] = z
+            f[g, 3] = gripper
+        else:
+            f[g, 3] = gripper
+        for j in range(F):
+            f[g, j] = (f[g, j] - obs_mean[j]) / obs_std[j]
+    chunk = ring[slot]
+    act_forward(f, *net, heads, chunk)
+    for g in range(G):
+        for t in range(chunk.shape[1]):
+            for j in range(D):
+                chunk[g, t, j] *= action_scale
+    for i in range(slots.shape[0]):
+        for g in range(G):
+            for j in range(D):
+                preds[i, g, j] = ring[slots[i], g, ages[i], j]

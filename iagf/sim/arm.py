@@ -138,6 +138,7 @@ class SimArm:
         self._item_body = {n: self.model.body(f"item_{n}").id for n in ITEM_NAMES}
         self._item_geom = {n: self.model.geom(f"item_{n}_geom").id for n in ITEM_NAMES}
         self._item_views = {n: self.data.xpos[b] for n, b in self._item_body.items()}  # live views
+        self._item_rows: dict[tuple[str, ...], NDArray[np.int64]] = {}  # item_plane's rows by names
         left = self.model.body("panda_leftfinger").id
         right = self.model.body("panda_rightfinger").id
         self._left_geoms = {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] == left}
@@ -482,6 +483,18 @@ class SimArm:
         """Item name → centre (3,) [m], world frame."""
         self._sync()
         return {n: self.data.xpos[b].copy() for n, b in self._item_body.items()}
+
+    def item_plane(self, names: tuple[str, ...]) -> NDArray[np.float64]:
+        """The plane positions (len(names), 2) [m] of the items ``names``, in that order: the
+        rows of :meth:`item_positions`' x, y, in one read of ``data.xpos``."""
+        self._sync()
+        ids = self._item_rows.get(names)
+        if ids is None:
+            unknown = [n for n in names if n not in self._item_body]
+            if unknown:
+                raise IAGFError(f"no item named {unknown[0]!r}: the scene's items are {tuple(self._item_body)}")
+            ids = self._item_rows[names] = np.array([self._item_body[n] for n in names])
+        return self.data.xpos[ids, :2]
 
     def goal_points(self) -> dict[str, NDArray[np.float64]]:
         """Item name → its 3-D goal (pre-grasp point, (3,) [m]) where the item stands now

@@ -136,8 +136,7 @@ class Trial:
 
     def _observe(self, x, gripper: float) -> tuple[PolicyObservation, NDArray[np.float64]]:
         """The policies' observation and the goals' points (G, dims) [m] where the items stand now."""
-        items = self.arm.item_positions()  # live MuJoCo poses: an item nudged is assisted where it is now
-        items_xy = np.array([items[g][:2] for g in GOALS])
+        items_xy = self.arm.item_plane(GOALS)  # live MuJoCo poses: an item nudged is assisted where it is now
         return PolicyObservation.make(x, self.arm.z, gripper, items_xy), items_xy
 
     @staticmethod
