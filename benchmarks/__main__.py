@@ -111,6 +111,9 @@ def table(res: dict) -> list[tuple]:
             if "ratio_cpu" in w:
                 _row(rows, "  the same on thread CPU time (shared machine)", w["ratio_cpu"], "×", "", None,
                      w["ratio_cpu"])
+            if "decision_ratio" in w:
+                _row(rows, "  of which its decision steps (in the trial)", w["decision_us"], "µs", "", None,
+                     w["decision_ratio"])
         d = t["per_call"]["decision"]
         _row(rows, "decision step (ACT) median", d["median_us"] / 1e3, "ms", "≤ 2 ms", d["median_us"] <= 2000,
              d["median_us"] / floor)

@@ -148,7 +148,7 @@ def _field_and_decision(n: int) -> dict:
     return {"field": _med_p99(fields), "decision": _med_p99(decisions), "decisions": len(decisions)}
 
 
-def whole_tick(ticks: int = 20000, block: int = 50) -> dict:
+def whole_tick(ticks: int = 20000, block: int = 50, *, interleave: bool = False) -> dict:
     """A moving IAGF-SA trial (ACT) per tick, decision step amortised, two ways, against the
     bare physics step of the same scene: per tick [µs] and the ratios.
 
@@ -159,7 +159,11 @@ def whole_tick(ticks: int = 20000, block: int = 50) -> dict:
     Both trials run under the same command (a slow circle at 0.12 m/s, set at the operator's
     ~60 Hz) in blocks of ``block`` ticks (one decision period); after each block a copy of that
     trial's MuJoCo data is stepped ``block`` times bare (``mj_step1 + mj_step2``), so both
-    clocks see the same scene, contacts and machine state. Medians over blocks; ``ratio`` is the
+    clocks see the same scene, contacts and machine state. The two ways run one after the other,
+    one trial in the process at a time, as the headless driver and a session's loop process
+    run them; ``interleave`` alternates the two trials block by block instead (each block then
+    starts on caches the other trial has just used, which neither driver does: its decision
+    steps cost ~1.5× more). Medians over blocks; ``ratio`` is the
     median of the per-block ratios, ``ratio_cpu`` the same on this thread's CPU time
     (``time.thread_time``: a block that lost the core to another job counts only its own work).
     """
@@ -193,38 +197,64 @@ def whole_tick(ticks: int = 20000, block: int = 50) -> dict:
             k += trial.run(min(every - k % every, end - k))
         return k
 
+    def new_run() -> dict:
+        r = {"trial": Trial(spec), "k": 0, "tick": [], "floor": [], "cpu": [], "decide": [],
+             "decide_share": []}
+
+        def timed(inner=r["trial"]._decide, sink=r["decide"]):  # the decision steps' own time
+            t0 = clock()
+            inner()
+            sink.append(clock() - t0)
+        r["trial"]._decide = timed
+        return r
+
     out = {}
-    runs = {name: {"trial": Trial(spec), "k": 0, "tick": [], "floor": [], "cpu": []}
-            for name in ("tick", "run")}
+    names = ("run", "tick")
     drive = {"tick": by_tick, "run": by_run}
-    for _ in range(max(1, ticks // block)):
-        for name, r in runs.items():  # the two ways alternated, block by block
-            trial = r["trial"]
-            m = trial.arm.model
-            bare = r.setdefault("bare", mujoco.MjData(m))
-            c0, t0 = cpu(), clock()
-            r["k"] = drive[name](trial, r["k"])
-            t1, c1 = clock(), cpu()
-            mujoco.mj_copyData(bare, m, trial.arm.data)
-            c2, t2 = cpu(), clock()
-            for _ in range(block):
-                mujoco.mj_step1(m, bare)
-                mujoco.mj_step2(m, bare)
-            t3, c3 = clock(), cpu()
-            r["tick"].append((t1 - t0) / block * 1e6)
-            r["floor"].append((t3 - t2) / block * 1e6)
-            if c3 > c2:
-                r["cpu"].append((c1 - c0) / (c3 - c2))
+    runs = {}
+    blocks = max(1, ticks // block)
+    # (way, block) in order: alternated, or one way's blocks and then the other's
+    order = ([(n, b) for b in range(blocks) for n in names] if interleave else
+             [(n, b) for n in names for b in range(blocks)])
+    for name, _ in order:
+        if name not in runs:
+            if not interleave:  # one trial in the process at a time: the other's is let go
+                for done in runs.values():
+                    done.pop("trial", None)
+                    done.pop("bare", None)
+            runs[name] = new_run()
+        r = runs[name]
+        trial = r["trial"]
+        m = trial.arm.model
+        bare = r.setdefault("bare", mujoco.MjData(m))
+        decided = len(r["decide"])
+        c0, t0 = cpu(), clock()
+        r["k"] = drive[name](trial, r["k"])
+        t1, c1 = clock(), cpu()
+        in_block = sum(r["decide"][decided:])
+        mujoco.mj_copyData(bare, m, trial.arm.data)
+        c2, t2 = cpu(), clock()
+        for _ in range(block):
+            mujoco.mj_step1(m, bare)
+            mujoco.mj_step2(m, bare)
+        t3, c3 = clock(), cpu()
+        r["tick"].append((t1 - t0) / block * 1e6)
+        r["floor"].append((t3 - t2) / block * 1e6)
+        r["decide_share"].append(in_block / (t3 - t2))
+        if c3 > c2:
+            r["cpu"].append((c1 - c0) / (c3 - c2))
     for name, r in runs.items():
         tick_us, floor_us = np.array(r["tick"]), np.array(r["floor"])
         out[name] = {"tick_us": float(np.median(tick_us)), "floor_us": float(np.median(floor_us)),
                      "ratio": float(np.median(tick_us / floor_us)),
                      "ratio_cpu": float(np.median(r["cpu"])) if r["cpu"] else float("nan"),
+                     "decision_us": float(np.median(r["decide"])) * 1e6,
+                     "decision_ratio": float(np.median(r["decide_share"])),
                      "blocks": len(tick_us), "block": block}
     return out
 
 
-def measure(ticks: int = 5000, decisions: int = 300) -> dict:
+def measure(ticks: int = 5000, decisions: int = 300, *, interleave: bool = False) -> dict:
     """All parts, per call and amortized per 1 ms tick (decision-rate parts ÷ ticks/decision)."""
     cfg = IAGFConfig()
     per_decision = int(round(cfg.policy_period / 1e-3))
@@ -241,7 +271,7 @@ def measure(ticks: int = 5000, decisions: int = 300) -> dict:
     floor = amort["physics_us"]
     ratios = {k.replace("_us", ""): v / floor for k, v in amort.items()}
     ratios["simarm_tick"] = arm["simarm_tick"]["median_us"] / floor
-    whole = whole_tick(4 * ticks, per_decision)
+    whole = whole_tick(4 * ticks, per_decision, interleave=interleave)
     return {"cpu": cpu_model(), "per_call": {**arm, "field": fd["field"], "decision": fd["decision"]},
             "ticks_per_decision": per_decision, "amortized_per_tick": amort,
             "ratio_to_physics": ratios, "whole_tick": whole}
@@ -252,8 +282,10 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--ticks", type=int, default=5000)
     ap.add_argument("--decisions", type=int, default=300)
     ap.add_argument("--json", default=None, help="write the figures to this JSON file")
+    ap.add_argument("--interleave", action="store_true",
+                    help="the whole tick's two ways alternated block by block in one process (whole_tick)")
     a = ap.parse_args(argv)
-    r = measure(a.ticks, a.decisions)
+    r = measure(a.ticks, a.decisions, interleave=a.interleave)
     print(f"CPU: {r['cpu']}")
     print(f"1 kHz tick, {a.ticks} ticks; decision-rate parts every {r['ticks_per_decision']} ticks; "
           f"× = per tick / the physics floor (mj_step1+2) of this run")
@@ -271,8 +303,10 @@ def main(argv: list[str] | None = None) -> dict:
         w = r["whole_tick"][key]
         print(f"{label:<24s} {'':>16s} {'':>10s} {w['tick_us']:7.1f} µs {w['ratio']:7.2f}×  "
               f"({note}; decision amortised; floor {w['floor_us']:.1f} µs on the trial's own scene, "
-              f"{w['blocks']} interleaved blocks)")
+              f"{w['blocks']} blocks{', interleaved' if a.interleave else ''})")
         print(f"{'  on thread CPU time':<24s} {'':>16s} {'':>10s} {'':>10s} {w['ratio_cpu']:7.2f}×")
+        print(f"{'  its decision steps':<24s} {w['decision_us']:13.1f} µs {'':>10s} {'':>10s} "
+              f"{w['decision_ratio']:7.2f}×  (Trial._decide in the trial, of the ratio above)")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(r, f, indent=2)
