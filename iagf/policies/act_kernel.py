@@ -16,6 +16,8 @@ with MHA the multi-head scaled dot-product attention (``heads`` heads of d/heads
 its output projection, FF = W₂ ReLU(W₁ x + b₁) + b₂ and LN the layer norm (ε = 1e-5), in one
 compiled call instead of ~50 small array operations (its cost: ``benchmarks.decision``). It
 agrees with torch to 1e-5 (tests/test_policies_models.py) and is deterministic.
+:func:`act_step` is what ``ACTPolicies.act`` calls once per decision step: the features, the
+forward and the ensembling ring's gather, in one call.
 
 Arrays are float64 and C-contiguous; layer stacks have shape (L, G, …).
 """
