@@ -63,9 +63,21 @@ def test_the_parser_accepts_valid_or_refuses_clearly(raw):
     assert 0 <= msg.seq < 2**31 and math.isfinite(msg.t_client)
 
 
+def _presses_grasp(raw) -> bool:
+    """Whether ``raw`` is a valid input with the grasp button down: a grasp legitimately takes
+    the arm from the operator for its duration (and a grasped item ends a free-play trial)."""
+    try:
+        msg = parse_input_message(raw)
+    except InputRejected:
+        return False
+    return isinstance(msg, DeviceInput) and msg.grasp
+
+
 @pytest.mark.filterwarnings("ignore::hypothesis.errors.NonInteractiveExampleWarning")
 def test_garbage_on_a_live_input_websocket_changes_nothing() -> None:
-    garbage = [messages.example() for _ in range(150)]
+    # near-valid garbage can be a valid grasp press; left out, so that "still steerable" below
+    # tests the input path, not whether a random grasp happened to be running
+    garbage = [raw for raw in (messages.example() for _ in range(150)) if not _presses_grasp(raw)]
     app = create_app(ServerSettings(session_wait_s=5.0, researcher_token="r" * 24),
                      with_view=False)
     with TestClient(app, base_url="http://localhost") as client:
@@ -80,13 +92,13 @@ def test_garbage_on_a_live_input_websocket_changes_nothing() -> None:
             with client.websocket_connect(f"ws://localhost/ws/input?tab={tab}") as ws:
                 ws.send_text(input_auth(client.app, tab))
                 assert ws.receive_json()["type"] == "hello"
-                x0 = np.array(s.snapshot().x)
                 for i, raw in enumerate(garbage):
                     (ws.send_bytes if isinstance(raw, bytes) else ws.send_text)(raw)
                     if i % 40 == 0:
                         time.sleep(0.25)  # stay under the rate cap: test validation, not the cap
                 # garbage moved nothing that a valid message would not have moved
                 accepted = s.input_accepted
+                x0 = np.array(s.snapshot().x)  # where the garbage's valid commands left the arm
                 seq = 2**31 - 100  # above any sequence number the garbage may have granted
                 for _ in range(40):
                     seq += 1
