@@ -213,10 +213,10 @@ def whole_tick(ticks: int = 20000, block: int = 50, *, interleave: bool = False)
     drive = {"tick": by_tick, "run": by_run}
     runs = {}
     blocks = max(1, ticks // block)
-    # (way, block) in order: alternated, or one way's blocks and then the other's
-    order = ([(n, b) for b in range(blocks) for n in names] if interleave else
-             [(n, b) for n in names for b in range(blocks)])
-    for name, _ in order:
+    # the way of each block in turn: alternated, or one way's blocks and then the other's
+    order = ([n for _ in range(blocks) for n in names] if interleave else
+             [n for n in names for _ in range(blocks)])
+    for name in order:
         if name not in runs:
             if not interleave:  # one trial in the process at a time: the other's is let go
                 for done in runs.values():

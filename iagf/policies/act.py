@@ -392,7 +392,7 @@ class _NumpyACT:
         from iagf.policies.act_kernel import cross_queries
 
         q0 = c(self.q0)
-        c_Wq, c_bq = d[6], d[7]  # the decoder layers' cross-attention query projections
+        c_Wq, c_bq = params(dec, ("cross_attn.q.weight", "cross_attn.q.bias"))  # as in d
         qc0 = np.empty(q0.shape)
         cross_queries(q0, c_Wq, c_bq, qc0)
         return (c(self.W_in), c(self.b_in), c(self.latent_tok), q0, qc0, *e, *d,

@@ -184,7 +184,6 @@ def act_forward(f, W_in, b_in, latent_tok, q0, qc0,
         _linear(q, head_W[g], head_b[g], out[g])
 
 
-
 @compiled()
 def act_step(x, z, gripper, items, obs_mean, obs_std, action_scale, f, net, heads, ring, slot,
              slots, ages, preds):
@@ -198,16 +197,15 @@ def act_step(x, z, gripper, items, obs_mean, obs_std, action_scale, f, net, head
     ``ACTPolicies.chunk`` and ``TemporalEnsembler.push`` before their weighted sum."""
     G, D = items.shape
     F = f.shape[1]
-    for g in range(G):
+    for g in range(G):  # observation_features' layout: [x, z (planar only), gripper, p_g, p_g − x]
         for j in range(D):
             f[g, j] = x[j]
-            f[g, F - 2 * D + j] = items[g, j]
-            f[g, F - D + j] = items[g, j] - x[j]
         if D == 2:
             f[g, 2] = z
-            f[g, 3] = gripper
-        else:
-            f[g, 3] = gripper
+        f[g, 3] = gripper
+        for j in range(D):
+            f[g, 4 + j] = items[g, j]
+            f[g, 4 + D + j] = items[g, j] - x[j]
         for j in range(F):
             f[g, j] = (f[g, j] - obs_mean[j]) / obs_std[j]
     chunk = ring[slot]
