@@ -106,6 +106,13 @@ def _mode(mode: FieldMode) -> FieldMode:
 # Eq. 2
 
 
+def _dot(u, v) -> float:
+    """uᵀv of two float sequences of the same length (2 or 3), summed in index order: the same
+    floats as numpy's ``u @ v`` of 2- and 3-vectors (tests/test_field.py holds them equal)."""
+    s = u[0] * v[0] + u[1] * v[1]
+    return s + u[2] * v[2] if len(u) == 3 else s
+
+
 def _cos(u: NDArray[np.float64], v: NDArray[np.float64]) -> float:
     """uᵀv of two unit vectors, clipped to [−1, 1]: rounding can put it a few ulps outside, and
     Eq. 2 then gives d1 − d2·uᵀv < 0 for d1 = d2, where the power mean of :func:`fuse` is not real.
@@ -333,6 +340,11 @@ def intent_d2(C: float, *, C_th: float, d1: float) -> float:
     Rises from 0 to d1 in each mode: the anisotropy grows with confidence in both modes.
     """
     C, C_th, d1 = _confidence_args(C, C_th, d1)
+    return _intent_d2(C, C_th, d1)
+
+
+def _intent_d2(C: float, C_th: float, d1: float) -> float:
+    """:func:`intent_d2` on checked floats."""
     if C < C_th:
         d2 = d1 * C / C_th
     else:
@@ -347,6 +359,11 @@ def intent_mode(C: float, *, C_th: float) -> FieldMode:
     reported; we report ACTIVE there, the mode of the d2 branch that contains C_th.
     """
     C, C_th, _ = _confidence_args(C, C_th, 0.0)
+    return _intent_mode(C, C_th)
+
+
+def _intent_mode(C: float, C_th: float) -> FieldMode:
+    """:func:`intent_mode` on checked floats."""
     return FieldMode.PASSIVE if C < C_th else FieldMode.ACTIVE
 
 
@@ -387,6 +404,11 @@ def singularity_d2(m: float, *, m_th: float, m_crit: float, d1: float) -> float:
     d2 restarts near 0 and grows to d1 as m → 0.
     """
     m, m_th, m_crit, d1 = _manip_args(m, m_th, m_crit, d1)
+    return _singularity_d2(m, m_th, m_crit, d1)
+
+
+def _singularity_d2(m: float, m_th: float, m_crit: float, d1: float) -> float:
+    """:func:`singularity_d2` on checked floats."""
     if m > m_th:
         return 0.0
     if m >= m_crit:
@@ -397,6 +419,11 @@ def singularity_d2(m: float, *, m_th: float, m_crit: float, d1: float) -> float:
 def singularity_mode(m: float, *, m_th: float, m_crit: float) -> FieldMode | None:
     """None above m_th, PASSIVE (SinGF-D) for m_crit < m <= m_th, ACTIVE (SinGF-S) at or below."""
     m, m_th, m_crit, _ = _manip_args(m, m_th, m_crit, 0.0)
+    return _singularity_mode(m, m_th, m_crit)
+
+
+def _singularity_mode(m: float, m_th: float, m_crit: float) -> FieldMode | None:
+    """:func:`singularity_mode` on checked floats."""
     if m > m_th:
         return None
     return FieldMode.PASSIVE if m > m_crit else FieldMode.ACTIVE
@@ -443,12 +470,20 @@ def singularity_direction(
         raise IAGFError(f"manipulability must be >= 0, got m_prev={m_prev}, m_now={m_now}")
     xp = as_vector("x_prev", x_prev)
     xn = as_vector("x_now", x_now, xp.shape[0])
-    dx = xn - xp
-    n = math.sqrt(float(dx @ dx))
+    v = _singularity_direction(m_prev, m_now, tuple(xp.tolist()), tuple(xn.tolist()), eps)
+    return None if v is None else np.array(v)
+
+
+def _singularity_direction(m_prev: float, m_now: float, x_prev: tuple[float, ...],
+                           x_now: tuple[float, ...], eps: float) -> tuple[float, ...] | None:
+    """:func:`singularity_direction` on checked floats (points as float tuples)."""
+    dx = [b - a for a, b in zip(x_prev, x_now)]
+    n = math.sqrt(_dot(dx, dx))
     dm = m_now - m_prev
     if n < eps or dm == 0.0:
         return None
-    return math.copysign(1.0, dm) * dx / n
+    s = math.copysign(1.0, dm)
+    return tuple([s * c / n for c in dx])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -479,11 +514,19 @@ def fuse(intent: FieldSample, singular: FieldSample | None, *, alpha: float) -> 
             f"intent and singular fields must share a dimension, got {intent.v_h.shape[0]} "
             f"and {singular.v_h.shape[0]}"
         )
-    if intent.mode is not singular.mode:
-        return intent if intent.mode is FieldMode.ACTIVE else singular
-    if not (intent.d_h >= 0.0 and singular.d_h >= 0.0):  # Eq. 2 with 0 <= d2 <= d1 never gives d < 0
+    if intent.mode is singular.mode and not (intent.d_h >= 0.0 and singular.d_h >= 0.0):
+        # Eq. 2 with 0 <= d2 <= d1 never gives d < 0
         raise IAGFError(f"fuse needs radial lengths d_h >= 0 (Eq. 2 with 0 <= d2 <= d1), got "
                         f"intent d_h={intent.d_h!r}, singular d_h={singular.d_h!r}")
+    return _fuse(intent, singular, a)
+
+
+def _fuse(intent: FieldSample, singular: FieldSample | None, a: float) -> FieldSample:
+    """:func:`fuse` on checked fields and exponent."""
+    if singular is None:
+        return intent
+    if intent.mode is not singular.mode:
+        return intent if intent.mode is FieldMode.ACTIVE else singular
     d_h = (intent.d_h**a + singular.d_h**a) ** (1.0 / a)
     lead = intent if intent.d2 >= singular.d2 else singular
     return FieldSample(
@@ -497,6 +540,59 @@ def fuse(intent: FieldSample, singular: FieldSample | None, *, alpha: float) -> 
         components=(intent, singular),
         alpha=a,
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# The three fields of one decision step, on inputs valid by construction
+
+
+def _unit_sample(v_h: tuple[float, ...], v_r: tuple[float, ...], d1: float, d2: float,
+                 mode: FieldMode, source: FieldSource) -> FieldSample:
+    """:func:`_sample` of unit float tuples and checked lengths: the same floats (each vector
+    divided by its norm again, as :func:`_unit` does), without the checks."""
+    nh = math.sqrt(_dot(v_h, v_h))
+    nr = math.sqrt(_dot(v_r, v_r))
+    uh = [c / nh for c in v_h]
+    ur = [c / nr for c in v_r]
+    d_h = d1 + mode.sign * d2 * min(1.0, max(-1.0, _dot(uh, ur)))
+    vh, vr = np.array(uh), np.array(ur)
+    vh.setflags(write=False)
+    vr.setflags(write=False)
+    return FieldSample(mode=mode, d1=d1, d2=d2, d_h=d_h, v_r=vr, v_h=vh, source=source)
+
+
+def fields_of_direction(
+    v_h: tuple[float, ...],
+    v_r_I: tuple[float, ...] | None,
+    v_r_S: tuple[float, ...] | None,
+    *,
+    C: float,
+    m: float,
+    C_th: float,
+    m_th: float,
+    m_crit: float,
+    d1: float,
+    alpha: float,
+) -> tuple[FieldSample | None, FieldSample | None, FieldSample | None]:
+    """(IntGF, SinGF, fused) along the unit input direction ``v_h``: exactly what
+    :func:`intent_field` (about ``v_r_I``, None: IntGF off), :func:`singularity_field` (about
+    ``v_r_S``, None: no direction) and :func:`fuse` give, bit for bit, without their checks.
+
+    For callers whose inputs are valid by construction (the trial's decision step, once per
+    decision period): ``v_h``, ``v_r_I``, ``v_r_S`` unit float tuples of one dimension (2 or 3),
+    C in [0, 1], m ≥ 0 and the configuration's thresholds (already checked by
+    :class:`iagf.config.IAGFConfig`). Anything else: call the checked functions.
+    """
+    intent = singular = None
+    if v_r_I is not None:
+        intent = _unit_sample(v_h, v_r_I, d1, _intent_d2(C, C_th, d1), _intent_mode(C, C_th),
+                              FieldSource.INTENT)
+    mode = _singularity_mode(m, m_th, m_crit)
+    if mode is not None and v_r_S is not None:
+        singular = _unit_sample(v_h, v_r_S, d1, _singularity_d2(m, m_th, m_crit, d1), mode,
+                                FieldSource.SINGULARITY)
+    fused = _fuse(intent, singular, float(alpha)) if intent is not None else singular
+    return intent, singular, fused
 
 
 # ---------------------------------------------------------------------------------------------
@@ -518,6 +614,11 @@ def active_damping(K_a: float, *, K: float, M: float, zeta: float) -> float:
     zeta = _finite_scalar("zeta", zeta)
     if K_a < 0 or K <= 0 or M <= 0 or zeta < 0:
         raise IAGFError(f"need K_a >= 0, K > 0, M > 0, zeta >= 0; got K_a={K_a}, K={K}, M={M}, zeta={zeta}")
+    return _active_damping(K_a, K, M, zeta)
+
+
+def _active_damping(K_a: float, K: float, M: float, zeta: float) -> float:
+    """:func:`active_damping` on checked floats."""
     return 2.0 * zeta * (math.sqrt((K + K_a) * M) - math.sqrt(K * M))
 
 

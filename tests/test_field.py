@@ -331,3 +331,86 @@ def test_a_direction_along_v_r_whose_dot_rounds_above_one_gives_a_radius_of_zero
     assert isinstance(fused.d_h, float) and fused.d_h == pytest.approx(0.5)
     assert np.all(np.isfinite(fused.outline(directions=np.array([v]))))
     assert np.all(field_outline(v, d1=1.0, d2=1.0, mode=FieldMode.PASSIVE, directions=np.array([v])) == 0.0)
+
+
+# --- the decision step's unchecked path: the same floats as the checked functions -------------
+
+from iagf.field import _dot, _singularity_direction, fields_of_direction  # noqa: E402
+
+
+def _same_sample(a, b):
+    """Two FieldSamples (or None) equal to the last bit, components included."""
+    if a is None or b is None:
+        assert a is None and b is None
+        return
+    assert (a.mode, a.source, a.alpha) == (b.mode, b.source, b.alpha)
+    assert (a.d1, a.d2, a.d_h) == (b.d1, b.d2, b.d_h)  # exact, not approx
+    assert a.v_r.tobytes() == b.v_r.tobytes() and a.v_h.tobytes() == b.v_h.tobytes()
+    assert not a.v_r.flags.writeable and not a.v_h.flags.writeable
+    assert len(a.components) == len(b.components)
+    for ca, cb in zip(a.components, b.components):
+        _same_sample(ca, cb)
+
+
+def _rand_unit(rng, D):
+    v = rng.normal(size=D)
+    return v / np.linalg.norm(v)
+
+
+@pytest.mark.parametrize("D", [2, 3])
+def test_fields_of_direction_equals_the_checked_functions_bit_for_bit(D):
+    """Every branch: IntGF passive / active / off, SinGF off / passive / active / no direction,
+    homogeneous and heterogeneous fusion; C and m on their thresholds too."""
+    rng = np.random.default_rng(7 + D)
+    cfg = dict(C_th=0.4, m_th=0.05, m_crit=0.025, d1=2.0)
+    Cs = [0.0, 0.2, 0.4, 0.7, 1.0]
+    ms = [0.0, 0.01, 0.025, 0.04, 0.05, 0.08]
+    seen = set()
+    for _ in range(400):
+        speed = rng.uniform(0.02, 0.3)
+        v_h = rng.normal(size=D) * speed
+        v_hat = v_h / np.linalg.norm(v_h)  # what the shell divides by its ‖v_h‖
+        v_r_I = None if rng.random() < 0.15 else _rand_unit(rng, D)
+        v_r_S = None if rng.random() < 0.15 else _rand_unit(rng, D)
+        C = float(rng.choice(Cs)) if rng.random() < 0.3 else float(rng.uniform(0, 1))
+        m = float(rng.choice(ms)) if rng.random() < 0.3 else float(rng.uniform(0, 0.08))
+        alpha = float(rng.choice([1.0, 2.0, 4.0]))
+        intent = intent_field(v_hat, v_r_I, C=C, C_th=0.4, d1=2.0) if v_r_I is not None else None
+        singular = singularity_field(v_hat, v_r_S, m=m, m_th=0.05, m_crit=0.025, d1=2.0)
+        fused = fuse(intent, singular, alpha=alpha) if intent is not None else singular
+        got = fields_of_direction(
+            tuple(v_hat.tolist()), None if v_r_I is None else tuple(v_r_I.tolist()),
+            None if v_r_S is None else tuple(v_r_S.tolist()), C=C, m=m, alpha=alpha, **cfg)
+        for g, want in zip(got, (intent, singular, fused)):
+            _same_sample(g, want)
+        seen.add((None if intent is None else intent.mode, None if singular is None else singular.mode,
+                  None if fused is None else fused.source))
+    # the draw reached every combination that exists
+    assert {(i, s) for i, s, _ in seen} == {(i, s) for i in (None, P, A) for s in (None, P, A)}
+    assert {f for *_, f in seen} == {None, "intent", "singularity", "hybrid"}
+
+
+def test_dot_adds_as_numpys_dot_of_2_and_3_vectors():
+    rng = np.random.default_rng(3)
+    for D in (2, 3):
+        for _ in range(2000):
+            u, v = rng.normal(size=D) * 10.0 ** rng.integers(-6, 3), rng.normal(size=D)
+            assert _dot(u.tolist(), v.tolist()) == float(u @ v)
+
+
+def test_unchecked_singularity_direction_equals_the_checked_one():
+    rng = np.random.default_rng(5)
+    for D in (2, 3):
+        for _ in range(500):
+            xp, xn = rng.normal(size=D) * 0.3, rng.normal(size=D) * 0.3
+            if rng.random() < 0.1:
+                xn = xp + 1e-11  # below eps: no direction
+            mp, mn = rng.uniform(0, 0.1, size=2)
+            if rng.random() < 0.1:
+                mn = mp  # Δm = 0: no direction
+            want = singularity_direction(mp, mn, xp, xn)
+            got = _singularity_direction(float(mp), float(mn), tuple(xp.tolist()), tuple(xn.tolist()), 1e-9)
+            if want is None:
+                assert got is None
+            else:
+                assert np.array(got).tobytes() == want.tobytes()

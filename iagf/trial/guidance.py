@@ -20,36 +20,37 @@ Units: K_p [N/m], K_d, D_a [N·s/m], x, x_d [m], ẋ, ẋ_d [m/s], f_c [N].
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
-
-import numpy as np
-from numpy.typing import NDArray
 
 from iagf.config import IAGFConfig
 from iagf.decision import DecisionOutput
-from iagf.field import FieldMode, FieldSample, active_damping, fuse, intent_field, singularity_field
+from iagf.field import FieldMode, FieldSample, active_damping, fields_of_direction
 from iagf.sim.osc_kernel import FC_ACTIVE, FC_GIVEN, FC_PASSIVE
 
 
-def fields_along(v_h: NDArray[np.float64], out: DecisionOutput, *, m: float,
-                 v_r_S: NDArray[np.float64] | None, config: IAGFConfig, use_intent: bool,
-                 use_singularity: bool, norm: Callable[[NDArray[np.float64]], float],
-                 ) -> tuple[FieldSample | None, FieldSample | None, FieldSample | None]:
-    """(IntGF, SinGF, fused) along v_h [m/s] (‖v_h‖ ≥ min_speed: the caller's idle test).
+def fields_along(v_h: tuple[float, ...], speed: float, out: DecisionOutput, *, m: float,
+                 v_r_S: tuple[float, ...] | None, config: IAGFConfig, use_intent: bool,
+                 use_singularity: bool) -> tuple[FieldSample | None, FieldSample | None, FieldSample | None]:
+    """(IntGF, SinGF, fused) along v_h [m/s] (float tuple) of length ``speed`` = ‖v_h‖
+    ≥ min_speed (the caller's idle test), at m = m(q) and the singularity direction v_r,S
+    (unit float tuple, None: none defined).
 
     IntGF needs a robot direction (v_r,I ≠ 0) and ``use_intent``; SinGF ``use_singularity``;
     the fused field is their power-mean fusion (exponent ``config.alpha``), or SinGF alone
-    without IntGF. None where a field is not defined.
+    without IntGF. None where a field is not defined. :func:`iagf.field.fields_of_direction`
+    evaluates them (the decision step's inputs are valid by construction), the same floats as
+    :func:`~iagf.field.intent_field`, :func:`~iagf.field.singularity_field` and
+    :func:`~iagf.field.fuse`.
     """
     cfg = config
-    intent = singular = None
-    v_hat = v_h / norm(v_h)
-    if use_intent and np.any(out.v_r_I):
-        intent = intent_field(v_hat, out.v_r_I, C=out.C, C_th=cfg.C_th, d1=cfg.d1)
-    if use_singularity:
-        singular = singularity_field(v_hat, v_r_S, m=m, m_th=cfg.m_th, m_crit=cfg.m_crit, d1=cfg.d1)
-    fused = fuse(intent, singular, alpha=cfg.alpha) if intent is not None else singular
+    v_hat = tuple([c / speed for c in v_h])
+    r_I = out.v_r_I.tolist()
+    v_r_I = tuple(r_I) if use_intent and any(r_I) else None
+    if not use_singularity:
+        v_r_S = None
+    intent, singular, fused = fields_of_direction(
+        v_hat, v_r_I, v_r_S, C=out.C, m=m, C_th=cfg.C_th, m_th=cfg.m_th, m_crit=cfg.m_crit,
+        d1=cfg.d1, alpha=cfg.alpha)
     return intent, singular, fused
 
 

@@ -20,29 +20,28 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
-from numpy.typing import NDArray
-
 from iagf.config import Reference
 
 #: A workspace clamp: a point (float tuple) [m] → the nearest point inside (the same floats if inside).
 Clamp = Callable[[tuple[float, ...]], tuple[float, ...]]
 
 
-def commanded_velocity(v_h: NDArray[np.float64], a_SA: NDArray[np.float64], x: NDArray[np.float64], *,
+def commanded_velocity(v_h: tuple[float, ...], a_SA: tuple[float, ...], x: tuple[float, ...], *,
                        blends: bool, idle: bool, horizon: float, max_speed: float,
-                       norm: Callable[[NDArray[np.float64]], float]) -> NDArray[np.float64]:
-    """ẋ_d [m/s] of one decision step: 0 if ``idle``, v_h without blending (NA), else
-    (a_SA − x)/τ with τ = ``horizon`` [s]; scaled down to ``max_speed`` where ``norm`` of it exceeds it."""
+                       norm: Callable[[tuple[float, ...]], float]) -> tuple[float, ...]:
+    """ẋ_d [m/s] of one decision step (float tuple): 0 if ``idle``, v_h without blending (NA),
+    else (a_SA − x)/τ with τ = ``horizon`` [s]; scaled down to ``max_speed`` where ``norm`` of
+    it exceeds it. v_h [m/s], a_SA and x [m]: sequences of floats of the trial's dims."""
     if idle:
-        xd_dot = np.zeros(x.shape[0])
+        xd_dot = (0.0,) * len(x)
     elif not blends:
-        xd_dot = v_h
+        xd_dot = tuple([float(c) for c in v_h])
     else:
-        xd_dot = (a_SA - x) / horizon
+        xd_dot = tuple([(a - b) / horizon for a, b in zip(a_SA, x)])
     s = norm(xd_dot)
     if s > max_speed:
-        xd_dot = xd_dot * (max_speed / s)
+        f = max_speed / s
+        xd_dot = tuple([c * f for c in xd_dot])
     return xd_dot
 
 

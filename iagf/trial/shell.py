@@ -28,7 +28,7 @@ from iagf.command import HumanCommand
 from iagf.decision import DecisionLoop, DecisionOutput
 from iagf.errors import CommandRefused, IAGFError
 from iagf.events import EventKind, TrialEvent, TrialOutcome
-from iagf.field import singularity_direction
+from iagf.field import _singularity_direction
 from iagf.metrics import sample_metrics
 from iagf.policies.observation import PolicyObservation
 from iagf.records import project
@@ -106,7 +106,7 @@ class Trial:
         self._prompter = SwitchPrompter(spec.task.goals, origin=self._first_line_origin())
         self._switch_line = self.arm.layout.switch_line(self.goal_positions[spec.task.goals[0]],
                                                         origin=self._prompter.origin)
-        self._x_prev_decision = x.copy()
+        self._x_prev_decision = x_k
         self._m_prev = self.arm.manipulability()
         self._m = self._m_prev
         self._out: DecisionOutput | None = None
@@ -361,31 +361,34 @@ class Trial:
         obs, goal_points = self._observe(x, 1.0 if grasping else 0.0)
         out = self.decision.step(obs, v_h)
         self._out = out
-        idle = bool(self._length(v_h) < cfg.min_speed) or grasping
+        v_k = tuple(self._cmd.v.tolist())
+        speed = self._length(v_k)
+        idle = bool(speed < cfg.min_speed) or grasping
         self._idle = idle
-        x_k = tuple([float(c) for c in x])
+        x_k = tuple(x.tolist())
         if idle:
             self._ref = x_k
-        xd_dot = commanded_velocity(v_h, out.a_SA, x, blends=method.blends, idle=idle,
+        xd_dot = commanded_velocity(v_k, out.a_SA.tolist(), x_k, blends=method.blends, idle=idle,
                                     horizon=cfg.horizon, max_speed=cfg.max_speed, norm=self._length)
-        self._plan = plan_reference(x_k, tuple([float(c) for c in xd_dot]), mode=self._reference,
-                                    horizon=cfg.horizon, clamp=self._workspace.clamp)
+        self._plan = plan_reference(x_k, xd_dot, mode=self._reference, horizon=cfg.horizon,
+                                    clamp=self._workspace.clamp)
         self._tick_decided = self._tick
-        # the singularity direction over consecutive decision steps
-        v_r_S = singularity_direction(self._m_prev, m_now, self._x_prev_decision, x)
+        # the singularity direction over consecutive decision steps (x and m(q) come from the
+        # arm's own kinematics: valid, so singularity_direction's checks are left to its core)
+        v_r_S = _singularity_direction(self._m_prev, m_now, self._x_prev_decision, x_k, 1e-9)
         if v_r_S is None and not idle and m_now <= cfg.m_th:  # only where SinGF needs it
             g = np.asarray(arm.manipulability_gradient(), dtype=float)[: self.dims]
             ng = self._length(g)
-            v_r_S = g / ng if ng > 1e-12 else None
+            v_r_S = tuple((g / ng).tolist()) if ng > 1e-12 else None
         self._m_prev = self._m = m_now
-        self._x_prev_decision = x.copy()
+        self._x_prev_decision = x_k
         fused = None
         if idle:
             self._intent = self._singular = self._field = None
         else:
             self._intent, self._singular, fused = fields_along(
-                v_h, out, m=m_now, v_r_S=v_r_S, config=cfg, use_intent=spec.use_intent_field,
-                use_singularity=spec.use_singularity_field, norm=self._length)
+                v_k, speed, out, m=m_now, v_r_S=v_r_S, config=cfg, use_intent=spec.use_intent_field,
+                use_singularity=spec.use_singularity_field)
             self._field = fused
         applied = method.applies_field and fused is not None
         self._guidance = Guidance.of(fused, applies=applied, config=cfg)
