@@ -546,22 +546,23 @@ def _fuse(intent: FieldSample, singular: FieldSample | None, a: float) -> FieldS
 # The three fields of one decision step, on inputs valid by construction
 
 
-def _unit_sample(v_h: tuple[float, ...], v_r: tuple[float, ...], d1: float, d2: float,
-                 mode: FieldMode, source: FieldSource) -> FieldSample:
-    """:func:`_sample` of unit float tuples and checked lengths: the same floats (each vector
-    divided by its norm again, as :func:`_unit` does), without the checks."""
+#: One field of :func:`field_lengths`: (mode, d2, d_h, v_h, v_r), the unit directions as the
+#: field's :class:`FieldSample` holds them (float tuples).
+FieldLengths = tuple[FieldMode, float, float, tuple[float, ...], tuple[float, ...]]
+
+
+def _lengths_along(v_h: tuple[float, ...], v_r: tuple[float, ...], d1: float, d2: float,
+                   mode: FieldMode) -> FieldLengths:
+    """:func:`_sample`'s floats for unit float tuples and checked lengths: each vector divided by
+    its norm again, as :func:`_unit` does, then Eq. 2 along v_h; without the checks."""
     nh = math.sqrt(_dot(v_h, v_h))
     nr = math.sqrt(_dot(v_r, v_r))
-    uh = [c / nh for c in v_h]
-    ur = [c / nr for c in v_r]
-    d_h = d1 + mode.sign * d2 * min(1.0, max(-1.0, _dot(uh, ur)))
-    vh, vr = np.array(uh), np.array(ur)
-    vh.setflags(write=False)
-    vr.setflags(write=False)
-    return FieldSample(mode=mode, d1=d1, d2=d2, d_h=d_h, v_r=vr, v_h=vh, source=source)
+    uh = tuple([c / nh for c in v_h])
+    ur = tuple([c / nr for c in v_r])
+    return mode, d2, d1 + mode.sign * d2 * min(1.0, max(-1.0, _dot(uh, ur))), uh, ur
 
 
-def fields_of_direction(
+def field_lengths(
     v_h: tuple[float, ...],
     v_r_I: tuple[float, ...] | None,
     v_r_S: tuple[float, ...] | None,
@@ -573,10 +574,13 @@ def fields_of_direction(
     m_crit: float,
     d1: float,
     alpha: float,
-) -> tuple[FieldSample | None, FieldSample | None, FieldSample | None]:
-    """(IntGF, SinGF, fused) along the unit input direction ``v_h``: exactly what
-    :func:`intent_field` (about ``v_r_I``, None: IntGF off), :func:`singularity_field` (about
-    ``v_r_S``, None: no direction) and :func:`fuse` give, bit for bit, without their checks.
+) -> tuple[FieldLengths | None, FieldLengths | None, FieldMode | None, float | None]:
+    """IntGF, SinGF and their fusion along the unit input direction ``v_h``, as floats:
+    (intent, singular, the fused field's mode, its d_h), each None where that field is not
+    defined. The same floats as :func:`intent_field` (about ``v_r_I``; None: IntGF off),
+    :func:`singularity_field` (about ``v_r_S``; None: no direction) and :func:`fuse` give, bit
+    for bit, without their checks and without building their samples (:func:`samples_of` builds
+    them from this, the same :class:`FieldSample` objects).
 
     For callers whose inputs are valid by construction (the trial's decision step, once per
     decision period): ``v_h``, ``v_r_I``, ``v_r_S`` unit float tuples of one dimension (2 or 3),
@@ -585,14 +589,48 @@ def fields_of_direction(
     """
     intent = singular = None
     if v_r_I is not None:
-        intent = _unit_sample(v_h, v_r_I, d1, _intent_d2(C, C_th, d1), _intent_mode(C, C_th),
-                              FieldSource.INTENT)
+        intent = _lengths_along(v_h, v_r_I, d1, _intent_d2(C, C_th, d1), _intent_mode(C, C_th))
     mode = _singularity_mode(m, m_th, m_crit)
     if mode is not None and v_r_S is not None:
-        singular = _unit_sample(v_h, v_r_S, d1, _singularity_d2(m, m_th, m_crit, d1), mode,
-                                FieldSource.SINGULARITY)
+        singular = _lengths_along(v_h, v_r_S, d1, _singularity_d2(m, m_th, m_crit, d1), mode)
+    # fuse's choice: one field alone; a heterogeneous pair keeps the active one; a homogeneous
+    # pair fuses d_h (the power mean)
+    if intent is None or singular is None:
+        one = intent if intent is not None else singular
+        return intent, singular, (None if one is None else one[0]), (None if one is None else one[2])
+    if intent[0] is not singular[0]:
+        one = intent if intent[0] is FieldMode.ACTIVE else singular
+        return intent, singular, one[0], one[2]
+    a = float(alpha)
+    return intent, singular, intent[0], (intent[2]**a + singular[2]**a) ** (1.0 / a)
+
+
+def _sample_of(f: FieldLengths, d1: float, source: FieldSource) -> FieldSample:
+    mode, d2, d_h, uh, ur = f
+    vh, vr = np.array(uh), np.array(ur)
+    vh.setflags(write=False)
+    vr.setflags(write=False)
+    return FieldSample(mode=mode, d1=d1, d2=d2, d_h=d_h, v_r=vr, v_h=vh, source=source)
+
+
+def samples_of(lengths: tuple, *, d1: float, alpha: float
+               ) -> tuple[FieldSample | None, FieldSample | None, FieldSample | None]:
+    """The (IntGF, SinGF, fused) :class:`FieldSample` objects of :func:`field_lengths`' output
+    (``d1`` and ``alpha`` as given to it): what :func:`intent_field`, :func:`singularity_field`
+    and :func:`fuse` return for the same inputs."""
+    fi, fs = lengths[0], lengths[1]
+    intent = None if fi is None else _sample_of(fi, float(d1), FieldSource.INTENT)
+    singular = None if fs is None else _sample_of(fs, float(d1), FieldSource.SINGULARITY)
     fused = _fuse(intent, singular, float(alpha)) if intent is not None else singular
     return intent, singular, fused
+
+
+def fields_of_direction(v_h: tuple[float, ...], v_r_I: tuple[float, ...] | None,
+                        v_r_S: tuple[float, ...] | None, **kw: float
+                        ) -> tuple[FieldSample | None, FieldSample | None, FieldSample | None]:
+    """(IntGF, SinGF, fused) samples along ``v_h``: :func:`samples_of` :func:`field_lengths`
+    (same arguments; the same caveat: inputs valid by construction)."""
+    return samples_of(field_lengths(v_h, v_r_I, v_r_S, **kw), d1=kw["d1"], alpha=kw["alpha"])
 
 
 # ---------------------------------------------------------------------------------------------

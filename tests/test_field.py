@@ -335,7 +335,7 @@ def test_a_direction_along_v_r_whose_dot_rounds_above_one_gives_a_radius_of_zero
 
 # --- the decision step's unchecked path: the same floats as the checked functions -------------
 
-from iagf.field import _dot, _singularity_direction, fields_of_direction  # noqa: E402
+from iagf.field import _dot, _singularity_direction, field_lengths, fields_of_direction  # noqa: E402
 
 
 def _same_sample(a, b):
@@ -383,6 +383,11 @@ def test_fields_of_direction_equals_the_checked_functions_bit_for_bit(D):
             None if v_r_S is None else tuple(v_r_S.tolist()), C=C, m=m, alpha=alpha, **cfg)
         for g, want in zip(got, (intent, singular, fused)):
             _same_sample(g, want)
+        # the floats alone (what the decision step keeps until a field is read)
+        *_, mode, d_h = field_lengths(
+            tuple(v_hat.tolist()), None if v_r_I is None else tuple(v_r_I.tolist()),
+            None if v_r_S is None else tuple(v_r_S.tolist()), C=C, m=m, alpha=alpha, **cfg)
+        assert (mode, d_h) == ((None, None) if fused is None else (fused.mode, fused.d_h))
         seen.add((None if intent is None else intent.mode, None if singular is None else singular.mode,
                   None if fused is None else fused.source))
     # the draw reached every combination that exists

@@ -80,3 +80,33 @@ def test_run_trial_is_deterministic_at_the_browser_input_rate():
     a, b = run_trial(spec, operator_seed=1).trial, run_trial(spec, operator_seed=1).trial
     np.testing.assert_array_equal(a.arm.data.qpos, b.arm.data.qpos)
     assert [s.v_h.tolist() for s in a.samples] == [s.v_h.tolist() for s in b.samples]
+
+
+def test_the_fields_are_built_when_read_once_per_decision_step_and_equal_the_checked_ones(monkeypatch):
+    """The decision step keeps its fields as floats (what the tick and the sample need); the
+    FieldSample objects are built on the first read of the state after it, once, and are what
+    the checked functions give for the step's inputs."""
+    import iagf.trial.shell as shell
+    from iagf.field import intent_field
+
+    built = []
+    real = shell.samples_of
+    monkeypatch.setattr(shell, "samples_of", lambda *a, **k: built.append(1) or real(*a, **k))
+    spec = TrialSpec(method="IAGF-SA", task="A->C", seed=4, timeout_s=30.0, policy="analytic")
+    cfg = spec.config
+    trial = Trial(spec)
+    trial.set_command(HumanCommand(v=np.array([0.15, 0.05]), grasp=False))
+    assert trial.run(501) == 501  # 11 decision steps, nothing read
+    assert built == []
+    first, again = trial.state, trial.state
+    assert len(built) == 1 and first.field is again.field and first.intent is again.intent
+    out, sample = trial.decision_output, trial.samples[-1]
+    v = np.array([0.15, 0.05])
+    want = intent_field(v / math.hypot(*v), out.v_r_I, C=out.C, C_th=cfg.C_th, d1=cfg.d1)
+    got = first.intent
+    assert (got.mode, got.d1, got.d2, got.d_h) == (want.mode, want.d1, want.d2, want.d_h)
+    assert got.v_h.tobytes() == want.v_h.tobytes() and got.v_r.tobytes() == want.v_r.tobytes()
+    assert (first.field.mode.value, first.field.d_h) == (sample.field_mode, sample.d_h)
+    trial.run(50)  # the next decision step: its own fields, built at the next read
+    assert len(built) == 1
+    assert trial.state.field is not first.field and len(built) == 2

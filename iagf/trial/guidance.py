@@ -24,34 +24,31 @@ from dataclasses import dataclass, field
 
 from iagf.config import IAGFConfig
 from iagf.decision import DecisionOutput
-from iagf.field import FieldMode, FieldSample, active_damping, fields_of_direction
+from iagf.field import FieldMode, FieldSample, active_damping, field_lengths
 from iagf.sim.osc_kernel import FC_ACTIVE, FC_GIVEN, FC_PASSIVE
 
 
 def fields_along(v_h: tuple[float, ...], speed: float, out: DecisionOutput, *, m: float,
                  v_r_S: tuple[float, ...] | None, config: IAGFConfig, use_intent: bool,
-                 use_singularity: bool) -> tuple[FieldSample | None, FieldSample | None, FieldSample | None]:
-    """(IntGF, SinGF, fused) along v_h [m/s] (float tuple) of length ``speed`` = ‖v_h‖
+                 use_singularity: bool) -> tuple:
+    """IntGF, SinGF and their fusion along v_h [m/s] (float tuple) of length ``speed`` = ‖v_h‖
     ≥ min_speed (the caller's idle test), at m = m(q) and the singularity direction v_r,S
-    (unit float tuple, None: none defined).
+    (unit float tuple, None: none defined): :func:`iagf.field.field_lengths`' floats (intent,
+    singular, the fused field's mode and d_h), which :func:`iagf.field.samples_of` turns into
+    the three :class:`~iagf.field.FieldSample` objects where they are read.
 
     IntGF needs a robot direction (v_r,I ≠ 0) and ``use_intent``; SinGF ``use_singularity``;
     the fused field is their power-mean fusion (exponent ``config.alpha``), or SinGF alone
-    without IntGF. None where a field is not defined. :func:`iagf.field.fields_of_direction`
-    evaluates them (the decision step's inputs are valid by construction), the same floats as
+    without IntGF. None where a field is not defined. The same floats as
     :func:`~iagf.field.intent_field`, :func:`~iagf.field.singularity_field` and
-    :func:`~iagf.field.fuse`.
+    :func:`~iagf.field.fuse` (the decision step's inputs are valid by construction).
     """
     cfg = config
     v_hat = tuple([c / speed for c in v_h])
     r_I = out.v_r_I.tolist()
     v_r_I = tuple(r_I) if use_intent and any(r_I) else None
-    if not use_singularity:
-        v_r_S = None
-    intent, singular, fused = fields_of_direction(
-        v_hat, v_r_I, v_r_S, C=out.C, m=m, C_th=cfg.C_th, m_th=cfg.m_th, m_crit=cfg.m_crit,
-        d1=cfg.d1, alpha=cfg.alpha)
-    return intent, singular, fused
+    return field_lengths(v_hat, v_r_I, v_r_S if use_singularity else None, C=out.C, m=m,
+                         C_th=cfg.C_th, m_th=cfg.m_th, m_crit=cfg.m_crit, d1=cfg.d1, alpha=cfg.alpha)
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,13 +72,21 @@ class Guidance:
     @classmethod
     def of(cls, fused: FieldSample | None, *, applies: bool, config: IAGFConfig) -> "Guidance":
         """The gains of the fused field where the method applies it (IAGF-SA), else none."""
-        if not applies or fused is None:
+        if fused is None:
+            return NO_GUIDANCE
+        return cls.of_length(fused.mode, fused.d_h, applies=applies, config=config)
+
+    @classmethod
+    def of_length(cls, mode: FieldMode | None, d_h: float | None, *, applies: bool,
+                  config: IAGFConfig) -> "Guidance":
+        """:meth:`of` a fused field of ``mode`` and radial length ``d_h`` (None: no field)."""
+        if not applies or mode is None:
             return NO_GUIDANCE
         cfg = config
-        if fused.mode is FieldMode.PASSIVE:
-            return cls(FieldMode.PASSIVE, -cfg.K_d * fused.d_h)
-        D_a = active_damping(cfg.K_p * fused.d_h, K=cfg.K, M=cfg.M, zeta=cfg.field_damping_ratio)
-        return cls(FieldMode.ACTIVE, cfg.K_p * fused.d_h, D_a)
+        if mode is FieldMode.PASSIVE:
+            return cls(FieldMode.PASSIVE, -cfg.K_d * d_h)
+        D_a = active_damping(cfg.K_p * d_h, K=cfg.K, M=cfg.M, zeta=cfg.field_damping_ratio)
+        return cls(FieldMode.ACTIVE, cfg.K_p * d_h, D_a)
 
     def force(self, x_d: tuple[float, ...], xd_dot: tuple[float, ...],
               measured: tuple[float, ...]) -> tuple[float, ...]:

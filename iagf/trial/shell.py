@@ -28,7 +28,7 @@ from iagf.command import HumanCommand
 from iagf.decision import DecisionLoop, DecisionOutput
 from iagf.errors import CommandRefused, IAGFError
 from iagf.events import EventKind, TrialEvent, TrialOutcome
-from iagf.field import _singularity_direction
+from iagf.field import _singularity_direction, samples_of
 from iagf.metrics import sample_metrics
 from iagf.policies.observation import PolicyObservation
 from iagf.records import project
@@ -43,6 +43,9 @@ from iagf.trial.reference import ReferencePlan, commanded_velocity, plan_referen
 from iagf.trial.sample import TrialSample, TrialState
 from iagf.trial.spec import TrialSpec
 from iagf.trial.workspace import PlaneWorkspace
+
+#: :func:`~iagf.trial.guidance.fields_along` where no field is defined (idle, or before the first decision step).
+_NO_FIELDS = (None, None, None, None)
 
 #: The trial class of each dims (2: :class:`Trial`; 3: registered by :mod:`iagf.trial.shell_3d`).
 TRIAL_OF_DIMS: dict[int, type] = {}
@@ -110,7 +113,7 @@ class Trial:
         self._m_prev = self.arm.manipulability()
         self._m = self._m_prev
         self._out: DecisionOutput | None = None
-        self._intent = self._singular = self._field = None
+        self._lengths, self._samples = _NO_FIELDS, None  # the fields of the latest decision step (_fields)
         self._pending: tuple | None = None  # (decision output, the sample's other fields), less the tick's f_c
         self._measure = self.arm._measured_xy if self.dims == 2 else self.arm._measured_xyz
         self._step_arm = self.arm._tick_xy if self.dims == 2 else self.arm._tick_xyz
@@ -202,6 +205,14 @@ class Trial:
         """The latest decision step's output (read-only; None before the first)."""
         return self._out
 
+    def _fields(self):
+        """(IntGF, SinGF, fused) :class:`~iagf.field.FieldSample` of the latest decision step
+        (None where not defined), built from its floats on the first read after it."""
+        if self._samples is None:
+            cfg = self.config
+            self._samples = samples_of(self._lengths, d1=cfg.d1, alpha=cfg.alpha)
+        return self._samples
+
     def _fc_now(self) -> tuple[float, ...]:
         """f_c [N] of the latest tick: the shell's, or the arm's compiled tick's (``_fref`` None)."""
         f = self._fref
@@ -227,6 +238,7 @@ class Trial:
         """The trial now (:class:`TrialState`): the decision step's fields projected from its output."""
         out = self._out
         x = self._position()
+        intent, singular, fused = self._fields()
         if out is None:
             G = len(GOALS)
             out = SimpleNamespace(posterior=np.full(G, 1.0 / G), g_star=0, C=0.0, beta=0.0, a_h=x, a_r=x, a_SA=x)
@@ -235,7 +247,7 @@ class Trial:
             t=self.t, x=x, x_dot=self._velocity(), z=self._height(x), q=self.arm.q,
             v_h=np.array(self._cmd.v),
             beta=out.beta if self.spec.method.blends else 0.0,
-            intent=self._intent, singular=self._singular, field=self._field,
+            intent=intent, singular=singular, field=fused,
             f_c=np.array(self._fc_now()), m=self._m, target=self.target, events=tuple(self.events),
             grasp_phase=self.arm.grasp_status.phase.value, done=self.done, outcome=self.outcome,
             dims=self.dims,
@@ -382,16 +394,14 @@ class Trial:
             v_r_S = tuple((g / ng).tolist()) if ng > 1e-12 else None
         self._m_prev = self._m = m_now
         self._x_prev_decision = x_k
-        fused = None
-        if idle:
-            self._intent = self._singular = self._field = None
-        else:
-            self._intent, self._singular, fused = fields_along(
-                v_k, speed, out, m=m_now, v_r_S=v_r_S, config=cfg, use_intent=spec.use_intent_field,
-                use_singularity=spec.use_singularity_field)
-            self._field = fused
-        applied = method.applies_field and fused is not None
-        self._guidance = Guidance.of(fused, applies=applied, config=cfg)
+        # the fields' floats now; their FieldSample objects when read (_fields)
+        self._lengths = _NO_FIELDS if idle else fields_along(
+            v_k, speed, out, m=m_now, v_r_S=v_r_S, config=cfg, use_intent=spec.use_intent_field,
+            use_singularity=spec.use_singularity_field)
+        self._samples = None
+        mode, d_h = self._lengths[2], self._lengths[3]
+        applied = method.applies_field and mode is not None
+        self._guidance = Guidance.of_length(mode, d_h, applies=applied, config=cfg)
         if not self.done:
             before = len(self._prompter.prompts)
             self._prompter, line = self._prompter.step(self.t, x, goal_points, arm.layout.switch_line)
@@ -404,8 +414,7 @@ class Trial:
         self._pending = (out, dict(
             t=self.t, x=x, x_dot=x_dot, v_h=v_h,
             a_SA=out.a_SA if method.blends else out.a_h, beta=out.beta if method.blends else 0.0,
-            field_mode=fused.mode.value if fused is not None else None,
-            d_h=fused.d_h if fused is not None else None, m=m_now, target=self.target,
+            field_mode=mode.value if mode is not None else None, d_h=d_h, m=m_now, target=self.target,
             applied=applied,
         ))
 
