@@ -107,10 +107,12 @@ def _mode(mode: FieldMode) -> FieldMode:
 
 
 def _dot(u, v) -> float:
-    """uᵀv of two float sequences of the same length (2 or 3), summed in index order: the same
+    """uᵀv of two non-empty float sequences of the same length, summed in index order: the same
     floats as numpy's ``u @ v`` of 2- and 3-vectors (tests/test_field.py holds them equal)."""
-    s = u[0] * v[0] + u[1] * v[1]
-    return s + u[2] * v[2] if len(u) == 3 else s
+    s = u[0] * v[0]
+    for i in range(1, len(u)):
+        s += u[i] * v[i]
+    return s
 
 
 def _cos(u: NDArray[np.float64], v: NDArray[np.float64]) -> float:
@@ -623,14 +625,6 @@ def samples_of(lengths: tuple, *, d1: float, alpha: float
     singular = None if fs is None else _sample_of(fs, float(d1), FieldSource.SINGULARITY)
     fused = _fuse(intent, singular, float(alpha)) if intent is not None else singular
     return intent, singular, fused
-
-
-def fields_of_direction(v_h: tuple[float, ...], v_r_I: tuple[float, ...] | None,
-                        v_r_S: tuple[float, ...] | None, **kw: float
-                        ) -> tuple[FieldSample | None, FieldSample | None, FieldSample | None]:
-    """(IntGF, SinGF, fused) samples along ``v_h``: :func:`samples_of` :func:`field_lengths`
-    (same arguments; the same caveat: inputs valid by construction)."""
-    return samples_of(field_lengths(v_h, v_r_I, v_r_S, **kw), d1=kw["d1"], alpha=kw["alpha"])
 
 
 # ---------------------------------------------------------------------------------------------

@@ -335,7 +335,7 @@ def test_a_direction_along_v_r_whose_dot_rounds_above_one_gives_a_radius_of_zero
 
 # --- the decision step's unchecked path: the same floats as the checked functions -------------
 
-from iagf.field import _dot, _singularity_direction, field_lengths, fields_of_direction  # noqa: E402
+from iagf.field import _dot, _singularity_direction, field_lengths, samples_of  # noqa: E402
 
 
 def _same_sample(a, b):
@@ -358,7 +358,7 @@ def _rand_unit(rng, D):
 
 
 @pytest.mark.parametrize("D", [2, 3])
-def test_fields_of_direction_equals_the_checked_functions_bit_for_bit(D):
+def test_field_lengths_and_samples_of_equal_the_checked_functions_bit_for_bit(D):
     """Every branch: IntGF passive / active / off, SinGF off / passive / active / no direction,
     homogeneous and heterogeneous fusion; C and m on their thresholds too."""
     rng = np.random.default_rng(7 + D)
@@ -378,16 +378,15 @@ def test_fields_of_direction_equals_the_checked_functions_bit_for_bit(D):
         intent = intent_field(v_hat, v_r_I, C=C, C_th=0.4, d1=2.0) if v_r_I is not None else None
         singular = singularity_field(v_hat, v_r_S, m=m, m_th=0.05, m_crit=0.025, d1=2.0)
         fused = fuse(intent, singular, alpha=alpha) if intent is not None else singular
-        got = fields_of_direction(
+        lengths = field_lengths(
             tuple(v_hat.tolist()), None if v_r_I is None else tuple(v_r_I.tolist()),
             None if v_r_S is None else tuple(v_r_S.tolist()), C=C, m=m, alpha=alpha, **cfg)
+        # the floats alone (what the decision step keeps until a field is read)
+        assert lengths[2:] == ((None, None) if fused is None else (fused.mode, fused.d_h))
+        # the samples built from them
+        got = samples_of(lengths, d1=cfg["d1"], alpha=alpha)
         for g, want in zip(got, (intent, singular, fused)):
             _same_sample(g, want)
-        # the floats alone (what the decision step keeps until a field is read)
-        *_, mode, d_h = field_lengths(
-            tuple(v_hat.tolist()), None if v_r_I is None else tuple(v_r_I.tolist()),
-            None if v_r_S is None else tuple(v_r_S.tolist()), C=C, m=m, alpha=alpha, **cfg)
-        assert (mode, d_h) == ((None, None) if fused is None else (fused.mode, fused.d_h))
         seen.add((None if intent is None else intent.mode, None if singular is None else singular.mode,
                   None if fused is None else fused.source))
     # the draw reached every combination that exists
@@ -401,6 +400,12 @@ def test_dot_adds_as_numpys_dot_of_2_and_3_vectors():
         for _ in range(2000):
             u, v = rng.normal(size=D) * 10.0 ** rng.integers(-6, 3), rng.normal(size=D)
             assert _dot(u.tolist(), v.tolist()) == float(u @ v)
+
+
+def test_singularity_direction_of_any_dimension_is_the_unit_change():
+    v = singularity_direction(0.05, 0.04, [0, 0, 0, 0], [1, 2, 2, 4])
+    np.testing.assert_allclose(v, -np.array([1, 2, 2, 4]) / 5.0, rtol=1e-15)
+    assert singularity_direction(0.04, 0.05, [0.2], [0.5]).tolist() == [1.0]
 
 
 def test_unchecked_singularity_direction_equals_the_checked_one():

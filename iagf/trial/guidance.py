@@ -2,8 +2,9 @@
 
 Once per decision step, :func:`fields_along` evaluates IntGF (Eq. 2 about the intent
 direction v_r,I, scaled by the confidence C), SinGF (about v_r,S, by m(q)) and their fusion along
-v̂_h = v_h/‖v_h‖; :meth:`Guidance.of` turns the fused field into the gains the ticks apply
-until the next decision step. On every tick, :meth:`Guidance.force` is THE f_c of the trial —
+v̂_h = v_h/‖v_h‖, as floats; :meth:`Guidance.of_length` (:meth:`Guidance.of` for a
+:class:`~iagf.field.FieldSample`) turns the fused field's mode and d_h into the gains the ticks
+apply until the next decision step. On every tick, :meth:`Guidance.force` is THE f_c of the trial —
 what the arm is stepped with and what the decision step's :class:`~iagf.trial.TrialSample`
 records (the force of the tick the sample is taken on), the paper's Eq. 4/5 (Sec. "Passive
 Mode" / "Active Mode"):

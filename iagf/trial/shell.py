@@ -3,7 +3,9 @@
 Per tick (:meth:`Trial.tick`): on the decision period the decision step (:meth:`Trial._decide`:
 the decision loop, :func:`~iagf.trial.reference.commanded_velocity`,
 :func:`~iagf.trial.reference.plan_reference`, :func:`~iagf.trial.guidance.fields_along`,
-:meth:`~iagf.trial.guidance.Guidance.of`, :meth:`~iagf.trial.prompter.SwitchPrompter.step`);
+:meth:`~iagf.trial.guidance.Guidance.of_length`, :meth:`~iagf.trial.prompter.SwitchPrompter.step`;
+the fields' :class:`~iagf.field.FieldSample` objects are built from their floats when the state
+is read);
 then the grasp button, :func:`~iagf.trial.reference.tick_reference`,
 :meth:`~iagf.trial.guidance.Guidance.force` and the arm's step (Eq. 1); after it the grasp judge
 (:func:`~iagf.trial.grasp_judge.judge_grasp`) and the timeout. The decision step's
