@@ -72,10 +72,15 @@ def test_drive_keys_reach_no_control_of_a_study_trial_page(browser, study_server
             page.wait_for_function(f"document.getElementById('iagf-input-panel').classList.contains('collapsed') !== {str(was).lower()}")
         if panel.locator("#iagf-connect-spacemouse").count():
             panel.locator("#iagf-connect-spacemouse").click(force=True)
-        for button in page.locator("button:visible").all():
-            if button.get_attribute("id") != "study-go":  # viser's own (panel toggle, …)
-                button.click(force=True)
-                button.click(force=True)
+        # each button as its own DOM node: a locator's nth=i re-resolves on every call, and the
+        # panel toggle's first click hides the panel's buttons, so nth=i could then be "Start trial"
+        for button in page.query_selector_all("button:visible"):
+            if button.get_attribute("id") == "study-go":
+                continue
+            for _ in range(2):  # viser's own (panel toggle, …): used, then put back
+                if button.is_visible():
+                    button.click(force=True)
+        assert page.evaluate("window.iagfStudyLive.phase") == "ready", "a click reached 'Start trial'"
         collapsed = page.evaluate("document.getElementById('iagf-input-panel').classList.contains('collapsed')")
         page.evaluate("document.getElementById('study-go').focus()")
         for k in KEYS:
