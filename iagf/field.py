@@ -73,6 +73,13 @@ def _finite_scalar(name: str, value: float) -> float:
 
 
 def _unit(name: str, value: ArrayLike, dim: int | None = None) -> NDArray[np.float64]:
+    v, n = _near_unit(name, value, dim)
+    return v / n
+
+
+def _near_unit(name: str, value: ArrayLike, dim: int | None = None) -> tuple[NDArray[np.float64], float]:
+    """(``value`` as a vector of dimension 2 or 3 (``dim`` if given) of norm 1 ± UNIT_TOL, its
+    norm): not yet divided by it (:func:`_unit` divides it)."""
     v = as_vector(name, value, dim)
     if v.shape[0] not in (2, 3):
         raise IAGFError(f"{name} must have dimension 2 or 3, got {v.shape[0]}")
@@ -81,7 +88,7 @@ def _unit(name: str, value: ArrayLike, dim: int | None = None) -> NDArray[np.flo
         raise IAGFError(f"{name} must be a unit vector, got the zero vector")
     if abs(n - 1.0) > UNIT_TOL:
         raise IAGFError(f"{name} must be a unit vector (‖{name}‖ = 1), got norm {n:.6g}")
-    return v / n
+    return v, n
 
 
 def _lengths(d1: float, d2: float) -> tuple[float, float]:
@@ -304,16 +311,39 @@ class FieldSample:
         }
 
 
-def _sample(
-    v_h: ArrayLike, v_r: ArrayLike, *, d1: float, d2: float, mode: FieldMode, source: FieldSource
-) -> FieldSample:
-    vh = _unit("v_h", v_h)
-    vr = _unit("v_r", v_r, vh.shape[0])
-    d1, d2 = _lengths(d1, d2)
-    d_h = d1 + mode.sign * d2 * _cos(vh, vr)
+#: One field of :func:`field_lengths`: (mode, d2, d_h, v_h, v_r), the unit directions as the
+#: field's :class:`FieldSample` holds them (float tuples).
+FieldLengths = tuple[FieldMode, float, float, tuple[float, ...], tuple[float, ...]]
+
+
+def _lengths_along(v_h: tuple[float, ...], v_r: tuple[float, ...], d1: float, d2: float,
+                   mode: FieldMode) -> FieldLengths:
+    """One field's floats along v_h (Eq. 2), for :func:`_sample` (after its checks) and
+    :func:`field_lengths`: v_h and v_r (unit float tuples) each divided by its norm again, as
+    :func:`_unit` does, and d_h = d1 ∓ d2·v_hᵀv_r with the cosine clipped (:func:`_cos`)."""
+    nh = math.sqrt(_dot(v_h, v_h))
+    nr = math.sqrt(_dot(v_r, v_r))
+    uh = tuple([c / nh for c in v_h])
+    ur = tuple([c / nr for c in v_r])
+    return mode, d2, d1 + mode.sign * d2 * min(1.0, max(-1.0, _dot(uh, ur))), uh, ur
+
+
+def _sample_of(f: FieldLengths, d1: float, source: FieldSource) -> FieldSample:
+    """The :class:`FieldSample` of one field's floats (its directions read-only)."""
+    mode, d2, d_h, uh, ur = f
+    vh, vr = np.array(uh), np.array(ur)
     vh.setflags(write=False)
     vr.setflags(write=False)
     return FieldSample(mode=mode, d1=d1, d2=d2, d_h=d_h, v_r=vr, v_h=vh, source=source)
+
+
+def _sample(
+    v_h: ArrayLike, v_r: ArrayLike, *, d1: float, d2: float, mode: FieldMode, source: FieldSource
+) -> FieldSample:
+    vh, _ = _near_unit("v_h", v_h)
+    vr, _ = _near_unit("v_r", v_r, vh.shape[0])
+    d1, d2 = _lengths(d1, d2)
+    return _sample_of(_lengths_along(tuple(vh.tolist()), tuple(vr.tolist()), d1, d2, mode), d1, source)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -548,22 +578,6 @@ def _fuse(intent: FieldSample, singular: FieldSample | None, a: float) -> FieldS
 # The three fields of one decision step, on inputs valid by construction
 
 
-#: One field of :func:`field_lengths`: (mode, d2, d_h, v_h, v_r), the unit directions as the
-#: field's :class:`FieldSample` holds them (float tuples).
-FieldLengths = tuple[FieldMode, float, float, tuple[float, ...], tuple[float, ...]]
-
-
-def _lengths_along(v_h: tuple[float, ...], v_r: tuple[float, ...], d1: float, d2: float,
-                   mode: FieldMode) -> FieldLengths:
-    """:func:`_sample`'s floats for unit float tuples and checked lengths: each vector divided by
-    its norm again, as :func:`_unit` does, then Eq. 2 along v_h; without the checks."""
-    nh = math.sqrt(_dot(v_h, v_h))
-    nr = math.sqrt(_dot(v_r, v_r))
-    uh = tuple([c / nh for c in v_h])
-    ur = tuple([c / nr for c in v_r])
-    return mode, d2, d1 + mode.sign * d2 * min(1.0, max(-1.0, _dot(uh, ur))), uh, ur
-
-
 def field_lengths(
     v_h: tuple[float, ...],
     v_r_I: tuple[float, ...] | None,
@@ -607,14 +621,6 @@ def field_lengths(
     return intent, singular, intent[0], (intent[2]**a + singular[2]**a) ** (1.0 / a)
 
 
-def _sample_of(f: FieldLengths, d1: float, source: FieldSource) -> FieldSample:
-    mode, d2, d_h, uh, ur = f
-    vh, vr = np.array(uh), np.array(ur)
-    vh.setflags(write=False)
-    vr.setflags(write=False)
-    return FieldSample(mode=mode, d1=d1, d2=d2, d_h=d_h, v_r=vr, v_h=vh, source=source)
-
-
 def samples_of(lengths: tuple, *, d1: float, alpha: float
                ) -> tuple[FieldSample | None, FieldSample | None, FieldSample | None]:
     """The (IntGF, SinGF, fused) :class:`FieldSample` objects of :func:`field_lengths`' output
@@ -646,11 +652,6 @@ def active_damping(K_a: float, *, K: float, M: float, zeta: float) -> float:
     zeta = _finite_scalar("zeta", zeta)
     if K_a < 0 or K <= 0 or M <= 0 or zeta < 0:
         raise IAGFError(f"need K_a >= 0, K > 0, M > 0, zeta >= 0; got K_a={K_a}, K={K}, M={M}, zeta={zeta}")
-    return _active_damping(K_a, K, M, zeta)
-
-
-def _active_damping(K_a: float, K: float, M: float, zeta: float) -> float:
-    """:func:`active_damping` on checked floats."""
     return 2.0 * zeta * (math.sqrt((K + K_a) * M) - math.sqrt(K * M))
 
 
