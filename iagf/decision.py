@@ -20,7 +20,10 @@ aligned step for step). Until ``window`` commands exist, the windows repeat thei
 
 Pure: no clocks; the caller calls :meth:`DecisionLoop.step` once per decision period. After the
 policies, the step runs in one compiled call (:mod:`iagf.decision_kernel`), equal to the
-functions cited above on the loop's (valid by construction) state.
+functions cited above on the loop's (valid by construction) state; with the planar ACT policies
+the policies' forward and ensembling are in that call too
+(:func:`iagf.decision_kernel.act_decide`: the same floats as ``ACTPolicies.act`` then
+:func:`~iagf.decision_kernel.infer_and_blend`, tests/test_perf_decision.py).
 
 3-D mode (beyond the paper): with policies and encoder of ``dims`` = 3 every vector
 above (x, v_h, a_h, a_g, a_r, a_SA, v_r,I and the command windows) is a 3-vector in world axes;
@@ -157,7 +160,14 @@ class DecisionLoop:
             switch_prob=config.switch_prob, eta=config.eta, beta_max=config.beta_max,
             beta_C0=config.beta_C0, encoder_max_speed=encoder.max_speed)
         self._infer = decision_kernel.infer_and_blend
+        # planar ACT policies: the whole step, policies to blending, in one compiled call
+        # (decision_kernel.act_decide), compiled (or loaded from its cache) now, not in a trial
+        self._act = None
         self.reset()
+        if not self.numpy_path and callable(getattr(policies, "kernel_args", None)):
+            self._act = decision_kernel.act_decide
+            self.step(PolicyObservation(np.zeros(2), 0.0, 0.0, np.zeros((len(self.goals), 2))), np.zeros(2))
+            self.reset()
 
     def reset(self) -> None:
         """Uniform prior, empty windows, policies reset (start of a trial)."""
@@ -173,18 +183,30 @@ class DecisionLoop:
         """One decision step at the current observation and human command velocity v_h (2,) [m/s].
 
         The policies give a_g; the rest of the module docstring's step runs in one compiled
-        call, :func:`iagf.decision_kernel.infer_and_blend`.
+        call, :func:`iagf.decision_kernel.infer_and_blend` — with policies that offer
+        ``kernel_args`` (the planar ACT library) the policies too,
+        :func:`iagf.decision_kernel.act_decide`.
         """
         v = as_vector("v_h", v_h, 2)
         G = len(self.goals)
         if obs.items.shape[0] != G:
             raise IAGFError(f"observation has {obs.items.shape[0]} items, the loop has goals {self.goals}")
-        a_g = np.ascontiguousarray(self.policies.act(obs), dtype=np.float64)
-        if a_g.shape != (G, 2) or not all_finite(a_g):  # what robot_action would refuse
-            raise IAGFError(f"the policies' actions must be finite, shape ({G}, 2), got {a_g.tolist()}")
-        x = np.ascontiguousarray(obs.x, dtype=np.float64)
         out = np.empty(O_SIM_ENC + 2 * G)
-        self._count = self._infer(self._win, self._count, *self._enc, self._P, v, a_g, x, self.posterior, out)
+        x = np.ascontiguousarray(obs.x, dtype=np.float64)
+        if self._act is not None:  # ACT: policies, ensembling, inference and blending in one call
+            self.policies._check(obs)
+            a_g = np.empty((G, 2))
+            count = self._act(x, float(obs.z), float(obs.gripper), np.ascontiguousarray(obs.items, dtype=np.float64),
+                              *self.policies.kernel_args(), a_g,
+                              self._win, self._count, *self._enc, self._P, v, self.posterior, out)
+            if count < 0:
+                raise IAGFError(f"the policies' actions must be finite, shape ({G}, 2), got {a_g.tolist()}")
+            self._count = count
+        else:
+            a_g = np.ascontiguousarray(self.policies.act(obs), dtype=np.float64)
+            if a_g.shape != (G, 2) or not all_finite(a_g):  # what robot_action would refuse
+                raise IAGFError(f"the policies' actions must be finite, shape ({G}, 2), got {a_g.tolist()}")
+            self._count = self._infer(self._win, self._count, *self._enc, self._P, v, a_g, x, self.posterior, out)
         g_star, C, beta, h0, h1, r0, r1, s0, s1, i0, i1, updated = out[:O_SIM_ENC].tolist()
         return DecisionOutput(
             posterior=self.posterior.copy(),

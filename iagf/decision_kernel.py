@@ -19,6 +19,10 @@ flattened and divided by the encoder's max_speed. The window buffer holds the hu
 first, then the G robot windows, oldest command first; until ``window`` informative steps have
 come, the oldest entry fills the front (as the deques of the reference did).
 
+:func:`act_decide` is the planar ACT decision step whole: the ACT policies' one call
+(:func:`iagf.policies.act_kernel.act_step`), their temporal ensembling and then
+:func:`infer_and_blend`, in one call (what ``DecisionLoop.step`` runs with ACT policies).
+
 Sums run in a fixed order; results agree with the numpy formulation to ~1e-15 (BLAS and
 numpy's pairwise sums add in another order; tests/test_perf_decision.py holds them to 1e-12).
 """
@@ -31,6 +35,7 @@ import numba
 import numpy as np
 
 from iagf.jit import compiled
+from iagf.policies.act_kernel import act_step
 
 # layout of the constant parameter vector P
 P_TAU, P_MIN_SPEED, P_GAMMA, P_SWITCH, P_ETA, P_BETA_MAX, P_BETA_C0, P_ENC_SPEED = range(8)
@@ -196,3 +201,43 @@ def infer_and_blend(win, count, W0, b0, W1, b1, W2, b2, P, v, a_g, x, post, out)
     else:
         out[O_V_R_I], out[O_V_R_I + 1] = 0.0, 0.0
     return count
+
+
+@compiled()
+def act_decide(x, z, gripper, items, obs_mean, obs_std, action_scale, f, net, heads, ring, ens,
+               weight_rows, slots, ages, preds, a_g,
+               win, count, W0, b0, W1, b1, W2, b2, P, v, post, out):
+    """One planar decision step with the ACT policies, policies to blending, in one call.
+
+    What ``ACTPolicies.act`` then :func:`infer_and_blend` compute, in that order and with the
+    same arithmetic: the ensembling ring advances (``ens`` = (head, n) of
+    ``TemporalEnsembler.state``, updated in place: head ← (head + 1) mod k, n ← min(n + 1, k)),
+    :func:`iagf.policies.act_kernel.act_step` writes this step's chunk into ring slot head and
+    gathers the n predictions for this step (the ring slots (head − age) mod k of ages
+    n − 1 … 0, oldest first, into ``slots``, ``ages`` and ``preds``), their weighted sum with
+    ``weight_rows[n, :n]`` (``TemporalEnsembler.combine``'s (1, n)·(n, G·D) product, as the
+    same BLAS product) gives a_g = x + Σ_i w_i·preds_i (G, 2) [m] into ``a_g``, and then, if
+    every a_g is finite, :func:`infer_and_blend` on it. Observation: x (2,) [m], z [m],
+    gripper, items (G, 2) [m]; the ACT arguments as :func:`act_step`'s; the rest as
+    :func:`infer_and_blend`'s. Returns the new count, or −1 where a_g is not finite (the ring
+    advanced, as ``ACTPolicies.act`` leaves it; windows, count and posterior unchanged).
+    """
+    k = ring.shape[0]
+    head = (ens[0] + 1) % k
+    n = min(ens[1] + 1, k)
+    ens[0], ens[1] = head, n
+    for i in range(n):
+        ages[i] = n - 1 - i
+        slots[i] = (head - ages[i]) % k
+    act_step(x, z, gripper, items, obs_mean, obs_std, action_scale, f, net, heads, ring, head,
+             slots[:n], ages[:n], preds)
+    G, D = a_g.shape
+    c = np.dot(weight_rows[n, :n], preds[:n].reshape(n, G * D))
+    finite = True
+    for g in range(G):
+        for j in range(D):
+            a_g[g, j] = x[j] + c[g * D + j]
+            finite = finite and math.isfinite(a_g[g, j])
+    if not finite:
+        return -1
+    return infer_and_blend(win, count, W0, b0, W1, b1, W2, b2, P, v, a_g, x, post, out)

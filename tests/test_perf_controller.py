@@ -266,3 +266,28 @@ def test_yoshikawa_is_sqrt_det_j_jt_and_zero_when_rank_deficient():
     assert yoshikawa(jac) <= 1e-6
     jac[:, :] = 0.0
     assert yoshikawa(jac) == 0.0
+
+
+def test_decision_read_is_the_arm_state_read_piece_by_piece():
+    """SimArm.decision_read gives, in one compiled call, the floats of x, manipulability(),
+    _velocity_of_jacobian(), z and item_plane(), bit for bit, on a moving arm, fresh arrays
+    each time, and again after a reset (a new MjData); unknown items are refused by name."""
+    from iagf.errors import IAGFError
+    from iagf.scenarios import GOALS
+
+    arm = SimArm(seed=3)
+    x0 = arm.x
+    for i in range(3):
+        for k in range(40):
+            arm._tick_xy(float(x0[0]) + 0.0005 * k, float(x0[1]) - 0.0003 * k, 0.05, -0.03, 0.0, 0.0)
+        x, m, v, z, items = arm.decision_read(GOALS)
+        assert x.tobytes() == arm.x.tobytes() and z == arm.z
+        assert m == arm.manipulability()
+        assert v.tobytes() == arm._velocity_of_jacobian().tobytes() and np.any(v != 0)
+        assert items.tobytes() == np.ascontiguousarray(arm.item_plane(GOALS)).tobytes()
+        x[0] = items[0, 0] = np.nan  # the caller's own arrays
+        assert np.isfinite(arm.decision_read(GOALS)[0]).all()
+        if i == 1:
+            arm.reset(4)
+    with pytest.raises(IAGFError, match="no item named 'Z'"):
+        arm.decision_read(("A", "Z"))

@@ -140,3 +140,62 @@ def test_non_finite_policy_actions_are_refused_and_change_nothing():
     loop.policies.act = act
     np.testing.assert_array_equal(loop.posterior, post)
     np.testing.assert_array_equal(loop._win, win)
+
+
+def _act_pair():
+    """Two planar ACT loops on the same weights: one compiled whole (act_decide), one on the
+    two calls it replaces (ACTPolicies.act, then infer_and_blend)."""
+    fused, split = make_decision("act"), make_decision("act")
+    assert fused._act is not None
+    split._act = None
+    return fused, split
+
+
+def test_act_decision_in_one_call_equals_policies_then_inference_bit_for_bit():
+    """act_decide = ACTPolicies.act (features, forward, ensembling ring, weighted sum) then
+    infer_and_blend, the same floats: through slow commands, more steps than the chunk (the
+    ring wraps), a moving arm and items, a gripper change and a reset."""
+    fused, split = _act_pair()
+    k = fused.policies.hyper.chunk
+    x = np.array([0.52, 0.0])
+    items = ITEMS.copy()
+    steps = 2 * k + 20
+    for i, v in enumerate(_commands(steps)):
+        if i == k + 5:
+            fused.reset()
+            split.reset()
+        items[1] += (0.001, -0.0005)
+        obs = PolicyObservation.make(x, 0.2, 1.0 if 30 <= i < 34 else 0.0, items)
+        a, b = fused.step(obs, v), split.step(obs, v)
+        for name in ("posterior", "a_h", "a_r", "a_SA", "a_g", "v_r_I", "sim_enc", "sim_dir"):
+            assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), (i, name)
+        assert (a.g_star, a.C, a.beta, a.updated) == (b.g_star, b.C, b.beta, b.updated), i
+        assert fused.policies.ensembler.state.tolist() == split.policies.ensembler.state.tolist()
+        assert fused._count == split._count
+        x = x + 0.05 * a.a_SA - 0.05 * x
+    assert fused.policies.ensembler.state[1] == k  # the ring filled and wrapped
+
+
+def test_act_decision_refuses_non_finite_actions_and_changes_only_the_ring():
+    """A non-finite observation (past the observation's checks) gives non-finite actions: the
+    compiled step refuses them as the two-call path does, with the same message, the posterior,
+    windows and count unchanged and the ring advanced as ACTPolicies.act leaves it."""
+    fused, split = _act_pair()
+    good = PolicyObservation.make(np.array([0.52, 0.0]), 0.2, 0.0, ITEMS)
+    for loop in (fused, split):
+        loop.step(good, np.array([0.05, 0.14]))
+    bad = PolicyObservation(x=np.array([np.nan, 0.0]), z=0.2, gripper=0.0, items=ITEMS)
+    kept = []
+    for loop in (fused, split):
+        post, win, count = loop.posterior.copy(), loop._win.copy(), loop._count
+        with pytest.raises(IAGFError, match="policies' actions must be finite") as err:
+            loop.step(bad, np.array([0.05, 0.14]))
+        kept.append(str(err.value).split(", got")[0])
+        np.testing.assert_array_equal(loop.posterior, post)
+        np.testing.assert_array_equal(loop._win, win)
+        assert loop._count == count
+    assert kept[0] == kept[1]
+    assert fused.policies.ensembler.state.tolist() == split.policies.ensembler.state.tolist() == [1, 2]
+    for loop in (fused, split):  # the ring's non-finite chunk is ensembled until it ages out: alike
+        with pytest.raises(IAGFError, match="policies' actions must be finite"):
+            loop.step(good, np.array([0.05, 0.14]))

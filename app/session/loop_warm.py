@@ -11,9 +11,12 @@ from __future__ import annotations
 import logging
 
 try:
+    from iagf.config import IAGFConfig
     from iagf.policies.act import ACTPolicies
     from iagf.sim import osc_kernel  # noqa: F401  (the 1 kHz torque kernel)
+    from iagf.trial.policies import load_decision  # (and the arm's decision read, iagf.sim.arm)
 
     ACTPolicies.load()  # the packaged network, built once and shared (iagf.policies.act._cached_net)
+    load_decision("act", IAGFConfig())  # its decision step's one compiled call (iagf.decision_kernel.act_decide)
 except Exception:  # noqa: BLE001 - see the module docstring
     logging.getLogger("iagf.app.session.loop_warm").exception("warming the loop processes failed")

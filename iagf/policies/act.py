@@ -445,23 +445,28 @@ class TemporalEnsembler:
             raise IAGFError(f"ensemble m must be finite, got {m!r}")
         self.k = chunk
         self.m = float(m)
-        # the last k chunks in a ring (allocated at the first push, for its shape); for n chunks
-        # present, the ages of their predictions for this step (oldest first) and the weights
+        # the last k chunks in a ring (allocated at the first push, for its shape); its head and
+        # the count n of chunks in it as one int64 array (``state``: what the compiled decision
+        # step advances, :func:`iagf.decision_kernel.act_decide`); for n chunks present, the
+        # ages of their predictions for this step (oldest first) and the weights
         self._ring: NDArray | None = None
-        self._head = -1
-        self._n = 0
+        self._state = np.array([-1, 0], dtype=np.int64)  # head, n
         self._ages = [np.arange(n - 1, -1, -1) for n in range(chunk + 1)]
         self._weights = []
         for n in range(chunk + 1):
             w = np.exp(-self.m * np.arange(n))
             self._weights.append((w / w.sum() if n else w).reshape(1, n))
+        # row n: the n weights of n chunks (the same floats as _weights[n]), zero-padded to k
+        self._weight_rows = np.zeros((chunk + 1, chunk))
+        for n in range(chunk + 1):
+            self._weight_rows[n, :n] = self._weights[n][0]
         # for each ring head and count n: the ring slots of the n predictions for this step
         # (oldest first) and their positions in their chunks
         self._index = [[((h - self._ages[n]) % chunk, self._ages[n]) for n in range(chunk + 1)]
                        for h in range(chunk)]
 
     def reset(self) -> None:
-        self._head, self._n = -1, 0
+        self._state[0], self._state[1] = -1, 0
 
     def push(self, chunk: NDArray) -> NDArray:
         if chunk.ndim != 3 or chunk.shape[1] != self.k:
@@ -475,19 +480,37 @@ class TemporalEnsembler:
         then for the n chunks present after it the ring slots and positions of their
         predictions for this step, oldest first). The newest chunk predicts this step at
         position 0; the chunk pushed a steps earlier (ring slot head − a) at position a."""
-        k = self.k
+        self.prepare(shape)
+        st = self._state
+        head = st[0] = (int(st[0]) + 1) % self.k
+        n = st[1] = min(int(st[1]) + 1, self.k)
+        slots, ages = self._index[head][n]
+        return head, slots, ages
+
+    def prepare(self, shape: tuple[int, ...]) -> NDArray[np.float64]:
+        """The ring (k, G, k, D) for chunks of ``shape`` (G, k, D), allocated (and the ensembling
+        restarted) where it holds another shape or none yet."""
         if self._ring is None or self._ring.shape[1:] != tuple(shape):
-            self._ring = np.empty((k, *shape))
-            self._head, self._n = -1, 0
-        self._head = (self._head + 1) % k
-        n = self._n = min(self._n + 1, k)
-        slots, ages = self._index[self._head][n]
-        return self._head, slots, ages
+            self._ring = np.empty((self.k, *shape))
+            self._state[0], self._state[1] = -1, 0
+        return self._ring
 
     @property
     def ring(self) -> NDArray[np.float64]:
         """The last k chunks (k, G, k, D), written through :meth:`advance`'s slot."""
         return self._ring
+
+    @property
+    def state(self) -> NDArray[np.int64]:
+        """(ring head, chunks present n) as an int64 array, advanced in place by :meth:`advance`
+        (or the compiled decision step); (−1, 0) after :meth:`reset`."""
+        return self._state
+
+    @property
+    def weight_rows(self) -> NDArray[np.float64]:
+        """(k + 1, k): row n holds the n normalised weights w_i of n predictions (oldest first),
+        zero-padded; the floats :meth:`combine` uses."""
+        return self._weight_rows
 
     def combine(self, preds: NDArray) -> NDArray:
         """Σ_i w_i·preds_i over the n predictions (n, G, D) for this step, oldest first, as one
@@ -542,6 +565,10 @@ class ACTPolicies:
 
         self._step = act_step
         self._features = np.empty((len(self.goals), F))  # act_step's work array
+        k = self.hyper.chunk  # act_decide's gather: ring slots and ages, the n predictions
+        self._slots = np.empty(k, dtype=np.int64)
+        self._ages = np.empty(k, dtype=np.int64)
+        self._preds = np.empty((k, len(self.goals), self.dims))
         D = self.dims  # compiled (or loaded from the cache) now, not in a decision
         self.act(PolicyObservation(x=np.zeros(D), z=0.0, gripper=0.0, items=np.zeros((len(self.goals), D))))
         self.reset()
@@ -588,6 +615,18 @@ class ACTPolicies:
             )
         if obs.x.shape[0] != self.dims:
             raise IAGFError(f"observation has dimension {obs.x.shape[0]}, the ACT policies dims={self.dims}")
+
+    def kernel_args(self) -> tuple:
+        """The arguments of :func:`iagf.decision_kernel.act_decide` that are the policies' own,
+        after the observation's: normalisation, feature work array, the network's weights and
+        heads, the ensembling ring (allocated for (G, k, dims) chunks), its state and weights,
+        and the gather's work arrays — the compiled form of :meth:`act` on a planar library."""
+        G, k = len(self.goals), self.hyper.chunk
+        e = self.ensembler
+        ring = e.prepare((G, k, self.dims))
+        net = self.net
+        return (self.obs_mean, self.obs_std, self.action_scale, self._features, net._args, net.h.heads,
+                ring, e.state, e.weight_rows, self._slots, self._ages, self._preds)
 
     def act(self, obs: PolicyObservation) -> NDArray[np.float64]:
         """a_g = x + the ensembled chunk prediction for this step (G, D) [m]: :meth:`chunk` and

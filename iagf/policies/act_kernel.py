@@ -17,7 +17,8 @@ its output projection, FF = W₂ ReLU(W₁ x + b₁) + b₂ and LN the layer nor
 compiled call instead of ~50 small array operations (its cost: ``benchmarks.decision``). It
 agrees with torch to 1e-5 (tests/test_policies_models.py) and is deterministic.
 :func:`act_step` is what ``ACTPolicies.act`` calls once per decision step: the features, the
-forward and the ensembling ring's gather, in one call.
+forward and the ensembling ring's gather, in one call (the planar decision loop runs it inside
+its own one call, :func:`iagf.decision_kernel.act_decide`).
 
 Arrays are float64 and C-contiguous; layer stacks have shape (L, G, …).
 """

@@ -30,6 +30,7 @@ from iagf.config import IAGFConfig
 from iagf.errors import CommandRefused, IAGFError
 from iagf.jit import compiled
 from iagf.robot.kinematics import Q_READY, R_TOOL_DOWN, PandaKinematics
+from iagf.sim import mj_native as mn
 from iagf.sim.controller import (
     CommandLimits,
     HoldGains,
@@ -75,6 +76,32 @@ def yoshikawa(jac):
                 t -= A[i, k] * A[j, k]
             A[i, j] = t / r
     return math.sqrt(d)
+
+
+_F8_1D = numba.float64[::1]
+_F8_2D = numba.float64[:, ::1]
+
+
+@compiled(numba.void(numba.int64[::1], numba.int64, numba.int64, numba.int64, _F8_2D, _F8_1D, _F8_1D, _F8_2D,
+                     numba.int64[::1], _F8_1D))
+def read_for_decision(fns, m, d, site, jac, qvel, site_pos, xpos, rows, out):
+    """What the planar decision step reads of the arm, in one call, on the kinematics already
+    computed for the current state: MuJoCo's TCP Jacobian into ``jac`` (6, nv)
+    (``mj_jacSite`` by address, :mod:`iagf.sim.mj_native`: translation rows 0–2, rotation
+    3–5), then ``out`` = [m(q) (:func:`yoshikawa` of it), ẋ (2,) [m/s] = J[:2, :7] q̇ (the
+    product numpy's ``@`` computes, as the same BLAS product), x (2,) [m] and z [m] the TCP's
+    plane position and height (``site_pos``), then the plane positions (x, y) [m] of the bodies
+    ``rows`` of ``xpos`` (the items), two per row]. fns, m, d, site as
+    :func:`iagf.sim.osc_kernel.osc_step`'s; qvel the joint speeds (nv,) [rad/s]."""
+    w = mn.address_of(jac)
+    mn.call_two_arrays(fns[mn.F_JAC_SITE], m, d, w, w + 3 * 8 * jac.shape[1], site)
+    out[0] = yoshikawa(jac)
+    v = np.dot(np.ascontiguousarray(jac[:2, :7]), np.ascontiguousarray(qvel[:7]))
+    out[1], out[2] = v[0], v[1]
+    out[3], out[4], out[5] = site_pos[0], site_pos[1], site_pos[2]
+    for i in range(rows.shape[0]):
+        out[6 + 2 * i] = xpos[rows[i], 0]
+        out[7 + 2 * i] = xpos[rows[i], 1]
 
 
 class SimArm:
@@ -149,6 +176,7 @@ class SimArm:
         self._site_pos = self.data.site_xpos[self.controller.site]
         self._jac_m = np.zeros((6, self.model.nv))  # the TCP Jacobian of manipulability()
         self._synced = True
+        self._read_rows: tuple[str, ...] | None = None  # decision_read's items, bound at its first call
 
     # ------------------------------------------------------------------ stepping
     def tick(self, x_d: ArrayLike, xd_dot: ArrayLike, f_c: ArrayLike | None = None) -> None:
@@ -516,6 +544,29 @@ class SimArm:
         jac = self._jac_m
         self._mj.mj_jacSite(self.model, self.data, jac[:3], jac[3:], self.controller.site)
         return yoshikawa(jac)
+
+    def decision_read(self, names: tuple[str, ...]) -> tuple[NDArray[np.float64], float, NDArray[np.float64],
+                                                             float, NDArray[np.float64]]:
+        """(x (2,) [m], m(q), ẋ (2,) [m/s], z [m], the plane positions (len(names), 2) [m] of the
+        items ``names``) of a planar arm now, in one compiled call (:func:`read_for_decision`):
+        the floats of :attr:`x`, :meth:`manipulability`, :meth:`_velocity_of_jacobian`,
+        :attr:`z` and :meth:`item_plane`, on one kinematics pass. Fresh arrays."""
+        self._sync()
+        if self._read_rows != names:
+            from functools import partial
+
+            from iagf.sim import mj_native
+
+            rows = self.item_plane(names)  # checks the names
+            self._read_out = out = np.empty(6 + 2 * rows.shape[0])
+            d = self.data
+            self._read = partial(read_for_decision, mj_native.functions(), *mj_native.addresses(self.model, d),
+                                 self.controller.site, self._jac_m, d.qvel, d.site_xpos[self.controller.site],
+                                 d.xpos, self._item_rows[names], out)
+            self._read_rows = names
+        self._read()
+        out = self._read_out
+        return out[3:5].copy(), float(out[0]), out[1:3].copy(), float(out[5]), out[6:].reshape(-1, 2).copy()
 
     def _velocity_of_jacobian(self) -> NDArray[np.float64]:
         """The TCP velocity (dims,) [m/s] (:attr:`x_dot` of a planar arm, :attr:`velocity` of a

@@ -1,7 +1,7 @@
 """The trial's stepping shell: :class:`Trial` steps the pure pieces one 1 ms tick at a time.
 
 Per tick (:meth:`Trial.tick`): on the decision period the decision step (:meth:`Trial._decide`:
-the decision loop, :func:`~iagf.trial.reference.commanded_velocity`,
+the arm's state read in one call (``SimArm.decision_read``), the decision loop, :func:`~iagf.trial.reference.commanded_velocity`,
 :func:`~iagf.trial.reference.plan_reference`, :func:`~iagf.trial.guidance.fields_along`,
 :meth:`~iagf.trial.guidance.Guidance.of_length`, :meth:`~iagf.trial.prompter.SwitchPrompter.step`;
 the fields' :class:`~iagf.field.FieldSample` objects are built from their floats when the state
@@ -139,10 +139,14 @@ class Trial:
     def _height(self, x) -> float:
         return self.arm.z
 
-    def _observe(self, x, gripper: float) -> tuple[PolicyObservation, NDArray[np.float64]]:
-        """The policies' observation and the goals' points (G, dims) [m] where the items stand now."""
-        items_xy = self.arm.item_plane(GOALS)  # live MuJoCo poses: an item nudged is assisted where it is now
-        return PolicyObservation.make(x, self.arm.z, gripper, items_xy), items_xy
+    def _decision_inputs(self, gripper: float) -> tuple:
+        """(x [m], m(q), ẋ [m/s], the policies' observation, the goals' points (G, dims) [m] where
+        the items stand now) at the decision step, on one kinematics pass: the planar arm's
+        :meth:`~iagf.sim.arm.SimArm.decision_read`, one compiled call. The observation is the
+        arm's own state, valid by construction (MuJoCo's floats; a non-finite one would give
+        non-finite actions, which the decision loop refuses), so it is built unchecked."""
+        x, m, x_dot, z, items_xy = self.arm.decision_read(GOALS)  # live: an item nudged is assisted where it is now
+        return x, m, x_dot, PolicyObservation(x=x, z=z, gripper=gripper, items=items_xy), items_xy
 
     @staticmethod
     def _length(v) -> float:
@@ -367,12 +371,9 @@ class Trial:
         arm = self.arm
         spec = self.spec
         method = spec.method
-        x = self._position()
-        m_now = arm.manipulability()  # m(q), then ẋ on the same Jacobian
-        x_dot = arm._velocity_of_jacobian()
         v_h = np.array(self._cmd.v, dtype=float)
         grasping = arm.grasp_primitive.active
-        obs, goal_points = self._observe(x, 1.0 if grasping else 0.0)
+        x, m_now, x_dot, obs, goal_points = self._decision_inputs(1.0 if grasping else 0.0)
         out = self.decision.step(obs, v_h)
         self._out = out
         v_k = tuple(self._cmd.v.tolist())

@@ -71,10 +71,14 @@ class Trial3D(Trial):
     def _height(self, x) -> float:
         return float(x[2])
 
-    def _observe(self, x, gripper: float) -> tuple[PolicyObservation, NDArray[np.float64]]:
+    def _decision_inputs(self, gripper: float) -> tuple:
+        """The planar hook's five on 3-vectors: x, m(q), ẋ, the (checked) observation and the goal points."""
+        x = self.arm.position
+        m = self.arm.manipulability()  # m(q), then ẋ on the same Jacobian
+        x_dot = self.arm._velocity_of_jacobian()
         points = self.arm.goal_points()  # live: an item nudged is assisted where it stands now
         items = np.array([points[g] for g in GOALS], dtype=float)
-        return PolicyObservation.make(x, float(x[2]), gripper, items), items
+        return x, m, x_dot, PolicyObservation.make(x, float(x[2]), gripper, items), items
 
     @staticmethod
     def _length(v) -> float:
