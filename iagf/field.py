@@ -652,6 +652,12 @@ def active_damping(K_a: float, *, K: float, M: float, zeta: float) -> float:
     zeta = _finite_scalar("zeta", zeta)
     if K_a < 0 or K <= 0 or M <= 0 or zeta < 0:
         raise IAGFError(f"need K_a >= 0, K > 0, M > 0, zeta >= 0; got K_a={K_a}, K={K}, M={M}, zeta={zeta}")
+    return _active_damping(K_a, K, M, zeta)
+
+
+def _active_damping(K_a: float, K: float, M: float, zeta: float) -> float:
+    """:func:`active_damping`'s D_a [N·s/m] on floats it has checked (or valid by construction:
+    a validated :class:`~iagf.config.IAGFConfig`'s K, M, ζ and K_a = K_p·d_h ≥ 0)."""
     return 2.0 * zeta * (math.sqrt((K + K_a) * M) - math.sqrt(K * M))
 
 

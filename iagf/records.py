@@ -30,17 +30,11 @@ def project(source: Any, target_cls: type[T], /, **overrides: Any) -> T:
     ``source`` is read only (attributes and properties alike); nothing is copied deeply.
     """
     try:
-        fields, names = _init_fields(target_cls)
+        from_source = _from_source(target_cls, tuple(overrides))
     except TypeError:  # unhashable: not a class at all
         raise IAGFError(f"project() targets a dataclass type, got {target_cls!r}") from None
-    if not names.issuperset(overrides):
-        unknown = sorted(set(overrides) - names)
-        raise IAGFError(f"{target_cls.__name__} has no field(s) {unknown}; its fields: {sorted(names)}")
-    values: dict[str, Any] = {}
-    for name, required in fields:
-        if name in overrides:
-            values[name] = overrides[name]
-            continue
+    values = overrides  # the call's own dict: the overrides, then what the source gives
+    for name, required in from_source:
         v = getattr(source, name, _MISSING)
         if v is not _MISSING:
             values[name] = v
@@ -48,6 +42,17 @@ def project(source: Any, target_cls: type[T], /, **overrides: Any) -> T:
             raise IAGFError(f"{target_cls.__name__}.{name} is neither an attribute of "
                             f"{type(source).__name__} nor given")
     return target_cls(**values)
+
+
+@functools.lru_cache(maxsize=256)
+def _from_source(target_cls: type, given: tuple[str, ...]) -> tuple[tuple[str, bool], ...]:
+    """(name, required) of the init fields of ``target_cls`` that the overrides ``given`` leave to
+    the source, in field order; an override it does not declare raises :class:`IAGFError`."""
+    fields, names = _init_fields(target_cls)
+    if not names.issuperset(given):
+        unknown = sorted(set(given) - names)
+        raise IAGFError(f"{target_cls.__name__} has no field(s) {unknown}; its fields: {sorted(names)}")
+    return tuple((n, r) for n, r in fields if n not in given)
 
 
 @functools.lru_cache(maxsize=64)

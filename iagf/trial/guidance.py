@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 from iagf.config import IAGFConfig
 from iagf.decision import DecisionOutput
-from iagf.field import FieldMode, FieldSample, active_damping, field_lengths
+from iagf.field import FieldMode, FieldSample, _active_damping, field_lengths
 from iagf.sim.osc_kernel import FC_ACTIVE, FC_GIVEN, FC_PASSIVE
 
 
@@ -86,8 +86,8 @@ class Guidance:
         cfg = config
         if mode is FieldMode.PASSIVE:
             return cls(FieldMode.PASSIVE, -cfg.K_d * d_h)
-        D_a = active_damping(cfg.K_p * d_h, K=cfg.K, M=cfg.M, zeta=cfg.field_damping_ratio)
-        return cls(FieldMode.ACTIVE, cfg.K_p * d_h, D_a)
+        K_a = cfg.K_p * d_h  # ≥ 0, and the config validated: active_damping's core
+        return cls(FieldMode.ACTIVE, K_a, _active_damping(K_a, cfg.K, cfg.M, cfg.field_damping_ratio))
 
     def force(self, x_d: tuple[float, ...], xd_dot: tuple[float, ...],
               measured: tuple[float, ...]) -> tuple[float, ...]:

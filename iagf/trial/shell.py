@@ -155,7 +155,9 @@ class Trial:
 
     @staticmethod
     def _command_speed(v) -> float:
-        return float(np.hypot(v[0], v[1]))
+        """‖v‖ of a planar command's velocity array (nan where a component is nan)."""
+        v0, v1 = v.tolist()
+        return math.hypot(v0, v1)
 
     @property
     def goal_positions(self) -> dict[str, NDArray[np.float64]]:
