@@ -159,7 +159,10 @@ def whole_tick(ticks: int = 20000, block: int = 50, *, interleave: bool = False)
     Both trials run under the same command (a slow circle at 0.12 m/s, set at the operator's
     ~60 Hz) in blocks of ``block`` ticks (one decision period); after each block a copy of that
     trial's MuJoCo data is stepped ``block`` times bare (``mj_step1 + mj_step2``), so both
-    clocks see the same scene, contacts and machine state. The two ways run one after the other,
+    clocks see the same scene, contacts and machine state. Each way's decision steps are timed
+    on a trial of their own (a quarter as many blocks after the ratio's): timing them inside the
+    trial whose ratio is taken would add the timer's own cost, ~0.05× of the floor, to the ratio.
+    The two ways run one after the other,
     one trial in the process at a time, as the headless driver and a session's loop process
     run them; ``interleave`` alternates the two trials block by block instead (each block then
     starts on caches the other trial has just used, which neither driver does: its decision
@@ -197,15 +200,15 @@ def whole_tick(ticks: int = 20000, block: int = 50, *, interleave: bool = False)
             k += trial.run(min(every - k % every, end - k))
         return k
 
-    def new_run() -> dict:
+    def new_run(timed: bool) -> dict:
         r = {"trial": Trial(spec), "k": 0, "tick": [], "floor": [], "cpu": [], "decide": [],
              "decide_share": []}
-
-        def timed(inner=r["trial"]._decide, sink=r["decide"]):  # the decision steps' own time
-            t0 = clock()
-            inner()
-            sink.append(clock() - t0)
-        r["trial"]._decide = timed
+        if timed:  # the decision steps' own time (the wrapper costs the tick ~0.05× itself)
+            def timed_decide(inner=r["trial"]._decide, sink=r["decide"]):
+                t0 = clock()
+                inner()
+                sink.append(clock() - t0)
+            r["trial"]._decide = timed_decide
         return r
 
     out = {}
@@ -213,23 +216,28 @@ def whole_tick(ticks: int = 20000, block: int = 50, *, interleave: bool = False)
     drive = {"tick": by_tick, "run": by_run}
     runs = {}
     blocks = max(1, ticks // block)
-    # the way of each block in turn: alternated, or one way's blocks and then the other's
-    order = ([n for _ in range(blocks) for n in names] if interleave else
-             [n for n in names for _ in range(blocks)])
-    for name in order:
-        if name not in runs:
+    timed_blocks = max(1, blocks // 4)
+    # each block's (way, timed): a way's untimed blocks (its ratio) then its timed ones (its
+    # decision steps), alternated way by way or one way after the other
+    phases = ((False, blocks), (True, timed_blocks))
+    order = ([(n, t) for t, nb in phases for _ in range(nb) for n in names] if interleave else
+             [(n, t) for n in names for t, nb in phases for _ in range(nb)])
+    for key in order:
+        if key not in runs:
             if not interleave:  # one trial in the process at a time: the other's is let go
                 for done in runs.values():
                     done.pop("trial", None)
                     done.pop("bare", None)
-            runs[name] = new_run()
-        r = runs[name]
+            runs[key] = new_run(key[1])
+        r = runs[key]
         trial = r["trial"]
         m = trial.arm.model
-        bare = r.setdefault("bare", mujoco.MjData(m))
+        bare = r.get("bare")
+        if bare is None:  # one MjData per trial: making one per block would flush the caches
+            bare = r["bare"] = mujoco.MjData(m)
         decided = len(r["decide"])
         c0, t0 = cpu(), clock()
-        r["k"] = drive[name](trial, r["k"])
+        r["k"] = drive[key[0]](trial, r["k"])
         t1, c1 = clock(), cpu()
         in_block = sum(r["decide"][decided:])
         mujoco.mj_copyData(bare, m, trial.arm.data)
@@ -243,14 +251,15 @@ def whole_tick(ticks: int = 20000, block: int = 50, *, interleave: bool = False)
         r["decide_share"].append(in_block / (t3 - t2))
         if c3 > c2:
             r["cpu"].append((c1 - c0) / (c3 - c2))
-    for name, r in runs.items():
+    for name in names:
+        r, rt = runs[(name, False)], runs[(name, True)]
         tick_us, floor_us = np.array(r["tick"]), np.array(r["floor"])
         out[name] = {"tick_us": float(np.median(tick_us)), "floor_us": float(np.median(floor_us)),
                      "ratio": float(np.median(tick_us / floor_us)),
                      "ratio_cpu": float(np.median(r["cpu"])) if r["cpu"] else float("nan"),
-                     "decision_us": float(np.median(r["decide"])) * 1e6,
-                     "decision_ratio": float(np.median(r["decide_share"])),
-                     "blocks": len(tick_us), "block": block}
+                     "decision_us": float(np.median(rt["decide"])) * 1e6,
+                     "decision_ratio": float(np.median(rt["decide_share"])),
+                     "blocks": len(tick_us), "block": block, "timed_blocks": len(rt["tick"])}
     return out
 
 
@@ -306,7 +315,7 @@ def main(argv: list[str] | None = None) -> dict:
               f"{w['blocks']} blocks{', interleaved' if a.interleave else ''})")
         print(f"{'  on thread CPU time':<24s} {'':>16s} {'':>10s} {'':>10s} {w['ratio_cpu']:7.2f}×")
         print(f"{'  its decision steps':<24s} {w['decision_us']:13.1f} µs {'':>10s} {'':>10s} "
-              f"{w['decision_ratio']:7.2f}×  (Trial._decide in the trial, of the ratio above)")
+              f"{w['decision_ratio']:7.2f}×  (Trial._decide, timed in a trial of its own: {w['timed_blocks']} blocks)")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(r, f, indent=2)
