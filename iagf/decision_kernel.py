@@ -215,11 +215,12 @@ def act_decide(x, z, gripper, items, obs_mean, obs_std, action_scale, f, net, he
     :func:`iagf.policies.act_kernel.act_step` writes this step's chunk into ring slot head and
     gathers the n predictions for this step (the ring slots (head − age) mod k of ages
     n − 1 … 0, oldest first, into ``slots``, ``ages`` and ``preds``), their weighted sum with
-    ``weight_rows[n, :n]`` (``TemporalEnsembler.combine``'s (1, n)·(n, G·D) product, as the
-    same BLAS product) gives a_g = x + Σ_i w_i·preds_i (G, 2) [m] into ``a_g``, and then, if
-    every a_g is finite, :func:`infer_and_blend` on it. Observation: x (2,) [m], z [m],
-    gripper, items (G, 2) [m]; the ACT arguments as :func:`act_step`'s; the rest as
-    :func:`infer_and_blend`'s. Returns the new count, or −1 where a_g is not finite (the ring
+    ``weight_rows[n, :n]`` (``TemporalEnsembler.combine``'s (1, n)·(n, G·D) product, as a BLAS
+    product too: scipy's, where combine runs numpy's; the same bits where the two libraries pick
+    the same kernel, else equal to rounding) gives a_g = x + Σ_i w_i·preds_i (G, 2) [m] into
+    ``a_g``, and then, if every a_g is finite, :func:`infer_and_blend` on it. Observation:
+    x (2,) [m], z [m], gripper, items (G, 2) [m]; the ACT arguments as :func:`act_step`'s; the
+    rest as :func:`infer_and_blend`'s. Returns the new count, or −1 where a_g is not finite (the ring
     advanced, as ``ACTPolicies.act`` leaves it; windows, count and posterior unchanged).
     """
     k = ring.shape[0]

@@ -271,9 +271,18 @@ def test_yoshikawa_is_sqrt_det_j_jt_and_zero_when_rank_deficient():
 def test_decision_read_is_the_arm_state_read_piece_by_piece():
     """SimArm.decision_read gives, in one compiled call, the floats of x, manipulability(),
     _velocity_of_jacobian(), z and item_plane(), bit for bit, on a moving arm, fresh arrays
-    each time, and again after a reset (a new MjData); unknown items are refused by name."""
+    each time, and again after a reset (a new MjData); unknown items are refused by name.
+    ẋ = J q̇ is scipy's BLAS product there and numpy's in _velocity_of_jacobian: bit for bit
+    where the two give the same bits for that 2×7 product (this machine), else to rounding."""
+    import numba
+
     from iagf.errors import IAGFError
     from iagf.scenarios import GOALS
+
+    dot = numba.njit(lambda j, q: np.dot(np.ascontiguousarray(j[:2, :7]), np.ascontiguousarray(q[:7])))
+    rng = np.random.default_rng(2)
+    probes = [(rng.normal(size=(6, 27)), rng.normal(size=27)) for _ in range(200)]
+    exact = all(dot(j, q).tobytes() == (j[:2, :7] @ q[:7]).tobytes() for j, q in probes)
 
     arm = SimArm(seed=3)
     x0 = arm.x
@@ -283,7 +292,11 @@ def test_decision_read_is_the_arm_state_read_piece_by_piece():
         x, m, v, z, items = arm.decision_read(GOALS)
         assert x.tobytes() == arm.x.tobytes() and z == arm.z
         assert m == arm.manipulability()
-        assert v.tobytes() == arm._velocity_of_jacobian().tobytes() and np.any(v != 0)
+        if exact:
+            assert v.tobytes() == arm._velocity_of_jacobian().tobytes()
+        else:
+            np.testing.assert_allclose(v, arm._velocity_of_jacobian(), rtol=1e-13, atol=1e-15)
+        assert np.any(v != 0)
         assert items.tobytes() == np.ascontiguousarray(arm.item_plane(GOALS)).tobytes()
         x[0] = items[0, 0] = np.nan  # the caller's own arrays
         assert np.isfinite(arm.decision_read(GOALS)[0]).all()

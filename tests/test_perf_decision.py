@@ -142,6 +142,23 @@ def test_non_finite_policy_actions_are_refused_and_change_nothing():
     np.testing.assert_array_equal(loop._win, win)
 
 
+def _same_blas_bits() -> bool:
+    """Whether numba's ``np.dot`` (scipy's BLAS, what act_decide's weighted sum calls) gives numpy's
+    ``np.dot`` bits (numpy's BLAS, what TemporalEnsembler.combine calls) for the ensembling's
+    (1, n)·(n, 6) products on this machine: the two libraries pick their kernels per CPU."""
+    import numba
+
+    dot = numba.njit(lambda w, p: np.dot(w, p))
+    rng = np.random.default_rng(5)
+    for n in range(1, 9):
+        w = rng.uniform(0.1, 1.0, n)
+        for _ in range(50):
+            p = rng.normal(size=(n, 6))
+            if dot(w, p).tobytes() != np.dot(w.reshape(1, n), p).ravel().tobytes():
+                return False
+    return True
+
+
 def _act_pair():
     """Two planar ACT loops on the same weights: one compiled whole (act_decide), one on the
     two calls it replaces (ACTPolicies.act, then infer_and_blend)."""
@@ -154,8 +171,11 @@ def _act_pair():
 def test_act_decision_in_one_call_equals_policies_then_inference_bit_for_bit():
     """act_decide = ACTPolicies.act (features, forward, ensembling ring, weighted sum) then
     infer_and_blend, the same floats: through slow commands, more steps than the chunk (the
-    ring wraps), a moving arm and items, a gripper change and a reset."""
+    ring wraps), a moving arm and items, a gripper change and a reset. Bit for bit where numpy's
+    and scipy's BLAS give the same bits for the weighted sum (this machine: _same_blas_bits);
+    elsewhere to rounding."""
     fused, split = _act_pair()
+    exact = _same_blas_bits()
     k = fused.policies.hyper.chunk
     x = np.array([0.52, 0.0])
     items = ITEMS.copy()
@@ -168,8 +188,15 @@ def test_act_decision_in_one_call_equals_policies_then_inference_bit_for_bit():
         obs = PolicyObservation.make(x, 0.2, 1.0 if 30 <= i < 34 else 0.0, items)
         a, b = fused.step(obs, v), split.step(obs, v)
         for name in ("posterior", "a_h", "a_r", "a_SA", "a_g", "v_r_I", "sim_enc", "sim_dir"):
-            assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), (i, name)
-        assert (a.g_star, a.C, a.beta, a.updated) == (b.g_star, b.C, b.beta, b.updated), i
+            if exact:
+                assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), (i, name)
+            else:
+                np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-12, atol=1e-14)
+        assert (a.g_star, a.updated) == (b.g_star, b.updated), i
+        if exact:
+            assert (a.C, a.beta) == (b.C, b.beta), i
+        else:
+            assert abs(a.C - b.C) + abs(a.beta - b.beta) < 1e-12, i
         assert fused.policies.ensembler.state.tolist() == split.policies.ensembler.state.tolist()
         assert fused._count == split._count
         x = x + 0.05 * a.a_SA - 0.05 * x

@@ -21,6 +21,7 @@ the trial's 1 kHz loop, which keeps its command in floats.
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import numba
 import numpy as np
@@ -89,8 +90,9 @@ def read_for_decision(fns, m, d, site, jac, qvel, site_pos, xpos, rows, out):
     computed for the current state: MuJoCo's TCP Jacobian into ``jac`` (6, nv)
     (``mj_jacSite`` by address, :mod:`iagf.sim.mj_native`: translation rows 0–2, rotation
     3–5), then ``out`` = [m(q) (:func:`yoshikawa` of it), ẋ (2,) [m/s] = J[:2, :7] q̇ (the
-    product numpy's ``@`` computes, as the same BLAS product), x (2,) [m] and z [m] the TCP's
-    plane position and height (``site_pos``), then the plane positions (x, y) [m] of the bodies
+    product numpy's ``@`` computes, as a BLAS product too: scipy's, the same bits where its
+    kernel is numpy's), x (2,) [m] and z [m] the TCP's plane position and height
+    (``site_pos``), then the plane positions (x, y) [m] of the bodies
     ``rows`` of ``xpos`` (the items), two per row]. fns, m, d, site as
     :func:`iagf.sim.osc_kernel.osc_step`'s; qvel the joint speeds (nv,) [rad/s]."""
     w = mn.address_of(jac)
@@ -552,15 +554,11 @@ class SimArm:
         the floats of :attr:`x`, :meth:`manipulability`, :meth:`_velocity_of_jacobian`,
         :attr:`z` and :meth:`item_plane`, on one kinematics pass. Fresh arrays."""
         self._sync()
-        if self._read_rows != names:
-            from functools import partial
-
-            from iagf.sim import mj_native
-
+        if self._read_rows != names:  # bound once per data and names
             rows = self.item_plane(names)  # checks the names
             self._read_out = out = np.empty(6 + 2 * rows.shape[0])
             d = self.data
-            self._read = partial(read_for_decision, mj_native.functions(), *mj_native.addresses(self.model, d),
+            self._read = partial(read_for_decision, mn.functions(), *mn.addresses(self.model, d),
                                  self.controller.site, self._jac_m, d.qvel, d.site_xpos[self.controller.site],
                                  d.xpos, self._item_rows[names], out)
             self._read_rows = names

@@ -1,9 +1,10 @@
 """The trial's stepping shell: :class:`Trial` steps the pure pieces one 1 ms tick at a time.
 
 Per tick (:meth:`Trial.tick`): on the decision period the decision step (:meth:`Trial._decide`:
-the arm's state read in one call (``SimArm.decision_read``), the decision loop, :func:`~iagf.trial.reference.commanded_velocity`,
-:func:`~iagf.trial.reference.plan_reference`, :func:`~iagf.trial.guidance.fields_along`,
-:meth:`~iagf.trial.guidance.Guidance.of_length`, :meth:`~iagf.trial.prompter.SwitchPrompter.step`;
+the arm's state read in one call (``SimArm.decision_read``), the decision loop,
+:func:`~iagf.trial.reference.commanded_velocity`, :func:`~iagf.trial.reference.plan_reference`,
+:func:`~iagf.trial.guidance.fields_along`, :meth:`~iagf.trial.guidance.Guidance.of_length`,
+:meth:`~iagf.trial.prompter.SwitchPrompter.step`;
 the fields' :class:`~iagf.field.FieldSample` objects are built from their floats when the state
 is read);
 then the grasp button, :func:`~iagf.trial.reference.tick_reference`,
