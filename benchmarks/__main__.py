@@ -190,6 +190,9 @@ def table(res: dict) -> list[tuple]:
     if "trial_process_rss_mb" in m:
         _row(rows, "RSS of one headless trial process", m["trial_process_rss_mb"], "MB", "≤ 300 MB",
              m["trial_process_rss_mb"] <= 300)
+        if "anonymous_mb" in m:  # the file-backed part follows the page cache (benchmarks.memory)
+            _row(rows, "  of it anonymous / file-backed (shared libraries)",
+                 f"{m['anonymous_mb']:.0f} / {m['file_backed_mb']:.0f}", "MB", "", None)
     sw = res.get("sweep", {}).get("sweep")
     if sw:
         _row(rows, f"{sw['participants']}-participant evaluation wall ({sw['workers']} workers)", sw["wall_s"], "s",
@@ -210,7 +213,8 @@ def table(res: dict) -> list[tuple]:
         _row(rows, "3-D overlay per scene update", o.get("error", "not run"), "", "", None)
     p = res.get("peer", {})
     if "ratio_wall" in p:
-        _row(rows, "peer: robosuite Lift OSC_POSE wall / ours (per sim s)", p["ratio_wall"], "×", "", None)
+        _row(rows, "peer: robosuite Lift OSC_POSE wall / ours (per sim s)", p["ratio_wall"], "×", "≥ 5×",
+             p["ratio_wall"] >= 5)
     elif "peer" in res:
         _row(rows, "peer: robosuite", p.get("error") or p.get("unavailable") or "not run", "", "", None)
     return rows

@@ -1,0 +1,37 @@
+"""make bench's summary table: the robosuite ratio judged against the issue's ≥ 5× and the
+headless trial's RSS shown with its anonymous / file-backed split (benchmarks.memory)."""
+
+from __future__ import annotations
+
+import math
+
+from benchmarks.__main__ import table
+from benchmarks.memory import _rss_mb, _rss_split_mb
+
+
+def _row(rows, start):
+    return next(r for r in rows if r[0].startswith(start))
+
+
+def test_peer_ratio_is_judged_against_five():
+    for ratio, verdict in ((4.06, "MISSED"), (5.63, "met")):
+        row = _row(table({"peer": {"ratio_wall": ratio}}), "peer: robosuite Lift")
+        assert row[1] == ratio and row[4] == "≥ 5×" and row[5] == verdict
+
+
+def test_memory_row_shows_anonymous_and_file_backed_parts():
+    rows = table({"memory": {"trial_process_rss_mb": 261.0, "anonymous_mb": 110.4, "file_backed_mb": 150.6}})
+    rss = _row(rows, "RSS of one headless trial process")
+    assert rss[1] == 261.0 and rss[5] == "met"
+    split = _row(rows, "  of it anonymous / file-backed")
+    assert split[1] == "110 / 151" and split[5] == "—"
+    # an older JSON without the split still gives the RSS row alone
+    assert not any(r[0].startswith("  of it anonymous") for r in table({"memory": {"trial_process_rss_mb": 320.0}}))
+    assert _row(table({"memory": {"trial_process_rss_mb": 320.0}}), "RSS of one")[5] == "MISSED"
+
+
+def test_rss_split_adds_up_to_this_process_rss():
+    anon, file = _rss_split_mb()
+    rss = _rss_mb()
+    assert math.isfinite(anon) and math.isfinite(file) and anon > 0 and file > 0
+    assert abs(anon + file - rss) < 0.05 * rss  # read a moment apart: allocations may land between
