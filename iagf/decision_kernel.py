@@ -220,8 +220,8 @@ def act_decide(x, z, gripper, items, obs_mean, obs_std, action_scale, f, net, he
     the same kernel, else equal to rounding) gives a_g = x + Σ_i w_i·preds_i (G, 2) [m] into
     ``a_g``, and then, if every a_g is finite, :func:`infer_and_blend` on it. Observation:
     x (2,) [m], z [m], gripper, items (G, 2) [m]; the ACT arguments as :func:`act_step`'s; the
-    rest as :func:`infer_and_blend`'s. Returns the new count, or −1 where a_g is not finite (the ring
-    advanced, as ``ACTPolicies.act`` leaves it; windows, count and posterior unchanged).
+    rest as :func:`infer_and_blend`'s. Returns the new count, or −1 where a_g is not finite (the
+    ring advanced, as ``ACTPolicies.act`` leaves it; windows, count and posterior unchanged).
     """
     k = ring.shape[0]
     head = (ens[0] + 1) % k

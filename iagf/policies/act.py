@@ -448,18 +448,15 @@ class TemporalEnsembler:
         # the last k chunks in a ring (allocated at the first push, for its shape); its head and
         # the count n of chunks in it as one int64 array (``state``: what the compiled decision
         # step advances, :func:`iagf.decision_kernel.act_decide`); for n chunks present, the
-        # ages of their predictions for this step (oldest first) and the weights
+        # ages of their predictions for this step (oldest first) and the weights: row n the n
+        # normalised weights of n chunks, zero-padded to k
         self._ring: NDArray | None = None
         self._state = np.array([-1, 0], dtype=np.int64)  # head, n
         self._ages = [np.arange(n - 1, -1, -1) for n in range(chunk + 1)]
-        self._weights = []
-        for n in range(chunk + 1):
-            w = np.exp(-self.m * np.arange(n))
-            self._weights.append((w / w.sum() if n else w).reshape(1, n))
-        # row n: the n weights of n chunks (the same floats as _weights[n]), zero-padded to k
         self._weight_rows = np.zeros((chunk + 1, chunk))
-        for n in range(chunk + 1):
-            self._weight_rows[n, :n] = self._weights[n][0]
+        for n in range(1, chunk + 1):
+            w = np.exp(-self.m * np.arange(n))
+            self._weight_rows[n, :n] = w / w.sum()
         # for each ring head and count n: the ring slots of the n predictions for this step
         # (oldest first) and their positions in their chunks
         self._index = [[((h - self._ages[n]) % chunk, self._ages[n]) for n in range(chunk + 1)]
@@ -516,7 +513,8 @@ class TemporalEnsembler:
         """Σ_i w_i·preds_i over the n predictions (n, G, D) for this step, oldest first, as one
         (1, n)·(n, G·D) product (what np.tensordot(w, preds, 1) computes): (G, D)."""
         n = preds.shape[0]
-        return np.dot(self._weights[n], preds.reshape(n, -1)).reshape(preds.shape[1], preds.shape[2])
+        w = self._weight_rows[n, :n].reshape(1, n)
+        return np.dot(w, preds.reshape(n, -1)).reshape(preds.shape[1], preds.shape[2])
 
 
 def _act_expected_shapes(meta: dict[str, Any]) -> dict[str, tuple[int, ...]]:

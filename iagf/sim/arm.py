@@ -92,9 +92,9 @@ def read_for_decision(fns, m, d, site, jac, qvel, site_pos, xpos, rows, out):
     3–5), then ``out`` = [m(q) (:func:`yoshikawa` of it), ẋ (2,) [m/s] = J[:2, :7] q̇ (the
     product numpy's ``@`` computes, as a BLAS product too: scipy's, the same bits where its
     kernel is numpy's), x (2,) [m] and z [m] the TCP's plane position and height
-    (``site_pos``), then the plane positions (x, y) [m] of the bodies
-    ``rows`` of ``xpos`` (the items), two per row]. fns, m, d, site as
-    :func:`iagf.sim.osc_kernel.osc_step`'s; qvel the joint speeds (nv,) [rad/s]."""
+    (``site_pos``), then the plane positions (x, y) [m] of the bodies ``rows`` of ``xpos`` (the
+    items), two per row]. fns, m, d, site as :func:`iagf.sim.osc_kernel.osc_step`'s; qvel the
+    joint speeds (nv,) [rad/s]."""
     w = mn.address_of(jac)
     mn.call_two_arrays(fns[mn.F_JAC_SITE], m, d, w, w + 3 * 8 * jac.shape[1], site)
     out[0] = yoshikawa(jac)
