@@ -226,3 +226,27 @@ def test_act_decision_refuses_non_finite_actions_and_changes_only_the_ring():
     for loop in (fused, split):  # the ring's non-finite chunk is ensembled until it ages out: alike
         with pytest.raises(IAGFError, match="policies' actions must be finite"):
             loop.step(good, np.array([0.05, 0.14]))
+
+
+def test_act_weights_staged_as_float32_where_exact_give_the_float64_forward_bit_for_bit():
+    """The ACT forward's staged weight matrices are float32 where every value is one (the shipped
+    weights are torch's float32): half the bytes of the float64 staging, and the kernel's output
+    equals the same kernel on the float64 copies bit for bit (float32 → float64 is exact)."""
+    from iagf.policies.act import ACTPolicies
+    from iagf.policies.act_kernel import act_forward
+
+    net = ACTPolicies.load().net
+    args = net._args
+    wide = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in args)
+    assert sum(a.nbytes for a in args) < 0.6 * sum(a.nbytes for a in wide)
+    assert all(a.dtype == np.float64 for a in args[1:5])  # b_in, latent_tok, q0, qc0: sums, not float32
+    for a, b in zip(args, wide):
+        assert np.array_equal(a.astype(np.float64), b)
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        f = rng.normal(size=(net.G, net.F))
+        narrow_out = np.empty((net.G, net.h.chunk, net.h.dims))
+        wide_out = np.empty_like(narrow_out)
+        act_forward(f, *args, net.h.heads, narrow_out)
+        act_forward(f, *wide, net.h.heads, wide_out)
+        assert narrow_out.tobytes() == wide_out.tobytes()

@@ -309,6 +309,13 @@ def _softmax(x: NDArray) -> NDArray:
     return e / np.add.reduce(e, axis=-1, keepdims=True)
 
 
+def _narrowed(a: NDArray[np.float64]) -> NDArray:
+    """``a`` as float32 where that keeps every value (float32 → float64 is exact, so a kernel
+    reading it computes what it computes on ``a``), else ``a``; C-contiguous."""
+    a32 = a.astype(np.float32)
+    return a32 if np.array_equal(a32.astype(np.float64), a) else a
+
+
 class _NumpyACT:
     """Batched forward of G ACT networks at z = 0 for one observation each: f (G, F) → (G, k, D)
     (F = 8, D = 2 planar; F = 10, D = 3 in 3-D).
@@ -365,7 +372,10 @@ class _NumpyACT:
 
     def _stage(self) -> tuple[NDArray, ...]:
         """The arguments of :func:`iagf.policies.act_kernel.act_forward` before ``heads``:
-        C-contiguous float64, each layer's weights stacked (L, G, …)."""
+        C-contiguous, each layer's weights stacked (L, G, …); float32 where every value is a
+        float32 (the shipped weights' own matrices: the kernel reads them into float64, the same
+        products, half the bytes to fetch per decision step), else float64 (the staged sums,
+        q0 and qc0)."""
         w, h, fused = self.w, self.h, self.fused
 
         def stack(arrays: list[NDArray]) -> NDArray:
@@ -395,8 +405,8 @@ class _NumpyACT:
         c_Wq, c_bq = params(dec, ("cross_attn.q.weight", "cross_attn.q.bias"))  # as in d
         qc0 = np.empty(q0.shape)
         cross_queries(q0, c_Wq, c_bq, qc0)
-        return (c(self.W_in), c(self.b_in), c(self.latent_tok), q0, qc0, *e, *d,
-                c(w["head.weight"]), c(w["head.bias"]))
+        return tuple(_narrowed(a) for a in (c(self.W_in), c(self.b_in), c(self.latent_tok), q0, qc0, *e, *d,
+                                            c(w["head.weight"]), c(w["head.bias"])))
 
     def _lin(self, name: str, x: NDArray) -> NDArray:
         return x @ self.w[f"{name}.weight"] + self.w[f"{name}.bias"]
