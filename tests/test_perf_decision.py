@@ -250,3 +250,28 @@ def test_act_weights_staged_as_float32_where_exact_give_the_float64_forward_bit_
         act_forward(f, *args, net.h.heads, narrow_out)
         act_forward(f, *wide, net.h.heads, wide_out)
         assert narrow_out.tobytes() == wide_out.tobytes()
+
+
+def test_act_linear_adds_each_product_in_turn_in_the_order_of_the_rows():
+    """The ACT forward's product (:func:`iagf.policies.act_kernel._linear`, four rows of W per
+    pass) gives, bit for bit, b_j then + x_ti·W_ij for i = 0, 1, … one at a time: the plain
+    sequential sum, on float64 and float32 weights, with row counts m that are and are not
+    multiples of four and one to eight rows of x."""
+    from iagf.policies.act_kernel import _linear
+
+    rng = np.random.default_rng(9)
+    for T, m, n in ((1, 8, 64), (3, 32, 96), (8, 64, 32), (8, 7, 5), (2, 6, 3), (3, 1, 4), (1, 3, 2)):
+        x = rng.normal(size=(T, m))
+        for dtype in (np.float64, np.float32):
+            W = rng.normal(size=(m, n)).astype(dtype)
+            b = rng.normal(size=(1, n))
+            out = np.empty((T, n))
+            _linear(x, W, b, out)
+            want = np.empty((T, n))
+            for t in range(T):
+                for j in range(n):
+                    acc = float(b[0, j])
+                    for i in range(m):
+                        acc = acc + float(x[t, i]) * float(W[i, j])
+                    want[t, j] = acc
+            assert out.tobytes() == want.tobytes(), (T, m, n, dtype)

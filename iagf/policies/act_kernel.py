@@ -36,16 +36,27 @@ LN_EPS = 1e-5
 
 @compiled()
 def _linear(x, W, b, out):
-    """out (T, n) = x (T, m) @ W (m, n) + b (1, n)."""
+    """out (T, n) = x (T, m) @ W (m, n) + b (1, n): for each element b_j, then + x_ti·W_ij for
+    i = 0, 1, … in turn (each product rounded, then the sum), four rows of W per pass over the
+    output row (the same additions in the same order; a quarter of the output's loads and
+    stores and of the loop's overhead)."""
     T, m = x.shape
     n = W.shape[1]
+    m4 = m - m % 4
     for t in range(T):
+        o = out[t]
         for j in range(n):
-            out[t, j] = b[0, j]
-        for i in range(m):
-            xi = x[t, i]
+            o[j] = b[0, j]
+        for i in range(0, m4, 4):
+            x0, x1, x2, x3 = x[t, i], x[t, i + 1], x[t, i + 2], x[t, i + 3]
+            w0, w1, w2, w3 = W[i], W[i + 1], W[i + 2], W[i + 3]
             for j in range(n):
-                out[t, j] += xi * W[i, j]
+                o[j] = (((o[j] + x0 * w0[j]) + x1 * w1[j]) + x2 * w2[j]) + x3 * w3[j]
+        for i in range(m4, m):
+            xi = x[t, i]
+            wi = W[i]
+            for j in range(n):
+                o[j] += xi * wi[j]
 
 
 @compiled()
