@@ -304,3 +304,37 @@ def test_decision_read_is_the_arm_state_read_piece_by_piece():
             arm.reset(4)
     with pytest.raises(IAGFError, match="no item named 'Z'"):
         arm.decision_read(("A", "Z"))
+
+
+def test_a_cached_kernel_is_compiled_afresh_when_a_kernel_it_calls_changes(tmp_path):
+    """numba keys its cache on a function's own file only: a kernel calling a compiled function
+    of another file would keep running the old callee from the cache after an edit of that
+    file. Under :func:`iagf.jit.compiled` the key holds the package's kernel sources: a
+    package of two kernel files, run, then its callee edited, runs the new callee; unedited, the
+    next process loads the cache (no compilation)."""
+    import os
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    pkg = tmp_path / "kpkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "callee.py").write_text("from iagf.jit import compiled\n\n\n"
+                                   "@compiled()\ndef step(x):\n    return x + 1.0\n")
+    (pkg / "caller.py").write_text("from iagf.jit import compiled\nfrom kpkg.callee import step\n\n\n"
+                                   "@compiled()\ndef twice(x):\n    return 2.0 * step(x)\n")
+    code = ("from kpkg.caller import twice\n"
+            "print('value', twice(1.0), 'misses', sum(twice.stats.cache_misses.values()),\n"
+            "      'hits', sum(twice.stats.cache_hits.values()))\n")
+
+    def run() -> str:
+        r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
+                           timeout=300, env=dict(os.environ, PYTHONPATH=f"{tmp_path}{os.pathsep}{root}"))
+        assert r.returncode == 0, r.stderr
+        return r.stdout.strip()
+
+    assert run() == "value 4.0 misses 1 hits 0"  # compiled, and cached
+    assert run() == "value 4.0 misses 0 hits 1"  # loaded from the cache
+    (pkg / "callee.py").write_text((pkg / "callee.py").read_text().replace("x + 1.0", "x + 2.0"))
+    assert run() == "value 6.0 misses 1 hits 0"  # caller.py unchanged: compiled afresh all the same
