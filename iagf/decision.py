@@ -44,7 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 from iagf import decision_kernel
 from iagf.config import IAGFConfig
 from iagf.control import all_finite, as_vector
-from iagf.decision_kernel import O_SIM_ENC
+from iagf.decision_kernel import O_A_H, O_A_R, O_A_SA, O_SIM_ENC, O_UPDATED, O_V_R_I
 from iagf.errors import IAGFError
 from iagf.policies.kind import PolicyKind
 from iagf.policies.encoder import CommandEncoder, sim_dir as _sim_dir
@@ -207,20 +207,21 @@ class DecisionLoop:
             if a_g.shape != (G, 2) or not all_finite(a_g):  # what robot_action would refuse
                 raise IAGFError(f"the policies' actions must be finite, shape ({G}, 2), got {a_g.tolist()}")
             self._count = self._infer(self._win, self._count, *self._enc, self._P, v, a_g, x, self.posterior, out)
-        g_star, C, beta, h0, h1, r0, r1, s0, s1, i0, i1, updated = out[:O_SIM_ENC].tolist()
+        g_star, C, beta = out[:O_A_H].tolist()
+        # the vectors as views of this step's own output buffer (each a slice of its own)
         return DecisionOutput(
             posterior=self.posterior.copy(),
             g_star=int(g_star),
             C=C,
             beta=beta,
-            a_h=np.array((h0, h1)),
-            a_r=np.array((r0, r1)),
-            a_SA=np.array((s0, s1)),
+            a_h=out[O_A_H:O_A_R],
+            a_r=out[O_A_R:O_A_SA],
+            a_SA=out[O_A_SA:O_V_R_I],
             a_g=a_g,
-            v_r_I=np.array((i0, i1)),
-            sim_enc=out[O_SIM_ENC:O_SIM_ENC + G].copy(),
-            sim_dir=out[O_SIM_ENC + G:].copy(),
-            updated=updated == 1.0,
+            v_r_I=out[O_V_R_I:O_UPDATED],
+            sim_enc=out[O_SIM_ENC:O_SIM_ENC + G],
+            sim_dir=out[O_SIM_ENC + G:],
+            updated=out[O_UPDATED].item() == 1.0,
         )
 
     def _step_numpy(self, obs: PolicyObservation, v_h: ArrayLike) -> DecisionOutput:

@@ -35,7 +35,7 @@ import numba
 import numpy as np
 
 from iagf.jit import compiled
-from iagf.policies.act_kernel import act_step
+from iagf.policies.act_kernel import _linear, act_step
 
 # layout of the constant parameter vector P
 P_TAU, P_MIN_SPEED, P_GAMMA, P_SWITCH, P_ETA, P_BETA_MAX, P_BETA_C0, P_ENC_SPEED = range(8)
@@ -111,32 +111,25 @@ def infer_and_blend(win, count, W0, b0, W1, b1, W2, b2, P, v, a_g, x, post, out)
                     win[r, i, 0], win[r, i, 1] = win[r, i + 1, 0], win[r, i + 1, 1]
                 win[r, n - 1, 0], win[r, n - 1, 1] = c0, c1
         count += 1
-        # E on every window, then sim_enc against the human's embedding (row 0)
+        # E on every window (the ACT forward's product: b_j, then + x_i·W_ij in turn), then
+        # sim_enc against the human's embedding (row 0)
         H, Ed = W0.shape[1], W2.shape[1]
-        h1 = np.empty(H)
-        h2 = np.empty(H)
+        h0 = np.empty((1, 2 * n))
+        h1 = np.empty((1, H))
+        h2 = np.empty((1, H))
         e = np.empty((1 + G, Ed))
         s_in = P[P_ENC_SPEED]
         for r in range(1 + G):
-            for j in range(H):
-                h1[j] = b0[j]
             for i in range(n):
                 for c in range(2):
-                    hi = win[r, i, c] / s_in
-                    for j in range(H):
-                        h1[j] += hi * W0[2 * i + c, j]
+                    h0[0, 2 * i + c] = win[r, i, c] / s_in
+            _linear(h0, W0, b0.reshape(1, H), h1)
             for j in range(H):
-                h2[j] = b1[j]
-            for i in range(H):
-                hi = max(h1[i], 0.0)
-                for j in range(H):
-                    h2[j] += hi * W1[i, j]
-            for j in range(Ed):
-                e[r, j] = b2[j]
-            for i in range(H):
-                hi = max(h2[i], 0.0)
-                for j in range(Ed):
-                    e[r, j] += hi * W2[i, j]
+                h1[0, j] = max(h1[0, j], 0.0)
+            _linear(h1, W1, b1.reshape(1, H), h2)
+            for j in range(H):
+                h2[0, j] = max(h2[0, j], 0.0)
+            _linear(h2, W2, b2.reshape(1, Ed), e[r:r + 1])
         na = 0.0
         for j in range(Ed):
             na += e[0, j] * e[0, j]
