@@ -28,6 +28,7 @@ from typing import Any
 
 import numba
 from numba.core.caching import FunctionCache
+from numba.core.dispatcher import Dispatcher
 
 log = logging.getLogger("iagf.jit")
 
@@ -36,13 +37,16 @@ KERNEL_MARK = b"@compiled("
 
 
 @functools.cache
-def kernel_sources_fingerprint(package_dir: Path) -> str:
-    """sha256 (hex) over the relative path and bytes of every ``.py`` file under
-    ``package_dir`` that defines a compiled kernel (contains :data:`KERNEL_MARK`), in path
-    order: it changes with any edit to any kernel of the package, whatever imports what."""
+def kernel_sources_fingerprint(where: Path) -> str:
+    """sha256 (hex) over the relative path and bytes of every ``.py`` file under the package
+    folder ``where`` that defines a compiled kernel (contains :data:`KERNEL_MARK`), in path
+    order: it changes with any edit to any kernel of the package, whatever imports what. For a
+    single ``.py`` file (a module outside any package), that file's alone."""
+    where = Path(where)
+    files = [where] if where.is_file() else sorted(where.rglob("*.py"))
+    root = where.parent if where.is_file() else where
     h = hashlib.sha256()
-    root = Path(package_dir)
-    for path in sorted(root.rglob("*.py")):
+    for path in files:
         data = path.read_bytes()
         if KERNEL_MARK in data:
             h.update(path.relative_to(root).as_posix().encode() + b"\0")
@@ -50,11 +54,12 @@ def kernel_sources_fingerprint(package_dir: Path) -> str:
     return h.hexdigest()
 
 
-def _package_dir(fn: Callable) -> Path:
-    """The folder of ``fn``'s top-level package (its own file's folder outside a package)."""
+def _kernel_sources(fn: Callable) -> Path:
+    """What :func:`kernel_sources_fingerprint` reads for ``fn``: the folder of its top-level
+    package, or its own file outside a package."""
     top = sys.modules.get(fn.__module__.partition(".")[0])
     where = getattr(top, "__path__", None)
-    return Path(list(where)[0]) if where else Path(fn.__code__.co_filename).parent
+    return Path(list(where)[0]) if where else Path(fn.__code__.co_filename)
 
 
 class _KernelCache(FunctionCache):
@@ -75,10 +80,10 @@ def compiled(signature: Any = None) -> Callable[[Callable], Any]:
 
     def wrap(fn: Callable) -> Any:
         disp = numba.njit(nogil=True)(fn)
-        if not isinstance(disp, numba.core.dispatcher.Dispatcher):  # NUMBA_DISABLE_JIT
+        if not isinstance(disp, Dispatcher):  # NUMBA_DISABLE_JIT: the Python function
             return disp
         try:
-            disp._cache = _KernelCache(fn, kernel_sources_fingerprint(_package_dir(fn)))
+            disp._cache = _KernelCache(fn, kernel_sources_fingerprint(_kernel_sources(fn)))
         except RuntimeError as exc:  # numba: "cannot cache function …: no locator available"
             log.warning("no writable cache for %s (%s): compiling it in this process",
                         fn.__qualname__, exc)

@@ -338,3 +338,30 @@ def test_a_cached_kernel_is_compiled_afresh_when_a_kernel_it_calls_changes(tmp_p
     assert run() == "value 4.0 misses 0 hits 1"  # loaded from the cache
     (pkg / "callee.py").write_text((pkg / "callee.py").read_text().replace("x + 1.0", "x + 2.0"))
     assert run() == "value 6.0 misses 1 hits 0"  # caller.py unchanged: compiled afresh all the same
+
+
+def test_the_kernel_fingerprint_reads_the_kernel_files_of_a_package_and_only_them(tmp_path):
+    """:func:`iagf.jit.kernel_sources_fingerprint` changes with an edit of a file that defines a
+    compiled kernel, not with one of a file that does not; a module outside a package is
+    fingerprinted alone; iagf's kernels are fingerprinted over the iagf package."""
+    from pathlib import Path
+
+    from iagf import jit
+    from iagf.decision_kernel import act_decide
+
+    fp = jit.kernel_sources_fingerprint.__wrapped__  # uncached: the files change below
+    (tmp_path / "sub").mkdir()
+    kernel, plain = tmp_path / "sub" / "k.py", tmp_path / "plain.py"
+    kernel.write_text("@compiled()\ndef f(x):\n    return x\n")
+    plain.write_text("def g(x):\n    return x\n")
+    before = fp(tmp_path)
+    plain.write_text("def g(x):\n    return 2 * x\n")
+    assert fp(tmp_path) == before
+    kernel.write_text("@compiled()\ndef f(x):\n    return 2 * x\n")
+    assert fp(tmp_path) != before
+    alone = tmp_path / "alone.py"
+    alone.write_text("@compiled()\ndef h(x):\n    return x\n")
+    one = fp(alone)
+    kernel.write_text("@compiled()\ndef f(x):\n    return 3 * x\n")  # another file: no effect
+    assert fp(alone) == one
+    assert jit._kernel_sources(act_decide.py_func) == Path(jit.__file__).parent
