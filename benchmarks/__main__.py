@@ -49,7 +49,8 @@ PLAN: dict[str, tuple[list[str], list[str], float, float]] = {
                 480, 150),
     "overlay3d": (["benchmarks.overlay3d", "--updates", "300"],
                   ["benchmarks.overlay3d", "--updates", "120"], 240, 120),
-    "peer": (["benchmarks.peer_robosuite"], ["benchmarks.peer_robosuite", "--seconds", "5"], 600, 400),
+    "peer": (["benchmarks.peer_robosuite"],
+             ["benchmarks.peer_robosuite", "--seconds", "5", "--peer-seconds", "5", "--rounds", "3"], 600, 400),
 }
 
 

@@ -35,3 +35,19 @@ def test_rss_split_adds_up_to_this_process_rss():
     rss = _rss_mb()
     assert math.isfinite(anon) and math.isfinite(file) and anon > 0 and file > 0
     assert abs(anon + file - rss) < 0.05 * rss  # read a moment apart: allocations may land between
+
+
+def test_a_robosuite_run_that_cannot_start_says_why_and_does_not_hang():
+    """The peer's robosuite process, started with an interpreter that has no robosuite (this
+    venv's): its set-up and every later segment answer an error that names the import that
+    failed (a later segment the same error at once), and closing it is quiet."""
+    import sys
+    from pathlib import Path
+
+    from benchmarks.peer_robosuite import RobosuiteRun
+
+    run = RobosuiteRun(Path(sys.executable), 0.0, timeout=120)
+    assert "error" in run.info and "robosuite" in run.info["error"], run.info
+    assert "No module named 'robosuite'" in run.info["error"]
+    assert run.segment(2.0) == run.info  # at once, not after the timeout
+    run.close()
