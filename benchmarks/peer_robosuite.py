@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import queue
 import statistics
@@ -252,9 +253,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--rounds", type=int, default=5, help="rounds, each a segment of every run in turn")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
-    if not (a.seconds > 0 and a.peer_seconds > 0 and a.rounds >= 1):
-        ap.error(f"need --seconds > 0, --peer-seconds > 0 and --rounds >= 1, got {a.seconds}, "
-                 f"{a.peer_seconds}, {a.rounds}")
+    if not (0 < a.seconds < math.inf and 0 < a.peer_seconds < math.inf and a.rounds >= 1):
+        ap.error(f"need finite --seconds > 0 and --peer-seconds > 0, and --rounds >= 1; got "
+                 f"{a.seconds}, {a.peer_seconds}, {a.rounds}")
     res: dict = {"seconds": a.seconds, "peer_seconds": a.peer_seconds, "rounds": a.rounds}
     py, why = ensure_venv()
     ours = Ours()

@@ -51,3 +51,17 @@ def test_a_robosuite_run_that_cannot_start_says_why_and_does_not_hang():
     assert "No module named 'robosuite'" in run.info["error"]
     assert run.segment(2.0) == run.info  # at once, not after the timeout
     run.close()
+
+
+def test_the_peer_refuses_rounds_and_durations_it_cannot_run(capsys):
+    """No rounds, a non-positive or non-finite duration: the peer benchmark stops before it
+    starts anything, naming the three arguments and their values."""
+    import pytest
+
+    from benchmarks.peer_robosuite import main
+
+    for argv in (["--rounds", "0"], ["--seconds", "inf"], ["--peer-seconds", "-1"], ["--seconds", "nan"]):
+        with pytest.raises(SystemExit):
+            main(argv)
+        err = capsys.readouterr().err
+        assert "need finite --seconds > 0 and --peer-seconds > 0, and --rounds >= 1" in err, err
