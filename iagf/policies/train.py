@@ -35,7 +35,7 @@ from iagf.config import IAGFConfig
 from iagf.demos import GOALS, iter_episodes, manifest_dims, read_manifest
 from iagf.errors import IAGFError
 from iagf.policies.act import ACTHyper, ACTPolicies, OBS_DIM, make_act_net, obs_dim
-from iagf.policies.encoder import CommandEncoder, EncoderHyper, make_encoder_net
+from iagf.policies.encoder import EncoderHyper, make_encoder_net
 from iagf.policies.observation import PolicyObservation
 from iagf.policies.store import default_weights_dir, save_weights, weights_name
 
