@@ -231,12 +231,12 @@ class Ours:
 #: robosuite's two configurations: (name, timestep [s]; 0: its default, 2 ms).
 CONFIGURATIONS = (("default_500Hz", 0.0), ("physics_1kHz", 0.001))
 
-#: Each ratio: (name, robosuite's configuration, its time, our run, our time).
-RATIOS = (("ratio_wall", "default_500Hz", "wall_per_sim_s", "iagf_sa_trial", "wall_per_sim_s"),
-          ("ratio_cpu", "default_500Hz", "cpu_per_sim_s", "iagf_sa_trial", "cpu_per_sim_s"),
-          ("ratio_wall_vs_arm", "default_500Hz", "wall_per_sim_s", "arm_hold", "wall_per_sim_s"),
-          ("ratio_wall_1kHz_vs_arm", "physics_1kHz", "wall_per_sim_s", "arm_hold", "wall_per_sim_s"),
-          ("ratio_wall_1kHz_vs_trial", "physics_1kHz", "wall_per_sim_s", "iagf_sa_trial", "wall_per_sim_s"))
+#: Each ratio: (name, robosuite's configuration, our run, the time both are read on).
+RATIOS = (("ratio_wall", "default_500Hz", "iagf_sa_trial", "wall_per_sim_s"),
+          ("ratio_cpu", "default_500Hz", "iagf_sa_trial", "cpu_per_sim_s"),
+          ("ratio_wall_vs_arm", "default_500Hz", "arm_hold", "wall_per_sim_s"),
+          ("ratio_wall_1kHz_vs_arm", "physics_1kHz", "arm_hold", "wall_per_sim_s"),
+          ("ratio_wall_1kHz_vs_trial", "physics_1kHz", "iagf_sa_trial", "wall_per_sim_s"))
 
 
 def _median_of(segments: list[dict]) -> dict:
@@ -282,9 +282,9 @@ def main(argv: list[str] | None = None) -> dict:
                 del peers[key]
             else:
                 r[key] = g
-        for name, key, t_peer, mine, t_ours in RATIOS:
+        for name, key, mine, t in RATIOS:
             if key in r:
-                r[name] = r[key][t_peer] / r["ours"][mine][t_ours]
+                r[name] = r[key][t] / r["ours"][mine][t]
         rounds.append(r)
     for run in peers.values():
         run.close()
@@ -297,10 +297,10 @@ def main(argv: list[str] | None = None) -> dict:
     if py is None:
         print(f"robosuite peer unavailable: {why}")
     for key in peers:  # the configurations that ran every round
-        r = res[key] = {**res[key], **_median_of([g[key] for g in rounds])}
-        print(f"robosuite {r['robosuite']} (MuJoCo {r['mujoco']}) Lift, {r['controller']}, timestep "
-              f"{r['timestep'] * 1e3:.0f} ms, control {r['control_freq']:.0f} Hz: "
-              f"{r['wall_per_sim_s'] * 1e3:.0f} ms wall per sim s (median of {a.rounds} rounds)")
+        c = res[key] = {**res[key], **_median_of([g[key] for g in rounds])}
+        print(f"robosuite {c['robosuite']} (MuJoCo {c['mujoco']}) Lift, {c['controller']}, timestep "
+              f"{c['timestep'] * 1e3:.0f} ms, control {c['control_freq']:.0f} Hz: "
+              f"{c['wall_per_sim_s'] * 1e3:.0f} ms wall per sim s (median of {a.rounds} rounds)")
     for name, key, *_ in RATIOS:
         values = [g[name] for g in rounds if name in g]
         if key in peers and len(values) == a.rounds:

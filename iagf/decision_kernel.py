@@ -118,18 +118,19 @@ def infer_and_blend(win, count, W0, b0, W1, b1, W2, b2, P, v, a_g, x, post, out)
         h1 = np.empty((1, H))
         h2 = np.empty((1, H))
         e = np.empty((1 + G, Ed))
+        b0_row, b1_row, b2_row = b0.reshape(1, H), b1.reshape(1, H), b2.reshape(1, Ed)
         s_in = P[P_ENC_SPEED]
         for r in range(1 + G):
             for i in range(n):
                 for c in range(2):
                     h0[0, 2 * i + c] = win[r, i, c] / s_in
-            _linear(h0, W0, b0.reshape(1, H), h1)
+            _linear(h0, W0, b0_row, h1)
             for j in range(H):
                 h1[0, j] = max(h1[0, j], 0.0)
-            _linear(h1, W1, b1.reshape(1, H), h2)
+            _linear(h1, W1, b1_row, h2)
             for j in range(H):
                 h2[0, j] = max(h2[0, j], 0.0)
-            _linear(h2, W2, b2.reshape(1, Ed), e[r:r + 1])
+            _linear(h2, W2, b2_row, e[r:r + 1])
         na = 0.0
         for j in range(Ed):
             na += e[0, j] * e[0, j]
