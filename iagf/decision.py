@@ -49,6 +49,7 @@ from iagf.errors import IAGFError
 from iagf.policies.kind import PolicyKind
 from iagf.policies.encoder import CommandEncoder, sim_dir as _sim_dir
 from iagf.policies.observation import GoalPolicies, PolicyObservation, check_dims
+from iagf.records import record
 
 
 @dataclass(frozen=True)
@@ -209,7 +210,8 @@ class DecisionLoop:
             self._count = self._infer(self._win, self._count, *self._enc, self._P, v, a_g, x, self.posterior, out)
         g_star, C, beta = out[:O_A_H].tolist()
         # the vectors as views of this step's own output buffer (each a slice of its own)
-        return DecisionOutput(
+        return record(
+            DecisionOutput,
             posterior=self.posterior.copy(),
             g_star=int(g_star),
             C=C,

@@ -34,7 +34,7 @@ from iagf.events import EventKind, TrialEvent, TrialOutcome
 from iagf.field import _singularity_direction, samples_of
 from iagf.metrics import sample_metrics
 from iagf.policies.observation import PolicyObservation
-from iagf.records import project
+from iagf.records import project, record
 from iagf.scenarios import GOALS
 from iagf.sim.arm import SimArm
 from iagf.sim.scene import LAYOUTS, SwitchLine
@@ -147,7 +147,7 @@ class Trial:
         arm's own state, valid by construction (MuJoCo's floats; a non-finite one would give
         non-finite actions, which the decision loop refuses), so it is built unchecked."""
         x, m, x_dot, z, items_xy = self.arm.decision_read(GOALS)  # live: an item nudged is assisted where it is now
-        return x, m, x_dot, PolicyObservation(x=x, z=z, gripper=gripper, items=items_xy), items_xy
+        return x, m, x_dot, record(PolicyObservation, x=x, z=z, gripper=gripper, items=items_xy), items_xy
 
     @staticmethod
     def _length(v) -> float:
@@ -280,9 +280,16 @@ class Trial:
         end = start + int(ticks)
         per = self.ticks_per_decision
         while self._tick < end and not self.done:
-            n = min(end - self._tick, per - self._tick % per) if self._tick % per else 0
-            if n > 1 and self._pending is None and not (self._cmd.grasp or self._grasp_was_down) \
-                    and (self._tick + n) * self.dt < self.spec.timeout_s - 1e-12 and self._run_stretch(n):
+            phase = self._tick % per
+            n = min(end - self._tick, per - phase)
+            free = not (self._cmd.grasp or self._grasp_was_down) \
+                and (self._tick + n) * self.dt < self.spec.timeout_s - 1e-12
+            if phase == 0:  # the decision step, then its own tick: in the arm's loop where it may be
+                self._decide()
+                if not (free and self._run_decision_tick()):
+                    self._step_tick()
+                continue
+            if n > 1 and free and self._pending is None and self._run_stretch(n):
                 continue
             self.tick()
         return self._tick - start
@@ -316,6 +323,17 @@ class Trial:
         self._tick += k
         return True
 
+    def _run_decision_tick(self) -> bool:
+        """The decision step's own tick in the arm's compiled loop (:meth:`_run_stretch` of one
+        tick), then the step's sample with that tick's f_c, as :meth:`_step_tick` completes it;
+        False (nothing stepped) where the loop does not apply."""
+        if not self._run_stretch(1):
+            return False
+        out, extra = self._pending
+        self.samples.append(project(out, TrialSample, **extra, f_c=np.array(self._fc_now())))
+        self._pending = None
+        return True
+
     def tick(self) -> None:
         """Advance one physics step (1 ms); runs the decision step on its own period."""
         if self.done:
@@ -324,6 +342,12 @@ class Trial:
             return
         if self._tick % self.ticks_per_decision == 0:
             self._decide()
+        self._step_tick()
+
+    def _step_tick(self) -> None:
+        """The tick after the decision step (where it is this tick's): the grasp button, the
+        reference, the guidance force and the arm's step, the pending sample, the grasp judge
+        and the timeout."""
         if self._cmd.grasp or self._grasp_was_down:
             self._handle_grasp_button()
         meas = None  # (x..., ẋ...) as the controller measured them, float locals, where needed
