@@ -253,10 +253,10 @@ def test_act_weights_staged_as_float32_where_exact_give_the_float64_forward_bit_
 
 
 def test_act_linear_adds_each_product_in_turn_in_the_order_of_the_rows():
-    """The ACT forward's product (:func:`iagf.policies.act_kernel._linear`, four rows of W per
-    pass) gives, bit for bit, b_j then + x_ti·W_ij for i = 0, 1, … one at a time: the plain
-    sequential sum, on float64 and float32 weights, with row counts m that are and are not
-    multiples of four and one to eight rows of x."""
+    """The ACT forward's product (:func:`iagf.policies.act_kernel._linear`, four rows of W and
+    two of x per pass) gives, bit for bit, b_j then + x_ti·W_ij for i = 0, 1, … one at a time:
+    the plain sequential sum, on float64 and float32 weights, with row counts m that are and
+    are not multiples of four and one to eight rows of x, odd counts and even."""
     from iagf.policies.act_kernel import _linear
 
     rng = np.random.default_rng(9)

@@ -37,13 +37,35 @@ LN_EPS = 1e-5
 @compiled()
 def _linear(x, W, b, out):
     """out (T, n) = x (T, m) @ W (m, n) + b (1, n): for each element b_j, then + x_ti·W_ij for
-    i = 0, 1, … in turn (each product rounded, then the sum), four rows of W per pass over the
-    output row (the same additions in the same order; a quarter of the output's loads and
-    stores and of the loop's overhead)."""
+    i = 0, 1, … in turn (each product rounded, then the sum). Four rows of W per pass over the
+    output row, and two rows of x per pass where T allows (each W row loaded once for both):
+    the same additions in the same order, with a quarter of the output's loads and stores and
+    half of W's."""
     T, m = x.shape
     n = W.shape[1]
     m4 = m - m % 4
-    for t in range(T):
+    T2 = T - T % 2
+    for t in range(0, T2, 2):  # rows t and t + 1 of x and out
+        o = out[t]
+        p = out[t + 1]
+        for j in range(n):
+            o[j] = b[0, j]
+            p[j] = b[0, j]
+        for i in range(0, m4, 4):
+            x0, x1, x2, x3 = x[t, i], x[t, i + 1], x[t, i + 2], x[t, i + 3]
+            y0, y1, y2, y3 = x[t + 1, i], x[t + 1, i + 1], x[t + 1, i + 2], x[t + 1, i + 3]
+            w0, w1, w2, w3 = W[i], W[i + 1], W[i + 2], W[i + 3]
+            for j in range(n):
+                a0, a1, a2, a3 = w0[j], w1[j], w2[j], w3[j]
+                o[j] = (((o[j] + x0 * a0) + x1 * a1) + x2 * a2) + x3 * a3
+                p[j] = (((p[j] + y0 * a0) + y1 * a1) + y2 * a2) + y3 * a3
+        for i in range(m4, m):
+            xi, yi = x[t, i], x[t + 1, i]
+            wi = W[i]
+            for j in range(n):
+                o[j] += xi * wi[j]
+                p[j] += yi * wi[j]
+    for t in range(T2, T):  # the last row of an odd T
         o = out[t]
         for j in range(n):
             o[j] = b[0, j]
