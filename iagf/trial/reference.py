@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from iagf.config import Reference
+from iagf.records import record
 
 #: A workspace clamp: a point (float tuple) [m] → the nearest point inside (the same floats if inside).
 Clamp = Callable[[tuple[float, ...]], tuple[float, ...]]
@@ -72,7 +73,7 @@ def plan_reference(x: tuple[float, ...], xd_dot: tuple[float, ...], *, mode: Ref
     again = clamp(held)
     held_tick = None if again == held else again
     constant = (held, xd_dot) if mode is Reference.HELD and held_tick is None else None
-    return ReferencePlan(anchor=x, xd_dot=xd_dot, held=held, held_tick=held_tick, constant=constant)
+    return record(ReferencePlan, anchor=x, xd_dot=xd_dot, held=held, held_tick=held_tick, constant=constant)
 
 
 def tick_reference(plan: ReferencePlan, x: tuple[float, ...], *, mode: Reference, elapsed: float,
