@@ -157,7 +157,9 @@ def whole_tick(ticks: int = 20000, block: int = 50, *, interleave: bool = False)
       ``iagf.simulate.run_trial``), which steps the stretches between decision steps in one call.
 
     Both trials run under the same command (a slow circle at 0.12 m/s, set at the operator's
-    ~60 Hz) in blocks of ``block`` ticks (one decision period); after each block a copy of that
+    ~60 Hz; the commands are made before the clocks start, so the operator's own arithmetic is
+    not counted as the tick's, while ``Trial.set_command`` is) in blocks of ``block`` ticks
+    (one decision period); after each block a copy of that
     trial's MuJoCo data is stepped ``block`` times bare (``mj_step1 + mj_step2``), so both
     clocks see the same scene, contacts and machine state. Each way's decision steps are timed
     on a trial of their own (a quarter as many blocks after the ratio's): timing them inside the
@@ -184,10 +186,15 @@ def whole_tick(ticks: int = 20000, block: int = 50, *, interleave: bool = False)
         ph = 2 * np.pi * k * 1e-3 / 8.0
         return HumanCommand(v=np.array([0.12 * np.cos(ph), 0.12 * np.sin(ph)]), grasp=False)
 
+    blocks = max(1, ticks // block)
+    timed_blocks = max(1, blocks // 4)
+    # the operator's commands at ticks 0, every, 2·every, … of the longest run (a way's blocks)
+    commands = [command(k) for k in range(0, (blocks + timed_blocks) * block + every, every)]
+
     def by_tick(trial, k):
         for _ in range(block):
             if k % every == 0:
-                trial.set_command(command(k))
+                trial.set_command(commands[k // every])
             trial.tick()
             k += 1
         return k
@@ -196,7 +203,7 @@ def whole_tick(ticks: int = 20000, block: int = 50, *, interleave: bool = False)
         end = k + block
         while k < end:
             if k % every == 0:
-                trial.set_command(command(k))
+                trial.set_command(commands[k // every])
             k += trial.run(min(every - k % every, end - k))
         return k
 
@@ -215,8 +222,6 @@ def whole_tick(ticks: int = 20000, block: int = 50, *, interleave: bool = False)
     names = ("run", "tick")
     drive = {"tick": by_tick, "run": by_run}
     runs = {}
-    blocks = max(1, ticks // block)
-    timed_blocks = max(1, blocks // 4)
     # each block's (way, timed): a way's untimed blocks (its ratio) then its timed ones (its
     # decision steps), alternated way by way or one way after the other
     phases = ((False, blocks), (True, timed_blocks))
