@@ -14,8 +14,8 @@ then the grasp button, :func:`~iagf.trial.reference.tick_reference`,
 applies. The shell keeps the tick's x_d, ẋ_d and f_c as float tuples (the arm's float entries:
 ``SimArm._tick_guided_xy``, where the compiled tick evaluates f_c from :attr:`Guidance.law`, else
 ``_tick_xy`` with :meth:`Guidance.force`); :meth:`Trial.run` steps the stretches between decision
-steps in which only the arm moves in one call of the arm's loop (``SimArm._run_xy``), bit for
-bit what as many ticks do. Everything dimension-specific is in the few hooks that
+steps in which only the arm moves in one call of the arm's loop (``SimArm._run_xy``), and the
+decision step's own tick in one more, bit for bit what as many ticks do. Everything dimension-specific is in the few hooks that
 :class:`iagf.trial.shell_3d.Trial3D` overrides.
 """
 
@@ -275,7 +275,9 @@ class Trial:
         many :meth:`tick` calls do, bit for bit. The stretches in which only the arm moves — no
         decision step, no grasp button or primitive, a reference constant over the stretch
         (HELD, or idle), no sample pending, no timeout — go to the arm's compiled loop in one
-        call (``SimArm._run_xy``); every other tick is :meth:`tick`."""
+        call (``SimArm._run_xy``), and so does a decision step's own tick under the same
+        conditions (:meth:`_run_decision_tick`, after :meth:`_decide`); every other tick is
+        :meth:`tick`'s."""
         start = self._tick
         end = start + int(ticks)
         per = self.ticks_per_decision
