@@ -101,6 +101,12 @@ def test_the_connection_indicator_grades_round_trip_and_lapses(browser, study_se
             assert grade in ("fair", "poor") and grade == quality(rtt, lapses)  # ... so not "good"
             tab = page.url.rsplit("/", 1)[-1]
             for _ in range(3):  # three stalls longer than the lease: three stale lapses
+                # each from a live connection: a lapse is the page's live → stale transition, so
+                # a stall that starts before the page has seen the lease back makes none
+                deadline = time.monotonic() + scaled(15)
+                while not page.evaluate("window.iagfStudyLive.net.live") and time.monotonic() < deadline:
+                    time.sleep(0.1)
+                assert page.evaluate("window.iagfStudyLive.net.live")
                 before = page.evaluate("window.iagfStudyLive.net.lapses.length")
                 proxy.stall()
                 deadline = time.monotonic() + scaled(15)
