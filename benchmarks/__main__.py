@@ -194,6 +194,8 @@ def table(res: dict) -> list[tuple]:
         if "anonymous_mb" in m:  # the file-backed part follows the page cache (benchmarks.memory)
             _row(rows, "  of it anonymous / file-backed (shared libraries)",
                  f"{m['anonymous_mb']:.0f} / {m['file_backed_mb']:.0f}", "MB", "", None)
+            for name, mb in m.get("largest_files_mb", [])[:1]:  # after pip install: libllvmlite.so
+                _row(rows, f"  largest file-backed: {name}", mb, "MB", "", None)
     sw = res.get("sweep", {}).get("sweep")
     if sw:
         _row(rows, f"{sw['participants']}-participant evaluation wall ({sw['workers']} workers)", sw["wall_s"], "s",

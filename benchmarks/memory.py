@@ -39,6 +39,29 @@ def _rss_split_mb() -> tuple[float, float]:
     return kb["Anonymous"] / 1024.0, (kb["Rss"] - kb["Anonymous"]) / 1024.0
 
 
+def _largest_files_mb(n: int = 3) -> list[tuple[str, float]]:
+    """The ``n`` files with the most resident pages mapped into this process, as (file name,
+    resident MB less its anonymous, copied-on-write pages), largest first (``/proc/self/smaps``,
+    summed over each file's mappings): where the file-backed part of the RSS goes — after
+    ``pip install`` mostly ``libllvmlite.so``, as the page cache holds it. [] where the kernel
+    has no smaps."""
+    per: dict[str, int] = {}
+    path = None
+    try:
+        with open("/proc/self/smaps") as f:
+            for line in f:
+                head = line.split(maxsplit=5)
+                if "-" in head[0] and not head[0].endswith(":"):  # a mapping's header line
+                    path = head[5].strip() if len(head) == 6 and head[5].startswith("/") else None
+                elif path is not None and head[0] in ("Rss:", "Anonymous:"):
+                    kb = int(head[1])
+                    per[path] = per.get(path, 0) + (kb if head[0] == "Rss:" else -kb)
+    except OSError:
+        return []
+    top = sorted(per.items(), key=lambda kv: kv[1], reverse=True)[:n]
+    return [(p.rsplit("/", 1)[-1], kb / 1024.0) for p, kb in top]
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", default=None)
@@ -55,10 +78,11 @@ def main(argv: list[str] | None = None) -> dict:
     anon, file = _rss_split_mb()
     r = {"imports_rss_mb": before, "trial_process_rss_mb": _rss_mb(),
          "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "sim_s": run.trial.t,
-         "anonymous_mb": anon, "file_backed_mb": file}
+         "anonymous_mb": anon, "file_backed_mb": file, "largest_files_mb": _largest_files_mb()}
     print(f"headless trial process: RSS {r['trial_process_rss_mb']:.0f} MB (imports alone {before:.0f} MB, "
           f"peak {r['peak_rss_mb']:.0f} MB) after {r['sim_s']:.1f} simulated s; of it anonymous {anon:.0f} MB, "
-          f"file-backed (shared libraries, as the page cache holds them) {file:.0f} MB")
+          f"file-backed (shared libraries, as the page cache holds them) {file:.0f} MB, the largest "
+          + ", ".join(f"{name} {mb:.0f}" for name, mb in r["largest_files_mb"]))
     if a.json:
         with open(a.json, "w") as f:
             json.dump(r, f, indent=2)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 from benchmarks.__main__ import table
-from benchmarks.memory import _rss_mb, _rss_split_mb
+from benchmarks.memory import _largest_files_mb, _rss_mb, _rss_split_mb
 
 
 def _row(rows, start):
@@ -28,6 +28,27 @@ def test_memory_row_shows_anonymous_and_file_backed_parts():
     # an older JSON without the split still gives the RSS row alone
     assert not any(r[0].startswith("  of it anonymous") for r in table({"memory": {"trial_process_rss_mb": 320.0}}))
     assert _row(table({"memory": {"trial_process_rss_mb": 320.0}}), "RSS of one")[5] == "MISSED"
+    # the largest file-backed library, named, where the JSON has it
+    rows = table({"memory": {"trial_process_rss_mb": 319.0, "anonymous_mb": 112.0, "file_backed_mb": 207.0,
+                             "largest_files_mb": [["libllvmlite.so", 101.3], ["libeigenpy.so", 9.5]]}})
+    top = _row(rows, "  largest file-backed: ")
+    assert top[0].endswith("libllvmlite.so") and top[1] == 101.3 and top[5] == "—"
+    assert not any(r[0].endswith("libeigenpy.so") for r in rows)  # one, the largest
+
+
+def test_largest_files_are_this_process_mapped_libraries():
+    """The files whose pages this process maps, largest first, within its file-backed RSS: the
+    interpreter's numpy extension is among them once numpy is imported and touched."""
+    import numpy as np
+
+    np.add(np.ones(3), 1.0)
+    top = _largest_files_mb(50)
+    _, file = _rss_split_mb()
+    sizes = [mb for _, mb in top]
+    assert sizes == sorted(sizes, reverse=True) and all(mb >= 0 for mb in sizes)
+    assert sum(sizes) <= file * 1.05 + 1.0  # a part of the file-backed pages (read a moment apart)
+    assert any(name.startswith("_multiarray_umath") for name, _ in top), top
+    assert len(_largest_files_mb(2)) == 2
 
 
 def test_rss_split_adds_up_to_this_process_rss():
