@@ -331,10 +331,15 @@ class Trial:
         False (nothing stepped) where the loop does not apply."""
         if not self._run_stretch(1):
             return False
+        self._complete_sample()
+        return True
+
+    def _complete_sample(self) -> None:
+        """The pending decision step's sample, with the f_c of its tick (just stepped), into
+        :attr:`samples`."""
         out, extra = self._pending
         self.samples.append(project(out, TrialSample, **extra, f_c=np.array(self._fc_now())))
         self._pending = None
-        return True
 
     def tick(self) -> None:
         """Advance one physics step (1 ms); runs the decision step on its own period."""
@@ -382,9 +387,7 @@ class Trial:
             refused = exc
         self._sref, self._fref = s, f
         if self._pending is not None:  # the decision step's sample, with the f_c of its tick
-            out, extra = self._pending
-            self.samples.append(project(out, TrialSample, **extra, f_c=np.array(self._fc_now())))
-            self._pending = None
+            self._complete_sample()
         if refused is not None:
             self.events.append(TrialEvent(self.t, EventKind.COMMAND_REFUSED, detail=str(refused)))
             self.arm.hold()
