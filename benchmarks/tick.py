@@ -11,7 +11,8 @@ Prints median and p99 [µs], per call and amortized per 1 ms tick, of:
   Jacobian and one compiled determinant, once per decision step, 1/policy_rate s);
 * field: IntGF + SinGF + fusion along v_h of one decision step, as :class:`iagf.trial.Trial`
   runs them (:func:`iagf.trial.guidance.fields_along`, once per decision step);
-* decision: the decision step (3 ACT policies + encoder + posterior + blending, one thread);
+* decision: the decision step (the arm's read, 3 ACT policies + encoder + posterior + blending,
+  one thread; ``Trial._read_and_decide``, one compiled call);
 * ``SimArm._tick_xy`` as a whole (what ``Trial.tick`` calls);
 * the whole IAGF-SA tick of a moving IAGF-SA trial (ACT policies), the decision step amortised
   over its period, as a ratio to the physics floor: stepped by ``Trial.run`` as the headless
@@ -97,7 +98,8 @@ def _arm_parts(n: int) -> dict:
 
 
 def _field_and_decision(n: int) -> dict:
-    """Field evaluation and decision step of a moving IAGF-SA trial, per decision step.
+    """Field evaluation and decision step of a moving IAGF-SA trial, per decision step (the
+    decision step as the trial runs it: the arm's read and the decision loop, ``Trial._read_and_decide``).
 
     The field is :func:`iagf.trial.guidance.fields_along` as the trial's shell calls it (IntGF,
     SinGF and their fusion along v_h), timed by wrapping the shell's reference to it for the
@@ -121,7 +123,7 @@ def _field_and_decision(n: int) -> dict:
 
     def new_trial() -> Trial:
         trial = Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy=PolicyKind.ACT))
-        orig_step = trial.decision.step
+        orig_step = trial._read_and_decide
 
         def timed_step(*a, **k):
             t0 = clock()
@@ -129,7 +131,7 @@ def _field_and_decision(n: int) -> dict:
             decisions.append(clock() - t0)
             return r
 
-        trial.decision.step = timed_step
+        trial._read_and_decide = timed_step
         return trial
 
     shell.fields_along = timed_fields

@@ -192,22 +192,50 @@ class DecisionLoop:
         G = len(self.goals)
         if obs.items.shape[0] != G:
             raise IAGFError(f"observation has {obs.items.shape[0]} items, the loop has goals {self.goals}")
-        out = np.empty(O_SIM_ENC + 2 * G)
         x = np.ascontiguousarray(obs.x, dtype=np.float64)
         if self._act is not None:  # ACT: policies, ensembling, inference and blending in one call
             self.policies._check(obs)
-            a_g = np.empty((G, 2))
+            out, a_g = self._buffers()
             count = self._act(x, float(obs.z), float(obs.gripper), np.ascontiguousarray(obs.items, dtype=np.float64),
-                              *self.policies.kernel_args(), a_g,
-                              self._win, self._count, *self._enc, self._P, v, self.posterior, out)
-            if count < 0:
-                raise IAGFError(f"the policies' actions must be finite, shape ({G}, 2), got {a_g.tolist()}")
-            self._count = count
-        else:
-            a_g = np.ascontiguousarray(self.policies.act(obs), dtype=np.float64)
-            if a_g.shape != (G, 2) or not all_finite(a_g):  # what robot_action would refuse
-                raise IAGFError(f"the policies' actions must be finite, shape ({G}, 2), got {a_g.tolist()}")
-            self._count = self._infer(self._win, self._count, *self._enc, self._P, v, a_g, x, self.posterior, out)
+                              *self._act_arguments(v, a_g, out))
+            return self._act_output(count, a_g, out)
+        out = np.empty(O_SIM_ENC + 2 * G)
+        a_g = np.ascontiguousarray(self.policies.act(obs), dtype=np.float64)
+        if a_g.shape != (G, 2) or not all_finite(a_g):  # what robot_action would refuse
+            raise IAGFError(f"the policies' actions must be finite, shape ({G}, 2), got {a_g.tolist()}")
+        self._count = self._infer(self._win, self._count, *self._enc, self._P, v, a_g, x, self.posterior, out)
+        return self._output(a_g, out)
+
+    # -- the compiled ACT step's pieces, shared with a caller that runs it inside a call of its own
+    # (the planar trial's read and decision step, iagf.trial.decide_kernel)
+
+    @property
+    def act_compiled(self) -> bool:
+        """Whether :meth:`step` runs the policies too in its compiled call
+        (:func:`iagf.decision_kernel.act_decide`: planar ACT policies)."""
+        return self._act is not None
+
+    def _buffers(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """A step's fresh output buffer (the kernel's ``out``) and a_g (G, 2)."""
+        G = len(self.goals)
+        return np.empty(O_SIM_ENC + 2 * G), np.empty((G, 2))
+
+    def _act_arguments(self, v: NDArray[np.float64], a_g: NDArray[np.float64], out: NDArray[np.float64]) -> tuple:
+        """:func:`iagf.decision_kernel.act_decide`'s arguments after the observation's, for one
+        step with the human command v (2,) [m/s] (finite) into the buffers of :meth:`_buffers`."""
+        return (*self.policies.kernel_args(), a_g, self._win, self._count, *self._enc, self._P, v, self.posterior,
+                out)
+
+    def _act_output(self, count: int, a_g: NDArray[np.float64], out: NDArray[np.float64]) -> DecisionOutput:
+        """The :class:`DecisionOutput` of a compiled ACT step that returned ``count`` (its
+        refusal, −1, raised here: nothing of the loop's state changed but the policies' ring)."""
+        if count < 0:
+            raise IAGFError(f"the policies' actions must be finite, shape ({len(self.goals)}, 2), got {a_g.tolist()}")
+        self._count = count
+        return self._output(a_g, out)
+
+    def _output(self, a_g: NDArray[np.float64], out: NDArray[np.float64]) -> DecisionOutput:
+        G = len(self.goals)
         g_star, C, beta = out[:O_A_H].tolist()
         # the vectors as views of this step's own output buffer (each a slice of its own)
         return record(

@@ -203,6 +203,56 @@ def test_act_decision_in_one_call_equals_policies_then_inference_bit_for_bit():
     assert fused.policies.ensembler.state[1] == k  # the ring filled and wrapped
 
 
+def test_the_trials_read_and_decision_in_one_call_equal_the_read_then_the_step_bit_for_bit():
+    """read_and_decide (the planar ACT trial's decision step) = SimArm.decision_read, then
+    DecisionLoop.step on that observation, the same floats: two loops on the same weights, one
+    arm moving between the steps (the kinematics brought up to date inside the compiled call on
+    one step, already current on the next), through slow commands, a gripper change and more
+    steps than the chunk. The read's floats equal the arm's own properties."""
+    from iagf.scenarios import GOALS
+    from iagf.sim.arm import SimArm
+    from iagf.trial.decide_kernel import read_and_decide
+
+    one_call, two_calls = make_decision("act"), make_decision("act")
+    arm = SimArm(seed=3)
+    x0 = arm.x
+    k = one_call.policies.hyper.chunk
+    for i, v in enumerate(_commands(k + 12)):
+        for j in range(7):
+            arm._tick_xy(float(x0[0]) + 0.0004 * (7 * i + j), float(x0[1]) - 0.0002 * (7 * i + j), 0.04, -0.02,
+                         0.0, 0.0)
+        gripper = 1.0 if 20 <= i < 23 else 0.0
+        synced_before = arm._synced
+        out, a_g = one_call._buffers()
+        count, (x, m, x_dot, z, items) = arm.decision_read(
+            GOALS, read_and_decide, gripper, *one_call._act_arguments(v, a_g, out))
+        a = one_call._act_output(count, a_g, out)
+        assert not synced_before and arm._synced
+        x2, m2, x_dot2, z2, items2 = arm.decision_read(GOALS)  # now current: no sync inside
+        assert (x.tobytes(), m, x_dot.tobytes(), z, items.tobytes()) == \
+            (x2.tobytes(), m2, x_dot2.tobytes(), z2, items2.tobytes())
+        assert x.tobytes() == arm.x.tobytes() and z == arm.z and m == arm.manipulability()
+        b = two_calls.step(PolicyObservation.make(x2, z2, gripper, items2), v)
+        for name in ("posterior", "a_h", "a_r", "a_SA", "a_g", "v_r_I", "sim_enc", "sim_dir"):
+            assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), (i, name)
+        assert (a.g_star, a.C, a.beta, a.updated) == (b.g_star, b.C, b.beta, b.updated), i
+        assert one_call._count == two_calls._count
+        assert one_call.policies.ensembler.state.tolist() == two_calls.policies.ensembler.state.tolist()
+
+
+def test_a_planar_act_trial_reads_and_decides_in_one_call_and_others_in_two():
+    """The planar ACT trial takes the one-call path; the analytic policies, a loop whose goals are
+    in another order than the items the arm reads, and the 3-D trial take read-then-step."""
+    from iagf.trial import Trial, TrialSpec
+
+    assert Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy="act"))._fused_decision
+    assert not Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy="analytic"))._fused_decision
+    assert not Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy="act", dims=3))._fused_decision
+    loop = make_decision("act")
+    loop.goals = ("B", "A", "C")
+    assert not Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy="act"), decision=loop)._fused_decision
+
+
 def test_act_decision_refuses_non_finite_actions_and_changes_only_the_ring():
     """A non-finite observation (past the observation's checks) gives non-finite actions: the
     compiled step refuses them as the two-call path does, with the same message, the posterior,

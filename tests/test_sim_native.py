@@ -45,8 +45,8 @@ def _commands(x0, n, dims=2):
 
 def test_functions_are_the_loaded_librarys_and_distinct():
     fns = mj_native.functions()
-    assert fns.dtype == np.int64 and fns.shape == (4,)
-    assert len(set(fns.tolist())) == 4 and all(a > 0 for a in fns.tolist())
+    assert fns.dtype == np.int64 and fns.shape == (6,)
+    assert len(set(fns.tolist())) == 6 and all(a > 0 for a in fns.tolist())
     assert mj_native.functions() is fns  # looked up once per process
 
 

@@ -21,7 +21,6 @@ the trial's 1 kHz loop, which keeps its command in floats.
 from __future__ import annotations
 
 import math
-from functools import partial
 
 import numba
 import numpy as np
@@ -84,10 +83,12 @@ _F8_2D = numba.float64[:, ::1]
 
 
 @compiled(numba.void(numba.int64[::1], numba.int64, numba.int64, numba.int64, _F8_2D, _F8_1D, _F8_1D, _F8_2D,
-                     numba.int64[::1], _F8_1D))
-def read_for_decision(fns, m, d, site, jac, qvel, site_pos, xpos, rows, out):
-    """What the planar decision step reads of the arm, in one call, on the kinematics already
-    computed for the current state: MuJoCo's TCP Jacobian into ``jac`` (6, nv)
+                     numba.int64[::1], _F8_1D, numba.boolean))
+def read_for_decision(fns, m, d, site, jac, qvel, site_pos, xpos, rows, out, sync):
+    """What the planar decision step reads of the arm, in one call, on the kinematics of the
+    current state — with ``sync``, first computed (``mj_kinematics`` then ``mj_comPos`` by
+    address, what ``SimArm._sync`` calls through the bindings; else already current): MuJoCo's
+    TCP Jacobian into ``jac`` (6, nv)
     (``mj_jacSite`` by address, :mod:`iagf.sim.mj_native`: translation rows 0–2, rotation
     3–5), then ``out`` = [m(q) (:func:`yoshikawa` of it), ẋ (2,) [m/s] = J[:2, :7] q̇ (the
     product numpy's ``@`` computes, as a BLAS product too: scipy's, the same bits where its
@@ -95,6 +96,9 @@ def read_for_decision(fns, m, d, site, jac, qvel, site_pos, xpos, rows, out):
     (``site_pos``), then the plane positions (x, y) [m] of the bodies ``rows`` of ``xpos`` (the
     items), two per row]. fns, m, d, site as :func:`iagf.sim.osc_kernel.osc_step`'s; qvel the
     joint speeds (nv,) [rad/s]."""
+    if sync:
+        mn.call_model_data(fns[mn.F_KINEMATICS], m, d)
+        mn.call_model_data(fns[mn.F_COM_POS], m, d)
     w = mn.address_of(jac)
     mn.call_two_arrays(fns[mn.F_JAC_SITE], m, d, w, w + 3 * 8 * jac.shape[1], site)
     out[0] = yoshikawa(jac)
@@ -547,24 +551,32 @@ class SimArm:
         self._mj.mj_jacSite(self.model, self.data, jac[:3], jac[3:], self.controller.site)
         return yoshikawa(jac)
 
-    def decision_read(self, names: tuple[str, ...]) -> tuple[NDArray[np.float64], float, NDArray[np.float64],
-                                                             float, NDArray[np.float64]]:
+    def decision_read(self, names: tuple[str, ...], then=None, *args) -> tuple:
         """(x (2,) [m], m(q), ẋ (2,) [m/s], z [m], the plane positions (len(names), 2) [m] of the
         items ``names``) of a planar arm now, in one compiled call (:func:`read_for_decision`):
         the floats of :attr:`x`, :meth:`manipulability`, :meth:`_velocity_of_jacobian`,
-        :attr:`z` and :meth:`item_plane`, on one kinematics pass. Fresh arrays."""
-        self._sync()
+        :attr:`z` and :meth:`item_plane`, on one kinematics pass (brought up to date in that
+        call where a step has moved the arm since). Views of one fresh array.
+
+        ``then``: a compiled function taking :func:`read_for_decision`'s arguments and then
+        ``args``, which runs that read first and goes on with its result in the same call
+        (:func:`iagf.trial.decide_kernel.read_and_decide`); the return is then (its result,
+        the five above)."""
         if self._read_rows != names:  # bound once per data and names
             rows = self.item_plane(names)  # checks the names
-            self._read_out = out = np.empty(6 + 2 * rows.shape[0])
             d = self.data
-            self._read = partial(read_for_decision, mn.functions(), *mn.addresses(self.model, d),
-                                 self.controller.site, self._jac_m, d.qvel, d.site_xpos[self.controller.site],
-                                 d.xpos, self._item_rows[names], out)
+            self._read_args = (mn.functions(), *mn.addresses(self.model, d), self.controller.site, self._jac_m,
+                               d.qvel, d.site_xpos[self.controller.site], d.xpos, self._item_rows[names])
             self._read_rows = names
-        self._read()
-        out = self._read_out
-        return out[3:5].copy(), float(out[0]), out[1:3].copy(), float(out[5]), out[6:].reshape(-1, 2).copy()
+        out = np.empty(6 + 2 * len(names))
+        sync = not self._synced
+        if then is None:
+            read_for_decision(*self._read_args, out, sync)
+            self._synced = True
+            return out[3:5], float(out[0]), out[1:3], float(out[5]), out[6:].reshape(-1, 2)
+        r = then(*self._read_args, out, sync, *args)
+        self._synced = True
+        return r, (out[3:5], float(out[0]), out[1:3], float(out[5]), out[6:].reshape(-1, 2))
 
     def _velocity_of_jacobian(self) -> NDArray[np.float64]:
         """The TCP velocity (dims,) [m/s] (:attr:`x_dot` of a planar arm, :attr:`velocity` of a

@@ -2,7 +2,9 @@
 
 The 1 kHz tick's kernel (:func:`iagf.sim.osc_kernel.osc_step`) runs ``mj_step1``, the TCP
 Jacobian (``mj_jacSite``), X = J M⁻¹ (``mj_solveM``), the torque law and ``mj_step2`` in one
-compiled call, instead of four Python calls into the bindings and the Python around them. It
+compiled call, instead of four Python calls into the bindings and the Python around them; the
+decision step's read (:func:`iagf.sim.arm.read_for_decision`) brings the kinematics up to date
+(``mj_kinematics``, ``mj_comPos``) and takes the Jacobian the same way. It
 calls the same functions of the same ``libmujoco`` the Python bindings use (the library the
 ``mujoco`` package has already loaded; :func:`functions` refuses to load a second copy), on the
 ``mjModel*`` / ``mjData*`` of the bindings' objects (``model._address``, ``data._address``).
@@ -32,14 +34,15 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 #: the indices of :func:`functions`' address vector
-F_STEP1, F_STEP2, F_JAC_SITE, F_SOLVE_M = 0, 1, 2, 3
-_NAMES = ("mj_step1", "mj_step2", "mj_jacSite", "mj_solveM")
+F_STEP1, F_STEP2, F_JAC_SITE, F_SOLVE_M, F_KINEMATICS, F_COM_POS = 0, 1, 2, 3, 4, 5
+_NAMES = ("mj_step1", "mj_step2", "mj_jacSite", "mj_solveM", "mj_kinematics", "mj_comPos")
 
 
 @lru_cache(maxsize=1)
 def functions() -> np.ndarray:
-    """The addresses (int64, (4,)) of ``mj_step1``, ``mj_step2``, ``mj_jacSite``, ``mj_solveM``
-    in the ``libmujoco`` that the ``mujoco`` package loaded (indices ``F_*``)."""
+    """The addresses (int64, (6,)) of ``mj_step1``, ``mj_step2``, ``mj_jacSite``, ``mj_solveM``,
+    ``mj_kinematics``, ``mj_comPos`` in the ``libmujoco`` that the ``mujoco`` package loaded
+    (indices ``F_*``)."""
     import mujoco
 
     here = os.path.dirname(mujoco.__file__)
@@ -78,7 +81,8 @@ def address_of(typingctx, arr):
 
 @intrinsic
 def call_model_data(typingctx, fn, m, d):
-    """``fn(m, d)``: a ``void (const mjModel*, mjData*)`` (``mj_step1``, ``mj_step2``) at
+    """``fn(m, d)``: a ``void (const mjModel*, mjData*)`` (``mj_step1``, ``mj_step2``,
+    ``mj_kinematics``, ``mj_comPos``) at
     address ``fn``, on the model and data at ``m``, ``d`` (int64 each)."""
 
     def codegen(context, builder, signature, args):

@@ -1,7 +1,8 @@
 """The trial's stepping shell: :class:`Trial` steps the pure pieces one 1 ms tick at a time.
 
 Per tick (:meth:`Trial.tick`): on the decision period the decision step (:meth:`Trial._decide`:
-the arm's state read in one call (``SimArm.decision_read``), the decision loop,
+the arm's state read in one call (``SimArm.decision_read``), the decision loop — with the planar
+ACT policies the two in one compiled call, :func:`~iagf.trial.decide_kernel.read_and_decide` —
 :func:`~iagf.trial.reference.commanded_velocity`, :func:`~iagf.trial.reference.plan_reference`,
 :func:`~iagf.trial.guidance.fields_along`, :meth:`~iagf.trial.guidance.Guidance.of_length`,
 :meth:`~iagf.trial.prompter.SwitchPrompter.step`;
@@ -40,6 +41,7 @@ from iagf.sim.arm import SimArm
 from iagf.sim.scene import LAYOUTS, SwitchLine
 from iagf.trial.grasp_judge import judge_grasp
 from iagf.trial.guidance import NO_GUIDANCE, Guidance, fields_along
+from iagf.trial.decide_kernel import read_and_decide
 from iagf.trial.policies import load_decision
 from iagf.trial.prompter import SwitchPrompter
 from iagf.trial.reference import ReferencePlan, commanded_velocity, plan_reference, tick_reference
@@ -118,6 +120,10 @@ class Trial:
         self._out: DecisionOutput | None = None
         self._lengths, self._samples = _NO_FIELDS, None  # the fields of the latest decision step (_fields)
         self._pending: tuple | None = None  # (decision output, the sample's other fields), less the tick's f_c
+        # the planar ACT loop's step and the arm's read in one compiled call (_read_and_decide),
+        # where the loop's goals are the items the read gives, in that order
+        self._fused_decision = (self.dims == 2 and getattr(self.decision, "act_compiled", False)
+                                and tuple(getattr(self.decision, "goals", ())) == GOALS)
         self._measure = self.arm._measured_xy if self.dims == 2 else self.arm._measured_xyz
         self._step_arm = self.arm._tick_xy if self.dims == 2 else self.arm._tick_xyz
         self._step_guided = self.arm._tick_guided_xy if self.dims == 2 else self.arm._tick_guided_xyz
@@ -148,6 +154,21 @@ class Trial:
         non-finite actions, which the decision loop refuses), so it is built unchecked."""
         x, m, x_dot, z, items_xy = self.arm.decision_read(GOALS)  # live: an item nudged is assisted where it is now
         return x, m, x_dot, record(PolicyObservation, x=x, z=z, gripper=gripper, items=items_xy), items_xy
+
+    def _read_and_decide(self, v_h: NDArray[np.float64], gripper: float) -> tuple:
+        """(x [m], m(q), ẋ [m/s], the goals' points (G, dims) [m], the decision loop's
+        :class:`~iagf.decision.DecisionOutput`) of the decision step with the human command v_h
+        (dims,) [m/s] (checked by :meth:`set_command`): :meth:`_decision_inputs` then
+        ``DecisionLoop.step``; with the planar compiled ACT loop, the two in one compiled call
+        (:func:`iagf.trial.decide_kernel.read_and_decide`, the same floats)."""
+        dl = self.decision
+        if self._fused_decision:
+            out, a_g = dl._buffers()
+            count, (x, m, x_dot, _, items) = self.arm.decision_read(
+                GOALS, read_and_decide, gripper, *dl._act_arguments(v_h, a_g, out))
+            return x, m, x_dot, items, dl._act_output(count, a_g, out)
+        x, m, x_dot, obs, items = self._decision_inputs(gripper)
+        return x, m, x_dot, items, dl.step(obs, v_h)
 
     @staticmethod
     def _length(v) -> float:
@@ -405,8 +426,7 @@ class Trial:
         method = spec.method
         v_h = np.array(self._cmd.v, dtype=float)
         grasping = arm.grasp_primitive.active
-        x, m_now, x_dot, obs, goal_points = self._decision_inputs(1.0 if grasping else 0.0)
-        out = self.decision.step(obs, v_h)
+        x, m_now, x_dot, goal_points, out = self._read_and_decide(v_h, 1.0 if grasping else 0.0)
         self._out = out
         v_k = tuple(self._cmd.v.tolist())
         speed = self._length(v_k)
