@@ -39,9 +39,9 @@ from iagf.records import project, record
 from iagf.scenarios import GOALS
 from iagf.sim.arm import SimArm
 from iagf.sim.scene import LAYOUTS, SwitchLine
+from iagf.trial.decide_kernel import read_and_decide
 from iagf.trial.grasp_judge import judge_grasp
 from iagf.trial.guidance import NO_GUIDANCE, Guidance, fields_along
-from iagf.trial.decide_kernel import read_and_decide
 from iagf.trial.policies import load_decision
 from iagf.trial.prompter import SwitchPrompter
 from iagf.trial.reference import ReferencePlan, commanded_velocity, plan_reference, tick_reference
