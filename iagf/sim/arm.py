@@ -569,14 +569,10 @@ class SimArm:
                                d.qvel, d.site_xpos[self.controller.site], d.xpos, self._item_rows[names])
             self._read_rows = names
         out = np.empty(6 + 2 * len(names))
-        sync = not self._synced
-        if then is None:
-            read_for_decision(*self._read_args, out, sync)
-            self._synced = True
-            return out[3:5], float(out[0]), out[1:3], float(out[5]), out[6:].reshape(-1, 2)
-        r = then(*self._read_args, out, sync, *args)
+        r = (read_for_decision if then is None else then)(*self._read_args, out, not self._synced, *args)
         self._synced = True
-        return r, (out[3:5], float(out[0]), out[1:3], float(out[5]), out[6:].reshape(-1, 2))
+        read = out[3:5], float(out[0]), out[1:3], float(out[5]), out[6:].reshape(-1, 2)
+        return read if then is None else (r, read)
 
     def _velocity_of_jacobian(self) -> NDArray[np.float64]:
         """The TCP velocity (dims,) [m/s] (:attr:`x_dot` of a planar arm, :attr:`velocity` of a
