@@ -9,10 +9,11 @@ Prints median and p99 [µs], per call and amortized per 1 ms tick, of:
   MuJoCo's Jacobian and inertia solve, as ``SimArm._tick_xy`` runs them (every tick);
 * kinematics: m(q) as the decision step gets it, ``SimArm.manipulability`` (MuJoCo's TCP
   Jacobian and one compiled determinant, once per decision step, 1/policy_rate s);
-* field: IntGF + SinGF + fusion along v_h of one decision step, as :class:`iagf.trial.Trial`
-  runs them (:func:`iagf.trial.guidance.fields_along`, once per decision step);
+* field: ẋ_d, the reference, IntGF + SinGF + fusion along v_h and the gains of one decision
+  step, the compiled part of the decision step's call that follows the decision loop
+  (:func:`iagf.trial.guide_kernel.guide`, called alone; once per decision step);
 * decision: the decision step (the arm's read, 3 ACT policies + encoder + posterior + blending,
-  one thread; ``Trial._read_and_decide``, one compiled call);
+  the field's part above, one thread; ``Trial._read_and_decide``, one compiled call);
 * ``SimArm._tick_xy`` as a whole (what ``Trial.tick`` calls);
 * the whole IAGF-SA tick of a moving IAGF-SA trial (ACT policies), the decision step amortised
   over its period, as a ratio to the physics floor: stepped by ``Trial.run`` as the headless
@@ -99,54 +100,55 @@ def _arm_parts(n: int) -> dict:
 
 def _field_and_decision(n: int) -> dict:
     """Field evaluation and decision step of a moving IAGF-SA trial, per decision step (the
-    decision step as the trial runs it: the arm's read and the decision loop, ``Trial._read_and_decide``).
+    decision step as the trial runs it: the arm's read, the decision loop and what the step makes
+    of its output, ``Trial._read_and_decide``, one compiled call).
 
-    The field is :func:`iagf.trial.guidance.fields_along` as the trial's shell calls it (IntGF,
-    SinGF and their fusion along v_h), timed by wrapping the shell's reference to it for the
-    duration of the measurement."""
+    The field is :func:`iagf.trial.guide_kernel.guide` (ẋ_d, the reference, IntGF, SinGF and
+    their fusion along v_h, the gains: the part of that call after the decision loop), called
+    alone on each decision step's own inputs right after the step."""
     from threadpoolctl import threadpool_limits
 
-    import iagf.trial.shell as shell
     from iagf.command import HumanCommand
+    from iagf.decision_kernel import O_A_SA, O_C, O_SIM_ENC, O_V_R_I
     from iagf.trial import Trial, TrialSpec
+    from iagf.trial.guide_kernel import R_SIZE, guide
 
     threadpool_limits(1)  # one BLAS thread: the runtime needs no torch
     fields, decisions = [], []
     clock = time.perf_counter
-    orig_fields = shell.fields_along
-
-    def timed_fields(*a, **k):
-        t0 = clock()
-        r = orig_fields(*a, **k)
-        fields.append(clock() - t0)
-        return r
+    R = np.empty(R_SIZE)
 
     def new_trial() -> Trial:
         trial = Trial(TrialSpec(method="IAGF-SA", task="A->C", seed=1, policy=PolicyKind.ACT))
         orig_step = trial._read_and_decide
 
-        def timed_step(*a, **k):
+        def timed_step(v_h, grasping):
+            m_prev, xp = trial._m_prev, trial._x_prev_decision
             t0 = clock()
-            r = orig_step(*a, **k)
+            r = orig_step(v_h, grasping)
             decisions.append(clock() - t0)
+            x, m, _, _, out, _ = r
+            dec = np.zeros(O_SIM_ENC + 2 * len(out.posterior))
+            dec[O_A_SA:O_A_SA + 2], dec[O_C], dec[O_V_R_I:O_V_R_I + 2] = out.a_SA, out.C, out.v_r_I
+            args = (trial._guide_params, float(x[0]), float(x[1]), m, float(v_h[0]), float(v_h[1]), grasping,
+                    dec, m_prev, xp[0], xp[1], R)
+            t0 = clock()
+            guide(*args)
+            fields.append(clock() - t0)
             return r
 
         trial._read_and_decide = timed_step
         return trial
 
-    shell.fields_along = timed_fields
-    try:
-        trial = new_trial()
-        k = 0
-        while len(decisions) < n and not trial.done:
-            ph = 2 * np.pi * k * trial.dt / 8.0
-            trial.set_command(HumanCommand(v=np.array([0.12 * np.cos(ph), 0.12 * np.sin(ph)]), grasp=False))
-            trial.tick()
-            k += 1
-            if trial.t > 30:
-                trial = new_trial()
-    finally:
-        shell.fields_along = orig_fields
+    trial = new_trial()
+    k = 0
+    while len(decisions) < n and not trial.done:
+        ph = 2 * np.pi * k * trial.dt / 8.0
+        trial.set_command(HumanCommand(v=np.array([0.12 * np.cos(ph), 0.12 * np.sin(ph)]), grasp=False))
+        trial.tick()
+        k += 1
+        if trial.t > 30:
+            trial = new_trial()
     return {"field": _med_p99(fields), "decision": _med_p99(decisions), "decisions": len(decisions)}
 
 

@@ -67,10 +67,13 @@ def plan_reference(x: tuple[float, ...], xd_dot: tuple[float, ...], *, mode: Ref
     """The :class:`ReferencePlan` of a decision step at x_k = ``x`` [m] with ẋ_d = ``xd_dot``
     [m/s]: x_d = clamp(x_k + τ·ẋ_d); for ``Reference.HELD`` ẋ_d becomes (x_d − x_k)/τ."""
     h = horizon
-    held = clamp(tuple([a + h * s for a, s in zip(x, xd_dot)]))
+    target = tuple([a + h * s for a, s in zip(x, xd_dot)])
+    held = clamp(target)
     if mode is Reference.HELD:
         xd_dot = tuple([(r - a) / h for r, a in zip(held, x)])
-    again = clamp(held)
+    # the clamp of the held x_d, once per step: where the first clamp left the point as it was,
+    # the second is the same call on the same floats, so it is not made again
+    again = held if held == target else clamp(held)
     held_tick = None if again == held else again
     constant = (held, xd_dot) if mode is Reference.HELD and held_tick is None else None
     return record(ReferencePlan, anchor=x, xd_dot=xd_dot, held=held, held_tick=held_tick, constant=constant)

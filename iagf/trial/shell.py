@@ -32,16 +32,20 @@ from iagf.command import HumanCommand
 from iagf.decision import DecisionLoop, DecisionOutput
 from iagf.errors import CommandRefused, IAGFError
 from iagf.events import EventKind, TrialEvent, TrialOutcome
-from iagf.field import _singularity_direction, samples_of
+from iagf.config import Reference
+from iagf.field import FieldMode, _singularity_direction, samples_of
 from iagf.metrics import sample_metrics
 from iagf.policies.observation import PolicyObservation
 from iagf.records import project, record
 from iagf.scenarios import GOALS
 from iagf.sim.arm import SimArm
 from iagf.sim.scene import LAYOUTS, SwitchLine
-from iagf.trial.decide_kernel import read_and_decide
+from iagf.trial.decide_kernel import decide_and_guide
 from iagf.trial.grasp_judge import judge_grasp
 from iagf.trial.guidance import NO_GUIDANCE, Guidance, fields_along
+from iagf.trial.guide_kernel import (R_D_A, R_FUSED, R_FUSED_D_H, R_GRADIENT, R_HELD, R_HELD_TICK, R_IDLE,
+                                     R_INTENT, R_K, R_LAW, R_MOVED, R_SINGULAR, R_SIZE, R_XD_DOT,
+                                     SINGULAR_EPS, pack_guide_params)
 from iagf.trial.policies import load_decision
 from iagf.trial.prompter import SwitchPrompter
 from iagf.trial.reference import ReferencePlan, commanded_velocity, plan_reference, tick_reference
@@ -51,6 +55,16 @@ from iagf.trial.workspace import PlaneWorkspace
 
 #: :func:`~iagf.trial.guidance.fields_along` where no field is defined (idle, or before the first decision step).
 _NO_FIELDS = (None, None, None, None)
+#: the guide kernel's mode codes (iagf.trial.guide_kernel: 0 none, −1 passive, +1 active)
+_MODE_OF_CODE = {0.0: None, -1.0: FieldMode.PASSIVE, 1.0: FieldMode.ACTIVE}
+
+
+def _field_lengths_of(g: list[float], at: int) -> tuple | None:
+    """The :data:`iagf.field.FieldLengths` (mode, d2, d_h, v̂_h, v̂_r) of the guide kernel's field
+    at ``g[at:at + FIELD_SIZE]``, None where it is not defined."""
+    if not g[at]:
+        return None
+    return _MODE_OF_CODE[g[at + 1]], g[at + 2], g[at + 3], (g[at + 4], g[at + 5]), (g[at + 6], g[at + 7])
 
 #: The trial class of each dims (2: :class:`Trial`; 3: registered by :mod:`iagf.trial.shell_3d`).
 TRIAL_OF_DIMS: dict[int, type] = {}
@@ -124,6 +138,12 @@ class Trial:
         # where the loop's goals are the items the read gives, in that order
         self._fused_decision = (self.dims == 2 and getattr(self.decision, "act_compiled", False)
                                 and tuple(getattr(self.decision, "goals", ())) == GOALS)
+        if self._fused_decision:  # and what the step makes of the loop's output, in the same call
+            ws = self._workspace
+            self._guide_params = pack_guide_params(
+                cfg, blends=spec.method.blends, applies_field=spec.method.applies_field,
+                use_intent=spec.use_intent_field, use_singularity=spec.use_singularity_field,
+                box=ws.box, reach=ws.reach)
         self._measure = self.arm._measured_xy if self.dims == 2 else self.arm._measured_xyz
         self._step_arm = self.arm._tick_xy if self.dims == 2 else self.arm._tick_xyz
         self._step_guided = self.arm._tick_guided_xy if self.dims == 2 else self.arm._tick_guided_xyz
@@ -155,25 +175,32 @@ class Trial:
         x, m, x_dot, z, items_xy = self.arm.decision_read(GOALS)  # live: an item nudged is assisted where it is now
         return x, m, x_dot, record(PolicyObservation, x=x, z=z, gripper=gripper, items=items_xy), items_xy
 
-    def _read_and_decide(self, v_h: NDArray[np.float64], gripper: float) -> tuple:
+    def _read_and_decide(self, v_h: NDArray[np.float64], grasping: bool) -> tuple:
         """(x [m], m(q), ẋ [m/s], the goals' points (G, dims) [m], the decision loop's
-        :class:`~iagf.decision.DecisionOutput`) of the decision step with the human command v_h
-        (dims,) [m/s] (checked by :meth:`set_command`): :meth:`_decision_inputs` then
-        ``DecisionLoop.step``; with the planar compiled ACT loop, the two in one compiled call
-        (:func:`iagf.trial.decide_kernel.read_and_decide`, the same floats)."""
+        :class:`~iagf.decision.DecisionOutput`, the guide) of the decision step with the human
+        command v_h (dims,) [m/s] (checked by :meth:`set_command`), a grasp running or not:
+        :meth:`_decision_inputs` then ``DecisionLoop.step`` (the guide None: :meth:`_guide`
+        computes it); with the planar compiled ACT loop, the two and the guide in one compiled
+        call (:func:`iagf.trial.decide_kernel.decide_and_guide`, the same floats; the guide is
+        :func:`iagf.trial.guide_kernel.guide`'s result as a list)."""
         dl = self.decision
+        gripper = 1.0 if grasping else 0.0
         if self._fused_decision:
             out, a_g = dl._buffers()
+            guided = np.empty(R_SIZE)
+            xp = self._x_prev_decision
             count, (x, m, x_dot, _, items) = self.arm.decision_read(
-                GOALS, read_and_decide, gripper, *dl._act_arguments(v_h, a_g, out))
-            return x, m, x_dot, items, dl._act_output(count, a_g, out)
+                GOALS, decide_and_guide, gripper, *dl._act_arguments(v_h, a_g, out),
+                self._guide_params, grasping, self._m_prev, xp[0], xp[1], guided)
+            return x, m, x_dot, items, dl._act_output(count, a_g, out), guided.tolist()
         x, m, x_dot, obs, items = self._decision_inputs(gripper)
-        return x, m, x_dot, items, dl.step(obs, v_h)
+        return x, m, x_dot, items, dl.step(obs, v_h), None
 
     @staticmethod
     def _length(v) -> float:
-        """‖v‖ of a plane vector."""
-        return math.hypot(v[0], v[1])
+        """‖v‖ of a plane vector, √(v₀² + v₁²): the compiled decision step's arithmetic
+        (:mod:`iagf.trial.guide_kernel`), which C's hypot would round apart from in the last bit."""
+        return math.sqrt(v[0] * v[0] + v[1] * v[1])
 
     @staticmethod
     def _command_speed(v) -> float:
@@ -420,43 +447,23 @@ class Trial:
 
     def _decide(self) -> None:
         """The decision step: decision loop, reference, fields, guidance, prompts, the sample."""
-        cfg = self.config
         arm = self.arm
-        spec = self.spec
-        method = spec.method
+        method = self.spec.method
         v_h = np.array(self._cmd.v, dtype=float)
         grasping = arm.grasp_primitive.active
-        x, m_now, x_dot, goal_points, out = self._read_and_decide(v_h, 1.0 if grasping else 0.0)
+        x, m_now, x_dot, goal_points, out, guided = self._read_and_decide(v_h, grasping)
         self._out = out
-        v_k = tuple(self._cmd.v.tolist())
-        speed = self._length(v_k)
-        idle = bool(speed < cfg.min_speed) or grasping
-        self._idle = idle
         x_k = tuple(x.tolist())
-        if idle:
-            self._ref = x_k
-        xd_dot = commanded_velocity(v_k, out.a_SA.tolist(), x_k, blends=method.blends, idle=idle,
-                                    horizon=cfg.horizon, max_speed=cfg.max_speed, norm=self._length)
-        self._plan = plan_reference(x_k, xd_dot, mode=self._reference, horizon=cfg.horizon,
-                                    clamp=self._workspace.clamp)
+        if guided is None or guided[R_GRADIENT]:  # v_r,S from the gradient: the whole guide here
+            self._guide(v_h, x_k, m_now, out, grasping)
+        else:
+            self._take_guide(guided, x_k)
         self._tick_decided = self._tick
-        # the singularity direction over consecutive decision steps (x and m(q) come from the
-        # arm's own kinematics: valid, so singularity_direction's checks are left to its core)
-        v_r_S = _singularity_direction(self._m_prev, m_now, self._x_prev_decision, x_k, 1e-9)
-        if v_r_S is None and not idle and m_now <= cfg.m_th:  # only where SinGF needs it
-            g = np.asarray(arm.manipulability_gradient(), dtype=float)[: self.dims]
-            ng = self._length(g)
-            v_r_S = tuple((g / ng).tolist()) if ng > 1e-12 else None
         self._m_prev = self._m = m_now
         self._x_prev_decision = x_k
-        # the fields' floats now; their FieldSample objects when read (_fields)
-        self._lengths = _NO_FIELDS if idle else fields_along(
-            v_k, speed, out, m=m_now, v_r_S=v_r_S, config=cfg, use_intent=spec.use_intent_field,
-            use_singularity=spec.use_singularity_field)
         self._samples = None
         mode, d_h = self._lengths[2], self._lengths[3]
         applied = method.applies_field and mode is not None
-        self._guidance = Guidance.of_length(mode, d_h, applies=applied, config=cfg)
         if not self.done:
             before = len(self._prompter.prompts)
             self._prompter, line = self._prompter.step(self.t, x, goal_points, arm.layout.switch_line)
@@ -472,6 +479,66 @@ class Trial:
             field_mode=mode.value if mode is not None else None, d_h=d_h, m=m_now, target=self.target,
             applied=applied,
         ))
+
+    def _guide(self, v_h: NDArray[np.float64], x_k: tuple[float, ...], m_now: float, out: DecisionOutput,
+               grasping: bool) -> None:
+        """What the decision step makes of the loop's output ``out`` at x_k [m] and m(q), with the
+        command v_h [m/s]: the idle test, ẋ_d and the reference plan, the singularity direction,
+        the fields and the gains (:attr:`_idle`, :attr:`_plan`, :attr:`_lengths`,
+        :attr:`_guidance`; :func:`iagf.trial.guide_kernel.guide` is the same in one compiled call)."""
+        cfg = self.config
+        spec = self.spec
+        method = spec.method
+        v_k = tuple(v_h.tolist())
+        speed = self._length(v_k)
+        idle = bool(speed < cfg.min_speed) or grasping
+        self._idle = idle
+        if idle:
+            self._ref = x_k
+        xd_dot = commanded_velocity(v_k, out.a_SA.tolist(), x_k, blends=method.blends, idle=idle,
+                                    horizon=cfg.horizon, max_speed=cfg.max_speed, norm=self._length)
+        self._plan = plan_reference(x_k, xd_dot, mode=self._reference, horizon=cfg.horizon,
+                                    clamp=self._workspace.clamp)
+        # the singularity direction over consecutive decision steps (x and m(q) come from the
+        # arm's own kinematics: valid, so singularity_direction's checks are left to its core),
+        # only where SinGF reads it: a step that moves (not idle) at m(q) <= m_th (above m_th
+        # SinGF is not defined), with SinGF on
+        v_r_S = None
+        if not idle and m_now <= cfg.m_th and spec.use_singularity_field:
+            v_r_S = _singularity_direction(self._m_prev, m_now, self._x_prev_decision, x_k, SINGULAR_EPS)
+            if v_r_S is None:  # no Δx or no Δm over the step: the gradient's direction
+                g = np.asarray(self.arm.manipulability_gradient(), dtype=float)[: self.dims]
+                ng = self._length(g)
+                v_r_S = tuple((g / ng).tolist()) if ng > 1e-12 else None
+        # the fields' floats now; their FieldSample objects when read (_fields)
+        self._lengths = _NO_FIELDS if idle else fields_along(
+            v_k, speed, out, m=m_now, v_r_S=v_r_S, config=cfg, use_intent=spec.use_intent_field,
+            use_singularity=spec.use_singularity_field)
+        mode, d_h = self._lengths[2], self._lengths[3]
+        self._guidance = Guidance.of_length(mode, d_h, applies=method.applies_field and mode is not None,
+                                            config=cfg)
+
+    def _take_guide(self, g: list[float], x_k: tuple[float, ...]) -> None:
+        """:meth:`_guide`'s attributes from :func:`iagf.trial.guide_kernel.guide`'s result ``g``
+        (``R_*`` layout, as a list) at x_k [m]: the same objects and floats."""
+        idle = g[R_IDLE] != 0.0
+        self._idle = idle
+        if idle:
+            self._ref = x_k
+        xd_dot = (g[R_XD_DOT], g[R_XD_DOT + 1])
+        held = (g[R_HELD], g[R_HELD + 1])
+        held_tick = (g[R_HELD_TICK], g[R_HELD_TICK + 1]) if g[R_MOVED] else None
+        constant = (held, xd_dot) if self._reference is Reference.HELD and held_tick is None else None
+        self._plan = record(ReferencePlan, anchor=x_k, xd_dot=xd_dot, held=held, held_tick=held_tick,
+                            constant=constant)
+        if idle:
+            self._lengths = _NO_FIELDS
+        else:
+            mode = _MODE_OF_CODE[g[R_FUSED]]
+            self._lengths = (_field_lengths_of(g, R_INTENT), _field_lengths_of(g, R_SINGULAR), mode,
+                             None if mode is None else g[R_FUSED_D_H])
+        law = g[R_LAW]
+        self._guidance = NO_GUIDANCE if law == 0.0 else Guidance(_MODE_OF_CODE[law], g[R_K], g[R_D_A])
 
     # -- grasping -----------------------------------------------------------------------------
 

@@ -39,11 +39,13 @@ below it the reach cylinder governs."""
 def clamp_to_workspace(r0: float, r1: float, box: tuple[float, float, float, float],
                        reach: float) -> tuple[float, float]:
     """(r0, r1) [m] moved into the box (x_min, x_max, y_min, y_max) and then within ``reach`` [m]
-    of the base's axis (the nearest point of the disc, radially); unchanged when inside both."""
+    of the base's axis (the nearest point of the disc, radially); unchanged when inside both.
+    The distance is √(r0² + r1²), the arithmetic of the compiled decision step's clamp
+    (:mod:`iagf.trial.guide_kernel`; C's hypot rounds apart from CPython's in the last bit)."""
     lo0, hi0, lo1, hi1 = box
     r0 = min(max(r0, lo0), hi0)
     r1 = min(max(r1, lo1), hi1)
-    d = math.hypot(r0, r1)
+    d = math.sqrt(r0 * r0 + r1 * r1)
     if d > reach:
         r0, r1 = r0 * (reach / d), r1 * (reach / d)
     return r0, r1
