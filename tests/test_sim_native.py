@@ -175,17 +175,18 @@ def _drive(trial, ticks, by_run):
 def test_trial_run_steps_exactly_what_its_ticks_step(method, policy, dims, timeout):
     """Trial.run against one Trial.tick per tick: samples, events, state and the latest f_c, x_d
     bit-equal, across decision steps, a grasp and the timeout that ends the trial. Before the
-    grasp, the stretches and the decision steps' own ticks (calls of one tick) run in the arm's
-    loop."""
+    grasp, the stretches and the decision steps' own ticks (each with the stretch after it) run
+    in the arm's loop."""
     spec = TrialSpec(method=method, task="A->C", seed=2, policy=policy, dims=dims, timeout_s=timeout)
     a, b = Trial(spec), Trial(spec)
     stretches = []
-    decision_ticks = []  # the loop's calls of one tick: only the decision steps' own ticks
+    decision_ticks = []  # the loop's calls that start on a decision step's own tick
     loop = b.arm._run_xy if dims == 2 else b.arm._run_xyz
 
     def counted(n, *args):
+        first = b._tick % b.ticks_per_decision == 0
         stretches.append(loop(n, *args))
-        if n == 1:
+        if first and stretches[-1]:
             decision_ticks.append(stretches[-1])
         return stretches[-1]
 
@@ -196,7 +197,7 @@ def test_trial_run_steps_exactly_what_its_ticks_step(method, policy, dims, timeo
     _drive(a, 3000, by_run=False)
     _drive(b, 3000, by_run=True)
     assert sum(stretches) > 0.8 * min(900, round(b.t / b.dt))  # before the grasp: most in the arm's loop
-    assert sum(decision_ticks) > 0.8 * min(900, round(b.t / b.dt)) / b.ticks_per_decision
+    assert len(decision_ticks) > 0.8 * min(900, round(b.t / b.dt)) / b.ticks_per_decision
     assert (EventKind.GRASP_START in [e.kind for e in b.events]) == (timeout > 0.9)
     assert a.done and b.done and a.outcome is b.outcome
     assert [(e.t, e.kind, e.goal) for e in a.events] == [(e.t, e.kind, e.goal) for e in b.events]

@@ -314,6 +314,11 @@ class SimArm:
         :meth:`_tick_guided_xyz`."""
         return self.controller._fc()
 
+    def _guided_fc_first(self) -> tuple[float, ...]:
+        """The f_c [N] (dims floats) of the first tick of the last stretch :meth:`_run_xy` /
+        :meth:`_run_xyz` stepped with a guided ``fc_mode``."""
+        return self.controller._fc_first()
+
     def _planar_refused(self, *args, **kwargs) -> None:
         raise IAGFError("this SimArm is 3-D (dims=3): command it with tick or _tick_xyz, not _tick_xy")
 

@@ -319,6 +319,7 @@ class OperationalSpaceController:
         self._data = None
         self._fns = mj_native.functions()
         self._fc_at = slice(osc_kernel.OUT_FC, osc_kernel.OUT_FC + dims)  # f_c of a guided tick
+        self._fc_first_at = slice(osc_kernel.OUT_FC_FIRST, osc_kernel.OUT_FC_FIRST + dims)  # a stretch's first
 
     @property
     def acceleration(self) -> NDArray[np.float64]:
@@ -497,6 +498,11 @@ class OperationalSpaceController:
     def _fc(self) -> tuple[float, ...]:
         """The f_c [N] (dims floats) of the last tick whose f_c came from the guidance law."""
         return tuple(self._out[self._fc_at].tolist())
+
+    def _fc_first(self) -> tuple[float, ...]:
+        """The f_c [N] (dims floats) of the first tick of the last stretch (:meth:`_run_xy` /
+        :meth:`_run_xyz`) that stepped one, where the guidance law gave it."""
+        return tuple(self._out[self._fc_first_at].tolist())
 
     def _raise_refusal(self, data, xd0, xd1, vd0, vd1, f0, f1) -> None:
         """The :class:`CommandRefused` of the kernel's refusal, with the Python checks' message."""

@@ -79,8 +79,11 @@ OUT3_SIZE = 16
 #: :func:`osc_step` / :func:`osc_step3` write the f_c [N] of a guided tick (not ``FC_GIVEN``) at
 #: out[OUT_FC:OUT_FC + dims]
 OUT_FC = 16
+#: :func:`osc_steps` / :func:`osc_steps3` copy the f_c [N] of their first tick (a guided one) to
+#: out[OUT_FC_FIRST:OUT_FC_FIRST + dims]: the decision step's own tick, where a stretch starts there
+OUT_FC_FIRST = 19
 #: the output vector's length with f_c (what the controller allocates)
-OUT_STEP_SIZE = 19
+OUT_STEP_SIZE = 22
 #: where :func:`osc_step`'s f_c comes from: given (f0, f1); or the guidance law on the TCP state
 #: measured at the previous step (x̂, ẋ̂ at out[2:6]): passive f_c = k·ẋ̂ (Eq. 4, k = −K_d·d_h),
 #: active f_c = k·(x_d − x̂) + c·(ẋ_d − ẋ̂) (Eq. 5, k = K_p·d_h, c = D_a) — the arithmetic of
@@ -444,22 +447,28 @@ def osc_steps(fns, m, d, site, work, q, qd, pos, xmat, bias, ctrl, P, out,
     """Up to ``n`` ticks of :func:`osc_step` with one command (checked each tick, a previous
     step measured): the stretch between two decision steps where only the arm moves. Stops
     before the first refused tick (that tick's ``mj_step1`` ran, nothing else); returns the
-    ticks stepped. Each tick is :func:`osc_step`'s, so n ticks here equal n calls of it."""
+    ticks stepped. Each tick is :func:`osc_step`'s, so n ticks here equal n calls of it. The
+    first tick's f_c (of a guided ``fc_mode``) is kept at out[OUT_FC_FIRST:OUT_FC_FIRST + 2]."""
     for i in range(n):
         if osc_step(fns, m, d, site, work, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, vd0, vd1, f0, f1,
                     fc_mode, fc_k, fc_c, z_d, True, True) != STEPPED:
             return i
+        if i == 0:
+            out[OUT_FC_FIRST], out[OUT_FC_FIRST + 1] = out[OUT_FC], out[OUT_FC + 1]
     return n
 
 
 @compiled(_STEPS3_SIGNATURE)
 def osc_steps3(fns, m, d, site, work, q, qd, pos, xmat, bias, ctrl, P, out,
                xd0, xd1, xd2, vd0, vd1, vd2, f0, f1, f2, fc_mode, fc_k, fc_c, z_d, n):
-    """:func:`osc_steps` of the 3-D mode (ticks of :func:`osc_step3`, Eq. 1 on x, y, z)."""
+    """:func:`osc_steps` of the 3-D mode (ticks of :func:`osc_step3`, Eq. 1 on x, y, z; the first
+    tick's f_c at out[OUT_FC_FIRST:OUT_FC_FIRST + 3])."""
     for i in range(n):
         if osc_step3(fns, m, d, site, work, q, qd, pos, xmat, bias, ctrl, P, out, xd0, xd1, xd2, vd0, vd1, vd2,
                      f0, f1, f2, fc_mode, fc_k, fc_c, z_d, False, True, True) != STEPPED:
             return i
+        if i == 0:
+            out[OUT_FC_FIRST], out[OUT_FC_FIRST + 1], out[OUT_FC_FIRST + 2] = out[OUT_FC], out[OUT_FC + 1], out[OUT_FC + 2]
     return n
 
 

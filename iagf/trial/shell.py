@@ -323,9 +323,9 @@ class Trial:
         many :meth:`tick` calls do, bit for bit. The stretches in which only the arm moves — no
         decision step, no grasp button or primitive, a reference constant over the stretch
         (HELD, or idle), no sample pending, no timeout — go to the arm's compiled loop in one
-        call (``SimArm._run_xy``), and so does a decision step's own tick under the same
-        conditions (:meth:`_run_decision_tick`, after :meth:`_decide`); every other tick is
-        :meth:`tick`'s."""
+        call (``SimArm._run_xy``), and so does a decision step's own tick, with the stretch
+        after it, under the same conditions (:meth:`_run_decision_ticks`, after :meth:`_decide`);
+        every other tick is :meth:`tick`'s."""
         start = self._tick
         end = start + int(ticks)
         per = self.ticks_per_decision
@@ -334,9 +334,9 @@ class Trial:
             n = min(end - self._tick, per - phase)
             free = not (self._cmd.grasp or self._grasp_was_down) \
                 and (self._tick + n) * self.dt < self.spec.timeout_s - 1e-12
-            if phase == 0:  # the decision step, then its own tick: in the arm's loop where it may be
-                self._decide()
-                if not (free and self._run_decision_tick()):
+            if phase == 0:  # the decision step, then its own tick and the n − 1 after it in the
+                self._decide()  # arm's loop where they may be
+                if not (free and self._run_decision_ticks(n)):
                     self._step_tick()
                 continue
             if n > 1 and free and self._pending is None and self._run_stretch(n):
@@ -373,20 +373,22 @@ class Trial:
         self._tick += k
         return True
 
-    def _run_decision_tick(self) -> bool:
-        """The decision step's own tick in the arm's compiled loop (:meth:`_run_stretch` of one
-        tick), then the step's sample with that tick's f_c, as :meth:`_step_tick` completes it;
-        False (nothing stepped) where the loop does not apply."""
-        if not self._run_stretch(1):
+    def _run_decision_ticks(self, n: int) -> bool:
+        """The decision step's own tick and up to n − 1 after it in the arm's compiled loop
+        (:meth:`_run_stretch` of n ticks), then the step's sample with its own tick's f_c (the
+        stretch's first), as :meth:`_step_tick` completes it; False (nothing stepped) where the
+        loop does not apply."""
+        if not self._run_stretch(n):
             return False
-        self._complete_sample()
+        f = self._fref
+        self._complete_sample(self.arm._guided_fc_first() if f is None else f)
         return True
 
-    def _complete_sample(self) -> None:
-        """The pending decision step's sample, with the f_c of its tick (just stepped), into
-        :attr:`samples`."""
+    def _complete_sample(self, f_c: tuple[float, ...] | None = None) -> None:
+        """The pending decision step's sample, with the f_c [N] of its tick (``f_c``; None: the
+        tick just stepped, :meth:`_fc_now`), into :attr:`samples`."""
         out, extra = self._pending
-        self.samples.append(project(out, TrialSample, **extra, f_c=np.array(self._fc_now())))
+        self.samples.append(project(out, TrialSample, **extra, f_c=np.array(self._fc_now() if f_c is None else f_c)))
         self._pending = None
 
     def tick(self) -> None:
