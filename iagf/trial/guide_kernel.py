@@ -43,7 +43,7 @@ from iagf.jit import compiled
  G_D1, G_ALPHA, G_USE_INTENT, G_USE_SINGULARITY, G_APPLIES, G_K_P, G_K_D, G_K, G_M, G_ZETA) = (
     0, 1, 2, 3, 4, 5, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22)
 G_SIZE = 23
-#: the singularity direction's "no Δx" threshold [m] (``Trial._decide``'s eps)
+#: the singularity direction's "no Δx" threshold [m] (the same in ``Trial._guide``)
 SINGULAR_EPS = 1e-9
 
 # the result vector. A field (R_INTENT, R_SINGULAR) is 8 floats: defined (0/1), sign of Eq. 2

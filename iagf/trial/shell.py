@@ -29,10 +29,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from iagf.command import HumanCommand
+from iagf.config import Reference
 from iagf.decision import DecisionLoop, DecisionOutput
 from iagf.errors import CommandRefused, IAGFError
 from iagf.events import EventKind, TrialEvent, TrialOutcome
-from iagf.config import Reference
 from iagf.field import FieldMode, _singularity_direction, samples_of
 from iagf.metrics import sample_metrics
 from iagf.policies.observation import PolicyObservation
