@@ -20,8 +20,9 @@ try:
     load_decision("act", IAGFConfig())  # its decision step's one compiled call (iagf.decision_kernel.act_decide)
     from iagf.trial import Trial, TrialSpec
 
-    # a planar trial's first decision step: the arm's read and the ACT step in one compiled call
-    # (iagf.trial.decide_kernel.read_and_decide, compiled at its first call: ~6 s where uncached)
+    # a planar trial's first decision step: the arm's read, the ACT step and the guide in one
+    # compiled call (iagf.trial.decide_kernel.decide_and_guide, compiled at its first call: ~6 s
+    # where uncached)
     Trial(TrialSpec(method="IAGF-SA", task="A->C", policy="act")).run(1)
 except Exception:  # noqa: BLE001 - see the module docstring
     logging.getLogger("iagf.app.session.loop_warm").exception("warming the loop processes failed")

@@ -565,7 +565,7 @@ class SimArm:
 
         ``then``: a compiled function taking :func:`read_for_decision`'s arguments and then
         ``args``, which runs that read first and goes on with its result in the same call
-        (:func:`iagf.trial.decide_kernel.read_and_decide`); the return is then (its result,
+        (:func:`iagf.trial.decide_kernel.decide_and_guide`); the return is then (its result,
         the five above)."""
         if self._read_rows != names:  # bound once per data and names
             rows = self.item_plane(names)  # checks the names

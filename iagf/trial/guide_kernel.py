@@ -48,9 +48,9 @@ SINGULAR_EPS = 1e-9
 
 # the result vector. A field (R_INTENT, R_SINGULAR) is 8 floats: defined (0/1), sign of Eq. 2
 # (−1 passive, +1 active), d2, d_h, v̂_h (2), v̂_r (2). Modes as codes: 0 none, −1 passive, +1 active.
-(R_IDLE, R_SPEED, R_XD_DOT, R_HELD, R_MOVED, R_HELD_TICK, R_GRADIENT, R_INTENT, R_SINGULAR,
- R_FUSED, R_FUSED_D_H, R_LAW, R_K, R_D_A) = (0, 1, 2, 4, 6, 7, 9, 10, 18, 26, 27, 28, 29, 30)
-R_SIZE = 31
+(R_IDLE, R_XD_DOT, R_HELD, R_MOVED, R_HELD_TICK, R_GRADIENT, R_INTENT, R_SINGULAR,
+ R_FUSED, R_FUSED_D_H, R_LAW, R_K, R_D_A) = (0, 1, 3, 5, 6, 8, 9, 17, 25, 26, 27, 28, 29)
+R_SIZE = 30
 FIELD_SIZE = 8
 
 
@@ -116,7 +116,7 @@ def guide(P, x0, x1, m, v0, v1, grasping, dec, m_prev, xp0, xp1, R):
     R[:] = 0.0
     speed = math.sqrt(v0 * v0 + v1 * v1)
     idle = speed < P[G_MIN_SPEED] or grasping
-    R[R_IDLE], R[R_SPEED] = (1.0 if idle else 0.0), speed
+    R[R_IDLE] = 1.0 if idle else 0.0
     # ẋ_d: 0 idle, v_h without blending, else (a_SA − x)/τ; capped at max_speed
     h = P[G_HORIZON]
     if idle:
